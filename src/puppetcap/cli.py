@@ -1,0 +1,114 @@
+"""The ``puppetcap`` command line: a thin layer over the stage packages.
+
+Each stage package that offers commands has a ``cli`` module with a function
+``register(commands, groups)`` that adds its sub-commands. A command's handler takes the
+parsed arguments and returns the exit code. User errors (:class:`PuppetcapError` and
+missing or unreadable files) are printed as one line and give exit code 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable, Sequence
+from typing import ClassVar
+
+from puppetcap import __version__
+from puppetcap.errors import PuppetcapError
+
+#: Stage packages in data-flow order; those with a ``cli`` module contribute commands.
+STAGES = (
+    "formats",
+    "data",
+    "skeleton",
+    "rig",
+    "capture",
+    "sim",
+    "pose",
+    "motiondb",
+    "retrieval",
+    "retarget",
+    "render",
+    "studio",
+)
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+class CommandGroups:
+    """Shared command groups (``eval``, ``data``, ``db``, ``rig``) that several stages extend."""
+
+    _HELP: ClassVar[dict[str, str]] = {
+        "eval": "measure a stage against ground truth",
+        "data": "get and manage motion data",
+        "db": "build and inspect motion databases",
+        "rig": "puppet rig definitions and calibration",
+    }
+
+    def __init__(self, commands: argparse._SubParsersAction) -> None:
+        self._commands = commands
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def group(self, name: str) -> argparse._SubParsersAction:
+        """The sub-parser collection of group ``name``, created on first use."""
+        if name not in self._groups:
+            parser = self._commands.add_parser(name, help=self._HELP.get(name, name))
+            self._groups[name] = parser.add_subparsers(
+                dest=f"{name}_command", metavar="COMMAND", required=True
+            )
+        return self._groups[name]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every available stage's commands."""
+    parser = argparse.ArgumentParser(
+        prog="puppetcap",
+        description="Animate a 3D character by posing a puppet with printed markers.",
+    )
+    parser.add_argument("--version", action="version", version=f"puppetcap {__version__}")
+    parser.add_argument(
+        "--data",
+        metavar="DIR",
+        default=None,
+        help="data directory (default: $PUPPETCAP_DATA, ../shared/data, then the cache)",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    groups = CommandGroups(commands)
+    for stage in STAGES:
+        name = f"puppetcap.{stage}.cli"
+        if importlib.util.find_spec(f"puppetcap.{stage}") is None:
+            continue
+        if importlib.util.find_spec(name) is None:
+            continue
+        importlib.import_module(name).register(commands, groups)
+    return parser
+
+
+def _error(message: str) -> int:
+    sys.stderr.write(f"{message}\n")
+    return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Handler = args.handler
+    try:
+        return handler(args)
+    except PuppetcapError as exc:
+        return _error(str(exc))
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        where = exc.filename if exc.filename is not None else ""
+        return _error(f"{where}: {exc.strerror or exc}")
+    except KeyboardInterrupt:
+        sys.stderr.write("puppetcap: interrupted\n")
+        return 130
+    except BrokenPipeError:
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
