@@ -1,0 +1,121 @@
+"""The affected-joints index (the paper's Section 4): which joints visibly move in a motion.
+
+Rule (documented and changeable without re-reading motion files, since it works on the
+per-joint percentile ranges stored by :func:`puppetcap.motiondb.storage.joint_ranges`):
+
+- A joint's **range** is the largest, over its three Euler axes, of the spread between the
+  5th and the 95th percentile of the angle's deviation from its circular mean (radians).
+- A joint is **affected** in a motion when its range is at least ``threshold``
+  (default :data:`AFFECTED_THRESHOLD`, 25 degrees).
+- The root segment (index 0) carries the global orientation, which depends on where the
+  performer faced, so it is never part of the index.
+
+A query's **moved** joints are found the same way from its own frames (spread between the
+minimum and maximum, since a query may hold only a handful of key poses). Candidate
+motions are those whose affected set overlaps the query's moved set with a Jaccard
+similarity of at least ``min_similarity``; if none qualifies, every motion is a candidate
+(the index narrows the search, it never leaves a user without an answer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: Default range above which a joint counts as affected, radians (25 degrees).
+AFFECTED_THRESHOLD = float(np.radians(25.0))
+#: Default Jaccard similarity of affected sets for a motion to be a candidate.
+MIN_SIMILARITY = 0.5
+
+BoolArray = NDArray[np.bool_]
+
+
+def joint_spread(ranges: np.ndarray) -> NDArray[np.float64]:
+    """Range of each joint from stored percentiles.
+
+    Parameters
+    ----------
+    ranges : ndarray, shape (..., n_joints, 3, 2), radians
+
+    Returns
+    -------
+    ndarray, shape (..., n_joints), radians
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    return np.asarray(np.max(r[..., 1] - r[..., 0], axis=-1))
+
+
+def affected_joints(ranges: np.ndarray, threshold: float = AFFECTED_THRESHOLD) -> BoolArray:
+    """Affected joints of stored motions (root excluded).
+
+    Parameters
+    ----------
+    ranges : ndarray, shape (n_motions, n_joints, 3, 2), radians
+    threshold : float, radians
+
+    Returns
+    -------
+    ndarray, shape (n_motions, n_joints), bool
+    """
+    out = joint_spread(ranges) >= threshold
+    out[..., 0] = False
+    return np.asarray(out)
+
+
+def moved_joints(
+    angles: np.ndarray, known: np.ndarray, threshold: float = AFFECTED_THRESHOLD
+) -> BoolArray:
+    """Joints a query visibly moves (root excluded; unknown frames ignored per joint).
+
+    Parameters
+    ----------
+    angles : ndarray, shape (n_frames, n_joints, 3), radians
+    known : ndarray, shape (n_frames, n_joints), bool
+    threshold : float, radians
+
+    Returns
+    -------
+    ndarray, shape (n_joints,), bool
+    """
+    a = np.asarray(angles, dtype=np.float64)
+    k = np.asarray(known, dtype=bool)
+    n_joints = a.shape[1]
+    out = np.zeros(n_joints, dtype=bool)
+    for j in range(1, n_joints):
+        values = a[k[:, j], j]
+        if values.shape[0] < 2:
+            continue
+        mean = np.arctan2(np.sin(values).mean(axis=0), np.cos(values).mean(axis=0))
+        deviation = (values - mean + np.pi) % (2.0 * np.pi) - np.pi
+        out[j] = float(np.max(deviation.max(axis=0) - deviation.min(axis=0))) >= threshold
+    return out
+
+
+def candidate_mask(
+    affected: np.ndarray, moved: np.ndarray, min_similarity: float = MIN_SIMILARITY
+) -> BoolArray:
+    """Motions whose affected joints are similar to the query's moved joints.
+
+    Parameters
+    ----------
+    affected : ndarray, shape (n_motions, n_joints), bool
+    moved : ndarray, shape (n_joints,), bool
+    min_similarity : float
+        Jaccard similarity threshold in [0, 1]; 0 selects everything.
+
+    Returns
+    -------
+    ndarray, shape (n_motions,), bool
+        All True when the query moved nothing or no motion qualifies.
+    """
+    a = np.asarray(affected, dtype=bool)
+    q = np.asarray(moved, dtype=bool)
+    if not q.any() or min_similarity <= 0:
+        return np.ones(a.shape[0], dtype=bool)
+    inter = np.sum(a & q[None], axis=1)
+    union = np.sum(a | q[None], axis=1)
+    similarity = inter / np.maximum(union, 1)
+    mask = similarity >= min_similarity
+    if not mask.any():
+        return np.ones(a.shape[0], dtype=bool)
+    return np.asarray(mask)

@@ -1,0 +1,582 @@
+"""The per-frame occlusion solver as numba-compiled array code.
+
+This is the implementation behind :func:`puppetcap.pose.solver.solve_pose` (the algorithm
+is described there). Everything here works on plain arrays:
+
+- rig arrays: ``parent (n,) int``, ``dof (n,) int`` (6, 3 or 1), ``axis (n, 3)`` (hinge
+  axes), ``offset (n, 3)`` (joint position in the parent's frame, metres), ``limits (n, 2)``
+  (hinge range in radians, ``-inf, inf`` when unlimited);
+- per frame: ``seen (n,) bool``, ``obs_rot (n, 3, 3)`` and ``obs_pos (n, 3)``
+  (``camera_from_segment`` of seen segments), the prior ``prior_joint (n, 3, 3)``
+  (``parent_from_child`` rotations; root: ``camera_from_root``), ``prior_valid (n,) bool``
+  and ``prior_root (3,)`` (root joint position, used when ``prior_valid[0]``).
+
+Outputs: ``rot (n, 3, 3)``, ``pos (n, 3)`` (camera frame), segment states (0 observed, 1
+inferred, 2 predicted, 3 unknown) and the paper flag. Every function also runs
+uninterpreted through its ``py_func`` attribute (the benchmark's plain baseline).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+OBSERVED, INFERRED, PREDICTED, UNKNOWN = 0, 1, 2, 3
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def _skew_mul(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    out[0] = w[1] * v[2] - w[2] * v[1]
+    out[1] = w[2] * v[0] - w[0] * v[2]
+    out[2] = w[0] * v[1] - w[1] * v[0]
+    return out
+
+
+@_jit
+def _exp(v: np.ndarray) -> np.ndarray:
+    angle = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    out = np.eye(3)
+    if angle < 1e-12:
+        out[0, 1] = -v[2]
+        out[0, 2] = v[1]
+        out[1, 0] = v[2]
+        out[1, 2] = -v[0]
+        out[2, 0] = -v[1]
+        out[2, 1] = v[0]
+        return out
+    x, y, z = v[0] / angle, v[1] / angle, v[2] / angle
+    s, c = np.sin(angle), np.cos(angle)
+    t = 1.0 - c
+    out[0, 0] = c + x * x * t
+    out[0, 1] = x * y * t - z * s
+    out[0, 2] = x * z * t + y * s
+    out[1, 0] = y * x * t + z * s
+    out[1, 1] = c + y * y * t
+    out[1, 2] = y * z * t - x * s
+    out[2, 0] = z * x * t - y * s
+    out[2, 1] = z * y * t + x * s
+    out[2, 2] = c + z * z * t
+    return out
+
+
+@_jit
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    v = np.empty(3)
+    v[0] = axis[0] * angle
+    v[1] = axis[1] * angle
+    v[2] = axis[2] * angle
+    return _exp(v)
+
+
+@_jit
+def _quat(m: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr >= m[0, 0] and tr >= m[1, 1] and tr >= m[2, 2]:
+        q[0] = 1.0 + tr
+        q[1] = m[2, 1] - m[1, 2]
+        q[2] = m[0, 2] - m[2, 0]
+        q[3] = m[1, 0] - m[0, 1]
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        q[0] = m[2, 1] - m[1, 2]
+        q[1] = 1.0 + m[0, 0] - m[1, 1] - m[2, 2]
+        q[2] = m[0, 1] + m[1, 0]
+        q[3] = m[0, 2] + m[2, 0]
+    elif m[1, 1] >= m[2, 2]:
+        q[0] = m[0, 2] - m[2, 0]
+        q[1] = m[0, 1] + m[1, 0]
+        q[2] = 1.0 - m[0, 0] + m[1, 1] - m[2, 2]
+        q[3] = m[1, 2] + m[2, 1]
+    else:
+        q[0] = m[1, 0] - m[0, 1]
+        q[1] = m[0, 2] + m[2, 0]
+        q[2] = m[1, 2] + m[2, 1]
+        q[3] = 1.0 - m[0, 0] - m[1, 1] + m[2, 2]
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = 1.0 if q[0] >= 0 else -1.0
+    for i in range(4):
+        q[i] = sign * q[i] / norm
+    return q
+
+
+@_jit
+def _log(m: np.ndarray) -> np.ndarray:
+    q = _quat(m)
+    s = np.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    out = np.empty(3)
+    scale = 2.0 if s < 1e-12 else 2.0 * np.arctan2(s, q[0]) / s
+    out[0] = scale * q[1]
+    out[1] = scale * q[2]
+    out[2] = scale * q[3]
+    return out
+
+
+@_jit
+def _hinge_angle(axis: np.ndarray, m: np.ndarray) -> float:
+    q = _quat(m)
+    along = q[1] * axis[0] + q[2] * axis[1] + q[3] * axis[2]
+    angle = 2.0 * np.arctan2(along, q[0])
+    if angle > np.pi:
+        angle -= 2.0 * np.pi
+    return angle
+
+
+@_jit
+def _signed_angle(axis: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    da = a[0] * axis[0] + a[1] * axis[1] + a[2] * axis[2]
+    db = b[0] * axis[0] + b[1] * axis[1] + b[2] * axis[2]
+    ap = a - da * axis
+    bp = b - db * axis
+    c = _skew_mul(ap, bp)
+    return np.arctan2(c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2], ap @ bp)
+
+
+@_jit
+def _swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    u = u / np.sqrt(u @ u)
+    v = v / np.sqrt(v @ v)
+    axis = _skew_mul(u, v)
+    s = np.sqrt(axis @ axis)
+    c = u @ v
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        perp = _skew_mul(u, np.array([1.0, 0.0, 0.0]))
+        if np.sqrt(perp @ perp) < 1e-6:
+            perp = _skew_mul(u, np.array([0.0, 1.0, 0.0]))
+        perp = perp / np.sqrt(perp @ perp)
+        return _axis_angle(perp, np.pi)
+    return _axis_angle(axis / s, np.arctan2(s, c))
+
+
+@_jit
+def _forward(members, parent, offset, joint, rot, pos):
+    for m in members:
+        p = parent[m]
+        if p < 0:
+            rot[m] = joint[m]
+        else:
+            rot[m] = rot[p] @ joint[m]
+            pos[m] = pos[p] + rot[p] @ offset[m]
+
+
+@_jit
+def _residuals(
+    members, anchors, n_hinge_anchors, anchor_col, col_start, affects,
+    parent, dof, axis, offset, rot, pos, obs_rot, obs_pos, theta, sigma_p, sigma_r, n_params,
+):
+    n_a = anchors.shape[0]
+    rows = 3 * n_a + 3 * n_hinge_anchors
+    r = np.empty(rows)
+    jac = np.zeros((rows, n_params))
+    pred = np.empty((n_a, 3))
+    rot_row = -np.ones(n_a, dtype=np.int64)
+    row = 3 * n_a
+    for i in range(n_a):
+        a = anchors[i]
+        p = parent[a]
+        pred[i] = pos[p] + rot[p] @ offset[a]
+        r[3 * i : 3 * i + 3] = (pred[i] - obs_pos[a]) / sigma_p
+        if dof[a] == 1:
+            pr = rot[p] @ _axis_angle(axis[a], theta[i])
+            r[row : row + 3] = _log(pr @ obs_rot[a].T) / sigma_r
+            w = rot[p] @ axis[a]
+            jac[row : row + 3, anchor_col[i]] = w / sigma_r
+            rot_row[i] = row
+            row += 3
+    for k in range(members.shape[0]):
+        m = members[k]
+        start = col_start[k]
+        n_rot = 1 if dof[m] == 1 else 3
+        for j in range(n_rot):
+            w = rot[m] @ axis[m] if dof[m] == 1 else rot[m][:, j].copy()
+            for i in range(n_a):
+                if not affects[k, i]:
+                    continue
+                jac[3 * i : 3 * i + 3, start + j] = _skew_mul(w, pred[i] - pos[m]) / sigma_p
+                if rot_row[i] >= 0:
+                    jac[rot_row[i] : rot_row[i] + 3, start + j] = w / sigma_r
+        if dof[m] == 6:
+            for i in range(n_a):
+                if affects[k, i]:
+                    for j in range(3):
+                        jac[3 * i + j, start + 3 + j] = 1.0 / sigma_p
+    return r, jac
+
+
+@_jit
+def _apply(members, col_start, anchors, anchor_col, parent, dof, axis, offset, limits,
+           joint, rot, pos, theta, step):
+    for k in range(members.shape[0]):
+        m = members[k]
+        s = col_start[k]
+        if dof[m] == 1:
+            angle = _hinge_angle(axis[m], joint[m]) + step[s]
+            angle = min(max(angle, limits[m, 0]), limits[m, 1])
+            joint[m] = _axis_angle(axis[m], angle)
+        else:
+            joint[m] = joint[m] @ _exp(step[s : s + 3].copy())
+            if dof[m] == 6:
+                pos[m] = pos[m] + step[s + 3 : s + 6]
+    for i in range(anchors.shape[0]):
+        if anchor_col[i] >= 0:
+            theta[i] += step[anchor_col[i]]
+    _forward(members, parent, offset, joint, rot, pos)
+
+
+@_jit
+def _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot):
+    theta = np.zeros(anchors.shape[0])
+    for i in range(anchors.shape[0]):
+        a = anchors[i]
+        if dof[a] == 1:
+            theta[i] = _hinge_angle(axis[a], rot[parent[a]].T @ obs_rot[a])
+    return theta
+
+
+@_jit
+def _lm(members, anchors, n_hinge_anchors, anchor_col, col_start, affects, n_params,
+        parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos,
+        sigma_p, sigma_r, max_iterations):
+    theta = _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot)
+    r, jac = _residuals(members, anchors, n_hinge_anchors, anchor_col, col_start, affects,
+                        parent, dof, axis, offset, rot, pos, obs_rot, obs_pos, theta,
+                        sigma_p, sigma_r, n_params)
+    cost = r @ r
+    lam = 1e-3
+    for _ in range(max_iterations):
+        jtj = jac.T @ jac
+        g = jac.T @ r
+        a_mat = jtj.copy()
+        for i in range(n_params):
+            a_mat[i, i] += lam * (jtj[i, i] + 1e-9)
+        step = -np.linalg.solve(a_mat, g)
+        saved_joint = joint.copy()
+        saved_rot = rot.copy()
+        saved_pos = pos.copy()
+        saved_theta = theta.copy()
+        _apply(members, col_start, anchors, anchor_col, parent, dof, axis, offset, limits,
+               joint, rot, pos, theta, step)
+        r_new, jac_new = _residuals(members, anchors, n_hinge_anchors, anchor_col, col_start,
+                                    affects, parent, dof, axis, offset, rot, pos, obs_rot,
+                                    obs_pos, theta, sigma_p, sigma_r, n_params)
+        cost_new = r_new @ r_new
+        if cost_new <= cost:
+            small = np.max(np.abs(step)) < 1e-12 or cost - cost_new <= 1e-14 * cost
+            r, jac, cost = r_new, jac_new, cost_new
+            lam = max(lam * 0.2, 1e-12)
+            if small or cost < 1e-24:
+                break
+        else:
+            joint[:] = saved_joint
+            rot[:] = saved_rot
+            pos[:] = saved_pos
+            theta[:] = saved_theta
+            lam *= 10.0
+            if lam > 1e8:
+                break
+    return cost, jac
+
+
+@_jit
+def _determined(members, dof, col_start, jac):
+    n_params = jac.shape[1]
+    out = np.ones(members.shape[0], dtype=np.bool_)
+    norms = np.sqrt(np.sum(jac * jac, axis=0))
+    scaled = jac.copy()
+    for j in range(n_params):
+        if norms[j] > 0:
+            scaled[:, j] /= norms[j]
+    gram = scaled.T @ scaled
+    vals, vecs = np.linalg.eigh(gram)
+    top = max(vals[-1], 1e-30)
+    for k in range(members.shape[0]):
+        m = members[k]
+        size = 1 if dof[m] == 1 else (3 if dof[m] == 3 else 6)
+        s = col_start[k]
+        for j in range(s, s + size):
+            if norms[j] <= 0:
+                out[k] = False
+        for e in range(n_params):
+            if vals[e] < 1e-10 * top:
+                for j in range(s, s + size):
+                    if abs(vecs[j, e]) > 1e-4:
+                        out[k] = False
+    return out
+
+
+@_jit
+def _init_root(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, obs_pos):
+    """Place a hidden root so its nearest anchor matches in rotation and position."""
+    best, best_depth = 0, 1 << 30
+    for i in range(anchors.shape[0]):
+        depth, p = 0, parent[anchors[i]]
+        while p > 0:
+            depth += 1
+            p = parent[p]
+        score = 2 * depth + (1 if dof[anchors[i]] == 1 else 0)
+        if score < best_depth:
+            best, best_depth = i, score
+    a = anchors[best]
+    root_from_anchor = joint[a].copy()
+    p = parent[a]
+    while p > 0:
+        root_from_anchor = joint[p] @ root_from_anchor
+        p = parent[p]
+    joint[0] = obs_rot[a] @ root_from_anchor.T
+    pos[0] = 0.0
+    _forward(members, parent, offset, joint, rot, pos)
+    pa = parent[a]
+    predicted = pos[pa] + rot[pa] @ offset[a]
+    pos[0] = obs_pos[a] - predicted
+    _forward(members, parent, offset, joint, rot, pos)
+
+
+@_jit
+def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot,
+                        obs_pos):
+    """Alternative start: each 3-DOF member turned like its nearest seen descendant."""
+    for m in members:
+        if dof[m] == 1:
+            continue
+        best, best_depth = -1, 1 << 30
+        for i in range(anchors.shape[0]):
+            depth, p = 0, parent[anchors[i]]
+            while p >= 0 and p != m:
+                depth += 1
+                p = parent[p]
+            if p == m and depth < best_depth:
+                best, best_depth = anchors[i], depth
+        if best < 0:
+            continue
+        if parent[m] < 0:
+            joint[m] = obs_rot[best]
+        else:
+            joint[m] = rot[parent[m]].T @ obs_rot[best]
+        _forward(members, parent, offset, joint, rot, pos)
+    if parent[members[0]] < 0:
+        _init_root(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, obs_pos)
+
+
+@_jit
+def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot,
+           obs_pos):
+    """The paper's closed forms for one-segment components; False where none applies."""
+    if members.shape[0] != 1 or anchors.shape[0] == 0:
+        return False
+    j = members[0]
+    if dof[j] == 1:
+        p = parent[j]
+        p_j = pos[p] + rot[p] @ offset[j]
+        s_sum, c_sum = 0.0, 0.0
+        for k in anchors:
+            v = rot[p].T @ (obs_pos[k] - p_j)
+            t = _signed_angle(axis[j], offset[k], v)
+            s_sum += np.sin(t)
+            c_sum += np.cos(t)
+        angle = min(max(np.arctan2(s_sum, c_sum), limits[j, 0]), limits[j, 1])
+        joint[j] = _axis_angle(axis[j], angle)
+        _forward(members, parent, offset, joint, rot, pos)
+        return True
+    if dof[j] == 3:
+        k = -1
+        for a in anchors:
+            if dof[a] == 1:
+                k = a
+                break
+        if k < 0:
+            return False
+        p_j = pos[parent[j]] + rot[parent[j]] @ offset[j]
+        d_local = obs_rot[k].T @ (obs_pos[k] - p_j)
+        t = -_signed_angle(axis[k], offset[k], d_local)
+        t = min(max(t, limits[k, 0]), limits[k, 1])
+        world = obs_rot[k] @ _axis_angle(axis[k], -t)
+        joint[j] = rot[parent[j]].T @ world
+        _forward(members, parent, offset, joint, rot, pos)
+        return True
+    n_a = anchors.shape[0]
+    if n_a >= 3:
+        local = np.empty((n_a, 3))
+        observed = np.empty((n_a, 3))
+        for i in range(n_a):
+            local[i] = offset[anchors[i]]
+            observed[i] = obs_pos[anchors[i]]
+        lc = np.zeros(3)
+        oc = np.zeros(3)
+        for i in range(n_a):
+            lc += local[i] / n_a
+            oc += observed[i] / n_a
+        h = (local - lc).T @ (observed - oc)
+        u, _, vt = np.linalg.svd(h)
+        d = np.linalg.det(vt.T @ u.T)
+        fix = np.eye(3)
+        fix[2, 2] = 1.0 if d >= 0 else -1.0
+        r = vt.T @ fix @ u.T
+        joint[0] = r
+        pos[0] = oc - r @ lc
+    elif n_a == 2:
+        a0, a1 = anchors[0], anchors[1]
+        start = obs_rot[a0]
+        u = start @ (offset[a1] - offset[a0])
+        r = _swing(u, obs_pos[a1] - obs_pos[a0]) @ start
+        joint[0] = r
+        pos[0] = obs_pos[a0] - r @ offset[a0]
+    else:
+        return False
+    _forward(members, parent, offset, joint, rot, pos)
+    return True
+
+
+@_jit
+def solve_frame(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, prior_joint,
+                prior_valid, prior_root, use_paper, sigma_p, sigma_r, rot, pos, state, paper):
+    """Solve one frame in place (``rot``, ``pos``, ``state``, ``paper``); see the module."""
+    n = parent.shape[0]
+    joint = prior_joint.copy()
+    comp = -np.ones(n, dtype=np.int64)
+    n_comp = 0
+    for s in range(n):
+        paper[s] = False
+        if seen[s]:
+            rot[s] = obs_rot[s]
+            pos[s] = obs_pos[s]
+            state[s] = OBSERVED
+            continue
+        state[s] = UNKNOWN
+        rot[s] = np.eye(3)
+        pos[s] = 0.0
+        if parent[s] >= 0 and not seen[parent[s]]:
+            comp[s] = comp[parent[s]]
+        else:
+            comp[s] = n_comp
+            n_comp += 1
+    if not seen[0] and prior_valid[0]:
+        pos[0] = prior_root
+    for c in range(n_comp):
+        count = 0
+        for s in range(n):
+            if comp[s] == c:
+                count += 1
+        members = np.empty(count, dtype=np.int64)
+        count = 0
+        for s in range(n):
+            if comp[s] == c:
+                members[count] = s
+                count += 1
+        n_anchor = 0
+        for s in range(n):
+            if seen[s] and parent[s] >= 0 and comp[parent[s]] == c:
+                n_anchor += 1
+        anchors = np.empty(n_anchor, dtype=np.int64)
+        n_anchor = 0
+        for s in range(n):
+            if seen[s] and parent[s] >= 0 and comp[parent[s]] == c:
+                anchors[n_anchor] = s
+                n_anchor += 1
+        has_root = parent[members[0]] < 0
+        if n_anchor == 0:
+            all_prior = True
+            for m in members:
+                if not prior_valid[m]:
+                    all_prior = False
+            if all_prior:
+                _forward(members, parent, offset, joint, rot, pos)
+                for m in members:
+                    state[m] = PREDICTED
+            continue
+        # parameter layout
+        col_start = np.empty(count, dtype=np.int64)
+        n_params = 0
+        for k in range(count):
+            col_start[k] = n_params
+            d = dof[members[k]]
+            n_params += 1 if d == 1 else (3 if d == 3 else 6)
+        anchor_col = -np.ones(n_anchor, dtype=np.int64)
+        n_hinge = 0
+        for i in range(n_anchor):
+            if dof[anchors[i]] == 1:
+                anchor_col[i] = n_params
+                n_params += 1
+                n_hinge += 1
+        affects = np.zeros((count, n_anchor), dtype=np.bool_)
+        for i in range(n_anchor):
+            p = parent[anchors[i]]
+            while p >= 0 and comp[p] == c:
+                for k in range(count):
+                    if members[k] == p:
+                        affects[k, i] = True
+                p = parent[p]
+        if has_root and not prior_valid[0]:
+            _init_root(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, obs_pos)
+        else:
+            _forward(members, parent, offset, joint, rot, pos)
+        done = False
+        if use_paper:
+            done = _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
+                          obs_rot, obs_pos)
+        if done:
+            for m in members:
+                state[m] = INFERRED
+                paper[m] = True
+            continue
+        start_joint = joint.copy()
+        start_pos = pos.copy()
+        cost, jac = _lm(members, anchors, n_hinge, anchor_col, col_start, affects, n_params,
+                        parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos,
+                        sigma_p, sigma_r, 50)
+        if cost > 1e-12 * n_anchor:
+            # second start: members turned like their nearest seen descendants
+            joint2 = start_joint.copy()
+            rot2 = rot.copy()
+            pos2 = start_pos.copy()
+            _forward(members, parent, offset, joint2, rot2, pos2)
+            _init_from_children(members, anchors, parent, dof, offset, joint2, rot2, pos2,
+                                obs_rot, obs_pos)
+            cost2, jac2 = _lm(members, anchors, n_hinge, anchor_col, col_start, affects,
+                              n_params, parent, dof, axis, offset, limits, joint2, rot2, pos2,
+                              obs_rot, obs_pos, sigma_p, sigma_r, 50)
+            if cost2 < cost:
+                for m in members:
+                    joint[m] = joint2[m]
+                    rot[m] = rot2[m]
+                    pos[m] = pos2[m]
+                jac = jac2
+        determined = _determined(members, dof, col_start, jac)
+        for k in range(count):
+            m = members[k]
+            if determined[k]:
+                state[m] = INFERRED
+            elif prior_valid[m]:
+                state[m] = PREDICTED
+    for s in range(n):
+        p = parent[s]
+        if p >= 0 and state[p] > state[s] and state[s] != OBSERVED:
+            state[s] = state[p]
+
+
+@_jit
+def solve_frames(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, use_paper,
+                 sigma_p, sigma_r):
+    """Solve frames independently (keyframe mode, no prior).
+
+    ``seen (F, n)``, ``obs_rot (F, n, 3, 3)``, ``obs_pos (F, n, 3)``; returns ``rot (F, n, 3,
+    3)``, ``pos (F, n, 3)``, ``state (F, n)``, ``paper (F, n)``.
+    """
+    n_frames, n = seen.shape
+    rot = np.empty((n_frames, n, 3, 3))
+    pos = np.empty((n_frames, n, 3))
+    state = np.empty((n_frames, n), dtype=np.int64)
+    paper = np.empty((n_frames, n), dtype=np.bool_)
+    prior_joint = np.empty((n, 3, 3))
+    for s in range(n):
+        prior_joint[s] = np.eye(3)
+    prior_valid = np.zeros(n, dtype=np.bool_)
+    prior_root = np.zeros(3)
+    for f in range(n_frames):
+        solve_frame(parent, dof, axis, offset, limits, seen[f], obs_rot[f], obs_pos[f],
+                    prior_joint, prior_valid, prior_root, use_paper, sigma_p, sigma_r,
+                    rot[f], pos[f], state[f], paper[f])
+    return rot, pos, state, paper

@@ -1,0 +1,296 @@
+"""Segment poses and joint angles from marker observations, with occlusion recovery.
+
+Conventions (see :mod:`puppetcap.rig.kinematics`): metres, radians, column vectors,
+``a_from_b``. Observations and results are in the camera frame. A marker gives a full
+6-DOF pose, so a seen segment is ``camera_from_segment = camera_from_marker @
+inv(segment_from_marker)``.
+
+Segments whose marker is not seen are grouped into connected **components** of the rig
+tree. Each component hangs from a seen parent (or contains the root) and is constrained
+by its seen children (the component's *anchors*): an anchor's joint position must be
+where the component's bones put it, and a hinge anchor's orientation must be its parent's
+rotated about the hinge axis. What that determines:
+
+- a hinge between a seen parent and a seen child: its angle (the child's joint lies on a
+  circle about the hinge axis) -- paper Eq. 7;
+- a 3-DOF segment with a seen hinge child: fully (the child's orientation fixes all but
+  the hinge angle, the child's joint position fixes that) -- paper Eq. 8;
+- a 3-DOF segment whose only seen children are 3-DOF: the bone direction to each child's
+  joint; one child leaves the twist about that direction undetermined, two or more
+  non-collinear children fix it (e.g. the chest from both upper arms);
+- the root from three or more child joints (chest, both thighs: rigid point registration),
+  or from the chest and one thigh with the paper's minimal-rotation assumption (Eq. 9-10);
+- nothing at all for a component without anchors (e.g. a hidden forearm): predicted from
+  the prior (recent frames), or unknown.
+
+``method="general"`` solves every component by Levenberg-Marquardt over its unknown
+degrees of freedom (joint rotations as local rotation vectors, hinge angles clamped to the
+rig's limits, the root's position; anchors' hinge angles as extra unknowns), started from
+the prior. Residuals: anchor joint positions (weighted by ``1 / position_sigma``) and hinge
+anchors' orientations (``1 / rotation_sigma``). The damping pulls toward the start, not
+toward a prior pose, so exact data give exact angles; directions the data do not determine
+(found from the Jacobian's singular values) keep the prior and are reported as predicted
+(with a prior) or unknown. ``method="paper"`` uses the closed forms above where they apply
+(``PoseFrame.paper_applied``) and the general solver for the other components.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from puppetcap.errors import PuppetcapError
+from puppetcap.pose import kernel
+from puppetcap.pose.states import JointState, PoseFrame
+from puppetcap.rig.kinematics import (
+    invert_transform,
+    joint_angles_from_rotations,
+    joint_quaternions,
+    transform,
+)
+from puppetcap.rig.model import Rig
+from puppetcap.skeleton.model import FloatArray, IntArray
+
+#: Default observation noise used to weight the residuals (1 mm, 1 degree).
+POSITION_SIGMA = 1e-3
+ROTATION_SIGMA = float(np.radians(1.0))
+
+METHODS = ("general", "paper")
+
+
+class PoseError(PuppetcapError, ValueError):
+    """Bad input to the pose solver (unknown method, malformed marker poses)."""
+
+
+@dataclass(frozen=True, eq=False)
+class RigArrays:
+    """A rig as the arrays :mod:`puppetcap.pose.kernel` works on.
+
+    Attributes
+    ----------
+    parent : ndarray, shape (n,), int
+    dof : ndarray, shape (n,), int
+    axis : ndarray, shape (n, 3)
+    offset : ndarray, shape (n, 3), metres
+    limits : ndarray, shape (n, 2), radians
+        Hinge ranges (``-inf, inf`` when unlimited or not a hinge).
+    segment_from_marker : ndarray, shape (n, 4, 4)
+    marker_from_segment : ndarray, shape (n, 4, 4)
+    """
+
+    parent: IntArray
+    dof: IntArray
+    axis: FloatArray
+    offset: FloatArray
+    limits: FloatArray
+    segment_from_marker: FloatArray
+    marker_from_segment: FloatArray
+
+
+@functools.lru_cache(maxsize=64)
+def rig_arrays(rig: Rig) -> RigArrays:
+    """The kernel's arrays for ``rig`` (cached per rig object)."""
+    limits = np.tile([-np.inf, np.inf], (rig.n_segments, 1))
+    for s, seg in enumerate(rig.segments):
+        if seg.dof == 1 and seg.limits is not None:
+            limits[s] = seg.limits[0]
+    sfm = rig.segment_from_marker
+    return RigArrays(
+        rig.parents.astype(np.int64),
+        np.array([s.dof for s in rig.segments], dtype=np.int64),
+        np.stack([s.axis for s in rig.segments]),
+        np.stack([s.position for s in rig.segments]),
+        limits,
+        sfm,
+        invert_transform(sfm),
+    )
+
+
+def _check_method(method: str) -> bool:
+    if method not in METHODS:
+        raise PoseError(f"method: expected one of {', '.join(METHODS)}, found {method!r}")
+    return method == "paper"
+
+
+def segment_poses_from_markers(
+    rig: Rig, camera_from_marker: dict[int, ArrayLike]
+) -> tuple[FloatArray, np.ndarray]:
+    """``camera_from_segment`` of the segments whose marker is seen.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_from_marker : dict of int to array_like, shape (4, 4), metres
+        Marker poses by marker id; ids not on the rig are ignored.
+
+    Returns
+    -------
+    camera_from_segment : ndarray, shape (n_segments, 4, 4)
+        NaN for unseen segments.
+    seen : ndarray, shape (n_segments,), bool
+    """
+    arrays = rig_arrays(rig)
+    out = np.full((rig.n_segments, 4, 4), np.nan)
+    seen = np.zeros(rig.n_segments, dtype=bool)
+    for marker_id, pose in camera_from_marker.items():
+        s = rig.segment_of_marker(int(marker_id))
+        if s is None:
+            continue
+        m = np.asarray(pose, dtype=np.float64)
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            raise PoseError(f"camera_from_marker[{marker_id}]: expected a finite 4x4 matrix")
+        out[s] = m @ arrays.marker_from_segment[s]
+        seen[s] = True
+    return out, seen
+
+
+def _prior_arrays(rig: Rig, prior: PoseFrame | None) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    joint = np.broadcast_to(np.eye(3), (rig.n_segments, 3, 3)).copy()
+    valid = np.zeros(rig.n_segments, dtype=bool)
+    root = np.zeros(3)
+    if prior is not None:
+        rot = prior.parent_from_child[:, :3, :3]
+        valid = np.all(np.isfinite(rot), axis=(1, 2))
+        joint[valid] = rot[valid]
+        if valid[0]:
+            root = prior.camera_from_segment[0, :3, 3].copy()
+    return joint, valid, root
+
+
+def solve_pose(
+    rig: Rig,
+    camera_from_marker: dict[int, ArrayLike],
+    method: str = "general",
+    prior: PoseFrame | None = None,
+    position_sigma: float = POSITION_SIGMA,
+    rotation_sigma: float = ROTATION_SIGMA,
+) -> PoseFrame:
+    """Segment poses, joint rotations, Euler YXZ angles and states for one frame.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_from_marker : dict of int to array_like, shape (4, 4), metres
+        Pose of each seen marker in the camera frame, keyed by marker id.
+    method : {"general", "paper"}
+        Occlusion recovery (see the module docstring).
+    prior : PoseFrame, optional
+        A pose to start from and to predict undeterminable segments from (e.g. the
+        previous frame, or :meth:`PoseTracker.predict`). Without it, hidden segments start
+        at the rest pose and undeterminable ones are unknown.
+    position_sigma : float, metres
+    rotation_sigma : float, radians
+        Observation noise used to weight position against orientation residuals.
+
+    Returns
+    -------
+    PoseFrame
+    """
+    use_paper = _check_method(method)
+    camera_from_segment, seen = segment_poses_from_markers(rig, camera_from_marker)
+    return _solve_one(rig, camera_from_segment, seen, use_paper, prior, position_sigma,
+                      rotation_sigma)
+
+
+def _solve_one(
+    rig: Rig,
+    camera_from_segment: FloatArray,
+    seen: np.ndarray,
+    use_paper: bool,
+    prior: PoseFrame | None,
+    position_sigma: float,
+    rotation_sigma: float,
+) -> PoseFrame:
+    a = rig_arrays(rig)
+    n = rig.n_segments
+    obs_rot = np.where(seen[:, None, None], camera_from_segment[:, :3, :3], 0.0)
+    obs_pos = np.where(seen[:, None], camera_from_segment[:, :3, 3], 0.0)
+    prior_joint, prior_valid, prior_root = _prior_arrays(rig, prior)
+    rot = np.empty((n, 3, 3))
+    pos = np.empty((n, 3))
+    state = np.empty(n, dtype=np.int64)
+    paper = np.empty(n, dtype=bool)
+    kernel.solve_frame(
+        a.parent, a.dof, a.axis, a.offset, a.limits, seen, obs_rot, obs_pos,
+        prior_joint, prior_valid, prior_root, use_paper, position_sigma, rotation_sigma,
+        rot, pos, state, paper,
+    )
+    return pose_frame_from_arrays(rig, rot, pos, state, paper)
+
+
+def solve_poses(
+    rig: Rig,
+    camera_from_marker: ArrayLike,
+    method: str = "general",
+    position_sigma: float = POSITION_SIGMA,
+    rotation_sigma: float = ROTATION_SIGMA,
+) -> PoseFrame:
+    """Batched :func:`solve_pose` for independent frames (keyframe mode, no prior).
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_from_marker : array_like, shape (n_frames, n_segments, 4, 4), metres
+        Marker poses in segment order (``rig.marker_ids``); NaN for unseen markers.
+    method : {"general", "paper"}
+
+    Returns
+    -------
+    PoseFrame
+        Every field with a leading ``n_frames`` axis.
+    """
+    use_paper = _check_method(method)
+    a = rig_arrays(rig)
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)
+    if cfm.ndim != 4 or cfm.shape[1:] != (rig.n_segments, 4, 4):
+        raise PoseError(
+            f"camera_from_marker: expected shape (n_frames, {rig.n_segments}, 4, 4), "
+            f"found {cfm.shape}"
+        )
+    seen = np.all(np.isfinite(cfm), axis=(2, 3))
+    cfs = cfm @ a.marker_from_segment
+    obs_rot = np.where(seen[..., None, None], cfs[..., :3, :3], 0.0)
+    obs_pos = np.where(seen[..., None], cfs[..., :3, 3], 0.0)
+    rot, pos, state, paper = kernel.solve_frames(
+        a.parent, a.dof, a.axis, a.offset, a.limits, seen, obs_rot, obs_pos, use_paper,
+        position_sigma, rotation_sigma,
+    )
+    return pose_frame_from_arrays(rig, rot, pos, state, paper)
+
+
+def pose_frame_from_arrays(
+    rig: Rig, rot: FloatArray, pos: FloatArray, seg_state: np.ndarray, paper: np.ndarray
+) -> PoseFrame:
+    """Assemble a :class:`PoseFrame` (any leading frame axes) from segment poses.
+
+    Parameters
+    ----------
+    rig : Rig
+    rot : ndarray, shape (..., n_segments, 3, 3)
+    pos : ndarray, shape (..., n_segments, 3), metres
+    seg_state : ndarray, shape (..., n_segments), int (JointState)
+    paper : ndarray, shape (..., n_segments), bool
+    """
+    known = seg_state != JointState.UNKNOWN
+    camera_from_segment = transform(rot, pos)
+    camera_from_segment[~known] = np.nan
+    parents = rig.parents
+    child = np.flatnonzero(parents >= 0)
+    joint_state = seg_state.copy()
+    joint_state[..., child] = np.maximum(seg_state[..., child], seg_state[..., parents[child]])
+    pfc = camera_from_segment.copy()
+    pfc[..., child, :, :] = (
+        invert_transform(camera_from_segment[..., parents[child], :, :])
+        @ camera_from_segment[..., child, :, :]
+    )
+    unknown = joint_state == JointState.UNKNOWN
+    pfc[unknown] = np.nan
+    safe = np.where(unknown[..., None, None], np.eye(3), pfc[..., :3, :3])
+    angles = joint_angles_from_rotations(rig, safe)
+    quats = joint_quaternions(safe)
+    angles[unknown] = np.nan
+    quats[unknown] = np.nan
+    return PoseFrame(camera_from_segment, pfc, angles, quats, seg_state, joint_state, paper)

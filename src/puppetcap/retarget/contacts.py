@@ -1,0 +1,279 @@
+"""Foot contacts and a two-bone IK fix that plants the target's feet.
+
+Conventions: +Y up, metres, quaternions ``(w, x, y, z)``.
+
+A source foot is in contact in a frame when its lowest point is within
+:data:`CONTACT_HEIGHT` of the floor and its ankle moves slower than
+:data:`CONTACT_SPEED`; contacts shorter than :data:`MIN_CONTACT_SECONDS` are dropped.
+During each contact the target's ankle is held at one place: horizontally, where the
+transferred motion puts it on average over the contact (so the target's own proportions,
+e.g. a robot's wide hips, are respected); vertically, at the target's standing ankle height
+plus the source ankle's lift above its own standing height, scaled (so a heel rising at
+the end of a step still rises). The hip-knee-ankle chain reaches it with
+an analytic two-bone IK that keeps the knee's bending plane; the target's foot keeps its
+transferred world orientation. The fix fades in and out over :data:`BLEND_SECONDS`
+around each contact so the legs do not jump.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from puppetcap.retarget.bone_map import SIDES
+from puppetcap.retarget.transfer import Transfer, WorldMotion, foot_points, rest_world, swing_between
+from puppetcap.skeleton.model import FloatArray, Skeleton
+from puppetcap.skeleton.rotations import (
+    quaternion_apply,
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_normalize,
+)
+
+BoolArray = NDArray[np.bool_]
+
+#: Lowest foot point at most this high above the floor (metres, source scale) for contact.
+CONTACT_HEIGHT = 0.06
+#: Ankle speed below this (metres per second, source scale) for contact.
+CONTACT_SPEED = 0.5
+#: Contacts shorter than this (seconds) are ignored.
+MIN_CONTACT_SECONDS = 0.06
+#: Fade-in/out length of the IK fix around each contact, seconds.
+BLEND_SECONDS = 0.12
+
+
+@dataclass(frozen=True, eq=False)
+class FootContacts:
+    """Per-frame contact flags of the two feet.
+
+    Attributes
+    ----------
+    left, right : ndarray, shape (n_frames,), bool
+    """
+
+    left: BoolArray
+    right: BoolArray
+
+    def side(self, side: str) -> BoolArray:
+        """The flags of ``"left"`` or ``"right"``."""
+        flags: BoolArray = self.left if side == "left" else self.right
+        return flags
+
+
+def detect_contacts(
+    skeleton: Skeleton,
+    world: WorldMotion,
+    mapping: Mapping[str, int],
+    ground: float,
+    frame_time: float,
+) -> FootContacts:
+    """Find the frames in which each foot is planted.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    world : WorldMotion
+        Metres.
+    mapping : mapping of str to int
+    ground : float, metres
+        Floor height.
+    frame_time : float, seconds
+
+    Returns
+    -------
+    FootContacts
+    """
+    flags = {}
+    min_len = max(1, int(round(MIN_CONTACT_SECONDS / frame_time)))
+    for side in SIDES:
+        points = foot_points(skeleton, world, mapping, side)
+        low = points[..., 1].min(axis=1) - ground
+        ankle = points[:, 0]
+        speed = np.zeros(len(ankle))
+        if len(ankle) > 1:
+            step = np.linalg.norm(np.diff(ankle, axis=0), axis=1) / frame_time
+            speed[1:] = step
+            speed[0] = step[0]
+            speed[:-1] = np.minimum(speed[:-1], step)
+        contact = (low < CONTACT_HEIGHT) & (speed < CONTACT_SPEED)
+        flags[side] = _drop_short(contact, min_len)
+    return FootContacts(flags["left"], flags["right"])
+
+
+def _drop_short(flags: BoolArray, min_len: int) -> BoolArray:
+    out = flags.copy()
+    for start, stop in contact_segments(flags):
+        if stop - start < min_len:
+            out[start:stop] = False
+    return out
+
+
+def contact_segments(flags: BoolArray) -> list[tuple[int, int]]:
+    """``[start, stop)`` frame ranges where ``flags`` is true."""
+    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def two_bone_ik(
+    hip: FloatArray,
+    knee: FloatArray,
+    ankle: FloatArray,
+    goal: FloatArray,
+    bend_hint: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Rotations that bring a hip-knee-ankle chain's ankle onto ``goal``.
+
+    Parameters
+    ----------
+    hip, knee, ankle, goal : ndarray, shape (n, 3), metres
+    bend_hint : ndarray, shape (n, 3)
+        Direction the knee-to-ankle segment leans away from the thigh line when the leg is
+        straight (the chain's current bending plane is kept otherwise).
+
+    Returns
+    -------
+    upper : ndarray, shape (n, 4)
+        World-space rotation to apply to the thigh (and everything below it).
+    lower : ndarray, shape (n, 4)
+        Additional world-space rotation to apply to the shin (and below), before ``upper``.
+    """
+    a = np.linalg.norm(knee - hip, axis=1)
+    b = np.linalg.norm(ankle - knee, axis=1)
+    u = (knee - hip) / a[:, None]
+    shin = ankle - knee
+    w = shin - np.sum(shin * u, axis=1, keepdims=True) * u
+    w_norm = np.linalg.norm(w, axis=1)
+    hint = bend_hint - np.sum(bend_hint * u, axis=1, keepdims=True) * u
+    straight = w_norm < 1e-4 * b
+    w = np.where(straight[:, None], hint, w)
+    w /= np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-12)
+    reach = np.linalg.norm(goal - hip, axis=1)
+    c = np.clip(reach, np.abs(a - b) + 1e-6, a + b - 1e-6)
+    cos_knee = np.clip((a * a + b * b - c * c) / (2 * a * b), -1.0, 1.0)
+    phi = np.pi - np.arccos(cos_knee)
+    new_shin = b[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
+    lower = swing_between(shin, new_shin)
+    new_ankle = knee + new_shin
+    upper = swing_between(new_ankle - hip, goal - hip)
+    return upper, lower
+
+
+def plant_feet(
+    source: Skeleton,
+    target: Skeleton,
+    target_map: Mapping[str, int],
+    transfer: Transfer,
+    contacts: FootContacts,
+    source_map: Mapping[str, int],
+    frame_time: float,
+) -> WorldMotion:
+    """The target's world motion with its feet held where the source's feet are planted.
+
+    Parameters
+    ----------
+    source, target : Skeleton
+    target_map, source_map : mapping of str to int
+    transfer : Transfer
+        From :func:`puppetcap.retarget.transfer.transfer_rotations`.
+    contacts : FootContacts
+        Of the source.
+    frame_time : float, seconds
+
+    Returns
+    -------
+    WorldMotion
+        Metres; only the legs' joints change.
+    """
+    world = transfer.world
+    pos, rot = world.positions.copy(), world.rotations.copy()
+    n_f = pos.shape[0]
+    rest = rest_world(target)
+    src = transfer.source_world
+    hips_s, hips_t = source_map["hips"], target_map["hips"]
+    blend = max(1, int(round(BLEND_SECONDS / frame_time)))
+    for side in SIDES:
+        foot_t = target_map.get(f"{side}_foot")
+        foot_s = source_map.get(f"{side}_foot")
+        if foot_t is None or foot_s is None:
+            continue
+        hip_j, knee_j = target_map[f"{side}_upper_leg"], target_map[f"{side}_lower_leg"]
+        ankle_height = rest.positions[0, foot_t, 1] - transfer.target_ground
+        # How far the source ankle is above its standing height, in target scale.
+        lift = transfer.height_scale * (
+            src.positions[:, foot_s, 1] - transfer.source_ground - transfer.source_ankle_height
+        )
+        goal = pos[:, foot_t].copy()
+        weight = np.zeros(n_f)
+        flags = contacts.side(side)
+        for start, stop in contact_segments(flags):
+            planted = pos[start:stop, foot_t].mean(axis=0)
+            lo, hi = max(0, start - blend), min(n_f, stop + blend)
+            mapped = np.broadcast_to(planted, (hi - lo, 3)).copy()
+            mapped[:, 1] = transfer.target_ground + ankle_height + np.maximum(lift[lo:hi], 0.0)
+            ramp = np.ones(hi - lo)
+            frames = np.arange(lo, hi)
+            ramp = np.where(frames < start, (frames - lo + 1) / (start - lo + 1), ramp)
+            ramp = np.where(frames >= stop, (hi - frames) / (hi - stop + 1), ramp)
+            stronger = ramp > weight[lo:hi]
+            goal[lo:hi][stronger] = mapped[stronger]
+            weight[lo:hi] = np.maximum(weight[lo:hi], ramp)
+        active = weight > 0
+        if not np.any(active):
+            continue
+        goal = weight[:, None] * goal + (1 - weight[:, None]) * pos[:, foot_t]
+        idx = np.flatnonzero(active)
+        # The knee bends forward, so the shin leans backwards: opposite the facing.
+        forward = quaternion_apply(
+            quaternion_multiply(rot[idx, hips_t], quaternion_conjugate(rest.rotations[0, hips_t])),
+            np.broadcast_to(_rest_facing(rest, target_map), (len(idx), 3)),
+        )
+        upper, lower = two_bone_ik(
+            pos[idx, hip_j], pos[idx, knee_j], pos[idx, foot_t], goal[idx], -forward
+        )
+        foot_rot = rot[idx, foot_t].copy()
+        _rotate_subtree(target, target_map, pos, rot, idx, knee_j, lower, pos[idx, knee_j])
+        _rotate_subtree(target, target_map, pos, rot, idx, hip_j, upper, pos[idx, hip_j])
+        # Keep the foot's own world orientation; its children follow.
+        fix = quaternion_multiply(foot_rot, quaternion_conjugate(rot[idx, foot_t]))
+        _rotate_subtree(target, target_map, pos, rot, idx, foot_t, fix, pos[idx, foot_t])
+    return WorldMotion(pos, quaternion_normalize(rot))
+
+
+def _rest_facing(rest: WorldMotion, mapping: Mapping[str, int]) -> FloatArray:
+    from puppetcap.retarget.transfer import facing
+
+    return facing(rest, mapping)[0]
+
+
+def _leg_subtree(skeleton: Skeleton, mapping: Mapping[str, int], joint: int) -> list[int]:
+    """``joint``, its descendants, and mapped joints detached from it (IK-rig feet)."""
+    out = [j for j in range(skeleton.n_joints) if joint in skeleton.chain_to_root(j)]
+    for part in ("foot", "toes"):
+        for side in SIDES:
+            j = mapping.get(f"{side}_{part}")
+            if j is None or j in out:
+                continue
+            anchor = mapping[f"{side}_lower_leg"]
+            if anchor in out and joint != j:
+                out.extend(k for k in range(skeleton.n_joints) if j in skeleton.chain_to_root(k))
+    return sorted(set(out))
+
+
+def _rotate_subtree(
+    skeleton: Skeleton,
+    mapping: Mapping[str, int],
+    pos: FloatArray,
+    rot: FloatArray,
+    frames: np.ndarray,
+    joint: int,
+    rotation: FloatArray,
+    pivot: FloatArray,
+) -> None:
+    """Rotate a joint's subtree in world space about ``pivot``, in place."""
+    for j in _leg_subtree(skeleton, mapping, joint):
+        rot[frames, j] = quaternion_multiply(rotation, rot[frames, j])
+        pos[frames, j] = pivot + quaternion_apply(rotation, pos[frames, j] - pivot)

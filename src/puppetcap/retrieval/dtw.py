@@ -1,0 +1,769 @@
+"""Dynamic time warping between a query and database clips, compiled with numba.
+
+Inputs are feature sequences grouped by joint:
+
+- query ``q`` : shape (n, n_joints, n_dims) float64, with a mask ``known`` (n, n_joints) bool;
+  joints marked unknown in a query frame are skipped in that frame (never filled);
+- clip ``x`` : shape (m, n_joints, n_dims) float32, every joint known.
+
+Local cost between query frame ``i`` and clip frame ``j`` (a :data:`COST_KINDS` entry) is
+the **mean over the known dimensions** of a per-dimension (or per-joint) term:
+
+``canberra-paper``
+    Lance-Williams' Canberra term on raw angles, ``|a - b| / (|a| + |b|)``, 0 when both
+    are 0 (the paper's distance, taken literally on Euler angles in radians).
+``canberra``
+    Canberra made robust for angles: the difference is wrapped to ``(-pi, pi]`` and the
+    denominator is softened, ``|wrap(a - b)| / (|a| + |b| + tau)``, so joints resting near
+    0 rad do not turn noise into a full unit of cost and ``pi`` and ``-pi`` agree.
+``l1``
+    ``|wrap(a - b)|`` in radians (the Manhattan distance on the angle circle).
+``geodesic``
+    Per joint, the rotation angle between unit quaternions (``n_dims == 4``),
+    ``2 acos |<p, q>|`` in radians, averaged over known joints.
+``euclidean``
+    Per joint, the Euclidean distance between vectors (e.g. joint positions in metres),
+    averaged over known joints.
+
+Step patterns (:data:`STEPS`):
+
+``symmetric``
+    the classic DTW steps (i-1, j), (i, j-1), (i-1, j-1);
+``keyframe``
+    each query frame is matched to exactly one clip frame, strictly later than the one the
+    previous query frame matched (clip frames in between are skipped at no cost): the
+    natural pattern for a handful of key poses.
+
+``subsequence=True`` lets the path start and end anywhere in the clip (open begin and end)
+and reports the best segment ``[start, end]`` (inclusive clip frame indices). Without it the
+path runs from (0, 0) to (n-1, m-1), optionally inside a Sakoe-Chiba band of ``band``
+frames around the diagonal scaled to the two lengths.
+
+Normalisation (:data:`NORMS`): ``none`` (the raw sum), ``query`` (divided by the query
+length ``n``: the mean cost per query frame), ``sum`` (divided by ``n + m``).
+
+Pruning: :func:`frame_lower_bounds` gives, for each query frame, a lower bound on its local
+cost against any frame of a clip, from per-block envelopes of the clip (an LB_Keogh-style
+bound adapted to each cost). Because every warping path visits every query row at least
+once, their sum bounds the DTW cost from below; the kernel also abandons early when the best
+partial cost of a row plus the bounds of the remaining rows exceeds a threshold (the current
+k-th best in a search).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Local cost names, in kernel code order.
+COST_KINDS = ("canberra-paper", "canberra", "l1", "geodesic", "euclidean")
+#: Step pattern names, in kernel code order.
+STEPS = ("symmetric", "keyframe")
+#: Cost normalisations, in kernel code order.
+NORMS = ("none", "query", "sum")
+
+#: Softening of the robust Canberra denominator, radians.
+CANBERRA_TAU = 0.35
+
+#: Clip frames per envelope block in :func:`clip_envelopes`.
+ENVELOPE_BLOCK = 16
+
+_INF = np.inf
+
+
+@dataclass(frozen=True)
+class DtwOptions:
+    """How to compare a query with a clip.
+
+    Attributes
+    ----------
+    cost : str
+        One of :data:`COST_KINDS`.
+    step : str
+        One of :data:`STEPS`.
+    subsequence : bool
+        Open begin and end in the clip.
+    norm : str
+        One of :data:`NORMS`.
+    band : int
+        Sakoe-Chiba radius in frames for full (non-subsequence) DTW; ``-1`` for none.
+    tau : float, radians
+        Softening of the robust Canberra denominator.
+    """
+
+    cost: str = "canberra"
+    step: str = "symmetric"
+    subsequence: bool = True
+    norm: str = "query"
+    band: int = -1
+    tau: float = CANBERRA_TAU
+
+    def __post_init__(self) -> None:
+        if self.cost not in COST_KINDS:
+            raise ValueError(f"cost must be one of {', '.join(COST_KINDS)}, got {self.cost!r}")
+        if self.step not in STEPS:
+            raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {', '.join(NORMS)}, got {self.norm!r}")
+        if self.band >= 0 and (self.subsequence or self.step != "symmetric"):
+            raise ValueError(
+                "a warping band applies to full symmetric DTW only (subsequence=False)"
+            )
+        if not self.tau >= 0:
+            raise ValueError(f"tau must be >= 0, got {self.tau}")
+
+    @property
+    def codes(self) -> tuple[int, int, int]:
+        """Kernel codes ``(cost, step, norm)``."""
+        return (
+            COST_KINDS.index(self.cost),
+            STEPS.index(self.step),
+            NORMS.index(self.norm),
+        )
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap(d: float) -> float:
+    """``d`` wrapped to [-pi, pi]."""
+    two_pi = 2.0 * np.pi
+    d = d - two_pi * np.floor((d + np.pi) / two_pi)
+    return d
+
+
+@numba.njit(cache=True, fastmath=True)
+def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):  # type: ignore[no-untyped-def]
+    """Local costs of query frame ``i`` against clip frames ``lo..hi`` into ``out[lo:hi+1]``.
+
+    ``xt`` holds clips transposed, shape (n_groups, n_dims, total_frames), C order, so the
+    inner loop runs over contiguous clip frames (SIMD); the clip starts at column ``off``. ``q[i, a]`` is compared with clip group ``cols[a]``;
+    ``w[i, a]`` is 0 for unknown groups and ``1 / (number of known dims)`` (per-dimension
+    costs) or ``1 / (number of known joints)`` (per-joint costs) otherwise, so the sum is
+    the mean over what is known. Per-dimension costs take inputs in [-pi, pi], where a
+    difference wraps with one reflection.
+    """
+    n_active = q.shape[1]
+    n_dims = q.shape[2]
+    two_pi = 2.0 * np.pi
+    for j in range(lo, hi + 1):
+        out[j] = 0.0
+    for a in range(n_active):
+        wa = w[i, a]
+        if wa == 0.0:
+            continue
+        c = cols[a]
+        if kind <= 2:
+            for d in range(n_dims):
+                u = q[i, a, d]
+                au = abs(u)
+                row = xt[c, d]
+                if kind == 0:
+                    for j in range(lo, hi + 1):
+                        v = np.float64(row[off + j])
+                        out[j] += wa * abs(u - v) / max(au + abs(v), 1e-300)
+                elif kind == 1:
+                    for j in range(lo, hi + 1):
+                        v = np.float64(row[off + j])
+                        diff = abs(u - v)
+                        diff = min(diff, two_pi - diff)
+                        out[j] += wa * diff / (au + abs(v) + tau)
+                else:
+                    for j in range(lo, hi + 1):
+                        diff = abs(u - np.float64(row[off + j]))
+                        out[j] += wa * min(diff, two_pi - diff)
+        else:
+            for j in range(lo, hi + 1):
+                tmp[j] = 0.0
+            for d in range(n_dims):
+                u = q[i, a, d]
+                row = xt[c, d]
+                if kind == 3:
+                    for j in range(lo, hi + 1):
+                        tmp[j] += u * np.float64(row[off + j])
+                else:
+                    for j in range(lo, hi + 1):
+                        diff = u - np.float64(row[off + j])
+                        tmp[j] += diff * diff
+            if kind == 3:
+                for j in range(lo, hi + 1):
+                    out[j] += wa * 2.0 * np.arccos(min(abs(tmp[j]), 1.0))
+            else:
+                for j in range(lo, hi + 1):
+                    out[j] += wa * np.sqrt(tmp[j])
+
+
+@numba.njit(cache=True)
+def _dtw_kernel(
+    q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
+):  # type: ignore[no-untyped-def]
+    """Rolling-row DTW; returns (normalised cost, start, end) or (inf, -1, -1) if abandoned.
+
+    The clip is ``xt[:, :, off : off + m]`` (see :func:`_cost_row`). ``threshold`` is in
+    normalised units; ``lb_rest[i]`` bounds the cost still to come after row ``i`` (sum of
+    frame lower bounds of rows ``i+1 ..``).
+    """
+    n = q.shape[0]
+    if norm == 1:
+        scale = float(n)
+    elif norm == 2:
+        scale = float(n + m)
+    else:
+        scale = 1.0
+    limit = threshold * scale
+    prev = np.full(m, _INF)
+    curr = np.full(m, _INF)
+    prev_start = np.full(m, -1, dtype=np.int64)
+    curr_start = np.full(m, -1, dtype=np.int64)
+    cost = np.empty(m)
+    tmp = np.empty(m)
+    use_band = band >= 0 and not subsequence and step == 0
+    for i in range(n):
+        lo = 0
+        hi = m - 1
+        if use_band:
+            centre = (i * (m - 1)) / (n - 1) if n > 1 else 0.0
+            lo = max(0, int(np.ceil(centre - band)))
+            hi = min(m - 1, int(np.floor(centre + band)))
+        _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, cost, tmp)
+        curr[:] = _INF
+        curr_start[:] = -1
+        row_min = _INF
+        if step == 0:
+            for j in range(lo, hi + 1):
+                best = _INF
+                best_start = -1
+                if i == 0:
+                    if subsequence:
+                        best = 0.0
+                        best_start = j
+                    elif j == 0:
+                        best = 0.0
+                        best_start = 0
+                    elif curr[j - 1] < _INF:
+                        best = curr[j - 1]
+                        best_start = curr_start[j - 1]
+                else:
+                    if j > 0 and prev[j - 1] < best:
+                        best = prev[j - 1]
+                        best_start = prev_start[j - 1]
+                    if prev[j] < best:
+                        best = prev[j]
+                        best_start = prev_start[j]
+                    if j > 0 and curr[j - 1] < best:
+                        best = curr[j - 1]
+                        best_start = curr_start[j - 1]
+                if best < _INF:
+                    curr[j] = best + cost[j]
+                    curr_start[j] = best_start
+                    if curr[j] < row_min:
+                        row_min = curr[j]
+        else:
+            # keyframe step: D[i, j] = c[i, j] + min_{j' < j} D[i-1, j'] (running minimum)
+            run = _INF
+            run_start = -1
+            for j in range(m):
+                if i == 0:
+                    if subsequence or j == 0:
+                        best = 0.0
+                        best_start = j
+                    else:
+                        best = _INF
+                        best_start = -1
+                else:
+                    best = run
+                    best_start = run_start
+                    if prev[j] < run:
+                        run = prev[j]
+                        run_start = prev_start[j]
+                if best < _INF:
+                    curr[j] = best + cost[j]
+                    curr_start[j] = best_start
+                    if curr[j] < row_min:
+                        row_min = curr[j]
+        if row_min + lb_rest[i] > limit:
+            return _INF, -1, -1
+        prev, curr = curr, prev
+        prev_start, curr_start = curr_start, prev_start
+    if subsequence:
+        best = _INF
+        end = -1
+        for j in range(m):
+            if prev[j] < best:
+                best = prev[j]
+                end = j
+        if end < 0:
+            return _INF, -1, -1
+        return best / scale, prev_start[end], end
+    if prev[m - 1] == _INF:
+        return _INF, -1, -1
+    return prev[m - 1] / scale, 0, m - 1
+
+
+@numba.njit(cache=True, fastmath=True)
+def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):  # type: ignore[no-untyped-def]
+    """Lower bound of ``_local_cost`` of query frame ``i`` over the frames of block ``b``."""
+    n_active = q.shape[1]
+    n_dims = q.shape[2]
+    two_pi = 2.0 * np.pi
+    total = 0.0
+    for a in range(n_active):
+        if w[i, a] == 0.0:
+            continue
+        c = cols[a]
+        if kind == 3:
+            dot = 0.0
+            for d in range(n_dims):
+                u = q[i, a, d]
+                dot += max(abs(u * lo[b, c, d]), abs(u * hi[b, c, d]))
+            total += w[i, a] * 2.0 * np.arccos(min(dot, 1.0))
+        elif kind == 4:
+            ss = 0.0
+            for d in range(n_dims):
+                u = q[i, a, d]
+                gap = max(lo[b, c, d] - u, 0.0) + max(u - hi[b, c, d], 0.0)
+                ss += gap * gap
+            total += w[i, a] * np.sqrt(ss)
+        else:
+            s = 0.0
+            for d in range(n_dims):
+                u = q[i, a, d]
+                vlo = lo[b, c, d]
+                vhi = hi[b, c, d]
+                if kind == 0:
+                    # the Canberra term is smallest at the interval point nearest to u
+                    v = min(max(u, vlo), vhi)
+                    s += abs(u - v) / max(abs(u) + abs(v), 1e-300)
+                else:
+                    if vlo <= u <= vhi:
+                        dist = 0.0
+                    else:
+                        d1 = abs(u - vlo)
+                        d2 = abs(u - vhi)
+                        dist = min(min(d1, two_pi - d1), min(d2, two_pi - d2))
+                    if kind == 1:
+                        s += dist / (abs(u) + max(abs(vlo), abs(vhi)) + tau)
+                    else:
+                        s += dist
+            total += w[i, a] * s
+    return total
+
+
+@numba.njit(cache=True, parallel=True)
+def _block_minmax(frames, starts, ends, lo, hi):  # type: ignore[no-untyped-def]
+    for b in numba.prange(starts.shape[0]):
+        for k in range(frames.shape[1]):
+            for d in range(frames.shape[2]):
+                vmin = np.float64(frames[starts[b], k, d])
+                vmax = vmin
+                for j in range(starts[b] + 1, ends[b]):
+                    v = np.float64(frames[j, k, d])
+                    vmin = min(vmin, v)
+                    vmax = max(vmax, v)
+                lo[b, k, d] = vmin
+                hi[b, k, d] = vmax
+
+
+@numba.njit(cache=True, parallel=True)
+def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):  # type: ignore[no-untyped-def]
+    n = q.shape[0]
+    out = np.empty((clips.shape[0], n), dtype=np.float64)
+    for c in numba.prange(clips.shape[0]):
+        clip = clips[c]
+        for i in range(n):
+            best = _INF
+            for b in range(block_offsets[clip], block_offsets[clip + 1]):
+                v = _frame_bound(q, w, cols, i, lo, hi, b, kind, tau)
+                best = min(best, v)
+            out[c, i] = best
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _batch_dtw(
+    q,
+    w,
+    cols,
+    frames,
+    offsets,
+    lengths,
+    clips,
+    kind,
+    step,
+    subsequence,
+    norm,
+    band,
+    tau,
+    threshold,
+    rests,
+):  # type: ignore[no-untyped-def]
+    k = clips.shape[0]
+    costs = np.empty(k, dtype=np.float64)
+    starts = np.empty(k, dtype=np.int64)
+    ends = np.empty(k, dtype=np.int64)
+    for c in numba.prange(k):
+        clip = clips[c]
+        cost, start, end = _dtw_kernel(
+            q,
+            w,
+            cols,
+            frames_t,
+            offsets[clip],
+            lengths[clip],
+            kind,
+            step,
+            subsequence,
+            norm,
+            band,
+            tau,
+            threshold,
+            rests[c],
+        )
+        costs[c] = cost
+        starts[c] = start
+        ends[c] = end
+    return costs, starts, ends
+
+
+@dataclass(frozen=True)
+class DtwResult:
+    """Outcome of one DTW comparison.
+
+    Attributes
+    ----------
+    cost : float
+        Normalised cost (``inf`` if abandoned or no path exists).
+    start, end : int
+        First and last clip frame of the matched segment (inclusive; ``-1`` if abandoned).
+    """
+
+    cost: float
+    start: int
+    end: int
+
+
+@dataclass(frozen=True)
+class PreparedQuery:
+    """A query in the kernels' form: active groups, their weights and clip columns.
+
+    Attributes
+    ----------
+    values : ndarray, shape (n, n_active, n_dims), float64
+        Query features of the groups compared.
+    weights : ndarray, shape (n, n_active), float64
+        0 where unknown; otherwise 1 / (known dims) for per-dimension costs, 1 / (known
+        groups) for per-joint costs, so a local cost is a mean over what is known.
+    columns : ndarray, shape (n_active,), int64
+        Group index in the clip features each active group is compared with.
+    """
+
+    values: np.ndarray
+    weights: np.ndarray
+    columns: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        """Number of query frames."""
+        return int(self.values.shape[0])
+
+
+def prepare_query(
+    q: np.ndarray, known: np.ndarray, options: DtwOptions, columns: np.ndarray | None = None
+) -> PreparedQuery:
+    """Weights and layout for the kernels (see :class:`PreparedQuery`).
+
+    Parameters
+    ----------
+    q : ndarray, shape (n, n_groups, n_dims)
+        Query features; with ``columns``, only the listed clip groups.
+    known : ndarray, shape (n, n_groups), bool
+    options : DtwOptions
+    columns : ndarray, shape (n_groups,), int, optional
+        Clip group of each query group; default ``arange(n_groups)``.
+
+    Returns
+    -------
+    PreparedQuery
+    """
+    _check_inputs(q, known)
+    k = np.asarray(known, dtype=bool)
+    per_dim = options.cost in ("canberra-paper", "canberra", "l1")
+    dims_per_group = q.shape[2] if per_dim else 1
+    count = k.sum(axis=1, keepdims=True) * dims_per_group
+    weights = np.where(k, 1.0 / np.maximum(count, 1), 0.0)
+    cols = np.arange(q.shape[1]) if columns is None else np.asarray(columns)
+    if cols.shape != (q.shape[1],):
+        raise ValueError(f"columns must have shape ({q.shape[1]},), got {cols.shape}")
+    return PreparedQuery(
+        np.ascontiguousarray(q, dtype=np.float64),
+        np.ascontiguousarray(weights, dtype=np.float64),
+        np.ascontiguousarray(cols, dtype=np.int64),
+    )
+
+
+def _check_inputs(q: np.ndarray, known: np.ndarray, x: np.ndarray | None = None) -> None:
+    if q.ndim != 3:
+        raise ValueError(f"query must have shape (n, n_joints, n_dims), got {q.shape}")
+    if known.shape != q.shape[:2]:
+        raise ValueError(f"known must have shape {q.shape[:2]}, got {known.shape}")
+    if q.shape[0] == 0:
+        raise ValueError("query has no frames")
+    if x is not None:
+        if x.ndim != 3 or x.shape[1:] != q.shape[1:]:
+            raise ValueError(f"clip shape {x.shape} does not match query shape {q.shape}")
+        if x.shape[0] == 0:
+            raise ValueError("clip has no frames")
+
+
+def clip_envelopes(x: np.ndarray, block: int = ENVELOPE_BLOCK) -> tuple[FloatArray, FloatArray]:
+    """Per-block minimum and maximum of a clip's features.
+
+    Parameters
+    ----------
+    x : ndarray, shape (m, n_joints, n_dims)
+    block : int
+        Frames per block (the last block may be shorter).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (ceil(m / block), n_joints, n_dims)
+    """
+    if block < 1:
+        raise ValueError(f"block must be >= 1, got {block}")
+    if x.ndim != 3 or x.shape[0] == 0:
+        raise ValueError(f"clip must have shape (m > 0, n_joints, n_dims), got {x.shape}")
+    starts = np.arange(0, x.shape[0], block, dtype=np.int64)
+    ends = np.minimum(starts + block, x.shape[0])
+    lo = np.empty((starts.size,) + x.shape[1:])
+    hi = np.empty_like(lo)
+    _block_minmax(np.ascontiguousarray(x), starts, ends, lo, hi)
+    return lo, hi
+
+
+def frame_lower_bounds(
+    q: np.ndarray,
+    known: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    options: DtwOptions,
+) -> FloatArray:
+    """Lower bound of each query frame's local cost against any frame inside the envelopes.
+
+    Parameters
+    ----------
+    q : ndarray, shape (n, n_joints, n_dims)
+    known : ndarray, shape (n, n_joints), bool
+    lo, hi : ndarray, shape (n_blocks, n_joints, n_dims)
+        From :func:`clip_envelopes`.
+    options : DtwOptions
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        In local-cost units; their sum (divided by the normaliser) bounds the DTW cost.
+    """
+    prepared = prepare_query(q, known, options)
+    out = _batch_bounds(
+        prepared.values,
+        prepared.weights,
+        prepared.columns,
+        np.ascontiguousarray(lo, dtype=np.float64),
+        np.ascontiguousarray(hi, dtype=np.float64),
+        np.array([0, lo.shape[0]], dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+        options.codes[0],
+        options.tau,
+    )
+    return np.asarray(out[0])
+
+
+def remaining_bounds(frame_bounds: np.ndarray) -> FloatArray:
+    """``out[..., i] = sum(frame_bounds[..., i+1:])``: the cost still to come after row ``i``."""
+    fb = np.asarray(frame_bounds, dtype=np.float64)
+    suffix = np.cumsum(fb[..., ::-1], axis=-1)[..., ::-1]
+    return np.concatenate([suffix[..., 1:], np.zeros(fb.shape[:-1] + (1,))], axis=-1)
+
+
+def dtw(
+    q: np.ndarray,
+    known: np.ndarray,
+    x: np.ndarray,
+    options: DtwOptions,
+    threshold: float = np.inf,
+    frame_bounds: np.ndarray | None = None,
+) -> DtwResult:
+    """DTW cost between a query and a clip (compiled kernel).
+
+    Parameters
+    ----------
+    q : ndarray, shape (n, n_joints, n_dims)
+        Query features (converted to float64).
+    known : ndarray, shape (n, n_joints), bool
+        False where a query joint is unknown in that frame (skipped, not filled).
+    x : ndarray, shape (m, n_joints, n_dims)
+        Clip features (float32 from the database, or any float array).
+    options : DtwOptions
+    threshold : float
+        Abandon (return ``inf``) once the normalised cost must exceed this.
+    frame_bounds : ndarray, shape (n,), optional
+        Lower bounds from :func:`frame_lower_bounds`, sharpening early abandoning.
+
+    Returns
+    -------
+    DtwResult
+    """
+    _check_inputs(q, known, x)
+    prepared = prepare_query(q, known, options)
+    kind, step, norm = options.codes
+    if frame_bounds is None:
+        rest = np.zeros(q.shape[0])
+    else:
+        rest = remaining_bounds(frame_bounds)
+    cost, start, end = _dtw_kernel(
+        prepared.values,
+        prepared.weights,
+        prepared.columns,
+        np.ascontiguousarray(np.transpose(x, (1, 2, 0))),
+        0,
+        x.shape[0],
+        kind,
+        step,
+        options.subsequence,
+        norm,
+        options.band,
+        options.tau,
+        float(threshold),
+        rest,
+    )
+    return DtwResult(float(cost), int(start), int(end))
+
+
+class ClipSet:
+    """Many clips in one array, with per-block envelopes, for batched bounded DTW.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (total_frames, n_groups, n_dims)
+        Clips stored back to back (float32 or float64).
+    offsets, lengths : ndarray, shape (n_clips,), int
+        Row of each clip's first frame and its number of frames.
+    block : int
+        Frames per envelope block.
+    """
+
+    def __init__(
+        self,
+        frames: np.ndarray,
+        offsets: np.ndarray,
+        lengths: np.ndarray,
+        block: int = ENVELOPE_BLOCK,
+    ) -> None:
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+        self.lengths = np.ascontiguousarray(lengths, dtype=np.int64)
+        if frames.ndim != 3:
+            raise ValueError(
+                f"frames must have shape (total, n_groups, n_dims), got {frames.shape}"
+            )
+        if np.any(self.lengths < 1):
+            raise ValueError("every clip needs at least one frame")
+        if self.lengths.size and int((self.offsets + self.lengths).max()) > frames.shape[0]:
+            raise ValueError("clip offsets and lengths run past the frames array")
+        #: Clips transposed to (n_groups, n_dims, total_frames): the kernels' layout.
+        self.frames_t = np.ascontiguousarray(np.transpose(frames, (1, 2, 0)))
+        counts = (self.lengths + block - 1) // block
+        self.block_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.block = block
+        if self.lengths.size:
+            starts = np.concatenate(
+                [off + np.arange(0, n, block) for off, n in zip(self.offsets, self.lengths)]
+            )
+            ends = np.minimum(
+                starts + block,
+                np.repeat(self.offsets + self.lengths, counts),
+            )
+            # reduceat over [starts[k], starts[k+1]); blocks are contiguous within a clip,
+            # but clips may leave gaps, so reduce each block over its own [start, end).
+            self.lo = np.empty((starts.size,) + frames.shape[1:])
+            self.hi = np.empty_like(self.lo)
+            _block_minmax(np.ascontiguousarray(frames), starts, ends, self.lo, self.hi)
+        else:
+            shape = (0,) + frames.shape[1:]
+            self.lo, self.hi = np.zeros(shape), np.zeros(shape)
+
+    @property
+    def n_clips(self) -> int:
+        """Number of clips."""
+        return int(self.offsets.shape[0])
+
+    def frame_bounds(
+        self, query: PreparedQuery, clips: np.ndarray, options: DtwOptions
+    ) -> FloatArray:
+        """Per-frame lower bounds of the query against each listed clip, shape (k, n)."""
+        if clips.size == 0:
+            return np.zeros((0, query.n_frames))
+        return np.asarray(
+            _batch_bounds(
+                query.values,
+                query.weights,
+                query.columns,
+                self.lo,
+                self.hi,
+                self.block_offsets,
+                np.ascontiguousarray(clips, dtype=np.int64),
+                options.codes[0],
+                options.tau,
+            )
+        )
+
+    def dtw_many(
+        self,
+        query: PreparedQuery,
+        clips: np.ndarray,
+        options: DtwOptions,
+        threshold: float = np.inf,
+        frame_bounds: np.ndarray | None = None,
+    ) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+        """Bounded DTW of the query against each listed clip, in parallel.
+
+        Parameters
+        ----------
+        query : PreparedQuery
+        clips : ndarray, shape (k,), int
+            Clip indices.
+        options : DtwOptions
+        threshold : float
+            Abandon clips whose normalised cost must exceed it (``inf`` in the result).
+        frame_bounds : ndarray, shape (k, n), optional
+
+        Returns
+        -------
+        costs : ndarray, shape (k,)
+        starts, ends : ndarray, shape (k,), int
+        """
+        kind, step, norm = options.codes
+        clips = np.ascontiguousarray(clips, dtype=np.int64)
+        if frame_bounds is None:
+            rests = np.zeros((clips.shape[0], query.n_frames))
+        else:
+            rests = remaining_bounds(frame_bounds)
+        costs, starts, ends = _batch_dtw(
+            query.values,
+            query.weights,
+            query.columns,
+            self.frames_t,
+            self.offsets,
+            self.lengths,
+            clips,
+            kind,
+            step,
+            options.subsequence,
+            norm,
+            options.band,
+            options.tau,
+            float(threshold),
+            np.ascontiguousarray(rests),
+        )
+        return np.asarray(costs), np.asarray(starts), np.asarray(ends)

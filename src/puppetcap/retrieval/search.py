@@ -1,0 +1,389 @@
+"""Search a motion database with a puppet query: index, bounded DTW, rank, shard and merge.
+
+The pipeline (the paper's Section 4, with the variants the evaluation compares):
+
+1. The query's **moved joints** select candidate motions through the affected-joints index
+   (:mod:`puppetcap.motiondb.index`), if the variant uses it.
+2. The joints compared are the query's known joints, restricted (``joints="moved"``) to
+   the moved ones or (``"all"``) every non-root joint; unknown joints are skipped per frame.
+   The root segment's rotation (where the puppet faces) is never compared.
+3. Every candidate gets a lower bound from per-block envelopes; candidates are visited in
+   increasing bound order and the compiled DTW kernel abandons a candidate as soon as it
+   cannot beat the current k-th best. Visiting stops when the next bound exceeds it.
+4. Results are ranked by (cost, motion id); each carries the matched segment ``[start, end]``
+   (database frames at the database rate).
+
+Pruning is exact: the top-k list equals the one from comparing every candidate in full.
+:func:`search_sharded` splits the database rows into shards, searches each on its own and
+merges the per-shard top-k lists (:func:`merge_top`), which gives the same list: the form a
+distributed search takes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from puppetcap.errors import PuppetcapError
+from puppetcap.motiondb.index import (
+    AFFECTED_THRESHOLD,
+    MIN_SIMILARITY,
+    affected_joints,
+    candidate_mask,
+    moved_joints,
+)
+from puppetcap.motiondb.storage import MotionDb
+from puppetcap.retrieval.dtw import ClipSet, DtwOptions
+from puppetcap.retrieval.features import COST_FEATURE, compute_features
+from puppetcap.rig.model import Rig, load_rig
+
+#: Query modes: a handful of key poses, or a continuous window of frames.
+MODES = ("keyframe", "continuous")
+
+
+class RetrievalError(PuppetcapError):
+    """A query or search request that cannot be served."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One retrieval method: local cost, alignment and candidate selection.
+
+    Attributes
+    ----------
+    name : str
+    cost : str
+        A :data:`puppetcap.retrieval.dtw.COST_KINDS` name.
+    subsequence : bool
+        Match the best segment inside each clip (else the whole clip).
+    norm : str
+        DTW cost normalisation.
+    band : int
+        Sakoe-Chiba radius for whole-clip DTW, frames (``-1``: none).
+    keyframe_step : bool
+        In keyframe mode, match each key pose to one clip frame (strictly increasing),
+        skipping the frames between (else the symmetric DTW steps).
+    use_index : bool
+        Select candidates with the affected-joints index.
+    joints : {"moved", "all"}
+        Joints compared when the user asks for ``auto``.
+    threshold : float, radians
+        Affected-joint threshold of the index.
+    min_similarity : float
+        Jaccard similarity of the index.
+    """
+
+    name: str
+    cost: str = "canberra"
+    subsequence: bool = True
+    norm: str = "query"
+    band: int = -1
+    keyframe_step: bool = True
+    use_index: bool = True
+    joints: str = "moved"
+    threshold: float = AFFECTED_THRESHOLD
+    min_similarity: float = MIN_SIMILARITY
+
+    def dtw_options(self, mode: str) -> DtwOptions:
+        """DTW options for a query mode."""
+        step = "keyframe" if (mode == "keyframe" and self.keyframe_step) else "symmetric"
+        band = self.band if (step == "symmetric" and not self.subsequence) else -1
+        return DtwOptions(
+            cost=self.cost, step=step, subsequence=self.subsequence, norm=self.norm, band=band
+        )
+
+
+#: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
+#: the Canberra distance on raw joint angles, all joints, unnormalised sum.
+VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        Variant(
+            "paper",
+            cost="canberra-paper",
+            subsequence=False,
+            norm="none",
+            keyframe_step=False,
+            joints="all",
+        ),
+        Variant("paper-normalised", cost="canberra-paper", subsequence=False, norm="sum",
+                keyframe_step=False, joints="all"),
+        Variant("paper-subsequence", cost="canberra-paper", joints="all"),
+        Variant("canberra", cost="canberra"),
+        Variant("canberra-all", cost="canberra", joints="all"),
+        Variant("canberra-noindex", cost="canberra", use_index=False),
+        Variant("canberra-symmetric", cost="canberra", keyframe_step=False),
+        Variant("canberra-band", cost="canberra", subsequence=False, norm="sum", band=30,
+                keyframe_step=False),
+        Variant("l1", cost="l1"),
+        Variant("geodesic", cost="geodesic"),
+        Variant("position", cost="euclidean"),
+    )
+}
+
+#: The variant used when none is named: the best on ``puppetcap eval retrieval``.
+DEFAULT_VARIANT = "canberra"
+
+
+def get_variant(name: str) -> Variant:
+    """The named variant, or a :class:`RetrievalError` listing the names."""
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise RetrievalError(
+            f"variant must be one of {', '.join(VARIANTS)}, got {name!r}", token="variant"
+        ) from None
+
+
+@dataclass(frozen=True)
+class Query:
+    """Puppet input in the rig's joint representation.
+
+    Attributes
+    ----------
+    angles : ndarray, shape (n_frames, n_segments, 3), radians
+        Rig joint angles (see :mod:`puppetcap.retrieval.features`); at the database rate for
+        continuous queries, any spacing for key poses.
+    known : ndarray, shape (n_frames, n_segments), bool
+        False where a joint could not be measured in that frame.
+    mode : {"keyframe", "continuous"}
+    """
+
+    angles: np.ndarray
+    known: np.ndarray
+    mode: str
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise RetrievalError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.angles.ndim != 3 or self.angles.shape[2] != 3 or self.angles.shape[0] == 0:
+            raise RetrievalError(
+                f"query angles of shape (n_frames > 0, n_segments, 3) expected, "
+                f"got {self.angles.shape}"
+            )
+        if self.known.shape != self.angles.shape[:2]:
+            raise RetrievalError(
+                f"query mask of shape {self.angles.shape[:2]} expected, got {self.known.shape}"
+            )
+
+
+@dataclass(frozen=True)
+class Match:
+    """One ranked result.
+
+    Attributes
+    ----------
+    motion_id : int
+    score : float
+        Normalised DTW dissimilarity (lower is better).
+    start, end : int
+        Matched database frames, inclusive (whole clip for whole-clip variants).
+    """
+
+    motion_id: int
+    score: float
+    start: int
+    end: int
+
+
+@dataclass
+class SearchStats:
+    """What the search did, for benchmarks and reports."""
+
+    candidates: int = 0
+    pruned_by_bound: int = 0
+    abandoned: int = 0
+    completed: int = 0
+    compared_joints: list[str] = field(default_factory=list)
+
+
+def merge_top(lists: list[list[Match]], top: int) -> list[Match]:
+    """Merge per-shard top-k lists into one top-k list, ordered by (score, motion id)."""
+    merged = sorted((m for lst in lists for m in lst), key=lambda m: (m.score, m.motion_id))
+    return merged[:top]
+
+
+class SearchEngine:
+    """A database ready to search: features and envelopes computed once, on first use.
+
+    Parameters
+    ----------
+    db : MotionDb
+    rig : Rig, optional
+        Default: the database's rig, by name.
+    """
+
+    def __init__(self, db: MotionDb, rig: Rig | None = None) -> None:
+        self.db = db
+        self.rig = rig if rig is not None else load_rig(db.rig)
+        if self.rig.n_segments != db.n_joints:
+            raise RetrievalError(
+                f"rig {self.rig.name!r} has {self.rig.n_segments} segments, the database "
+                f"{db.n_joints} joints",
+                path=db.path,
+            )
+        self.ids = np.array([r.id for r in db.records], dtype=np.int64)
+        self.offsets = np.array([r.frame_offset for r in db.records], dtype=np.int64)
+        self.lengths = np.array([r.n_frames for r in db.records], dtype=np.int64)
+        self._clipsets: dict[str, ClipSet] = {}
+        self._affected: dict[float, np.ndarray] = {}
+
+    def clip_set(self, kind: str) -> ClipSet:
+        """All clips as features of ``kind`` (``euler`` maps the database frames directly)."""
+        if kind not in self._clipsets:
+            if kind == "euler":
+                frames = np.asarray(self.db.frames)
+            else:
+                frames = compute_features(self.rig, self.db.frames, kind).astype(np.float32)
+            self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
+        return self._clipsets[kind]
+
+    def affected(self, threshold: float) -> np.ndarray:
+        """Affected joints of every stored motion, shape (n_motions, n_joints), bool."""
+        if threshold not in self._affected:
+            self._affected[threshold] = affected_joints(self.db.ranges, threshold)
+        return self._affected[threshold]
+
+    def joint_selection(
+        self, query: Query, variant: Variant, joints: str | list[str] = "auto"
+    ) -> np.ndarray:
+        """Joints to compare, shape (n_joints,), bool (root never)."""
+        n = self.db.n_joints
+        if isinstance(joints, str) and joints != "auto":
+            joints = [j.strip() for j in joints.split(",") if j.strip()]
+        if isinstance(joints, list):
+            chosen = np.zeros(n, dtype=bool)
+            for name in joints:
+                if name not in self.db.joint_names:
+                    raise RetrievalError(
+                        f"joint must be one of {', '.join(self.db.joint_names[1:])}, "
+                        f"got {name!r}",
+                        token="joints",
+                    )
+                chosen[self.db.joint_names.index(name)] = True
+        elif variant.joints == "moved":
+            chosen = moved_joints(query.angles, query.known, variant.threshold)
+            if not chosen.any():
+                chosen = np.ones(n, dtype=bool)
+        else:
+            chosen = np.ones(n, dtype=bool)
+        chosen[0] = False
+        return chosen
+
+    def search(
+        self,
+        query: Query,
+        variant: Variant,
+        top: int = 5,
+        *,
+        joints: str | list[str] = "auto",
+        exclude: frozenset[int] | set[int] = frozenset(),
+        shard: tuple[int, int] = (0, 1),
+        stats: SearchStats | None = None,
+    ) -> list[Match]:
+        """The ``top`` best motions for a query.
+
+        Parameters
+        ----------
+        query : Query
+        variant : Variant
+        top : int
+            Number of results (>= 1).
+        joints : "auto", comma-separated names or list of names
+            Joints to compare; ``auto`` follows the variant.
+        exclude : set of int
+            Motion ids never returned (leave-one-out evaluation).
+        shard : (index, count)
+            Search only the ``index``-th of ``count`` contiguous parts of the database rows.
+        stats : SearchStats, optional
+            Filled with counts of what was pruned.
+
+        Returns
+        -------
+        list of Match
+            Best first, at most ``top``.
+        """
+        if top < 1:
+            raise RetrievalError(f"top must be >= 1, got {top}", token="top")
+        shard_index, shard_count = shard
+        if not 0 <= shard_index < shard_count:
+            raise RetrievalError(f"shard index in [0, {shard_count}) expected, got {shard_index}")
+        stats = stats if stats is not None else SearchStats()
+        chosen = self.joint_selection(query, variant, joints)
+        stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
+        known = query.known & chosen[None, :]
+        keep_frames = known.any(axis=1)
+        if not keep_frames.any():
+            raise RetrievalError("the query has no known joints to compare")
+        options = variant.dtw_options(query.mode)
+        kind = COST_FEATURE[variant.cost]
+        features = compute_features(self.rig, query.angles[keep_frames], kind)
+        known = np.ascontiguousarray(known[keep_frames])
+        rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
+        if exclude:
+            rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
+        if variant.use_index and rows.size:
+            moved = moved_joints(query.angles, query.known, variant.threshold)
+            moved[~chosen] = False
+            rows = rows[candidate_mask(self.affected(variant.threshold)[rows], moved,
+                                       variant.min_similarity)]
+        stats.candidates = int(rows.size)
+        if rows.size == 0:
+            return []
+        clips = self.clip_set(kind)
+        bounds = clips.frame_bounds(features, known, rows, options)
+        n = features.shape[0]
+        if options.norm == "query":
+            scale = np.full(rows.size, float(n))
+        elif options.norm == "sum":
+            scale = n + self.lengths[rows].astype(np.float64)
+        else:
+            scale = np.ones(rows.size)
+        lower = bounds.sum(axis=1) / scale
+        order = np.argsort(lower, kind="stable")
+        best: list[Match] = []
+        pos = 0
+        chunk = 4
+        while pos < order.size:
+            threshold = best[top - 1].score if len(best) >= top else np.inf
+            if lower[order[pos]] > threshold:
+                stats.pruned_by_bound += int(order.size - pos)
+                break
+            take = order[pos : pos + chunk]
+            take = take[lower[take] <= threshold]
+            pos += chunk
+            chunk = min(chunk * 2, 64)
+            costs, starts, ends = clips.dtw_many(
+                features, known, rows[take], options, threshold, bounds[take]
+            )
+            for c, s, e, row in zip(costs, starts, ends, rows[take], strict=True):
+                if np.isfinite(c):
+                    stats.completed += 1
+                    best.append(Match(int(self.ids[row]), float(c), int(s), int(e)))
+                else:
+                    stats.abandoned += 1
+            best.sort(key=lambda m: (m.score, m.motion_id))
+            del best[top:]
+        return best
+
+
+def search_sharded(
+    engine: SearchEngine,
+    query: Query,
+    variant: Variant,
+    top: int,
+    n_shards: int,
+    **kwargs: object,
+) -> list[Match]:
+    """Search each of ``n_shards`` shards on its own and merge their top-k lists."""
+    lists = [
+        engine.search(query, variant, top, shard=(s, n_shards), **kwargs)  # type: ignore[arg-type]
+        for s in range(n_shards)
+    ]
+    return merge_top(lists, top)
+
+
+def with_options(variant: Variant, **changes: object) -> Variant:
+    """A copy of ``variant`` with some fields changed (e.g. ``use_index=False``)."""
+    return replace(variant, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,72 @@
+"""The puppet rig (stage 3): definition, forward kinematics, posing from motions, calibration.
+
+Public API:
+
+- :class:`Rig`, :class:`Segment`, :func:`load_rig`, :func:`save_rig`,
+  :func:`builtin_rig_names`, :class:`RigError` (:mod:`puppetcap.rig.model`);
+- :func:`forward_kinematics`, :func:`rest_pose`, joint-angle conversions
+  (:mod:`puppetcap.rig.kinematics`);
+- :func:`rig_pose_from_motion`, :func:`joint_angles_from_motion`, :class:`RigPose`
+  (:mod:`puppetcap.rig.mapping`).
+
+Conventions: metres, radians, column vectors, ``a_from_b``; at the rest pose every segment
+frame is parallel to the root's (humanoids: T-pose, x left, y up, z forward).
+"""
+
+from puppetcap.rig.kinematics import (
+    forward_kinematics,
+    hinge_angle,
+    invert_transform,
+    joint_angles_from_rotations,
+    joint_quaternions,
+    joint_rotations_from_angles,
+    joint_rotations_from_poses,
+    rest_pose,
+    transform,
+)
+from puppetcap.rig.mapping import (
+    HUMANOID_SEGMENTS,
+    MotionMappingError,
+    RigPose,
+    detect_family,
+    joint_angles_from_motion,
+    joint_quaternions_from_motion,
+    motion_mapping,
+    rig_pose_from_motion,
+)
+from puppetcap.rig.model import (
+    MARKER_DICTIONARIES,
+    Rig,
+    RigError,
+    Segment,
+    builtin_rig_names,
+    load_rig,
+    save_rig,
+)
+
+__all__ = [
+    "HUMANOID_SEGMENTS",
+    "MARKER_DICTIONARIES",
+    "MotionMappingError",
+    "Rig",
+    "RigError",
+    "RigPose",
+    "Segment",
+    "builtin_rig_names",
+    "detect_family",
+    "forward_kinematics",
+    "hinge_angle",
+    "invert_transform",
+    "joint_angles_from_motion",
+    "joint_angles_from_rotations",
+    "joint_quaternions",
+    "joint_quaternions_from_motion",
+    "joint_rotations_from_angles",
+    "joint_rotations_from_poses",
+    "load_rig",
+    "motion_mapping",
+    "rest_pose",
+    "rig_pose_from_motion",
+    "save_rig",
+    "transform",
+]

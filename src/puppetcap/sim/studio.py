@@ -1,0 +1,536 @@
+"""The virtual studio: the rig's puppet, posed from a motion, filmed by a simulated webcam.
+
+Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mapping`):
+
+- the puppet: each segment a flat-shaded box around its bone, the rig's real markers
+  (``cv2.aruco.generateImageMarker``, with a white quiet zone) as textured squares 0.5 mm
+  above the box face under them; the puppet is held in place (the root's horizontal
+  travel is removed, as a hand holding a puppet in front of a webcam would);
+- hidden markers are covered by an occluder box (a "hand": skin coloured, slightly larger
+  than the marker, hovering a few millimetres above it);
+- a pinhole camera facing the puppet's front, placed automatically so the puppet fills
+  the view over the whole clip, with radial lens distortion;
+- a directional light that drifts and changes strength, shadows, motion blur (several
+  sub-frame renders averaged) and sensor noise.
+
+Ground truth per frame: ``camera_from_marker`` of every marker (metres), whether each
+marker is visible (in view, facing the camera, not covered), and the rig's joint angles
+(root relative to the camera, as the pose stage reports them).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from puppetcap.capture.camera import CameraModel
+from puppetcap.capture.dictionaries import get_dictionary
+from puppetcap.io_utils import atomic_write_text
+from puppetcap.render.raster import (
+    Lighting,
+    Mesh,
+    PinholeCamera,
+    box_mesh,
+    distort_image,
+    merge_meshes,
+    quad_mesh,
+    render,
+)
+from puppetcap.rig.kinematics import joint_angles_from_rotations, joint_rotations_from_poses
+from puppetcap.rig.mapping import RigPose, rig_pose_from_motion
+from puppetcap.rig.model import Rig
+from puppetcap.skeleton.model import Motion
+
+FloatArray = NDArray[np.float64]
+
+#: White margin around each printed marker, as a fraction of the marker side (each side).
+QUIET_ZONE = 0.2
+_TEXTURE_CELL = 96
+_SKIN = (0.86, 0.66, 0.55)
+
+
+@dataclass(frozen=True)
+class StudioSettings:
+    """How the virtual studio films.
+
+    Attributes
+    ----------
+    width, height : int, pixels
+    fps : float
+        Output frame rate (the motion is sampled at these times).
+    horizontal_fov_deg : float
+        Camera field of view, degrees.
+    distortion : tuple of float
+        OpenCV coefficients (k1, k2, p1, p2, k3) of the simulated lens.
+    blur_samples : int
+        Sub-frame renders averaged per frame (1 = no motion blur).
+    shutter : float
+        Exposure as a fraction of the frame interval.
+    noise_sigma : float
+        Sensor noise standard deviation, in 8-bit grey levels.
+    lighting_variation : float
+        Amplitude of the light's strength changes (0 = constant).
+    supersample : int
+        Anti-aliasing factor of the rasterizer.
+    seed : int
+    """
+
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    horizontal_fov_deg: float = 60.0
+    distortion: tuple[float, ...] = (-0.08, 0.02, 0.0, 0.0, 0.0)
+    blur_samples: int = 2
+    shutter: float = 0.5
+    noise_sigma: float = 2.0
+    lighting_variation: float = 0.25
+    supersample: int = 2
+    seed: int = 0
+
+    def camera_model(self) -> CameraModel:
+        """The simulated camera's intrinsics (what a perfect calibration would give)."""
+        f = 0.5 * self.width / np.tan(np.radians(self.horizontal_fov_deg) / 2)
+        k = np.array([[f, 0, (self.width - 1) / 2], [0, f, (self.height - 1) / 2], [0, 0, 1.0]])
+        return CameraModel(k, np.asarray(self.distortion, float), self.width, self.height)
+
+
+def marker_texture(rig: Rig) -> tuple[NDArray[np.float32], dict[int, tuple[float, ...]]]:
+    """A texture atlas of the rig's markers (each with its white quiet zone).
+
+    Returns
+    -------
+    texture : ndarray, shape (h, w, 3), float32 RGB in [0, 1]
+    rects : dict of int to (u0, v0, u1, v1)
+        Texture rectangle of each marker id, in texture pixels, including the quiet zone.
+    """
+    dictionary = get_dictionary(rig.marker_dictionary)
+    cell = _TEXTURE_CELL
+    margin = int(round(QUIET_ZONE * cell))
+    tile = cell + 2 * margin
+    ids = list(rig.marker_ids)
+    atlas = np.ones((tile, tile * len(ids)), dtype=np.uint8) * 255
+    rects: dict[int, tuple[float, ...]] = {}
+    for k, marker_id in enumerate(ids):
+        image = cv2.aruco.generateImageMarker(dictionary, marker_id, cell, borderBits=1)
+        atlas[margin : margin + cell, k * tile + margin : k * tile + margin + cell] = image
+        rects[marker_id] = (k * tile - 0.5, -0.5, (k + 1) * tile - 0.5, tile - 0.5)
+    rgb = np.repeat(atlas[..., None], 3, axis=2).astype(np.float32) / 255.0
+    return rgb, rects
+
+
+def _segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
+    """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
+    seg = rig.segments[s]
+    marker = seg.segment_from_marker
+    half_marker = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
+    corners = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)]) * [
+        half_marker,
+        half_marker,
+        1,
+        1,
+    ]
+    points = np.concatenate([(corners @ marker.T)[:, :3], [np.zeros(3), seg.end]])
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    normal_axis = int(np.argmax(np.abs(marker[:3, 2])))
+    face = marker[normal_axis, 3]
+    extent = np.maximum(np.abs(lo), np.abs(hi))
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo)
+    for axis in range(3):
+        if axis == normal_axis:
+            depth = max(abs(face) - 0.0005, 0.004)
+            centre[axis] = 0.0
+            half[axis] = depth
+        elif half[axis] < 0.006:
+            centre[axis] = 0.0
+            half[axis] = max(extent[axis], 0.006)
+    return centre, half
+
+
+_COLOURS = ((0.78, 0.62, 0.42), (0.70, 0.52, 0.36))
+
+
+def puppet_mesh(
+    rig: Rig,
+    world_from_segment: FloatArray,
+    rects: dict[int, tuple[float, ...]],
+    hidden: set[int],
+) -> Mesh:
+    """The posed puppet: boxes, marker squares, and occluders over ``hidden`` segments.
+
+    Parameters
+    ----------
+    rig : Rig
+    world_from_segment : ndarray, shape (n_segments, 4, 4), metres
+    rects : dict
+        From :func:`marker_texture`.
+    hidden : set of int
+        Segment indices whose marker is covered.
+
+    Returns
+    -------
+    Mesh
+    """
+    parts = []
+    for s, seg in enumerate(rig.segments):
+        centre, half = _segment_box(rig, s)
+        box_pose = world_from_segment[s].copy()
+        box_pose[:3, 3] = world_from_segment[s, :3, :3] @ centre + world_from_segment[s, :3, 3]
+        parts.append(box_mesh(box_pose, half, _COLOURS[s % 2]))
+        world_from_marker = world_from_segment[s] @ seg.segment_from_marker
+        lifted = world_from_marker.copy()
+        lifted[:3, 3] += 0.0002 * world_from_marker[:3, 2]
+        parts.append(
+            quad_mesh(lifted, 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE), rects[seg.marker_id])
+        )
+        if s in hidden:
+            cover = world_from_marker.copy()
+            cover[:3, 3] += 0.006 * world_from_marker[:3, 2]
+            size = 0.5 * seg.marker_size * 1.35
+            parts.append(box_mesh(cover, np.array([size, size, 0.004]), _SKIN))
+    return merge_meshes(parts)
+
+
+def place_camera(
+    rig: Rig, world_from_segment: FloatArray, settings: StudioSettings
+) -> FloatArray:
+    """``camera_from_world`` looking at the puppet's front so it fills the view.
+
+    Parameters
+    ----------
+    rig : Rig
+    world_from_segment : ndarray, shape (n_frames, n_segments, 4, 4)
+    settings : StudioSettings
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+    """
+    from puppetcap.rig.kinematics import segment_points
+
+    joints, ends = segment_points(rig, world_from_segment)
+    points = np.concatenate([joints, ends], axis=1).reshape(-1, 3)
+    forward = world_from_segment[:, 0, :3, 2].mean(axis=0)
+    forward[1] = 0.0
+    if np.linalg.norm(forward) < 1e-6:
+        forward = np.array([0.0, 0.0, 1.0])
+    forward /= np.linalg.norm(forward)
+    up = np.array([0.0, 1.0, 0.0])
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    view = -forward
+    right = np.cross(view, up)
+    right /= np.linalg.norm(right)
+    down = np.cross(view, right)
+    rotation = np.stack([right, down, view])
+    rel = (points - centre) @ rotation.T
+    f = settings.camera_model().camera_matrix[0, 0]
+    half_w, half_h = 0.5 * settings.width / f, 0.5 * settings.height / f
+    margin = 1.15
+    distance = 0.0
+    for x, y, z in rel:
+        distance = max(distance, z + margin * abs(x) / half_w, z + margin * abs(y) / half_h)
+    distance = max(distance, 0.15)
+    eye = centre - distance * view
+    camera_from_world = np.eye(4)
+    camera_from_world[:3, :3] = rotation
+    camera_from_world[:3, 3] = -rotation @ eye
+    return camera_from_world
+
+
+def _held_in_place(pose: RigPose) -> FloatArray:
+    """``world_from_segment`` with the root's horizontal travel removed."""
+    out = pose.world_from_segment.copy()
+    travel = out[:, 0, :3, 3].copy()
+    travel[:, 1] = 0.0
+    travel -= travel.mean(axis=0)
+    out[:, :, :3, 3] -= travel[:, None, :]
+    return out
+
+
+def _interpolate_poses(world_from_segment: FloatArray, times: FloatArray) -> FloatArray:
+    """Poses at fractional frame indices (linear in translation, nlerp-projected rotation)."""
+    n = world_from_segment.shape[0]
+    t = np.clip(times, 0, n - 1)
+    i0 = np.floor(t).astype(int)
+    i1 = np.minimum(i0 + 1, n - 1)
+    w = (t - i0)[:, None, None, None]
+    mixed = (1 - w) * world_from_segment[i0] + w * world_from_segment[i1]
+    u, _, vt = np.linalg.svd(mixed[..., :3, :3])
+    rot = u @ vt
+    flip = np.linalg.det(rot) < 0
+    if np.any(flip):
+        u[flip, :, -1] *= -1
+        rot = u @ vt
+    mixed[..., :3, :3] = rot
+    return mixed
+
+
+@dataclass
+class ClipGroundTruth:
+    """Ground truth of a rendered clip (what :func:`save_ground_truth` writes).
+
+    Attributes
+    ----------
+    camera : CameraModel
+    fps : float
+    marker_ids : list of int
+        Per segment.
+    segment_names : list of str
+    camera_from_marker : ndarray, shape (n_frames, n_segments, 4, 4), metres
+    visible : ndarray, shape (n_frames, n_segments), bool
+    hidden : ndarray, shape (n_frames, n_segments), bool
+        Covered on purpose (``--occlude``).
+    joint_angles : ndarray, shape (n_frames, n_segments, 3), radians
+        Rig layout; the root relative to the camera.
+    source_frames : list of float
+        Frame index in the motion (at its own rate) of each rendered frame.
+    """
+
+    camera: CameraModel
+    fps: float
+    marker_ids: list[int]
+    segment_names: list[str]
+    camera_from_marker: FloatArray
+    visible: NDArray[np.bool_]
+    hidden: NDArray[np.bool_]
+    joint_angles: FloatArray
+    source_frames: list[float] = field(default_factory=list)
+
+
+def _marker_visibility(
+    rig: Rig,
+    camera_from_marker: FloatArray,
+    depth: FloatArray,
+    camera: CameraModel,
+    hidden: set[int],
+) -> NDArray[np.bool_]:
+    """Which markers a detector could see: in view, facing the camera, not covered."""
+    from puppetcap.capture.ippe import marker_object_points
+
+    visible = np.zeros(rig.n_segments, dtype=bool)
+    height, width = depth.shape
+    for s, seg in enumerate(rig.segments):
+        if s in hidden:
+            continue
+        pose = camera_from_marker[s]
+        obj = marker_object_points(seg.marker_size * 0.9)
+        pts = obj @ pose[:3, :3].T + pose[:3, 3]
+        if np.any(pts[:, 2] <= 0.01):
+            continue
+        to_camera = -pose[:3, 3] / np.linalg.norm(pose[:3, 3])
+        if float(pose[:3, 2] @ to_camera) < 0.2:
+            continue
+        pix = pts[:, :2] / pts[:, 2:3] * camera.focal_length + camera.principal_point
+        if np.any(pix < 2) or np.any(pix[:, 0] > width - 3) or np.any(pix[:, 1] > height - 3):
+            continue
+        samples = np.concatenate([pts, [pose[:3, 3]]])
+        uv = np.rint(samples[:, :2] / samples[:, 2:3] * camera.focal_length
+                     + camera.principal_point).astype(int)
+        seen = depth[uv[:, 1], uv[:, 0]] >= samples[:, 2] - 0.002
+        visible[s] = bool(seen.all())
+    return visible
+
+
+def render_clip(
+    rig: Rig,
+    motion: Motion,
+    settings: StudioSettings,
+    *,
+    hidden_segments: tuple[int, ...] = (),
+    random_hidden: int = 0,
+    keyframes: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[tuple[NDArray[np.uint8], int]]:
+    """Render the puppet performing ``motion``; yields (BGR frame, frame index).
+
+    The ground truth is available afterwards from :attr:`last_ground_truth` of the
+    returned generator's owner: use :class:`Studio` for that. This function is the
+    generator behind :meth:`Studio.frames`.
+    """
+    studio = Studio(rig, motion, settings, hidden_segments=hidden_segments,
+                    random_hidden=random_hidden, keyframes=keyframes)
+    yield from studio.frames(progress)
+
+
+class Studio:
+    """A motion staged for the virtual camera.
+
+    Parameters
+    ----------
+    rig : Rig
+    motion : Motion
+    settings : StudioSettings
+    hidden_segments : tuple of int
+        Segments whose markers stay covered for the whole clip.
+    random_hidden : int
+        Cover this many randomly chosen markers (changed once a second, or per keyframe).
+    keyframes : int
+        Render this many still poses sampled evenly from the motion instead of a video
+        (no motion blur).
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        motion: Motion,
+        settings: StudioSettings,
+        *,
+        hidden_segments: tuple[int, ...] = (),
+        random_hidden: int = 0,
+        keyframes: int = 0,
+    ) -> None:
+        self.rig = rig
+        self.settings = settings
+        self.camera = settings.camera_model()
+        pose = rig_pose_from_motion(rig, motion)
+        self.world_from_segment = _held_in_place(pose)
+        self.motion_fps = motion.fps
+        n = pose.n_frames
+        if keyframes > 0:
+            times = np.linspace(0, n - 1, keyframes + 2)[1:-1] if n > 2 else np.zeros(keyframes)
+            self.blur_samples = 1
+        else:
+            step = motion.fps / settings.fps
+            times = np.arange(0, n - 1 + 1e-9, step)
+            self.blur_samples = max(1, settings.blur_samples)
+        self.times = times
+        self.keyframes = keyframes
+        self.camera_from_world = place_camera(rig, self.world_from_segment, settings)
+        self.texture, self.rects = marker_texture(rig)
+        rng = np.random.default_rng(settings.seed)
+        self.hidden = np.zeros((len(times), rig.n_segments), dtype=bool)
+        for s in hidden_segments:
+            self.hidden[:, s] = True
+        if random_hidden > 0:
+            period = 1 if keyframes else max(1, int(round(settings.fps)))
+            for start in range(0, len(times), period):
+                chosen = rng.choice(rig.n_segments, size=min(random_hidden, rig.n_segments),
+                                    replace=False)
+                self.hidden[start : start + period, chosen] = True
+        self._rng = rng
+        self.ground_truth: ClipGroundTruth | None = None
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames :meth:`frames` yields."""
+        return len(self.times)
+
+    def _lighting(self, k: int) -> Lighting:
+        s = self.settings
+        phase = k / max(s.fps, 1.0)
+        direction = self.camera_from_world[:3, :3].T @ np.array(
+            [0.5 * np.sin(0.4 * phase), -0.8, -0.6 + 0.2 * np.cos(0.3 * phase)]
+        )
+        gain = 1.0 + s.lighting_variation * np.sin(0.7 * phase + 1.0)
+        return Lighting(direction, intensity=0.75 * gain, ambient=0.4, shadow_map_size=768)
+
+    def frames(
+        self, progress: Callable[[int, int], None] | None = None
+    ) -> Iterator[tuple[NDArray[np.uint8], int]]:
+        """Render every frame; yields (BGR uint8 image, frame index).
+
+        The ground truth is complete in :attr:`ground_truth` once the iteration ends.
+        """
+        rig, s = self.rig, self.settings
+        n = self.n_frames
+        step = self.motion_fps / s.fps
+        cam = PinholeCamera(
+            self.camera_from_world,
+            *self.camera.focal_length,
+            *self.camera.principal_point,
+            s.width,
+            s.height,
+        )
+        camera_from_marker = np.empty((n, rig.n_segments, 4, 4))
+        visible = np.zeros((n, rig.n_segments), dtype=bool)
+        for k, t in enumerate(self.times):
+            hidden = set(np.flatnonzero(self.hidden[k]).tolist())
+            offsets = np.linspace(-s.shutter * step, 0.0, self.blur_samples) \
+                if self.blur_samples > 1 else np.zeros(1)
+            poses = _interpolate_poses(self.world_from_segment, t + offsets)
+            lighting = self._lighting(k)
+            accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
+            depth = None
+            for pose in poses:
+                mesh = puppet_mesh(rig, pose, self.rects, hidden)
+                image, depth = render(mesh, cam, lighting, texture=self.texture,
+                                      supersample=s.supersample)
+                accum += image
+            image = accum / len(poses)
+            image = distort_image(image, self.camera.camera_matrix, self.camera.distortion)
+            noisy = image[..., ::-1] * 255.0 + self._rng.normal(0.0, s.noise_sigma, image.shape)
+            frame = np.clip(noisy, 0, 255).astype(np.uint8)
+            final = poses[-1]
+            camera_from_marker[k] = self.camera_from_world @ final @ rig.segment_from_marker
+            assert depth is not None
+            visible[k] = _marker_visibility(rig, camera_from_marker[k], depth, self.camera, hidden)
+            if progress is not None:
+                progress(k + 1, n)
+            yield np.ascontiguousarray(frame), k
+        camera_from_segment = self.camera_from_world @ _interpolate_poses(
+            self.world_from_segment, self.times
+        )
+        angles = joint_angles_from_rotations(rig, joint_rotations_from_poses(rig, camera_from_segment))
+        self.ground_truth = ClipGroundTruth(
+            self.camera,
+            s.fps,
+            list(rig.marker_ids),
+            list(rig.names),
+            camera_from_marker,
+            visible,
+            self.hidden.copy(),
+            angles,
+            [float(t) for t in self.times],
+        )
+
+
+def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
+    """The JSON form of a clip's ground truth."""
+    cam = truth.camera
+    frames = []
+    for k in range(truth.camera_from_marker.shape[0]):
+        markers = []
+        for s, marker_id in enumerate(truth.marker_ids):
+            pose = truth.camera_from_marker[k, s]
+            markers.append(
+                {
+                    "id": int(marker_id),
+                    "segment": truth.segment_names[s],
+                    "rotation": pose[:3, :3].round(9).tolist(),
+                    "translation": pose[:3, 3].round(9).tolist(),
+                    "visible": bool(truth.visible[k, s]),
+                    "hidden": bool(truth.hidden[k, s]),
+                }
+            )
+        frames.append(
+            {
+                "frame": k,
+                "source_frame": truth.source_frames[k] if truth.source_frames else k,
+                "markers": markers,
+                "joint_angles": np.nan_to_num(truth.joint_angles[k]).round(9).tolist(),
+            }
+        )
+    return {
+        "fps": truth.fps,
+        "camera": {
+            "camera_matrix": cam.camera_matrix.tolist(),
+            "distortion_coefficients": cam.distortion.tolist(),
+            "image_width": cam.width,
+            "image_height": cam.height,
+        },
+        "segments": truth.segment_names,
+        "angle_units": "radians",
+        "frames": frames,
+    }
+
+
+def save_ground_truth(truth: ClipGroundTruth, path: str | Path) -> None:
+    """Write a clip's ground truth as JSON (atomically)."""
+    atomic_write_text(path, json.dumps(ground_truth_to_dict(truth)) + "\n")

@@ -1,0 +1,132 @@
+"""The compiled DTW kernels equal the plain reference on random inputs; bounds are bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from puppetcap.retrieval.dtw import (
+    COST_KINDS,
+    DtwOptions,
+    clip_envelopes,
+    dtw,
+    frame_lower_bounds,
+)
+from puppetcap.retrieval.reference import dtw_reference, local_cost_matrix
+from puppetcap.skeleton.rotations import random_quaternions
+
+
+def _random_case(rng: np.random.Generator, cost: str, n: int, m: int, n_joints: int = 4):
+    if cost == "geodesic":
+        q = random_quaternions(n * n_joints, rng).reshape(n, n_joints, 4)
+        x = random_quaternions(m * n_joints, rng).reshape(m, n_joints, 4).astype(np.float32)
+    else:
+        q = rng.uniform(-np.pi, np.pi, size=(n, n_joints, 3))
+        x = rng.uniform(-np.pi, np.pi, size=(m, n_joints, 3)).astype(np.float32)
+        # exact zeros exercise the 0/0 case of the Canberra term
+        q[rng.random(q.shape) < 0.1] = 0.0
+        x[rng.random(x.shape) < 0.1] = 0.0
+    known = rng.random((n, n_joints)) < 0.75
+    known[rng.integers(0, n)] = False  # a frame with nothing known costs 0
+    return q, known, x
+
+
+OPTION_SETS = [
+    DtwOptions(step="symmetric", subsequence=True, norm="query"),
+    DtwOptions(step="symmetric", subsequence=False, norm="sum"),
+    DtwOptions(step="symmetric", subsequence=False, norm="none", band=3),
+    DtwOptions(step="keyframe", subsequence=True, norm="query"),
+    DtwOptions(step="keyframe", subsequence=False, norm="none"),
+]
+
+
+@pytest.mark.parametrize("cost", COST_KINDS)
+@pytest.mark.parametrize("opt_index", range(len(OPTION_SETS)))
+def test_kernel_equals_reference(cost: str, opt_index: int) -> None:
+    rng = np.random.default_rng(100 + opt_index)
+    base = OPTION_SETS[opt_index]
+    options = DtwOptions(
+        cost=cost, step=base.step, subsequence=base.subsequence, norm=base.norm, band=base.band
+    )
+    for _ in range(6):
+        n, m = int(rng.integers(2, 9)), int(rng.integers(9, 30))
+        q, known, x = _random_case(rng, cost, n, m)
+        got = dtw(q, known, x, options)
+        ref = dtw_reference(q, known, x, options)
+        assert got.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-12)
+        assert (got.start, got.end) == (ref.start, ref.end)
+        if np.isfinite(ref.cost):
+            assert ref.path[0, 0] == 0 and ref.path[-1, 0] == n - 1
+
+
+def test_masked_joint_is_skipped_not_filled() -> None:
+    rng = np.random.default_rng(3)
+    q, _, x = _random_case(rng, "canberra", 5, 12)
+    known = np.ones((5, 4), dtype=bool)
+    known[2, 1] = False
+    options = DtwOptions()
+    base = dtw(q, known, x, options).cost
+    q_changed = q.copy()
+    q_changed[2, 1] += 1.0  # an unknown joint's value must not matter
+    assert dtw(q_changed, known, x, options).cost == base
+    q_changed[2, 0] += 1.0  # a known one must
+    assert dtw(q_changed, known, x, options).cost != base
+    # normalised by the number of known dims: one known joint equal to the clip's gives 0
+    c = local_cost_matrix(q[:1], np.array([[True, False, False, False]]), q[:1], "canberra", 0.35)
+    assert c[0, 0] == 0.0
+
+
+def test_subsequence_finds_planted_segment() -> None:
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-np.pi, np.pi, size=(200, 5, 3)).astype(np.float32)
+    known = np.ones((10, 5), dtype=bool)
+    # a dense window for the symmetric step, key poses every 3rd frame for the keyframe step
+    for step, stride in (("symmetric", 1), ("keyframe", 3)):
+        q = x[120 : 120 + 10 * stride : stride].astype(np.float64)
+        q += rng.normal(0, 0.01, size=q.shape)
+        res = dtw(q, known, x, DtwOptions(step=step))
+        assert (res.start, res.end) == (120, 120 + 9 * stride)
+        assert res.cost < 0.05
+
+
+@pytest.mark.parametrize("cost", COST_KINDS)
+def test_lower_bounds_bound_costs_and_abandoning_is_exact(cost: str) -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(5):
+        q, known, x = _random_case(rng, cost, 6, 70)
+        lo, hi = clip_envelopes(x, block=8)
+        bounds = frame_lower_bounds(q, known, lo, hi, DtwOptions(cost=cost))
+        c = local_cost_matrix(q, known, x, cost, 0.35)
+        assert np.all(bounds <= c.min(axis=1) + 1e-9)
+        if cost != "geodesic":
+            assert np.any(bounds > 0) or trial > 0
+        for options in (DtwOptions(cost=cost), DtwOptions(cost=cost, step="keyframe")):
+            exact = dtw(q, known, x, options)
+            assert bounds.sum() / q.shape[0] <= exact.cost + 1e-9
+            # above the threshold: identical result; below: abandoned
+            kept = dtw(q, known, x, options, threshold=exact.cost * 1.0001, frame_bounds=bounds)
+            assert kept == exact
+            dropped = dtw(q, known, x, options, threshold=exact.cost * 0.9, frame_bounds=bounds)
+            assert dropped.cost == np.inf
+
+
+def test_wrap_around_and_zero_handling() -> None:
+    # pi - e and -pi + e are close angles for the robust variant, far for the paper's
+    q = np.full((1, 1, 3), np.pi - 0.01)
+    x = np.full((1, 1, 3), -np.pi + 0.01, dtype=np.float32)
+    known = np.ones((1, 1), dtype=bool)
+    robust = dtw(q, known, x, DtwOptions(cost="canberra")).cost
+    paper = dtw(q, known, x, DtwOptions(cost="canberra-paper")).cost
+    assert robust < 0.01 and paper == pytest.approx(1.0)
+    zero = np.zeros((1, 1, 3))
+    assert dtw(zero, known, zero.astype(np.float32), DtwOptions(cost="canberra-paper")).cost == 0
+
+
+def test_bad_options_rejected() -> None:
+    with pytest.raises(ValueError, match="cost"):
+        DtwOptions(cost="cosine")
+    with pytest.raises(ValueError, match="band"):
+        DtwOptions(band=3, subsequence=True)
+    q = np.zeros((3, 2, 3))
+    with pytest.raises(ValueError, match="known"):
+        dtw(q, np.ones((3, 3), bool), q.astype(np.float32), DtwOptions())
