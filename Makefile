@@ -8,11 +8,12 @@ export PYTHONHASHSEED := 0
 
 .PHONY: install demo test fmt lint typecheck pytest bench lock clean
 
-$(STAMP): requirements.lock pyproject.toml
+$(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.json
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q --require-hashes -r requirements.lock
 	$(BIN)/python -m pip install -q --no-deps -e .
+	npm ci --prefix tools/gltf-validator --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
 install: $(STAMP)

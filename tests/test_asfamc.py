@@ -129,6 +129,7 @@ ASF_TEMPLATE = """\
   angle {angle}
 :documentation
   anything (even numbers 1 2 3) is ignored here
+  :-) and so is a line that starts with a colon but no keyword
 :root
   order {root_order}
   axis XYZ
@@ -280,7 +281,9 @@ def test_root_position_and_orientation_preset(tmp_path: Path) -> None:
 
 
 def test_translation_dof_moves_the_bone_in_its_axis_frame(tmp_path: Path) -> None:
-    asf = _write_arm(tmp_path, upper_axis="0 0 90", upper_dof="tx rz", upper_limits="(-1 1) (-180 180)")
+    asf = _write_arm(
+        tmp_path, upper_axis="0 0 90", upper_dof="tx rz", upper_limits="(-1 1) (-180 180)"
+    )
     amc = _write_amc(tmp_path, "1\nupper 0.5 0\n")
     points = _arm_ends(asf, amc)[0]
     # Local x of the upper bone's axis frame is world y.
@@ -329,7 +332,7 @@ def _line_of(text: str, fragment: str) -> int:
         ("axis 0 0 0 XYZ\n  end", "axis 0 0 0 XYW\n  end", "XYW", "rotation order"),
         ("angle deg", "angle grad", "grad", "'deg' or 'rad'"),
         ("length 1.0\n", "length 0\n", "0", "positive"),
-        (":root", ":rooot", ":rooot", "keyword"),
+        (":units", ":unitz", ":unitz", "keyword"),
         ("order TX", "order QX", "QX", "root channels"),
         ("    upper lower\n", "    upper elbow\n", "elbow", "bone name"),
         ("    upper lower\n", "    wrist lower\n", "wrist", "bone name or 'root'"),

@@ -63,8 +63,11 @@ Frame Time: 0.04
 
 def two_joints(order: str, values: str) -> str:
     channels = " ".join(f"{axis}rotation" for axis in order)
-    return TWO_JOINTS.replace("{order}", channels).replace("{{", "{").replace("}}", "}").replace(
-        "{values}", values
+    return (
+        TWO_JOINTS.replace("{order}", channels)
+        .replace("{{", "{")
+        .replace("}}", "}")
+        .replace("{values}", values)
     )
 
 
@@ -86,7 +89,12 @@ def test_every_cmu_bvh_parses_with_31_joints(data_dir: Path) -> None:
         assert bvh.n_frames > 100
         rates[path.stem] = round(bvh.fps)
     # README: 120 fps, except the rebuilt 60 fps clips.
-    assert {stem for stem, fps in rates.items() if fps == 60} == {"74_03", "79_91", "79_92", "143_20"}
+    assert {stem for stem, fps in rates.items() if fps == 60} == {
+        "74_03",
+        "79_91",
+        "79_92",
+        "143_20",
+    }
     assert {fps for fps in rates.values()} == {60, 120}
 
 
@@ -267,6 +275,7 @@ def test_whitespace_line_endings_and_header_variants() -> None:
     variants = [
         text.replace("\n", "\r\n"),
         text.replace("\n", "\r\n", 5),
+        text.replace("\n", "\r"),
         text.replace("\t", "    "),
         text.replace("\n", "  \t\n"),
         text.rstrip("\n"),
@@ -340,7 +349,9 @@ def test_motion_with_rest_rotations_and_moving_joints_to_bvh() -> None:
     translations = np.broadcast_to(skeleton.offsets, (n_f, n_j, 3)).copy()
     translations[:, 0] += rng.normal(size=(n_f, 3))
     translations[:, 2] += rng.normal(size=(n_f, 3))  # a joint that slides
-    motion = Motion(skeleton, random_quaternions(n_f * n_j, rng).reshape(n_f, n_j, 4), translations, 0.1)
+    motion = Motion(
+        skeleton, random_quaternions(n_f * n_j, rng).reshape(n_f, n_j, 4), translations, 0.1
+    )
     bvh = bvh_from_motion(motion, {"a": "YZX"})
     assert [j.position_axes for j in bvh.joints] == ["XYZ", "", "XYZ", ""]
     assert [j.rotation_order for j in bvh.joints] == ["ZYX", "YZX", "ZYX", "ZYX"]
@@ -363,7 +374,7 @@ def test_resampling_real_clip_keeps_poses_at_shared_instants(data_dir: Path) -> 
     exact = BvhFile(bvh.joints, 1 / 120, bvh.values).to_motion()
     low = resample(exact, 30.0)
     assert low.n_frames == (exact.n_frames - 1) // 4 + 1
-    shared = exact.local_rotations[:: 4][: low.n_frames]
+    shared = exact.local_rotations[::4][: low.n_frames]
     assert quaternion_angle(low.local_rotations, shared).max() < 1e-6
     assert np.abs(low.local_translations - exact.local_translations[::4]).max() < 1e-9
     world_low = forward_kinematics(low).positions
@@ -375,6 +386,20 @@ def test_resampling_real_clip_keeps_poses_at_shared_instants(data_dir: Path) -> 
     q0, q1, qm = exact.local_rotations[:-1], exact.local_rotations[1:], mid.local_rotations[1::2]
     gap = quaternion_angle(q0, q1)
     assert np.all(quaternion_angle(q0, qm[: len(q0)]) <= 0.5 * gap + 1e-9)
+
+
+@pytest.mark.parametrize("order", ["XYZ", "YZX", "ZXY", "XZY", "YXZ", "ZYX"])
+def test_closed_form_euler_matches_the_rotation_module(order: str) -> None:
+    from puppetcap.formats.bvh import quaternions_from_euler_fast
+    from puppetcap.skeleton.rotations import quaternion_from_euler
+
+    rng = np.random.default_rng(11)
+    angles = rng.uniform(-4.0, 4.0, size=(500, 3, 3))
+    angles[0, 0] = [np.pi, 0.0, 0.0]
+    fast = quaternions_from_euler_fast(angles, order)
+    reference = quaternion_from_euler(angles, order)
+    assert np.abs(fast - reference).max() < 1e-12
+    assert np.all(fast[..., 0] >= 0)
 
 
 def test_bvh_file_attributes() -> None:
@@ -393,7 +418,9 @@ def test_bvh_file_attributes() -> None:
     for axis, angle in (([1, 0, 0], 5.0), ([0, 1, 0], 6.0)):
         from puppetcap.skeleton.rotations import quaternion_multiply
 
-        expected = quaternion_multiply(expected, quaternion_from_axis_angle(axis, np.deg2rad(angle)))
+        expected = quaternion_multiply(
+            expected, quaternion_from_axis_angle(axis, np.deg2rad(angle))
+        )
     assert quaternion_angle(q, expected) < 1e-12
 
 

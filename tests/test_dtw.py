@@ -53,7 +53,7 @@ def test_kernel_equals_reference(cost: str, opt_index: int) -> None:
         q, known, x = _random_case(rng, cost, n, m)
         got = dtw(q, known, x, options)
         ref = dtw_reference(q, known, x, options)
-        assert got.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-12)
+        assert got.cost == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
         assert (got.start, got.end) == (ref.start, ref.end)
         if np.isfinite(ref.cost):
             assert ref.path[0, 0] == 0 and ref.path[-1, 0] == n - 1
@@ -97,7 +97,7 @@ def test_lower_bounds_bound_costs_and_abandoning_is_exact(cost: str) -> None:
         lo, hi = clip_envelopes(x, block=8)
         bounds = frame_lower_bounds(q, known, lo, hi, DtwOptions(cost=cost))
         c = local_cost_matrix(q, known, x, cost, 0.35)
-        assert np.all(bounds <= c.min(axis=1) + 1e-9)
+        assert np.all(bounds <= c.min(axis=1) * (1 + 1e-6) + 1e-9)
         if cost != "geodesic":
             assert np.any(bounds > 0) or trial > 0
         for options in (DtwOptions(cost=cost), DtwOptions(cost=cost, step="keyframe")):

@@ -15,7 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats.bvh import BvhParseError, format_bvh, parse_bvh
+from puppetcap.formats import bvh as bvh_module
+from puppetcap.formats.bvh import BvhFile, BvhParseError, format_bvh, parse_bvh
 
 
 def shortened(path: Path, n_frames: int) -> bytes:
@@ -107,6 +108,44 @@ def test_mutated_real_files_raise_only_bvh_parse_error(
     again = parse_bvh(format_bvh(bvh))
     assert np.array_equal(again.values, bvh.values)
     assert again.names == bvh.names
+
+
+def _outcome(data: bytes, threshold: int) -> tuple[str, BvhFile | None]:
+    """The error message (or ``""``) and the parse (or None) with a given threshold."""
+    saved = bvh_module.COMPILED_PARSE_BYTES
+    bvh_module.COMPILED_PARSE_BYTES = threshold
+    try:
+        return "", parse_bvh(data, "fuzz.bvh")
+    except BvhParseError as error:
+        return str(error), None
+    finally:
+        bvh_module.COMPILED_PARSE_BYTES = saved
+
+
+@settings(
+    max_examples=150,
+    deadline=2000,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(which=st.integers(0, 1), mutations=st.lists(MUTATION, min_size=1, max_size=3))
+def test_compiled_path_agrees_with_general_path(
+    seeds: list[bytes], which: int, mutations: list[tuple[str, int, int, int]]
+) -> None:
+    # Threshold 0 sends even these small files through the compiled reader; a huge one
+    # keeps them on the general path. Same values or the same error message, always.
+    data = seeds[which]
+    for kind, a, b, c in mutations:
+        data = _mutate(data, kind, a, b, c)
+    (compiled_error, compiled), (general_error, general) = _outcome(data, 0), _outcome(data, 2**62)
+    assert compiled_error == general_error
+    if compiled is not None and general is not None:
+        assert compiled.names == general.names
+        assert [j.channels for j in compiled.joints] == [j.channels for j in general.joints]
+        assert compiled.frame_time == general.frame_time
+        assert np.array_equal(compiled.values, general.values)
+    else:
+        assert compiled is None and general is None
 
 
 def test_unmutated_seeds_parse(seeds: list[bytes]) -> None:

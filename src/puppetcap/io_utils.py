@@ -13,6 +13,13 @@ from pathlib import Path
 from typing import IO
 
 
+def _default_mode() -> int:
+    """File mode a plain ``open(..., "w")`` would give: 0o666 less the process umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it replaces ``path``.
@@ -36,6 +43,7 @@ def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     tmp = Path(tmp_name)
     try:
+        os.chmod(tmp, _default_mode())
         if "b" in mode:
             handle: IO = os.fdopen(fd, mode)
         else:
@@ -77,6 +85,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     os.close(fd)
     tmp = Path(tmp_name)
     try:
+        os.chmod(tmp, _default_mode())
         yield tmp
         os.replace(tmp, target)
     except BaseException:

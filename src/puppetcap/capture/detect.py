@@ -12,11 +12,13 @@ marker image's top-left, top-right, bottom-right, bottom-left. See :mod:`puppetc
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import convolve1d
 
 from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.capture.errors import CaptureError
@@ -44,12 +46,12 @@ class MarkerDetection:
     marker_id: int
     corners: FloatArray
 
-    @property
+    @functools.cached_property
     def centre(self) -> FloatArray:
         """Mean of the corners, shape (2,), pixels."""
         return self.corners.mean(axis=0)
 
-    @property
+    @functools.cached_property
     def side_px(self) -> float:
         """Mean side length in pixels."""
         return float(
@@ -83,6 +85,22 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
     return params
 
 
+def tracking_parameters() -> cv2.aruco.DetectorParameters:
+    """Leaner OpenCV parameters for video: three threshold windows, OpenCV sub-pixel corners.
+
+    For frames where markers are at least about 20 px a side (the virtual studio, a
+    webcam at arm's length).
+    """
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementWinSize = 3
+    params.minMarkerPerimeterRate = 0.02
+    params.adaptiveThreshWinSizeMin = 7
+    params.adaptiveThreshWinSizeMax = 27
+    params.adaptiveThreshWinSizeStep = 10
+    return params
+
+
 def _sample(gray: NDArray[np.float32], points: FloatArray) -> FloatArray:
     """Bilinear samples of ``gray`` at ``points`` (..., 2) pixels, border replicated."""
     flat = points.reshape(-1, 2).astype(np.float32)
@@ -107,9 +125,7 @@ def _fit_edge_line(
     base = start[None, :] + along[:, None] * (end - start)[None, :]
     grid = base[:, None, :] + offsets[None, :, None] * outward[None, None, :]
     profile = _sample(gray, grid)
-    pad = len(_PROFILE_KERNEL) // 2
-    padded = np.pad(profile, ((0, 0), (pad, pad)), mode="edge")
-    smooth = np.stack([np.convolve(row, _PROFILE_KERNEL, mode="valid") for row in padded])
+    smooth = convolve1d(profile, _PROFILE_KERNEL, axis=1, mode="nearest")
     slope = np.gradient(smooth, axis=1)
     prior = np.exp(-0.5 * (offsets / (0.6 * reach)) ** 2)
     best = np.argmax((slope * prior[None, :])[:, 1:-1], axis=1) + 1
@@ -287,6 +303,10 @@ class MarkerDetector:
         around each marker and falls back to :func:`refine_corners_by_edges`; ``"edges"``
         is the edge fit alone (faster; used by tracking); ``"none"`` keeps OpenCV's
         contour corners.
+    parameters : cv2.aruco.DetectorParameters, optional
+        OpenCV parameters (default :func:`detector_parameters`; tracking uses
+        :func:`tracking_parameters` with ``refine="none"``, keeping OpenCV's sub-pixel
+        corners).
     upsample : int
         Detect on the image enlarged this many times (cubic), which finds markers down to
         about 12 px a side in small photos; corners are mapped back and refined at the
@@ -294,7 +314,12 @@ class MarkerDetector:
     """
 
     def __init__(
-        self, dictionary_name: str, *, refine: str = "apriltag", upsample: int = 1
+        self,
+        dictionary_name: str,
+        *,
+        refine: str = "apriltag",
+        upsample: int = 1,
+        parameters: cv2.aruco.DetectorParameters | None = None,
     ) -> None:
         if refine not in ("apriltag", "edges", "none"):
             raise CaptureError(
@@ -306,7 +331,9 @@ class MarkerDetector:
         self.refine = refine
         self.upsample = int(upsample)
         dictionary = get_dictionary(dictionary_name)
-        self._detector = cv2.aruco.ArucoDetector(dictionary, detector_parameters())
+        self._detector = cv2.aruco.ArucoDetector(
+            dictionary, parameters if parameters is not None else detector_parameters()
+        )
         self._apriltag = cv2.aruco.ArucoDetector(dictionary, _apriltag_parameters())
 
     def detect(

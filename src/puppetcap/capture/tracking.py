@@ -1,42 +1,58 @@
 """Marker tracking over frames: search near last frame's markers, pose each marker, angles.
 
 Speed comes from detecting in small crops around where markers were in the previous
-frame (each crop grown by the marker's size and its last motion) instead of the whole
-image. The whole frame is searched again every ``redetect_every`` frames, and at once
-when a marker seen in the previous frame is not found in its crop, so markers that
-appear are picked up within ``redetect_every`` frames and lost ones are searched for
-immediately.
+frame (each crop grown by the marker's size and its last motion, shrunk so the marker is
+about :data:`SEARCH_SIDE_PX` a side, corners refined at full resolution with
+``cv2.cornerSubPix``) instead of the whole image. The whole frame is searched again
+every ``redetect_every`` frames, and at once when a marker seen in the previous frame
+is not found in its crop, so markers that appear are picked up within
+``redetect_every`` frames and lost ones are searched for immediately.
 
 Each detected marker gets both IPPE poses; the ambiguity is resolved with the marker's
 previous pose, else the pose predicted from a detected parent or child segment at the
 rig's rest angles (:mod:`puppetcap.capture.ippe`). Continuous input may be smoothed with
 a One Euro filter per marker (:mod:`puppetcap.capture.filters`).
 
-Joint angles: ``camera_from_segment = camera_from_marker @ inverse(segment_from_marker)``
-and the rig's joint-angle layout (:mod:`puppetcap.rig.kinematics`); a joint is known when
-its segment's and its parent's markers are both seen (the root when its own marker is).
-Unknown joints are NaN with state ``"missing"``.
+Joint angles and states come from the pose stage (:func:`puppetcap.pose.solve_pose`),
+which also recovers joints whose markers are hidden; in continuous mode the previous
+frame's pose is its prior.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.capture.camera import CameraModel
-from puppetcap.capture.detect import MarkerDetection, MarkerDetector, as_gray
+from puppetcap.capture.detect import (
+    MarkerDetection,
+    MarkerDetector,
+    as_gray,
+    tracking_parameters,
+)
 from puppetcap.capture.filters import PoseFilter
 from puppetcap.capture.ippe import MarkerPose, choose_marker_pose, marker_pose_candidates
-from puppetcap.rig.kinematics import (
-    invert_transform,
-    joint_angles_from_rotations,
-    joint_rotations_from_poses,
-)
+from puppetcap.pose import PoseFrame, solve_pose
+from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
+
+#: Crops are shrunk so the marker is about this many pixels a side before detection.
+SEARCH_SIDE_PX = 28.0
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
+
+
+def refine_corners_subpix(gray: NDArray[np.uint8], corners: FloatArray) -> FloatArray:
+    """OpenCV ``cornerSubPix`` on a marker's corners, window scaled to the marker."""
+    side = float(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).min())
+    half = int(np.clip(side / 8, 2, 6))
+    points = np.asarray(corners, np.float32).reshape(-1, 1, 2).copy()
+    cv2.cornerSubPix(gray, points, (half, half), (-1, -1), _SUBPIX_CRITERIA)
+    return points.reshape(4, 2).astype(np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,19 +84,24 @@ class TrackedFrame:
     ----------
     index : int
     observations : list of MarkerObservation
-    joint_angles : ndarray, shape (n_segments, 3), radians
-        NaN where unknown.
-    states : list of str
-        Per segment: ``"tracked"`` or ``"missing"``.
     full_search : bool
         Whether the whole image was searched this frame.
+    pose : PoseFrame or None
+        The pose stage's result (:func:`puppetcap.pose.solve_pose`): segment poses, joint
+        angles (radians, NaN where unknown) and joint states.
     """
 
     index: int
     observations: list[MarkerObservation]
-    joint_angles: FloatArray
-    states: list[str] = field(default_factory=list)
     full_search: bool = False
+    pose: PoseFrame | None = None
+
+    @property
+    def joint_angles(self) -> FloatArray:
+        """Joint angles, shape (n_segments, 3), radians; NaN where unknown."""
+        if self.pose is None:
+            raise ValueError("frame has no pose")
+        return self.pose.angles
 
     def camera_from_segment(self, rig: Rig) -> FloatArray:
         """Segment poses, shape (n_segments, 4, 4), NaN where the marker was not seen."""
@@ -106,6 +127,9 @@ class MarkerTracker:
         One Euro filter marker poses (continuous input); False for keyframes.
     fps : float
         Frame rate, for the filter.
+    use_prior : bool
+        Give the pose stage the previous frame's pose as a prior (continuous input);
+        False treats every frame on its own (keyframes).
     """
 
     def __init__(
@@ -116,13 +140,18 @@ class MarkerTracker:
         redetect_every: int = 15,
         smooth: bool = False,
         fps: float = 30.0,
+        use_prior: bool = True,
     ) -> None:
         self.rig = rig
+        self.use_prior = use_prior
+        self._prior: PoseFrame | None = None
         self.camera = camera
         self.redetect_every = max(1, int(redetect_every))
         self.smooth = smooth
         self.fps = fps
-        self.detector = MarkerDetector(rig.marker_dictionary, refine="edges")
+        self.detector = MarkerDetector(
+            rig.marker_dictionary, refine="none", parameters=tracking_parameters()
+        )
         self._previous: dict[int, MarkerDetection] = {}
         self._velocity: dict[int, FloatArray] = {}
         self._previous_pose: dict[int, FloatArray] = {}
@@ -138,39 +167,46 @@ class MarkerTracker:
         self._previous_pose.clear()
         self._filters.clear()
         self._since_full = 0
+        self._prior = None
 
-    def _search_windows(self, width: int, height: int) -> list[tuple[int, int, int, int]]:
-        boxes = []
-        for marker_id, det in self._previous.items():
-            velocity = self._velocity.get(marker_id, np.zeros(2))
-            corners = det.corners + velocity
-            grow = 0.6 * det.side_px + 4.0 + float(np.abs(velocity).max())
-            x0, y0 = corners.min(axis=0) - grow
-            x1, y1 = corners.max(axis=0) + grow
-            boxes.append([max(int(x0), 0), max(int(y0), 0), min(int(x1) + 1, width),
-                          min(int(y1) + 1, height)])
-        merged: list[list[int]] = []
-        for box in sorted(boxes):
-            for other in merged:
-                if box[0] <= other[2] and other[0] <= box[2] and box[1] <= other[3] and other[1] <= box[3]:
-                    other[0], other[1] = min(other[0], box[0]), min(other[1], box[1])
-                    other[2], other[3] = max(other[2], box[2]), max(other[3], box[3])
-                    break
-            else:
-                merged.append(list(box))
-        return [(a, b, c, d) for a, b, c, d in merged if c - a > 8 and d - b > 8]
+    def _search_window(
+        self, det: MarkerDetection, velocity: FloatArray, width: int, height: int
+    ) -> tuple[int, int, int, int]:
+        corners = det.corners + velocity
+        grow = 0.5 * det.side_px + 8.0 + float(np.abs(velocity).max())
+        x0, y0 = corners.min(axis=0) - grow
+        x1, y1 = corners.max(axis=0) + grow
+        return (max(int(x0), 0), max(int(y0), 0), min(int(x1) + 1, width), min(int(y1) + 1, height))
+
+    def _detect_near(self, gray: NDArray[np.uint8], marker_id: int) -> MarkerDetection | None:
+        """Look for one marker in a crop around its predicted place, at reduced resolution."""
+        height, width = gray.shape
+        previous = self._previous[marker_id]
+        velocity = self._velocity.get(marker_id, np.zeros(2))
+        x0, y0, x1, y1 = self._search_window(previous, velocity, width, height)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        crop = gray[y0:y1, x0:x1]
+        scale = min(1.0, SEARCH_SIDE_PX / max(previous.side_px, 1.0))
+        if scale < 1.0:
+            crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        for det in self.detector.detect(crop):
+            if det.marker_id != marker_id:
+                continue
+            corners = (det.corners + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64)
+            return MarkerDetection(marker_id, refine_corners_subpix(gray, corners))
+        return None
 
     def _detect(self, gray: NDArray[np.uint8]) -> tuple[list[MarkerDetection], bool]:
-        height, width = gray.shape
         full = not self._previous or self._since_full >= self.redetect_every - 1
         found: dict[int, MarkerDetection] = {}
         if not full:
-            for x0, y0, x1, y1 in self._search_windows(width, height):
-                for det in self.detector.detect(gray[y0:y1, x0:x1], offset=(x0, y0)):
-                    if det.marker_id in self._wanted:
-                        found.setdefault(det.marker_id, det)
-            if any(marker_id not in found for marker_id in self._previous):
-                full = True
+            for marker_id in self._previous:
+                det = self._detect_near(gray, marker_id)
+                if det is None:
+                    full = True
+                    break
+                found[marker_id] = det
         if full:
             found = {}
             for det in self.detector.detect(gray):
@@ -181,9 +217,7 @@ class MarkerTracker:
             self._since_full += 1
         return sorted(found.values(), key=lambda d: d.marker_id), full
 
-    def _reference_rotation(
-        self, segment: int, chosen: dict[int, FloatArray]
-    ) -> FloatArray | None:
+    def _reference_rotation(self, segment: int, chosen: dict[int, FloatArray]) -> FloatArray | None:
         marker_id = self.rig.segments[segment].marker_id
         if marker_id in self._previous_pose:
             return self._previous_pose[marker_id][:3, :3]
@@ -194,7 +228,9 @@ class MarkerTracker:
                 continue
             other_seg = rig.segments[other]
             camera_from_other = chosen[other] @ invert_transform(other_seg.segment_from_marker)
-            predicted = camera_from_other[:3, :3] @ rig.segments[segment].segment_from_marker[:3, :3]
+            predicted = (
+                camera_from_other[:3, :3] @ rig.segments[segment].segment_from_marker[:3, :3]
+            )
             return predicted
         return None
 
@@ -237,8 +273,9 @@ class MarkerTracker:
                 self._velocity[marker_id] = det.centre - self._previous[marker_id].centre
             new_previous[marker_id] = det
             observations.append(
-                MarkerObservation(det, segment, MarkerPose(transform, pose.reprojection_error),
-                                  ambiguous)
+                MarkerObservation(
+                    det, segment, MarkerPose(transform, pose.reprojection_error), ambiguous
+                )
             )
         for marker_id in set(self._previous_pose) - set(new_previous):
             self._previous_pose.pop(marker_id, None)
@@ -246,20 +283,10 @@ class MarkerTracker:
             if marker_id in self._filters:
                 self._filters[marker_id].reset()
         self._previous = new_previous
-        frame = TrackedFrame(self._index, observations, np.empty((0, 3)), full_search=full)
-        frame.joint_angles = joint_angles_from_observations(rig, frame)
-        frame.states = ["missing" if np.isnan(a).any() else "tracked" for a in frame.joint_angles]
+        frame = TrackedFrame(self._index, observations, full_search=full)
+        markers = {o.detection.marker_id: o.pose.camera_from_marker for o in observations}
+        frame.pose = solve_pose(rig, markers, prior=self._prior if self.use_prior else None)
+        if frame.pose.known.any():
+            self._prior = frame.pose
         self._index += 1
         return frame
-
-
-def joint_angles_from_observations(rig: Rig, frame: TrackedFrame) -> FloatArray:
-    """Joint angles (rig layout, root relative to the camera) from one frame's markers.
-
-    Returns
-    -------
-    ndarray, shape (n_segments, 3), radians
-        NaN for joints whose segment or parent segment marker was not seen.
-    """
-    poses = frame.camera_from_segment(rig)
-    return joint_angles_from_rotations(rig, joint_rotations_from_poses(rig, poses))

@@ -26,9 +26,9 @@ INDEX_NAME = "cmu-mocap-index-text.txt"
 LABELS_NAME = "labels.tsv"
 LABELS_HEADER = "trial\tdescription"
 
-_TRIAL_ID = re.compile(r"(\d{1,3})_(\d{1,3})")
-_TRIAL_LINE = re.compile(r"(\d{1,3}_\d{1,3})(?:\s+(.*))?")
-_SUBJECT_LINE = re.compile(r"Subject #(\d+)\s*(?:\((.*)\))?\s*$")
+_TRIAL_ID = re.compile(r"(\d{1,3})_(\d{1,3})", re.ASCII)
+_TRIAL_LINE = re.compile(r"(\d{1,3}_\d{1,3})(?:\s+(.*))?", re.ASCII)
+_SUBJECT_LINE = re.compile(r"Subject #(\d{1,3})\s*(?:\((.*)\))?\s*$", re.ASCII)
 
 
 def normalize_trial_id(text: str) -> str:

@@ -13,7 +13,8 @@ comment; commas and parentheses are whitespace; keywords are case-insensitive.
 - ``:units`` -- ``mass`` and ``length`` multipliers and ``angle deg|rad`` (the unit of
   every angle in the ASF, and of the AMC values unless the AMC says ``:DEGREES`` or
   ``:RADIANS``). Missing entries default to 1, 1 and ``deg``.
-- ``:documentation`` (and ``:skin``) -- skipped up to the next keyword line.
+- ``:documentation`` (and ``:skin``) -- skipped up to the next line starting with one
+  of the keywords listed here.
 - ``:root`` -- ``order`` (the AMC value order of the root, a subset of
   ``TX TY TZ RX RY RZ``; the rotations are applied about fixed axes in that order),
   ``axis`` (the Euler order of ``orientation``), ``position`` and ``orientation``.
@@ -378,9 +379,10 @@ def _split_sections(
     }
     sections: dict[str, tuple[int, list[str], list[tuple[int, list[str]]]]] = {}
     current: list[tuple[int, list[str]]] | None = None
+    free_text = False
     for number, tokens in lines:
         head = tokens[0]
-        if head.startswith(":"):
+        if head.startswith(":") and not (free_text and head.lower() not in known):
             keyword = head.lower()
             if keyword not in known:
                 raise ctx.error(
@@ -392,6 +394,7 @@ def _split_sections(
                 raise ctx.error(f"expected one {keyword} section, found a second", number, head)
             current = []
             sections[keyword] = (number, tokens[1:], current)
+            free_text = keyword in (":documentation", ":skin")
         elif current is None:
             raise ctx.error(
                 f"expected a keyword such as :version or :units, found {head!r}", number, head

@@ -18,7 +18,8 @@ Conventions this module relies on (see :mod:`puppetcap`):
   (a person is about 1.75 m from head to toe); callers who know better pass
   ``metres_per_unit``.
 
-Parsing reads the hierarchy token by token (it is small) and the MOTION block in bulk with
+Parsing reads the hierarchy token by token (it is small) and the MOTION block in bulk: a
+compiled reader for large files (:mod:`puppetcap.formats.bvh_numbers`), otherwise
 :func:`numpy.loadtxt`. Only when that fails or the frame count is wrong is the block read
 again line by line, to report the first bad line as ``FILE:LINE: expected X, found Y``.
 """
@@ -39,7 +40,6 @@ from puppetcap.io_utils import atomic_write_text
 from puppetcap.skeleton.model import FloatArray, IntArray, Motion, Skeleton
 from puppetcap.skeleton.rotations import (
     euler_from_quaternion,
-    quaternion_from_euler,
     quaternion_multiply,
 )
 
@@ -77,6 +77,12 @@ UNIT_CANDIDATES: Mapping[str, float] = {
 #: Namco ones 2.0 to 2.1 m.
 TYPICAL_SPAN_M = 2.1
 
+#: MOTION blocks of at least this many characters are parsed by the compiled reader
+#: (:mod:`puppetcap.formats.bvh_numbers`); smaller ones by :func:`numpy.loadtxt`, which
+#: starts faster. Both give the values ``float(token)`` gives.
+COMPILED_PARSE_BYTES = 256 * 1024
+
+_MOTION_LINE = re.compile(rb"^[ \t]*MOTION[ \t\r]*$", re.MULTILINE)
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _FRAMES = re.compile(r"frames\s*:?\s*(?P<value>.*)", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"frame\s*time\s*:?\s*(?P<value>.*)", re.IGNORECASE)
@@ -275,24 +281,82 @@ class BvhFile:
         """
         skeleton = self.skeleton(metres_per_unit)
         n_f, n_j = self.n_frames, skeleton.n_joints
-        rotations = np.zeros((n_f, n_j, 4))
-        rotations[..., 0] = 1.0
         translations = np.broadcast_to(skeleton.offsets, (n_f, n_j, 3)).copy()
+        position_joints, position_axes, position_columns = [], [], []
+        # Joints grouped by Euler order (completed to three axes; missing ones are 0),
+        # so that each order takes one vectorised conversion.
+        by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
         for j, joint in enumerate(self.joints):
-            block = self.values[:, self.columns(j)]
-            order = joint.rotation_order
-            if order:
-                rot_cols = [k for k, c in enumerate(joint.channels) if c in ROTATION_CHANNELS]
-                full_order = order + "".join(a for a in "XYZ" if a not in order)
-                angles_rad = np.zeros((n_f, 3))
-                angles_rad[:, : len(order)] = np.deg2rad(block[:, rot_cols])
-                rotations[:, j] = quaternion_from_euler(angles_rad, full_order)
+            first = self._columns[j]
+            angle_columns = {
+                c[0]: first + k for k, c in enumerate(joint.channels) if c[1:] == "rotation"
+            }
             for k, channel in enumerate(joint.channels):
                 if channel in POSITION_CHANNELS:
-                    translations[:, j, "XYZ".index(channel[0])] = block[:, k]
+                    position_joints.append(j)
+                    position_axes.append("XYZ".index(channel[0]))
+                    position_columns.append(first + k)
+            order = joint.rotation_order
+            if order:
+                full_order = order + "".join(a for a in "XYZ" if a not in order)
+                joints, columns = by_order.setdefault(full_order, ([], []))
+                joints.append(j)
+                # Column n_channels of the padded table below is all zeros.
+                columns.append([angle_columns.get(a, self.n_channels) for a in full_order])
+        translations[:, position_joints, position_axes] = self.values[:, position_columns]
+        rotations = np.zeros((n_f, n_j, 4))
+        rotations[..., 0] = 1.0
+        if by_order:
+            padded = np.concatenate([self.values, np.zeros((n_f, 1))], axis=1)
+            for full_order, (joints, columns) in by_order.items():
+                angles_rad = np.deg2rad(padded[:, np.array(columns)])
+                rotations[:, joints] = quaternions_from_euler_fast(angles_rad, full_order)
         if name is None:
             name = self.path.stem if self.path is not None else ""
         return Motion(skeleton, rotations, translations, self.frame_time, name)
+
+
+def quaternions_from_euler_fast(angles: FloatArray, order: str) -> FloatArray:
+    """Same as :func:`puppetcap.skeleton.rotations.quaternion_from_euler`, in closed form.
+
+    For ``R = R_a(alpha) @ R_b(beta) @ R_c(gamma)`` with ``e_a x e_b = s e_c`` (``s = +1``
+    for the cyclic orders XYZ, YZX, ZXY, else -1) and half-angle cosines/sines
+    ``ca, sa, ...``, the product of the three axis quaternions is::
+
+        w   = ca cb cc - s sa sb sc        a = sa cb cc + s ca sb sc
+        b   = ca sb cc - s sa cb sc        c = ca cb sc + s sa sb cc
+
+    which is several times faster than three general quaternion products.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (..., 3), radians
+        In the order of ``order``.
+    order : str
+        A permutation of ``"XYZ"``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Unit quaternions ``(w, x, y, z)`` with ``w >= 0``.
+    """
+    from puppetcap.skeleton.rotations import check_euler_order
+
+    a, b, c = check_euler_order(order)
+    sign = 1.0 if (b - a) % 3 == 1 else -1.0
+    half = 0.5 * angles
+    cos, sin = np.cos(half), np.sin(half)
+    ca, cb, cc = cos[..., 0], cos[..., 1], cos[..., 2]
+    sa, sb, sc = sin[..., 0], sin[..., 1], sin[..., 2]
+    cb_cc, sb_sc, sb_cc, cb_sc = cb * cc, sb * sc, sb * cc, cb * sc
+    out = np.empty(angles.shape[:-1] + (4,))
+    out[..., 0] = ca * cb_cc - sign * sa * sb_sc
+    out[..., 1 + a] = sa * cb_cc + sign * ca * sb_sc
+    out[..., 1 + b] = ca * sb_cc - sign * sa * cb_sc
+    out[..., 1 + c] = ca * cb_sc + sign * sa * sb_cc
+    flip = out[..., 0] < 0
+    out[flip] *= -1.0
+    return out
 
 
 def guess_metres_per_unit(skeleton: Skeleton, free_joints: Sequence[int] = ()) -> float:
@@ -493,6 +557,13 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>") -> BvhFile:
     BvhFile
     """
     where = str(path)
+    if isinstance(data, bytes) and len(data) >= COMPILED_PARSE_BYTES:
+        try:
+            quick = _parse_large(data, where)
+        except BvhParseError:
+            quick = None  # the general path below reports it, with the same location
+        if quick is not None:
+            return BvhFile(quick[0], quick[1], quick[2], Path(path))
     text = _decode(data) if isinstance(data, bytes) else _normalize_newlines(data)
     lines = text.split("\n")
     tokens = _Tokens(lines, where)
@@ -505,6 +576,51 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>") -> BvhFile:
     n_frames, frame_time, data_start = _parse_motion_header(lines, motion_line, where)
     values = _parse_frames(lines, data_start, n_frames, n_channels, where)
     return BvhFile(joints, frame_time, values, Path(path))
+
+
+def _parse_large(raw: bytes, where: str) -> tuple[tuple[BvhJoint, ...], float, FloatArray] | None:
+    """Joints, frame time and values of a large, well-formed file, or None.
+
+    Decodes only the hierarchy and hands the MOTION block's bytes to the compiled
+    reader. Anything unusual (no plain ``MOTION`` line, a bad frame line, old Mac line
+    endings, numbers outside the exact fast path) returns None and the caller takes the
+    general path, which also gives the located error message (a BvhParseError raised
+    here is discarded by the caller for the same reason).
+    """
+    match = _MOTION_LINE.search(raw)
+    if match is None:
+        return None
+    # The match ends the MOTION line, keeping any "\r" a CRLF line ending leaves.
+    lines = _decode(raw[: match.end()]).rstrip(" \t\n").split("\n")
+    tokens = _Tokens(lines, where)
+    joints = _parse_hierarchy(tokens)
+    n_channels = sum(len(j.channels) for j in joints)
+    tokens.expect("MOTION")
+    if n_channels == 0 or tokens.line != len(lines) or tokens.peek() is not None:
+        return None
+    # Append the lines after MOTION up to the frame time line ("Frames:" and "Frame
+    # Time:", with any blank lines between), remembering where each one ends.
+    newline = match.end()
+    if newline >= len(raw) or raw[newline] != ord("\n"):
+        return None
+    content_lines = 0
+    while content_lines < 2:
+        following = raw.find(b"\n", newline + 1)
+        if following < 0 or len(lines) > tokens.line + 64:
+            return None
+        piece = raw[newline + 1 : following].removesuffix(b"\r")
+        if b"\r" in piece:
+            return None
+        lines.append(_decode(piece))
+        content_lines += bool(piece.strip())
+        newline = following
+    n_frames, frame_time, data_start = _parse_motion_header(lines, tokens.line, where)
+    if n_frames == 0 or data_start != len(lines):
+        return None
+    from puppetcap.formats.bvh_numbers import OK, parse_rows
+
+    status, values = parse_rows(raw, n_frames, n_channels, start=newline + 1)
+    return (joints, frame_time, values) if status == OK else None
 
 
 def _parse_hierarchy(tokens: _Tokens) -> tuple[BvhJoint, ...]:
@@ -627,16 +743,30 @@ def _parse_frames(
     """The channel values; bulk parse first, line-by-line only to locate an error."""
     body = lines[start:]
     if n_frames > 0:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                values: FloatArray = np.loadtxt(body, dtype=np.float64, comments=None, ndmin=2)
-        except ValueError:
-            pass
-        else:
-            if values.shape == (n_frames, n_channels) and np.isfinite(values).all():
+        try_loadtxt = True
+        if sum(len(line) for line in body) >= COMPILED_PARSE_BYTES:
+            from puppetcap.formats.bvh_numbers import NOT_FAST, OK, parse_rows
+
+            status, compiled = parse_rows("\n".join(body).encode("utf-8"), n_frames, n_channels)
+            if status == OK:
+                return compiled
+            try_loadtxt = status == NOT_FAST
+        if try_loadtxt:
+            values = _loadtxt(body)
+            if values is not None and values.shape == (n_frames, n_channels):
                 return values
     return _parse_frames_slowly(lines, start, n_frames, n_channels, where)
+
+
+def _loadtxt(body: Sequence[str]) -> FloatArray | None:
+    """All numbers of ``body`` as rows, or None if they are not a finite table."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            values: FloatArray = np.loadtxt(body, dtype=np.float64, comments=None, ndmin=2)
+    except ValueError:
+        return None
+    return values if np.isfinite(values).all() else None
 
 
 def _parse_frames_slowly(

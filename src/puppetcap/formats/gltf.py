@@ -193,7 +193,7 @@ def read_accessor(doc: GltfDocument, index: int) -> FloatArray:
             f"accessors[{index}] has unsupported componentType/type", path=doc.path, token="type"
         )
     count = int(acc["count"])
-    out = np.zeros((count, n_comp), dtype=np.float64)
+    out: FloatArray = np.zeros((count, n_comp), dtype=np.float64)
     if "bufferView" in acc:
         view = doc.gltf["bufferViews"][acc["bufferView"]]
         raw = doc.buffers[int(view["buffer"])]
@@ -266,13 +266,18 @@ def node_parents(doc: GltfDocument) -> IntArray:
 
 
 def node_order(doc: GltfDocument) -> list[int]:
-    """All nodes, each after its parent (breadth-first from the roots)."""
+    """All nodes, each after its parent (depth-first, children in file order).
+
+    Depth-first order is also the order a BVH file lists joints in, so a skeleton built
+    from it writes to BVH with its joints in the same order.
+    """
     parents = node_parents(doc)
-    order = [i for i in range(len(doc.nodes)) if parents[i] < 0]
-    k = 0
-    while k < len(order):
-        order.extend(int(c) for c in doc.nodes[order[k]].get("children", []))
-        k += 1
+    order: list[int] = []
+    stack = [i for i in range(len(doc.nodes)) if parents[i] < 0][::-1]
+    while stack and len(order) <= len(doc.nodes):
+        node = stack.pop()
+        order.append(node)
+        stack.extend(int(c) for c in reversed(doc.nodes[node].get("children", [])))
     if len(order) != len(doc.nodes):
         raise GltfError("the node hierarchy has a cycle", path=doc.path, token="nodes")
     return order
@@ -704,7 +709,7 @@ class MeshPart:
 
 def _base_colors(doc: GltfDocument, prim: dict[str, Any], n_vertices: int) -> FloatArray:
     mats = doc.gltf.get("materials", [])
-    colors = np.full((n_vertices, 3), 0.8)
+    colors: FloatArray = np.full((n_vertices, 3), 0.8)
     if "material" not in prim or prim["material"] >= len(mats):
         return colors
     pbr = mats[prim["material"]].get("pbrMetallicRoughness", {})
@@ -769,10 +774,7 @@ def load_mesh_parts(doc: GltfDocument) -> list[MeshPart]:
                 tri = read_accessor(doc, prim["indices"]).astype(np.int64).reshape(-1, 3)
             else:
                 tri = np.arange(n_v - n_v % 3, dtype=np.int64).reshape(-1, 3)
-            if "NORMAL" in attrs:
-                nrm = read_accessor(doc, attrs["NORMAL"])
-            else:
-                nrm = np.zeros_like(pos)
+            nrm = read_accessor(doc, attrs["NORMAL"]) if "NORMAL" in attrs else np.zeros_like(pos)
             skin = int(node.get("skin", -1)) if "JOINTS_0" in attrs else -1
             if skin >= 0:
                 jnt = read_accessor(doc, attrs["JOINTS_0"]).astype(np.int64)
@@ -794,3 +796,183 @@ def inverse_bind_matrices(doc: GltfDocument, skin: int) -> FloatArray:
         return np.tile(np.eye(4), (n, 1, 1))
     flat = read_accessor(doc, s["inverseBindMatrices"])
     return flat.reshape(n, 4, 4).transpose(0, 2, 1).copy()
+
+
+def animation_names(doc: GltfDocument) -> list[str]:
+    """Names of the document's animations (``animation<i>`` for unnamed ones)."""
+    return [
+        str(a.get("name", f"animation{i}")) for i, a in enumerate(doc.gltf.get("animations", []))
+    ]
+
+
+def find_animation(doc: GltfDocument, which: str | int | None = None) -> int:
+    """Index of an animation by name or index; the last one if ``which`` is None.
+
+    Raises
+    ------
+    GltfError
+        If the file has no animations or none matches.
+    """
+    names = animation_names(doc)
+    if not names:
+        raise GltfError("the file has no animations", path=doc.path, token="animations")
+    if which is None:
+        return len(names) - 1
+    if isinstance(which, int) or str(which).isdigit():
+        index = int(which)
+        if 0 <= index < len(names):
+            return index
+    elif which in names:
+        return names.index(str(which))
+    raise GltfError(
+        f"no animation {which!r}; the file has: {', '.join(names)}",
+        path=doc.path,
+        token="animations",
+    )
+
+
+def _sample_channel(
+    times: FloatArray, values: FloatArray, interpolation: str, at: FloatArray, rotation: bool
+) -> FloatArray:
+    """Sample a LINEAR/STEP/CUBICSPLINE channel at times ``at`` (cubic: its key values)."""
+    from puppetcap.skeleton.rotations import quaternion_slerp
+
+    if interpolation == "CUBICSPLINE":
+        values = values.reshape(len(times), 3, -1)[:, 1]
+    if len(times) == 1:
+        return np.broadcast_to(values[0], (len(at), values.shape[1])).copy()
+    i1 = np.clip(np.searchsorted(times, at, side="right"), 1, len(times) - 1)
+    i0 = i1 - 1
+    span = np.maximum(times[i1] - times[i0], 1e-12)
+    w: FloatArray = np.clip((at - times[i0]) / span, 0.0, 1.0)
+    if interpolation == "STEP":
+        w = np.where(at >= times[i1], 1.0, 0.0)
+    if rotation:
+        out: FloatArray = quaternion_slerp(values[i0], values[i1], w)
+        return out
+    out = (1.0 - w)[:, None] * values[i0] + w[:, None] * values[i1]
+    return out
+
+
+def read_animation(
+    doc: GltfDocument, rig: GltfSkeleton, which: str | int | None = None, fps: float | None = None
+) -> Motion:
+    """One animation of the document as a :class:`Motion` on ``rig.skeleton``.
+
+    Parameters
+    ----------
+    doc : GltfDocument
+    rig : GltfSkeleton
+    which : str or int, optional
+        Animation name or index (default: the last one).
+    fps : float, optional
+        Sampling rate; default the rate of the animation's keys (at most 120).
+
+    Returns
+    -------
+    Motion
+        Joints without channels keep their node's rest transform; channels on other nodes
+        (not skin joints) are ignored.
+    """
+    index = find_animation(doc, which)
+    anim = doc.gltf["animations"][index]
+    name = animation_names(doc)[index]
+    node_joint = {n: j for j, n in enumerate(rig.joint_nodes)}
+    channels: dict[tuple[int, str], tuple[FloatArray, FloatArray, str]] = {}
+    end = 0.0
+    steps = []
+    for ch in anim.get("channels", []):
+        node = ch.get("target", {}).get("node")
+        path = ch.get("target", {}).get("path")
+        if node not in node_joint or path not in ("rotation", "translation"):
+            continue
+        sampler = anim["samplers"][ch["sampler"]]
+        times = read_accessor(doc, sampler["input"]).reshape(-1)
+        values = read_accessor(doc, sampler["output"])
+        channels[(node_joint[node], path)] = (
+            times,
+            values,
+            str(sampler.get("interpolation", "LINEAR")),
+        )
+        end = max(end, float(times[-1]))
+        if len(times) > 1:
+            steps.append(float(np.median(np.diff(times))))
+    if fps is None:
+        fps = min(120.0, 1.0 / min(steps)) if steps and min(steps) > 0 else 30.0
+    n_frames = int(np.floor(end * fps + 1e-3)) + 1
+    at = np.arange(n_frames) / fps
+    skel = rig.skeleton
+    node_rot = np.empty((n_frames, skel.n_joints, 4))
+    node_t = np.empty((n_frames, skel.n_joints, 3))
+    for j, node in enumerate(rig.joint_nodes):
+        rest = doc.nodes[node]
+        if "matrix" in rest:
+            m = node_local_matrix(rest)
+            rot3 = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
+            node_rot[:, j] = quaternion_from_matrix(rot3)
+            node_t[:, j] = m[:3, 3]
+        else:
+            x, y, z, w = rest.get("rotation", [0.0, 0.0, 0.0, 1.0])
+            node_rot[:, j] = [w, x, y, z]
+            node_t[:, j] = rest.get("translation", [0.0, 0.0, 0.0])
+        if (j, "rotation") in channels:
+            key_times, key_values, interp = channels[(j, "rotation")]
+            wxyz = np.concatenate([key_values[..., 3:4], key_values[..., :3]], axis=-1)
+            node_rot[:, j] = _sample_channel(key_times, wxyz, interp, at, rotation=True)
+        if (j, "translation") in channels:
+            key_times, key_values, interp = channels[(j, "translation")]
+            node_t[:, j] = _sample_channel(key_times, key_values, interp, at, rotation=False)
+    anchor_inv = np.linalg.inv(rig.node_parent_from_skeleton_parent)
+    anchor_rot = quaternion_from_matrix(anchor_inv[:, :3, :3])
+    parent_from_joint = quaternion_multiply(anchor_rot[None], node_rot)
+    local_t = np.einsum("jab,fjb->fja", anchor_inv[:, :3, :3], node_t) + anchor_inv[None, :, :3, 3]
+    rest_inv = skel.rest_rotations * np.array([1.0, -1.0, -1.0, -1.0])
+    local_rot = quaternion_multiply(rest_inv[None], parent_from_joint)
+    from puppetcap.skeleton.rotations import quaternion_normalize
+
+    return Motion(skel, quaternion_normalize(local_rot), local_t, 1.0 / fps, name)
+
+
+def validator_script() -> Path:
+    """The node script that runs the Khronos glTF validator (``tools/gltf-validator``)."""
+    from puppetcap.paths import repo_root
+
+    return repo_root() / "tools" / "gltf-validator" / "validate.js"
+
+
+def khronos_validate(path: str | Path) -> dict[str, Any]:
+    """Validate a file with the Khronos glTF validator (npm ``gltf-validator``, via node).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        The validator's JSON report (``report["issues"]["numErrors"]`` etc.).
+
+    Raises
+    ------
+    GltfError
+        If node or the validator is not installed (``npm ci --prefix tools/gltf-validator``)
+        or the validator cannot read the file.
+    """
+    import shutil
+    import subprocess
+
+    script = validator_script()
+    node = shutil.which("node")
+    if node is None or not (script.parent / "node_modules" / "gltf-validator").is_dir():
+        raise GltfError(
+            "the Khronos validator is not installed: needs node and "
+            "'npm ci --prefix tools/gltf-validator'",
+            path=path,
+        )
+    done = subprocess.run(
+        [node, str(script), str(path)], capture_output=True, text=True, check=False, timeout=300
+    )
+    if done.returncode not in (0, 1):
+        raise GltfError(f"validator failed: {done.stderr.strip()}", path=path)
+    report: dict[str, Any] = json.loads(done.stdout)
+    return report

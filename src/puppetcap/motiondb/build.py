@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from puppetcap.data.cmu_index import default_index_path, read_cmu_index
 from puppetcap.errors import PuppetcapError
 from puppetcap.formats.io import find_motion_files, load_motion
-from puppetcap.motiondb.classes import Label, label_for, read_cmu_index, read_labels_csv
+from puppetcap.motiondb.classes import Label, label_for, read_labels_csv
 from puppetcap.motiondb.storage import MotionDb, NewMotion, add_motions, write_db
-from puppetcap.paths import resolve_data_dir
 from puppetcap.rig import joint_angles_from_motion, load_rig
-from puppetcap.rig.model import Rig
 from puppetcap.rig.kinematics import EULER_ORDER
+from puppetcap.rig.model import Rig
 from puppetcap.skeleton.kinematics import resample
 from puppetcap.skeleton.model import Motion
 
@@ -62,7 +62,7 @@ class BuildReport:
 
 def default_cmu_index() -> dict[str, str]:
     """The CMU index text of the data directory, or empty if it is absent."""
-    path = resolve_data_dir() / "cmu" / "cmu-mocap-index-text.txt"
+    path = default_index_path()
     return read_cmu_index(path) if path.is_file() else {}
 
 
@@ -131,7 +131,10 @@ def _converted(
         try:
             yield convert_file(path, rig, fps, cmu_index, user_labels)
         except (PuppetcapError, ValueError, OSError) as exc:
-            reason = getattr(exc, "message", None) or str(exc) or type(exc).__name__
+            if isinstance(exc, PuppetcapError):
+                reason = exc.message if exc.line is None else f"line {exc.line}: {exc.message}"
+            else:
+                reason = str(exc) or type(exc).__name__
             skipped.append(Skipped(path, reason))
         finally:
             if progress is not None:

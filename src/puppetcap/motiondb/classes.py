@@ -6,7 +6,8 @@ Sources of a description, highest first:
    and optionally ``class``; ``trial`` is matched against the file stem;
 2. Bandai Namco file names ``dataset-1_{content}_{style}_{NNN}.bvh`` give
    ``"{content} ({style})"``;
-3. the CMU index text (``trial<TAB>description``) for CMU trial ids ``NN_MM``.
+3. the CMU index text (:func:`puppetcap.data.cmu_index.read_cmu_index`) for CMU trial
+   ids ``NN_MM``.
 
 The coarse class is the first rule of :data:`CLASS_RULES` whose keyword occurs in the
 description (whole words or word prefixes, case-insensitive), else ``"other"``. The order
@@ -95,23 +96,10 @@ def read_labels_csv(path: str | Path) -> dict[str, Label]:
             clean = {(k or "").strip().lower(): (v or "").strip() for k, v in row.items()}
             trial = clean.get("trial", "")
             if not trial:
-                raise LabelError(
-                    "a trial id expected", path=p, line=reader.line_num, token="trial"
-                )
+                raise LabelError("a trial id expected", path=p, line=reader.line_num, token="trial")
             description = clean.get("description", "")
             label = clean.get("class") or classify(description)
             out[trial] = Label(description, label)
-    return out
-
-
-def read_cmu_index(path: str | Path) -> dict[str, str]:
-    """``{trial_id: description}`` from the CMU index text (``trial<TAB>description`` lines)."""
-    out: dict[str, str] = {}
-    with open(path, encoding="utf-8", errors="replace") as handle:
-        for line in handle:
-            parts = line.rstrip("\r\n").split("\t", 1)
-            if len(parts) == 2 and _CMU_TRIAL.match(parts[0].strip()):
-                out[parts[0].strip()] = parts[1].strip()
     return out
 
 

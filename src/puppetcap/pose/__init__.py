@@ -17,14 +17,17 @@ from puppetcap.pose.solver import (
     solve_poses,
 )
 from puppetcap.pose.states import JointState, PoseFrame
+from puppetcap.pose.tracker import PoseTracker, track_poses
 
 __all__ = [
     "METHODS",
     "JointState",
     "PoseError",
     "PoseFrame",
+    "PoseTracker",
     "rig_arrays",
     "segment_poses_from_markers",
     "solve_pose",
     "solve_poses",
+    "track_poses",
 ]

@@ -25,6 +25,11 @@ OBSERVED, INFERRED, PREDICTED, UNKNOWN = 0, 1, 2, 3
 
 _jit = numba.njit(cache=True, nogil=True)
 
+#: Levenberg-Marquardt iteration cap per start.
+MAX_ITERATIONS = 100
+#: Tilt (radians) of the extra starts for components containing the root.
+START_TILT = 0.4
+
 
 @_jit
 def _skew_mul(w: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -165,8 +170,24 @@ def _forward(members, parent, offset, joint, rot, pos):
 
 @_jit
 def _residuals(
-    members, anchors, n_hinge_anchors, anchor_col, col_start, affects,
-    parent, dof, axis, offset, rot, pos, obs_rot, obs_pos, theta, sigma_p, sigma_r, n_params,
+    members,
+    anchors,
+    n_hinge_anchors,
+    anchor_col,
+    col_start,
+    affects,
+    parent,
+    dof,
+    axis,
+    offset,
+    rot,
+    pos,
+    obs_rot,
+    obs_pos,
+    theta,
+    sigma_p,
+    sigma_r,
+    n_params,
 ):
     n_a = anchors.shape[0]
     rows = 3 * n_a + 3 * n_hinge_anchors
@@ -208,8 +229,22 @@ def _residuals(
 
 
 @_jit
-def _apply(members, col_start, anchors, anchor_col, parent, dof, axis, offset, limits,
-           joint, rot, pos, theta, step):
+def _apply(
+    members,
+    col_start,
+    anchors,
+    anchor_col,
+    parent,
+    dof,
+    axis,
+    offset,
+    limits,
+    joint,
+    rot,
+    pos,
+    theta,
+    step,
+):
     for k in range(members.shape[0]):
         m = members[k]
         s = col_start[k]
@@ -238,13 +273,49 @@ def _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot):
 
 
 @_jit
-def _lm(members, anchors, n_hinge_anchors, anchor_col, col_start, affects, n_params,
-        parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos,
-        sigma_p, sigma_r, max_iterations):
+def _lm(
+    members,
+    anchors,
+    n_hinge_anchors,
+    anchor_col,
+    col_start,
+    affects,
+    n_params,
+    parent,
+    dof,
+    axis,
+    offset,
+    limits,
+    joint,
+    rot,
+    pos,
+    obs_rot,
+    obs_pos,
+    sigma_p,
+    sigma_r,
+    max_iterations,
+):
     theta = _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot)
-    r, jac = _residuals(members, anchors, n_hinge_anchors, anchor_col, col_start, affects,
-                        parent, dof, axis, offset, rot, pos, obs_rot, obs_pos, theta,
-                        sigma_p, sigma_r, n_params)
+    r, jac = _residuals(
+        members,
+        anchors,
+        n_hinge_anchors,
+        anchor_col,
+        col_start,
+        affects,
+        parent,
+        dof,
+        axis,
+        offset,
+        rot,
+        pos,
+        obs_rot,
+        obs_pos,
+        theta,
+        sigma_p,
+        sigma_r,
+        n_params,
+    )
     cost = r @ r
     lam = 1e-3
     for _ in range(max_iterations):
@@ -258,11 +329,42 @@ def _lm(members, anchors, n_hinge_anchors, anchor_col, col_start, affects, n_par
         saved_rot = rot.copy()
         saved_pos = pos.copy()
         saved_theta = theta.copy()
-        _apply(members, col_start, anchors, anchor_col, parent, dof, axis, offset, limits,
-               joint, rot, pos, theta, step)
-        r_new, jac_new = _residuals(members, anchors, n_hinge_anchors, anchor_col, col_start,
-                                    affects, parent, dof, axis, offset, rot, pos, obs_rot,
-                                    obs_pos, theta, sigma_p, sigma_r, n_params)
+        _apply(
+            members,
+            col_start,
+            anchors,
+            anchor_col,
+            parent,
+            dof,
+            axis,
+            offset,
+            limits,
+            joint,
+            rot,
+            pos,
+            theta,
+            step,
+        )
+        r_new, jac_new = _residuals(
+            members,
+            anchors,
+            n_hinge_anchors,
+            anchor_col,
+            col_start,
+            affects,
+            parent,
+            dof,
+            axis,
+            offset,
+            rot,
+            pos,
+            obs_rot,
+            obs_pos,
+            theta,
+            sigma_p,
+            sigma_r,
+            n_params,
+        )
         cost_new = r_new @ r_new
         if cost_new <= cost:
             small = np.max(np.abs(step)) < 1e-12 or cost - cost_new <= 1e-14 * cost
@@ -286,10 +388,14 @@ def _determined(members, dof, col_start, jac):
     n_params = jac.shape[1]
     out = np.ones(members.shape[0], dtype=np.bool_)
     norms = np.sqrt(np.sum(jac * jac, axis=0))
+    tiny = 1e-9 * max(np.max(norms), 1e-300)
     scaled = jac.copy()
     for j in range(n_params):
-        if norms[j] > 0:
+        if norms[j] > tiny:
             scaled[:, j] /= norms[j]
+        else:
+            norms[j] = 0.0
+            scaled[:, j] = 0.0
     gram = scaled.T @ scaled
     vals, vecs = np.linalg.eigh(gram)
     top = max(vals[-1], 1e-30)
@@ -336,8 +442,7 @@ def _init_root(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, 
 
 
 @_jit
-def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot,
-                        obs_pos):
+def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, obs_pos):
     """Alternative start: each 3-DOF member turned like its nearest seen descendant."""
     for m in members:
         if dof[m] == 1:
@@ -362,8 +467,7 @@ def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, 
 
 
 @_jit
-def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot,
-           obs_pos):
+def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos):
     """The paper's closed forms for one-segment components; False where none applies."""
     if members.shape[0] != 1 or anchors.shape[0] == 0:
         return False
@@ -431,8 +535,26 @@ def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
 
 
 @_jit
-def solve_frame(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, prior_joint,
-                prior_valid, prior_root, use_paper, sigma_p, sigma_r, rot, pos, state, paper):
+def solve_frame(
+    parent,
+    dof,
+    axis,
+    offset,
+    limits,
+    seen,
+    obs_rot,
+    obs_pos,
+    prior_joint,
+    prior_valid,
+    prior_root,
+    use_paper,
+    sigma_p,
+    sigma_r,
+    rot,
+    pos,
+    state,
+    paper,
+):
     """Solve one frame in place (``rot``, ``pos``, ``state``, ``paper``); see the module."""
     n = parent.shape[0]
     joint = prior_joint.copy()
@@ -515,8 +637,20 @@ def solve_frame(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, prior
             _forward(members, parent, offset, joint, rot, pos)
         done = False
         if use_paper:
-            done = _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
-                          obs_rot, obs_pos)
+            done = _paper(
+                members,
+                anchors,
+                parent,
+                dof,
+                axis,
+                offset,
+                limits,
+                joint,
+                rot,
+                pos,
+                obs_rot,
+                obs_pos,
+            )
         if done:
             for m in members:
                 state[m] = INFERRED
@@ -524,26 +658,60 @@ def solve_frame(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, prior
             continue
         start_joint = joint.copy()
         start_pos = pos.copy()
-        cost, jac = _lm(members, anchors, n_hinge, anchor_col, col_start, affects, n_params,
-                        parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos,
-                        sigma_p, sigma_r, 50)
-        if cost > 1e-12 * n_anchor:
-            # second start: members turned like their nearest seen descendants
-            joint2 = start_joint.copy()
-            rot2 = rot.copy()
-            pos2 = start_pos.copy()
-            _forward(members, parent, offset, joint2, rot2, pos2)
-            _init_from_children(members, anchors, parent, dof, offset, joint2, rot2, pos2,
-                                obs_rot, obs_pos)
-            cost2, jac2 = _lm(members, anchors, n_hinge, anchor_col, col_start, affects,
-                              n_params, parent, dof, axis, offset, limits, joint2, rot2, pos2,
-                              obs_rot, obs_pos, sigma_p, sigma_r, 50)
-            if cost2 < cost:
-                for m in members:
-                    joint[m] = joint2[m]
-                    rot[m] = rot2[m]
-                    pos[m] = pos2[m]
-                jac = jac2
+        start_rot = rot.copy()
+        n_starts = 8 if has_root else 2
+        best_cost = np.inf
+        best_jac = np.zeros((1, n_params))
+        best_joint = joint.copy()
+        best_rot = rot.copy()
+        best_pos = pos.copy()
+        for start in range(n_starts):
+            joint_s = start_joint.copy()
+            rot_s = start_rot.copy()
+            pos_s = start_pos.copy()
+            if start == 1:
+                # members turned like their nearest seen descendants
+                _init_from_children(
+                    members, anchors, parent, dof, offset, joint_s, rot_s, pos_s, obs_rot, obs_pos
+                )
+            elif start >= 2:
+                # the root tilted about one of its axes (mirror-like local minima)
+                turn = np.zeros(3)
+                turn[(start - 2) // 2] = START_TILT if start % 2 == 0 else -START_TILT
+                joint_s[0] = joint_s[0] @ _exp(turn)
+                _forward(members, parent, offset, joint_s, rot_s, pos_s)
+            cost, jac = _lm(
+                members,
+                anchors,
+                n_hinge,
+                anchor_col,
+                col_start,
+                affects,
+                n_params,
+                parent,
+                dof,
+                axis,
+                offset,
+                limits,
+                joint_s,
+                rot_s,
+                pos_s,
+                obs_rot,
+                obs_pos,
+                sigma_p,
+                sigma_r,
+                MAX_ITERATIONS,
+            )
+            if cost < best_cost:
+                best_cost, best_jac = cost, jac
+                best_joint, best_rot, best_pos = joint_s, rot_s, pos_s
+            if best_cost < 1e-12 * n_anchor:
+                break
+        for m in members:
+            joint[m] = best_joint[m]
+            rot[m] = best_rot[m]
+            pos[m] = best_pos[m]
+        jac = best_jac
         determined = _determined(members, dof, col_start, jac)
         for k in range(count):
             m = members[k]
@@ -558,8 +726,9 @@ def solve_frame(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, prior
 
 
 @_jit
-def solve_frames(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, use_paper,
-                 sigma_p, sigma_r):
+def solve_frames(
+    parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, use_paper, sigma_p, sigma_r
+):
     """Solve frames independently (keyframe mode, no prior).
 
     ``seen (F, n)``, ``obs_rot (F, n, 3, 3)``, ``obs_pos (F, n, 3)``; returns ``rot (F, n, 3,
@@ -576,7 +745,24 @@ def solve_frames(parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, use_
     prior_valid = np.zeros(n, dtype=np.bool_)
     prior_root = np.zeros(3)
     for f in range(n_frames):
-        solve_frame(parent, dof, axis, offset, limits, seen[f], obs_rot[f], obs_pos[f],
-                    prior_joint, prior_valid, prior_root, use_paper, sigma_p, sigma_r,
-                    rot[f], pos[f], state[f], paper[f])
+        solve_frame(
+            parent,
+            dof,
+            axis,
+            offset,
+            limits,
+            seen[f],
+            obs_rot[f],
+            obs_pos[f],
+            prior_joint,
+            prior_valid,
+            prior_root,
+            use_paper,
+            sigma_p,
+            sigma_r,
+            rot[f],
+            pos[f],
+            state[f],
+            paper[f],
+        )
     return rot, pos, state, paper

@@ -37,6 +37,7 @@ toward a prior pose, so exact data give exact angles; directions the data do not
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,7 +117,7 @@ def _check_method(method: str) -> bool:
 
 
 def segment_poses_from_markers(
-    rig: Rig, camera_from_marker: dict[int, ArrayLike]
+    rig: Rig, camera_from_marker: Mapping[int, ArrayLike]
 ) -> tuple[FloatArray, np.ndarray]:
     """``camera_from_segment`` of the segments whose marker is seen.
 
@@ -150,7 +151,7 @@ def segment_poses_from_markers(
 def _prior_arrays(rig: Rig, prior: PoseFrame | None) -> tuple[FloatArray, np.ndarray, FloatArray]:
     joint = np.broadcast_to(np.eye(3), (rig.n_segments, 3, 3)).copy()
     valid = np.zeros(rig.n_segments, dtype=bool)
-    root = np.zeros(3)
+    root: FloatArray = np.zeros(3)
     if prior is not None:
         rot = prior.parent_from_child[:, :3, :3]
         valid = np.all(np.isfinite(rot), axis=(1, 2))
@@ -162,7 +163,7 @@ def _prior_arrays(rig: Rig, prior: PoseFrame | None) -> tuple[FloatArray, np.nda
 
 def solve_pose(
     rig: Rig,
-    camera_from_marker: dict[int, ArrayLike],
+    camera_from_marker: Mapping[int, ArrayLike],
     method: str = "general",
     prior: PoseFrame | None = None,
     position_sigma: float = POSITION_SIGMA,
@@ -191,8 +192,9 @@ def solve_pose(
     """
     use_paper = _check_method(method)
     camera_from_segment, seen = segment_poses_from_markers(rig, camera_from_marker)
-    return _solve_one(rig, camera_from_segment, seen, use_paper, prior, position_sigma,
-                      rotation_sigma)
+    return _solve_one(
+        rig, camera_from_segment, seen, use_paper, prior, position_sigma, rotation_sigma
+    )
 
 
 def _solve_one(
@@ -214,9 +216,24 @@ def _solve_one(
     state = np.empty(n, dtype=np.int64)
     paper = np.empty(n, dtype=bool)
     kernel.solve_frame(
-        a.parent, a.dof, a.axis, a.offset, a.limits, seen, obs_rot, obs_pos,
-        prior_joint, prior_valid, prior_root, use_paper, position_sigma, rotation_sigma,
-        rot, pos, state, paper,
+        a.parent,
+        a.dof,
+        a.axis,
+        a.offset,
+        a.limits,
+        seen,
+        obs_rot,
+        obs_pos,
+        prior_joint,
+        prior_valid,
+        prior_root,
+        use_paper,
+        position_sigma,
+        rotation_sigma,
+        rot,
+        pos,
+        state,
+        paper,
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 
@@ -255,8 +272,17 @@ def solve_poses(
     obs_rot = np.where(seen[..., None, None], cfs[..., :3, :3], 0.0)
     obs_pos = np.where(seen[..., None], cfs[..., :3, 3], 0.0)
     rot, pos, state, paper = kernel.solve_frames(
-        a.parent, a.dof, a.axis, a.offset, a.limits, seen, obs_rot, obs_pos, use_paper,
-        position_sigma, rotation_sigma,
+        a.parent,
+        a.dof,
+        a.axis,
+        a.offset,
+        a.limits,
+        seen,
+        obs_rot,
+        obs_pos,
+        use_paper,
+        position_sigma,
+        rotation_sigma,
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,8 +37,8 @@ from puppetcap.render.scene import (
     smooth_track,
 )
 from puppetcap.render.skinning import load_character, node_world_for_motion, pose_mesh
-from puppetcap.skeleton.kinematics import forward_kinematics
 from puppetcap.retarget.bone_map import automatic_bone_map, split_name
+from puppetcap.skeleton.kinematics import forward_kinematics
 from puppetcap.skeleton.model import FloatArray, Motion, Skeleton
 from puppetcap.skeleton.rotations import quaternion_apply
 
@@ -130,6 +131,12 @@ def skeleton_subject(motion: Motion) -> Subject:
     metres = skel.metres_per_unit
     positions = pose.positions * metres
     parents, children = skeleton_bones(skel.parents)
+    # A child whose translation is animated is not held by a bone (Bandai's Hips below a
+    # joint_Root on the floor): draw no bone to it, and leave a bare root out of framing.
+    size = float(np.abs(skel.offsets).max()) or 1.0
+    rigid = np.ptp(motion.local_translations[:, children], axis=0).max(axis=1) < 1e-6 * size
+    parents, children = parents[rigid], children[rigid]
+    drawn = np.unique(np.concatenate([parents, children, list(skel.end_sites)])).astype(np.int64)
     ends = {j: off for j, off in skel.end_sites.items()}
     colours = []
     for j in list(children) + list(ends):
@@ -157,7 +164,7 @@ def skeleton_subject(motion: Motion) -> Subject:
         motion.n_frames,
         motion.frame_time,
         mesh_at,
-        positions,
+        positions[:, drawn],
         _facing(positions, skel),
         motion.name,
     )
@@ -200,7 +207,7 @@ def render_frames(
     frames = list(range(subject.n_frames)) if frames is None else frames
     anchors = subject.anchors
     centres = 0.5 * (anchors.min(axis=1) + anchors.max(axis=1))
-    window = max(1, int(round(1.0 / subject.frame_time)))
+    window = max(1, round(1.0 / subject.frame_time))
     track = smooth_track(centres, window)
     radius = float(np.max(np.linalg.norm(anchors - track[:, None, :], axis=2)))
     floor = float(anchors[..., 1].min())
@@ -240,7 +247,7 @@ def contact_sheet(
     ndarray, shape (rows * tile_h + title_h, columns * tile_w, 3), uint8 sRGB
     """
     count = max(1, min(n_frames, subject.n_frames))
-    frames = [int(round(f)) for f in np.linspace(0, subject.n_frames - 1, count)]
+    frames = [round(f) for f in np.linspace(0, subject.n_frames - 1, count)]
     tiles = list(render_frames(subject, tile, frames))
     rows = (len(tiles) + columns - 1) // columns
     tw, th = tile
@@ -252,13 +259,17 @@ def contact_sheet(
         sheet[y0 : y0 + th, c * tw : (c + 1) * tw] = img
         label = f"{frame} ({frame * subject.frame_time:.2f}s)"
         cv2.putText(
-            sheet, label, (c * tw + 6, y0 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (20, 20, 20), 1,
+            sheet,
+            label,
+            (c * tw + 6, y0 + 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            (20, 20, 20),
+            1,
             cv2.LINE_AA,
         )
     if title:
-        cv2.putText(
-            sheet, title, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA
-        )
+        cv2.putText(sheet, title, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     return sheet
 
 
@@ -327,20 +338,24 @@ def write_preview(
     if not rate > 0:
         raise RenderError(f"--fps must be positive, got {rate}", path=path, token="fps")
     n_out = max(1, int(np.floor((subject.n_frames - 1) * subject.frame_time * rate + 1e-9)) + 1)
-    frames = [min(subject.n_frames - 1, int(round(k / rate / subject.frame_time))) for k in range(n_out)]
+    frames = [min(subject.n_frames - 1, round(k / rate / subject.frame_time)) for k in range(n_out)]
     images = render_frames(subject, size, frames, on_frame=on_frame)
     with atomic_path(path) as tmp:
+        writer: Any
         if suffix == ".gif":
-            with imageio.get_writer(tmp, mode="I", duration=1000.0 / rate, loop=0) as writer:
-                for img in images:
-                    writer.append_data(img)
+            writer = imageio.get_writer(tmp, mode="I", duration=1000.0 / rate, loop=0)
         else:
-            with imageio.get_writer(
-                tmp, fps=rate, codec="libx264", macro_block_size=2, quality=7,
+            writer = imageio.get_writer(
+                tmp,
+                fps=rate,
+                codec="libx264",
+                macro_block_size=2,
+                quality=7,
                 ffmpeg_log_level="error",
-            ) as writer:
-                for img in images:
-                    writer.append_data(img)
+            )
+        with writer:
+            for img in images:
+                writer.append_data(img)
     return n_out
 
 

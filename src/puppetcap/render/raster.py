@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Attribute layout of the G-buffer: world position (3), normal (3), colour (3), uv (2), textured (1).
+#: G-buffer layout: world position (3), normal (3), colour (3), uv (2), textured flag (1).
 N_ATTRIBUTES = 12
 
 
@@ -356,8 +356,9 @@ def shadow_map(mesh: Mesh, lighting: Lighting) -> ShadowMap:
     light_from_world[:3, :3] = rotation
     light_from_world[:3, 3] = -rotation @ centre + np.array([0, 0, extent])
     half = size / 2 - 0.5
-    shadow = rasterize(mesh, light_from_world, (scale, scale, half, half), (size, size),
-                       perspective=False)
+    shadow = rasterize(
+        mesh, light_from_world, (scale, scale, half, half), (size, size), perspective=False
+    )
     return ShadowMap(light_from_world, scale, shadow.depth)
 
 
@@ -405,20 +406,35 @@ def _shade_kernel(
                 u1, v1 = min(u0 + 1, tw - 1), min(v0 + 1, th - 1)
                 fu, fv = u - u0, v - v0
                 r = (1 - fv) * ((1 - fu) * texture[v0, u0, 0] + fu * texture[v0, u1, 0]) + fv * (
-                    (1 - fu) * texture[v1, u0, 0] + fu * texture[v1, u1, 0])
+                    (1 - fu) * texture[v1, u0, 0] + fu * texture[v1, u1, 0]
+                )
                 gg = (1 - fv) * ((1 - fu) * texture[v0, u0, 1] + fu * texture[v0, u1, 1]) + fv * (
-                    (1 - fu) * texture[v1, u0, 1] + fu * texture[v1, u1, 1])
+                    (1 - fu) * texture[v1, u0, 1] + fu * texture[v1, u1, 1]
+                )
                 b = (1 - fv) * ((1 - fu) * texture[v0, u0, 2] + fu * texture[v0, u1, 2]) + fv * (
-                    (1 - fu) * texture[v1, u0, 2] + fu * texture[v1, u1, 2])
+                    (1 - fu) * texture[v1, u0, 2] + fu * texture[v1, u1, 2]
+                )
             lambert = max(nx * light[0] + ny * light[1] + nz * light[2], 0.0)
             lit = 1.0
             if use_shadow and lambert > 0:
-                px = (light_from_world[0, 0] * g[0] + light_from_world[0, 1] * g[1]
-                      + light_from_world[0, 2] * g[2] + light_from_world[0, 3])
-                py = (light_from_world[1, 0] * g[0] + light_from_world[1, 1] * g[1]
-                      + light_from_world[1, 2] * g[2] + light_from_world[1, 3])
-                pz = (light_from_world[2, 0] * g[0] + light_from_world[2, 1] * g[1]
-                      + light_from_world[2, 2] * g[2] + light_from_world[2, 3])
+                px = (
+                    light_from_world[0, 0] * g[0]
+                    + light_from_world[0, 1] * g[1]
+                    + light_from_world[0, 2] * g[2]
+                    + light_from_world[0, 3]
+                )
+                py = (
+                    light_from_world[1, 0] * g[0]
+                    + light_from_world[1, 1] * g[1]
+                    + light_from_world[1, 2] * g[2]
+                    + light_from_world[1, 3]
+                )
+                pz = (
+                    light_from_world[2, 0] * g[0]
+                    + light_from_world[2, 1] * g[1]
+                    + light_from_world[2, 2] * g[2]
+                    + light_from_world[2, 3]
+                )
                 su = min(max(int(np.rint(px * shadow_scale + centre)), 0), size - 1)
                 sv = min(max(int(np.rint(py * shadow_scale + centre)), 0), size - 1)
                 if pz > shadow_depth[sv, su] + bias:
@@ -562,7 +578,9 @@ def distort_image(
     height, width = image.shape[:2]
     key = (width, height, tuple(np.ravel(camera_matrix)), tuple(np.ravel(distortion)))
     if key not in _DISTORTION_MAPS:
-        xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+        xs, ys = np.meshgrid(
+            np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64)
+        )
         pixels = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
         ideal = cv2.undistortPoints(pixels, camera_matrix, distortion, P=camera_matrix)
         ideal = ideal.reshape(height, width, 2).astype(np.float32)

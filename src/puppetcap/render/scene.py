@@ -77,7 +77,16 @@ def _box_frames(start: FloatArray, end: FloatArray) -> tuple[FloatArray, FloatAr
 
 # Eight corners of a box around a bone, as (along, u, v) multipliers; faces as quads.
 _CORNERS = np.array(
-    [[0, -1, -1], [0, 1, -1], [0, 1, 1], [0, -1, 1], [1, -1, -1], [1, 1, -1], [1, 1, 1], [1, -1, 1]],
+    [
+        [0, -1, -1],
+        [0, 1, -1],
+        [0, 1, 1],
+        [0, -1, 1],
+        [1, -1, -1],
+        [1, 1, -1],
+        [1, 1, 1],
+        [1, -1, 1],
+    ],
     dtype=np.float64,
 )
 _FACES = np.array(

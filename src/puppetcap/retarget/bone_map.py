@@ -9,7 +9,8 @@ from the chest towards the head. This covers Mixamo (``mixamorig:LeftForeArm``),
 (``leftLowerArm``, ``J_Bip_L_LowerArm``), CMU BVH (``LeftForeArm``) and ASF (``lradius``),
 Bandai Namco (``LowerArm_L``) and plain names (``LowerArmL``, ``forearm.L``, ``Arm_L``).
 
-A mapping file (YAML, ``canonical_joint: bone name``) overrides any entry.
+A mapping file (YAML, ``canonical_joint: bone name``, optionally in ``source:`` and
+``target:`` sections) overrides any entry.
 """
 
 from __future__ import annotations
@@ -208,13 +209,23 @@ def automatic_bone_map(skeleton: Skeleton) -> dict[str, str]:
             found["neck"] = below[0]
     for side in SIDES:
         shoulder, upper_arm = found.get(f"{side}_shoulder"), found.get(f"{side}_upper_arm")
-        if shoulder is not None and (shoulder == upper_arm or "chest" in found and shoulder == found["chest"]):
+        if shoulder is not None and (
+            shoulder == upper_arm or ("chest" in found and shoulder == found["chest"])
+        ):
             del found[f"{side}_shoulder"]
     return {k: skeleton.names[found[k]] for k in CANONICAL_JOINTS if k in found}
 
 
-def load_map_file(path: str | Path) -> dict[str, str]:
-    """Read a YAML mapping file ``canonical_joint: bone name``.
+def load_map_file(path: str | Path) -> dict[str, dict[str, str]]:
+    """Read a YAML mapping file.
+
+    Either flat, ``canonical_joint: bone name`` lines for the target model, or with
+    ``source:`` and/or ``target:`` sections holding such lines for each skeleton.
+
+    Returns
+    -------
+    dict
+        ``{"source": {...}, "target": {...}}`` (each possibly empty).
 
     Raises
     ------
@@ -236,21 +247,41 @@ def load_map_file(path: str | Path) -> dict[str, str]:
             path=path,
         )
     lines = text.splitlines()
-    out: dict[str, str] = {}
-    for key, value in data.items():
-        line = next((i + 1 for i, t in enumerate(lines) if t.strip().startswith(f"{key}")), None)
-        if key not in CANONICAL_JOINTS:
+
+    def line_of(key: str) -> int | None:
+        return next((i + 1 for i, t in enumerate(lines) if t.strip().startswith(f"{key}:")), None)
+
+    sections = (
+        {k: data.get(k) or {} for k in ("source", "target")}
+        if set(data) <= {"source", "target"}
+        else {"source": {}, "target": data}
+    )
+    out: dict[str, dict[str, str]] = {"source": {}, "target": {}}
+    for section, entries in sections.items():
+        if not isinstance(entries, dict):
             raise RetargetError(
-                f"unknown canonical joint {key!r}; expected one of {', '.join(CANONICAL_JOINTS)}",
+                f"{section}: expected 'canonical_joint: bone name' lines",
                 path=path,
-                line=line,
-                token=str(key),
+                line=line_of(section),
+                token=section,
             )
-        if not isinstance(value, str):
-            raise RetargetError(
-                f"{key}: expected a bone name, got {value!r}", path=path, line=line, token=str(key)
-            )
-        out[str(key)] = value
+        for key, value in entries.items():
+            if key not in CANONICAL_JOINTS:
+                raise RetargetError(
+                    f"unknown canonical joint {key!r}; expected one of "
+                    f"{', '.join(CANONICAL_JOINTS)}",
+                    path=path,
+                    line=line_of(str(key)),
+                    token=str(key),
+                )
+            if not isinstance(value, str):
+                raise RetargetError(
+                    f"{key}: expected a bone name, got {value!r}",
+                    path=path,
+                    line=line_of(str(key)),
+                    token=str(key),
+                )
+            out[section][str(key)] = value
     return out
 
 

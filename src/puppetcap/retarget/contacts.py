@@ -9,7 +9,8 @@ During each contact the target's ankle is held at one place: horizontally, where
 transferred motion puts it on average over the contact (so the target's own proportions,
 e.g. a robot's wide hips, are respected); vertically, at the target's standing ankle height
 plus the source ankle's lift above its own standing height, scaled (so a heel rising at
-the end of a step still rises). The hip-knee-ankle chain reaches it with
+the end of a step still rises). The planted foot is then pitched about the ankle so its toe
+tip is as high above the floor as the source's (scaled): on the floor when the source's is. The hip-knee-ankle chain reaches it with
 an analytic two-bone IK that keeps the knee's bending plane; the target's foot keeps its
 transferred world orientation. The fix fades in and out over :data:`BLEND_SECONDS`
 around each contact so the legs do not jump.
@@ -24,7 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.retarget.bone_map import SIDES
-from puppetcap.retarget.transfer import Transfer, WorldMotion, foot_points, rest_world, swing_between
+from puppetcap.retarget.transfer import (
+    Transfer,
+    WorldMotion,
+    foot_points,
+    rest_world,
+    swing_between,
+)
 from puppetcap.skeleton.model import FloatArray, Skeleton
 from puppetcap.skeleton.rotations import (
     quaternion_apply,
@@ -87,7 +94,7 @@ def detect_contacts(
     FootContacts
     """
     flags = {}
-    min_len = max(1, int(round(MIN_CONTACT_SECONDS / frame_time)))
+    min_len = max(1, round(MIN_CONTACT_SECONDS / frame_time))
     for side in SIDES:
         points = foot_points(skeleton, world, mapping, side)
         low = points[..., 1].min(axis=1) - ground
@@ -170,7 +177,7 @@ def plant_feet(
     contacts: FootContacts,
     source_map: Mapping[str, int],
     frame_time: float,
-) -> WorldMotion:
+) -> tuple[WorldMotion, dict[str, FloatArray]]:
     """The target's world motion with its feet held where the source's feet are planted.
 
     Parameters
@@ -187,14 +194,17 @@ def plant_feet(
     -------
     WorldMotion
         Metres; only the legs' joints change.
+    dict of str to ndarray, shape (n_frames,)
+        Per side, how much of the IK fix is applied in each frame (0 to 1).
     """
     world = transfer.world
     pos, rot = world.positions.copy(), world.rotations.copy()
     n_f = pos.shape[0]
     rest = rest_world(target)
     src = transfer.source_world
-    hips_s, hips_t = source_map["hips"], target_map["hips"]
-    blend = max(1, int(round(BLEND_SECONDS / frame_time)))
+    weights: dict[str, FloatArray] = {side: np.zeros(n_f) for side in SIDES}
+    _hips_s, hips_t = source_map["hips"], target_map["hips"]
+    blend = max(1, round(BLEND_SECONDS / frame_time))
     for side in SIDES:
         foot_t = target_map.get(f"{side}_foot")
         foot_s = source_map.get(f"{side}_foot")
@@ -214,7 +224,7 @@ def plant_feet(
             lo, hi = max(0, start - blend), min(n_f, stop + blend)
             mapped = np.broadcast_to(planted, (hi - lo, 3)).copy()
             mapped[:, 1] = transfer.target_ground + ankle_height + np.maximum(lift[lo:hi], 0.0)
-            ramp = np.ones(hi - lo)
+            ramp: FloatArray = np.ones(hi - lo)
             frames = np.arange(lo, hi)
             ramp = np.where(frames < start, (frames - lo + 1) / (start - lo + 1), ramp)
             ramp = np.where(frames >= stop, (hi - frames) / (hi - stop + 1), ramp)
@@ -223,6 +233,7 @@ def plant_feet(
             weight[lo:hi] = np.maximum(weight[lo:hi], ramp)
         active = weight > 0
         if not np.any(active):
+            weights[side] = weight
             continue
         goal = weight[:, None] * goal + (1 - weight[:, None]) * pos[:, foot_t]
         idx = np.flatnonzero(active)
@@ -240,7 +251,56 @@ def plant_feet(
         # Keep the foot's own world orientation; its children follow.
         fix = quaternion_multiply(foot_rot, quaternion_conjugate(rot[idx, foot_t]))
         _rotate_subtree(target, target_map, pos, rot, idx, foot_t, fix, pos[idx, foot_t])
-    return WorldMotion(pos, quaternion_normalize(rot))
+        src_low = foot_points(source, src, source_map, side)[idx, :, 1].min(axis=1)
+        low_height = transfer.target_ground + transfer.height_scale * np.maximum(
+            src_low - transfer.source_ground, 0.0
+        )
+        n_points = foot_points(target, WorldMotion(pos[:1], rot[:1]), target_map, side).shape[1]
+        _place_toes(target, target_map, side, pos, rot, idx, weight[idx], low_height, -1, False)
+        if n_points > 2:
+            _place_toes(target, target_map, side, pos, rot, idx, weight[idx], low_height, 1, True)
+        weights[side] = weight
+    return WorldMotion(pos, quaternion_normalize(rot)), weights
+
+
+def _place_toes(
+    skeleton: Skeleton,
+    mapping: Mapping[str, int],
+    side: str,
+    pos: FloatArray,
+    rot: FloatArray,
+    frames: np.ndarray,
+    weight: FloatArray,
+    height: FloatArray,
+    point: int,
+    only_up: bool,
+) -> None:
+    """Pitch a planted foot about its ankle so one of its points is at ``height`` (world y).
+
+    The source's lowest foot point sets ``height``; the target's toe tip (``point=-1``) is
+    put there, then its toe joint (``point=1``, ``only_up``) is raised to it if it went
+    lower. Without this a foot whose ankle sits higher above its toes than the source's
+    would hover (or dig in) although its direction copies the source's exactly.
+    """
+    foot = mapping[f"{side}_foot"]
+    tips = foot_points(skeleton, WorldMotion(pos[frames], rot[frames]), mapping, side)[:, point]
+    ankle = pos[frames, foot]
+    v = tips - ankle
+    tip_height = height if not only_up else np.maximum(height, tips[:, 1])
+    length = np.linalg.norm(v, axis=1)
+    flat = np.linalg.norm(v[:, [0, 2]], axis=1)
+    want_y = np.clip(tip_height - ankle[:, 1], -0.95 * length, 0.95 * length)
+    want_flat = np.sqrt(np.maximum(length**2 - want_y**2, 0.0))
+    scale = want_flat / np.maximum(flat, 1e-9)
+    goal = np.stack([v[:, 0] * scale, want_y, v[:, 2] * scale], axis=1)
+    ok = (flat > 1e-6) & (weight > 0) & (np.abs(want_y - v[:, 1]) > 1e-9)
+    if not np.any(ok):
+        return
+    turn = swing_between(v[ok], goal[ok])
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    w = weight[ok][:, None]
+    turn = quaternion_normalize((1 - w) * identity + w * turn)
+    _rotate_subtree(skeleton, mapping, pos, rot, frames[ok], foot, turn, ankle[ok])
 
 
 def _rest_facing(rest: WorldMotion, mapping: Mapping[str, int]) -> FloatArray:

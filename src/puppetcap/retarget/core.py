@@ -11,6 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from puppetcap.retarget.bone_map import bone_map
 from puppetcap.retarget.contacts import FootContacts, detect_contacts, plant_feet
 from puppetcap.retarget.transfer import (
@@ -19,7 +21,7 @@ from puppetcap.retarget.transfer import (
     motion_from_world,
     transfer_rotations,
 )
-from puppetcap.skeleton.model import Motion, Skeleton
+from puppetcap.skeleton.model import FloatArray, Motion, Skeleton
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +40,9 @@ class RetargetResult:
         The world transfer before foot planting (scale, floors, source world motion).
     source_map, target_map : dict of str to int
         Canonical joint -> joint index.
+    ik_weight : ndarray, shape (n_frames, 2)
+        How much of the foot-planting fix is applied to the left and right leg per frame
+        (0: the legs are exactly the transferred rotations).
     """
 
     motion: Motion
@@ -46,6 +51,7 @@ class RetargetResult:
     transfer: Transfer
     source_map: dict[str, int]
     target_map: dict[str, int]
+    ik_weight: FloatArray
 
 
 def retarget(
@@ -81,9 +87,7 @@ def retarget(
     RetargetError
         If either skeleton cannot be mapped.
     """
-    source_map = bone_map(
-        source.skeleton, source_overrides, source=source_path, map_path=map_path
-    )
+    source_map = bone_map(source.skeleton, source_overrides, source=source_path, map_path=map_path)
     target_map = bone_map(target, target_overrides, source=target_path, map_path=map_path)
     transfer = transfer_rotations(source, source_map, target, target_map)
     contacts = detect_contacts(
@@ -94,7 +98,11 @@ def retarget(
         source.frame_time,
     )
     world = transfer.world
+    ik_weight: FloatArray = np.zeros((source.n_frames, 2))
     if plant:
-        world = plant_feet(source.skeleton, target, target_map, transfer, contacts, source_map, source.frame_time)
+        world, weights = plant_feet(
+            source.skeleton, target, target_map, transfer, contacts, source_map, source.frame_time
+        )
+        ik_weight = np.stack([weights["left"], weights["right"]], axis=1)
     motion = motion_from_world(target, world, source.frame_time, source.name)
-    return RetargetResult(motion, world, contacts, transfer, source_map, target_map)
+    return RetargetResult(motion, world, contacts, transfer, source_map, target_map, ik_weight)

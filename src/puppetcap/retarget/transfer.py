@@ -125,14 +125,21 @@ def swing_between(a: FloatArray, b: FloatArray) -> FloatArray:
     sin = np.linalg.norm(axis, axis=-1)
     cos = np.sum(a * b, axis=-1)
     # Opposite directions: any axis perpendicular to a.
-    helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    helper = np.where(
+        np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    )
     perp = np.cross(a, helper)
     axis = np.where((sin < 1e-9)[..., None] & (cos < 0)[..., None], perp, axis)
     return quaternion_from_axis_angle(axis, np.arctan2(sin, cos))
 
 
-def bone_end(skeleton: Skeleton, joint: int, positions: FloatArray, rotations: FloatArray,
-             canonical_child: int | None) -> FloatArray | None:
+def bone_end(
+    skeleton: Skeleton,
+    joint: int,
+    positions: FloatArray,
+    rotations: FloatArray,
+    canonical_child: int | None,
+) -> FloatArray | None:
     """Where the bone starting at ``joint`` ends: its canonical child, else its children.
 
     Parameters
@@ -163,10 +170,9 @@ def canonical_children(mapping: Mapping[str, int]) -> dict[str, str]:
     """For each mapped canonical joint, its first mapped canonical child (if any)."""
     out: dict[str, str] = {}
     for child, parent in CANONICAL_PARENT.items():
-        if parent in mapping and child in mapping and parent not in out:
+        if parent is not None and parent in mapping and child in mapping and parent not in out:
             out[parent] = child
-    if "hips" in out:
-        del out["hips"]
+    out.pop("hips", None)
     return out
 
 
@@ -202,8 +208,9 @@ def leg_length(world: WorldMotion, mapping: Mapping[str, int]) -> float:
     return float(np.mean(lengths))
 
 
-def foot_points(skeleton: Skeleton, world: WorldMotion, mapping: Mapping[str, int],
-                side: str) -> FloatArray:
+def foot_points(
+    skeleton: Skeleton, world: WorldMotion, mapping: Mapping[str, int], side: str
+) -> FloatArray:
     """World positions of the points of a foot that can touch the ground.
 
     The ankle, the toe joint and the toes' end (when the skeleton has them).
@@ -338,10 +345,16 @@ def transfer_rotations(
         js, jt = source_map[c], target_map[c]
         child = children_tgt.get(c) if children_tgt.get(c) == children_src.get(c) else None
         align = np.array([1.0, 0.0, 0.0, 0.0])
-        end_s = bone_end(src_skel, js, src_rest.positions, src_rest.rotations,
-                         source_map[child] if child else None)
-        end_t = bone_end(target, jt, tgt_rest.positions, tgt_rest.rotations,
-                         target_map[child] if child else None)
+        end_s = bone_end(
+            src_skel,
+            js,
+            src_rest.positions,
+            src_rest.rotations,
+            source_map[child] if child else None,
+        )
+        end_t = bone_end(
+            target, jt, tgt_rest.positions, tgt_rest.rotations, target_map[child] if child else None
+        )
         if c != "hips" and end_s is not None and end_t is not None:
             d_s = end_s[0] - src_rest.positions[0, js]
             d_t = end_t[0] - tgt_rest.positions[0, jt]
@@ -351,7 +364,7 @@ def transfer_rotations(
             src_world.rotations[:, js], quaternion_conjugate(src_rest.rotations[0, js])
         )
         world_c = quaternion_multiply(delta, quaternion_multiply(align, tgt_rest.rotations[0, jt]))
-        if child is not None and c != "hips":
+        if child is not None and end_s is not None and c != "hips":
             # Source joints between c and its child may move on their own (CMU's Neck1):
             # turn the bone onto the source's actual direction.
             d_now = src_world.positions[:, source_map[child]] - src_world.positions[:, js]
@@ -479,7 +492,9 @@ def motion_from_world(
             inv_p = quaternion_conjugate(world.rotations[:, p])
             parent_from_joint = quaternion_multiply(inv_p, world.rotations[:, j])
             t = quaternion_apply(inv_p, world.positions[:, j] - world.positions[:, p]) / metres
-            same = np.max(np.abs(t - skeleton.offsets[j])) < 1e-6 * max(1.0, float(np.abs(skeleton.offsets).max()))
+            same = np.max(np.abs(t - skeleton.offsets[j])) < 1e-6 * max(
+                1.0, float(np.abs(skeleton.offsets).max())
+            )
             local_t[:, j] = skeleton.offsets[j] if same else t
         local_rot[:, j] = quaternion_multiply(
             quaternion_conjugate(skeleton.rest_rotations[j]), parent_from_joint

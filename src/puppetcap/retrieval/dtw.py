@@ -2,7 +2,7 @@
 
 Inputs are feature sequences grouped by joint:
 
-- query ``q`` : shape (n, n_joints, n_dims) float64, with a mask ``known`` (n, n_joints) bool;
+- query ``q`` : shape (n, n_joints, n_dims), with a mask ``known`` (n, n_joints) bool;
   joints marked unknown in a query frame are skipped in that frame (never filled);
 - clip ``x`` : shape (m, n_joints, n_dims) float32, every joint known.
 
@@ -70,6 +70,9 @@ NORMS = ("none", "query", "sum")
 #: Softening of the robust Canberra denominator, radians.
 CANBERRA_TAU = 0.35
 
+#: Factor applied to lower bounds so float32 rounding in the kernels never beats them.
+BOUND_MARGIN = 1.0 - 1e-4
+
 #: Clip frames per envelope block in :func:`clip_envelopes`.
 ENVELOPE_BLOCK = 16
 
@@ -135,12 +138,13 @@ def _wrap(d: float) -> float:
     return d
 
 
-@numba.njit(cache=True, fastmath=True)
-def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
     """Local costs of query frame ``i`` against clip frames ``lo..hi`` into ``out[lo:hi+1]``.
 
     ``xt`` holds clips transposed, shape (n_groups, n_dims, total_frames), C order, so the
-    inner loop runs over contiguous clip frames (SIMD); the clip starts at column ``off``. ``q[i, a]`` is compared with clip group ``cols[a]``;
+    inner loop runs over contiguous clip frames (SIMD); the clip starts at column ``off``.
+    ``q[i, a]`` is compared with clip group ``cols[a]``;
     ``w[i, a]`` is 0 for unknown groups and ``1 / (number of known dims)`` (per-dimension
     costs) or ``1 / (number of known joints)`` (per-joint costs) otherwise, so the sum is
     the mean over what is known. Per-dimension costs take inputs in [-pi, pi], where a
@@ -148,9 +152,16 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):  # type: ign
     """
     n_active = q.shape[1]
     n_dims = q.shape[2]
-    two_pi = 2.0 * np.pi
-    for j in range(lo, hi + 1):
-        out[j] = 0.0
+    two_pi = np.float32(2.0 * np.pi)
+    tiny = np.float32(1e-30)
+    tau32 = np.float32(tau)
+    one = np.float32(1.0)
+    two = np.float32(2.0)
+    # slices, so that the inner loops index from 0 and vectorise (float32, 16 lanes)
+    o = out[lo : hi + 1]
+    t = tmp[lo : hi + 1]
+    width = o.shape[0]
+    o[:] = 0.0
     for a in range(n_active):
         wa = w[i, a]
         if wa == 0.0:
@@ -160,46 +171,45 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):  # type: ign
             for d in range(n_dims):
                 u = q[i, a, d]
                 au = abs(u)
-                row = xt[c, d]
+                row = xt[c, d, off + lo : off + hi + 1]
                 if kind == 0:
-                    for j in range(lo, hi + 1):
-                        v = np.float64(row[off + j])
-                        out[j] += wa * abs(u - v) / max(au + abs(v), 1e-300)
+                    for j in range(width):
+                        v = row[j]
+                        o[j] += wa * abs(u - v) / max(au + abs(v), tiny)
                 elif kind == 1:
-                    for j in range(lo, hi + 1):
-                        v = np.float64(row[off + j])
+                    for j in range(width):
+                        v = row[j]
                         diff = abs(u - v)
                         diff = min(diff, two_pi - diff)
-                        out[j] += wa * diff / (au + abs(v) + tau)
+                        o[j] += wa * diff / (au + abs(v) + tau32)
                 else:
-                    for j in range(lo, hi + 1):
-                        diff = abs(u - np.float64(row[off + j]))
-                        out[j] += wa * min(diff, two_pi - diff)
+                    for j in range(width):
+                        diff = abs(u - row[j])
+                        o[j] += wa * min(diff, two_pi - diff)
         else:
-            for j in range(lo, hi + 1):
-                tmp[j] = 0.0
+            t[:] = 0.0
             for d in range(n_dims):
                 u = q[i, a, d]
-                row = xt[c, d]
+                row = xt[c, d, off + lo : off + hi + 1]
                 if kind == 3:
-                    for j in range(lo, hi + 1):
-                        tmp[j] += u * np.float64(row[off + j])
+                    for j in range(width):
+                        t[j] += u * row[j]
                 else:
-                    for j in range(lo, hi + 1):
-                        diff = u - np.float64(row[off + j])
-                        tmp[j] += diff * diff
+                    for j in range(width):
+                        diff = u - row[j]
+                        t[j] += diff * diff
             if kind == 3:
-                for j in range(lo, hi + 1):
-                    out[j] += wa * 2.0 * np.arccos(min(abs(tmp[j]), 1.0))
+                for j in range(width):
+                    o[j] += wa * two * np.arccos(min(abs(t[j]), one))
             else:
-                for j in range(lo, hi + 1):
-                    out[j] += wa * np.sqrt(tmp[j])
+                for j in range(width):
+                    o[j] += wa * np.sqrt(t[j])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _dtw_kernel(
     q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
-):  # type: ignore[no-untyped-def]
+):
     """Rolling-row DTW; returns (normalised cost, start, end) or (inf, -1, -1) if abandoned.
 
     The clip is ``xt[:, :, off : off + m]`` (see :func:`_cost_row`). ``threshold`` is in
@@ -218,8 +228,8 @@ def _dtw_kernel(
     curr = np.full(m, _INF)
     prev_start = np.full(m, -1, dtype=np.int64)
     curr_start = np.full(m, -1, dtype=np.int64)
-    cost = np.empty(m)
-    tmp = np.empty(m)
+    cost = np.empty(m, dtype=np.float32)
+    tmp = np.empty(m, dtype=np.float32)
     use_band = band >= 0 and not subsequence and step == 0
     for i in range(n):
         lo = 0
@@ -232,58 +242,64 @@ def _dtw_kernel(
         curr[:] = _INF
         curr_start[:] = -1
         row_min = _INF
-        if step == 0:
+        if i == 0:
+            if subsequence:
+                for j in range(lo, hi + 1):
+                    curr[j] = cost[j]
+                    curr_start[j] = j
+                    row_min = min(row_min, cost[j])
+            elif step == 0:
+                # whole-clip symmetric: the first row accumulates from (0, 0)
+                total = 0.0
+                for j in range(0, hi + 1):
+                    total += cost[j]
+                    curr[j] = total
+                    curr_start[j] = 0
+                row_min = cost[0]
+            else:
+                curr[0] = cost[0]
+                curr_start[0] = 0
+                row_min = cost[0]
+        elif step == 0:
+            # (i-1, j-1), (i-1, j), (i, j-1); ties prefer that order
+            left = _INF
+            left_start = -1
+            if lo > 0:
+                diag = prev[lo - 1]
+                diag_start = prev_start[lo - 1]
+            else:
+                diag = _INF
+                diag_start = -1
             for j in range(lo, hi + 1):
-                best = _INF
-                best_start = -1
-                if i == 0:
-                    if subsequence:
-                        best = 0.0
-                        best_start = j
-                    elif j == 0:
-                        best = 0.0
-                        best_start = 0
-                    elif curr[j - 1] < _INF:
-                        best = curr[j - 1]
-                        best_start = curr_start[j - 1]
-                else:
-                    if j > 0 and prev[j - 1] < best:
-                        best = prev[j - 1]
-                        best_start = prev_start[j - 1]
-                    if prev[j] < best:
-                        best = prev[j]
-                        best_start = prev_start[j]
-                    if j > 0 and curr[j - 1] < best:
-                        best = curr[j - 1]
-                        best_start = curr_start[j - 1]
-                if best < _INF:
-                    curr[j] = best + cost[j]
-                    curr_start[j] = best_start
-                    if curr[j] < row_min:
-                        row_min = curr[j]
+                best = diag
+                best_start = diag_start
+                up = prev[j]
+                if up < best:
+                    best = up
+                    best_start = prev_start[j]
+                if left < best:
+                    best = left
+                    best_start = left_start
+                diag = up
+                diag_start = prev_start[j]
+                value = best + cost[j]
+                curr[j] = value
+                curr_start[j] = best_start
+                left = value
+                left_start = best_start
+                row_min = min(row_min, value)
         else:
             # keyframe step: D[i, j] = c[i, j] + min_{j' < j} D[i-1, j'] (running minimum)
             run = _INF
             run_start = -1
             for j in range(m):
-                if i == 0:
-                    if subsequence or j == 0:
-                        best = 0.0
-                        best_start = j
-                    else:
-                        best = _INF
-                        best_start = -1
-                else:
-                    best = run
-                    best_start = run_start
-                    if prev[j] < run:
-                        run = prev[j]
-                        run_start = prev_start[j]
-                if best < _INF:
-                    curr[j] = best + cost[j]
-                    curr_start[j] = best_start
-                    if curr[j] < row_min:
-                        row_min = curr[j]
+                value = run + cost[j]
+                curr[j] = value
+                curr_start[j] = run_start
+                row_min = min(row_min, value)
+                if prev[j] < run:
+                    run = prev[j]
+                    run_start = prev_start[j]
         if row_min + lb_rest[i] > limit:
             return _INF, -1, -1
         prev, curr = curr, prev
@@ -303,8 +319,8 @@ def _dtw_kernel(
     return prev[m - 1] / scale, 0, m - 1
 
 
-@numba.njit(cache=True, fastmath=True)
-def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):
     """Lower bound of ``_local_cost`` of query frame ``i`` over the frames of block ``b``."""
     n_active = q.shape[1]
     n_dims = q.shape[2]
@@ -352,8 +368,8 @@ def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):  # type: ignore[no-untype
     return total
 
 
-@numba.njit(cache=True, parallel=True)
-def _block_minmax(frames, starts, ends, lo, hi):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _block_minmax(frames, starts, ends, lo, hi):
     for b in numba.prange(starts.shape[0]):
         for k in range(frames.shape[1]):
             for d in range(frames.shape[2]):
@@ -367,8 +383,8 @@ def _block_minmax(frames, starts, ends, lo, hi):  # type: ignore[no-untyped-def]
                 hi[b, k, d] = vmax
 
 
-@numba.njit(cache=True, parallel=True)
-def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
     n = q.shape[0]
     out = np.empty((clips.shape[0], n), dtype=np.float64)
     for c in numba.prange(clips.shape[0]):
@@ -378,16 +394,17 @@ def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):  # type:
             for b in range(block_offsets[clip], block_offsets[clip + 1]):
                 v = _frame_bound(q, w, cols, i, lo, hi, b, kind, tau)
                 best = min(best, v)
-            out[c, i] = best
+            # float32 local costs may round below the float64 bound: keep a margin
+            out[c, i] = best * BOUND_MARGIN
     return out
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _batch_dtw(
     q,
     w,
     cols,
-    frames,
+    frames_t,
     offsets,
     lengths,
     clips,
@@ -399,7 +416,7 @@ def _batch_dtw(
     tau,
     threshold,
     rests,
-):  # type: ignore[no-untyped-def]
+):
     k = clips.shape[0]
     costs = np.empty(k, dtype=np.float64)
     starts = np.empty(k, dtype=np.int64)
@@ -451,9 +468,9 @@ class PreparedQuery:
 
     Attributes
     ----------
-    values : ndarray, shape (n, n_active, n_dims), float64
+    values : ndarray, shape (n, n_active, n_dims), float32
         Query features of the groups compared.
-    weights : ndarray, shape (n, n_active), float64
+    weights : ndarray, shape (n, n_active), float32
         0 where unknown; otherwise 1 / (known dims) for per-dimension costs, 1 / (known
         groups) for per-joint costs, so a local cost is a mean over what is known.
     columns : ndarray, shape (n_active,), int64
@@ -498,8 +515,8 @@ def prepare_query(
     if cols.shape != (q.shape[1],):
         raise ValueError(f"columns must have shape ({q.shape[1]},), got {cols.shape}")
     return PreparedQuery(
-        np.ascontiguousarray(q, dtype=np.float64),
-        np.ascontiguousarray(weights, dtype=np.float64),
+        np.ascontiguousarray(q, dtype=np.float32),
+        np.ascontiguousarray(weights, dtype=np.float32),
         np.ascontiguousarray(cols, dtype=np.int64),
     )
 
@@ -600,7 +617,7 @@ def dtw(
     Parameters
     ----------
     q : ndarray, shape (n, n_joints, n_dims)
-        Query features (converted to float64).
+        Query features (converted to float32).
     known : ndarray, shape (n, n_joints), bool
         False where a query joint is unknown in that frame (skipped, not filled).
     x : ndarray, shape (m, n_joints, n_dims)
@@ -618,15 +635,12 @@ def dtw(
     _check_inputs(q, known, x)
     prepared = prepare_query(q, known, options)
     kind, step, norm = options.codes
-    if frame_bounds is None:
-        rest = np.zeros(q.shape[0])
-    else:
-        rest = remaining_bounds(frame_bounds)
+    rest = np.zeros(q.shape[0]) if frame_bounds is None else remaining_bounds(frame_bounds)
     cost, start, end = _dtw_kernel(
         prepared.values,
         prepared.weights,
         prepared.columns,
-        np.ascontiguousarray(np.transpose(x, (1, 2, 0))),
+        np.ascontiguousarray(np.transpose(x, (1, 2, 0)), dtype=np.float32),
         0,
         x.shape[0],
         kind,
@@ -671,21 +685,23 @@ class ClipSet:
             raise ValueError("every clip needs at least one frame")
         if self.lengths.size and int((self.offsets + self.lengths).max()) > frames.shape[0]:
             raise ValueError("clip offsets and lengths run past the frames array")
-        #: Clips transposed to (n_groups, n_dims, total_frames): the kernels' layout.
-        self.frames_t = np.ascontiguousarray(np.transpose(frames, (1, 2, 0)))
+        #: Clips transposed to (n_groups, n_dims, total_frames), float32: the kernels' layout.
+        self.frames_t = np.ascontiguousarray(np.transpose(frames, (1, 2, 0)), dtype=np.float32)
         counts = (self.lengths + block - 1) // block
         self.block_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.block = block
         if self.lengths.size:
             starts = np.concatenate(
-                [off + np.arange(0, n, block) for off, n in zip(self.offsets, self.lengths)]
+                [
+                    off + np.arange(0, n, block)
+                    for off, n in zip(self.offsets, self.lengths, strict=True)
+                ]
             )
             ends = np.minimum(
                 starts + block,
                 np.repeat(self.offsets + self.lengths, counts),
             )
-            # reduceat over [starts[k], starts[k+1]); blocks are contiguous within a clip,
-            # but clips may leave gaps, so reduce each block over its own [start, end).
+            # each block covers frames [start, end) of one clip
             self.lo = np.empty((starts.size,) + frames.shape[1:])
             self.hi = np.empty_like(self.lo)
             _block_minmax(np.ascontiguousarray(frames), starts, ends, self.lo, self.hi)
@@ -745,10 +761,11 @@ class ClipSet:
         """
         kind, step, norm = options.codes
         clips = np.ascontiguousarray(clips, dtype=np.int64)
-        if frame_bounds is None:
-            rests = np.zeros((clips.shape[0], query.n_frames))
-        else:
-            rests = remaining_bounds(frame_bounds)
+        rests: np.ndarray = (
+            np.zeros((clips.shape[0], query.n_frames))
+            if frame_bounds is None
+            else remaining_bounds(frame_bounds)
+        )
         costs, starts, ends = _batch_dtw(
             query.values,
             query.weights,

@@ -34,7 +34,7 @@ from puppetcap.motiondb.index import (
     moved_joints,
 )
 from puppetcap.motiondb.storage import MotionDb
-from puppetcap.retrieval.dtw import ClipSet, DtwOptions
+from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
 from puppetcap.retrieval.features import COST_FEATURE, compute_features
 from puppetcap.rig.model import Rig, load_rig
 
@@ -107,15 +107,27 @@ VARIANTS: dict[str, Variant] = {
             keyframe_step=False,
             joints="all",
         ),
-        Variant("paper-normalised", cost="canberra-paper", subsequence=False, norm="sum",
-                keyframe_step=False, joints="all"),
+        Variant(
+            "paper-normalised",
+            cost="canberra-paper",
+            subsequence=False,
+            norm="sum",
+            keyframe_step=False,
+            joints="all",
+        ),
         Variant("paper-subsequence", cost="canberra-paper", joints="all"),
         Variant("canberra", cost="canberra"),
         Variant("canberra-all", cost="canberra", joints="all"),
         Variant("canberra-noindex", cost="canberra", use_index=False),
         Variant("canberra-symmetric", cost="canberra", keyframe_step=False),
-        Variant("canberra-band", cost="canberra", subsequence=False, norm="sum", band=30,
-                keyframe_step=False),
+        Variant(
+            "canberra-band",
+            cost="canberra",
+            subsequence=False,
+            norm="sum",
+            band=30,
+            keyframe_step=False,
+        ),
         Variant("l1", cost="l1"),
         Variant("geodesic", cost="geodesic"),
         Variant("position", cost="euclidean"),
@@ -230,14 +242,43 @@ class SearchEngine:
         self._affected: dict[float, np.ndarray] = {}
 
     def clip_set(self, kind: str) -> ClipSet:
-        """All clips as features of ``kind`` (``euler`` maps the database frames directly)."""
+        """All clips as features of ``kind``, computed on first use.
+
+        ``euler`` features are the stored angles with one group per Euler angle
+        (shape (total, n_joints * 3, 1)), so a hinge compares only its one angle; the others
+        have one group per joint.
+        """
         if kind not in self._clipsets:
             if kind == "euler":
-                frames = np.asarray(self.db.frames)
+                frames = np.asarray(self.db.frames).reshape(-1, self.db.n_joints * 3, 1)
             else:
                 frames = compute_features(self.rig, self.db.frames, kind).astype(np.float32)
             self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
         return self._clipsets[kind]
+
+    def prepared_query(
+        self, query: Query, chosen: np.ndarray, kind: str, options: DtwOptions
+    ) -> PreparedQuery:
+        """The query in the kernels' layout, comparing only the ``chosen`` joints.
+
+        Frames with none of the chosen joints known are dropped.
+        """
+        known = query.known & chosen[None, :]
+        keep = known.any(axis=1)
+        if not keep.any():
+            raise RetrievalError("the query has no known joints to compare")
+        features = compute_features(self.rig, query.angles[keep], kind)
+        known = known[keep]
+        if kind != "euler":
+            joints = np.flatnonzero(chosen)
+            return prepare_query(features[:, joints], known[:, joints], options, joints)
+        columns = []
+        for j in np.flatnonzero(chosen):
+            dims = 1 if self.rig.segments[j].dof == 1 else 3
+            columns += [3 * j + d for d in range(dims)]
+        cols = np.asarray(columns, dtype=np.int64)
+        flat = features.reshape(features.shape[0], -1, 1)[:, cols]
+        return prepare_query(flat, known[:, cols // 3], options, cols)
 
     def affected(self, threshold: float) -> np.ndarray:
         """Affected joints of every stored motion, shape (n_motions, n_joints), bool."""
@@ -253,17 +294,18 @@ class SearchEngine:
         if isinstance(joints, str) and joints != "auto":
             joints = [j.strip() for j in joints.split(",") if j.strip()]
         if isinstance(joints, list):
-            chosen = np.zeros(n, dtype=bool)
+            chosen: np.ndarray = np.zeros(n, dtype=bool)
             for name in joints:
                 if name not in self.db.joint_names:
                     raise RetrievalError(
-                        f"joint must be one of {', '.join(self.db.joint_names[1:])}, "
-                        f"got {name!r}",
+                        f"joint must be one of {', '.join(self.db.joint_names[1:])}, got {name!r}",
                         token="joints",
                     )
                 chosen[self.db.joint_names.index(name)] = True
         elif variant.joints == "moved":
-            chosen = moved_joints(query.angles, query.known, variant.threshold)
+            chosen = np.asarray(
+                moved_joints(query.angles, query.known, variant.threshold), dtype=bool
+            )
             if not chosen.any():
                 chosen = np.ones(n, dtype=bool)
         else:
@@ -312,28 +354,26 @@ class SearchEngine:
         stats = stats if stats is not None else SearchStats()
         chosen = self.joint_selection(query, variant, joints)
         stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
-        known = query.known & chosen[None, :]
-        keep_frames = known.any(axis=1)
-        if not keep_frames.any():
-            raise RetrievalError("the query has no known joints to compare")
         options = variant.dtw_options(query.mode)
         kind = COST_FEATURE[variant.cost]
-        features = compute_features(self.rig, query.angles[keep_frames], kind)
-        known = np.ascontiguousarray(known[keep_frames])
+        prepared = self.prepared_query(query, chosen, kind, options)
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
         if variant.use_index and rows.size:
             moved = moved_joints(query.angles, query.known, variant.threshold)
             moved[~chosen] = False
-            rows = rows[candidate_mask(self.affected(variant.threshold)[rows], moved,
-                                       variant.min_similarity)]
+            rows = rows[
+                candidate_mask(
+                    self.affected(variant.threshold)[rows], moved, variant.min_similarity
+                )
+            ]
         stats.candidates = int(rows.size)
         if rows.size == 0:
             return []
         clips = self.clip_set(kind)
-        bounds = clips.frame_bounds(features, known, rows, options)
-        n = features.shape[0]
+        bounds = clips.frame_bounds(prepared, rows, options)
+        n = prepared.n_frames
         if options.norm == "query":
             scale = np.full(rows.size, float(n))
         elif options.norm == "sum":
@@ -355,7 +395,7 @@ class SearchEngine:
             pos += chunk
             chunk = min(chunk * 2, 64)
             costs, starts, ends = clips.dtw_many(
-                features, known, rows[take], options, threshold, bounds[take]
+                prepared, rows[take], options, threshold, bounds[take]
             )
             for c, s, e, row in zip(costs, starts, ends, rows[take], strict=True):
                 if np.isfinite(c):

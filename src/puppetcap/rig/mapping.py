@@ -122,9 +122,12 @@ class SkeletonFamily:
     rounded: bool = False
 
 
-def _limbs(arm: str, fore: str, hand: str, up: str, leg: str, foot: str) -> dict[str, SegmentJoints]:
+def _limbs(
+    arm: str, fore: str, hand: str, up: str, leg: str, foot: str
+) -> dict[str, SegmentJoints]:
     out = {}
     for side, other in (("l", "Left"), ("r", "Right")):
+
         def n(t: str, side: str = side, other: str = other) -> str:
             return t.replace("{L}", other).replace("{l}", side).replace("{LU}", side.upper())
 
@@ -142,8 +145,12 @@ FAMILIES: tuple[SkeletonFamily, ...] = (
             "pelvis": SegmentJoints("Hips", "Hips", None),
             "chest": SegmentJoints("Chest", "Spine", "Neck"),
             **_limbs(
-                "UpperArm_{LU}", "LowerArm_{LU}", "Hand_{LU}",
-                "UpperLeg_{LU}", "LowerLeg_{LU}", "Foot_{LU}",
+                "UpperArm_{LU}",
+                "LowerArm_{LU}",
+                "Hand_{LU}",
+                "UpperLeg_{LU}",
+                "LowerLeg_{LU}",
+                "Foot_{LU}",
             ),
         },
         "UpperLeg_L",
@@ -165,9 +172,7 @@ FAMILIES: tuple[SkeletonFamily, ...] = (
         {
             "pelvis": SegmentJoints("Hips", "Hips", None),
             "chest": SegmentJoints("Spine1", "LowerBack", "Neck"),
-            **_limbs(
-                "{L}Arm", "{L}ForeArm", "{L}Hand", "{L}UpLeg", "{L}Leg", "{L}Foot"
-            ),
+            **_limbs("{L}Arm", "{L}ForeArm", "{L}Hand", "{L}UpLeg", "{L}Leg", "{L}Foot"),
         },
         "LeftUpLeg",
         "RightUpLeg",
@@ -177,9 +182,7 @@ FAMILIES: tuple[SkeletonFamily, ...] = (
         {
             "pelvis": SegmentJoints("Hips", "Hips", None),
             "chest": SegmentJoints("Spine2", "Spine", "Neck"),
-            **_limbs(
-                "{L}Arm", "{L}ForeArm", "{L}Hand", "{L}UpLeg", "{L}Leg", "{L}Foot"
-            ),
+            **_limbs("{L}Arm", "{L}ForeArm", "{L}Hand", "{L}UpLeg", "{L}Leg", "{L}Foot"),
         },
         "LeftUpLeg",
         "RightUpLeg",
@@ -252,7 +255,9 @@ def _signed_permutation(matrix: FloatArray) -> FloatArray:
     return best
 
 
-def _frame_from_axes(primary_rig: FloatArray, primary: FloatArray, forward: FloatArray) -> FloatArray:
+def _frame_from_axes(
+    primary_rig: FloatArray, primary: FloatArray, forward: FloatArray
+) -> FloatArray:
     """World rotation mapping rig axis ``primary_rig`` to ``primary`` and z toward ``forward``."""
     p = primary / np.linalg.norm(primary)
     # Target images of the rig basis: build an orthonormal pair in both spaces and match.
@@ -338,10 +343,17 @@ def motion_mapping(rig: Rig, motion: Motion) -> MotionMapping:
             world_from_segment = _frame_from_axes(seg.direction, bone, forward)
         c = rot[j].T @ world_from_segment
         joint_from_segment[s] = _signed_permutation(c) if family.rounded else c
-    actor_leg = sum(
-        float(np.linalg.norm(pos[index[family.segments[n].end or ""]] - pos[index[family.segments[n].start]]))
-        for n in ("thigh_l", "shin_l")
-    ) * motion.skeleton.metres_per_unit
+    actor_leg = (
+        sum(
+            float(
+                np.linalg.norm(
+                    pos[index[family.segments[n].end or ""]] - pos[index[family.segments[n].start]]
+                )
+            )
+            for n in ("thigh_l", "shin_l")
+        )
+        * motion.skeleton.metres_per_unit
+    )
     rig_leg = rig.segments[rig.index("thigh_l")].length + rig.segments[rig.index("shin_l")].length
     return MotionMapping(
         family.name,
@@ -381,7 +393,10 @@ class RigPose:
         return int(self.world_from_segment.shape[0])
 
     def world_from_marker(self, rig: Rig) -> FloatArray:
-        """Marker poses, shape (n_frames, n_segments, 4, 4): ``world_from_segment @ segment_from_marker``."""
+        """Marker poses, shape (n_frames, n_segments, 4, 4), metres.
+
+        ``world_from_marker = world_from_segment @ segment_from_marker``.
+        """
         out: FloatArray = self.world_from_segment @ rig.segment_from_marker
         return out
 

@@ -281,14 +281,19 @@ def _segment_from_dict(where: str, index: int, data: Any, names: list[str]) -> S
     joint = data.get("joint")
     if not isinstance(joint, dict):
         raise _fail(where, f"{key}.joint", "a mapping with dof (and axis for dof 1)", joint)
-    dof = joint.get("dof")
+    raw_dof = joint.get("dof")
     allowed = (6,) if index == 0 else (1, 3)
-    if dof not in allowed:
-        raise _fail(where, f"{key}.joint.dof", " or ".join(map(str, allowed)), dof)
-    axis = np.zeros(3)
+    if raw_dof not in allowed:
+        raise _fail(where, f"{key}.joint.dof", " or ".join(map(str, allowed)), raw_dof)
+    dof = allowed[allowed.index(raw_dof)]
+    axis: FloatArray = np.zeros(3)
     if dof == 1:
         axis = _vector(where, f"{key}.joint.axis", joint.get("axis"), unit=True)
-    limits = None if dof == 6 else _limits(where, f"{key}.joint.limits_deg", joint.get("limits_deg"), dof)
+    limits = (
+        None
+        if dof == 6
+        else _limits(where, f"{key}.joint.limits_deg", joint.get("limits_deg"), dof)
+    )
     position = _vector(where, f"{key}.position", data.get("position"))
     length = _number(where, f"{key}.length", data.get("length"), positive=True)
     direction = _vector(where, f"{key}.direction", data.get("direction"), unit=True)
@@ -308,7 +313,7 @@ def _segment_from_dict(where: str, index: int, data: Any, names: list[str]) -> S
     return Segment(
         name=name,
         parent=parent,
-        dof=int(dof),
+        dof=dof,
         axis=axis,
         position=position,
         length=length,
@@ -342,7 +347,9 @@ def rig_from_dict(data: Any, where: str = "<rig>") -> Rig:
         raise _fail(where, "name", "a non-empty string", name)
     dictionary = data.get("marker_dictionary")
     if dictionary not in MARKER_DICTIONARIES:
-        raise _fail(where, "marker_dictionary", f"one of {', '.join(MARKER_DICTIONARIES)}", dictionary)
+        raise _fail(
+            where, "marker_dictionary", f"one of {', '.join(MARKER_DICTIONARIES)}", dictionary
+        )
     raw = data.get("segments")
     if not isinstance(raw, list) or not raw:
         raise _fail(where, "segments", "a non-empty list of segments", raw)
@@ -384,9 +391,7 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
             joint["axis"] = vec(seg.axis)
         if seg.limits is not None:
             deg = np.degrees(seg.limits)
-            joint["limits_deg"] = (
-                vec(deg[0])[:2] if seg.dof == 1 else [vec(row)[:2] for row in deg]
-            )
+            joint["limits_deg"] = vec(deg[0])[:2] if seg.dof == 1 else [vec(row)[:2] for row in deg]
         marker: dict[str, Any] = {
             "id": seg.marker_id,
             "size": round(seg.marker_size, 9),
@@ -456,7 +461,9 @@ def load_rig(name_or_path: str | Path) -> Rig:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
-        raise RigError(f"not valid YAML: {getattr(exc, 'problem', exc)}", path=where, line=line) from None
+        raise RigError(
+            f"not valid YAML: {getattr(exc, 'problem', exc)}", path=where, line=line
+        ) from None
     return rig_from_dict(data, where)
 
 

@@ -112,7 +112,7 @@ def marker_texture(rig: Rig) -> tuple[NDArray[np.float32], dict[int, tuple[float
     """
     dictionary = get_dictionary(rig.marker_dictionary)
     cell = _TEXTURE_CELL
-    margin = int(round(QUIET_ZONE * cell))
+    margin = round(QUIET_ZONE * cell)
     tile = cell + 2 * margin
     ids = list(rig.marker_ids)
     atlas = np.ones((tile, tile * len(ids)), dtype=np.uint8) * 255
@@ -198,9 +198,7 @@ def puppet_mesh(
     return merge_meshes(parts)
 
 
-def place_camera(
-    rig: Rig, world_from_segment: FloatArray, settings: StudioSettings
-) -> FloatArray:
+def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSettings) -> FloatArray:
     """``camera_from_world`` looking at the puppet's front so it fills the view.
 
     Parameters
@@ -331,32 +329,12 @@ def _marker_visibility(
         if np.any(pix < 2) or np.any(pix[:, 0] > width - 3) or np.any(pix[:, 1] > height - 3):
             continue
         samples = np.concatenate([pts, [pose[:3, 3]]])
-        uv = np.rint(samples[:, :2] / samples[:, 2:3] * camera.focal_length
-                     + camera.principal_point).astype(int)
+        uv = np.rint(
+            samples[:, :2] / samples[:, 2:3] * camera.focal_length + camera.principal_point
+        ).astype(int)
         seen = depth[uv[:, 1], uv[:, 0]] >= samples[:, 2] - 0.002
         visible[s] = bool(seen.all())
     return visible
-
-
-def render_clip(
-    rig: Rig,
-    motion: Motion,
-    settings: StudioSettings,
-    *,
-    hidden_segments: tuple[int, ...] = (),
-    random_hidden: int = 0,
-    keyframes: int = 0,
-    progress: Callable[[int, int], None] | None = None,
-) -> Iterator[tuple[NDArray[np.uint8], int]]:
-    """Render the puppet performing ``motion``; yields (BGR frame, frame index).
-
-    The ground truth is available afterwards from :attr:`last_ground_truth` of the
-    returned generator's owner: use :class:`Studio` for that. This function is the
-    generator behind :meth:`Studio.frames`.
-    """
-    studio = Studio(rig, motion, settings, hidden_segments=hidden_segments,
-                    random_hidden=random_hidden, keyframes=keyframes)
-    yield from studio.frames(progress)
 
 
 class Studio:
@@ -374,6 +352,8 @@ class Studio:
     keyframes : int
         Render this many still poses sampled evenly from the motion instead of a video
         (no motion blur).
+    max_frames : int
+        Render at most this many frames (0 = all).
     """
 
     def __init__(
@@ -385,6 +365,7 @@ class Studio:
         hidden_segments: tuple[int, ...] = (),
         random_hidden: int = 0,
         keyframes: int = 0,
+        max_frames: int = 0,
     ) -> None:
         self.rig = rig
         self.settings = settings
@@ -400,6 +381,8 @@ class Studio:
             step = motion.fps / settings.fps
             times = np.arange(0, n - 1 + 1e-9, step)
             self.blur_samples = max(1, settings.blur_samples)
+        if max_frames > 0:
+            times = times[:max_frames]
         self.times = times
         self.keyframes = keyframes
         self.camera_from_world = place_camera(rig, self.world_from_segment, settings)
@@ -409,10 +392,11 @@ class Studio:
         for s in hidden_segments:
             self.hidden[:, s] = True
         if random_hidden > 0:
-            period = 1 if keyframes else max(1, int(round(settings.fps)))
+            period = 1 if keyframes else max(1, round(settings.fps))
             for start in range(0, len(times), period):
-                chosen = rng.choice(rig.n_segments, size=min(random_hidden, rig.n_segments),
-                                    replace=False)
+                chosen = rng.choice(
+                    rig.n_segments, size=min(random_hidden, rig.n_segments), replace=False
+                )
                 self.hidden[start : start + period, chosen] = True
         self._rng = rng
         self.ground_truth: ClipGroundTruth | None = None
@@ -452,16 +436,20 @@ class Studio:
         visible = np.zeros((n, rig.n_segments), dtype=bool)
         for k, t in enumerate(self.times):
             hidden = set(np.flatnonzero(self.hidden[k]).tolist())
-            offsets = np.linspace(-s.shutter * step, 0.0, self.blur_samples) \
-                if self.blur_samples > 1 else np.zeros(1)
+            offsets = (
+                np.linspace(-s.shutter * step, 0.0, self.blur_samples)
+                if self.blur_samples > 1
+                else np.zeros(1)
+            )
             poses = _interpolate_poses(self.world_from_segment, t + offsets)
             lighting = self._lighting(k)
             accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
             depth = None
             for pose in poses:
                 mesh = puppet_mesh(rig, pose, self.rects, hidden)
-                image, depth = render(mesh, cam, lighting, texture=self.texture,
-                                      supersample=s.supersample)
+                image, depth = render(
+                    mesh, cam, lighting, texture=self.texture, supersample=s.supersample
+                )
                 accum += image
             image = accum / len(poses)
             image = distort_image(image, self.camera.camera_matrix, self.camera.distortion)
@@ -477,7 +465,9 @@ class Studio:
         camera_from_segment = self.camera_from_world @ _interpolate_poses(
             self.world_from_segment, self.times
         )
-        angles = joint_angles_from_rotations(rig, joint_rotations_from_poses(rig, camera_from_segment))
+        angles = joint_angles_from_rotations(
+            rig, joint_rotations_from_poses(rig, camera_from_segment)
+        )
         self.ground_truth = ClipGroundTruth(
             self.camera,
             s.fps,

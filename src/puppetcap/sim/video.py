@@ -28,7 +28,7 @@ class VideoError(PuppetcapError, ValueError):
 
 
 def _y4m_header(width: int, height: int, fps: float) -> bytes:
-    num, den = (int(round(fps * 1000)), 1000) if fps != int(fps) else (int(fps), 1)
+    num, den = (round(fps * 1000), 1000) if fps != int(fps) else (int(fps), 1)
     return f"YUV4MPEG2 W{width} H{height} F{num}:{den} Ip A1:1 C420jpeg\n".encode("ascii")
 
 
@@ -81,7 +81,11 @@ class FrameWriter:
             if self._mp4 is None:
                 tmp = self._stack.enter_context(atomic_path(self.path))
                 self._mp4 = imageio.get_writer(
-                    str(tmp), fps=self.fps, codec="libx264", quality=9, macro_block_size=1,
+                    str(tmp),
+                    fps=self.fps,
+                    codec="libx264",
+                    quality=9,
+                    macro_block_size=1,
                     ffmpeg_log_level="error",
                 )
             self._mp4.append_data(frame[..., ::-1])
@@ -97,8 +101,9 @@ def _read_y4m(path: Path) -> Iterator[Frame]:
     with path.open("rb") as handle:
         header = handle.readline().decode("ascii", "replace").split()
         if not header or header[0] != "YUV4MPEG2":
-            raise VideoError("not a YUV4MPEG2 file (first line must start with YUV4MPEG2)",
-                             path=path, line=1)
+            raise VideoError(
+                "not a YUV4MPEG2 file (first line must start with YUV4MPEG2)", path=path, line=1
+            )
         fields = {item[0]: item[1:] for item in header[1:]}
         try:
             width, height = int(fields["W"]), int(fields["H"])
@@ -106,8 +111,9 @@ def _read_y4m(path: Path) -> Iterator[Frame]:
             raise VideoError("header needs W<width> and H<height>", path=path, line=1) from None
         colour = fields.get("C", "420jpeg")
         if not colour.startswith("420"):
-            raise VideoError(f"only 4:2:0 Y4M is supported, got C{colour}", path=path, line=1,
-                             token="C")
+            raise VideoError(
+                f"only 4:2:0 Y4M is supported, got C{colour}", path=path, line=1, token="C"
+            )
         size = width * height * 3 // 2
         while True:
             marker = handle.readline()

@@ -1,0 +1,181 @@
+"""Tracking accuracy on virtual-studio renders against their ground truth.
+
+For each clip and each number of hidden markers, the clip is rendered
+(:class:`puppetcap.sim.studio.Studio`, markers covered at random, changed once a second)
+and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true intrinsics.
+
+- detection rate: detected markers that the ground truth marks visible, over all visible;
+- false detections: detections that are not a visible marker of the rig at its true place
+  (wrong id, a covered marker, or corners more than :data:`FALSE_DETECTION_PX` from the
+  true projection);
+- joint angle error: for every non-root joint the tracker reports, the angle of the
+  rotation between its ``parent_from_child`` and the true one (degrees); median and 95th
+  percentile over frames and joints; ``coverage`` is the fraction of those joints known.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from puppetcap.capture.ippe import marker_object_points
+from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.formats.io import load_motion
+from puppetcap.rig.kinematics import joint_rotations_from_angles
+from puppetcap.rig.model import Rig
+from puppetcap.sim.studio import Studio, StudioSettings
+
+#: A detection farther than this (mean corner distance, pixels) from the truth is false.
+FALSE_DETECTION_PX = 5.0
+
+#: Shared clips used by default: walk, soccer kick, football throw.
+DEFAULT_CLIPS = ("cmu/bvh/10_04.bvh", "cmu/bvh/10_01.bvh", "cmu/bvh/79_91.bvh")
+
+
+@dataclass(frozen=True)
+class TrackingScore:
+    """Scores of one condition (all clips pooled)."""
+
+    hidden: int
+    frames: int
+    detection_rate: float
+    false_detections: int
+    median_deg: float
+    p95_deg: float
+    coverage: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The JSON row."""
+        return {
+            "hidden": self.hidden,
+            "frames": self.frames,
+            "detection_rate": round(self.detection_rate, 4),
+            "false_detections": self.false_detections,
+            "median_deg": round(self.median_deg, 3),
+            "p95_deg": round(self.p95_deg, 3),
+            "coverage": round(self.coverage, 4),
+        }
+
+
+def _geodesic_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+@dataclass
+class _Tally:
+    visible: int = 0
+    detected: int = 0
+    false: int = 0
+    frames: int = 0
+    known: int = 0
+    joints: int = 0
+
+    def __post_init__(self) -> None:
+        self.errors: list[float] = []
+
+
+def evaluate_clip(
+    rig: Rig,
+    motion_path: Path,
+    hidden: int,
+    settings: StudioSettings,
+    max_frames: int,
+    tally: _Tally,
+    progress: Callable[[], None] | None = None,
+) -> None:
+    """Render and track one clip, adding its counts to ``tally``."""
+    motion = load_motion(motion_path)
+    motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
+    studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
+    tracker = MarkerTracker(rig, studio.camera, smooth=False, fps=settings.fps)
+    cam = studio.camera
+    estimated = []
+    for frame, _ in studio.frames():
+        estimated.append(tracker.process(frame))
+        if progress is not None:
+            progress()
+    truth = studio.ground_truth
+    if truth is None:
+        return
+    parents = rig.parents
+    for k, result in enumerate(estimated):
+        tally.frames += 1
+        visible = truth.visible[k]
+        tally.visible += int(visible.sum())
+        for obs in result.observations:
+            s = obs.segment
+            pose = truth.camera_from_marker[k, s]
+            obj = marker_object_points(rig.segments[s].marker_size)
+            true_px, _ = cv2.projectPoints(
+                obj, cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3], cam.camera_matrix, cam.distortion
+            )
+            distance = np.linalg.norm(true_px.reshape(4, 2) - obs.detection.corners, axis=1).mean()
+            if truth.hidden[k, s] or distance > FALSE_DETECTION_PX:
+                tally.false += 1
+            elif visible[s]:
+                tally.detected += 1
+        if result.pose is None:
+            continue
+        est = result.pose.angles
+        child = np.flatnonzero(parents >= 0)
+        tally.joints += len(child)
+        known = ~np.isnan(est[child]).any(axis=1)
+        tally.known += int(known.sum())
+        if known.any():
+            est_rot = joint_rotations_from_angles(rig, np.nan_to_num(est))[child][known]
+            true_rot = joint_rotations_from_angles(rig, truth.joint_angles[k])[child][known]
+            tally.errors.extend(_geodesic_deg(est_rot, true_rot).tolist())
+
+
+def evaluate_tracking(
+    rig: Rig,
+    motion_paths: list[Path],
+    hidden_counts: tuple[int, ...] = (0, 2),
+    *,
+    settings: StudioSettings | None = None,
+    max_frames: int = 60,
+    progress: Callable[[], None] | None = None,
+) -> list[TrackingScore]:
+    """Scores per number of hidden markers, pooled over ``motion_paths``.
+
+    Parameters
+    ----------
+    rig : Rig
+    motion_paths : list of Path
+        BVH or AMC clips.
+    hidden_counts : tuple of int
+    settings : StudioSettings, optional
+        Default: 640x480, 30 fps, the studio's default lens, blur and noise.
+    max_frames : int
+        Frames rendered per clip (from the clip's start, after the reference frame).
+    progress : callable, optional
+        Called once per tracked frame.
+
+    Returns
+    -------
+    list of TrackingScore
+    """
+    settings = settings or StudioSettings()
+    rows = []
+    for hidden in hidden_counts:
+        tally = _Tally()
+        for path in motion_paths:
+            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress)
+        errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
+        rows.append(
+            TrackingScore(
+                hidden,
+                tally.frames,
+                tally.detected / max(tally.visible, 1),
+                tally.false,
+                float(np.median(errors)),
+                float(np.percentile(errors, 95)),
+                tally.known / max(tally.joints, 1),
+            )
+        )
+    return rows

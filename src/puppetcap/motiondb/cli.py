@@ -1,0 +1,178 @@
+"""Commands ``puppetcap db build | add | remove | info``.
+
+``db build SOURCE... -o DB [--rig humanoid-10] [--fps 30] [--labels FILE]`` indexes BVH and
+ASF/AMC files and folders; ``db add DB SOURCE...`` appends without a rebuild;
+``db remove DB ID...`` drops motions by id; ``db info DB [--json]`` summarises. Files that
+fail are listed (file: reason) on stderr and skipped, with their count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from puppetcap.errors import PuppetcapError
+from puppetcap.formats.io import find_motion_files
+from puppetcap.motiondb.build import DEFAULT_FPS, BuildReport, add_files, build_database
+from puppetcap.motiondb.storage import MotionDb, remove_motions
+
+
+def register(commands: argparse._SubParsersAction, groups: object) -> None:
+    """Add the ``db`` sub-commands."""
+    db = groups.group("db")  # type: ignore[attr-defined]
+    build = db.add_parser(
+        "build",
+        help="build a motion database from BVH / ASF+AMC files and folders",
+        description="Convert each motion to the rig's joint angles at a common rate and store "
+        "it with its description and class.",
+    )
+    build.add_argument("sources", nargs="+", metavar="SOURCE", help="files or folders")
+    build.add_argument("-o", "--output", required=True, metavar="DB", type=Path)
+    build.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
+    build.add_argument("--fps", type=float, default=DEFAULT_FPS, help="database frame rate")
+    build.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="CSV with columns trial, description[, class]",
+    )
+    build.set_defaults(handler=run_build)
+
+    add = db.add_parser("add", help="add motion files to a database (no rebuild)")
+    add.add_argument("db", metavar="DB", type=Path)
+    add.add_argument("sources", nargs="+", metavar="SOURCE")
+    add.add_argument("--labels", type=Path, default=None, metavar="FILE")
+    add.set_defaults(handler=run_add)
+
+    remove = db.add_parser("remove", help="remove motions from a database by id")
+    remove.add_argument("db", metavar="DB", type=Path)
+    remove.add_argument("ids", nargs="+", type=int, metavar="ID")
+    remove.set_defaults(handler=run_remove)
+
+    info = db.add_parser("info", help="summarise a motion database")
+    info.add_argument("db", metavar="DB", type=Path)
+    info.add_argument("--json", action="store_true", help="print JSON")
+    info.add_argument("--motions", action="store_true", help="also list every motion")
+    info.set_defaults(handler=run_info)
+
+
+def _progress_files(sources: list[str], verb: str, work: object) -> BuildReport:
+    files = find_motion_files(sources)
+    if not files:
+        raise PuppetcapError(f"no .bvh or .amc files found in {', '.join(sources)}")
+    with Progress(
+        TextColumn(f"{verb} [progress.description]{{task.description}}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as progress:
+        task = progress.add_task("", total=len(files))
+
+        def step(path: Path) -> None:
+            progress.update(task, advance=1, description=path.name)
+
+        return work(files, step)  # type: ignore[operator]
+
+
+def _report(report: BuildReport, verb: str) -> int:
+    for s in report.skipped:
+        sys.stderr.write(f"skipped {s.path}: {s.reason}\n")
+    sys.stdout.write(
+        f"{verb} {report.added} motions in {report.path}; skipped {len(report.skipped)} file(s)\n"
+    )
+    return 0
+
+
+def run_build(args: argparse.Namespace) -> int:
+    """``db build``."""
+    report = _progress_files(
+        args.sources,
+        "indexing",
+        lambda files, step: build_database(
+            args.sources,
+            args.output,
+            rig_name=args.rig,
+            fps=args.fps,
+            labels=args.labels,
+            progress=step,
+            files=files,
+        ),
+    )
+    if report.added == 0:
+        raise PuppetcapError(
+            f"no motion could be read ({len(report.skipped)} skipped)", path=args.output
+        )
+    return _report(report, "stored")
+
+
+def run_add(args: argparse.Namespace) -> int:
+    """``db add``."""
+    report = _progress_files(
+        args.sources,
+        "adding",
+        lambda files, step: add_files(
+            args.db, args.sources, labels=args.labels, progress=step, files=files
+        ),
+    )
+    return _report(report, "added")
+
+
+def run_remove(args: argparse.Namespace) -> int:
+    """``db remove``."""
+    removed = remove_motions(args.db, args.ids)
+    for r in removed:
+        sys.stdout.write(f"removed {r.id} {r.trial} ({r.label})\n")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    """``db info``."""
+    db = MotionDb(args.db)
+    summary = db.summary()
+    motions = [
+        {
+            "id": r.id,
+            "trial": r.trial,
+            "class": r.label,
+            "description": r.description,
+            "frames": r.n_frames,
+            "source": r.source,
+        }
+        for r in db.records
+    ]
+    if args.json:
+        if args.motions:
+            summary["motion_list"] = motions
+        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+        return 0
+    console = Console(highlight=False)
+    sys.stdout.write(
+        f"{summary['path']}: {summary['motions']} motions, {summary['frames']} frames "
+        f"({float(summary['seconds']) / 60:.1f} min at {summary['fps']:g} fps), "  # type: ignore[arg-type]
+        f"rig {summary['rig']}, {int(summary['bytes']) / 1e6:.1f} MB of frames\n"  # type: ignore[call-overload]
+    )
+    table = Table("class", "motions")
+    for label, count in summary["classes"].items():  # type: ignore[attr-defined]
+        table.add_row(label, str(count))
+    console.print(table)
+    if args.motions:
+        listing = Table("id", "trial", "class", "frames", "description")
+        for m in motions:
+            listing.add_row(
+                str(m["id"]),
+                str(m["trial"]),
+                str(m["class"]),
+                str(m["frames"]),
+                str(m["description"]),
+            )
+        console.print(listing)
+    return 0

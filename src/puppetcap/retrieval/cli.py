@@ -1,0 +1,278 @@
+"""Commands ``puppetcap search`` and ``puppetcap eval retrieval``.
+
+``search QUERY --db DB [--top K] [--mode keyframe|continuous] [--joints auto|LIST]
+[--variant NAME] [--keyframes N | --frames A:B] [--json] [--plot OUT.png]``: QUERY is a track
+file (``.json``) or a BVH/AMC file. JSON output:
+``[{"rank", "motion_id", "description", "class", "score", "frames": [start, end]}]``.
+
+``eval retrieval --db DB [--classes walk,kick,throw] [--mode M] [--occlude 0|2]
+[--via direct|studio] [--seed N] [--variant NAMES] [--repeats R] [--json] [--plot OUT.png]``:
+leave-one-out accuracy (:mod:`puppetcap.retrieval.evaluate`); without ``--mode`` or
+``--occlude`` both modes and both 0 and 2 hidden markers are measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from puppetcap.motiondb.storage import MotionDb
+from puppetcap.retrieval.evaluate import VIAS, evaluate, paper_figure
+from puppetcap.retrieval.features import COST_FEATURE, compute_features
+from puppetcap.retrieval.query import load_query, parse_frames
+from puppetcap.retrieval.reference import dtw_reference
+from puppetcap.retrieval.search import (
+    DEFAULT_VARIANT,
+    MODES,
+    VARIANTS,
+    Query,
+    RetrievalError,
+    SearchEngine,
+    SearchStats,
+    Variant,
+    get_variant,
+)
+
+DEFAULT_CLASSES = "walk,kick,throw"
+
+
+def register(commands: argparse._SubParsersAction, groups: object) -> None:
+    """Add ``search`` and ``eval retrieval``."""
+    search = commands.add_parser(
+        "search",
+        help="find the database motions closest to a puppet query",
+        description="Index by moved joints, DTW with a Canberra local cost, rank.",
+    )
+    search.add_argument("query", metavar="QUERY", type=Path, help="track .json, .bvh or .amc")
+    search.add_argument("--db", required=True, type=Path, metavar="DB")
+    search.add_argument("--top", type=int, default=5, metavar="K")
+    search.add_argument("--mode", choices=MODES, default="keyframe")
+    search.add_argument("--joints", default="auto", help="auto, or comma-separated segments")
+    search.add_argument("--variant", default=DEFAULT_VARIANT, choices=sorted(VARIANTS))
+    search.add_argument(
+        "--keyframes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="key poses sampled from a motion file (keyframe mode; default 5)",
+    )
+    search.add_argument(
+        "--frames", default=None, metavar="A:B", help="database-rate frame window of a motion file"
+    )
+    search.add_argument("--json", action="store_true")
+    search.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="OUT.png",
+        help="query vs best match angle curves and the warping path",
+    )
+    search.set_defaults(handler=run_search)
+
+    ev = groups.group("eval").add_parser(  # type: ignore[attr-defined]
+        "retrieval",
+        help="leave-one-out retrieval accuracy with synthetic puppet input",
+        description="Top-1/top-3 accuracy per class, mode and occlusion beside the paper's.",
+    )
+    ev.add_argument("--db", required=True, type=Path, metavar="DB")
+    ev.add_argument(
+        "--classes",
+        default=DEFAULT_CLASSES,
+        help="comma-separated classes, or 'all5' (every class with >= 5 clips)",
+    )
+    ev.add_argument("--mode", choices=MODES, default=None)
+    ev.add_argument("--occlude", type=int, choices=(0, 2), default=None)
+    ev.add_argument("--via", choices=VIAS, default="direct")
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument(
+        "--variant",
+        default=DEFAULT_VARIANT,
+        help=f"comma-separated variants or 'all' ({', '.join(VARIANTS)})",
+    )
+    ev.add_argument("--repeats", type=int, default=1, help="queries per clip and setting")
+    ev.add_argument("--max-clips", type=int, default=None, help="at most N clips per class")
+    ev.add_argument("--json", action="store_true")
+    ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
+    ev.set_defaults(handler=run_eval)
+
+
+def run_search(args: argparse.Namespace) -> int:
+    """``search``."""
+    variant = get_variant(args.variant)
+    db = MotionDb(args.db)
+    engine = SearchEngine(db)
+    frames = parse_frames(args.frames) if args.frames is not None else None
+    query = load_query(args.query, engine.rig, db.fps, args.mode, args.keyframes, frames)
+    stats = SearchStats()
+    matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
+    results = []
+    for rank, m in enumerate(matches, start=1):
+        r = db.record(m.motion_id)
+        results.append(
+            {
+                "rank": rank,
+                "motion_id": m.motion_id,
+                "trial": r.trial,
+                "description": r.description,
+                "class": r.label,
+                "score": m.score,
+                "frames": [m.start, m.end],
+            }
+        )
+    if args.plot is not None and matches:
+        _plot_best(args.plot, engine, query, variant, matches[0].motion_id, stats)
+    if args.json:
+        sys.stdout.write(json.dumps(results, indent=2) + "\n")
+        return 0
+    console = Console(highlight=False)
+    table = Table(
+        "rank",
+        "id",
+        "trial",
+        "class",
+        "score",
+        "frames",
+        "description",
+        title=f"{len(query.angles)} {query.mode} query frames; compared "
+        f"{', '.join(stats.compared_joints)}; {stats.candidates} candidates, "
+        f"{stats.completed} compared in full",
+    )
+    for row in results:
+        table.add_row(
+            str(row["rank"]),
+            str(row["motion_id"]),
+            str(row["trial"]),
+            str(row["class"]),
+            f"{row['score']:.4f}",
+            f"{row['frames'][0]}-{row['frames'][1]}",  # type: ignore[index]
+            str(row["description"]),
+        )
+    console.print(table)
+    return 0
+
+
+def _plot_best(
+    path: Path, engine: SearchEngine, q: Query, v: Variant, motion_id: int, stats: SearchStats
+) -> None:
+    from puppetcap.retrieval.plots import plot_match
+
+    db = engine.db
+    chosen = np.zeros(db.n_joints, dtype=bool)
+    for name in stats.compared_joints:
+        chosen[db.joint_names.index(name)] = True
+    known = q.known & chosen[None]
+    keep = known.any(axis=1)
+    kind = COST_FEATURE[v.cost]
+    options = v.dtw_options(q.mode)
+    q_feat = compute_features(engine.rig, q.angles[keep], kind)
+    clip_angles = np.asarray(db.angles(motion_id), dtype=np.float64)
+    x_feat = compute_features(engine.rig, clip_angles, kind)
+    ref = dtw_reference(q_feat, known[keep], x_feat, options)
+    r = db.record(motion_id)
+    plot_match(
+        path,
+        q.angles[keep],
+        known[keep],
+        clip_angles,
+        ref.path,
+        db.joint_names,
+        list(np.flatnonzero(chosen)),
+        f"best match {r.trial} ({r.label}), frames {ref.start}-{ref.end}, score {ref.cost:.4f}",
+    )
+
+
+def _classes(db: MotionDb, text: str) -> list[str]:
+    if text == "all5":
+        counts: dict[str, int] = {}
+        for r in db.records:
+            counts[r.label] = counts.get(r.label, 0) + 1
+        return sorted(c for c, n in counts.items() if n >= 5)
+    wanted = [c.strip() for c in text.split(",") if c.strip()]
+    present = {r.label for r in db.records}
+    missing = [c for c in wanted if c not in present]
+    if missing:
+        raise RetrievalError(
+            f"classes in the database are {', '.join(sorted(present))}; "
+            f"not found: {', '.join(missing)}",
+            path=db.path,
+            token="classes",
+        )
+    return wanted
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    """``eval retrieval``."""
+    db = MotionDb(args.db)
+    engine = SearchEngine(db)
+    classes = _classes(db, args.classes)
+    names = list(VARIANTS) if args.variant == "all" else args.variant.split(",")
+    variants = [get_variant(n.strip()) for n in names]
+    modes = [args.mode] if args.mode else list(MODES)
+    occlusions = [args.occlude] if args.occlude is not None else [0, 2]
+    if args.repeats < 1:
+        raise RetrievalError(f"repeats must be >= 1, got {args.repeats}", token="repeats")
+    by_class = {c: sum(r.label == c for r in db.records) for c in classes}
+    per_class = {c: min(n, args.max_clips) if args.max_clips else n for c, n in by_class.items()}
+    total = sum(per_class.values()) * len(modes) * len(occlusions) * args.repeats
+    with Progress(
+        TextColumn("evaluating"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as progress:
+        task = progress.add_task("", total=total)
+        rows = evaluate(
+            engine,
+            classes,
+            modes,
+            occlusions,
+            variants,
+            via=args.via,
+            seed=args.seed,
+            repeats=args.repeats,
+            progress=lambda: progress.advance(task),
+            max_clips=args.max_clips,
+        )
+    if args.plot is not None:
+        from puppetcap.retrieval.plots import plot_accuracy
+
+        plot_accuracy(args.plot, rows, f"retrieval accuracy, via {args.via}, seed {args.seed}")
+    if args.json:
+        sys.stdout.write(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=2) + "\n")
+        return 0
+    table = Table(
+        "variant",
+        "class",
+        "mode",
+        "hidden",
+        "n",
+        "top-1",
+        "top-3",
+        "paper top-1",
+        "paper top-3",
+        title=f"leave-one-out retrieval, via {args.via}",
+    )
+    for r in rows:
+        paper = paper_figure(r.label, r.mode, r.occlude)
+        table.add_row(
+            r.variant,
+            r.label,
+            r.mode,
+            str(r.occlude),
+            str(r.n),
+            f"{r.top1:.0%}",
+            f"{r.top3:.0%}",
+            f"{paper[0]:.0%}" if paper else "-",
+            f"{paper[1]:.0%}" if paper and paper[1] is not None else "-",
+        )
+    Console(highlight=False).print(table)
+    return 0

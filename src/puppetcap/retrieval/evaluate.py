@@ -1,0 +1,434 @@
+"""Leave-one-out retrieval accuracy with synthetic, human-like puppet input (paper Section 5).
+
+For each database clip of the chosen classes, :func:`synthesise_input` makes puppet input
+from it as a person would:
+
+``keyframe``
+    :data:`HumanModel.n_keyframes` key poses spread over a window of 2-4 s of the clip,
+    with timing jitter (a fraction of the spacing), per-joint amplitude error (the
+    deviation from the window's mean pose scaled by ``N(1, amplitude_sd)``), a constant
+    per-joint offset and per-pose noise. Every joint is posed (a person has time to set
+    each limb of a still puppet).
+``continuous``
+    about 4 s of movement at the person's own tempo (a speed factor drawn from
+    ``speed_range`` that drifts sinusoidally), moving only the ``limbs_at_once`` limbs
+    that move most in the clip (two hands, two limbs); the other limbs hold the pose they
+    had at the start. Offsets, amplitude error and a small noise as above.
+
+The root's heading is removed (the puppet faces the camera); the root stays in place.
+Then the puppet's markers are observed:
+
+``direct``
+    marker poses straight from the rig's forward kinematics in a camera 0.7 m in front,
+    with noise (``marker_rotation_noise_deg``, ``marker_position_noise_m``);
+``studio``
+    rendered in the virtual studio and tracked (:mod:`puppetcap.sim`); not available yet
+    (:class:`~puppetcap.retrieval.search.RetrievalError`).
+
+``occlude`` markers (never the root's) are hidden, chosen at random per key pose or once
+per continuous query, and the joint angles are solved with the pose stage's occlusion
+recovery (:func:`puppetcap.pose.solve_poses`); joints it cannot determine are unknown in
+the query. The query is searched with every record of the same trial excluded (the clip
+itself, and its copy from another file format), and the rank of the first result of the
+clip's class is recorded: top-1 and top-3 accuracy per class.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from puppetcap.motiondb.storage import MotionDb, MotionRecord
+from puppetcap.pose import solve_poses
+from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
+from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles, transform
+from puppetcap.rig.model import Rig
+from puppetcap.skeleton.rotations import matrix_from_axis_angle
+
+#: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
+#: Keyframe: every class 100 % without occlusion; with two hidden markers kick 95 % (its
+#: right answer second), walk and throw 100 %. Continuous: 80 % / 70 % top-1 without / with
+#: occlusion, always within the first three.
+PAPER_FIGURES: dict[tuple[str, str, int], tuple[float, float | None]] = {
+    ("walk", "keyframe", 0): (1.0, 1.0),
+    ("kick", "keyframe", 0): (1.0, 1.0),
+    ("throw", "keyframe", 0): (1.0, 1.0),
+    ("walk", "keyframe", 2): (1.0, 1.0),
+    ("kick", "keyframe", 2): (0.95, 1.0),
+    ("throw", "keyframe", 2): (1.0, 1.0),
+    ("all", "continuous", 0): (0.8, 1.0),
+    ("all", "continuous", 2): (0.7, 1.0),
+}
+
+VIAS = ("direct", "studio")
+
+#: Limbs a person moves as a unit, by rig segment name.
+LIMBS = (
+    ("chest",),
+    ("upper_arm_l", "forearm_l"),
+    ("upper_arm_r", "forearm_r"),
+    ("thigh_l", "shin_l"),
+    ("thigh_r", "shin_r"),
+)
+
+
+@dataclass(frozen=True)
+class HumanModel:
+    """How imprecise the synthetic puppeteer is (see the module docstring).
+
+    Attributes
+    ----------
+    n_keyframes : int
+    window_s : tuple of float, seconds
+        Range of the keyframe window length.
+    timing_jitter : float
+        Key pose time jitter, as a fraction of the spacing between key poses.
+    amplitude_sd : float
+        Standard deviation of the per-joint amplitude factor.
+    offset_sd_deg : float, degrees
+        Standard deviation of the constant per-joint offset.
+    pose_noise_deg : float, degrees
+        Per key pose (or per frame, smoothed) noise.
+    continuous_s : float, seconds
+    speed_range : tuple of float
+        Range of the tempo factor (source seconds per performed second).
+    limbs_at_once : int
+        Limbs moved in continuous mode.
+    marker_rotation_noise_deg : float, degrees
+    marker_position_noise_m : float, metres
+    camera_distance_m : float, metres
+    """
+
+    n_keyframes: int = 5
+    window_s: tuple[float, float] = (2.0, 4.0)
+    timing_jitter: float = 0.3
+    amplitude_sd: float = 0.15
+    offset_sd_deg: float = 6.0
+    pose_noise_deg: float = 4.0
+    continuous_s: float = 4.0
+    speed_range: tuple[float, float] = (0.75, 1.35)
+    limbs_at_once: int = 2
+    marker_rotation_noise_deg: float = 1.5
+    marker_position_noise_m: float = 0.002
+    camera_distance_m: float = 0.7
+
+
+@dataclass(frozen=True)
+class EvalRow:
+    """Accuracy of one (class, mode, occlusion, via, variant) cell."""
+
+    label: str
+    mode: str
+    occlude: int
+    via: str
+    variant: str
+    n: int
+    top1: float
+    top3: float
+
+    def to_dict(self) -> dict[str, object]:
+        """The JSON row of ``eval retrieval --json``."""
+        return {
+            "class": self.label,
+            "mode": self.mode,
+            "occlude": self.occlude,
+            "via": self.via,
+            "variant": self.variant,
+            "n": self.n,
+            "top1": self.top1,
+            "top3": self.top3,
+        }
+
+
+def _dof_mask(rig: Rig) -> np.ndarray:
+    """(n_segments, 3) bool: the angles each joint actually has (hinges: the first)."""
+    mask = np.ones((rig.n_segments, 3), dtype=bool)
+    for s, seg in enumerate(rig.segments):
+        if seg.dof == 1:
+            mask[s, 1:] = False
+    mask[0] = False
+    return mask
+
+
+def _circular_mean(a: np.ndarray, axis: int = 0) -> np.ndarray:
+    return np.asarray(np.arctan2(np.sin(a).mean(axis=axis), np.cos(a).mean(axis=axis)))
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.asarray((a + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _imprecise(
+    poses: np.ndarray,
+    reference: np.ndarray,
+    rig: Rig,
+    model: HumanModel,
+    rng: np.random.Generator,
+    noise_deg: float,
+) -> np.ndarray:
+    """Amplitude error, offsets and noise on the non-root DOF angles of ``poses``."""
+    mask = _dof_mask(rig)
+    n_seg = rig.n_segments
+    amplitude = rng.normal(1.0, model.amplitude_sd, size=(n_seg, 1))
+    offset = np.radians(rng.normal(0.0, model.offset_sd_deg, size=(n_seg, 3)))
+    noise = np.radians(rng.normal(0.0, noise_deg, size=poses.shape))
+    changed = reference + _wrap(poses - reference) * amplitude + offset + noise
+    return np.where(mask[None], changed, poses)
+
+
+def synthesise_input(
+    angles: np.ndarray,
+    fps: float,
+    rig: Rig,
+    mode: str,
+    rng: np.random.Generator,
+    model: HumanModel | None = None,
+) -> np.ndarray:
+    """Puppet joint angles a person would produce for a clip (see the module docstring).
+
+    Parameters
+    ----------
+    angles : ndarray, shape (n_frames, n_segments, 3), radians
+        The clip, at ``fps``.
+    fps : float
+    rig : Rig
+    mode : {"keyframe", "continuous"}
+    rng : numpy.random.Generator
+    model : HumanModel, optional
+
+    Returns
+    -------
+    ndarray, shape (n_out, n_segments, 3), radians
+        Key poses, or frames at ``fps``.
+    """
+    model = model if model is not None else HumanModel()
+    a = np.asarray(angles, dtype=np.float64)
+    m = a.shape[0]
+    if mode == "keyframe":
+        length = min(m, int(rng.uniform(*model.window_s) * fps))
+        start = int(rng.integers(0, m - length + 1))
+        k = model.n_keyframes
+        spacing = length / k
+        times = (np.arange(k) + 0.5) * spacing
+        times += rng.uniform(-0.5, 0.5, size=k) * model.timing_jitter * spacing
+        index = np.clip(
+            np.round(start + np.sort(times)).astype(np.int64), start, start + length - 1
+        )
+        window = a[start : start + length]
+        reference = _circular_mean(window)
+        out = _imprecise(a[index], reference, rig, model, rng, model.pose_noise_deg)
+    else:
+        n_out = round(model.continuous_s * fps)
+        speed = rng.uniform(*model.speed_range)
+        t = np.arange(n_out) / fps
+        drift = 1.0 + 0.15 * np.sin(2.0 * np.pi * t / rng.uniform(2.0, 5.0) + rng.uniform(0, 6.3))
+        source_t = np.cumsum(speed * drift) / fps
+        span = source_t[-1]
+        start_t = rng.uniform(0.0, max(0.0, (m - 1) / fps - span))
+        frames = np.clip(start_t + source_t - source_t[0], 0.0, (m - 1) / fps) * fps
+        frames = frames[: max(2, int(np.searchsorted(frames, m - 1, side="right")))]
+        lo = np.floor(frames).astype(np.int64)
+        hi = np.minimum(lo + 1, m - 1)
+        w = (frames - lo)[:, None, None]
+        poses = a[lo] + _wrap(a[hi] - a[lo]) * w
+        reference = _circular_mean(poses)
+        # the limbs that move most are the ones the person moves
+        spread = np.ptp(_wrap(poses - reference[None]), axis=0).max(axis=1)
+        limb_spread = [max(spread[rig.index(name)] for name in limb) for limb in LIMBS]
+        moving = np.argsort(limb_spread)[::-1][: model.limbs_at_once]
+        held = np.ones(rig.n_segments, dtype=bool)
+        held[0] = False
+        for limb in moving:
+            for name in LIMBS[limb]:
+                held[rig.index(name)] = False
+        poses = np.where(held[None, :, None], poses[:1], poses)
+        kernel = np.exp(-0.5 * (np.arange(-4, 5) / 2.0) ** 2)
+        kernel /= kernel.sum()
+        raw_noise = rng.normal(0.0, 1.0, size=poses.shape)
+        smooth = np.apply_along_axis(lambda s: np.convolve(s, kernel, mode="same"), 0, raw_noise)
+        out = _imprecise(poses, reference, rig, model, rng, 0.0)
+        out = out + np.radians(model.pose_noise_deg * 0.5) * smooth * _dof_mask(rig)[None]
+    # the puppet faces the camera: remove the root's mean heading (Euler YXZ: Y first)
+    out = out.copy()
+    out[:, 0, 0] = _wrap(out[:, 0, 0] - _circular_mean(out[:, 0, 0]))
+    return out
+
+
+def camera_from_world(model: HumanModel) -> np.ndarray:
+    """A camera in front of the puppet looking at it, shape (4, 4), metres.
+
+    World (rig) axes x = the puppet's left, y = up, z = towards the camera; OpenCV camera
+    x right, y down, z forward: a half turn about x, the puppet ``camera_distance_m`` away.
+    """
+    rotation = np.diag([1.0, -1.0, -1.0])
+    return transform(rotation, np.array([0.0, 0.1, model.camera_distance_m]))
+
+
+def observe_direct(
+    rig: Rig,
+    angles: np.ndarray,
+    occlude: int,
+    rng: np.random.Generator,
+    model: HumanModel | None = None,
+    per_frame_occlusion: bool = True,
+) -> np.ndarray:
+    """Noisy camera_from_marker of every segment, NaN for hidden markers.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_segments, 4, 4), metres
+    """
+    model = model if model is not None else HumanModel()
+    n = angles.shape[0]
+    rotations = joint_rotations_from_angles(rig, angles)
+    world_from_segment = forward_kinematics(rig, rotations, rig.segments[0].position)
+    cfm = camera_from_world(model) @ world_from_segment @ rig.segment_from_marker
+    axis = rng.normal(size=(n, rig.n_segments, 3))
+    angle = np.radians(rng.normal(0.0, model.marker_rotation_noise_deg, size=(n, rig.n_segments)))
+    cfm = cfm.copy()
+    cfm[..., :3, :3] = cfm[..., :3, :3] @ matrix_from_axis_angle(axis, angle)
+    cfm[..., :3, 3] += rng.normal(0.0, model.marker_position_noise_m, size=(n, rig.n_segments, 3))
+    if occlude > 0:
+        choices = np.arange(1, rig.n_segments)
+        fixed = rng.choice(choices, size=occlude, replace=False)
+        for f in range(n):
+            hidden = (
+                rng.choice(choices, size=occlude, replace=False) if per_frame_occlusion else fixed
+            )
+            cfm[f, hidden] = np.nan
+    return np.asarray(cfm)
+
+
+def puppet_query(
+    rig: Rig,
+    angles: np.ndarray,
+    fps: float,
+    mode: str,
+    occlude: int,
+    via: str,
+    rng: np.random.Generator,
+    model: HumanModel | None = None,
+) -> Query:
+    """Synthesise puppet input for a clip, observe it, solve it: the query it gives."""
+    if via not in VIAS:
+        raise RetrievalError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
+    if via == "studio":
+        raise RetrievalError(
+            "--via studio needs rendering and tracking of synthetic input, which this "
+            "evaluation does not drive yet; use --via direct",
+            token="via",
+        )
+    puppet = synthesise_input(angles, fps, rig, mode, rng, model)
+    cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
+    solved = np.asarray(solve_poses(rig, cfm).angles)
+    known = np.all(np.isfinite(solved), axis=2)
+    return Query(np.where(known[..., None], solved, 0.0), known, mode)
+
+
+def first_right_rank(labels: list[str], wanted: str) -> int | None:
+    """1-based rank of the first ``wanted`` label, None if absent."""
+    for k, label in enumerate(labels):
+        if label == wanted:
+            return k + 1
+    return None
+
+
+def evaluate(
+    engine: SearchEngine,
+    classes: Iterable[str],
+    modes: Iterable[str],
+    occlusions: Iterable[int],
+    variants: Iterable[Variant],
+    via: str = "direct",
+    seed: int = 0,
+    repeats: int = 1,
+    model: HumanModel | None = None,
+    progress: Callable[[], None] | None = None,
+    max_clips: int | None = None,
+) -> list[EvalRow]:
+    """Leave-one-out top-1 / top-3 accuracy (see the module docstring).
+
+    Parameters
+    ----------
+    engine : SearchEngine
+    classes : iterable of str
+    modes : iterable of {"keyframe", "continuous"}
+    occlusions : iterable of int
+        Hidden markers per query.
+    variants : iterable of Variant
+        Every variant sees the same queries.
+    via : {"direct", "studio"}
+    seed : int
+    repeats : int
+        Queries per clip and setting.
+    model : HumanModel, optional
+    progress : callable, optional
+        Called after each query.
+    max_clips : int, optional
+        At most this many clips per class (the first ones by id).
+
+    Returns
+    -------
+    list of EvalRow
+        One per (class, mode, occlusion, variant), classes in the order given.
+    """
+    db: MotionDb = engine.db
+    variants = list(variants)
+    by_class: dict[str, list[MotionRecord]] = {}
+    for r in db.records:
+        by_class.setdefault(r.label, []).append(r)
+    trial_ids: dict[str, set[int]] = {}
+    for r in db.records:
+        trial_ids.setdefault(r.trial, set()).add(r.id)
+    labels = {r.id: r.label for r in db.records}
+    rows: list[EvalRow] = []
+    for label in classes:
+        clips = by_class.get(label, [])
+        if max_clips is not None:
+            clips = clips[:max_clips]
+        for mode in modes:
+            for occlude in occlusions:
+                hits = {v.name: [0, 0, 0] for v in variants}
+                for clip in clips:
+                    angles = np.asarray(db.angles(clip.id), dtype=np.float64)
+                    for rep in range(repeats):
+                        rng = np.random.default_rng([seed, clip.id, rep, occlude, len(mode)])
+                        query = puppet_query(
+                            engine.rig, angles, db.fps, mode, occlude, via, rng, model
+                        )
+                        exclude = trial_ids[clip.trial]
+                        for v in variants:
+                            found = engine.search(query, v, 3, exclude=exclude)
+                            rank = first_right_rank([labels[m.motion_id] for m in found], label)
+                            h = hits[v.name]
+                            h[0] += 1
+                            h[1] += rank == 1
+                            h[2] += rank is not None and rank <= 3
+                        if progress is not None:
+                            progress()
+                for v in variants:
+                    n, t1, t3 = hits[v.name]
+                    rows.append(
+                        EvalRow(
+                            label,
+                            mode,
+                            occlude,
+                            via,
+                            v.name,
+                            n,
+                            t1 / n if n else 0.0,
+                            t3 / n if n else 0.0,
+                        )
+                    )
+    return rows
+
+
+def paper_figure(label: str, mode: str, occlude: int) -> tuple[float, float | None] | None:
+    """The paper's (top-1, top-3) for a cell, if it reports one."""
+    if (label, mode, occlude) in PAPER_FIGURES:
+        return PAPER_FIGURES[(label, mode, occlude)]
+    if mode == "continuous" and label in ("walk", "kick", "throw"):
+        return PAPER_FIGURES.get(("all", mode, occlude))
+    return None

@@ -1,0 +1,133 @@
+"""Queries from files: a track file (``puppetcap track``) or a BVH/AMC motion.
+
+- Track file (:func:`puppetcap.pose.track.read_track`): each frame's solved angles if the
+  file has them (``null`` rows are unknown joints), else the angles solved here from its
+  marker poses (:func:`puppetcap.pose.solve_poses`, occlusion recovery included; joints it
+  cannot determine are unknown). Continuous queries are resampled to the database rate by
+  nearest frame in time; keyframe queries take every frame of a short track (at most
+  :data:`MAX_TRACK_KEYFRAMES`) or ``keyframes`` frames spread evenly over a longer one.
+- Motion file: converted like a database motion (:func:`puppetcap.motiondb.build.
+  motion_angles`), optionally cut to database frames ``A:B``; ``keyframes`` N poses are
+  spread evenly over the (cut) motion.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from puppetcap.formats.io import load_motion
+from puppetcap.motiondb.build import motion_angles
+from puppetcap.pose import solve_poses
+from puppetcap.pose.track import read_track
+from puppetcap.retrieval.search import Query, RetrievalError
+from puppetcap.rig.model import Rig
+
+#: Default number of key poses taken from a file.
+DEFAULT_KEYFRAMES = 5
+#: Keyframe tracks up to this many frames use every frame as a key pose.
+MAX_TRACK_KEYFRAMES = 20
+
+
+def keyframe_indices(n_frames: int, n_keyframes: int) -> np.ndarray:
+    """``n_keyframes`` indices spread evenly over ``n_frames`` (ends excluded by half a step)."""
+    if n_keyframes < 1:
+        raise RetrievalError(f"keyframes must be >= 1, got {n_keyframes}", token="keyframes")
+    positions = (np.arange(n_keyframes) + 0.5) * n_frames / n_keyframes
+    return np.minimum(np.floor(positions).astype(np.int64), n_frames - 1)
+
+
+def parse_frames(text: str) -> tuple[int, int]:
+    """``"A:B"`` as ``(A, B)`` (database frames, B exclusive)."""
+    parts = text.split(":")
+    try:
+        start, stop = int(parts[0]), int(parts[1])
+    except (ValueError, IndexError):
+        raise RetrievalError(f"frames A:B expected, got {text!r}", token="frames") from None
+    if len(parts) != 2 or not 0 <= start < stop:
+        raise RetrievalError(f"frames A:B with 0 <= A < B expected, got {text!r}", token="frames")
+    return start, stop
+
+
+def query_from_motion_file(
+    path: str | Path,
+    rig: Rig,
+    fps: float,
+    mode: str,
+    keyframes: int | None = None,
+    frames: tuple[int, int] | None = None,
+) -> Query:
+    """A query from a BVH/AMC file (see the module docstring)."""
+    angles = motion_angles(rig, load_motion(path), fps)
+    if frames is not None:
+        start, stop = frames
+        if start >= angles.shape[0]:
+            raise RetrievalError(
+                f"frames {start}:{stop} start past the motion's {angles.shape[0]} frames "
+                f"at {fps:g} fps",
+                path=path,
+                token="frames",
+            )
+        angles = angles[start:stop]
+    if mode == "keyframe":
+        n = DEFAULT_KEYFRAMES if keyframes is None else keyframes
+        angles = angles[keyframe_indices(angles.shape[0], n)]
+    return Query(angles, np.ones(angles.shape[:2], dtype=bool), mode)
+
+
+def query_from_track(
+    path: str | Path, rig: Rig, fps: float, mode: str, keyframes: int | None = None
+) -> Query:
+    """A query from a track file (see the module docstring)."""
+    track = read_track(path)
+    if not track.frames:
+        raise RetrievalError("track file has no frames", path=path)
+    n_seg = rig.n_segments
+    if all(f.angles is not None for f in track.frames):
+        angles = np.stack([np.asarray(f.angles, dtype=np.float64) for f in track.frames])
+    else:
+        cfm = np.full((track.n_frames, n_seg, 4, 4), np.nan)
+        for k, frame in enumerate(track.frames):
+            for marker_id, pose in frame.camera_from_marker().items():
+                segment = rig.segment_of_marker(marker_id)
+                if segment is not None:
+                    cfm[k, segment] = pose
+        angles = np.asarray(solve_poses(rig, cfm).angles)
+    if angles.shape[1:] != (n_seg, 3):
+        raise RetrievalError(
+            f"angles for {n_seg} segments of rig {rig.name!r} expected, got {angles.shape[1]}",
+            path=path,
+        )
+    known = np.all(np.isfinite(angles), axis=2)
+    times = np.array([f.t for f in track.frames])
+    if mode == "continuous":
+        wanted = np.arange(0.0, times[-1] - times[0] + 1e-9, 1.0 / fps) + times[0]
+        pick = np.clip(np.searchsorted(times, wanted), 0, len(times) - 1)
+        earlier = np.clip(pick - 1, 0, len(times) - 1)
+        closer = np.abs(times[earlier] - wanted) < np.abs(times[pick] - wanted)
+        pick = np.where(closer, earlier, pick)
+    elif track.n_frames <= MAX_TRACK_KEYFRAMES and keyframes is None:
+        pick = np.arange(track.n_frames)
+    else:
+        n = DEFAULT_KEYFRAMES if keyframes is None else keyframes
+        pick = keyframe_indices(track.n_frames, n)
+    angles = np.where(known[..., None], angles, 0.0)[pick]
+    return Query(angles, known[pick], mode)
+
+
+def load_query(
+    path: str | Path,
+    rig: Rig,
+    fps: float,
+    mode: str,
+    keyframes: int | None = None,
+    frames: tuple[int, int] | None = None,
+) -> Query:
+    """A query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``)."""
+    p = Path(path)
+    if p.suffix.lower() == ".json":
+        if frames is not None:
+            raise RetrievalError("--frames applies to motion files, not track files", path=p)
+        return query_from_track(p, rig, fps, mode, keyframes)
+    return query_from_motion_file(p, rig, fps, mode, keyframes, frames)

@@ -1,0 +1,224 @@
+"""Calibrate a rig from a capture: joint positions, bone lengths, marker placements.
+
+Conventions: see :mod:`puppetcap.rig.model` (metres, radians, column vectors,
+``a_from_b``; at the rest pose every segment frame is parallel to the root's).
+
+Input: marker poses ``camera_from_marker`` over frames, the first frames showing the puppet
+held still in its **rest pose** (any position and orientation in front of the camera),
+optionally followed by frames where the puppet is moved through other poses.
+
+1. **Marker orientations** (rest frames). At rest, segment frames are parallel to the
+   root's, so ``root_marker_from_marker_s`` gives ``segment_from_marker_s`` rotations once
+   the root's own marker orientation is fixed (taken from the rig file: it defines the
+   root frame). Averaged over the rest frames (chordal quaternion mean).
+2. **Joint centres** (moved frames). The joint between parent ``p`` and child ``s`` is the
+   point fixed in both markers' frames: ``camera_from_marker_p @ x_p = camera_from_marker_s
+   @ x_s`` in every frame, a linear least-squares problem in ``(x_p, x_s)`` (the
+   "functional joint centre"). A hinge leaves the position along its axis free; a weak
+   pull toward the rig file's value fixes it.
+3. From these: ``segment_from_marker_s`` translation puts the joint at the segment origin;
+   the joint position in the parent's frame is ``segment_from_marker_p @ x_p``; a bone's
+   length is the distance along ``direction`` to the child joint that continues it (within
+   15 degrees of ``direction``); other segments keep their length. A hinge joint's
+   position along its axis does not change any marker pose, so it cannot be measured; it
+   stays near the rig file's value (and any value on the axis gives the same poses).
+   Hinge axes are re-estimated as the mean rotation axis of the joint over moved frames,
+   when it turned by at least 10 degrees.
+   The root marker keeps its placement (it defines the root frame).
+
+Without moved frames only step 1 runs, plus marker translations from the rest pose with
+the rig file's joint positions (a marker's offset and its joint's position cannot be told
+apart from a single pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from puppetcap.rig.kinematics import invert_transform, rest_pose
+from puppetcap.rig.model import Rig, RigError, Segment
+from puppetcap.skeleton.model import FloatArray
+from puppetcap.skeleton.rotations import (
+    axis_angle_from_quaternion,
+    matrix_angle,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+)
+
+#: Weight of the pull toward the rig file's joint position (per frame, relative).
+PRIOR_WEIGHT = 1e-4
+#: A child joint within this angle (degrees) of a bone's direction continues the bone.
+BONE_CHILD_ANGLE = 15.0
+#: Minimum joint rotation (radians) over moved frames to re-estimate a hinge axis.
+MIN_HINGE_TURN = np.radians(10.0)
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationReport:
+    """What calibration changed.
+
+    Attributes
+    ----------
+    rig : Rig
+        The calibrated rig.
+    n_rest_frames, n_moved_frames : int
+        Frames used for each step.
+    joint_residual : ndarray, shape (n_segments,), metres
+        RMS distance between the joint centre seen from the parent and from the child over
+        moved frames (NaN for the root or without moved frames).
+    rest_residual : ndarray, shape (n_segments,), radians
+        RMS spread of each marker's rest orientation around the mean.
+    """
+
+    rig: Rig
+    n_rest_frames: int
+    n_moved_frames: int
+    joint_residual: FloatArray
+    rest_residual: FloatArray
+
+
+def _mean_rotation(rotations: FloatArray) -> FloatArray:
+    q = quaternion_from_matrix(rotations)
+    q = np.where((q @ q[0])[:, None] < 0, -q, q)
+    _, vecs = np.linalg.eigh(q.T @ q)
+    return matrix_from_quaternion(vecs[:, -1])
+
+
+def _joint_centre(
+    parent: FloatArray, child: FloatArray, x_parent: FloatArray, x_child: FloatArray
+) -> tuple[FloatArray, FloatArray, float]:
+    """Least-squares common point of two marker frames over frames (see step 2)."""
+    rel = invert_transform(parent) @ child  # parent_marker_from_child_marker
+    n = rel.shape[0]
+    a = np.zeros((3 * n + 6, 6))
+    b = np.zeros(3 * n + 6)
+    a[: 3 * n, :3] = np.tile(np.eye(3), (n, 1))
+    a[: 3 * n, 3:] = -rel[:, :3, :3].reshape(3 * n, 3)
+    b[: 3 * n] = rel[:, :3, 3].reshape(3 * n)
+    w = np.sqrt(PRIOR_WEIGHT * n)
+    a[3 * n :, :] = w * np.eye(6)
+    b[3 * n :] = w * np.concatenate([x_parent, x_child])
+    x = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+    residual = a[: 3 * n] @ x - b[: 3 * n]
+    return x[:3], x[3:], float(np.sqrt(np.mean(np.sum(residual.reshape(n, 3) ** 2, axis=1))))
+
+
+def calibrate_rig(
+    rig: Rig, camera_from_marker: ArrayLike, n_rest_frames: int, name: str | None = None
+) -> CalibrationReport:
+    """Estimate joint positions, bone lengths and marker placements (module docstring).
+
+    Parameters
+    ----------
+    rig : Rig
+        The nominal rig (topology, DOFs, marker ids and first guesses).
+    camera_from_marker : array_like, shape (n_frames, n_segments, 4, 4), metres
+        Marker poses in segment order; NaN where a marker was not seen.
+    n_rest_frames : int
+        The first ``n_rest_frames`` frames show the rest pose; the others are moved poses.
+    name : str, optional
+        Name of the calibrated rig (default: the nominal name).
+
+    Returns
+    -------
+    CalibrationReport
+
+    Raises
+    ------
+    RigError
+        If a marker is never seen together with the root marker in the rest frames.
+    """
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)
+    n = rig.n_segments
+    if cfm.ndim != 4 or cfm.shape[1:] != (n, 4, 4):
+        raise RigError(f"marker poses: expected shape (n_frames, {n}, 4, 4), found {cfm.shape}")
+    seen = np.all(np.isfinite(cfm), axis=(2, 3))
+    rest = cfm[:n_rest_frames]
+    moved = cfm[n_rest_frames:]
+    nominal_sfm = rig.segment_from_marker
+    rest_world = rest_pose(rig)
+    segment_from_marker = nominal_sfm.copy()
+    rest_spread = np.full(n, np.nan)
+    root_segment_from_camera = np.einsum(
+        "ij,fjk->fik", nominal_sfm[0], invert_transform(np.nan_to_num(rest[:, 0]))
+    )
+    for s in range(1, n):
+        both = seen[:n_rest_frames, 0] & seen[:n_rest_frames, s]
+        if not np.any(both):
+            raise RigError(
+                f"rest frames: marker {rig.segments[s].marker_id} ({rig.segments[s].name}) "
+                f"is never seen together with the root marker {rig.segments[0].marker_id}"
+            )
+        # root segment frame = this segment's frame at rest (parallel axes)
+        rel = root_segment_from_camera[both] @ rest[both, s]
+        mean = _mean_rotation(rel[:, :3, :3])
+        rest_spread[s] = float(np.sqrt(np.mean(matrix_angle(mean, rel[:, :3, :3]) ** 2)))
+        segment_from_marker[s, :3, :3] = mean
+        # translation from the rest pose with the nominal joint positions (refined below)
+        offset = rel[:, :3, 3].mean(axis=0) - rest_world[s, :3, 3] + rest_world[0, :3, 3]
+        segment_from_marker[s, :3, 3] = offset
+    joint_residual = np.full(n, np.nan)
+    positions = [seg.position.copy() for seg in rig.segments]
+    axes = [seg.axis.copy() for seg in rig.segments]
+    if moved.shape[0] >= 2:
+        # parents come first, so a parent's placement is final when its children need it
+        for s in range(1, n):
+            p = rig.segments[s].parent
+            both = seen[n_rest_frames:, p] & seen[n_rest_frames:, s]
+            if np.count_nonzero(both) < 2:
+                continue
+            marker_from_segment = invert_transform(segment_from_marker)
+            # first guesses of the joint centre in each marker's frame
+            guess_parent = (
+                marker_from_segment[p, :3, :3] @ rig.segments[s].position
+                + (marker_from_segment[p, :3, 3])
+            )
+            guess_child = marker_from_segment[s, :3, 3]
+            x_p, x_s, res = _joint_centre(moved[both, p], moved[both, s], guess_parent, guess_child)
+            joint_residual[s] = res
+            # segment origin at the joint: 0 = R x_s + t
+            segment_from_marker[s, :3, 3] = -segment_from_marker[s, :3, :3] @ x_s
+            positions[s] = segment_from_marker[p, :3, :3] @ x_p + segment_from_marker[p, :3, 3]
+        for s, seg in enumerate(rig.segments):
+            if seg.dof != 1:
+                continue
+            p = seg.parent
+            both = seen[n_rest_frames:, p] & seen[n_rest_frames:, s]
+            if not np.any(both):
+                continue
+            cfs = moved[both] @ invert_transform(segment_from_marker)
+            rel = np.swapaxes(cfs[:, p, :3, :3], -1, -2) @ cfs[:, s, :3, :3]
+            axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
+            big = angle > MIN_HINGE_TURN
+            if np.count_nonzero(big) >= 2:
+                signed = np.where((axis[big] @ seg.axis)[:, None] < 0, -axis[big], axis[big])
+                mean = signed.mean(axis=0)
+                axes[s] = mean / np.linalg.norm(mean)
+    segments: list[Segment] = []
+    for s, seg in enumerate(rig.segments):
+        length = seg.length
+        for c in rig.children(s):
+            pos = positions[c]
+            along = float(pos @ seg.direction)
+            if along > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(np.linalg.norm(pos)):
+                length = along
+        segments.append(
+            replace(
+                seg,
+                position=positions[s],
+                axis=axes[s],
+                length=length,
+                segment_from_marker=segment_from_marker[s],
+            )
+        )
+    calibrated = rig.with_segments(tuple(segments), name=name)
+    return CalibrationReport(
+        calibrated,
+        int(min(n_rest_frames, cfm.shape[0])),
+        int(moved.shape[0]),
+        joint_residual,
+        rest_spread,
+    )

@@ -1,0 +1,113 @@
+"""The virtual studio: rendered markers agree with the ground truth, occlusion, outputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from puppetcap.capture.detect import MarkerDetector
+from puppetcap.capture.ippe import marker_object_points
+from puppetcap.cli import main
+from puppetcap.rig import load_rig
+from puppetcap.sim.video import read_frames
+
+
+@pytest.fixture(scope="module")
+def clip(data_dir: Path, tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("sim")
+    video, truth = out / "kick.y4m", out / "gt.json"
+    code = main(["simulate", str(data_dir / "cmu/bvh/10_01.bvh"), "--rig", "humanoid-10",
+                 "-o", str(video), "--frames", "6", "--occlude", "thigh_l,forearm_r",
+                 "--ground-truth", str(truth), "--seed", "3"])
+    assert code == 0
+    return video, json.loads(truth.read_text())
+
+
+def test_y4m_is_420_with_every_frame(clip) -> None:
+    video, truth = clip
+    data = video.read_bytes()
+    header = data.split(b"\n", 1)[0].decode()
+    assert header.startswith("YUV4MPEG2 W640 H480 F30:1") and "C420" in header
+    assert len(data) == len(header) + 1 + 6 * (len("FRAME\n") + 640 * 480 * 3 // 2)
+    assert len(truth["frames"]) == 6
+
+
+def test_detected_corners_match_ground_truth_and_hidden_stay_hidden(clip) -> None:
+    video, truth = clip
+    rig = load_rig("humanoid-10")
+    cam = truth["camera"]
+    k = np.array(cam["camera_matrix"])
+    dist = np.array(cam["distortion_coefficients"])
+    detector = MarkerDetector(rig.marker_dictionary, refine="edges")
+    hidden_ids = {rig.segments[rig.index(n)].marker_id for n in ("thigh_l", "forearm_r")}
+    errors, seen, visible_total = [], 0, 0
+    for frame, gt in zip(read_frames(video), truth["frames"], strict=True):
+        found = {d.marker_id: d for d in detector.detect(frame)}
+        assert not hidden_ids & set(found), "a covered marker was detected"
+        for m in gt["markers"]:
+            assert m["hidden"] == (m["id"] in hidden_ids)
+            if not m["visible"]:
+                continue
+            visible_total += 1
+            if m["id"] not in found:
+                continue
+            seen += 1
+            size = rig.segments[rig.segment_of_marker(m["id"])].marker_size
+            rvec = cv2.Rodrigues(np.array(m["rotation"]))[0]
+            expected, _ = cv2.projectPoints(marker_object_points(size), rvec,
+                                            np.array(m["translation"]), k, dist)
+            errors.append(np.abs(found[m["id"]].corners - expected.reshape(4, 2)).max())
+    assert visible_total >= 6 * 6
+    assert seen / visible_total > 0.9
+    assert np.median(errors) < 0.5 and max(errors) < 2.0
+
+
+def test_ground_truth_angles_are_the_rig_angles_of_the_poses(clip) -> None:
+    from puppetcap.rig.kinematics import (
+        invert_transform,
+        joint_angles_from_rotations,
+        joint_rotations_from_poses,
+    )
+
+    _, truth = clip
+    rig = load_rig("humanoid-10")
+    frame = truth["frames"][2]
+    poses = []
+    for s, m in enumerate(frame["markers"]):
+        camera_from_marker = np.eye(4)
+        camera_from_marker[:3, :3] = m["rotation"]
+        camera_from_marker[:3, 3] = m["translation"]
+        poses.append(camera_from_marker @ invert_transform(rig.segments[s].segment_from_marker))
+    angles = joint_angles_from_rotations(rig, joint_rotations_from_poses(rig, np.array(poses)))
+    assert np.allclose(angles, np.array(frame["joint_angles"]), atol=1e-5)
+    # the puppet is in front of the camera and fills a good part of the view
+    depths = [m["translation"][2] for m in frame["markers"]]
+    assert 0.1 < min(depths) and max(depths) < 1.5
+
+
+def test_keyframes_to_png_directory(data_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "frames"
+    truth = tmp_path / "gt.json"
+    assert main(["simulate", str(data_dir / "cmu/asfamc/11_01.amc"), "-o", str(out),
+                 "--keyframes", "3", "--size", "320x240", "--occlude-random", "2",
+                 "--ground-truth", str(truth)]) == 0
+    files = sorted(out.glob("*.png"))
+    assert len(files) == 3 and cv2.imread(str(files[0])).shape == (240, 320, 3)
+    gt = json.loads(truth.read_text())
+    hidden = [sum(m["hidden"] for m in f["markers"]) for f in gt["frames"]]
+    assert hidden == [2, 2, 2]
+    images = [cv2.imread(str(f)) for f in files]
+    assert np.abs(images[0].astype(int) - images[2].astype(int)).mean() > 1.0
+
+
+def test_bad_options_exit_2(data_dir: Path, tmp_path: Path, capsys) -> None:
+    bvh = str(data_dir / "cmu/bvh/10_04.bvh")
+    assert main(["simulate", bvh, "-o", str(tmp_path / "a.mp4"), "--size", "641x480"]) == 2
+    assert "--size" in capsys.readouterr().err
+    assert main(["simulate", bvh, "-o", str(tmp_path / "a.mp4"), "--occlude", "tail"]) == 2
+    assert "no segment 'tail'" in capsys.readouterr().err
+    assert not (tmp_path / "a.mp4").exists()
