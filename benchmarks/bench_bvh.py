@@ -2,9 +2,11 @@
 
 For the largest shared BVH files, each reader parses the file a few times (best time
 kept, the readers taking turns) and the figures are MB/s and frames/s. Readers:
-``puppetcap.formats.bvh.read_bvh`` (hierarchy + all channel values), ``load_bvh`` (the
-same plus conversion to a Motion with quaternions), ``bvhio.readAsBvh`` and
-``pybvh.read_bvh_file`` (values, radians, world-up guess). A reader that cannot read
+``puppetcap.formats.bvh.read_bvh`` (hierarchy + all channel values, compiled reader after
+its one-off start-up, which is printed), the same with ``reader="numpy"`` (what a single
+short command uses), ``load_bvh`` (compiled read plus conversion to a Motion with
+quaternions), ``bvhio.readAsBvh`` and ``pybvh.read_bvh_file`` (values, radians, world-up
+guess). A reader that cannot read
 a file (pybvh assumes three channels on non-root joints, so not the Bandai files) is
 shown as failing there and left out of that file's ratio. The ratio is puppetcap's
 ``read_bvh`` throughput over the fastest other reader's on the same file; the target is 5.
@@ -20,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from puppetcap.formats.bvh import load_bvh, read_bvh
+from puppetcap.formats.bvh import load_bvh, read_bvh, use_compiled_reader
 from puppetcap.paths import resolve_data_dir
 
 TARGET_RATIO = 5.0
@@ -32,6 +34,7 @@ BUDGET_S = 2.0
 def _readers() -> dict[str, Callable[[Path], Any]]:
     readers: dict[str, Callable[[Path], Any]] = {
         "puppetcap read_bvh": read_bvh,
+        "puppetcap read_bvh numpy": lambda p: read_bvh(p, reader="numpy"),
         "puppetcap load_bvh": load_bvh,
     }
     try:
@@ -88,8 +91,11 @@ def main() -> None:
         raise SystemExit(f"no BVH files under {data}")
     readers = _readers()
     start = time.perf_counter()
-    read_bvh(files[0])  # first use compiles (or loads from cache) the MOTION reader
-    print(f"one-off compile/load of the compiled reader: {time.perf_counter() - start:.2f} s")
+    use_compiled_reader()  # a long-running process pays this once
+    print(
+        f"start-up of the compiled reader (numba import, cache load or compile): "
+        f"{time.perf_counter() - start:.2f} s, once per process"
+    )
     print(f"best of up to {REPEATS} runs (round-robin); MB = 10^6 bytes\n")
     header = f"{'file':<44} {'reader':<26} {'MB/s':>8} {'frames/s':>11}"
     print(header)

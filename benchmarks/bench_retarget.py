@@ -30,7 +30,7 @@ SECONDS = 10.0
 def main() -> None:
     data = resolve_data_dir()
     source = load_motion(data / "cmu/bvh/01_02.bvh")
-    source = source.slice_frames(1, 1 + int(round(SECONDS * source.fps)))
+    source = source.slice_frames(1, 1 + round(SECONDS * source.fps))
     doc, rig = load_gltf_skeleton(data / "models/Xbot.glb")
 
     start = time.perf_counter()
@@ -42,8 +42,10 @@ def main() -> None:
     retarget_s = time.perf_counter() - start
     print(f"source: {source.n_frames} frames, {source.duration:.1f} s at {source.fps:.0f} fps")
     print(f"forward kinematics (baseline): {fk_s:.3f} s")
-    print(f"retarget onto Xbot: {retarget_s:.3f} s  ratio {retarget_s / fk_s:.1f}x FK, "
-          f"{source.duration / retarget_s:.0f}x real time")
+    print(
+        f"retarget onto Xbot: {retarget_s:.3f} s  ratio {retarget_s / fk_s:.1f}x FK, "
+        f"{source.duration / retarget_s:.0f}x real time"
+    )
 
     clip = resample(result.motion, 30.0)
     subject = character_subject(doc, rig, clip)
@@ -59,8 +61,10 @@ def main() -> None:
         pass
     render_s = time.perf_counter() - start
     print(f"skinning {len(frames)} frames (baseline): {skin_s:.2f} s")
-    print(f"render {len(frames)} frames at 640x480: {render_s:.2f} s  "
-          f"({len(frames) / render_s:.1f} frames/s)  ratio {render_s / skin_s:.1f}x skinning")
+    print(
+        f"render {len(frames)} frames at 640x480: {render_s:.2f} s  "
+        f"({len(frames) / render_s:.1f} frames/s)  ratio {render_s / skin_s:.1f}x skinning"
+    )
 
 
 if __name__ == "__main__":

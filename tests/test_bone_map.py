@@ -76,18 +76,6 @@ def chain_skeleton(names: dict[str, str]) -> Skeleton:
     return Skeleton(tuple(names[c] for c, _, _ in layout), parents, offsets, rest)
 
 
-def scheme(template: str, sides: tuple[str, str], parts: dict[str, str]) -> dict[str, str]:
-    out = {}
-    for canonical, bone in parts.items():
-        if canonical.startswith(("left_", "right_")):
-            side, part = canonical.split("_", 1)
-            word = sides[0] if side == "left" else sides[1]
-            out[canonical] = template.format(side=word, part=bone)
-        else:
-            out[canonical] = bone
-    return out
-
-
 LIMBS = ("shoulder", "upper_arm", "lower_arm", "hand", "upper_leg", "lower_leg", "foot", "toes")
 
 
@@ -103,13 +91,28 @@ SCHEMES = {
             for s in ("left", "right")
             for p, w in zip(
                 LIMBS,
-                ("Shoulder", "UpperArm", "LowerArm", "Hand", "UpperLeg", "LowerLeg", "Foot", "Toes"),
+                (
+                    "Shoulder",
+                    "UpperArm",
+                    "LowerArm",
+                    "Hand",
+                    "UpperLeg",
+                    "LowerLeg",
+                    "Foot",
+                    "Toes",
+                ),
                 strict=True,
             )
         },
     },
     "blender": {
-        **{"hips": "pelvis", "spine": "spine", "chest": "spine.003", "neck": "neck", "head": "head"},
+        **{
+            "hips": "pelvis",
+            "spine": "spine",
+            "chest": "spine.003",
+            "neck": "neck",
+            "head": "head",
+        },
         **{
             f"{s}_{p}": f"{w}.{s[0].upper()}"
             for s in ("left", "right")
@@ -144,11 +147,16 @@ def test_constructed_schemes_map_completely(name: str) -> None:
 
 def test_real_skeletons_map(data_dir: Path) -> None:
     cases = {
-        data_dir / "models/Xbot.glb": {"left_lower_arm": "mixamorig:LeftForeArm",
-                                       "chest": "mixamorig:Spine2"},
+        data_dir / "models/Xbot.glb": {
+            "left_lower_arm": "mixamorig:LeftForeArm",
+            "chest": "mixamorig:Spine2",
+        },
         data_dir / "models/Michelle.glb": {"right_toes": "mixamorig:RightToeBase"},
-        data_dir / "models/RobotExpressive.glb": {"hips": "Body", "left_foot": "FootL",
-                                                  "right_lower_leg": "LowerLegR"},
+        data_dir / "models/RobotExpressive.glb": {
+            "hips": "Body",
+            "left_foot": "FootL",
+            "right_lower_leg": "LowerLegR",
+        },
     }
     for path, expected in cases.items():
         _, rig = load_gltf_skeleton(path)

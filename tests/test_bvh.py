@@ -110,9 +110,16 @@ def test_every_bandai_bvh_parses_with_22_joints(data_dir: Path) -> None:
         assert all(j.rotation_order == "ZXY" for j in bvh.joints)
 
 
+ROUND_TRIP_CHUNKS = 8
+
+
 @pytest.mark.slow
-def test_read_write_read_is_identical_for_every_shared_file(data_dir: Path) -> None:
-    for path in cmu_files(data_dir) + bandai_files(data_dir):
+@pytest.mark.parametrize("chunk", range(ROUND_TRIP_CHUNKS))
+def test_read_write_read_is_identical_for_every_shared_file(data_dir: Path, chunk: int) -> None:
+    # Every shared file, whole, in eight interleaved chunks (for pytest-xdist).
+    files = (cmu_files(data_dir) + bandai_files(data_dir))[chunk::ROUND_TRIP_CHUNKS]
+    assert len(files) >= 25
+    for path in files:
         bvh = read_bvh(path)
         again = parse_bvh(format_bvh(bvh), path)
         assert np.array_equal(again.values, bvh.values), path

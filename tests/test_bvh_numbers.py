@@ -98,9 +98,10 @@ def test_compiled_and_general_paths_agree_on_the_large_shared_files(data_dir: Pa
     )
     assert len(large) >= 20
     for path in large[-6:]:
-        compiled = read_bvh(path)
-        # A str takes the general path (decode, lines, numpy.loadtxt).
-        general = parse_bvh(path.read_bytes().decode("utf-8"), path)
+        compiled = read_bvh(path, reader="compiled")
+        general = read_bvh(path, reader="numpy")
+        from_text = parse_bvh(path.read_text(), path, reader="compiled")
+        assert np.array_equal(compiled.values, from_text.values), path
         assert np.array_equal(compiled.values, general.values), path
         assert compiled.frame_time == general.frame_time
         assert [j.channels for j in compiled.joints] == [j.channels for j in general.joints]

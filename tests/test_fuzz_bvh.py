@@ -15,7 +15,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats import bvh as bvh_module
 from puppetcap.formats.bvh import BvhFile, BvhParseError, format_bvh, parse_bvh
 
 
@@ -110,16 +109,12 @@ def test_mutated_real_files_raise_only_bvh_parse_error(
     assert again.names == bvh.names
 
 
-def _outcome(data: bytes, threshold: int) -> tuple[str, BvhFile | None]:
-    """The error message (or ``""``) and the parse (or None) with a given threshold."""
-    saved = bvh_module.COMPILED_PARSE_BYTES
-    bvh_module.COMPILED_PARSE_BYTES = threshold
+def _outcome(data: bytes, reader: str) -> tuple[str, BvhFile | None]:
+    """The error message (or ``""``) and the parse (or None) with the given reader."""
     try:
-        return "", parse_bvh(data, "fuzz.bvh")
+        return "", parse_bvh(data, "fuzz.bvh", reader)
     except BvhParseError as error:
         return str(error), None
-    finally:
-        bvh_module.COMPILED_PARSE_BYTES = saved
 
 
 @settings(
@@ -132,12 +127,15 @@ def _outcome(data: bytes, threshold: int) -> tuple[str, BvhFile | None]:
 def test_compiled_path_agrees_with_general_path(
     seeds: list[bytes], which: int, mutations: list[tuple[str, int, int, int]]
 ) -> None:
-    # Threshold 0 sends even these small files through the compiled reader; a huge one
-    # keeps them on the general path. Same values or the same error message, always.
+    # Even these small files can be sent through the compiled reader. Same values or the
+    # same error message as with numpy.loadtxt, always.
     data = seeds[which]
     for kind, a, b, c in mutations:
         data = _mutate(data, kind, a, b, c)
-    (compiled_error, compiled), (general_error, general) = _outcome(data, 0), _outcome(data, 2**62)
+    (compiled_error, compiled), (general_error, general) = (
+        _outcome(data, "compiled"),
+        _outcome(data, "numpy"),
+    )
     assert compiled_error == general_error
     if compiled is not None and general is not None:
         assert compiled.names == general.names

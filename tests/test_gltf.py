@@ -145,8 +145,16 @@ def test_broken_files_give_one_line_errors(tmp_path: Path, data_dir: Path, capsy
     nomesh.write_text('{"asset": {"version": "2.0"}}')
     with pytest.raises(GltfError, match="no skin"):
         load_gltf_skeleton(nomesh)
-    code = main(["retarget", str(data_dir / "cmu/bvh/35_05.bvh"), "--to", str(bad), "-o",
-                 str(tmp_path / "o.glb")])
+    code = main(
+        [
+            "retarget",
+            str(data_dir / "cmu/bvh/35_05.bvh"),
+            "--to",
+            str(bad),
+            "-o",
+            str(tmp_path / "o.glb"),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and "short.glb" in err
@@ -154,7 +162,7 @@ def test_broken_files_give_one_line_errors(tmp_path: Path, data_dir: Path, capsy
 
 def test_rotated_root_parent_is_folded_into_the_root(data_dir: Path) -> None:
     """Mixamo armatures are turned 90 degrees about X and scaled 0.01 above the hips."""
-    doc, rig = load_gltf_skeleton(model_path(data_dir, "Xbot"))
+    _, rig = load_gltf_skeleton(model_path(data_dir, "Xbot"))
     skel = rig.skeleton
     # The hips' world frame is upright (its y axis points up in the glTF world), although
     # the hips node alone is turned -90 degrees about X.

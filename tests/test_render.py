@@ -1,11 +1,13 @@
 """Offscreen previews: skinning, framing, contact sheets of retargeted clips, video output.
 
-Every model x motion contact sheet is kept under pytest's base temporary directory in
-``contact-sheets/`` (the path is printed; run with ``-s`` to see it) for a reviewer.
+Every model x motion contact sheet is written for a reviewer to ``$PUPPETCAP_SHEETS`` if
+set, else to ``contact-sheets/`` under pytest's base temporary directory (the path is
+printed; run with ``-s`` to see it).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -42,8 +44,10 @@ CLIPS = {
 
 @pytest.fixture(scope="module")
 def sheet_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.getbasetemp() / "contact-sheets"
-    path.mkdir(exist_ok=True)
+    """``$PUPPETCAP_SHEETS`` if set (to keep them), else pytest's base temporary directory."""
+    wanted = os.environ.get("PUPPETCAP_SHEETS")
+    path = Path(wanted) if wanted else tmp_path_factory.getbasetemp() / "contact-sheets"
+    path.mkdir(parents=True, exist_ok=True)
     print(f"\ncontact sheets: {path}")
     return path
 

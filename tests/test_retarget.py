@@ -35,8 +35,8 @@ from puppetcap.formats.gltf import (
 from puppetcap.formats.io import load_motion
 from puppetcap.retarget.contacts import CONTACT_HEIGHT, contact_segments
 from puppetcap.retarget.core import RetargetResult, retarget
-from puppetcap.retarget.sources import drop_reference_frame, parse_motion_id
 from puppetcap.retarget.errors import RetargetError
+from puppetcap.retarget.sources import drop_reference_frame, parse_motion_id
 from puppetcap.retarget.transfer import canonical_children, foot_points, world_motion
 from puppetcap.skeleton.kinematics import forward_kinematics, resample
 from puppetcap.skeleton.model import Motion, Skeleton
@@ -181,8 +181,10 @@ def test_a_pose_and_t_pose_rest_poses(models, clips) -> None:
     names = automatic_bone_map(rig.skeleton)
     target = a_posed(rig.skeleton, names, 45.0)
     rest_arm = forward_kinematics_rest_rotation(target, target.index(names["left_upper_arm"]))
-    assert not np.allclose(rest_arm, forward_kinematics_rest_rotation(
-        rig.skeleton, rig.skeleton.index(names["left_upper_arm"])))
+    assert not np.allclose(
+        rest_arm,
+        forward_kinematics_rest_rotation(rig.skeleton, rig.skeleton.index(names["left_upper_arm"])),
+    )
     walk = clips["cmu-walk"]
     first = retarget(walk, target)  # T-pose source onto an A-pose target
     for bone in ("left_upper_arm", "right_upper_arm", "left_lower_arm", "spine"):
@@ -192,9 +194,10 @@ def test_a_pose_and_t_pose_rest_poses(models, clips) -> None:
     src = first.world.positions
     for bone, child in (("left_upper_arm", "left_lower_arm"), ("right_lower_arm", "right_hand")):
         d1 = src[:, first.target_map[child]] - src[:, first.target_map[bone]]
-        d2 = second.world.positions[:, second.target_map[child]] - second.world.positions[
-            :, second.target_map[bone]
-        ]
+        d2 = (
+            second.world.positions[:, second.target_map[child]]
+            - second.world.positions[:, second.target_map[bone]]
+        )
         cos = np.sum(d1 * d2, 1) / np.linalg.norm(d1, axis=1) / np.linalg.norm(d2, axis=1)
         assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < DIRECTION_TOL_DEG
 
@@ -206,7 +209,9 @@ def test_root_motion_scaled_by_leg_length(models, clips) -> None:
     for m, r in results.items():
         hips = r.world.positions[:, r.target_map["hips"]]
         travel[m] = np.linalg.norm(hips[-1, [0, 2]] - hips[0, [0, 2]])
-    src_hips = results["Xbot"].transfer.source_world.positions[:, results["Xbot"].source_map["hips"]]
+    src_hips = results["Xbot"].transfer.source_world.positions[
+        :, results["Xbot"].source_map["hips"]
+    ]
     src_travel = np.linalg.norm(src_hips[-1, [0, 2]] - src_hips[0, [0, 2]])
     assert src_travel > 1.0  # two seconds of walking
     for m, r in results.items():
@@ -221,8 +226,25 @@ def test_cli_glb_and_bvh_outputs(data_dir: Path, tmp_path: Path) -> None:
     bvh = tmp_path / "walk.bvh"
     mapping = tmp_path / "map.yaml"
     mapping.write_text("target:\n  left_hand: 'mixamorig:LeftHand'\n")
-    assert main(["retarget", str(walk), "--to", str(model), "-o", str(glb), "--fps", "30",
-                 "--map", str(mapping), "--name", "cmu-walk"]) == 0
+    assert (
+        main(
+            [
+                "retarget",
+                str(walk),
+                "--to",
+                str(model),
+                "-o",
+                str(glb),
+                "--fps",
+                "30",
+                "--map",
+                str(mapping),
+                "--name",
+                "cmu-walk",
+            ]
+        )
+        == 0
+    )
     assert main(["retarget", str(walk), "--to", str(model), "-o", str(bvh), "--fps", "30"]) == 0
     assert khronos_validate(glb)["issues"]["numErrors"] == 0
     doc, rig = load_gltf_skeleton(glb)
@@ -251,8 +273,12 @@ def test_cli_errors(data_dir: Path, tmp_path: Path, capsys) -> None:
     ]
     bad_map = tmp_path / "bad.yaml"
     bad_map.write_text("left_hand: Nope\n")
-    cases.append(([walk, "--to", model, "-o", str(tmp_path / "x.glb"), "--map", str(bad_map)],
-                  "no bone named 'Nope'"))
+    cases.append(
+        (
+            [walk, "--to", model, "-o", str(tmp_path / "x.glb"), "--map", str(bad_map)],
+            "no bone named 'Nope'",
+        )
+    )
     for argv, fragment in cases:
         assert main(["retarget", *argv]) == 2
         err = capsys.readouterr().err
@@ -284,13 +310,41 @@ def test_database_motion_id(data_dir: Path, tmp_path: Path) -> None:
     part = load_db_motion(db_dir, f"{record.id}:30-90")  # database frames at db.fps
     ratio = original.fps / db.fps
     assert part.n_frames == round(60 * ratio)
-    np.testing.assert_allclose(
-        part.local_rotations[0], original.local_rotations[round(30 * ratio)]
-    )
+    np.testing.assert_allclose(part.local_rotations[0], original.local_rotations[round(30 * ratio)])
     out = tmp_path / "part.bvh"
     model = data_dir / "models/Xbot.glb"
-    assert main(["retarget", f"{record.id}:30-90", "--db", str(db_dir), "--to", str(model),
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "retarget",
+                f"{record.id}:30-90",
+                "--db",
+                str(db_dir),
+                "--to",
+                str(model),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert load_motion(out).n_frames == part.n_frames
+    preview = tmp_path / "part.png"
+    assert (
+        main(
+            [
+                "render",
+                f"{record.id}:30-90",
+                "--db",
+                str(db_dir),
+                "-o",
+                str(preview),
+                "--size",
+                "96x72",
+            ]
+        )
+        == 0
+    )
+    assert preview.stat().st_size > 1000
     with pytest.raises(RetargetError, match="outside motion"):
         load_db_motion(db_dir, f"{record.id}:0-999999")

@@ -36,9 +36,7 @@ def make_track(path: Path, angles: np.ndarray, curve: np.ndarray, rig_name: str)
     i1 = np.minimum(i0 + 1, len(angles) - 1)
     w = (curve - i0)[:, None, None]
     warped = (1 - w) * angles[i0] + w * angles[i1]  # small steps: linear is fine
-    frames = tuple(
-        TrackFrame(k / FPS, (), warped[k].astype(np.float64)) for k in range(len(curve))
-    )
+    frames = tuple(TrackFrame(k / FPS, (), warped[k].astype(np.float64)) for k in range(len(curve)))
     write_track(path, Track(rig_name, FPS, frames))
 
 
@@ -60,7 +58,9 @@ def test_warp_follows_the_track_tempo(data_dir: Path, tmp_path: Path) -> None:
     # The warped motion's poses are the motion's poses at those frames.
     expected = sample_motion(motion, curve, 1 / FPS)
     hips = motion.skeleton.index("Hips")
-    root_err = np.abs(expected.local_translations[:, hips] - result.motion.local_translations[:, hips])
+    root_err = np.abs(
+        expected.local_translations[:, hips] - result.motion.local_translations[:, hips]
+    )
     assert np.median(root_err) * motion.skeleton.metres_per_unit < 0.03
 
 
@@ -86,8 +86,12 @@ def test_cli_timing(data_dir: Path, tmp_path: Path) -> None:
     make_track(track_file, angles, curve, "humanoid-10")
     out = tmp_path / "slow.glb"
     model = data_dir / "models/Xbot.glb"
-    assert main(["retarget", str(walk), "--to", str(model), "-o", str(out),
-                 "--timing", str(track_file)]) == 0
+    assert (
+        main(
+            ["retarget", str(walk), "--to", str(model), "-o", str(out), "--timing", str(track_file)]
+        )
+        == 0
+    )
     doc, rig_gltf = load_gltf_skeleton(out)
     assert read_animation(doc, rig_gltf, fps=FPS).n_frames == 90
     empty = tmp_path / "empty.json"

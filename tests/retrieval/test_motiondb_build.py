@@ -130,15 +130,27 @@ def test_interrupted_build_keeps_previous_database(tmp_path: Path, data_dir: Pat
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        write_db(db_path, failing(), rig="humanoid-10", joint_names=[f"j{i}" for i in range(10)],
-                 euler_order="YXZ", fps=30.0)
+        write_db(
+            db_path,
+            failing(),
+            rig="humanoid-10",
+            joint_names=[f"j{i}" for i in range(10)],
+            euler_order="YXZ",
+            fps=30.0,
+        )
     assert MotionDb(db_path).summary() == summary
     assert len(list(db_path.glob("gen-*"))) == 1
     # a fresh path that is interrupted leaves nothing behind
     fresh = tmp_path / "fresh.db"
     with pytest.raises(KeyboardInterrupt):
-        write_db(fresh, failing(), rig="humanoid-10", joint_names=[f"j{i}" for i in range(10)],
-                 euler_order="YXZ", fps=30.0)
+        write_db(
+            fresh,
+            failing(),
+            rig="humanoid-10",
+            joint_names=[f"j{i}" for i in range(10)],
+            euler_order="YXZ",
+            fps=30.0,
+        )
     assert not fresh.exists()
     assert not list(tmp_path.glob(".fresh.db.*"))
 
@@ -174,11 +186,11 @@ def test_cli_build_reports_skipped_files_and_info(
 def test_labels_csv_and_classes(tmp_path: Path) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("name,text\nx,y\n")
-    with pytest.raises(LabelError, match="bad.csv:1: header row with a 'trial' column"):
+    with pytest.raises(LabelError, match=r"bad\.csv:1: header row with a 'trial' column"):
         read_labels_csv(bad)
     empty_trial = tmp_path / "empty.csv"
     empty_trial.write_text("trial,description\n,walk\n")
-    with pytest.raises(LabelError, match="empty.csv:2: a trial id expected"):
+    with pytest.raises(LabelError, match=r"empty\.csv:2: a trial id expected"):
         read_labels_csv(empty_trial)
     assert classify("soccer - kick ball") == "kick"
     assert classify("Catch And Throw") == "throw"

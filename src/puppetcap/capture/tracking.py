@@ -8,9 +8,11 @@ every ``redetect_every`` frames, and at once when a marker seen in the previous 
 is not found in its crop, so markers that appear are picked up within
 ``redetect_every`` frames and lost ones are searched for immediately.
 
-Each detected marker gets both IPPE poses; the ambiguity is resolved with the marker's
-previous pose, else the pose predicted from a detected parent or child segment at the
-rig's rest angles (:mod:`puppetcap.capture.ippe`). Continuous input may be smoothed with
+Each detected marker gets both IPPE poses (:mod:`puppetcap.capture.ippe`). When their
+reprojection errors do not decide, the rig does: a segment's joint placed by its own
+marker must meet the joint placed by its parent's (and its children's) marker, and a
+flipped solution misses it by centimetres. Markers with no decided neighbour fall back to
+the pose closest to their previous frame's. Continuous input may be smoothed with
 a One Euro filter per marker (:mod:`puppetcap.capture.filters`).
 
 Joint angles and states come from the pose stage (:func:`puppetcap.pose.solve_pose`),
@@ -34,12 +36,21 @@ from puppetcap.capture.detect import (
     tracking_parameters,
 )
 from puppetcap.capture.filters import PoseFilter
-from puppetcap.capture.ippe import MarkerPose, choose_marker_pose, marker_pose_candidates
+from puppetcap.capture.ippe import (
+    MarkerPose,
+    choose_marker_pose,
+    is_ambiguous,
+    marker_pose_candidates,
+)
 from puppetcap.pose import PoseFrame, solve_pose
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
+
+#: Two IPPE hypotheses whose joint gaps differ by less than this (metres) are not told
+#: apart by the rig; the previous frame decides.
+JOINT_GAP_DECISIVE_M = 0.004
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
@@ -159,6 +170,10 @@ class MarkerTracker:
         self._since_full = 0
         self._index = 0
         self._wanted = set(rig.marker_ids)
+        self._segment_from_marker_inv = [
+            invert_transform(seg.segment_from_marker) for seg in rig.segments
+        ]
+        self._children = [rig.children(s) for s in range(rig.n_segments)]
 
     def reset(self) -> None:
         """Forget all history (next frame is searched in full)."""
@@ -217,22 +232,69 @@ class MarkerTracker:
             self._since_full += 1
         return sorted(found.values(), key=lambda d: d.marker_id), full
 
-    def _reference_rotation(self, segment: int, chosen: dict[int, FloatArray]) -> FloatArray | None:
-        marker_id = self.rig.segments[segment].marker_id
-        if marker_id in self._previous_pose:
-            return self._previous_pose[marker_id][:3, :3]
-        rig = self.rig
-        neighbours = [rig.segments[segment].parent, *rig.children(segment)]
-        for other in neighbours:
-            if other < 0 or other not in chosen:
-                continue
-            other_seg = rig.segments[other]
-            camera_from_other = chosen[other] @ invert_transform(other_seg.segment_from_marker)
-            predicted = (
-                camera_from_other[:3, :3] @ rig.segments[segment].segment_from_marker[:3, :3]
-            )
-            return predicted
-        return None
+    def _pair_gap(self, parent_pose: FloatArray, child: int, child_pose: FloatArray) -> float:
+        """Distance (metres) between a child's joint placed by its marker and by its parent's."""
+        parent = self.rig.segments[child].parent
+        camera_from_parent = parent_pose @ self._segment_from_marker_inv[parent]
+        camera_from_child = child_pose @ self._segment_from_marker_inv[child]
+        joint = camera_from_parent[:3, :3] @ self.rig.segments[child].position
+        return float(np.linalg.norm(joint + camera_from_parent[:3, 3] - camera_from_child[:3, 3]))
+
+    def _joint_gap(
+        self, segment: int, pose: FloatArray, options: dict[int, list[FloatArray]]
+    ) -> float:
+        """Mean distance (metres) between joints placed by this marker pose and by neighbours.
+
+        A segment's joint seen from its own marker must coincide with the joint its parent's
+        marker places (``camera_from_parent @ segment.position``), likewise for its
+        children; a flipped IPPE solution moves the joint by centimetres. ``options`` holds
+        each neighbour's chosen pose, or both hypotheses while it is undecided (the best
+        fitting one counts).
+        """
+        gaps = []
+        parent = self.rig.segments[segment].parent
+        if parent >= 0 and parent in options:
+            gaps.append(min(self._pair_gap(p, segment, pose) for p in options[parent]))
+        for child in self._children[segment]:
+            if child in options:
+                gaps.append(min(self._pair_gap(pose, child, c) for c in options[child]))
+        return float(np.mean(gaps)) if gaps else float("nan")
+
+    def _choose_poses(
+        self, candidates: dict[int, list[MarkerPose]]
+    ) -> dict[int, tuple[MarkerPose, bool]]:
+        """Resolve each marker's IPPE ambiguity: errors, then rig joints, then last frame."""
+        options: dict[int, list[FloatArray]] = {}
+        result: dict[int, tuple[MarkerPose, bool]] = {}
+        pending = []
+        for segment, hypotheses in candidates.items():
+            if is_ambiguous(hypotheses):
+                pending.append(segment)
+                options[segment] = [h.camera_from_marker for h in hypotheses[:2]]
+            else:
+                options[segment] = [hypotheses[0].camera_from_marker]
+                result[segment] = (hypotheses[0], False)
+        for _ in range(3):
+            still = []
+            for segment in pending:
+                hypotheses = candidates[segment][:2]
+                gaps = [self._joint_gap(segment, h.camera_from_marker, options) for h in hypotheses]
+                if np.isnan(gaps).any() or abs(gaps[0] - gaps[1]) < JOINT_GAP_DECISIVE_M:
+                    still.append(segment)
+                    continue
+                best = hypotheses[int(np.argmin(gaps))]
+                options[segment] = [best.camera_from_marker]
+                result[segment] = (best, True)
+            if len(still) == len(pending):
+                break
+            pending = still
+        for segment in pending:
+            marker_id = self.rig.segments[segment].marker_id
+            previous = self._previous_pose.get(marker_id)
+            reference = previous[:3, :3] if previous is not None else None
+            best = choose_marker_pose(candidates[segment], reference)
+            result[segment] = (best, True)
+        return result
 
     def process(self, image: NDArray[np.uint8]) -> TrackedFrame:
         """Track one frame (BGR or grey)."""
@@ -246,16 +308,7 @@ class MarkerTracker:
                 continue
             size = rig.segments[segment].marker_size
             candidates[segment] = marker_pose_candidates(det.corners, self.camera, size)
-        chosen: dict[int, FloatArray] = {}
-        from puppetcap.capture.ippe import is_ambiguous
-
-        order = sorted(candidates, key=lambda s: (is_ambiguous(candidates[s]), s))
-        result: dict[int, tuple[MarkerPose, bool]] = {}
-        for segment in order:
-            options = candidates[segment]
-            pose = choose_marker_pose(options, self._reference_rotation(segment, chosen))
-            chosen[segment] = pose.camera_from_marker
-            result[segment] = (pose, is_ambiguous(options))
+        result = self._choose_poses(candidates)
         observations = []
         by_segment = {rig.segment_of_marker(d.marker_id): d for d in detections}
         new_previous: dict[int, MarkerDetection] = {}

@@ -11,7 +11,9 @@ from puppetcap.formats.bvh import (
     BvhParseError,
     bvh_from_motion,
     load_bvh,
+    parse_bvh,
     read_bvh,
+    use_compiled_reader,
     write_bvh,
 )
 from puppetcap.formats.io import FormatError, find_motion_files, load_motion, save_motion
@@ -25,7 +27,9 @@ __all__ = [
     "find_motion_files",
     "load_bvh",
     "load_motion",
+    "parse_bvh",
     "read_bvh",
     "save_motion",
+    "use_compiled_reader",
     "write_bvh",
 ]

@@ -15,13 +15,14 @@ Conventions this module relies on (see :mod:`puppetcap`):
   they added, every bone would be twice as long. The CMU files have position channels on
   the root only, whose values are the root's world position.
 - BVH has no units. :func:`guess_metres_per_unit` guesses them from the skeleton's size
-  (a person is about 1.75 m from head to toe); callers who know better pass
+  (the longest bone path of a person is about 2.1 m); callers who know better pass
   ``metres_per_unit``.
 
-Parsing reads the hierarchy token by token (it is small) and the MOTION block in bulk: a
-compiled reader for large files (:mod:`puppetcap.formats.bvh_numbers`), otherwise
-:func:`numpy.loadtxt`. Only when that fails or the frame count is wrong is the block read
-again line by line, to report the first bad line as ``FILE:LINE: expected X, found Y``.
+Parsing reads the hierarchy token by token (it is small) and the MOTION block in bulk:
+:func:`numpy.loadtxt`, or for large files, once it pays for its start-up, a compiled reader
+(:mod:`puppetcap.formats.bvh_numbers`; see :func:`use_compiled_reader`). Only when that
+fails or the frame count is wrong is the block read again line by line, to report the
+first bad line as ``FILE:LINE: expected X, found Y``.
 """
 
 from __future__ import annotations
@@ -45,16 +46,24 @@ from puppetcap.skeleton.rotations import (
 
 __all__ = [
     "CHANNEL_NAMES",
+    "COMPILED_AFTER_BYTES",
+    "COMPILED_PARSE_BYTES",
     "POSITION_CHANNELS",
     "ROTATION_CHANNELS",
+    "TYPICAL_SPAN_M",
     "UNIT_CANDIDATES",
     "BvhFile",
     "BvhJoint",
     "BvhParseError",
     "bvh_from_motion",
+    "format_bvh",
     "guess_metres_per_unit",
     "load_bvh",
+    "parse_bvh",
+    "quaternions_from_euler_fast",
     "read_bvh",
+    "skeleton_span",
+    "use_compiled_reader",
     "write_bvh",
 ]
 
@@ -77,10 +86,44 @@ UNIT_CANDIDATES: Mapping[str, float] = {
 #: Namco ones 2.0 to 2.1 m.
 TYPICAL_SPAN_M = 2.1
 
-#: MOTION blocks of at least this many characters are parsed by the compiled reader
-#: (:mod:`puppetcap.formats.bvh_numbers`); smaller ones by :func:`numpy.loadtxt`, which
-#: starts faster. Both give the values ``float(token)`` gives.
+#: Files of at least this many bytes may go to the compiled reader
+#: (:mod:`puppetcap.formats.bvh_numbers`, about 4x :func:`numpy.loadtxt`); smaller ones
+#: always use :func:`numpy.loadtxt`. Both give exactly the values ``float(token)`` gives.
 COMPILED_PARSE_BYTES = 256 * 1024
+#: Starting the compiled reader costs 1 to 3 s once per process (importing numba and
+#: loading its cache), so it starts by itself only after the process has read this many
+#: bytes of large BVH files; :func:`use_compiled_reader` starts it at once.
+COMPILED_AFTER_BYTES = 32 * 1024 * 1024
+
+
+class _CompiledReader:
+    """Whether this process uses the compiled reader yet, and how much it has read."""
+
+    active = False
+    bytes_read = 0
+
+    @classmethod
+    def wanted(cls, n_bytes: int) -> bool:
+        """Count a file of ``n_bytes``; True if it should go to the compiled reader."""
+        if n_bytes < COMPILED_PARSE_BYTES:
+            return False
+        cls.bytes_read += n_bytes
+        if not cls.active and cls.bytes_read >= COMPILED_AFTER_BYTES:
+            use_compiled_reader()
+        return cls.active
+
+
+def use_compiled_reader() -> None:
+    """Start the compiled MOTION reader now (1 to 3 s once; compiles on first ever use).
+
+    Worth it before reading many or large files (a motion database, a benchmark);
+    otherwise it starts by itself after :data:`COMPILED_AFTER_BYTES`.
+    """
+    from puppetcap.formats.bvh_numbers import parse_rows
+
+    parse_rows(b"0\n", 1, 1)
+    _CompiledReader.active = True
+
 
 _MOTION_LINE = re.compile(rb"^[ \t]*MOTION[ \t\r]*$", re.MULTILINE)
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
@@ -516,16 +559,21 @@ def _normalize_newlines(text: str) -> str:
     return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
-def read_bvh(path: str | Path) -> BvhFile:
+def read_bvh(path: str | Path, reader: str = "auto") -> BvhFile:
     """Read a BVH file.
 
-    Accepts any channel order and subset per joint, ``End Site`` blocks, CRLF, LF or
+    Accepts any channel order and subset per joint, ``End Site`` blocks, CRLF, LF, CR or
     mixed line endings, tabs or spaces, trailing whitespace, ``Frame Time:`` with or
     without a space or colon, and a missing final newline.
 
     Parameters
     ----------
     path : str or Path
+    reader : {"auto", "compiled", "numpy"}
+        How to read the MOTION block: ``"numpy"`` (:func:`numpy.loadtxt`),
+        ``"compiled"`` (:mod:`puppetcap.formats.bvh_numbers`, started if need be), or
+        ``"auto"``: compiled for files of :data:`COMPILED_PARSE_BYTES` or more once it
+        has started (see :data:`COMPILED_AFTER_BYTES`). All give identical results.
 
     Returns
     -------
@@ -539,10 +587,10 @@ def read_bvh(path: str | Path) -> BvhFile:
         If there is no such file.
     """
     path = Path(path)
-    return parse_bvh(path.read_bytes(), path)
+    return parse_bvh(path.read_bytes(), path, reader)
 
 
-def parse_bvh(data: bytes | str, path: str | Path = "<bvh>") -> BvhFile:
+def parse_bvh(data: bytes | str, path: str | Path = "<bvh>", reader: str = "auto") -> BvhFile:
     """Parse BVH text (the content of a file); see :func:`read_bvh`.
 
     Parameters
@@ -551,13 +599,25 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>") -> BvhFile:
         The file content.
     path : str or Path
         Name used in error messages and kept in :attr:`BvhFile.path`.
+    reader : {"auto", "compiled", "numpy"}
+        See :func:`read_bvh`.
 
     Returns
     -------
     BvhFile
     """
     where = str(path)
-    if isinstance(data, bytes) and len(data) >= COMPILED_PARSE_BYTES:
+    if reader == "auto":
+        compiled = _CompiledReader.wanted(len(data))
+    elif reader == "compiled":
+        if not _CompiledReader.active:
+            use_compiled_reader()
+        compiled = True
+    elif reader == "numpy":
+        compiled = False
+    else:
+        raise ValueError(f"reader must be auto, compiled or numpy, got {reader!r}")
+    if compiled and isinstance(data, bytes):
         try:
             quick = _parse_large(data, where)
         except BvhParseError:
@@ -574,7 +634,7 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>") -> BvhFile:
     tokens.expect("MOTION")
     motion_line = tokens.line
     n_frames, frame_time, data_start = _parse_motion_header(lines, motion_line, where)
-    values = _parse_frames(lines, data_start, n_frames, n_channels, where)
+    values = _parse_frames(lines, data_start, n_frames, n_channels, where, compiled)
     return BvhFile(joints, frame_time, values, Path(path))
 
 
@@ -738,18 +798,23 @@ def _parse_motion_header(
 
 
 def _parse_frames(
-    lines: Sequence[str], start: int, n_frames: int, n_channels: int, where: str
+    lines: Sequence[str],
+    start: int,
+    n_frames: int,
+    n_channels: int,
+    where: str,
+    compiled: bool = False,
 ) -> FloatArray:
     """The channel values; bulk parse first, line-by-line only to locate an error."""
     body = lines[start:]
     if n_frames > 0:
         try_loadtxt = True
-        if sum(len(line) for line in body) >= COMPILED_PARSE_BYTES:
+        if compiled:
             from puppetcap.formats.bvh_numbers import NOT_FAST, OK, parse_rows
 
-            status, compiled = parse_rows("\n".join(body).encode("utf-8"), n_frames, n_channels)
+            status, table = parse_rows("\n".join(body).encode("utf-8"), n_frames, n_channels)
             if status == OK:
-                return compiled
+                return table
             try_loadtxt = status == NOT_FAST
         if try_loadtxt:
             values = _loadtxt(body)

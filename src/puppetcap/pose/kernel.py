@@ -27,6 +27,9 @@ _jit = numba.njit(cache=True, nogil=True)
 
 #: Levenberg-Marquardt iteration cap per start.
 MAX_ITERATIONS = 100
+#: Convergence: largest parameter step (radians / metres) or relative cost decrease.
+STEP_TOL = 1e-10
+COST_TOL = 1e-10
 #: Tilt (radians) of the extra starts for components containing the root.
 START_TILT = 0.4
 
@@ -367,7 +370,7 @@ def _lm(
         )
         cost_new = r_new @ r_new
         if cost_new <= cost:
-            small = np.max(np.abs(step)) < 1e-12 or cost - cost_new <= 1e-14 * cost
+            small = np.max(np.abs(step)) < STEP_TOL or cost - cost_new <= COST_TOL * cost
             r, jac, cost = r_new, jac_new, cost_new
             lam = max(lam * 0.2, 1e-12)
             if small or cost < 1e-24:
@@ -659,7 +662,7 @@ def solve_frame(
         start_joint = joint.copy()
         start_pos = pos.copy()
         start_rot = rot.copy()
-        n_starts = 8 if has_root else 2
+        n_starts = 4 if has_root else 2
         best_cost = np.inf
         best_jac = np.zeros((1, n_params))
         best_joint = joint.copy()
@@ -675,9 +678,10 @@ def solve_frame(
                     members, anchors, parent, dof, offset, joint_s, rot_s, pos_s, obs_rot, obs_pos
                 )
             elif start >= 2:
-                # the root tilted about one of its axes (mirror-like local minima)
+                # the root tilted forward / back about its x axis: the mirror-like local
+                # minimum of a humanoid's hidden pelvis is a pitch
                 turn = np.zeros(3)
-                turn[(start - 2) // 2] = START_TILT if start % 2 == 0 else -START_TILT
+                turn[0] = START_TILT if start % 2 == 0 else -START_TILT
                 joint_s[0] = joint_s[0] @ _exp(turn)
                 _forward(members, parent, offset, joint_s, rot_s, pos_s)
             cost, jac = _lm(
@@ -706,6 +710,9 @@ def solve_frame(
                 best_cost, best_jac = cost, jac
                 best_joint, best_rot, best_pos = joint_s, rot_s, pos_s
             if best_cost < 1e-12 * n_anchor:
+                break
+            # without the root, a second start only when the fit is poor (RMS > 2 sigma)
+            if not has_root and best_cost < 4.0 * (3 * n_anchor + 3 * n_hinge):
                 break
         for m in members:
             joint[m] = best_joint[m]

@@ -5,8 +5,9 @@ Conventions: metres, radians, column vectors; camera frame = OpenCV (x right, y 
 z forward); marker frame = OpenCV ArUco (z out of the paper).
 
 Noise model (:class:`MarkerNoise`), per marker and frame: the position gets isotropic
-Gaussian noise of ``position_sigma`` (default 1 mm) and the orientation a rotation by a
-Gaussian rotation vector of ``rotation_sigma`` per axis (default 1 degree), both
+Gaussian noise with an RMS 3D error of ``position_sigma`` (default 1 mm, i.e.
+``position_sigma / sqrt(3)`` per axis) and the orientation a rotation by an isotropic
+Gaussian rotation vector with an RMS angle of ``rotation_sigma`` (default 1 degree), both
 multiplied by ``1 / max(cos(view), min_cos)`` where ``view`` is the angle between the
 marker's normal and the direction to the camera: markers seen at grazing angles are
 measured worse (at 60 degrees twice, capped at ``1 / min_cos`` = 5x). Markers facing away
@@ -33,7 +34,9 @@ class MarkerNoise:
     Attributes
     ----------
     position_sigma : float, metres
+        RMS 3D position error at frontal view.
     rotation_sigma : float, radians
+        RMS rotation angle error at frontal view.
     min_cos : float
         Cap of the grazing-angle factor ``1 / max(cos(view), min_cos)``.
     """
@@ -45,7 +48,7 @@ class MarkerNoise:
     def describe(self) -> str:
         """One line for reports."""
         return (
-            f"{self.position_sigma * 1e3:g} mm and {np.degrees(self.rotation_sigma):g} deg per "
+            f"{self.position_sigma * 1e3:g} mm and {np.degrees(self.rotation_sigma):g} deg RMS per "
             f"marker at frontal view, times 1/cos(view angle) (at most {1 / self.min_cos:g}x)"
         )
 
@@ -108,10 +111,13 @@ def noisy_marker_poses(
     cos = np.sum(normal * to_camera, axis=-1)
     gain = 1.0 / np.maximum(cos, noise.min_cos)
     shape = m.shape[:-2]
-    turn = rng.normal(size=shape + (3,)) * (noise.rotation_sigma * gain)[..., None]
+    per_axis = 1.0 / np.sqrt(3.0)
+    turn = rng.normal(size=shape + (3,)) * (per_axis * noise.rotation_sigma * gain)[..., None]
     angle = np.linalg.norm(turn, axis=-1)
     m[..., :3, :3] = matrix_from_axis_angle(turn, angle) @ m[..., :3, :3]
-    m[..., :3, 3] += rng.normal(size=shape + (3,)) * (noise.position_sigma * gain)[..., None]
+    m[..., :3, 3] += (
+        rng.normal(size=shape + (3,)) * (per_axis * noise.position_sigma * gain)[..., None]
+    )
     return m
 
 

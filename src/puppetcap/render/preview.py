@@ -125,7 +125,11 @@ def character_subject(doc: GltfDocument, rig: GltfSkeleton, motion: Motion) -> S
 
 
 def skeleton_subject(motion: Motion) -> Subject:
-    """A motion drawn as shaded boxes along its bones (left blue, right red)."""
+    """A motion drawn as shaded boxes along its bones (left blue, right red).
+
+    Bones to joints whose translation is animated, and bones from joints above the hips
+    (a root joint on the floor), are not drawn and do not count for framing.
+    """
     skel = motion.skeleton
     pose = forward_kinematics(motion)
     metres = skel.metres_per_unit
@@ -135,6 +139,11 @@ def skeleton_subject(motion: Motion) -> Subject:
     # joint_Root on the floor): draw no bone to it, and leave a bare root out of framing.
     size = float(np.abs(skel.offsets).max()) or 1.0
     rigid = np.ptp(motion.local_translations[:, children], axis=0).max(axis=1) < 1e-6 * size
+    # Nor from joints above the hips (a root on the floor is not a body part).
+    hips = automatic_bone_map(skel).get("hips")
+    if hips is not None:
+        above = set(skel.chain_to_root(skel.index(hips))[1:])
+        rigid &= np.array([int(p) not in above for p in parents], dtype=bool)
     parents, children = parents[rigid], children[rigid]
     drawn = np.unique(np.concatenate([parents, children, list(skel.end_sites)])).astype(np.int64)
     ends = {j: off for j, off in skel.end_sites.items()}
@@ -150,7 +159,7 @@ def skeleton_subject(motion: Motion) -> Subject:
     rest_len = np.linalg.norm(skel.offsets[children] * metres, axis=1)
     end_len = np.linalg.norm(end_offsets, axis=1)
     height = float(np.ptp(positions[0, :, 1])) or 1.0
-    thickness = np.clip(0.12 * np.concatenate([rest_len, end_len]), 0.008, 0.04 * height)
+    thickness = np.clip(0.08 * np.concatenate([rest_len, end_len]), 0.006, 0.025 * height)
 
     def mesh_at(frame: int) -> Mesh:
         p = positions[frame]

@@ -9,11 +9,12 @@ During each contact the target's ankle is held at one place: horizontally, where
 transferred motion puts it on average over the contact (so the target's own proportions,
 e.g. a robot's wide hips, are respected); vertically, at the target's standing ankle height
 plus the source ankle's lift above its own standing height, scaled (so a heel rising at
-the end of a step still rises). The planted foot is then pitched about the ankle so its toe
-tip is as high above the floor as the source's (scaled): on the floor when the source's is. The hip-knee-ankle chain reaches it with
-an analytic two-bone IK that keeps the knee's bending plane; the target's foot keeps its
-transferred world orientation. The fix fades in and out over :data:`BLEND_SECONDS`
-around each contact so the legs do not jump.
+the end of a step still rises). The hip-knee-ankle chain reaches it with an analytic
+two-bone IK that keeps the knee's bending plane; the foot keeps its transferred world
+orientation, then is pitched about the ankle so its lowest point is as high above the
+floor as the source's lowest foot point (scaled): on the floor when the source's is. The
+fix fades in and out over :data:`BLEND_SECONDS` around each contact so the legs do not
+jump.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ from puppetcap.retarget.bone_map import SIDES
 from puppetcap.retarget.transfer import (
     Transfer,
     WorldMotion,
+    facing,
     foot_points,
-    rest_world,
     swing_between,
 )
 from puppetcap.skeleton.model import FloatArray, Skeleton
@@ -200,10 +201,8 @@ def plant_feet(
     world = transfer.world
     pos, rot = world.positions.copy(), world.rotations.copy()
     n_f = pos.shape[0]
-    rest = rest_world(target)
     src = transfer.source_world
     weights: dict[str, FloatArray] = {side: np.zeros(n_f) for side in SIDES}
-    _hips_s, hips_t = source_map["hips"], target_map["hips"]
     blend = max(1, round(BLEND_SECONDS / frame_time))
     for side in SIDES:
         foot_t = target_map.get(f"{side}_foot")
@@ -211,7 +210,7 @@ def plant_feet(
         if foot_t is None or foot_s is None:
             continue
         hip_j, knee_j = target_map[f"{side}_upper_leg"], target_map[f"{side}_lower_leg"]
-        ankle_height = rest.positions[0, foot_t, 1] - transfer.target_ground
+        ankle_height = transfer.target_ankle_height
         # How far the source ankle is above its standing height, in target scale.
         lift = transfer.height_scale * (
             src.positions[:, foot_s, 1] - transfer.source_ground - transfer.source_ankle_height
@@ -238,10 +237,7 @@ def plant_feet(
         goal = weight[:, None] * goal + (1 - weight[:, None]) * pos[:, foot_t]
         idx = np.flatnonzero(active)
         # The knee bends forward, so the shin leans backwards: opposite the facing.
-        forward = quaternion_apply(
-            quaternion_multiply(rot[idx, hips_t], quaternion_conjugate(rest.rotations[0, hips_t])),
-            np.broadcast_to(_rest_facing(rest, target_map), (len(idx), 3)),
-        )
+        forward = facing(WorldMotion(pos[idx], rot[idx]), target_map)
         upper, lower = two_bone_ik(
             pos[idx, hip_j], pos[idx, knee_j], pos[idx, foot_t], goal[idx], -forward
         )
@@ -301,12 +297,6 @@ def _place_toes(
     w = weight[ok][:, None]
     turn = quaternion_normalize((1 - w) * identity + w * turn)
     _rotate_subtree(skeleton, mapping, pos, rot, frames[ok], foot, turn, ankle[ok])
-
-
-def _rest_facing(rest: WorldMotion, mapping: Mapping[str, int]) -> FloatArray:
-    from puppetcap.retarget.transfer import facing
-
-    return facing(rest, mapping)[0]
 
 
 def _leg_subtree(skeleton: Skeleton, mapping: Mapping[str, int], joint: int) -> list[int]:

@@ -225,9 +225,9 @@ def warp_to_track(motion: Motion, track_path: str | Path) -> WarpResult:
         If the track is empty or cannot be compared with the motion.
     """
     from puppetcap.motiondb.build import motion_angles
+    from puppetcap.pose.track import read_track
     from puppetcap.retrieval.query import query_from_track
     from puppetcap.rig import load_rig
-    from puppetcap.pose.track import read_track
 
     track = read_track(track_path)
     if track.n_frames < 2:
@@ -235,4 +235,6 @@ def warp_to_track(motion: Motion, track_path: str | Path) -> WarpResult:
     rig = load_rig(track.rig)
     query = query_from_track(track_path, rig, track.fps, "continuous")
     angles = np.asarray(motion_angles(rig, motion, track.fps))
-    return warp_to_angles(motion, angles, np.asarray(query.angles), np.asarray(query.known), track.fps)
+    return warp_to_angles(
+        motion, angles, np.asarray(query.angles), np.asarray(query.known), track.fps
+    )

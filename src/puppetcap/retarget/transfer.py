@@ -11,7 +11,9 @@ Method, for every canonical joint ``c`` mapped in both skeletons
    rest pose faces (facing = ``cross(left_hip - right_hip, up)``).
 2. ``align[c]`` is the smallest rotation that turns the target's rest bone direction
    (joint to its canonical child) onto the source's rest bone direction; it makes the
-   target's rest pose look like the source's (A-pose arms become T-pose arms).
+   target's rest pose look like the source's (A-pose arms become T-pose arms). For the
+   hips it is the rotation between the two pelvis frames (up the spine, towards the left
+   hip), so a rest pose lying along one axis is stood up too.
 3. The target's world orientation is
    ``world[c] = source_world[c] * source_rest_world[c]^-1 * align[c] * target_rest_world[c]``:
    the source's world-space change from its rest pose, applied to the aligned target rest.
@@ -38,6 +40,7 @@ from puppetcap.skeleton.rotations import (
     quaternion_apply,
     quaternion_conjugate,
     quaternion_from_axis_angle,
+    quaternion_from_matrix,
     quaternion_multiply,
     quaternion_normalize,
 )
@@ -166,6 +169,29 @@ def bone_end(
     return None
 
 
+def body_frame(world: WorldMotion, mapping: Mapping[str, int]) -> FloatArray:
+    """The pelvis frame of the first frame: y from the hips up the spine, x to the left hip.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Columns x (towards the left hip), y (up the spine), z = x cross y (forward).
+    """
+    p = world.positions[0]
+    top = mapping.get("chest", mapping.get("spine", mapping.get("neck")))
+    if top is None:
+        up = UP.copy()
+    else:
+        up = p[top] - p[mapping["hips"]]
+        up = up / np.linalg.norm(up) if np.linalg.norm(up) > 1e-9 else UP.copy()
+    lateral = p[mapping["left_upper_leg"]] - p[mapping["right_upper_leg"]]
+    x = lateral - (lateral @ up) * up
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(up, np.array([0.0, 0.0, 1.0]))
+    x = x / np.linalg.norm(x)
+    return np.stack([x, up, np.cross(x, up)], axis=1)
+
+
 def canonical_children(mapping: Mapping[str, int]) -> dict[str, str]:
     """For each mapped canonical joint, its first mapped canonical child (if any)."""
     out: dict[str, str] = {}
@@ -254,6 +280,11 @@ def standing_hips_height(world: WorldMotion, mapping: Mapping[str, int], ankle: 
     p = world.positions[0]
     hip_joints = np.mean([p[mapping[f"{side}_upper_leg"], 1] for side in SIDES])
     return float(p[mapping["hips"], 1] - hip_joints) + leg_length(world, mapping) + ankle
+
+
+def _lowest_foot_point(skeleton: Skeleton, world: WorldMotion, mapping: Mapping[str, int]) -> float:
+    """Height of the lowest foot point in the first frame, metres."""
+    return float(min(foot_points(skeleton, world, mapping, side)[0, :, 1].min() for side in SIDES))
 
 
 def ground_height(skeleton: Skeleton, world: WorldMotion, mapping: Mapping[str, int]) -> float:
@@ -355,7 +386,11 @@ def transfer_rotations(
         end_t = bone_end(
             target, jt, tgt_rest.positions, tgt_rest.rotations, target_map[child] if child else None
         )
-        if c != "hips" and end_s is not None and end_t is not None:
+        if c == "hips":
+            align = quaternion_from_matrix(
+                body_frame(src_rest, source_map) @ body_frame(tgt_rest, target_map).T
+            )
+        elif end_s is not None and end_t is not None:
             d_s = end_s[0] - src_rest.positions[0, js]
             d_t = end_t[0] - tgt_rest.positions[0, jt]
             if np.linalg.norm(d_s) > 1e-9 and np.linalg.norm(d_t) > 1e-9:
@@ -373,22 +408,6 @@ def transfer_rotations(
             if np.any(ok):
                 world_c[ok] = quaternion_multiply(swing_between(d_rest[ok], d_now[ok]), world_c[ok])
         wanted[jt] = world_c
-    # 5. Root motion: the hips follow the source's hips, scaled, over the target's floor.
-    scale = leg_length(tgt_rest, target_map) / leg_length(src_rest, source_map)
-    src_ground = ground_height(src_skel, src_world, source_map)
-    tgt_ground = ground_height(target, tgt_rest, target_map)
-    hips_s, hips_t = source_map["hips"], target_map["hips"]
-    src_hips = src_world.positions[:, hips_s]
-    hips_pos = np.empty((n_f, 3))
-    hips_pos[:, [0, 2]] = tgt_rest.positions[0, hips_t, [0, 2]] + scale * (
-        src_hips[:, [0, 2]] - src_hips[0, [0, 2]]
-    )
-    src_ankle = standing_ankle_height(src_world, source_map, src_ground)
-    tgt_ankle = standing_ankle_height(tgt_rest, target_map, tgt_ground)
-    height_scale = standing_hips_height(tgt_rest, target_map, tgt_ankle) / standing_hips_height(
-        src_rest, source_map, src_ankle
-    )
-    hips_pos[:, 1] = tgt_ground + height_scale * (src_hips[:, 1] - src_ground)
     # 4. Forward kinematics on the target with the wanted orientations.
     metres = target.metres_per_unit
     detached = _detached_joints(target, target_map)
@@ -412,6 +431,32 @@ def transfer_rotations(
         for k in range(j, n_j):
             if _below(target, k, j):
                 world_pos[:, k] += shift
+    # 5. Root motion: the hips follow the source's hips, scaled, over the target's floor.
+    # Proportions come from the target's rest pose, or, if that does not stand upright
+    # (all bones along one axis, as in the Bandai files), from its first retargeted frame
+    # over the floor y = 0.
+    if is_upright(tgt_rest, target_map):
+        tgt_ref = tgt_rest
+        tgt_ground = ground_height(target, tgt_rest, target_map)
+    else:
+        tgt_ref = WorldMotion(world_pos[:1].copy(), world_rot[:1].copy())
+        tgt_ground = 0.0
+    scale = leg_length(tgt_ref, target_map) / leg_length(src_rest, source_map)
+    src_ground = ground_height(src_skel, src_world, source_map)
+    hips_s, hips_t = source_map["hips"], target_map["hips"]
+    src_hips = src_world.positions[:, hips_s]
+    hips_pos = np.empty((n_f, 3))
+    hips_pos[:, [0, 2]] = tgt_rest.positions[0, hips_t, [0, 2]] + scale * (
+        src_hips[:, [0, 2]] - src_hips[0, [0, 2]]
+    )
+    src_ankle = standing_ankle_height(src_world, source_map, src_ground)
+    tgt_ankle = standing_ankle_height(
+        tgt_ref, target_map, _lowest_foot_point(target, tgt_ref, target_map)
+    )
+    height_scale = standing_hips_height(tgt_ref, target_map, tgt_ankle) / standing_hips_height(
+        src_rest, source_map, src_ankle
+    )
+    hips_pos[:, 1] = tgt_ground + height_scale * (src_hips[:, 1] - src_ground)
     world_pos += (hips_pos - world_pos[:, hips_t])[:, None, :]
     return Transfer(
         WorldMotion(world_pos, quaternion_normalize(world_rot)),

@@ -73,6 +73,10 @@ CANBERRA_TAU = 0.35
 #: Factor applied to lower bounds so float32 rounding in the kernels never beats them.
 BOUND_MARGIN = 1.0 - 1e-4
 
+#: Batches with fewer (query frame x clip frame) cells than this run on one thread: below
+#: it, starting the thread pool costs more than it saves on a busy machine.
+PARALLEL_WORK = 4_000_000
+
 #: Clip frames per envelope block in :func:`clip_envelopes`.
 ENVELOPE_BLOCK = 16
 
@@ -383,47 +387,45 @@ def _block_minmax(frames, starts, ends, lo, hi):
                 hi[b, k, d] = vmax
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _clip_bounds(q, w, cols, lo, hi, block_offsets, clip, kind, tau, out):
+    """Frame lower bounds of the query against one clip's blocks, into ``out`` (n,)."""
+    for i in range(q.shape[0]):
+        best = _INF
+        for b in range(block_offsets[clip], block_offsets[clip + 1]):
+            best = min(best, _frame_bound(q, w, cols, i, lo, hi, b, kind, tau))
+        # float32 local costs may round below the float64 bound: keep a margin
+        out[i] = best * BOUND_MARGIN
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
-    n = q.shape[0]
-    out = np.empty((clips.shape[0], n), dtype=np.float64)
+def _batch_bounds_parallel(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
+    out = np.empty((clips.shape[0], q.shape[0]), dtype=np.float64)
     for c in numba.prange(clips.shape[0]):
-        clip = clips[c]
-        for i in range(n):
-            best = _INF
-            for b in range(block_offsets[clip], block_offsets[clip + 1]):
-                v = _frame_bound(q, w, cols, i, lo, hi, b, kind, tau)
-                best = min(best, v)
-            # float32 local costs may round below the float64 bound: keep a margin
-            out[c, i] = best * BOUND_MARGIN
+        _clip_bounds(q, w, cols, lo, hi, block_offsets, clips[c], kind, tau, out[c])
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _batch_bounds_serial(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
+    out = np.empty((clips.shape[0], q.shape[0]), dtype=np.float64)
+    for c in range(clips.shape[0]):
+        _clip_bounds(q, w, cols, lo, hi, block_offsets, clips[c], kind, tau, out[c])
     return out
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _batch_dtw(
-    q,
-    w,
-    cols,
-    frames_t,
-    offsets,
-    lengths,
-    clips,
-    kind,
-    step,
-    subsequence,
-    norm,
-    band,
-    tau,
-    threshold,
-    rests,
+def _batch_dtw_parallel(
+    q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests
 ):
     k = clips.shape[0]
     costs = np.empty(k, dtype=np.float64)
     starts = np.empty(k, dtype=np.int64)
     ends = np.empty(k, dtype=np.int64)
+    kind, step, subsequence, norm, band = codes[0], codes[1], codes[2] != 0, codes[3], codes[4]
     for c in numba.prange(k):
         clip = clips[c]
-        cost, start, end = _dtw_kernel(
+        costs[c], starts[c], ends[c] = _dtw_kernel(
             q,
             w,
             cols,
@@ -439,9 +441,34 @@ def _batch_dtw(
             threshold,
             rests[c],
         )
-        costs[c] = cost
-        starts[c] = start
-        ends[c] = end
+    return costs, starts, ends
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _batch_dtw_serial(q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests):
+    k = clips.shape[0]
+    costs = np.empty(k, dtype=np.float64)
+    starts = np.empty(k, dtype=np.int64)
+    ends = np.empty(k, dtype=np.int64)
+    kind, step, subsequence, norm, band = codes[0], codes[1], codes[2] != 0, codes[3], codes[4]
+    for c in range(k):
+        clip = clips[c]
+        costs[c], starts[c], ends[c] = _dtw_kernel(
+            q,
+            w,
+            cols,
+            frames_t,
+            offsets[clip],
+            lengths[clip],
+            kind,
+            step,
+            subsequence,
+            norm,
+            band,
+            tau,
+            threshold,
+            rests[c],
+        )
     return costs, starts, ends
 
 
@@ -583,7 +610,7 @@ def frame_lower_bounds(
         In local-cost units; their sum (divided by the normaliser) bounds the DTW cost.
     """
     prepared = prepare_query(q, known, options)
-    out = _batch_bounds(
+    out = _batch_bounds_serial(
         prepared.values,
         prepared.weights,
         prepared.columns,
@@ -714,21 +741,32 @@ class ClipSet:
         """Number of clips."""
         return int(self.offsets.shape[0])
 
+    def _parallel(self, query: PreparedQuery, clips: np.ndarray, per_frame: int) -> bool:
+        """Whether a batch is worth the thread start-up (serial below ~PARALLEL_WORK)."""
+        work = int(self.lengths[clips].sum()) * query.n_frames * per_frame
+        return work >= PARALLEL_WORK and numba.get_num_threads() > 1
+
     def frame_bounds(
         self, query: PreparedQuery, clips: np.ndarray, options: DtwOptions
     ) -> FloatArray:
         """Per-frame lower bounds of the query against each listed clip, shape (k, n)."""
         if clips.size == 0:
             return np.zeros((0, query.n_frames))
+        clips = np.ascontiguousarray(clips, dtype=np.int64)
+        run = (
+            _batch_bounds_parallel
+            if self._parallel(query, clips, 1) and self.block > 1
+            else _batch_bounds_serial
+        )
         return np.asarray(
-            _batch_bounds(
+            run(
                 query.values,
                 query.weights,
                 query.columns,
                 self.lo,
                 self.hi,
                 self.block_offsets,
-                np.ascontiguousarray(clips, dtype=np.int64),
+                clips,
                 options.codes[0],
                 options.tau,
             )
@@ -742,7 +780,7 @@ class ClipSet:
         threshold: float = np.inf,
         frame_bounds: np.ndarray | None = None,
     ) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]:
-        """Bounded DTW of the query against each listed clip, in parallel.
+        """Bounded DTW of the query against each listed clip (in parallel for big batches).
 
         Parameters
         ----------
@@ -766,7 +804,9 @@ class ClipSet:
             if frame_bounds is None
             else remaining_bounds(frame_bounds)
         )
-        costs, starts, ends = _batch_dtw(
+        codes = np.array([kind, step, int(options.subsequence), norm, options.band], dtype=np.int64)
+        run = _batch_dtw_parallel if self._parallel(query, clips, self.block) else _batch_dtw_serial
+        costs, starts, ends = run(
             query.values,
             query.weights,
             query.columns,
@@ -774,11 +814,7 @@ class ClipSet:
             self.offsets,
             self.lengths,
             clips,
-            kind,
-            step,
-            options.subsequence,
-            norm,
-            options.band,
+            codes,
             options.tau,
             float(threshold),
             np.ascontiguousarray(rests),

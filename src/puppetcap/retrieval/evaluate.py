@@ -249,7 +249,9 @@ def synthesise_input(
         raw_noise = rng.normal(0.0, 1.0, size=poses.shape)
         smooth = np.apply_along_axis(lambda s: np.convolve(s, kernel, mode="same"), 0, raw_noise)
         out = _imprecise(poses, reference, rig, model, rng, 0.0)
-        out = out + np.radians(model.pose_noise_deg * 0.5) * smooth * _dof_mask(rig)[None]
+        # a held limb stays put on the puppet; only the moving ones shake
+        shaking = _dof_mask(rig) & ~held[:, None]
+        out = out + np.radians(model.pose_noise_deg * 0.5) * smooth * shaking[None]
     # the puppet faces the camera: remove the root's mean heading (Euler YXZ: Y first)
     out = out.copy()
     out[:, 0, 0] = _wrap(out[:, 0, 0] - _circular_mean(out[:, 0, 0]))

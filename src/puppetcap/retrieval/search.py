@@ -391,7 +391,9 @@ class SearchEngine:
                 stats.pruned_by_bound += int(order.size - pos)
                 break
             take = order[pos : pos + chunk]
-            take = take[lower[take] <= threshold]
+            within = lower[take] <= threshold
+            stats.pruned_by_bound += int(take.size - within.sum())
+            take = take[within]
             pos += chunk
             chunk = min(chunk * 2, 64)
             costs, starts, ends = clips.dtw_many(

@@ -1,0 +1,124 @@
+"""Synthetic puppet input and the leave-one-out evaluation (small slices of the shared DB)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from puppetcap.cli import main
+from puppetcap.motiondb.storage import MotionDb
+from puppetcap.retrieval.evaluate import (
+    HumanModel,
+    evaluate,
+    observe_direct,
+    puppet_query,
+    synthesise_input,
+)
+from puppetcap.retrieval.search import VARIANTS, RetrievalError, SearchEngine
+
+
+def _clip(db: MotionDb, trial: str) -> np.ndarray:
+    record = next(r for r in db.records if r.trial == trial)
+    return np.asarray(db.angles(record.id), dtype=np.float64)
+
+
+def test_synthetic_input_is_human_like(engine: SearchEngine) -> None:
+    clip = _clip(engine.db, "10_04")
+    rig = engine.rig
+    rng = np.random.default_rng(0)
+    keys = synthesise_input(clip, 30.0, rig, "keyframe", rng)
+    assert keys.shape == (5, 10, 3)
+    # imprecise: no key pose equals a clip frame, but each is near one
+    distance = np.abs(keys[:, None, 1:] - clip[None, :, 1:]).max(axis=(2, 3)).min(axis=1)
+    assert np.all(distance > np.radians(1.0)) and np.all(distance < np.radians(60.0))
+    cont = synthesise_input(clip, 30.0, rig, "continuous", rng)
+    assert 60 <= cont.shape[0] <= 120
+    moving = np.ptp(cont[:, 1:], axis=0).max(axis=1) > np.radians(3.0)
+    assert 1 <= moving.sum() <= 4  # two limbs at most (hinges included)
+    # the heading is removed: the puppet faces the camera on average
+    assert abs(np.arctan2(np.sin(cont[:, 0, 0]).mean(), np.cos(cont[:, 0, 0]).mean())) < 1e-6
+
+
+def test_direct_observation_and_occlusion(engine: SearchEngine) -> None:
+    rig = engine.rig
+    rng = np.random.default_rng(1)
+    angles = synthesise_input(_clip(engine.db, "10_02"), 30.0, rig, "keyframe", rng)
+    cfm = observe_direct(rig, angles, 2, rng)
+    hidden = ~np.all(np.isfinite(cfm), axis=(2, 3))
+    assert np.all(hidden.sum(axis=1) == 2) and not hidden[:, 0].any()
+    query = puppet_query(rig, angles, 30.0, "keyframe", 0, "direct", rng)
+    assert query.known.all()
+    # noise-free observation of a pose solves back to nearly the same non-root angles
+    exact = HumanModel(marker_rotation_noise_deg=0.0, marker_position_noise_m=0.0)
+    clean = puppet_query(rig, angles, 30.0, "keyframe", 0, "direct", rng, exact)
+    assert clean.angles.shape == angles.shape
+    with pytest.raises(RetrievalError, match="--via studio"):
+        puppet_query(rig, angles, 30.0, "keyframe", 0, "studio", rng)
+
+
+def test_evaluate_rows(engine: SearchEngine) -> None:
+    rows = evaluate(
+        engine,
+        ["walk", "kick"],
+        ["keyframe"],
+        [0, 2],
+        [VARIANTS["canberra"], VARIANTS["paper"]],
+        seed=3,
+        max_clips=4,
+    )
+    assert [(r.label, r.occlude, r.variant) for r in rows] == [
+        ("walk", 0, "canberra"),
+        ("walk", 0, "paper"),
+        ("walk", 2, "canberra"),
+        ("walk", 2, "paper"),
+        ("kick", 0, "canberra"),
+        ("kick", 0, "paper"),
+        ("kick", 2, "canberra"),
+        ("kick", 2, "paper"),
+    ]
+    assert all(r.n == 4 and 0 <= r.top1 <= r.top3 <= 1 for r in rows)
+    walk = next(r for r in rows if (r.label, r.occlude, r.variant) == ("walk", 0, "canberra"))
+    assert walk.top3 >= 0.75
+    again = evaluate(
+        engine, ["walk"], ["keyframe"], [0], [VARIANTS["canberra"]], seed=3, max_clips=4
+    )
+    assert again[0] == walk  # same seed, same queries
+
+
+def test_eval_cli_json_and_plot(
+    shared_db: MotionDb, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plot = tmp_path / "acc.png"
+    argv = [
+        "eval",
+        "retrieval",
+        "--db",
+        str(shared_db.path),
+        "--classes",
+        "throw",
+        "--mode",
+        "continuous",
+        "--occlude",
+        "2",
+        "--seed",
+        "1",
+        "--json",
+        "--plot",
+        str(plot),
+    ]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert len(rows) == 1
+    assert {k: rows[0][k] for k in ("class", "mode", "occlude", "via", "n")} == {
+        "class": "throw",
+        "mode": "continuous",
+        "occlude": 2,
+        "via": "direct",
+        "n": 3,
+    }
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+    assert main(["eval", "retrieval", "--db", str(shared_db.path), "--classes", "swim"]) == 2
+    assert "not found: swim" in capsys.readouterr().err

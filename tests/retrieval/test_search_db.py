@@ -1,0 +1,167 @@
+"""Search over the shared database: exact pruning, shards, queries from files, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from puppetcap.cli import main
+from puppetcap.motiondb.storage import MotionDb
+from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
+from puppetcap.retrieval.evaluate import HumanModel, observe_direct
+from puppetcap.retrieval.features import COST_FEATURE
+from puppetcap.retrieval.query import keyframe_indices, load_query
+from puppetcap.retrieval.search import (
+    VARIANTS,
+    Match,
+    Query,
+    RetrievalError,
+    SearchEngine,
+    SearchStats,
+    merge_top,
+    search_sharded,
+)
+
+
+def _query(db: MotionDb, trial: str, mode: str, rng: np.random.Generator) -> Query:
+    record = next(r for r in db.records if r.trial == trial)
+    angles = np.asarray(db.angles(record.id), dtype=np.float64)
+    angles = angles[keyframe_indices(len(angles), 5)] if mode == "keyframe" else angles[20:80]
+    angles = angles + rng.normal(0.0, 0.05, size=angles.shape)
+    known = rng.random(angles.shape[:2]) > 0.1
+    return Query(angles, known, mode)
+
+
+def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> list[Match]:
+    """Every candidate compared in full (no bounds, no abandoning)."""
+    variant = VARIANTS[name]
+    stats = SearchStats()
+    engine.search(query, variant, 1, stats=stats)  # for the compared joints
+    chosen = np.isin(engine.db.joint_names, stats.compared_joints)
+    options = variant.dtw_options(query.mode)
+    prepared = engine.prepared_query(query, chosen, COST_FEATURE[variant.cost], options)
+    rows = np.arange(len(engine.ids))
+    if variant.use_index:
+        from puppetcap.motiondb.index import candidate_mask, moved_joints
+
+        moved = moved_joints(query.angles, query.known, variant.threshold) & chosen
+        rows = rows[candidate_mask(engine.affected(variant.threshold), moved)]
+    clips = engine.clip_set(COST_FEATURE[variant.cost])
+    costs, starts, ends = clips.dtw_many(prepared, rows, options)
+    found = [
+        Match(int(engine.ids[r]), float(c), int(s), int(e))
+        for r, c, s, e in zip(rows, costs, starts, ends, strict=True)
+    ]
+    return merge_top([found], top)
+
+
+@pytest.mark.parametrize("name", ["canberra", "paper", "l1", "canberra-band"])
+def test_pruned_search_equals_brute_force_and_shards_merge(engine: SearchEngine, name: str) -> None:
+    rng = np.random.default_rng(7)
+    for trial, mode in (("10_02", "keyframe"), ("35_05", "continuous"), ("60_02", "keyframe")):
+        query = _query(engine.db, trial, mode, rng)
+        stats = SearchStats()
+        got = engine.search(query, VARIANTS[name], 5, stats=stats)
+        expected = _brute_force(engine, query, name, 5)
+        assert [m.motion_id for m in got] == [m.motion_id for m in expected]
+        assert [m.score for m in got] == pytest.approx([m.score for m in expected], rel=1e-6)
+        assert [(m.start, m.end) for m in got] == [(m.start, m.end) for m in expected]
+        assert stats.completed + stats.abandoned + stats.pruned_by_bound == stats.candidates
+        sharded = search_sharded(engine, query, VARIANTS[name], 5, 3)
+        assert sharded == got
+
+
+def test_pruning_skips_most_candidates(engine: SearchEngine) -> None:
+    rng = np.random.default_rng(1)
+    query = _query(engine.db, "10_04", "continuous", rng)
+    stats = SearchStats()
+    engine.search(query, VARIANTS["canberra-noindex"], 3, stats=stats)
+    assert stats.candidates == len(engine.db.records)
+    assert stats.completed < 0.25 * stats.candidates
+
+
+def test_subsequence_reports_the_window(engine: SearchEngine, data_dir: Path) -> None:
+    query = load_query(
+        data_dir / "cmu" / "bvh" / "10_04.bvh", engine.rig, 30.0, "continuous", frames=(30, 90)
+    )
+    best = engine.search(query, VARIANTS["canberra"], 3)[0]
+    record = engine.db.record(best.motion_id)
+    assert record.trial == "10_04"
+    assert best.score < 1e-4
+    assert (best.start, best.end) == (30, 89)
+    keyframes = load_query(
+        data_dir / "cmu" / "asfamc" / "11_01.amc", engine.rig, 30.0, "keyframe", keyframes=6
+    )
+    assert keyframes.angles.shape[0] == 6
+    top = engine.search(keyframes, VARIANTS["canberra"], 3)
+    assert engine.db.record(top[0].motion_id).trial == "11_01"
+
+
+def test_unknown_joints_and_bad_queries(engine: SearchEngine) -> None:
+    rng = np.random.default_rng(2)
+    query = _query(engine.db, "10_02", "keyframe", rng)
+    nothing = Query(query.angles, np.zeros_like(query.known), "keyframe")
+    with pytest.raises(RetrievalError, match="no known joints"):
+        engine.search(nothing, VARIANTS["canberra"], 3)
+    with pytest.raises(RetrievalError, match="joint must be one of"):
+        engine.search(query, VARIANTS["canberra"], 3, joints="tail")
+    legs = engine.search(query, VARIANTS["canberra"], 3, joints="thigh_l,shin_l")
+    assert len(legs) == 3
+    # a joint unknown in every frame is never compared: its values do not matter
+    known = query.known.copy()
+    known[:, engine.db.joint_names.index("forearm_r")] = False
+    changed = query.angles.copy()
+    changed[:, engine.db.joint_names.index("forearm_r")] += 1.0
+    a = engine.search(Query(query.angles, known, "keyframe"), VARIANTS["canberra-all"], 3)
+    b = engine.search(Query(changed, known, "keyframe"), VARIANTS["canberra-all"], 3)
+    assert a == b
+    with pytest.raises(RetrievalError, match="mode"):
+        Query(query.angles, known, "dance")
+
+
+def test_track_file_query(engine: SearchEngine, tmp_path: Path) -> None:
+    db = engine.db
+    record = next(r for r in db.records if r.trial == "10_02")
+    angles = np.asarray(db.angles(record.id), dtype=np.float64)[
+        keyframe_indices(record.n_frames, 5)
+    ]
+    angles[:, 0] = 0.0  # the puppet faces the camera
+    cfm = observe_direct(engine.rig, angles, 0, np.random.default_rng(3), HumanModel())
+    frames = tuple(
+        TrackFrame(
+            float(k),
+            tuple(
+                MarkerObservation(engine.rig.marker_ids[s], cfm[k, s])
+                for s in range(engine.rig.n_segments)
+            ),
+        )
+        for k in range(len(angles))
+    )
+    path = tmp_path / "query.json"
+    write_track(path, Track("humanoid-10", 1.0, frames))
+    query = load_query(path, engine.rig, db.fps, "keyframe")
+    assert query.angles.shape == (5, 10, 3) and query.known.all()
+    best = engine.search(query, VARIANTS["canberra"], 3)
+    assert db.record(best[0].motion_id).label == "kick"
+
+
+def test_search_cli_json_and_plot(
+    shared_db: MotionDb, data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plot = tmp_path / "match.png"
+    bvh = data_dir / "cmu" / "bvh" / "10_05.bvh"
+    argv = ["search", str(bvh), "--db", str(shared_db.path), "--top", "4", "--json"]
+    assert main(argv + ["--plot", str(plot)]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["rank"] for r in rows] == [1, 2, 3, 4]
+    assert set(rows[0]) >= {"rank", "motion_id", "description", "class", "score", "frames"}
+    assert rows[0]["class"] == "kick" and rows[0]["score"] <= rows[1]["score"]
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["search", str(bvh), "--db", str(shared_db.path), "--frames", "9:3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frames A:B with 0 <= A < B expected" in err[0]
+    assert main(["search", str(bvh), "--db", str(shared_db.path), "--mode", "continuous"]) == 0
+    assert "10_05" in capsys.readouterr().out

@@ -1,0 +1,130 @@
+"""Rig calibration from a synthetic capture of a perturbed puppet with marker noise."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from puppetcap.cli import main
+from puppetcap.pose.synthetic import MarkerNoise, camera_in_front, observe, random_joint_rotations
+from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
+from puppetcap.rig import Rig, RigError, forward_kinematics, load_rig
+from puppetcap.rig.calibrate import calibrate_rig
+from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle
+
+N_REST, N_MOVED = 30, 90
+
+
+def _turn(rng: np.random.Generator, sigma: float) -> np.ndarray:
+    v = rng.normal(size=3) * sigma
+    return matrix_from_axis_angle(v, np.linalg.norm(v))
+
+
+def perturbed(rig: Rig, rng: np.random.Generator) -> Rig:
+    """The 'real' puppet: bones +-10 %, markers glued 3 mm / 4 deg off, hinges 3 deg off.
+
+    The root marker is left alone: it defines the root frame, so no capture can tell
+    where it is relative to that frame.
+    """
+    segments = list(rig.segments)
+    for s, seg in enumerate(segments):
+        if seg.parent < 0:
+            continue
+        sfm = seg.segment_from_marker.copy()
+        sfm[:3, 3] += rng.normal(size=3) * 0.003
+        sfm[:3, :3] = _turn(rng, np.radians(4)) @ sfm[:3, :3]
+        axis = _turn(rng, np.radians(3)) @ seg.axis if seg.dof == 1 else seg.axis
+        segments[s] = replace(
+            seg, position=seg.position * rng.uniform(0.9, 1.1), segment_from_marker=sfm, axis=axis
+        )
+    for s, seg in enumerate(segments):  # lengths follow the child joints along the bone
+        for c in rig.children(s):
+            along = float(segments[c].position @ seg.direction)
+            if along > 0.9 * np.linalg.norm(segments[c].position):
+                segments[s] = replace(segments[s], length=along)
+    return rig.with_segments(tuple(segments), name="real-puppet")
+
+
+def capture(rig: Rig, rng: np.random.Generator, n_moved: int = N_MOVED) -> np.ndarray:
+    """Held in the rest pose (slightly moving hands), then moved through random poses."""
+    n = N_REST + n_moved
+    joints = np.broadcast_to(np.eye(3), (n, rig.n_segments, 3, 3)).copy()
+    for f in range(N_REST):
+        joints[f, 0] = _turn(rng, 0.15)
+    if n_moved:
+        joints[N_REST:] = random_joint_rotations(rig, n_moved, rng, spread=0.5)
+        yaw = rng.uniform(-0.8, 0.8, n_moved)
+        joints[N_REST:, 0] = matrix_from_axis_angle(np.broadcast_to([0, 1, 0], (n_moved, 3)), yaw)
+    root = np.array([0.0, 0.15, 0.0]) + rng.normal(size=(n, 3)) * 0.01
+    camera = camera_in_front([0.0, 0.15, 0.0], distance=0.6)
+    return observe(rig, camera, forward_kinematics(rig, joints, root), MarkerNoise(), rng)
+
+
+def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    return v - (v @ axis) * axis
+
+
+def test_calibrate_cli_recovers_lengths_and_marker_offsets(tmp_path: Path, capsys) -> None:
+    rng = np.random.default_rng(2024)
+    nominal = load_rig("humanoid-10")
+    real = perturbed(nominal, rng)
+    cfm = capture(real, rng)
+    frames = tuple(
+        TrackFrame(
+            f / 30.0,
+            tuple(MarkerObservation(real.marker_ids[s], cfm[f, s], 0.3) for s in range(10)),
+        )
+        for f in range(cfm.shape[0])
+    )
+    track = tmp_path / "capture.json"
+    write_track(track, Track("humanoid-10", 30.0, frames))
+    out = tmp_path / "my-puppet.yaml"
+    code = main(["rig", "calibrate", str(track), "--rig", "humanoid-10", "-o", str(out),
+                 "--rest-frames", str(N_REST), "--name", "my-puppet"])  # fmt: skip
+    assert code == 0
+    assert "30 rest + 90 moved frames" in capsys.readouterr().out
+    calibrated = load_rig(out)
+    assert calibrated.name == "my-puppet"
+    worst_nominal = 0.0
+    for true, got, nom in zip(real.segments, calibrated.segments, nominal.segments, strict=True):
+        if true.parent < 0:
+            continue
+        pos_err = got.position - true.position
+        marker_err = got.segment_from_marker[:3, 3] - true.segment_from_marker[:3, 3]
+        if true.dof == 1:
+            # a hinge's position along its axis moves no marker: only the rest is measurable
+            pos_err = _perpendicular(pos_err, true.axis)
+            marker_err = _perpendicular(marker_err, true.axis)
+            assert np.degrees(np.arccos(min(1.0, abs(got.axis @ true.axis)))) < 2.5, true.name
+        assert np.linalg.norm(pos_err) < 2.5e-3, (true.name, pos_err)
+        assert np.linalg.norm(marker_err) < 3e-3, (true.name, marker_err)
+        rot_err = matrix_angle(got.segment_from_marker[:3, :3], true.segment_from_marker[:3, :3])
+        assert np.degrees(rot_err) < 1.0, true.name
+        worst_nominal = max(worst_nominal, float(np.linalg.norm(nom.position - true.position)))
+        if true.name in ("upper_arm_l", "upper_arm_r", "thigh_l", "thigh_r"):
+            assert abs(got.length - true.length) < 2.5e-3, true.name
+    assert worst_nominal > 5e-3  # the nominal rig was clearly off
+
+
+def test_rest_pose_only_calibrates_marker_orientations() -> None:
+    rng = np.random.default_rng(7)
+    nominal = load_rig("humanoid-10")
+    real = perturbed(nominal, rng)
+    report = calibrate_rig(nominal, capture(real, rng, n_moved=0), N_REST)
+    assert report.n_moved_frames == 0 and np.all(np.isnan(report.joint_residual))
+    for true, got, nom in zip(real.segments, report.rig.segments, nominal.segments, strict=True):
+        assert np.allclose(got.position, nom.position)
+        rot_err = matrix_angle(got.segment_from_marker[:3, :3], true.segment_from_marker[:3, :3])
+        assert np.degrees(rot_err) < 1.0, true.name
+
+
+def test_marker_never_seen_with_the_root_at_rest() -> None:
+    rng = np.random.default_rng(1)
+    rig = load_rig("humanoid-10")
+    cfm = capture(rig, rng, n_moved=0)
+    cfm[:, rig.index("shin_r")] = np.nan
+    with pytest.raises(RigError, match=r"marker 9 \(shin_r\) is never seen together with the root"):
+        calibrate_rig(rig, cfm, N_REST)

@@ -1,0 +1,132 @@
+"""One Euro smoothing, region-of-interest tracking on studio renders, ``puppetcap track``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from puppetcap.capture.detect import MarkerDetector, tracking_parameters
+from puppetcap.capture.filters import OneEuroFilter, PoseFilter
+from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.cli import main
+from puppetcap.formats.io import load_motion
+from puppetcap.rig import load_rig
+from puppetcap.rig.kinematics import joint_rotations_from_angles
+from puppetcap.sim.studio import Studio, StudioSettings
+from puppetcap.sim.video import FrameWriter
+
+FPS = 30.0
+
+
+def test_one_euro_removes_jitter_when_still() -> None:
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0, 0.01, (300, 1))
+    filt = OneEuroFilter(min_cutoff=0.5, beta=0.5)
+    out = np.array([filt(v, 1 / FPS) for v in noise])
+    assert out[30:].std() < 0.35 * noise[30:].std()
+
+
+def test_one_euro_follows_fast_motion_with_little_lag() -> None:
+    """A fast ramp: the One Euro output lags far less than a fixed low-pass at min_cutoff."""
+    t = np.arange(120) / FPS
+    signal = np.where(t < 1.0, 0.0, 2.0 * (t - 1.0))[:, None]
+    one_euro = OneEuroFilter(min_cutoff=1.0, beta=2.0)
+    fixed = OneEuroFilter(min_cutoff=1.0, beta=0.0)
+    a = np.array([one_euro(v, 1 / FPS) for v in signal])[:, 0]
+    b = np.array([fixed(v, 1 / FPS) for v in signal])[:, 0]
+    lag_one_euro = (signal[-1, 0] - a[-1]) / 2.0
+    lag_fixed = (signal[-1, 0] - b[-1]) / 2.0
+    assert lag_fixed > 0.1
+    assert lag_one_euro < 0.25 * lag_fixed
+
+
+def test_pose_filter_smooths_rotation_and_keeps_it_a_rotation() -> None:
+    rng = np.random.default_rng(2)
+    filt = PoseFilter()
+    raw_err, out_err = [], []
+    for k in range(90):
+        truth = cv2.Rodrigues(np.array([0.0, 0.3, 0.0]))[0]
+        noisy = cv2.Rodrigues(rng.normal(0, np.radians(2), 3))[0] @ truth
+        pose = np.eye(4)
+        pose[:3, :3] = noisy
+        pose[:3, 3] = [0, 0, 0.5] + rng.normal(0, 0.002, 3)
+        out = filt(pose, 1 / FPS)
+        assert np.allclose(out[:3, :3] @ out[:3, :3].T, np.eye(3), atol=1e-9)
+        if k > 15:
+            raw_err.append(np.linalg.norm(cv2.Rodrigues(noisy @ truth.T)[0]))
+            out_err.append(np.linalg.norm(cv2.Rodrigues(out[:3, :3] @ truth.T)[0]))
+    assert np.mean(out_err) < 0.5 * np.mean(raw_err)
+
+
+@pytest.fixture(scope="module")
+def walk(data_dir: Path):
+    rig = load_rig("humanoid-10")
+    motion = load_motion(data_dir / "cmu/bvh/10_04.bvh").slice_frames(1, 200)
+    studio = Studio(rig, motion, StudioSettings(), max_frames=36)
+    frames = [f for f, _ in studio.frames()]
+    return rig, studio, frames
+
+
+def test_tracker_finds_what_full_frame_detection_finds(walk) -> None:
+    rig, studio, frames = walk
+    tracker = MarkerTracker(rig, studio.camera, redetect_every=15)
+    full = MarkerDetector(rig.marker_dictionary, refine="none", parameters=tracking_parameters())
+    tracked = [tracker.process(f) for f in frames]
+    truth = studio.ground_truth
+    n_full = sum(len([d for d in full.detect(f) if d.marker_id in rig.marker_ids]) for f in frames)
+    n_tracked = sum(len(t.observations) for t in tracked)
+    assert n_tracked >= n_full
+    assert sum(t.full_search for t in tracked) <= len(frames) // 3
+    visible = truth.visible.sum()
+    assert n_tracked >= 0.95 * visible
+    errors = []
+    child = np.flatnonzero(rig.parents >= 0)
+    for k, t in enumerate(tracked):
+        est = t.joint_angles
+        ok = ~np.isnan(est[child]).any(axis=1)
+        a = joint_rotations_from_angles(rig, np.nan_to_num(est))[child][ok]
+        b = joint_rotations_from_angles(rig, truth.joint_angles[k])[child][ok]
+        cos = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1) / 2
+        errors.extend(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    assert np.median(errors) < 4.0 and np.percentile(errors, 95) < 15.0
+
+
+def test_track_cli_writes_track_and_preview(walk, tmp_path: Path, capsys) -> None:
+    rig, studio, frames = walk
+    video = tmp_path / "walk.y4m"
+    with FrameWriter(video, FPS) as out:
+        for f in frames[:10]:
+            out.write(f)
+    track, preview = tmp_path / "track.json", tmp_path / "preview.mp4"
+    assert main(["track", str(video), "--rig", "humanoid-10", "-o", str(track),
+                 "--preview", str(preview)]) == 0
+    assert "default intrinsics" in capsys.readouterr().err
+    data = json.loads(track.read_text())
+    assert data["rig"] == "humanoid-10" and data["camera"]["default"] is True
+    assert len(data["frames"]) == 10
+    first = data["frames"][0]
+    assert len(first["markers"]) >= 8 and len(first["states"]) == rig.n_segments
+    assert {m["id"] for m in first["markers"]} <= set(rig.marker_ids)
+    capture = cv2.VideoCapture(str(preview))
+    ok, image = capture.read()
+    capture.release()
+    assert ok and image.shape == (480, 640, 3)
+    # the overlay is drawn: the preview differs from the input frame where markers are
+    assert np.abs(image.astype(int) - frames[0].astype(int)).mean() > 1.0
+
+
+def test_track_cli_errors(tmp_path: Path, capsys) -> None:
+    out = str(tmp_path / "t.json")
+    assert main(["track", "--rig", "humanoid-10", "-o", out]) == 2
+    assert "either a VIDEO or --camera" in capsys.readouterr().err
+    bad = tmp_path / "camera.yaml"
+    bad.write_text("%YAML:1.0\n---\nimage_width: 640\n")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "a.png"), np.zeros((48, 64, 3), np.uint8))
+    assert main(["track", str(frames), "--rig", "humanoid-10", "--calib", str(bad), "-o", out]) == 2
+    assert "camera_matrix" in capsys.readouterr().err
