@@ -32,7 +32,13 @@ from puppetcap.retrieval.dtw import DtwOptions, prepare_query
 from puppetcap.retrieval.dtw import _dtw_kernel as dtw_kernel
 from puppetcap.retrieval.evaluate import synthesise_input
 from puppetcap.retrieval.features import COST_FEATURE
-from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS, Query, SearchEngine
+from puppetcap.retrieval.search import (
+    DEFAULT_VARIANT,
+    VARIANTS,
+    Query,
+    SearchEngine,
+    SearchStats,
+)
 
 RIG_DIMS = 19
 TARGET_FRAMES = 1_000_000
@@ -139,15 +145,19 @@ def bench_latency(db: MotionDb, label: str, brute_force: bool = True) -> None:
     for mode, qs in queries.items():
         engine.search(qs[0], variant, 5)
         times = []
+        compared = []
         for q in qs:
+            stats = SearchStats()
             t0 = time.perf_counter()
-            engine.search(q, variant, 5)
+            engine.search(q, variant, 5, stats=stats)
             times.append(time.perf_counter() - t0)
+            compared.append(stats.completed / max(stats.candidates, 1))
         median = statistics.median(times)
         line = (
             f"  {mode:10s} query ({qs[0].angles.shape[0]:3d} frames), variant "
             f"{DEFAULT_VARIANT}: median {median * 1e3:8.1f} ms, max {max(times) * 1e3:8.1f} ms "
-            f"(target <= {targets[mode] * 1e3:.0f} ms)"
+            f"(target <= {targets[mode] * 1e3:.0f} ms); "
+            f"{statistics.mean(compared):.0%} of candidates compared in full"
         )
         if brute_force:
             t_full = statistics.median(

@@ -170,6 +170,9 @@ def test_real_skeletons_map(data_dir: Path) -> None:
     bandai = automatic_bone_map(load_motion(bandai_file).skeleton)
     assert bandai["hips"] == "Hips" and bandai["left_lower_leg"] == "LowerLeg_L"
     assert len(bandai) == 21
+    asf = automatic_bone_map(load_motion(data_dir / "cmu/asfamc/01_01.amc").skeleton)
+    assert asf["hips"] == "root" and asf["left_upper_arm"] == "lhumerus"
+    assert asf["right_lower_leg"] == "rtibia" and asf["chest"] == "thorax" and len(asf) == 21
 
 
 def test_unmappable_skeleton_lists_the_bones() -> None:

@@ -168,3 +168,32 @@ def test_rotated_root_parent_is_folded_into_the_root(data_dir: Path) -> None:
     # the hips node alone is turned -90 degrees about X.
     assert quaternion_apply(skel.rest_rotations[0], [0.0, 1.0, 0.0])[1] > 0.99
     assert 0.9 < skel.offsets[0][1] * skel.metres_per_unit < 1.2
+
+
+def test_joint_nodes_given_as_matrices(data_dir: Path, tmp_path: Path) -> None:
+    """A model whose joints use "matrix" reads the same and gets valid TRS animations."""
+    doc, rig = load_gltf_skeleton(model_path(data_dir, "Xbot"))
+    from puppetcap.formats.gltf import node_local_matrix
+
+    for node in rig.joint_nodes:
+        n = doc.gltf["nodes"][node]
+        n["matrix"] = [float(v) for v in node_local_matrix(n).T.ravel()]
+        for key in ("translation", "rotation", "scale"):
+            n.pop(key, None)
+    as_matrix = tmp_path / "matrix.glb"
+    write_gltf(doc, as_matrix)
+    doc2, rig2 = load_gltf_skeleton(as_matrix)
+    np.testing.assert_allclose(rig2.skeleton.offsets, rig.skeleton.offsets, atol=1e-9)
+    np.testing.assert_allclose(
+        forward_kinematics(rest_motion(rig2.skeleton)).positions,
+        forward_kinematics(rest_motion(rig.skeleton)).positions,
+        atol=1e-9,
+    )
+    out = tmp_path / "animated.glb"
+    motion = wave_motion(rig2.skeleton, 8)
+    write_gltf(add_animation(doc2, rig2, motion), out)
+    report = khronos_validate(out)
+    assert report["issues"]["numErrors"] == 0
+    back = read_animation(load_gltf(out), rig2, fps=24)
+    diff = forward_kinematics(back).positions - forward_kinematics(motion).positions
+    assert np.abs(diff).max() * rig2.skeleton.metres_per_unit < 1e-4

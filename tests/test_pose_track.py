@@ -99,3 +99,26 @@ def test_not_json(tmp_path: Path) -> None:
     path.write_text('{"format": \n  "puppetcap-track",,}')
     with pytest.raises(TrackError, match=r"t\.json:2: not valid JSON"):
         read_track(path)
+
+
+def test_reads_the_layout_puppetcap_track_writes(tmp_path: Path) -> None:
+    data = {
+        "format": "puppetcap-track", "version": 1, "rig": "humanoid-10", "fps": 30.0,
+        "segments": ["pelvis"], "angle_units": "radians",
+        "frames": [
+            {"frame": 3, "keyframe": False,
+             "markers": [{"id": 7, "segment": "shin_l", "corners": [[0, 0]] * 4,
+                          "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                          "translation": [0.1, 0.2, 0.5], "reprojection_error": 0.2,
+                          "ambiguous": False}],
+             "joint_angles": [[0.1, 0.2, 0.3], None],
+             "states": ["observed", "unknown"]},
+        ],
+    }  # fmt: skip
+    path = tmp_path / "tracked.json"
+    path.write_text(json.dumps(data))
+    track = read_track(path)
+    frame = track.frames[0]
+    assert frame.t == pytest.approx(0.1)
+    assert np.allclose(frame.angles[0], [0.1, 0.2, 0.3]) and np.all(np.isnan(frame.angles[1]))
+    assert np.allclose(frame.camera_from_marker()[7][:3, 3], [0.1, 0.2, 0.5])

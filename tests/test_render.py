@@ -147,3 +147,19 @@ def test_size_option() -> None:
     for bad in ("640", "0x10", "10x99999", "axb"):
         with pytest.raises(RenderError, match="--size"):
             parse_size(bad)
+
+
+def test_base_colour_texture_is_drawn(data_dir: Path) -> None:
+    """Michelle's base colour texture is rasterized with UVs; the robot has none."""
+    doc, rig = load_gltf_skeleton(data_dir / "models" / "Michelle.glb")
+    character = load_character(doc, rig)
+    assert character.texture is not None and character.texture.shape[2] == 3
+    still = rest_motion(rig.skeleton, 1)
+    mesh = pose_mesh(character, node_world_for_motion(character, still, np.array([0]))[0])
+    assert mesh.textured is not None and mesh.textured.all()
+    assert mesh.uvs is not None
+    h, w = character.texture.shape[:2]
+    assert mesh.uvs[:, 0].min() >= -0.5 and mesh.uvs[:, 0].max() <= w - 0.5
+    assert mesh.uvs[:, 1].min() >= -0.5 and mesh.uvs[:, 1].max() <= h - 0.5
+    robot_doc, robot_rig = load_gltf_skeleton(data_dir / "models" / "RobotExpressive.glb")
+    assert load_character(robot_doc, robot_rig).texture is None

@@ -348,3 +348,18 @@ def test_database_motion_id(data_dir: Path, tmp_path: Path) -> None:
     assert preview.stat().st_size > 1000
     with pytest.raises(RetargetError, match="outside motion"):
         load_db_motion(db_dir, f"{record.id}:0-999999")
+
+
+def test_bvh_target_whose_rest_pose_lies_along_x(data_dir: Path, clips) -> None:
+    """The Bandai skeleton's rest pose has every bone along +X; as a target it still stands."""
+    target = load_motion(data_dir / CLIPS["bandai-walk"][0]).skeleton
+    walk = clips["cmu-walk"]
+    result = retarget(walk, target)
+    errors = direction_errors(result, walk.skeleton)
+    for bone in ("spine", "neck", "left_upper_arm", "right_lower_arm"):
+        assert errors[bone].max() < DIRECTION_TOL_DEG, bone
+    hips = result.world.positions[:, result.target_map["hips"]]
+    assert 0.7 < np.median(hips[:, 1]) < 1.1  # standing hips height over the floor y = 0
+    planted = result.contacts.left
+    low = foot_points(target, result.world, result.target_map, "left")[..., 1].min(axis=1)
+    assert abs(np.median(low[planted])) < 0.03

@@ -104,7 +104,7 @@ def load_camera(path: str | Path) -> CameraModel:
         raise FileNotFoundError(2, "No such file", str(path))
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):
         raise CaptureError(
             "not an OpenCV FileStorage file (expected %YAML:1.0 with camera_matrix, "
             "distortion_coefficients, image_width, image_height)",

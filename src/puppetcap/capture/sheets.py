@@ -162,7 +162,7 @@ def marker_pages(rig: Rig, paper: str = "a4") -> list[Figure]:
                 cmap="gray",
                 vmin=0,
                 vmax=255,
-                interpolation="nearest",
+                interpolation="none",
                 extent=(p.x_mm, p.x_mm + p.size_mm, p.y_mm, p.y_mm + p.size_mm),
             )
             quiet = p.size_mm * QUIET_ZONE
@@ -212,7 +212,7 @@ def charuco_page(paper: str = "a4") -> tuple[Figure, tuple[float, float, float, 
         cmap="gray",
         vmin=0,
         vmax=255,
-        interpolation="nearest",
+        interpolation="none",
         extent=(x0, x0 + board_w, y0, y0 + board_h),
     )
     return fig, (x0, y0, board_w, board_h)
@@ -220,7 +220,13 @@ def charuco_page(paper: str = "a4") -> tuple[Figure, tuple[float, float, float, 
 
 def save_pdf(figures: list[Figure], path: str | Path) -> None:
     """Write figures as pages of one PDF (atomically) and close them."""
-    with atomic_path(Path(path)) as tmp, PdfPages(tmp) as pdf:
+    # one PDF image per marker at its exact size: no compositing into one bitmap, and
+    # interpolation "none" so the backend places the image unresampled by a transform
+    with (
+        matplotlib.rc_context({"image.composite_image": False}),
+        atomic_path(Path(path)) as tmp,
+        PdfPages(tmp) as pdf,
+    ):
         for fig in figures:
             pdf.savefig(fig)
     for fig in figures:

@@ -2,8 +2,9 @@
 
 Speed comes from detecting in small crops around where markers were in the previous
 frame (each crop grown by the marker's size and its last motion, shrunk so the marker is
-about :data:`SEARCH_SIDE_PX` a side, corners refined at full resolution with
-``cv2.cornerSubPix``) instead of the whole image. The whole frame is searched again
+about :data:`SEARCH_SIDE_PX` a side, all crops tiled into one small image for a single
+detector call, corners refined at full resolution with ``cv2.cornerSubPix``) instead of
+the whole image. The whole frame is searched again
 every ``redetect_every`` frames, and at once when a marker seen in the previous frame
 is not found in its crop, so markers that appear are picked up within
 ``redetect_every`` frames and lost ones are searched for immediately.
@@ -193,35 +194,62 @@ class MarkerTracker:
         x1, y1 = corners.max(axis=0) + grow
         return (max(int(x0), 0), max(int(y0), 0), min(int(x1) + 1, width), min(int(y1) + 1, height))
 
-    def _detect_near(self, gray: NDArray[np.uint8], marker_id: int) -> MarkerDetection | None:
-        """Look for one marker in a crop around its predicted place, at reduced resolution."""
+    def _detect_near_all(self, gray: NDArray[np.uint8]) -> dict[int, MarkerDetection] | None:
+        """Look for every tracked marker near its predicted place, in one detector call.
+
+        Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
+        crops are tiled side by side on a grey canvas (one OpenCV call instead of one per
+        marker). A detection counts only for the marker its tile was cut for; corners are
+        mapped back and refined with ``cornerSubPix`` at full resolution. Returns None as
+        soon as a tracked marker is missing (the caller then searches the whole frame).
+        """
         height, width = gray.shape
-        previous = self._previous[marker_id]
-        velocity = self._velocity.get(marker_id, np.zeros(2))
-        x0, y0, x1, y1 = self._search_window(previous, velocity, width, height)
-        if x1 - x0 < 8 or y1 - y0 < 8:
-            return None
-        crop = gray[y0:y1, x0:x1]
-        scale = min(1.0, SEARCH_SIDE_PX / max(previous.side_px, 1.0))
-        if scale < 1.0:
-            crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        for det in self.detector.detect(crop):
-            if det.marker_id != marker_id:
-                continue
-            corners = (det.corners + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64)
-            return MarkerDetection(marker_id, refine_corners_subpix(gray, corners))
-        return None
+        tiles = []
+        for marker_id, previous in self._previous.items():
+            velocity = self._velocity.get(marker_id, np.zeros(2))
+            x0, y0, x1, y1 = self._search_window(previous, velocity, width, height)
+            if x1 - x0 < 8 or y1 - y0 < 8:
+                return None
+            crop = gray[y0:y1, x0:x1]
+            scale = min(1.0, SEARCH_SIDE_PX / max(previous.side_px, 1.0))
+            if scale < 1.0:
+                crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            tiles.append((marker_id, crop, scale, x0, y0))
+        gap = 6
+        canvas_h = max(t[1].shape[0] for t in tiles) + 2 * gap
+        canvas_w = sum(t[1].shape[1] + gap for t in tiles) + gap
+        canvas = np.full((canvas_h, canvas_w), 128, np.uint8)
+        places = []
+        x = gap
+        for _, crop, _, _, _ in tiles:
+            canvas[gap : gap + crop.shape[0], x : x + crop.shape[1]] = crop
+            places.append(x)
+            x += crop.shape[1] + gap
+        found: dict[int, MarkerDetection] = {}
+        detections = self.detector.detect(canvas)
+        for (marker_id, crop, scale, x0, y0), left in zip(tiles, places, strict=True):
+            for det in detections:
+                cx, cy = det.centre
+                inside = left <= cx < left + crop.shape[1] and gap <= cy < gap + crop.shape[0]
+                if det.marker_id != marker_id or not inside:
+                    continue
+                local = det.corners - np.array([left, gap], dtype=np.float64)
+                corners = (local + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64)
+                found[marker_id] = MarkerDetection(marker_id, refine_corners_subpix(gray, corners))
+                break
+            else:
+                return None
+        return found
 
     def _detect(self, gray: NDArray[np.uint8]) -> tuple[list[MarkerDetection], bool]:
         full = not self._previous or self._since_full >= self.redetect_every - 1
         found: dict[int, MarkerDetection] = {}
         if not full:
-            for marker_id in self._previous:
-                det = self._detect_near(gray, marker_id)
-                if det is None:
-                    full = True
-                    break
-                found[marker_id] = det
+            near = self._detect_near_all(gray)
+            if near is None:
+                full = True
+            else:
+                found = near
         if full:
             found = {}
             for det in self.detector.detect(gray):
@@ -232,59 +260,73 @@ class MarkerTracker:
             self._since_full += 1
         return sorted(found.values(), key=lambda d: d.marker_id), full
 
-    def _pair_gap(self, parent_pose: FloatArray, child: int, child_pose: FloatArray) -> float:
+    def _segment_options(
+        self, candidates: dict[int, list[MarkerPose]]
+    ) -> dict[int, list[FloatArray]]:
+        """``camera_from_segment`` of every hypothesis of every seen marker."""
+        return {
+            segment: [h.camera_from_marker @ self._segment_from_marker_inv[segment] for h in hyps]
+            for segment, hyps in candidates.items()
+        }
+
+    def _pair_gap(
+        self, camera_from_parent: FloatArray, child: int, camera_from_child: FloatArray
+    ) -> float:
         """Distance (metres) between a child's joint placed by its marker and by its parent's."""
-        parent = self.rig.segments[child].parent
-        camera_from_parent = parent_pose @ self._segment_from_marker_inv[parent]
-        camera_from_child = child_pose @ self._segment_from_marker_inv[child]
         joint = camera_from_parent[:3, :3] @ self.rig.segments[child].position
         return float(np.linalg.norm(joint + camera_from_parent[:3, 3] - camera_from_child[:3, 3]))
 
     def _joint_gap(
-        self, segment: int, pose: FloatArray, options: dict[int, list[FloatArray]]
+        self, segment: int, camera_from_segment: FloatArray, options: dict[int, list[FloatArray]]
     ) -> float:
-        """Mean distance (metres) between joints placed by this marker pose and by neighbours.
+        """Mean distance (metres) between joints placed by this segment pose and by neighbours.
 
         A segment's joint seen from its own marker must coincide with the joint its parent's
         marker places (``camera_from_parent @ segment.position``), likewise for its
         children; a flipped IPPE solution moves the joint by centimetres. ``options`` holds
-        each neighbour's chosen pose, or both hypotheses while it is undecided (the best
-        fitting one counts).
+        each neighbour's ``camera_from_segment``: the chosen one, or both hypotheses while
+        it is undecided (the better fitting one counts).
         """
         gaps = []
         parent = self.rig.segments[segment].parent
         if parent >= 0 and parent in options:
-            gaps.append(min(self._pair_gap(p, segment, pose) for p in options[parent]))
+            gaps.append(
+                min(self._pair_gap(p, segment, camera_from_segment) for p in options[parent])
+            )
         for child in self._children[segment]:
             if child in options:
-                gaps.append(min(self._pair_gap(pose, child, c) for c in options[child]))
+                gaps.append(
+                    min(self._pair_gap(camera_from_segment, child, c) for c in options[child])
+                )
         return float(np.mean(gaps)) if gaps else float("nan")
 
     def _choose_poses(
         self, candidates: dict[int, list[MarkerPose]]
     ) -> dict[int, tuple[MarkerPose, bool]]:
         """Resolve each marker's IPPE ambiguity: errors, then rig joints, then last frame."""
+        segment_poses = self._segment_options(candidates)
         options: dict[int, list[FloatArray]] = {}
         result: dict[int, tuple[MarkerPose, bool]] = {}
         pending = []
         for segment, hypotheses in candidates.items():
             if is_ambiguous(hypotheses):
                 pending.append(segment)
-                options[segment] = [h.camera_from_marker for h in hypotheses[:2]]
+                options[segment] = segment_poses[segment][:2]
             else:
-                options[segment] = [hypotheses[0].camera_from_marker]
+                options[segment] = segment_poses[segment][:1]
                 result[segment] = (hypotheses[0], False)
         for _ in range(3):
             still = []
             for segment in pending:
-                hypotheses = candidates[segment][:2]
-                gaps = [self._joint_gap(segment, h.camera_from_marker, options) for h in hypotheses]
+                gaps = [
+                    self._joint_gap(segment, pose, options) for pose in segment_poses[segment][:2]
+                ]
                 if np.isnan(gaps).any() or abs(gaps[0] - gaps[1]) < JOINT_GAP_DECISIVE_M:
                     still.append(segment)
                     continue
-                best = hypotheses[int(np.argmin(gaps))]
-                options[segment] = [best.camera_from_marker]
-                result[segment] = (best, True)
+                best = int(np.argmin(gaps))
+                options[segment] = [segment_poses[segment][best]]
+                result[segment] = (candidates[segment][best], True)
             if len(still) == len(pending):
                 break
             pending = still
@@ -292,8 +334,7 @@ class MarkerTracker:
             marker_id = self.rig.segments[segment].marker_id
             previous = self._previous_pose.get(marker_id)
             reference = previous[:3, :3] if previous is not None else None
-            best = choose_marker_pose(candidates[segment], reference)
-            result[segment] = (best, True)
+            result[segment] = (choose_marker_pose(candidates[segment], reference), True)
         return result
 
     def process(self, image: NDArray[np.uint8]) -> TrackedFrame:

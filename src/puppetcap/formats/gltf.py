@@ -24,20 +24,26 @@ from __future__ import annotations
 import base64
 import copy
 import json
+import shutil
 import struct
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_bytes, atomic_write_text
+from puppetcap.paths import repo_root
 from puppetcap.skeleton.model import FloatArray, IntArray, Motion, Skeleton
 from puppetcap.skeleton.rotations import (
     matrix_from_quaternion,
     quaternion_from_matrix,
     quaternion_multiply,
+    quaternion_normalize,
+    quaternion_slerp,
 )
 
 GLB_MAGIC = 0x46546C67
@@ -407,16 +413,21 @@ def skin_skeleton(doc: GltfDocument, skin: int = 0) -> GltfSkeleton:
                 token=f"nodes[{n}]",
             ) from None
         pos_w[k] = world[n, :3, 3] / unit_scale
-        scales[k] = doc.nodes[n].get("scale", [1.0, 1.0, 1.0])
+        if "matrix" in doc.nodes[n]:
+            scales[k] = np.linalg.norm(node_local_matrix(doc.nodes[n])[:3, :3], axis=0)
+        else:
+            scales[k] = doc.nodes[n].get("scale", [1.0, 1.0, 1.0])
     parents = np.array([index_of.get(parent_joint(n), -1) for n in order], dtype=np.int64)
+    bind = _bind_pose(doc, skin, order, parents, world, unit_scale, rot_w, pos_w)
+    rest_rot_w, rest_pos_w = (rot_w, pos_w) if bind is None else bind
     rest_rot = np.empty((n_j, 4))
     offsets = np.empty((n_j, 3))
     anchor = np.tile(np.eye(4), (n_j, 1, 1))
     for k, n in enumerate(order):
         p = parents[k]
         if p < 0:
-            rest_rot[k] = quaternion_from_matrix(rot_w[k])
-            offsets[k] = pos_w[k]
+            rest_rot[k] = quaternion_from_matrix(rest_rot_w[k])
+            offsets[k] = rest_pos_w[k]
             if root_parent >= 0:
                 rp, _ = _rotation_part(world[root_parent, :3, :3])
                 skel_from_node_parent = np.eye(4)
@@ -424,7 +435,7 @@ def skin_skeleton(doc: GltfDocument, skin: int = 0) -> GltfSkeleton:
                 skel_from_node_parent[:3, 3] = world[root_parent, :3, 3] / unit_scale
                 anchor[k] = np.linalg.inv(skel_from_node_parent)
         else:
-            rest_rot[k] = quaternion_from_matrix(rot_w[p].T @ rot_w[k])
+            rest_rot[k] = quaternion_from_matrix(rest_rot_w[p].T @ rest_rot_w[k])
             offsets[k] = rot_w[p].T @ (pos_w[k] - pos_w[p])
             if int(node_par[n]) != order[p]:
                 np_node = int(node_par[n])
@@ -455,6 +466,63 @@ def skin_skeleton(doc: GltfDocument, skin: int = 0) -> GltfSkeleton:
         metres_per_unit=unit_scale,
     )
     return GltfSkeleton(skeleton, tuple(order), anchor, skin, scales)
+
+
+def _bind_pose(
+    doc: GltfDocument,
+    skin: int,
+    order: list[int],
+    parents: IntArray,
+    world: FloatArray,
+    unit_scale: float,
+    node_rot: FloatArray,
+    node_pos: FloatArray,
+) -> tuple[FloatArray, FloatArray] | None:
+    """World rotations and positions of the joints in the skin's bind pose, if usable.
+
+    The bind pose (inverse of ``inverseBindMatrices``) is the pose the mesh was modelled
+    in, the right rest pose; a file's node transforms may hold some other pose (the
+    three.js robot's default node pose has its head turned backwards). The spec puts the
+    bind matrices in world space; some exporters put them in the skinned mesh node's
+    space, so both readings are tried. A reading is used only if it keeps every joint's
+    offset in its parent's frame (the skeleton's shape) within 0.1 % of the node
+    transforms'.
+
+    Returns
+    -------
+    (ndarray shape (n_joints, 3, 3), ndarray shape (n_joints, 3)) or None
+        ``world_from_joint`` rotations and positions (file units), in ``order``.
+    """
+    s = doc.gltf["skins"][skin]
+    if "inverseBindMatrices" not in s:
+        return None
+    joints = [int(j) for j in s["joints"]]
+    ibm = inverse_bind_matrices(doc, skin)
+    try:
+        bind = np.linalg.inv(ibm[[joints.index(n) for n in order]])
+    except np.linalg.LinAlgError:
+        return None
+    candidates = [bind]
+    mesh_nodes = [i for i, node in enumerate(doc.nodes) if node.get("skin") == skin]
+    if mesh_nodes:
+        candidates.append(world[mesh_nodes[0]] @ bind)
+    children = np.flatnonzero(parents >= 0)
+    node_offsets = np.einsum(
+        "kba,kb->ka", node_rot[parents[children]], node_pos[children] - node_pos[parents[children]]
+    )
+    size = float(np.abs(node_offsets).max()) if len(children) else 1.0
+    for cand in candidates:
+        try:
+            rot = np.stack([_rotation_part(m[:3, :3])[0] for m in cand])
+        except ValueError:
+            continue
+        pos = cand[:, :3, 3] / unit_scale
+        offs = np.einsum(
+            "kba,kb->ka", rot[parents[children]], pos[children] - pos[parents[children]]
+        )
+        if np.abs(offs - node_offsets).max(initial=0.0) < 1e-3 * size:
+            return rot, pos
+    return None
 
 
 def _unique_names(names: list[str]) -> list[str]:
@@ -558,6 +626,12 @@ def add_animation(
         view["buffer"] = 0
     gltf.setdefault("bufferViews", [])
     gltf.setdefault("accessors", [])
+    # Animated nodes may not use "matrix" (glTF 2.0, 5.25): give them the same transform
+    # as translation, rotation and scale.
+    for node in rig.joint_nodes:
+        if "matrix" in gltf["nodes"][node]:
+            gltf["nodes"][node].update(_trs_from_matrix(node_local_matrix(gltf["nodes"][node])))
+            del gltf["nodes"][node]["matrix"]
     rotations, translations = joint_node_locals(
         rig, motion.local_rotations, motion.local_translations
     )
@@ -622,6 +696,18 @@ def add_animation(
     blob += b"\0" * ((-len(blob)) % 4)
     gltf["buffers"] = [{"byteLength": len(blob)}]
     return GltfDocument(gltf, [bytes(blob)], doc.path)
+
+
+def _trs_from_matrix(matrix: FloatArray) -> dict[str, list[float]]:
+    """glTF ``translation``/``rotation`` (x, y, z, w)/``scale`` of a 4x4 node matrix."""
+    rot, _ = _rotation_part(matrix[:3, :3])
+    scale = np.linalg.norm(matrix[:3, :3], axis=0)
+    w, x, y, z = quaternion_from_matrix(rot)
+    return {
+        "translation": [float(v) for v in matrix[:3, 3]],
+        "rotation": [float(x), float(y), float(z), float(w)],
+        "scale": [float(v) for v in scale],
+    }
 
 
 def _merge_buffers(doc: GltfDocument) -> tuple[bytearray, list[int]]:
@@ -695,6 +781,10 @@ class MeshPart:
     joints : ndarray, shape (n_vertices, 4), int
         Indices into the skin's ``joints`` list.
     weights : ndarray, shape (n_vertices, 4)
+    texture : int
+        glTF texture index of the base colour texture, ``-1`` if none.
+    uvs : ndarray, shape (n_vertices, 2) or None
+        Its texture coordinates (0..1, v down), when the part has a texture.
     """
 
     node: int
@@ -705,6 +795,8 @@ class MeshPart:
     skin: int
     joints: IntArray
     weights: FloatArray
+    texture: int = -1
+    uvs: FloatArray | None = None
 
 
 def _base_colors(doc: GltfDocument, prim: dict[str, Any], n_vertices: int) -> FloatArray:
@@ -718,7 +810,7 @@ def _base_colors(doc: GltfDocument, prim: dict[str, Any], n_vertices: int) -> Fl
     tex = pbr.get("baseColorTexture")
     uv_name = f"TEXCOORD_{tex.get('texCoord', 0)}" if tex else ""
     if tex and uv_name in prim["attributes"]:
-        image = _texture_image(doc, int(tex["index"]))
+        image = texture_image(doc, int(tex["index"]))
         if image is not None:
             uv = read_accessor(doc, prim["attributes"][uv_name])
             h, w = image.shape[:2]
@@ -728,10 +820,22 @@ def _base_colors(doc: GltfDocument, prim: dict[str, Any], n_vertices: int) -> Fl
     return colors
 
 
-def _texture_image(doc: GltfDocument, texture: int) -> FloatArray | None:
-    """The texture's image as linear RGB floats, shape (h, w, 3), or None if undecodable."""
-    import cv2
+def _base_texture(doc: GltfDocument, prim: dict[str, Any]) -> tuple[int, FloatArray | None]:
+    """The primitive's base colour texture index and UVs, or (-1, None)."""
+    mats = doc.gltf.get("materials", [])
+    if "material" not in prim or prim["material"] >= len(mats):
+        return -1, None
+    tex = mats[prim["material"]].get("pbrMetallicRoughness", {}).get("baseColorTexture")
+    if not tex:
+        return -1, None
+    uv_name = f"TEXCOORD_{tex.get('texCoord', 0)}"
+    if uv_name not in prim["attributes"]:
+        return -1, None
+    return int(tex["index"]), read_accessor(doc, prim["attributes"][uv_name])
 
+
+def texture_image(doc: GltfDocument, texture: int) -> FloatArray | None:
+    """A texture's image as linear RGB floats, shape (h, w, 3), or None if undecodable."""
     textures = doc.gltf.get("textures", [])
     if texture >= len(textures) or "source" not in textures[texture]:
         return None
@@ -784,7 +888,12 @@ def load_mesh_parts(doc: GltfDocument) -> list[MeshPart]:
             else:
                 jnt = np.zeros((n_v, 4), dtype=np.int64)
                 wgt = np.zeros((n_v, 4))
-            parts.append(MeshPart(n, pos, nrm, tri, _base_colors(doc, prim, n_v), skin, jnt, wgt))
+            texture, uvs = _base_texture(doc, prim)
+            parts.append(
+                MeshPart(
+                    n, pos, nrm, tri, _base_colors(doc, prim, n_v), skin, jnt, wgt, texture, uvs
+                )
+            )
     return parts
 
 
@@ -835,8 +944,6 @@ def _sample_channel(
     times: FloatArray, values: FloatArray, interpolation: str, at: FloatArray, rotation: bool
 ) -> FloatArray:
     """Sample a LINEAR/STEP/CUBICSPLINE channel at times ``at`` (cubic: its key values)."""
-    from puppetcap.skeleton.rotations import quaternion_slerp
-
     if interpolation == "CUBICSPLINE":
         values = values.reshape(len(times), 3, -1)[:, 1]
     if len(times) == 1:
@@ -928,15 +1035,11 @@ def read_animation(
     local_t = np.einsum("jab,fjb->fja", anchor_inv[:, :3, :3], node_t) + anchor_inv[None, :, :3, 3]
     rest_inv = skel.rest_rotations * np.array([1.0, -1.0, -1.0, -1.0])
     local_rot = quaternion_multiply(rest_inv[None], parent_from_joint)
-    from puppetcap.skeleton.rotations import quaternion_normalize
-
     return Motion(skel, quaternion_normalize(local_rot), local_t, 1.0 / fps, name)
 
 
 def validator_script() -> Path:
     """The node script that runs the Khronos glTF validator (``tools/gltf-validator``)."""
-    from puppetcap.paths import repo_root
-
     return repo_root() / "tools" / "gltf-validator" / "validate.js"
 
 
@@ -958,9 +1061,6 @@ def khronos_validate(path: str | Path) -> dict[str, Any]:
         If node or the validator is not installed (``npm ci --prefix tools/gltf-validator``)
         or the validator cannot read the file.
     """
-    import shutil
-    import subprocess
-
     script = validator_script()
     node = shutil.which("node")
     if node is None or not (script.parent / "node_modules" / "gltf-validator").is_dir():

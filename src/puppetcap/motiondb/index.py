@@ -13,7 +13,10 @@ per-joint percentile ranges stored by :func:`puppetcap.motiondb.storage.joint_ra
 A query's **moved** joints are found the same way from its own frames (spread between the
 minimum and maximum, since a query may hold only a handful of key poses). Candidate
 motions are those whose affected set overlaps the query's moved set with a Jaccard
-similarity of at least ``min_similarity``; if none qualifies, every motion is a candidate
+similarity (shared joints over joints in either set) of at least ``min_similarity``
+(default 0.5). Requiring every moved joint to be affected instead (containment) was
+measured worse (``puppetcap eval retrieval``): imprecise key poses make a few joints look
+moved that the motion keeps still. If no motion qualifies, every motion is a candidate
 (the index narrows the search, it never leaves a user without an answer).
 """
 
@@ -24,7 +27,7 @@ from numpy.typing import NDArray
 
 #: Default range above which a joint counts as affected, radians (25 degrees).
 AFFECTED_THRESHOLD = float(np.radians(25.0))
-#: Default Jaccard similarity of affected sets for a motion to be a candidate.
+#: Default Jaccard similarity of moved and affected joints for a motion to be a candidate.
 MIN_SIMILARITY = 0.5
 
 BoolArray = NDArray[np.bool_]
@@ -94,7 +97,7 @@ def moved_joints(
 def candidate_mask(
     affected: np.ndarray, moved: np.ndarray, min_similarity: float = MIN_SIMILARITY
 ) -> BoolArray:
-    """Motions whose affected joints are similar to the query's moved joints.
+    """Motions whose affected joints resemble the query's moved joints (module docstring).
 
     Parameters
     ----------
@@ -112,10 +115,9 @@ def candidate_mask(
     q = np.asarray(moved, dtype=bool)
     if not q.any() or min_similarity <= 0:
         return np.ones(a.shape[0], dtype=bool)
-    inter = np.sum(a & q[None], axis=1)
-    union = np.sum(a | q[None], axis=1)
-    similarity = inter / np.maximum(union, 1)
-    mask = similarity >= min_similarity
+    shared = np.sum(a & q[None], axis=1)
+    either = np.sum(a | q[None], axis=1)
+    mask = shared >= min_similarity * either - 1e-9
     if not mask.any():
         return np.ones(a.shape[0], dtype=bool)
     return np.asarray(mask)

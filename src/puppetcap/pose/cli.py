@@ -80,8 +80,8 @@ def _plot(rows: list[OcclusionRow], path: str) -> None:
         if not sub:
             continue
         x = np.array([r.hidden for r in sub]) + (0.15 if method == "general" else -0.15)
-        ax.bar(x, [r.p95_deg for r in sub], width=0.3, color=colour, alpha=0.35)
-        ax.bar(x, [r.median_deg for r in sub], width=0.3, color=colour, label=method)
+        ax.bar(x, [float(r.p95_deg or 0.0) for r in sub], width=0.3, color=colour, alpha=0.35)
+        ax.bar(x, [float(r.median_deg or 0.0) for r in sub], width=0.3, color=colour, label=method)
     ax.set_xlabel("hidden markers")
     ax.set_ylabel("inferred joint error, deg (solid: median, light: 95th pct)")
     ax.set_xticks(sorted({r.hidden for r in rows}))

@@ -162,7 +162,7 @@ def evaluate_occlusion(
         if progress is not None:
             progress()
     table = []
-    for (k, method, state), chunks in sorted(
+    for (k, method, state_value), chunks in sorted(
         errors.items(), key=lambda x: (x[0][0], x[0][1] != "paper", x[0][2])
     ):
         values = np.concatenate(chunks) if chunks else np.zeros(0)
@@ -173,7 +173,7 @@ def evaluate_occlusion(
             OcclusionRow(
                 k,
                 method,
-                JointState(state).name.lower(),
+                JointState(state_value).name.lower(),
                 int(values.size),
                 float(np.median(finite)) if finite.size else None,
                 float(np.percentile(finite, 95)) if finite.size else None,

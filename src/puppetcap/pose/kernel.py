@@ -253,7 +253,7 @@ def _apply(
         s = col_start[k]
         if dof[m] == 1:
             angle = _hinge_angle(axis[m], joint[m]) + step[s]
-            angle = min(max(angle, limits[m, 0]), limits[m, 1])
+            angle = min(max(angle, limits[m, 0, 0]), limits[m, 0, 1])
             joint[m] = _axis_angle(axis[m], angle)
         else:
             joint[m] = joint[m] @ _exp(step[s : s + 3].copy())
@@ -387,6 +387,24 @@ def _lm(
 
 
 @_jit
+def _limit_excess(members, dof, limits, joint):
+    """Squared excess (in units of 0.05 rad) of 3-DOF members' Euler YXZ angles over limits."""
+    total = 0.0
+    for m in members:
+        if dof[m] != 3:
+            continue
+        r = joint[m]
+        angles = np.empty(3)
+        angles[1] = np.arcsin(min(1.0, max(-1.0, -r[1, 2])))
+        angles[0] = np.arctan2(r[0, 2], r[2, 2])
+        angles[2] = np.arctan2(r[1, 0], r[1, 1])
+        for i in range(3):
+            excess = max(limits[m, i, 0] - angles[i], angles[i] - limits[m, i, 1], 0.0)
+            total += (excess / 0.05) ** 2
+    return total
+
+
+@_jit
 def _determined(members, dof, col_start, jac):
     n_params = jac.shape[1]
     out = np.ones(members.shape[0], dtype=np.bool_)
@@ -470,8 +488,15 @@ def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, 
 
 
 @_jit
-def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos):
-    """The paper's closed forms for one-segment components; False where none applies."""
+def _paper(
+    members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos, wahba
+):
+    """The paper's closed forms for one-segment components; False where none applies.
+
+    With ``wahba``, also a 3-DOF segment whose seen children are all ball joints (two or
+    more): the rotation best mapping their rig offsets onto the seen joint directions (used
+    to start the general solver; the paper has no such case).
+    """
     if members.shape[0] != 1 or anchors.shape[0] == 0:
         return False
     j = members[0]
@@ -484,7 +509,7 @@ def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
             t = _signed_angle(axis[j], offset[k], v)
             s_sum += np.sin(t)
             c_sum += np.cos(t)
-        angle = min(max(np.arctan2(s_sum, c_sum), limits[j, 0]), limits[j, 1])
+        angle = min(max(np.arctan2(s_sum, c_sum), limits[j, 0, 0]), limits[j, 0, 1])
         joint[j] = _axis_angle(axis[j], angle)
         _forward(members, parent, offset, joint, rot, pos)
         return True
@@ -495,11 +520,22 @@ def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
                 k = a
                 break
         if k < 0:
-            return False
+            if not wahba or anchors.shape[0] < 2:
+                return False
+            p_j = pos[parent[j]] + rot[parent[j]] @ offset[j]
+            h = np.zeros((3, 3))
+            for a in anchors:
+                h += np.outer(offset[a], obs_pos[a] - p_j)
+            u, _, vt = np.linalg.svd(h)
+            fix = np.eye(3)
+            fix[2, 2] = 1.0 if np.linalg.det(vt.T @ u.T) >= 0 else -1.0
+            joint[j] = rot[parent[j]].T @ (vt.T @ fix @ u.T)
+            _forward(members, parent, offset, joint, rot, pos)
+            return True
         p_j = pos[parent[j]] + rot[parent[j]] @ offset[j]
         d_local = obs_rot[k].T @ (obs_pos[k] - p_j)
         t = -_signed_angle(axis[k], offset[k], d_local)
-        t = min(max(t, limits[k, 0]), limits[k, 1])
+        t = min(max(t, limits[k, 0, 0]), limits[k, 0, 1])
         world = obs_rot[k] @ _axis_angle(axis[k], -t)
         joint[j] = rot[parent[j]].T @ world
         _forward(members, parent, offset, joint, rot, pos)
@@ -516,8 +552,8 @@ def _paper(members, anchors, parent, dof, axis, offset, limits, joint, rot, pos,
         for i in range(n_a):
             lc += local[i] / n_a
             oc += observed[i] / n_a
-        h = (local - lc).T @ (observed - oc)
-        u, _, vt = np.linalg.svd(h)
+        cross = (local - lc).T @ (observed - oc)
+        u, _, vt = np.linalg.svd(cross)
         d = np.linalg.det(vt.T @ u.T)
         fix = np.eye(3)
         fix[2, 2] = 1.0 if d >= 0 else -1.0
@@ -638,23 +674,22 @@ def solve_frame(
             _init_root(members, anchors, parent, dof, offset, joint, rot, pos, obs_rot, obs_pos)
         else:
             _forward(members, parent, offset, joint, rot, pos)
-        done = False
-        if use_paper:
-            done = _paper(
-                members,
-                anchors,
-                parent,
-                dof,
-                axis,
-                offset,
-                limits,
-                joint,
-                rot,
-                pos,
-                obs_rot,
-                obs_pos,
-            )
-        if done:
+        closed = _paper(
+            members,
+            anchors,
+            parent,
+            dof,
+            axis,
+            offset,
+            limits,
+            joint,
+            rot,
+            pos,
+            obs_rot,
+            obs_pos,
+            not use_paper,
+        )
+        if closed and use_paper:
             for m in members:
                 state[m] = INFERRED
                 paper[m] = True
@@ -662,7 +697,8 @@ def solve_frame(
         start_joint = joint.copy()
         start_pos = pos.copy()
         start_rot = rot.copy()
-        n_starts = 4 if has_root else 2
+        # a closed-form start is in the right basin; otherwise try several starts
+        n_starts = 1 if closed else (4 if has_root else 2)
         best_cost = np.inf
         best_jac = np.zeros((1, n_params))
         best_joint = joint.copy()
@@ -706,13 +742,12 @@ def solve_frame(
                 sigma_r,
                 MAX_ITERATIONS,
             )
+            # among starts, joint limits of ball joints break ties (soft, 0.05 rad scale)
+            cost = cost + _limit_excess(members, dof, limits, joint_s)
             if cost < best_cost:
                 best_cost, best_jac = cost, jac
                 best_joint, best_rot, best_pos = joint_s, rot_s, pos_s
             if best_cost < 1e-12 * n_anchor:
-                break
-            # without the root, a second start only when the fit is poor (RMS > 2 sigma)
-            if not has_root and best_cost < 4.0 * (3 * n_anchor + 3 * n_hinge):
                 break
         for m in members:
             joint[m] = best_joint[m]

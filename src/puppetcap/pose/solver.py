@@ -25,13 +25,21 @@ rotated about the hinge axis. What that determines:
 
 ``method="general"`` solves every component by Levenberg-Marquardt over its unknown
 degrees of freedom (joint rotations as local rotation vectors, hinge angles clamped to the
-rig's limits, the root's position; anchors' hinge angles as extra unknowns), started from
-the prior. Residuals: anchor joint positions (weighted by ``1 / position_sigma``) and hinge
-anchors' orientations (``1 / rotation_sigma``). The damping pulls toward the start, not
-toward a prior pose, so exact data give exact angles; directions the data do not determine
-(found from the Jacobian's singular values) keep the prior and are reported as predicted
-(with a prior) or unknown. ``method="paper"`` uses the closed forms above where they apply
-(``PoseFrame.paper_applied``) and the general solver for the other components.
+rig's limits, the root's position; anchors' hinge angles as extra unknowns). Residuals:
+anchor joint positions (weighted by ``1 / position_sigma``) and hinge anchors'
+orientations (``1 / rotation_sigma``). Starts: a one-segment component starts from the
+closed form above (plus, for a 3-DOF segment with two or more ball-joint children, the
+rotation best mapping their offsets onto the seen directions) and needs one run; larger
+components start from the prior (or the rest pose), from each segment turned like its
+nearest seen descendant, and (with the root) from the root pitched +-23 degrees, and the
+best fit wins, with the ball joints' Euler YXZ limits (``limits_deg`` in the rig file) as a
+soft tie-break (this removes the mirror-like solutions of a hidden pelvis and chest). The
+damping pulls toward the start, not toward a prior pose, so exact data give exact angles;
+directions the data do not determine (found from the Jacobian's singular values) keep the
+prior and are reported as predicted (with a prior) or unknown. ``method="paper"`` uses the
+closed forms of Eq. 7-10 where they apply (``PoseFrame.paper_applied``) and the general
+solver for the other components. The work is done by :mod:`puppetcap.pose.kernel`
+(numba).
 """
 
 from __future__ import annotations
@@ -76,8 +84,9 @@ class RigArrays:
     dof : ndarray, shape (n,), int
     axis : ndarray, shape (n, 3)
     offset : ndarray, shape (n, 3), metres
-    limits : ndarray, shape (n, 2), radians
-        Hinge ranges (``-inf, inf`` when unlimited or not a hinge).
+    limits : ndarray, shape (n, 3, 2), radians
+        Hinges: row 0 is the angle range; 3-DOF joints: Euler YXZ ranges (``-inf, inf``
+        when unlimited).
     segment_from_marker : ndarray, shape (n, 4, 4)
     marker_from_segment : ndarray, shape (n, 4, 4)
     """
@@ -94,10 +103,10 @@ class RigArrays:
 @functools.lru_cache(maxsize=64)
 def rig_arrays(rig: Rig) -> RigArrays:
     """The kernel's arrays for ``rig`` (cached per rig object)."""
-    limits = np.tile([-np.inf, np.inf], (rig.n_segments, 1))
+    limits = np.tile([-np.inf, np.inf], (rig.n_segments, 3, 1))
     for s, seg in enumerate(rig.segments):
-        if seg.dof == 1 and seg.limits is not None:
-            limits[s] = seg.limits[0]
+        if seg.limits is not None:
+            limits[s, : seg.limits.shape[0]] = seg.limits
     sfm = rig.segment_from_marker
     return RigArrays(
         rig.parents.astype(np.int64),

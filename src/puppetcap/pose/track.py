@@ -26,6 +26,11 @@ by retrieval. JSON, UTF-8, written atomically. Schema (version 1)::
       ]
     }
 
+Also read (as ``puppetcap track`` writes them): a frame index ``"frame"`` instead of
+``"t"`` (``t = frame / fps``), and ``"joint_angles"`` in the unit named by a top-level
+``"angle_units"`` (default ``"radians"``) instead of ``"angles_deg"``; other fields
+(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored.
+
 Camera frame: OpenCV (x right, y down, z forward from the lens). Marker frame: OpenCV
 ArUco/AprilTag (origin at the centre, z out of the paper). In memory angles are radians.
 """
@@ -165,11 +170,14 @@ def _marker(path: Path | str, where: str, data: Any) -> MarkerObservation:
     return MarkerObservation(marker_id, transform(u @ vt, trans), error)
 
 
-def _frame(path: Path | str, index: int, data: Any) -> TrackFrame:
+def _frame(path: Path | str, index: int, data: Any, fps: float, radians: bool) -> TrackFrame:
     where = f"frames[{index}]"
     if not isinstance(data, dict):
         raise _fail(path, where, "an object with t and markers", data)
-    t = _num(path, f"{where}.t", data.get("t"))
+    if "t" in data or "frame" not in data:
+        t = _num(path, f"{where}.t", data.get("t"))
+    else:
+        t = _num(path, f"{where}.frame", data.get("frame")) / fps
     raw = data.get("markers")
     if not isinstance(raw, list):
         raise _fail(path, f"{where}.markers", "a list of markers", raw)
@@ -178,14 +186,16 @@ def _frame(path: Path | str, index: int, data: Any) -> TrackFrame:
     if len(set(ids)) != len(ids):
         raise _fail(path, f"{where}.markers", "each marker id at most once", ids)
     angles = None
-    if data.get("angles_deg") is not None:
-        rows = data["angles_deg"]
+    key = "angles_deg" if data.get("angles_deg") is not None else "joint_angles"
+    if data.get(key) is not None:
+        rows = data[key]
         if not isinstance(rows, list):
-            raise _fail(path, f"{where}.angles_deg", "a list of [y, x, z] rows or nulls", rows)
+            raise _fail(path, f"{where}.{key}", "a list of [y, x, z] rows or nulls", rows)
         angles = np.full((len(rows), 3), np.nan)
+        scale = 1.0 if key == "joint_angles" and radians else np.pi / 180.0
         for r, row in enumerate(rows):
             if row is not None:
-                angles[r] = np.radians(_matrix(path, f"{where}.angles_deg[{r}]", row, 1, 3)[0])
+                angles[r] = scale * _matrix(path, f"{where}.{key}[{r}]", row, 1, 3)[0]
     states = None
     if data.get("states") is not None:
         names = data["states"]
@@ -228,7 +238,10 @@ def read_track(path: str | Path) -> Track:
     raw = data.get("frames")
     if not isinstance(raw, list):
         raise _fail(path, "frames", "a list of frames", raw)
-    frames = tuple(_frame(path, i, f) for i, f in enumerate(raw))
+    units = data.get("angle_units", "radians")
+    if units not in ("radians", "degrees"):
+        raise _fail(path, "angle_units", "'radians' or 'degrees'", units)
+    frames = tuple(_frame(path, i, f, fps, units == "radians") for i, f in enumerate(raw))
     return Track(rig, fps, frames, camera)
 
 

@@ -65,6 +65,8 @@ class Subject:
     facing : ndarray, shape (3,)
         Direction the subject faces at the start (the camera stands in front).
     name : str
+    texture : ndarray, shape (h, w, 3), float32 linear RGB, or None
+        The texture the meshes' textured triangles use.
     """
 
     n_frames: int
@@ -73,6 +75,7 @@ class Subject:
     anchors: FloatArray
     facing: FloatArray
     name: str
+    texture: NDArray[np.float32] | None = None
 
 
 def _facing(positions: FloatArray, skeleton: Skeleton) -> FloatArray:
@@ -121,6 +124,7 @@ def character_subject(doc: GltfDocument, rig: GltfSkeleton, motion: Motion) -> S
         anchors,
         _facing(anchors, rig.skeleton),
         motion.name or doc.path.stem,
+        character.texture,
     )
 
 
@@ -236,7 +240,13 @@ def render_frames(
         body = subject.mesh_at(frame)
         low = min(floor, float(body.positions[:, 1].min()))
         ground = ground_mesh(np.array([mid[0], 0.0, mid[1]]), half, low - 0.002)
-        image, _ = render(merge_meshes([ground, body]), cam, lighting, supersample=supersample)
+        image, _ = render(
+            merge_meshes([ground, body]),
+            cam,
+            lighting,
+            texture=subject.texture,
+            supersample=supersample,
+        )
         if on_frame is not None:
             on_frame(frame)
         yield to_srgb(image)

@@ -110,8 +110,7 @@ def bone_mesh(
     -------
     Mesh
     """
-    length, u, v = _box_frames(starts, ends)
-    del length
+    _, u, v = _box_frames(starts, ends)
     axis = ends - starts
     corners = (
         starts[:, None, :]

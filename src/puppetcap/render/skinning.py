@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from puppetcap.formats.gltf import (
     GltfDocument,
@@ -22,6 +23,7 @@ from puppetcap.formats.gltf import (
     load_mesh_parts,
     node_local_matrix,
     node_world_matrices,
+    texture_image,
 )
 from puppetcap.render.raster import Mesh, merge_meshes
 from puppetcap.skeleton.model import FloatArray, Motion
@@ -41,6 +43,12 @@ class Character:
         Per skin index.
     rest_locals : ndarray, shape (n_nodes, 4, 4)
         ``parent_from_node`` of every node at rest.
+    texture : ndarray, shape (h, w, 3), float32 linear RGB, or None
+        The base colour texture, when all textured parts share one (the rasterizer draws
+        one texture); otherwise parts use their vertex colours (texture sampled at the
+        vertices).
+    texture_index : int
+        Its glTF texture index (``-1`` if none).
     """
 
     doc: GltfDocument
@@ -48,6 +56,8 @@ class Character:
     parts: list[MeshPart]
     inverse_bind: dict[int, FloatArray]
     rest_locals: FloatArray
+    texture: NDArray[np.float32] | None
+    texture_index: int
 
 
 def load_character(doc: GltfDocument, rig: GltfSkeleton) -> Character:
@@ -56,7 +66,11 @@ def load_character(doc: GltfDocument, rig: GltfSkeleton) -> Character:
     skins = {p.skin for p in parts if p.skin >= 0}
     ibm = {s: inverse_bind_matrices(doc, s) for s in skins}
     rest = np.stack([node_local_matrix(n) for n in doc.nodes])
-    return Character(doc, rig, parts, ibm, rest)
+    used = {p.texture for p in parts if p.texture >= 0}
+    image = texture_image(doc, used.pop()) if len(used) == 1 else None
+    index = next((p.texture for p in parts if p.texture >= 0), -1) if image is not None else -1
+    texture = None if image is None else np.ascontiguousarray(image, dtype=np.float32)
+    return Character(doc, rig, parts, ibm, rest, texture, index)
 
 
 def node_world_for_motion(character: Character, motion: Motion, frames: np.ndarray) -> FloatArray:
@@ -111,5 +125,12 @@ def pose_mesh(character: Character, node_world: FloatArray) -> Mesh:
         pos = np.einsum("vab,vb->va", blend[:, :3, :3], part.positions) + blend[:, :3, 3]
         nrm = np.einsum("vab,vb->va", blend[:, :3, :3], part.normals)
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-        meshes.append(Mesh(pos, nrm, part.colors, part.triangles))
+        if character.texture is not None and part.texture == character.texture_index:
+            h, w = character.texture.shape[:2]
+            uv = part.uvs if part.uvs is not None else np.zeros((len(pos), 2))
+            pixels = np.mod(uv, 1.0) * np.array([w, h]) - 0.5
+            textured = np.ones(len(part.triangles), dtype=bool)
+            meshes.append(Mesh(pos, nrm, part.colors, part.triangles, pixels, textured))
+        else:
+            meshes.append(Mesh(pos, nrm, part.colors, part.triangles))
     return merge_meshes(meshes)

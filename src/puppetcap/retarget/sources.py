@@ -19,6 +19,7 @@ from puppetcap.formats.gltf import GltfDocument, GltfSkeleton, load_gltf_skeleto
 from puppetcap.formats.io import load_motion
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.skeleton.model import Motion, Skeleton
+from puppetcap.skeleton.rotations import quaternion_angle
 
 MODEL_SUFFIXES = (".glb", ".gltf")
 _ID = re.compile(r"^(\d+)(?::(\d*)-(\d*))?$")
@@ -102,8 +103,6 @@ def drop_reference_frame(motion: Motion) -> Motion:
     """The motion without a leading reference pose frame, if it has one."""
     if motion.n_frames < 3:
         return motion
-    from puppetcap.skeleton.rotations import quaternion_angle
-
     jump = quaternion_angle(motion.local_rotations[0], motion.local_rotations[1])
     if float(np.max(jump)) > REFERENCE_JUMP:
         return motion.slice_frames(1)

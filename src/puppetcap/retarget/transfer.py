@@ -375,6 +375,15 @@ def transfer_rotations(
     for c in shared:
         js, jt = source_map[c], target_map[c]
         child = children_tgt.get(c) if children_tgt.get(c) == children_src.get(c) else None
+        # A child at the joint itself (CMU's Neck sits on Spine1) gives no direction: use
+        # the next canonical joint down instead, in both skeletons.
+        while (
+            child is not None
+            and np.linalg.norm(src_rest.positions[0, source_map[child]] - src_rest.positions[0, js])
+            < 1e-3
+        ):
+            nxt = children_tgt.get(child)
+            child = nxt if nxt is not None and nxt == children_src.get(child) else None
         align = np.array([1.0, 0.0, 0.0, 0.0])
         end_s = bone_end(
             src_skel,

@@ -10,7 +10,7 @@ from it as a person would:
     per-joint offset and per-pose noise. Every joint is posed (a person has time to set
     each limb of a still puppet).
 ``continuous``
-    about 4 s of movement at the person's own tempo (a speed factor drawn from
+    about 4 s of movement around the clip's most active part, at the person's own tempo (a speed factor drawn from
     ``speed_range`` that drifts sinusoidally), moving only the ``limbs_at_once`` limbs
     that move most in the clip (two hands, two limbs); the other limbs hold the pose they
     had at the start. Offsets, amplitude error and a small noise as above.
@@ -178,6 +178,23 @@ def _imprecise(
     return np.where(mask[None], changed, poses)
 
 
+def _action_start(angles: np.ndarray, length: int, rng: np.random.Generator) -> int:
+    """Start of a window of ``length`` frames around the clip's most active part.
+
+    A person shows the part of a motion that makes it what it is (the kick, not the run-up):
+    the window with the most joint movement (sum of absolute frame-to-frame angle changes,
+    root excluded), shifted at random by up to a quarter of its length.
+    """
+    m = angles.shape[0]
+    if length >= m:
+        return 0
+    speed = np.abs(_wrap(np.diff(angles[:, 1:], axis=0))).sum(axis=(1, 2))
+    energy = np.convolve(speed, np.ones(length - 1), mode="valid")
+    best = int(np.argmax(energy))
+    shift = int(rng.integers(-(length // 4), length // 4 + 1))
+    return int(np.clip(best + shift, 0, m - length))
+
+
 def synthesise_input(
     angles: np.ndarray,
     fps: float,
@@ -208,7 +225,7 @@ def synthesise_input(
     m = a.shape[0]
     if mode == "keyframe":
         length = min(m, int(rng.uniform(*model.window_s) * fps))
-        start = int(rng.integers(0, m - length + 1))
+        start = _action_start(a, length, rng)
         k = model.n_keyframes
         spacing = length / k
         times = (np.arange(k) + 0.5) * spacing
@@ -226,7 +243,7 @@ def synthesise_input(
         drift = 1.0 + 0.15 * np.sin(2.0 * np.pi * t / rng.uniform(2.0, 5.0) + rng.uniform(0, 6.3))
         source_t = np.cumsum(speed * drift) / fps
         span = source_t[-1]
-        start_t = rng.uniform(0.0, max(0.0, (m - 1) / fps - span))
+        start_t = _action_start(a, min(m, int(span * fps) + 1), rng) / fps
         frames = np.clip(start_t + source_t - source_t[0], 0.0, (m - 1) / fps) * fps
         frames = frames[: max(2, int(np.searchsorted(frames, m - 1, side="right")))]
         lo = np.floor(frames).astype(np.int64)

@@ -71,7 +71,7 @@ class Variant:
     threshold : float, radians
         Affected-joint threshold of the index.
     min_similarity : float
-        Jaccard similarity of the index.
+        Jaccard similarity of moved and affected joints for a candidate (the index).
     """
 
     name: str

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import importlib.resources
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -472,10 +472,3 @@ def save_rig(rig: Rig, path: str | Path) -> None:
     header = f"# puppetcap rig {rig.name}: metres, radians except *_deg fields\n"
     text = yaml.safe_dump(rig_to_dict(rig), sort_keys=False, default_flow_style=None)
     atomic_write_text(path, header + text)
-
-
-def replace_segment(rig: Rig, index: int, **changes: Any) -> Rig:
-    """A copy of ``rig`` with fields of segment ``index`` replaced (see :class:`Segment`)."""
-    segments = list(rig.segments)
-    segments[index] = replace(segments[index], **changes)
-    return rig.with_segments(tuple(segments))

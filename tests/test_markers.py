@@ -1,0 +1,111 @@
+"""Printable sheets: true scale in the PDF, and the printed page's markers are detectable."""
+
+from __future__ import annotations
+
+import io
+import re
+import zlib
+from pathlib import Path
+
+import cv2
+import matplotlib.pyplot as plt
+import numpy as np
+
+from puppetcap.capture.detect import MarkerDetector
+from puppetcap.capture.sheets import (
+    CHARUCO_SQUARE_M,
+    CHARUCO_SQUARES,
+    charuco_board,
+    charuco_page,
+    layout_markers,
+    marker_pages,
+)
+from puppetcap.cli import main
+from puppetcap.rig import load_rig
+
+POINTS_PER_MM = 72 / 25.4
+
+
+def _pdf_images(path: Path) -> tuple[list[float], list[tuple[float, float, float, float]]]:
+    """MediaBox (points) and every placed image's (width, height, x, y) in points."""
+    data = path.read_bytes()
+    box = [float(v) for v in re.search(rb"/MediaBox \[([^\]]*)\]", data).group(1).split()]
+    placed = []
+    for match in re.finditer(rb"stream\r?\n(.*?)\r?\nendstream", data, re.S):
+        try:
+            content = zlib.decompress(match.group(1))
+        except zlib.error:
+            continue
+        # matplotlib: "1 0 0 1 x y cm  w 0 0 -h 0 h cm /I1 Do" (unit square -> the box)
+        number = rb"(-?[\d.]+)"
+        pattern = (rb"1 0 0 1 " + number + rb"\s+" + number + rb"\s+cm\s+" + number
+                   + rb"\s+0\s+0\s+" + number + rb"\s+0\s+" + number + rb"\s+cm\s*/I\d+ Do")
+        for x, y, w, minus_h, h in re.findall(pattern, content):
+            assert abs(float(minus_h) + float(h)) < 1e-6
+            placed.append((float(w), float(h), float(x), float(y)))
+    return box, placed
+
+
+def _raster(fig, dpi: int) -> np.ndarray:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    plt.close(fig)
+    image = cv2.imdecode(np.frombuffer(buffer.getvalue(), np.uint8), cv2.IMREAD_GRAYSCALE)
+    return image
+
+
+def test_marker_pdf_is_true_scale(tmp_path: Path) -> None:
+    rig = load_rig("humanoid-10")
+    for paper, size_mm in (("a4", (210.0, 297.0)), ("letter", (215.9, 279.4))):
+        out = tmp_path / f"markers-{paper}.pdf"
+        assert main(["markers", "--rig", "humanoid-10", "--paper", paper, "-o", str(out)]) == 0
+        box, placed = _pdf_images(out)
+        assert np.allclose(box[2:], np.array(size_mm) * POINTS_PER_MM, atol=0.01)
+        printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
+        expected = sorted(round(s.marker_size * 1000, 2) for s in rig.segments)
+        assert np.allclose(printed, expected, atol=0.05)
+        assert all(abs(w - h) < 0.05 for w, h, _, _ in placed)
+        layout = layout_markers(rig, paper)
+        for p in layout:
+            match = [q for q in placed if abs(q[2] / POINTS_PER_MM - p.x_mm) < 0.05
+                     and abs(q[3] / POINTS_PER_MM - p.y_mm) < 0.05]
+            assert len(match) == 1, f"marker {p.marker_id} not at its layout place"
+        # inside the page margins, no two cut boxes overlap
+        for p in layout:
+            assert 5 < p.x_mm and p.x_mm + p.size_mm < size_mm[0] - 5
+            assert 5 < p.y_mm and p.y_mm + p.size_mm < size_mm[1] - 5
+
+
+def test_printed_page_markers_detect_at_their_size() -> None:
+    rig = load_rig("humanoid-10")
+    dpi = 200
+    image = _raster(marker_pages(rig, "a4")[0], dpi)
+    found = MarkerDetector(rig.marker_dictionary).detect(image)
+    assert sorted(d.marker_id for d in found) == sorted(rig.marker_ids)
+    for det in found:
+        size_mm = rig.segments[rig.segment_of_marker(det.marker_id)].marker_size * 1000
+        assert abs(det.side_px / dpi * 25.4 - size_mm) < 0.25
+
+
+def test_charuco_board_pdf_and_detection(tmp_path: Path) -> None:
+    out = tmp_path / "board.pdf"
+    assert main(["markers", "--charuco", "-o", str(out)]) == 0
+    _, placed = _pdf_images(out)
+    assert len(placed) == 1
+    width, height = placed[0][0] / POINTS_PER_MM, placed[0][1] / POINTS_PER_MM
+    assert abs(width - CHARUCO_SQUARES[0] * CHARUCO_SQUARE_M * 1000) < 0.05
+    assert abs(height - CHARUCO_SQUARES[1] * CHARUCO_SQUARE_M * 1000) < 0.05
+    fig, _ = charuco_page("a4")
+    dpi = 100
+    image = _raster(fig, dpi)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(charuco_board()).detectBoard(image)
+    n_inner = (CHARUCO_SQUARES[0] - 1) * (CHARUCO_SQUARES[1] - 1)
+    assert ids is not None and len(ids) == n_inner
+    pts = corners.reshape(-1, 2)[np.argsort(ids.ravel())]
+    step = np.linalg.norm(pts[1] - pts[0]) / dpi * 25.4
+    assert abs(step - CHARUCO_SQUARE_M * 1000) < 0.5
+
+
+def test_markers_needs_pdf_name(tmp_path: Path, capsys) -> None:
+    assert main(["markers", "-o", str(tmp_path / "m.png")]) == 2
+    assert "ending in .pdf" in capsys.readouterr().err
