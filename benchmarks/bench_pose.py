@@ -104,6 +104,14 @@ def main() -> None:
                 f" deg  p95 {r.p95_deg:.2f} deg"
             )
     general = next(r for r in rows if (r.hidden, r.method, r.state) == (2, "general", "inferred"))
+    unknown = sum(
+        r.count for r in rows if (r.hidden, r.method, r.state) == (2, "general", "unknown")
+    )
+    total = sum(r.count for r in rows if (r.hidden, r.method) == (2, "general"))
+    print(
+        f"  2 hidden, general: {unknown} of {total} joint-frames unknown "
+        f"({100 * unknown / total:.1f} %: hidden leaves, segments not determined to 3 deg)"
+    )
     print(
         f"  target median <= 3 deg: {general.median_deg:.2f} "
         f"({'met' if general.median_deg <= 3 else 'MISSED'}); "

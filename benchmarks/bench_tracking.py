@@ -88,15 +88,21 @@ def _measure(size: tuple[int, int]) -> dict[str, float]:
 
 def main() -> None:
     cv2.setNumThreads(1)
-    print(f"{'size':>10} {'track ms':>9} {'bare ms':>8} {'ratio':>6} {'track det':>9} "
-          f"{'bare det':>8} {'full-frame searches':>19}")
+    print(
+        f"{'size':>10} {'track ms':>9} {'bare ms':>8} {'ratio':>6} {'track det':>9} "
+        f"{'bare det':>8} {'full-frame searches':>19}"
+    )
     for size in ((640, 480), (1280, 720)):
         r = _measure(size)
-        print(f"{size[0]:>5}x{size[1]:<4} {r['track_ms']:9.2f} {r['bare_ms']:8.2f} "
-              f"{r['track_ms'] / r['bare_ms']:6.2f} {r['track_rate']:9.3f} {r['bare_rate']:8.3f} "
-              f"{r['full_search']:19.2f}")
-    print("ratio = track / bare (below 1: track is faster); target 640x480 <= 8 ms, ratio < 1, "
-          "track det >= bare det")
+        print(
+            f"{size[0]:>5}x{size[1]:<4} {r['track_ms']:9.2f} {r['bare_ms']:8.2f} "
+            f"{r['track_ms'] / r['bare_ms']:6.2f} {r['track_rate']:9.3f} {r['bare_rate']:8.3f} "
+            f"{r['full_search']:19.2f}"
+        )
+    print(
+        "ratio = track / bare (below 1: track is faster); target 640x480 <= 8 ms, ratio < 1, "
+        "track det >= bare det"
+    )
 
 
 if __name__ == "__main__":

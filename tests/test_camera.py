@@ -70,8 +70,9 @@ def _board_views(tilts_deg: list[tuple[float, float]], seed: int = 0) -> list[np
     square[y0 : y0 + texture.shape[0], x0 : x0 + texture.shape[1]] = rgb
     metres_per_px = CHARUCO_SQUARE_M / px
     half = 0.5 * side_px * metres_per_px
-    light = Lighting(np.array([0.0, 0.0, -1.0]), ambient=1.0, intensity=0.0, specular=0.0,
-                     shadows=False)
+    light = Lighting(
+        np.array([0.0, 0.0, -1.0]), ambient=1.0, intensity=0.0, specular=0.0, shadows=False
+    )
     views = []
     for ax, ay in tilts_deg:
         rotation = cv2.Rodrigues(np.radians([ax, ay, rng.uniform(-20, 20)]))[0]
@@ -80,16 +81,27 @@ def _board_views(tilts_deg: list[tuple[float, float]], seed: int = 0) -> list[np
         pose[:3, 3] = [rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(0.32, 0.4)]
         quad = quad_mesh(pose, half, (-0.5, -0.5, side_px - 0.5, side_px - 0.5))
         cam = PinholeCamera(np.eye(4), 520.0, 520.0, 326.0, 234.0, 640, 480)
-        shaded, _ = render(quad, cam, light, texture=square, supersample=2,
-                           background=(0.5, 0.5, 0.5))
+        shaded, _ = render(
+            quad, cam, light, texture=square, supersample=2, background=(0.5, 0.5, 0.5)
+        )
         shaded = distort_image(shaded, TRUE_K, TRUE_DIST)
         noisy = shaded[..., 0] * 255 + rng.normal(0, 1.5, shaded.shape[:2])
         views.append(np.clip(noisy, 0, 255).astype(np.uint8))
     return views
 
 
-TILTED = [(30, 0), (-30, 0), (0, 30), (0, -30), (25, 25), (-25, 25), (25, -25), (-25, -25),
-          (40, 10), (10, -40)]
+TILTED = [
+    (30, 0),
+    (-30, 0),
+    (0, 30),
+    (0, -30),
+    (25, 25),
+    (-25, 25),
+    (25, -25),
+    (-25, -25),
+    (40, 10),
+    (10, -40),
+]
 
 
 def test_calibration_recovers_the_intrinsics(tmp_path: Path, capsys) -> None:
@@ -117,8 +129,9 @@ def test_calibration_refuses_too_few_views() -> None:
 
 
 def test_calibration_refuses_face_on_views(tmp_path: Path, capsys) -> None:
-    views = _board_views([(2, 1), (-2, 2), (1, -3), (3, 0), (0, 3), (-3, -1), (2, 2), (-1, 3)],
-                         seed=4)
+    views = _board_views(
+        [(2, 1), (-2, 2), (1, -3), (3, 0), (0, 3), (-3, -1), (2, 2), (-1, 3)], seed=4
+    )
     with pytest.raises(CalibrationRefusedError, match="too little tilt"):
         calibrate_from_images(views)
     folder = tmp_path / "flat"

@@ -24,7 +24,11 @@ from puppetcap.formats.gltf import (
     write_gltf,
 )
 from puppetcap.skeleton import forward_kinematics, rest_motion
-from puppetcap.skeleton.rotations import quaternion_apply, quaternion_from_axis_angle
+from puppetcap.skeleton.rotations import (
+    quaternion_apply,
+    quaternion_conjugate,
+    quaternion_from_axis_angle,
+)
 
 MODELS = ("RobotExpressive", "Xbot", "Michelle")
 
@@ -46,7 +50,32 @@ def wave_motion(rest, n_frames: int = 24):
     return motion
 
 
-@pytest.mark.parametrize("name", MODELS)
+def test_rest_pose_is_the_bind_pose(data_dir: Path) -> None:
+    """The robot's default node pose has its head turned backwards; its bind pose does not."""
+    doc, rig = load_gltf_skeleton(model_path(data_dir, "RobotExpressive"))
+    skel = rig.skeleton
+    pose = forward_kinematics(rest_motion(skel))
+    head, body = skel.index("Head"), skel.index("Body")
+    forward = np.array([0.0, 0.0, 1.0])
+    # The face looks the way the body does (within 20 degrees) in the skeleton's rest pose.
+    head_fwd = quaternion_apply(
+        pose.rotations[0, head],
+        quaternion_apply(quaternion_conjugate(pose.rotations[0, body]), forward),
+    )
+    assert head_fwd @ forward > np.cos(np.radians(20))
+    world = node_world_matrices(doc)
+    node_head_fwd = (
+        world[rig.joint_nodes[head], :3, :3]
+        @ np.linalg.inv(world[rig.joint_nodes[body], :3, :3])
+        @ forward
+    )
+    assert node_head_fwd @ forward < 0  # the node pose: backwards
+    # Offsets stay the node translations (what viewers play back).
+    local = [doc.nodes[n].get("translation", [0, 0, 0]) for n in rig.joint_nodes[1:]]
+    np.testing.assert_allclose(skel.offsets[1:], local, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ("Xbot", "Michelle"))
 def test_skin_skeleton_matches_node_transforms(data_dir: Path, name: str) -> None:
     doc, rig = load_gltf_skeleton(model_path(data_dir, name))
     skel = rig.skeleton

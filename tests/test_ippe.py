@@ -21,8 +21,13 @@ def _facing(rvec: np.ndarray) -> np.ndarray:
 
 
 def _corners(camera, rotation, translation, size, noise, rng) -> np.ndarray:
-    projected, _ = cv2.projectPoints(marker_object_points(size), cv2.Rodrigues(rotation)[0],
-                                     translation, camera.camera_matrix, camera.distortion)
+    projected, _ = cv2.projectPoints(
+        marker_object_points(size),
+        cv2.Rodrigues(rotation)[0],
+        translation,
+        camera.camera_matrix,
+        camera.distortion,
+    )
     return projected.reshape(4, 2) + rng.normal(0, noise, (4, 2))
 
 

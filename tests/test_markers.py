@@ -38,8 +38,19 @@ def _pdf_images(path: Path) -> tuple[list[float], list[tuple[float, float, float
             continue
         # matplotlib: "1 0 0 1 x y cm  w 0 0 -h 0 h cm /I1 Do" (unit square -> the box)
         number = rb"(-?[\d.]+)"
-        pattern = (rb"1 0 0 1 " + number + rb"\s+" + number + rb"\s+cm\s+" + number
-                   + rb"\s+0\s+0\s+" + number + rb"\s+0\s+" + number + rb"\s+cm\s*/I\d+ Do")
+        pattern = (
+            rb"1 0 0 1 "
+            + number
+            + rb"\s+"
+            + number
+            + rb"\s+cm\s+"
+            + number
+            + rb"\s+0\s+0\s+"
+            + number
+            + rb"\s+0\s+"
+            + number
+            + rb"\s+cm\s*/I\d+ Do"
+        )
         for x, y, w, minus_h, h in re.findall(pattern, content):
             assert abs(float(minus_h) + float(h)) < 1e-6
             placed.append((float(w), float(h), float(x), float(y)))
@@ -67,13 +78,17 @@ def test_marker_pdf_is_true_scale(tmp_path: Path) -> None:
         assert all(abs(w - h) < 0.05 for w, h, _, _ in placed)
         layout = layout_markers(rig, paper)
         for p in layout:
-            match = [q for q in placed if abs(q[2] / POINTS_PER_MM - p.x_mm) < 0.05
-                     and abs(q[3] / POINTS_PER_MM - p.y_mm) < 0.05]
+            match = [
+                q
+                for q in placed
+                if abs(q[2] / POINTS_PER_MM - p.x_mm) < 0.05
+                and abs(q[3] / POINTS_PER_MM - p.y_mm) < 0.05
+            ]
             assert len(match) == 1, f"marker {p.marker_id} not at its layout place"
         # inside the page margins, no two cut boxes overlap
         for p in layout:
-            assert 5 < p.x_mm and p.x_mm + p.size_mm < size_mm[0] - 5
-            assert 5 < p.y_mm and p.y_mm + p.size_mm < size_mm[1] - 5
+            assert p.x_mm > 5 and p.x_mm + p.size_mm < size_mm[0] - 5
+            assert p.y_mm > 5 and p.y_mm + p.size_mm < size_mm[1] - 5
 
 
 def test_printed_page_markers_detect_at_their_size() -> None:

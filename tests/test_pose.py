@@ -271,3 +271,15 @@ def test_tracker_predicts_a_hidden_leaf_then_gives_up(data_dir: Path, humanoid: 
     assert states[30:40] == [JointState.PREDICTED] * 10
     assert all(s == JointState.UNKNOWN for s in states[40:])
     assert max(errors[:32]) < 5.0  # the first predicted frames are close (120 fps)
+
+
+def test_tracker_reset_forgets_the_prior(humanoid: Rig, clip_poses: np.ndarray) -> None:
+    cfm = clip_poses[0] @ humanoid.segment_from_marker
+    fore = humanoid.index("forearm_l")
+    tracker = PoseTracker(humanoid)
+    tracker.update(_markers(humanoid, cfm))
+    assert tracker.predict() is not None
+    tracker.reset()
+    assert tracker.predict() is None
+    frame = tracker.update(_markers(humanoid, cfm, (fore,)))
+    assert frame.segment_states[fore] == JointState.UNKNOWN

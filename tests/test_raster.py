@@ -66,8 +66,12 @@ def test_textured_marker_is_detected_at_its_projected_corners() -> None:
     world_from_quad[:3, :3] = world_from_quad[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # faces us
     quad = quad_mesh(world_from_quad, half_quad, (-0.5, -0.5, 179.5, 179.5))
     cam = _camera(640, 480, 600.0)
-    image, _ = render(quad, cam, Lighting(np.array([0, 0, -1.0]), ambient=1.0, intensity=0.0,
-                                          specular=0.0, shadows=False), texture=rgb)
+    image, _ = render(
+        quad,
+        cam,
+        Lighting(np.array([0, 0, -1.0]), ambient=1.0, intensity=0.0, specular=0.0, shadows=False),
+        texture=rgb,
+    )
     gray = (image[..., 0] * 255).astype(np.uint8)
     found = MarkerDetector("4x4_50", refine="edges").detect(gray)
     assert [d.marker_id for d in found] == [7]
@@ -88,8 +92,13 @@ def test_lambert_shading_follows_the_cosine() -> None:
     )
     values = []
     for angle in (0.0, np.radians(60)):
-        light = Lighting(np.array([np.sin(angle), 0.0, -np.cos(angle)]), intensity=1.0,
-                         ambient=0.0, specular=0.0, shadows=False)
+        light = Lighting(
+            np.array([np.sin(angle), 0.0, -np.cos(angle)]),
+            intensity=1.0,
+            ambient=0.0,
+            specular=0.0,
+            shadows=False,
+        )
         image, _ = render(quad, cam, light, supersample=1)
         values.append(float(image[120, 160, 0]))
     assert abs(values[0] - 0.8) < 1e-5
@@ -107,7 +116,7 @@ def test_shadow_map_darkens_what_lies_under_an_occluder() -> None:
     unlit, _ = render(scene, cam, Lighting(direction, shadows=False, specular=0.0), supersample=1)
     gray = lit[..., 0]
     # shadow centre on the floor (z = 0.045) is 0.145 m towards -x from the blocker's
-    u = int(round(300 * -0.145 / 1.045 + 159.5))
+    u = round(300 * -0.145 / 1.045 + 159.5)
     assert gray[119, u] < 0.7 * unlit[119, u, 0]
     assert abs(gray[119, u - 40] - unlit[119, u - 40, 0]) < 1e-6
     assert abs(gray[40, 40] - unlit[40, 40, 0]) < 1e-6
@@ -121,7 +130,7 @@ def test_distortion_moves_pixels_like_opencv_projection() -> None:
     point = np.array([[0.4, 0.3, 1.0]])
     ideal = (k @ point.T).ravel()
     ideal = ideal[:2] / ideal[2]
-    image[int(round(ideal[1])), int(round(ideal[0])), 0] = 1.0
+    image[round(ideal[1]), round(ideal[0]), 0] = 1.0
     warped = distort_image(image[..., 0:1].repeat(3, axis=2), k, dist)[..., 0]
     expected, _ = cv2.projectPoints(point, np.zeros(3), np.zeros(3), k, dist)
     y, x = np.unravel_index(np.argmax(warped), warped.shape)

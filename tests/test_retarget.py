@@ -5,15 +5,14 @@ Thresholds (measured values in brackets, from this file's clips):
 - Bones not touched by foot planting (spine, neck, arms, and the legs in frames where
   the IK fix is off): world direction within 0.5 degrees of the source's [0.000]. The
   transfer composes rotations exactly; 0.5 degrees leaves room for float32 glTF storage.
-- Legs and feet while the IK fix is on: median within 12 degrees [humans <= 4.2, robot
-  8.7]. The fix bends the legs on purpose: the robot's thighs are 0.66 of its shins, a
+- Legs and feet while the IK fix is on: median within 12 degrees [humans <= 4.3, robot
+  10.7]. The fix bends the legs on purpose: the robot's thighs are 0.66 of its shins, a
   human's about 1.0, so the same knee angle cannot put its foot on the same floor.
 - Planted frames (source contact): the target's lowest foot point is never more than 1 cm
   below the floor [0.0], its median height at most 3 cm [2.0 cm] and its maximum at most
   the contact criterion (6 cm at the source's scale) scaled to the target plus 1 cm
-  [7.8 cm of 9.1 allowed]; the ankle moves at most 1 cm horizontally within one contact
-  for the humans [0.3 cm] and 4 cm for the robot [3.3 cm: its legs cannot reach every
-  plant], of feet 25 and 33 cm long.
+  [7.9 cm of 9.2 allowed]; the ankle moves at most 1 cm horizontally within one contact
+  [0.0: where a planted foot is out of reach the body is lowered, so IK always reaches].
 - No NaN anywhere; every glTF output passes the Khronos validator with no errors.
 """
 
@@ -51,7 +50,7 @@ CLIPS = {
 }
 DIRECTION_TOL_DEG = 0.5
 IK_MEDIAN_TOL_DEG = 12.0
-SLIDE_TOL = {"Xbot": 0.01, "Michelle": 0.01, "RobotExpressive": 0.04}
+SLIDE_TOL = 0.01
 
 
 def load_clip(data_dir: Path, clip: str) -> Motion:
@@ -127,7 +126,7 @@ def test_retarget_quality(models, clips, tmp_path: Path, model: str, clip: str) 
         ankle = result.world.positions[:, result.target_map[f"{side}_foot"]][:, [0, 2]]
         for start, stop in contact_segments(flags):
             drift = np.linalg.norm(ankle[start:stop] - ankle[start:stop].mean(axis=0), axis=1)
-            assert drift.max() < SLIDE_TOL[model], (side, start, float(drift.max()))
+            assert drift.max() < SLIDE_TOL, (side, start, float(drift.max()))
         assert np.all(result.ik_weight[flags, k] == 1.0)
     assert planted_frames > 0.3 * source.n_frames  # a walk and a kick stand on a foot
     heights = np.concatenate(lows)

@@ -185,3 +185,10 @@ def test_rest_pose_is_identity_joints_and_t_pose() -> None:
     # left hand end is at +x, right at -x, feet below the pelvis
     assert ends[rig.index("forearm_l"), 0] > 0.1 and ends[rig.index("forearm_r"), 0] < -0.1
     assert ends[rig.index("shin_l"), 1] < joints[0, 1] - 0.1
+
+
+def test_rig_show_draws_a_png(tmp_path: Path) -> None:
+    for name in builtin_rig_names():
+        out = tmp_path / f"{name}.png"
+        assert main(["rig", "show", name, "-o", str(out)]) == 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000

@@ -20,9 +20,24 @@ from puppetcap.sim.video import read_frames
 def clip(data_dir: Path, tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("sim")
     video, truth = out / "kick.y4m", out / "gt.json"
-    code = main(["simulate", str(data_dir / "cmu/bvh/10_01.bvh"), "--rig", "humanoid-10",
-                 "-o", str(video), "--frames", "6", "--occlude", "thigh_l,forearm_r",
-                 "--ground-truth", str(truth), "--seed", "3"])
+    code = main(
+        [
+            "simulate",
+            str(data_dir / "cmu/bvh/10_01.bvh"),
+            "--rig",
+            "humanoid-10",
+            "-o",
+            str(video),
+            "--frames",
+            "6",
+            "--occlude",
+            "thigh_l,forearm_r",
+            "--ground-truth",
+            str(truth),
+            "--seed",
+            "3",
+        ]
+    )
     assert code == 0
     return video, json.loads(truth.read_text())
 
@@ -58,8 +73,9 @@ def test_detected_corners_match_ground_truth_and_hidden_stay_hidden(clip) -> Non
             seen += 1
             size = rig.segments[rig.segment_of_marker(m["id"])].marker_size
             rvec = cv2.Rodrigues(np.array(m["rotation"]))[0]
-            expected, _ = cv2.projectPoints(marker_object_points(size), rvec,
-                                            np.array(m["translation"]), k, dist)
+            expected, _ = cv2.projectPoints(
+                marker_object_points(size), rvec, np.array(m["translation"]), k, dist
+            )
             errors.append(np.abs(found[m["id"]].corners - expected.reshape(4, 2)).max())
     assert visible_total >= 6 * 6
     assert seen / visible_total > 0.9
@@ -86,15 +102,31 @@ def test_ground_truth_angles_are_the_rig_angles_of_the_poses(clip) -> None:
     assert np.allclose(angles, np.array(frame["joint_angles"]), atol=1e-5)
     # the puppet is in front of the camera and fills a good part of the view
     depths = [m["translation"][2] for m in frame["markers"]]
-    assert 0.1 < min(depths) and max(depths) < 1.5
+    assert min(depths) > 0.1 and max(depths) < 1.5
 
 
 def test_keyframes_to_png_directory(data_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "frames"
     truth = tmp_path / "gt.json"
-    assert main(["simulate", str(data_dir / "cmu/asfamc/11_01.amc"), "-o", str(out),
-                 "--keyframes", "3", "--size", "320x240", "--occlude-random", "2",
-                 "--ground-truth", str(truth)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(data_dir / "cmu/asfamc/11_01.amc"),
+                "-o",
+                str(out),
+                "--keyframes",
+                "3",
+                "--size",
+                "320x240",
+                "--occlude-random",
+                "2",
+                "--ground-truth",
+                str(truth),
+            ]
+        )
+        == 0
+    )
     files = sorted(out.glob("*.png"))
     assert len(files) == 3 and cv2.imread(str(files[0])).shape == (240, 320, 3)
     gt = json.loads(truth.read_text())

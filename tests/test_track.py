@@ -96,16 +96,34 @@ def test_tracker_finds_what_full_frame_detection_finds(walk) -> None:
 
 
 def test_track_cli_writes_track_and_preview(walk, tmp_path: Path, capsys) -> None:
-    rig, studio, frames = walk
+    rig, _studio, frames = walk
     video = tmp_path / "walk.y4m"
     with FrameWriter(video, FPS) as out:
         for f in frames[:10]:
             out.write(f)
     track, preview = tmp_path / "track.json", tmp_path / "preview.mp4"
-    assert main(["track", str(video), "--rig", "humanoid-10", "-o", str(track),
-                 "--preview", str(preview)]) == 0
+    assert (
+        main(
+            [
+                "track",
+                str(video),
+                "--rig",
+                "humanoid-10",
+                "-o",
+                str(track),
+                "--preview",
+                str(preview),
+            ]
+        )
+        == 0
+    )
     assert "default intrinsics" in capsys.readouterr().err
     data = json.loads(track.read_text())
+    from puppetcap.pose.track import read_track
+
+    back = read_track(track)
+    assert back.n_frames == 10 and back.rig == "humanoid-10"
+    assert len(back.frames[3].markers) == len(data["frames"][3]["markers"])
     assert data["rig"] == "humanoid-10" and data["camera"]["default"] is True
     assert len(data["frames"]) == 10
     first = data["frames"][0]

@@ -44,7 +44,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     options = variant.dtw_options(query.mode)
     prepared = engine.prepared_query(query, chosen, COST_FEATURE[variant.cost], options)
     rows = np.arange(len(engine.ids))
-    if variant.use_index:
+    if variant.use_index and query.mode in variant.index_modes:
         from puppetcap.motiondb.index import candidate_mask, moved_joints
 
         moved = moved_joints(query.angles, query.known, variant.threshold) & chosen
@@ -58,7 +58,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     return merge_top([found], top)
 
 
-@pytest.mark.parametrize("name", ["canberra", "paper", "l1", "canberra-band"])
+@pytest.mark.parametrize("name", ["default", "canberra", "paper", "canberra-band"])
 def test_pruned_search_equals_brute_force_and_shards_merge(engine: SearchEngine, name: str) -> None:
     rng = np.random.default_rng(7)
     for trial, mode in (("10_02", "keyframe"), ("35_05", "continuous"), ("60_02", "keyframe")):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -53,7 +54,7 @@ class CalibrationResult:
     max_tilt_deg: float
 
 
-def calibrate_from_images(images: Iterable[NDArray[np.uint8]]) -> CalibrationResult:
+def calibrate_from_images(images: Iterable[NDArray[Any]]) -> CalibrationResult:
     """Calibrate from images of the ChArUco board.
 
     Parameters
@@ -88,7 +89,7 @@ def calibrate_from_images(images: Iterable[NDArray[np.uint8]]) -> CalibrationRes
         corners, ids, _, _ = detector.detectBoard(gray)
         if ids is None or len(ids) < MIN_CORNERS_PER_VIEW:
             continue
-        obj, img = board.matchImagePoints(corners, ids)
+        obj, img = cast(Any, board).matchImagePoints(corners, ids)
         object_points.append(obj.astype(np.float32))
         image_points.append(img.astype(np.float32))
     used = len(object_points)

@@ -6,9 +6,9 @@ import argparse
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import cv2
-import numpy as np
 from numpy.typing import NDArray
 from rich.console import Console
 
@@ -81,7 +81,7 @@ def _markers(args: argparse.Namespace) -> int:
     return 0
 
 
-def _image_files(directory: Path) -> Iterator[NDArray[np.uint8]]:
+def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
     if not directory.is_dir():
         raise FileNotFoundError(2, "No such directory", str(directory))
     files = sorted(
@@ -98,7 +98,7 @@ def _image_files(directory: Path) -> Iterator[NDArray[np.uint8]]:
         yield image
 
 
-def _video_frames(path: Path, every: int) -> Iterator[NDArray[np.uint8]]:
+def _video_frames(path: Path, every: int) -> Iterator[NDArray[Any]]:
     from puppetcap.sim.video import read_frames
 
     for k, frame in enumerate(read_frames(path)):
@@ -106,7 +106,7 @@ def _video_frames(path: Path, every: int) -> Iterator[NDArray[np.uint8]]:
             yield frame
 
 
-def _camera_frames(index: int, every: int, views: int) -> Iterator[NDArray[np.uint8]]:
+def _camera_frames(index: int, every: int, views: int) -> Iterator[NDArray[Any]]:
     capture = cv2.VideoCapture(index)
     if not capture.isOpened():
         raise CaptureError(f"cannot open camera {index}", token=f"--camera {index}")

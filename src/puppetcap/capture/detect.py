@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -59,7 +60,7 @@ class MarkerDetection:
         )
 
 
-def as_gray(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+def as_gray(image: NDArray[Any]) -> NDArray[Any]:
     """A single-channel 8-bit view of ``image`` (BGR or grey), shape (height, width)."""
     if image.ndim == 2:
         return image
@@ -86,14 +87,13 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
 
 
 def tracking_parameters() -> cv2.aruco.DetectorParameters:
-    """Leaner OpenCV parameters for video: three threshold windows, OpenCV sub-pixel corners.
+    """Leaner OpenCV parameters for video: three threshold windows, no corner refinement.
 
     For frames where markers are at least about 20 px a side (the virtual studio, a
-    webcam at arm's length).
+    webcam at arm's length); the tracker refines corners itself with ``cornerSubPix``.
     """
     params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    params.cornerRefinementWinSize = 3
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
     params.minMarkerPerimeterRate = 0.02
     params.adaptiveThreshWinSizeMin = 7
     params.adaptiveThreshWinSizeMax = 27
@@ -101,7 +101,7 @@ def tracking_parameters() -> cv2.aruco.DetectorParameters:
     return params
 
 
-def _sample(gray: NDArray[np.float32], points: FloatArray) -> FloatArray:
+def _sample(gray: NDArray[Any], points: FloatArray) -> FloatArray:
     """Bilinear samples of ``gray`` at ``points`` (..., 2) pixels, border replicated."""
     flat = points.reshape(-1, 2).astype(np.float32)
     values = cv2.remap(
@@ -115,7 +115,7 @@ def _sample(gray: NDArray[np.float32], points: FloatArray) -> FloatArray:
 
 
 def _fit_edge_line(
-    gray: NDArray[np.float32], start: FloatArray, end: FloatArray, outward: FloatArray, reach: float
+    gray: NDArray[Any], start: FloatArray, end: FloatArray, outward: FloatArray, reach: float
 ) -> tuple[FloatArray, FloatArray] | None:
     """A line (point, unit normal) through the dark-to-light edge between two corners."""
     length = float(np.linalg.norm(end - start))
@@ -154,7 +154,7 @@ def _fit_edge_line(
     return centre, normal
 
 
-def refine_corners_by_edges(gray: NDArray[np.uint8], corners: FloatArray) -> FloatArray:
+def refine_corners_by_edges(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
     """Refine a marker's corners by line fits to its four outer edges.
 
     Parameters
@@ -204,7 +204,7 @@ def refine_corners_by_edges(gray: NDArray[np.uint8], corners: FloatArray) -> Flo
 
 
 def code_distance(
-    gray: NDArray[np.uint8], corners: FloatArray, dictionary_name: str, marker_id: int
+    gray: NDArray[Any], corners: FloatArray, dictionary_name: str, marker_id: int
 ) -> int:
     """Bit errors between the image inside ``corners`` and marker ``marker_id``'s code.
 
@@ -257,7 +257,7 @@ def _apriltag_parameters() -> cv2.aruco.DetectorParameters:
 
 
 def _refine_by_apriltag_fit(
-    detector: cv2.aruco.ArucoDetector, gray: NDArray[np.uint8], corners: FloatArray, marker_id: int
+    detector: cv2.aruco.ArucoDetector, gray: NDArray[Any], corners: FloatArray, marker_id: int
 ) -> FloatArray | None:
     """Corners from OpenCV's AprilTag quad fit run on a crop around a known marker.
 
@@ -337,7 +337,7 @@ class MarkerDetector:
         self._apriltag = cv2.aruco.ArucoDetector(dictionary, _apriltag_parameters())
 
     def detect(
-        self, image: NDArray[np.uint8], *, offset: tuple[int, int] = (0, 0)
+        self, image: NDArray[Any], *, offset: tuple[int, int] = (0, 0)
     ) -> list[MarkerDetection]:
         """Markers found in ``image``.
 

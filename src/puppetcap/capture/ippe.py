@@ -40,7 +40,8 @@ class MarkerPose:
     ----------
     camera_from_marker : ndarray, shape (4, 4), metres
     reprojection_error : float, pixels
-        RMS distance between the detected and reprojected corners.
+        RMS reprojection error over the corner coordinates, as OpenCV's
+        ``solvePnPGeneric`` reports it.
     """
 
     camera_from_marker: FloatArray
@@ -73,16 +74,15 @@ def marker_pose_candidates(
     """
     obj = marker_object_points(size)
     img = np.asarray(corners, np.float64).reshape(4, 1, 2)
-    count, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+    count, rvecs, tvecs, errors = cv2.solvePnPGeneric(
         obj, img, camera.camera_matrix, camera.distortion, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
-    poses = []
-    for rvec, tvec in zip(rvecs[:count], tvecs[:count], strict=True):
-        projected, _ = cv2.projectPoints(obj, rvec, tvec, camera.camera_matrix, camera.distortion)
-        error = float(
-            np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - img.reshape(4, 2)) ** 2, 1)))
+    poses = [
+        MarkerPose(_transform(rvec, tvec), float(error))
+        for rvec, tvec, error in zip(
+            rvecs[:count], tvecs[:count], np.ravel(errors)[:count], strict=True
         )
-        poses.append(MarkerPose(_transform(rvec, tvec), error))
+    ]
     poses.sort(key=lambda p: p.reprojection_error)
     return poses
 

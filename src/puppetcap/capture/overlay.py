@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +22,7 @@ _STATE_COLOURS = {
 }
 
 
-def draw_detections(image: NDArray[np.uint8], detections: list[MarkerDetection]) -> None:
+def draw_detections(image: NDArray[Any], detections: list[MarkerDetection]) -> None:
     """Outline each marker (first corner marked) and write its id, in place (BGR)."""
     for det in detections:
         points = np.round(det.corners * 4).astype(np.int32).reshape(-1, 1, 2)
@@ -44,11 +46,12 @@ def _project(camera: CameraModel, points: NDArray[np.float64]) -> NDArray[np.flo
     projected, _ = cv2.projectPoints(
         points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.camera_matrix, camera.distortion
     )
-    return projected.reshape(-1, 2)
+    out: NDArray[np.float64] = np.asarray(projected, dtype=np.float64).reshape(-1, 2)
+    return out
 
 
 def draw_tracked_frame(
-    image: NDArray[np.uint8], rig: Rig, camera: CameraModel, frame: TrackedFrame
+    image: NDArray[Any], rig: Rig, camera: CameraModel, frame: TrackedFrame
 ) -> None:
     """Markers, marker axes (x red, y green, z blue, half the marker size) and skeleton."""
     draw_detections(image, [o.detection for o in frame.observations])

@@ -1,12 +1,15 @@
 """The JSON written by ``puppetcap track``: per frame, marker observations and joint angles.
 
+It is the track file of :mod:`puppetcap.pose.track` (``read_track`` reads it back); this
+module adds the detection details (corners, IPPE ambiguity) that the pose stage ignores.
+
 Layout::
 
     {"format": "puppetcap-track", "version": 1, "rig": "humanoid-10", "fps": 30.0,
      "camera": {"camera_matrix": [[3x3]], "distortion_coefficients": [...],
                 "image_width": w, "image_height": h, "default": false},
      "segments": ["pelvis", ...], "angle_units": "radians",
-     "frames": [{"frame": 0, "keyframe": false,
+     "frames": [{"frame": 0, "t": 0.0, "keyframe": false,
                  "markers": [{"id": 7, "segment": "shin_l", "corners": [[x, y] x 4],
                               "rotation": [[3x3]], "translation": [x, y, z],
                               "reprojection_error": px, "ambiguous": false}],
@@ -40,8 +43,10 @@ def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
     }
 
 
-def frame_to_dict(rig: Rig, frame: TrackedFrame, keyframe: bool = False) -> dict[str, Any]:
-    """The JSON form of one tracked frame."""
+def frame_to_dict(
+    rig: Rig, frame: TrackedFrame, fps: float, keyframe: bool = False
+) -> dict[str, Any]:
+    """The JSON form of one tracked frame (``t`` = frame index / ``fps``, seconds)."""
     markers = []
     for obs in frame.observations:
         pose = obs.pose.camera_from_marker
@@ -64,6 +69,7 @@ def frame_to_dict(rig: Rig, frame: TrackedFrame, keyframe: bool = False) -> dict
             states.append(JointState(int(state)).name.lower())
     return {
         "frame": frame.index,
+        "t": round(frame.index / fps, 6),
         "keyframe": keyframe,
         "markers": markers,
         "joint_angles": angles,

@@ -5,8 +5,9 @@ frame (each crop grown by the marker's size and its last motion, shrunk so the m
 about :data:`SEARCH_SIDE_PX` a side, all crops tiled into one small image for a single
 detector call, corners refined at full resolution with ``cv2.cornerSubPix``) instead of
 the whole image. The whole frame is searched again
-every ``redetect_every`` frames, and at once when a marker seen in the previous frame
-is not found in its crop, so markers that appear are picked up within
+every ``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some
+of the rig's markers are not tracked), and at once when a marker seen in the previous
+frame is not found in its crop, so markers that appear are picked up within
 ``redetect_every`` frames and lost ones are searched for immediately.
 
 Each detected marker gets both IPPE poses (:mod:`puppetcap.capture.ippe`). When their
@@ -16,14 +17,15 @@ flipped solution misses it by centimetres. Markers with no decided neighbour fal
 the pose closest to their previous frame's. Continuous input may be smoothed with
 a One Euro filter per marker (:mod:`puppetcap.capture.filters`).
 
-Joint angles and states come from the pose stage (:func:`puppetcap.pose.solve_pose`),
-which also recovers joints whose markers are hidden; in continuous mode the previous
-frame's pose is its prior.
+Joint angles and states come from the pose stage, which also recovers joints whose
+markers are hidden: :class:`puppetcap.pose.tracker.PoseTracker` for continuous input,
+:func:`puppetcap.pose.solve_pose` per frame for keyframes.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,6 +38,7 @@ from puppetcap.capture.detect import (
     as_gray,
     tracking_parameters,
 )
+from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.capture.filters import PoseFilter
 from puppetcap.capture.ippe import (
     MarkerPose,
@@ -44,6 +47,7 @@ from puppetcap.capture.ippe import (
     marker_pose_candidates,
 )
 from puppetcap.pose import PoseFrame, solve_pose
+from puppetcap.pose.tracker import PoseTracker
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
@@ -53,12 +57,16 @@ FloatArray = NDArray[np.float64]
 #: apart by the rig; the previous frame decides.
 JOINT_GAP_DECISIVE_M = 0.004
 
+#: While some of the rig's markers are not being tracked, search the whole frame at
+#: least this often (frames), so a marker that reappears is picked up quickly.
+REDETECT_WHILE_MISSING = 4
+
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 
 
-def refine_corners_subpix(gray: NDArray[np.uint8], corners: FloatArray) -> FloatArray:
+def refine_corners_subpix(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
     """OpenCV ``cornerSubPix`` on a marker's corners, window scaled to the marker."""
     side = float(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).min())
     half = int(np.clip(side / 8, 2, 6))
@@ -140,8 +148,9 @@ class MarkerTracker:
     fps : float
         Frame rate, for the filter.
     use_prior : bool
-        Give the pose stage the previous frame's pose as a prior (continuous input);
-        False treats every frame on its own (keyframes).
+        Solve poses with the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker`
+        (continuous input: recent frames predict hidden joints); False solves every frame
+        on its own with :func:`~puppetcap.pose.solve_pose` (keyframes).
     """
 
     def __init__(
@@ -156,7 +165,7 @@ class MarkerTracker:
     ) -> None:
         self.rig = rig
         self.use_prior = use_prior
-        self._prior: PoseFrame | None = None
+        self._pose_tracker = PoseTracker(rig)
         self.camera = camera
         self.redetect_every = max(1, int(redetect_every))
         self.smooth = smooth
@@ -171,6 +180,11 @@ class MarkerTracker:
         self._since_full = 0
         self._index = 0
         self._wanted = set(rig.marker_ids)
+        self._mosaic_parameters = tracking_parameters()
+        self._mosaic_parameters.adaptiveThreshWinSizeMax = 17
+        self._mosaic = cv2.aruco.ArucoDetector(
+            get_dictionary(rig.marker_dictionary), self._mosaic_parameters
+        )
         self._segment_from_marker_inv = [
             invert_transform(seg.segment_from_marker) for seg in rig.segments
         ]
@@ -183,7 +197,7 @@ class MarkerTracker:
         self._previous_pose.clear()
         self._filters.clear()
         self._since_full = 0
-        self._prior = None
+        self._pose_tracker.reset()
 
     def _search_window(
         self, det: MarkerDetection, velocity: FloatArray, width: int, height: int
@@ -194,7 +208,7 @@ class MarkerTracker:
         x1, y1 = corners.max(axis=0) + grow
         return (max(int(x0), 0), max(int(y0), 0), min(int(x1) + 1, width), min(int(y1) + 1, height))
 
-    def _detect_near_all(self, gray: NDArray[np.uint8]) -> dict[int, MarkerDetection] | None:
+    def _detect_near_all(self, gray: NDArray[Any]) -> dict[int, MarkerDetection] | None:
         """Look for every tracked marker near its predicted place, in one detector call.
 
         Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
@@ -226,7 +240,16 @@ class MarkerTracker:
             places.append(x)
             x += crop.shape[1] + gap
         found: dict[int, MarkerDetection] = {}
-        detections = self.detector.detect(canvas)
+        params = self._mosaic_parameters
+        params.minMarkerPerimeterRate = 2.0 * SEARCH_SIDE_PX / max(canvas.shape)
+        self._mosaic.setDetectorParameters(params)
+        quads, ids, _ = self._mosaic.detectMarkers(canvas)
+        detections = []
+        if ids is not None:
+            detections = [
+                MarkerDetection(int(i), q.reshape(4, 2).astype(np.float64))
+                for i, q in zip(ids.ravel(), quads, strict=True)
+            ]
         for (marker_id, crop, scale, x0, y0), left in zip(tiles, places, strict=True):
             for det in detections:
                 cx, cy = det.centre
@@ -241,8 +264,11 @@ class MarkerTracker:
                 return None
         return found
 
-    def _detect(self, gray: NDArray[np.uint8]) -> tuple[list[MarkerDetection], bool]:
-        full = not self._previous or self._since_full >= self.redetect_every - 1
+    def _detect(self, gray: NDArray[Any]) -> tuple[list[MarkerDetection], bool]:
+        period = self.redetect_every
+        if len(self._previous) < len(self._wanted):
+            period = min(period, REDETECT_WHILE_MISSING)
+        full = not self._previous or self._since_full >= period - 1
         found: dict[int, MarkerDetection] = {}
         if not full:
             near = self._detect_near_all(gray)
@@ -253,8 +279,10 @@ class MarkerTracker:
         if full:
             found = {}
             for det in self.detector.detect(gray):
-                if det.marker_id in self._wanted:
-                    found.setdefault(det.marker_id, det)
+                if det.marker_id in self._wanted and det.marker_id not in found:
+                    found[det.marker_id] = MarkerDetection(
+                        det.marker_id, refine_corners_subpix(gray, det.corners)
+                    )
             self._since_full = 0
         else:
             self._since_full += 1
@@ -337,7 +365,7 @@ class MarkerTracker:
             result[segment] = (choose_marker_pose(candidates[segment], reference), True)
         return result
 
-    def process(self, image: NDArray[np.uint8]) -> TrackedFrame:
+    def process(self, image: NDArray[Any]) -> TrackedFrame:
         """Track one frame (BGR or grey)."""
         gray = as_gray(image)
         detections, full = self._detect(gray)
@@ -379,8 +407,9 @@ class MarkerTracker:
         self._previous = new_previous
         frame = TrackedFrame(self._index, observations, full_search=full)
         markers = {o.detection.marker_id: o.pose.camera_from_marker for o in observations}
-        frame.pose = solve_pose(rig, markers, prior=self._prior if self.use_prior else None)
-        if frame.pose.known.any():
-            self._prior = frame.pose
+        if self.use_prior:
+            frame.pose = self._pose_tracker.update(markers)
+        else:
+            frame.pose = solve_pose(rig, markers)
         self._index += 1
         return frame

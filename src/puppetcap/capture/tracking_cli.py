@@ -8,6 +8,7 @@ import json
 from typing import Any
 
 import cv2
+from numpy.typing import NDArray
 from rich.console import Console
 from rich.progress import Progress
 
@@ -52,10 +53,10 @@ def run_track(args: argparse.Namespace) -> int:
         if preview is not None:
             preview.__enter__()
         try:
-            image = first
+            image: NDArray[Any] | None = first
             while image is not None:
                 frame = tracker.process(image)
-                results.append(frame_to_dict(rig, frame, keyframe=args.keyframes))
+                results.append(frame_to_dict(rig, frame, fps, keyframe=args.keyframes))
                 if preview is not None:
                     drawn = image.copy()
                     draw_tracked_frame(drawn, rig, camera, frame)
@@ -113,9 +114,9 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
             if key in QUIT_KEYS:
                 break
             if key == KEYFRAME_KEY:
-                results.append(frame_to_dict(rig, keyframer.process(image), keyframe=True))
+                results.append(frame_to_dict(rig, keyframer.process(image), fps, keyframe=True))
             elif key == CONTINUOUS_KEY:
-                results.append(frame_to_dict(rig, frame, keyframe=False))
+                results.append(frame_to_dict(rig, frame, fps, keyframe=False))
             ok, image = capture.read()
     finally:
         capture.release()

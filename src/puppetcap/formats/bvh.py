@@ -28,11 +28,14 @@ first bad line as ``FILE:LINE: expected X, found Y``.
 from __future__ import annotations
 
 import math
+import mmap
+import os
 import re
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -94,6 +97,10 @@ COMPILED_PARSE_BYTES = 256 * 1024
 #: loading its cache), so it starts by itself only after the process has read this many
 #: bytes of large BVH files; :func:`use_compiled_reader` starts it at once.
 COMPILED_AFTER_BYTES = 32 * 1024 * 1024
+#: Numbers outside the compiled reader's exact fast path (over 18 digits, exponents
+#: beyond 22, subnormals) that it hands to ``float()`` one by one; a file with more
+#: goes to :func:`numpy.loadtxt` as a whole.
+_MAX_SLOW_NUMBERS = 4096
 
 
 class _CompiledReader:
@@ -587,7 +594,33 @@ def read_bvh(path: str | Path, reader: str = "auto") -> BvhFile:
         If there is no such file.
     """
     path = Path(path)
-    return parse_bvh(path.read_bytes(), path, reader)
+    with path.open("rb") as file:
+        size = os.fstat(file.fileno()).st_size
+        compiled = _want_compiled(reader, size)
+        if compiled and size > 0:
+            # The compiled reader reads the file's pages in place: no copy into fresh
+            # memory (whose page faults cost as much as half the parse).
+            quick = _parse_mapped(file, str(path))
+            if quick is not None:
+                return BvhFile(quick[0], quick[1], quick[2], path)
+        data = file.read()
+    return _parse_bvh(data, path, compiled)
+
+
+def _parse_mapped(
+    file: BinaryIO, where: str
+) -> tuple[tuple[BvhJoint, ...], float, FloatArray] | None:
+    """:func:`_parse_large` on the memory-mapped file; None if it declines or cannot map."""
+    try:
+        mapped = mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError):  # not a regular file (a pipe, a device)
+        return None
+    try:
+        return _parse_large(mapped, where)
+    except BvhParseError:
+        return None  # the general path reports it, with the same location
+    finally:
+        mapped.close()
 
 
 def parse_bvh(data: bytes | str, path: str | Path = "<bvh>", reader: str = "auto") -> BvhFile:
@@ -606,17 +639,24 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>", reader: str = "auto
     -------
     BvhFile
     """
-    where = str(path)
+    return _parse_bvh(data, path, _want_compiled(reader, len(data)))
+
+
+def _want_compiled(reader: str, n_bytes: int) -> bool:
+    """Whether to read the MOTION block with the compiled reader (see :func:`read_bvh`)."""
     if reader == "auto":
-        compiled = _CompiledReader.wanted(len(data))
-    elif reader == "compiled":
+        return _CompiledReader.wanted(n_bytes)
+    if reader == "compiled":
         if not _CompiledReader.active:
             use_compiled_reader()
-        compiled = True
-    elif reader == "numpy":
-        compiled = False
-    else:
-        raise ValueError(f"reader must be auto, compiled or numpy, got {reader!r}")
+        return True
+    if reader == "numpy":
+        return False
+    raise ValueError(f"reader must be auto, compiled or numpy, got {reader!r}")
+
+
+def _parse_bvh(data: bytes | str, path: str | Path, compiled: bool) -> BvhFile:
+    where = str(path)
     if compiled and isinstance(data, bytes):
         try:
             quick = _parse_large(data, where)
@@ -638,7 +678,9 @@ def parse_bvh(data: bytes | str, path: str | Path = "<bvh>", reader: str = "auto
     return BvhFile(joints, frame_time, values, Path(path))
 
 
-def _parse_large(raw: bytes, where: str) -> tuple[tuple[BvhJoint, ...], float, FloatArray] | None:
+def _parse_large(
+    raw: bytes | mmap.mmap, where: str
+) -> tuple[tuple[BvhJoint, ...], float, FloatArray] | None:
     """Joints, frame time and values of a large, well-formed file, or None.
 
     Decodes only the hierarchy and hands the MOTION block's bytes to the compiled
@@ -679,7 +721,9 @@ def _parse_large(raw: bytes, where: str) -> tuple[tuple[BvhJoint, ...], float, F
         return None
     from puppetcap.formats.bvh_numbers import OK, parse_rows
 
-    status, values = parse_rows(raw, n_frames, n_channels, start=newline + 1)
+    status, values = parse_rows(
+        raw, n_frames, n_channels, start=newline + 1, max_slow=_MAX_SLOW_NUMBERS
+    )
     return (joints, frame_time, values) if status == OK else None
 
 
@@ -812,7 +856,9 @@ def _parse_frames(
         if compiled:
             from puppetcap.formats.bvh_numbers import NOT_FAST, OK, parse_rows
 
-            status, table = parse_rows("\n".join(body).encode("utf-8"), n_frames, n_channels)
+            status, table = parse_rows(
+                "\n".join(body).encode("utf-8"), n_frames, n_channels, max_slow=_MAX_SLOW_NUMBERS
+            )
             if status == OK:
                 return table
             try_loadtxt = status == NOT_FAST

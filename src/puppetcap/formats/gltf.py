@@ -60,6 +60,10 @@ _COMPONENT_DTYPES: dict[int, np.dtype] = {
 }
 _TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
+#: Fraction of joints whose offsets must agree between bind pose and node pose for the
+#: bind pose to be used as the rest pose (see ``_bind_pose``).
+BIND_POSE_AGREEMENT = 0.9
+
 #: A joint whose translation differs from its rest offset by more than this (file units)
 #: in some frame gets a translation channel.
 TRANSLATION_EPS = 1e-6
@@ -484,9 +488,11 @@ def _bind_pose(
     in, the right rest pose; a file's node transforms may hold some other pose (the
     three.js robot's default node pose has its head turned backwards). The spec puts the
     bind matrices in world space; some exporters put them in the skinned mesh node's
-    space, so both readings are tried. A reading is used only if it keeps every joint's
-    offset in its parent's frame (the skeleton's shape) within 0.1 % of the node
-    transforms'.
+    space, so both readings are tried. A reading is used only if it keeps the offsets of
+    :data:`BIND_POSE_AGREEMENT` of the joints in their parent's frame (the skeleton's
+    shape) within 0.1 % of the node transforms' (IK targets such as pole vectors may sit
+    elsewhere). Only rotations are taken from it: offsets stay the node translations,
+    which is what a glTF viewer plays back.
 
     Returns
     -------
@@ -516,12 +522,17 @@ def _bind_pose(
             rot = np.stack([_rotation_part(m[:3, :3])[0] for m in cand])
         except ValueError:
             continue
-        pos = cand[:, :3, 3] / unit_scale
+        pos = np.asarray(cand[:, :3, 3] / unit_scale, dtype=np.float64)
         offs = np.einsum(
             "kba,kb->ka", rot[parents[children]], pos[children] - pos[parents[children]]
         )
-        if np.abs(offs - node_offsets).max(initial=0.0) < 1e-3 * size:
-            return rot, pos
+        close = np.abs(offs - node_offsets).max(axis=1) < 1e-3 * size
+        if len(close) and close.mean() >= BIND_POSE_AGREEMENT:
+            # The same pose as the nodes' (float32 bind matrices): keep the exact nodes.
+            same = (
+                np.abs(rot - node_rot).max() < 1e-5 and np.abs(pos - node_pos).max() < 1e-3 * size
+            )
+            return None if same else (rot, pos)
     return None
 
 

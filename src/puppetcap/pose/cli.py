@@ -82,8 +82,15 @@ def _plot(rows: list[OcclusionRow], path: str) -> None:
         x = np.array([r.hidden for r in sub]) + (0.15 if method == "general" else -0.15)
         ax.bar(x, [float(r.p95_deg or 0.0) for r in sub], width=0.3, color=colour, alpha=0.35)
         ax.bar(x, [float(r.median_deg or 0.0) for r in sub], width=0.3, color=colour, label=method)
+    seen = [r for r in rows if r.method == "general" and r.state == "observed" and r.median_deg]
+    if seen:
+        x = np.array([r.hidden for r in seen]) - 0.45
+        ax.bar(x, [float(r.p95_deg or 0.0) for r in seen], width=0.12, color="0.5", alpha=0.35)
+        ax.bar(x, [float(r.median_deg or 0.0) for r in seen], width=0.12, color="0.5",
+               label="observed joints")  # fmt: skip
     ax.set_xlabel("hidden markers")
-    ax.set_ylabel("inferred joint error, deg (solid: median, light: 95th pct)")
+    ax.set_ylabel("joint angle error, deg")
+    ax.set_title("inferred joints by method (solid: median, light: 95th percentile)")
     ax.set_xticks(sorted({r.hidden for r in rows}))
     ax.legend()
     fig.tight_layout()

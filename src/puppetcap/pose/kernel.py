@@ -30,6 +30,9 @@ MAX_ITERATIONS = 100
 #: Convergence: largest parameter step (radians / metres) or relative cost decrease.
 STEP_TOL = 1e-10
 COST_TOL = 1e-10
+#: A recovered segment whose rotation has a larger 1-sigma uncertainty (radians, at the
+#: solver's stated marker noise) is not reported as inferred.
+MAX_INFERRED_SIGMA = 0.05
 #: Tilt (radians) of the extra starts for components containing the root.
 START_TILT = 0.4
 
@@ -432,6 +435,24 @@ def _determined(members, dof, col_start, jac):
                 for j in range(s, s + size):
                     if abs(vecs[j, e]) > 1e-4:
                         out[k] = False
+    # determinable in principle, but is it determined well? 1-sigma rotation uncertainty
+    # from the covariance (J^T J)^-1 of the sigma-weighted fit
+    full = jac.T @ jac
+    fvals, fvecs = np.linalg.eigh(full)
+    ftop = max(fvals[-1], 1e-30)
+    for k in range(members.shape[0]):
+        if not out[k]:
+            continue
+        m = members[k]
+        size = 1 if dof[m] == 1 else 3
+        s = col_start[k]
+        block = np.zeros((size, size))
+        for e in range(n_params):
+            if fvals[e] > 1e-12 * ftop:
+                v = fvecs[s : s + size, e]
+                block += np.outer(v, v) / fvals[e]
+        if np.sqrt(np.max(np.linalg.eigvalsh(block))) > MAX_INFERRED_SIGMA:
+            out[k] = False
     return out
 
 
@@ -808,3 +829,67 @@ def solve_frames(
             paper[f],
         )
     return rot, pos, state, paper
+
+
+@_jit
+def _euler_yxz(r):
+    """Euler YXZ ``(y, x, z)`` of ``r = Ry Rx Rz``; at ``cos x = 0``, ``z = 0``."""
+    out = np.empty(3)
+    s = min(1.0, max(-1.0, -r[1, 2]))
+    out[1] = np.arcsin(s)
+    if np.sqrt(max(0.0, 1.0 - s * s)) < 1e-9:
+        out[0] = np.arctan2(-r[2, 0], r[0, 0])
+        out[2] = 0.0
+    else:
+        out[0] = np.arctan2(r[0, 2], r[2, 2])
+        out[2] = np.arctan2(r[1, 0], r[1, 1])
+    return out
+
+
+@_jit
+def assemble(parent, dof, axis, rot, pos, seg_state):
+    """Per-frame outputs from segment poses, for frames ``(F, n, ...)``.
+
+    Returns ``camera_from_segment (F, n, 4, 4)``, ``parent_from_child (F, n, 4, 4)``,
+    ``angles (F, n, 3)`` (YXZ; hinges ``(angle, 0, 0)``), ``quaternions (F, n, 4)`` and
+    joint states ``(F, n)``; NaN where unknown.
+    """
+    n_frames, n = seg_state.shape
+    cfs = np.full((n_frames, n, 4, 4), np.nan)
+    pfc = np.full((n_frames, n, 4, 4), np.nan)
+    angles = np.full((n_frames, n, 3), np.nan)
+    quats = np.full((n_frames, n, 4), np.nan)
+    joint_state = seg_state.copy()
+    for f in range(n_frames):
+        for s in range(n):
+            if seg_state[f, s] == UNKNOWN:
+                continue
+            cfs[f, s, :3, :3] = rot[f, s]
+            cfs[f, s, :3, 3] = pos[f, s]
+            cfs[f, s, 3, :3] = 0.0
+            cfs[f, s, 3, 3] = 1.0
+        for s in range(n):
+            p = parent[s]
+            if p >= 0 and seg_state[f, p] > joint_state[f, s]:
+                joint_state[f, s] = seg_state[f, p]
+            if joint_state[f, s] == UNKNOWN:
+                continue
+            if p < 0:
+                r = rot[f, s].copy()
+                t = pos[f, s].copy()
+            else:
+                r = rot[f, p].T @ rot[f, s]
+                t = rot[f, p].T @ (pos[f, s] - pos[f, p])
+            pfc[f, s, :3, :3] = r
+            pfc[f, s, :3, 3] = t
+            pfc[f, s, 3, :3] = 0.0
+            pfc[f, s, 3, 3] = 1.0
+            q = _quat(r)
+            quats[f, s] = q
+            if dof[s] == 1:
+                angles[f, s, 0] = _hinge_angle(axis[s], r)
+                angles[f, s, 1] = 0.0
+                angles[f, s, 2] = 0.0
+            else:
+                angles[f, s] = _euler_yxz(r)
+    return cfs, pfc, angles, quats, joint_state

@@ -34,9 +34,13 @@ components start from the prior (or the rest pose), from each segment turned lik
 nearest seen descendant, and (with the root) from the root pitched +-23 degrees, and the
 best fit wins, with the ball joints' Euler YXZ limits (``limits_deg`` in the rig file) as a
 soft tie-break (this removes the mirror-like solutions of a hidden pelvis and chest). The
-damping pulls toward the start, not toward a prior pose, so exact data give exact angles;
-directions the data do not determine (found from the Jacobian's singular values) keep the
-prior and are reported as predicted (with a prior) or unknown. ``method="paper"`` uses the
+damping pulls toward the start, not toward a prior pose, so exact data give exact angles.
+A segment the data do not determine (a null direction of the Jacobian touches it) or
+determine only poorly (1-sigma rotation uncertainty from the fit's covariance
+``(J^T J)^-1`` above :data:`puppetcap.pose.kernel.MAX_INFERRED_SIGMA` = 0.05 rad, about 3
+degrees, at the stated marker noise -- e.g. a hidden pelvis with one hidden thigh, whose
+remaining joints lie within 3 cm of it) keeps the prior and is reported as predicted
+(with a prior) or unknown, never as inferred. ``method="paper"`` uses the
 closed forms of Eq. 7-10 where they apply (``PoseFrame.paper_applied``) and the general
 solver for the other components. The work is done by :mod:`puppetcap.pose.kernel`
 (numba).
@@ -53,13 +57,8 @@ from numpy.typing import ArrayLike
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.pose import kernel
-from puppetcap.pose.states import JointState, PoseFrame
-from puppetcap.rig.kinematics import (
-    invert_transform,
-    joint_angles_from_rotations,
-    joint_quaternions,
-    transform,
-)
+from puppetcap.pose.states import PoseFrame
+from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.model import FloatArray, IntArray
 
@@ -299,33 +298,27 @@ def solve_poses(
 def pose_frame_from_arrays(
     rig: Rig, rot: FloatArray, pos: FloatArray, seg_state: np.ndarray, paper: np.ndarray
 ) -> PoseFrame:
-    """Assemble a :class:`PoseFrame` (any leading frame axes) from segment poses.
+    """Assemble a :class:`PoseFrame` (no or one leading frame axis) from segment poses.
 
     Parameters
     ----------
     rig : Rig
-    rot : ndarray, shape (..., n_segments, 3, 3)
-    pos : ndarray, shape (..., n_segments, 3), metres
-    seg_state : ndarray, shape (..., n_segments), int (JointState)
-    paper : ndarray, shape (..., n_segments), bool
+    rot : ndarray, shape ([n_frames,] n_segments, 3, 3)
+    pos : ndarray, shape ([n_frames,] n_segments, 3), metres
+    seg_state : ndarray, shape ([n_frames,] n_segments), int (JointState)
+    paper : ndarray, shape ([n_frames,] n_segments), bool
     """
-    known = seg_state != JointState.UNKNOWN
-    camera_from_segment = transform(rot, pos)
-    camera_from_segment[~known] = np.nan
-    parents = rig.parents
-    child = np.flatnonzero(parents >= 0)
-    joint_state = seg_state.copy()
-    joint_state[..., child] = np.maximum(seg_state[..., child], seg_state[..., parents[child]])
-    pfc = camera_from_segment.copy()
-    pfc[..., child, :, :] = (
-        invert_transform(camera_from_segment[..., parents[child], :, :])
-        @ camera_from_segment[..., child, :, :]
+    a = rig_arrays(rig)
+    single = seg_state.ndim == 1
+    states = np.ascontiguousarray(seg_state[None] if single else seg_state, dtype=np.int64)
+    cfs, pfc, angles, quats, joint_state = kernel.assemble(
+        a.parent,
+        a.dof,
+        a.axis,
+        np.ascontiguousarray(rot[None] if single else rot),
+        np.ascontiguousarray(pos[None] if single else pos),
+        states,
     )
-    unknown = joint_state == JointState.UNKNOWN
-    pfc[unknown] = np.nan
-    safe = np.where(unknown[..., None, None], np.eye(3), pfc[..., :3, :3])
-    angles = joint_angles_from_rotations(rig, safe)
-    quats = joint_quaternions(safe)
-    angles[unknown] = np.nan
-    quats[unknown] = np.nan
-    return PoseFrame(camera_from_segment, pfc, angles, quats, seg_state, joint_state, paper)
+    if single:
+        return PoseFrame(cfs[0], pfc[0], angles[0], quats[0], states[0], joint_state[0], paper)
+    return PoseFrame(cfs, pfc, angles, quats, states, joint_state, paper)

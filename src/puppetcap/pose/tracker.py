@@ -74,13 +74,11 @@ class PoseTracker:
 
     def reset(self) -> None:
         """Forget the history (e.g. after a cut)."""
-        self.__init__(  # type: ignore[misc]
-            self.rig,
-            "paper" if self._paper else "general",
-            self.max_predicted_frames,
-            self.position_sigma,
-            self.rotation_sigma,
-        )
+        self._last[:] = np.nan
+        self._velocity[:] = 0.0
+        self._since[:] = self.max_predicted_frames + 1
+        self._root[:] = np.nan
+        self._root_velocity[:] = 0.0
 
     def predict(self) -> PoseFrame | None:
         """The prior for the next frame, or None before the first determined frame.
@@ -152,18 +150,19 @@ class PoseTracker:
             fresh = np.all(np.isfinite(self._root)) and self._since[0] == 0
             self._root_velocity = root - self._root if fresh else np.zeros(3)
             self._root = root.copy()
-        for s in range(self.rig.n_segments):
-            if joint_known[s]:
-                if np.all(np.isfinite(self._last[s])) and self._since[s] == 0:
-                    rel = self._last[s].T @ rot[s]
-                    axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
-                    self._velocity[s] = axis * angle
-                else:
-                    self._velocity[s] = 0.0
-                self._last[s] = rot[s]
-                self._since[s] = 0
-            else:
-                self._since[s] += 1
+        known_before = np.all(np.isfinite(self._last), axis=(1, 2))
+        fresh = joint_known & known_before & (self._since == 0)
+        current = np.where(joint_known[:, None, None], rot, np.eye(3))
+        before = np.where(known_before[:, None, None], self._last, np.eye(3))
+        rel = np.where(fresh[:, None, None], np.swapaxes(before, -1, -2) @ current, np.eye(3))
+        axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
+        self._velocity = np.where(
+            fresh[:, None],
+            axis * angle[:, None],
+            np.where(joint_known[:, None], 0.0, self._velocity),
+        )
+        self._last = np.where(joint_known[:, None, None], rot, self._last)
+        self._since = np.where(joint_known, 0, self._since + 1)
 
 
 def track_poses(

@@ -17,6 +17,7 @@ of shape (h, w, 3) spans ``u in [-0.5, w - 0.5]``. Triangles with any vertex clo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numba
@@ -244,7 +245,7 @@ class GBuffer:
 
     depth: FloatArray
     triangle_id: IntArray
-    attributes: FloatArray
+    attributes: NDArray[Any]
 
     @property
     def covered(self) -> NDArray[np.bool_]:
@@ -457,9 +458,9 @@ def shade(
     camera_from_world: FloatArray,
     lighting: Lighting,
     *,
-    texture: NDArray[np.float32] | None = None,
+    texture: NDArray[Any] | None = None,
     background: tuple[float, float, float] = (0.55, 0.55, 0.58),
-) -> NDArray[np.float32]:
+) -> NDArray[Any]:
     """Shade a G-buffer: texture or vertex colour, Lambert diffuse, Blinn-Phong specular.
 
     Surfaces are lit from both sides (normals are turned towards the viewer). With
@@ -515,10 +516,10 @@ def render(
     camera: PinholeCamera,
     lighting: Lighting,
     *,
-    texture: NDArray[np.float32] | None = None,
+    texture: NDArray[Any] | None = None,
     supersample: int = 2,
     background: tuple[float, float, float] = (0.55, 0.55, 0.58),
-) -> tuple[NDArray[np.float32], FloatArray]:
+) -> tuple[NDArray[Any], FloatArray]:
     """Render ``mesh`` seen by ``camera``: shaded image and depth.
 
     Parameters
@@ -556,10 +557,10 @@ def render(
 
 
 def distort_image(
-    image: NDArray[np.float32],
+    image: NDArray[Any],
     camera_matrix: FloatArray,
     distortion: FloatArray,
-) -> NDArray[np.float32]:
+) -> NDArray[Any]:
     """Apply OpenCV lens distortion to an ideal pinhole image (same intrinsics).
 
     Each output pixel is the ideal image sampled where its undistorted ray lands, so a

@@ -9,12 +9,13 @@ During each contact the target's ankle is held at one place: horizontally, where
 transferred motion puts it on average over the contact (so the target's own proportions,
 e.g. a robot's wide hips, are respected); vertically, at the target's standing ankle height
 plus the source ankle's lift above its own standing height, scaled (so a heel rising at
-the end of a step still rises). The hip-knee-ankle chain reaches it with an analytic
-two-bone IK that keeps the knee's bending plane; the foot keeps its transferred world
-orientation, then is pitched about the ankle so its lowest point is as high above the
-floor as the source's lowest foot point (scaled): on the floor when the source's is. The
-fix fades in and out over :data:`BLEND_SECONDS` around each contact so the legs do not
-jump.
+the end of a step still rises). Where a planted ankle is out of the leg's reach, the
+whole body is lowered just enough (:data:`REACH`). The hip-knee-ankle chain reaches it
+with an analytic two-bone IK that keeps the knee's bending plane; the foot keeps its
+transferred world orientation, then is pitched about the ankle so its lowest point is as
+high above the floor as the source's lowest foot point (scaled): on the floor when the
+source's is. The fix fades in and out over :data:`BLEND_SECONDS` around each contact so
+the legs do not jump.
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ CONTACT_HEIGHT = 0.06
 CONTACT_SPEED = 0.5
 #: Contacts shorter than this (seconds) are ignored.
 MIN_CONTACT_SECONDS = 0.06
+#: A planted leg is stretched to at most this fraction of its length; beyond it the
+#: body is lowered instead.
+REACH = 0.995
 #: Fade-in/out length of the IK fix around each contact, seconds.
 BLEND_SECONDS = 0.12
 
@@ -204,38 +208,38 @@ def plant_feet(
     src = transfer.source_world
     weights: dict[str, FloatArray] = {side: np.zeros(n_f) for side in SIDES}
     blend = max(1, round(BLEND_SECONDS / frame_time))
+    goals: dict[str, FloatArray] = {}
     for side in SIDES:
         foot_t = target_map.get(f"{side}_foot")
         foot_s = source_map.get(f"{side}_foot")
         if foot_t is None or foot_s is None:
             continue
-        hip_j, knee_j = target_map[f"{side}_upper_leg"], target_map[f"{side}_lower_leg"]
-        ankle_height = transfer.target_ankle_height
-        # How far the source ankle is above its standing height, in target scale.
-        lift = transfer.height_scale * (
-            src.positions[:, foot_s, 1] - transfer.source_ground - transfer.source_ankle_height
+        goals[side], weights[side] = _ankle_goal(
+            pos[:, foot_t], src.positions[:, foot_s], contacts.side(side), transfer, blend
         )
-        goal = pos[:, foot_t].copy()
-        weight = np.zeros(n_f)
-        flags = contacts.side(side)
-        for start, stop in contact_segments(flags):
-            planted = pos[start:stop, foot_t].mean(axis=0)
-            lo, hi = max(0, start - blend), min(n_f, stop + blend)
-            mapped = np.broadcast_to(planted, (hi - lo, 3)).copy()
-            mapped[:, 1] = transfer.target_ground + ankle_height + np.maximum(lift[lo:hi], 0.0)
-            ramp: FloatArray = np.ones(hi - lo)
-            frames = np.arange(lo, hi)
-            ramp = np.where(frames < start, (frames - lo + 1) / (start - lo + 1), ramp)
-            ramp = np.where(frames >= stop, (hi - frames) / (hi - stop + 1), ramp)
-            stronger = ramp > weight[lo:hi]
-            goal[lo:hi][stronger] = mapped[stronger]
-            weight[lo:hi] = np.maximum(weight[lo:hi], ramp)
-        active = weight > 0
-        if not np.any(active):
-            weights[side] = weight
+    # Where a planted foot is out of reach, lower the whole body just enough.
+    drop: FloatArray = np.zeros(n_f)
+    for side, goal in goals.items():
+        hip_j, knee_j = target_map[f"{side}_upper_leg"], target_map[f"{side}_lower_leg"]
+        foot_t = target_map[f"{side}_foot"]
+        reach = REACH * (
+            np.linalg.norm(pos[0, knee_j] - pos[0, hip_j])
+            + np.linalg.norm(pos[0, foot_t] - pos[0, knee_j])
+        )
+        h = pos[:, hip_j] - goal
+        flat = np.minimum(np.linalg.norm(h[:, [0, 2]], axis=1), reach)
+        need = h[:, 1] - np.sqrt(reach**2 - flat**2)
+        drop = np.maximum(drop, np.where(weights[side] > 0, need * weights[side], 0.0))
+    drop = np.maximum(drop, 0.0)
+    pos[:, :, 1] -= drop[:, None]
+    for side, goal in goals.items():
+        weight = weights[side]
+        foot_t = target_map[f"{side}_foot"]
+        hip_j, knee_j = target_map[f"{side}_upper_leg"], target_map[f"{side}_lower_leg"]
+        idx = np.flatnonzero(weight > 0)
+        if not len(idx):
             continue
         goal = weight[:, None] * goal + (1 - weight[:, None]) * pos[:, foot_t]
-        idx = np.flatnonzero(active)
         # The knee bends forward, so the shin leans backwards: opposite the facing.
         forward = facing(WorldMotion(pos[idx], rot[idx]), target_map)
         upper, lower = two_bone_ik(
@@ -255,8 +259,56 @@ def plant_feet(
         _place_toes(target, target_map, side, pos, rot, idx, weight[idx], low_height, -1, False)
         if n_points > 2:
             _place_toes(target, target_map, side, pos, rot, idx, weight[idx], low_height, 1, True)
-        weights[side] = weight
     return WorldMotion(pos, quaternion_normalize(rot)), weights
+
+
+def _ankle_goal(
+    ankle: FloatArray,
+    source_ankle: FloatArray,
+    flags: BoolArray,
+    transfer: Transfer,
+    blend: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Where one ankle is held, and how strongly, in each frame.
+
+    Parameters
+    ----------
+    ankle : ndarray, shape (n_frames, 3), metres
+        The target ankle after the rotation transfer.
+    source_ankle : ndarray, shape (n_frames, 3), metres
+    flags : ndarray, shape (n_frames,), bool
+        Source contacts of this foot.
+    transfer : Transfer
+    blend : int, frames
+        Fade length around each contact.
+
+    Returns
+    -------
+    goal : ndarray, shape (n_frames, 3), metres
+    weight : ndarray, shape (n_frames,), in [0, 1]
+    """
+    n_f = len(ankle)
+    # How far the source ankle is above its standing height, in target scale.
+    lift = transfer.height_scale * (
+        source_ankle[:, 1] - transfer.source_ground - transfer.source_ankle_height
+    )
+    goal = ankle.copy()
+    weight = np.zeros(n_f)
+    for start, stop in contact_segments(flags):
+        planted = ankle[start:stop].mean(axis=0)
+        lo, hi = max(0, start - blend), min(n_f, stop + blend)
+        mapped = np.broadcast_to(planted, (hi - lo, 3)).copy()
+        mapped[:, 1] = (
+            transfer.target_ground + transfer.target_ankle_height + np.maximum(lift[lo:hi], 0.0)
+        )
+        ramp: FloatArray = np.ones(hi - lo)
+        frames = np.arange(lo, hi)
+        ramp = np.where(frames < start, (frames - lo + 1) / (start - lo + 1), ramp)
+        ramp = np.where(frames >= stop, (hi - frames) / (hi - stop + 1), ramp)
+        stronger = ramp > weight[lo:hi]
+        goal[lo:hi][stronger] = mapped[stronger]
+        weight[lo:hi] = np.maximum(weight[lo:hi], ramp)
+    return goal, weight
 
 
 def _place_toes(

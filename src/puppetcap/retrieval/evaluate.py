@@ -4,16 +4,17 @@ For each database clip of the chosen classes, :func:`synthesise_input` makes pup
 from it as a person would:
 
 ``keyframe``
-    :data:`HumanModel.n_keyframes` key poses spread over a window of 2-4 s of the clip,
-    with timing jitter (a fraction of the spacing), per-joint amplitude error (the
-    deviation from the window's mean pose scaled by ``N(1, amplitude_sd)``), a constant
-    per-joint offset and per-pose noise. Every joint is posed (a person has time to set
-    each limb of a still puppet).
+    :data:`HumanModel.n_keyframes` key poses spread over a window of 2-4 s around the
+    clip's most active part (:func:`_action_start`), with timing jitter (a fraction of
+    the spacing), per-joint amplitude error (the deviation from the window's mean pose
+    scaled by ``N(1, amplitude_sd)``), a constant per-joint offset and per-pose noise.
+    Every joint is posed (a person has time to set each limb of a still puppet).
 ``continuous``
-    about 4 s of movement around the clip's most active part, at the person's own tempo (a speed factor drawn from
-    ``speed_range`` that drifts sinusoidally), moving only the ``limbs_at_once`` limbs
-    that move most in the clip (two hands, two limbs); the other limbs hold the pose they
-    had at the start. Offsets, amplitude error and a small noise as above.
+    about 4 s of movement around the clip's most active part, at the person's own tempo
+    (a speed factor drawn from ``speed_range`` that drifts sinusoidally), moving only the
+    ``limbs_at_once`` limbs that move most in the clip (two hands, two limbs); the other
+    limbs hold the pose they had at the start. Offsets, amplitude error and a small
+    noise as above.
 
 The root's heading is removed (the puppet faces the camera); the root stays in place.
 Then the puppet's markers are observed:

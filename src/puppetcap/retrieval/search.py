@@ -21,7 +21,7 @@ distributed search takes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -65,7 +65,9 @@ class Variant:
         In keyframe mode, match each key pose to one clip frame (strictly increasing),
         skipping the frames between (else the symmetric DTW steps).
     use_index : bool
-        Select candidates with the affected-joints index.
+        Select candidates with the affected-joints index ...
+    index_modes : tuple of str
+        ... in these query modes.
     joints : {"moved", "all"}
         Joints compared when the user asks for ``auto``.
     threshold : float, radians
@@ -81,6 +83,7 @@ class Variant:
     band: int = -1
     keyframe_step: bool = True
     use_index: bool = True
+    index_modes: tuple[str, ...] = ("keyframe", "continuous")
     joints: str = "moved"
     threshold: float = AFFECTED_THRESHOLD
     min_similarity: float = MIN_SIMILARITY
@@ -115,6 +118,7 @@ VARIANTS: dict[str, Variant] = {
             keyframe_step=False,
             joints="all",
         ),
+        Variant("default", cost="l1", index_modes=("keyframe",)),
         Variant("paper-subsequence", cost="canberra-paper", joints="all"),
         Variant("canberra", cost="canberra"),
         Variant("canberra-all", cost="canberra", joints="all"),
@@ -129,13 +133,20 @@ VARIANTS: dict[str, Variant] = {
             keyframe_step=False,
         ),
         Variant("l1", cost="l1"),
+        Variant("l1-noindex", cost="l1", use_index=False),
         Variant("geodesic", cost="geodesic"),
+        Variant("geodesic-noindex", cost="geodesic", use_index=False),
         Variant("position", cost="euclidean"),
     )
 }
 
-#: The variant used when none is named: the best on ``puppetcap eval retrieval``.
-DEFAULT_VARIANT = "canberra"
+#: The variant used when none is named: the best on ``puppetcap eval retrieval`` (all
+#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct): subsequence
+#: DTW with the wrapped angle difference (``l1``), keyframe step for key poses, the index
+#: for key poses only (with continuous input the user moves two limbs at a time, and the
+#: index then drops right answers more often than it removes wrong ones). ``l1`` and
+#: ``geodesic`` measured about equal and above both Canberra forms; ``l1`` is the cheapest.
+DEFAULT_VARIANT = "default"
 
 
 def get_variant(name: str) -> Variant:
@@ -360,7 +371,7 @@ class SearchEngine:
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
-        if variant.use_index and rows.size:
+        if variant.use_index and query.mode in variant.index_modes and rows.size:
             moved = moved_joints(query.angles, query.known, variant.threshold)
             moved[~chosen] = False
             rows = rows[
@@ -424,8 +435,3 @@ def search_sharded(
         for s in range(n_shards)
     ]
     return merge_top(lists, top)
-
-
-def with_options(variant: Variant, **changes: object) -> Variant:
-    """A copy of ``variant`` with some fields changed (e.g. ``use_index=False``)."""
-    return replace(variant, **changes)  # type: ignore[arg-type]

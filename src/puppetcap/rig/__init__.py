@@ -7,12 +7,14 @@ Public API:
 - :func:`forward_kinematics`, :func:`rest_pose`, joint-angle conversions
   (:mod:`puppetcap.rig.kinematics`);
 - :func:`rig_pose_from_motion`, :func:`joint_angles_from_motion`, :class:`RigPose`
-  (:mod:`puppetcap.rig.mapping`).
+  (:mod:`puppetcap.rig.mapping`);
+- :func:`calibrate_rig` (:mod:`puppetcap.rig.calibrate`), :func:`puppetcap.rig.plot.plot_rig`.
 
 Conventions: metres, radians, column vectors, ``a_from_b``; at the rest pose every segment
 frame is parallel to the root's (humanoids: T-pose, x left, y up, z forward).
 """
 
+from puppetcap.rig.calibrate import CalibrationReport, calibrate_rig
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     hinge_angle,
@@ -47,12 +49,14 @@ from puppetcap.rig.model import (
 __all__ = [
     "HUMANOID_SEGMENTS",
     "MARKER_DICTIONARIES",
+    "CalibrationReport",
     "MotionMappingError",
     "Rig",
     "RigError",
     "RigPose",
     "Segment",
     "builtin_rig_names",
+    "calibrate_rig",
     "detect_family",
     "forward_kinematics",
     "hinge_angle",

@@ -1,4 +1,4 @@
-"""``puppetcap rig ...`` commands: list rigs, calibrate a rig from a track file."""
+"""``puppetcap rig ...`` commands: list and draw rigs, calibrate a rig from a track file."""
 
 from __future__ import annotations
 
@@ -15,10 +15,14 @@ from puppetcap.skeleton.rotations import matrix_angle
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
-    """Add ``rig list`` and ``rig calibrate`` to the shared ``rig`` group."""
+    """Add ``rig list``, ``rig show`` and ``rig calibrate`` to the shared ``rig`` group."""
     rig = groups.group("rig")  # type: ignore[attr-defined]
-    show = rig.add_parser("list", help="list the built-in rigs and their segments")
-    show.set_defaults(handler=_list)
+    listing = rig.add_parser("list", help="list the built-in rigs and their segments")
+    listing.set_defaults(handler=_list)
+    show = rig.add_parser("show", help="draw a rig's rest pose with its markers (PNG)")
+    show.add_argument("rig", help="built-in rig name or rig YAML path")
+    show.add_argument("-o", "--output", required=True, metavar="PNG", help="image to write")
+    show.set_defaults(handler=_show)
     cal = rig.add_parser(
         "calibrate",
         help="estimate joint positions, bone lengths and marker placements from a capture",
@@ -55,6 +59,13 @@ def _list(args: argparse.Namespace) -> int:
                 f"{seg.marker_size * 1e3:.0f}", f"{seg.length * 1e3:.0f}",
             )  # fmt: skip
         console.print(table)
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from puppetcap.rig.plot import plot_rig
+
+    plot_rig(load_rig(args.rig), args.output)
     return 0
 
 

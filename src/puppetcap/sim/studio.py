@@ -101,7 +101,7 @@ class StudioSettings:
         return CameraModel(k, np.asarray(self.distortion, float), self.width, self.height)
 
 
-def marker_texture(rig: Rig) -> tuple[NDArray[np.float32], dict[int, tuple[float, ...]]]:
+def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float, float, float]]]:
     """A texture atlas of the rig's markers (each with its white quiet zone).
 
     Returns
@@ -116,7 +116,7 @@ def marker_texture(rig: Rig) -> tuple[NDArray[np.float32], dict[int, tuple[float
     tile = cell + 2 * margin
     ids = list(rig.marker_ids)
     atlas = np.ones((tile, tile * len(ids)), dtype=np.uint8) * 255
-    rects: dict[int, tuple[float, ...]] = {}
+    rects: dict[int, tuple[float, float, float, float]] = {}
     for k, marker_id in enumerate(ids):
         image = cv2.aruco.generateImageMarker(dictionary, marker_id, cell, borderBits=1)
         atlas[margin : margin + cell, k * tile + margin : k * tile + margin + cell] = image
@@ -160,7 +160,7 @@ _COLOURS = ((0.78, 0.62, 0.42), (0.70, 0.52, 0.36))
 def puppet_mesh(
     rig: Rig,
     world_from_segment: FloatArray,
-    rects: dict[int, tuple[float, ...]],
+    rects: dict[int, tuple[float, float, float, float]],
     hidden: set[int],
 ) -> Mesh:
     """The posed puppet: boxes, marker squares, and occluders over ``hidden`` segments.
@@ -383,9 +383,9 @@ class Studio:
             self.blur_samples = max(1, settings.blur_samples)
         if max_frames > 0:
             times = times[:max_frames]
-        self.times = times
+        self.times: FloatArray = np.asarray(times, dtype=np.float64)
         self.keyframes = keyframes
-        self.camera_from_world = place_camera(rig, self.world_from_segment, settings)
+        self.camera_from_world: FloatArray = place_camera(rig, self.world_from_segment, settings)
         self.texture, self.rects = marker_texture(rig)
         rng = np.random.default_rng(settings.seed)
         self.hidden = np.zeros((len(times), rig.n_segments), dtype=bool)
@@ -417,7 +417,7 @@ class Studio:
 
     def frames(
         self, progress: Callable[[int, int], None] | None = None
-    ) -> Iterator[tuple[NDArray[np.uint8], int]]:
+    ) -> Iterator[tuple[NDArray[Any], int]]:
         """Render every frame; yields (BGR uint8 image, frame index).
 
         The ground truth is complete in :attr:`ground_truth` once the iteration ends.
@@ -457,8 +457,10 @@ class Studio:
             frame = np.clip(noisy, 0, 255).astype(np.uint8)
             final = poses[-1]
             camera_from_marker[k] = self.camera_from_world @ final @ rig.segment_from_marker
-            assert depth is not None
-            visible[k] = _marker_visibility(rig, camera_from_marker[k], depth, self.camera, hidden)
+            if depth is not None:
+                visible[k] = _marker_visibility(
+                    rig, camera_from_marker[k], depth, self.camera, hidden
+                )
             if progress is not None:
                 progress(k + 1, n)
             yield np.ascontiguousarray(frame), k

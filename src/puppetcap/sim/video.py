@@ -10,7 +10,7 @@ import contextlib
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import cv2
 import imageio.v2 as imageio
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_path, atomic_write
 
-Frame = NDArray[np.uint8]
+Frame = NDArray[Any]
 
 
 class VideoError(PuppetcapError, ValueError):
@@ -57,7 +57,7 @@ class FrameWriter:
         self.fps = float(fps)
         self.count = 0
         self._stack = contextlib.ExitStack()
-        self._mp4: imageio.core.Format.Writer | None = None
+        self._mp4: Any = None
         self._y4m: IO | None = None
         self.kind = {".mp4": "mp4", ".y4m": "y4m"}.get(self.path.suffix.lower(), "png")
 
