@@ -22,8 +22,9 @@ channel value as float64):
   the Bandai files; a failing reader is shown and left out of that file's ratio.
 
 The ratio is ``read_bvh``'s throughput over the fastest other library's on the same
-file; the target is 5. As a check that the work is the same, pybvh's root positions
-must equal ``read_bvh``'s values bit for bit.
+file; the target is 5. The ratio of CPU times is printed beside it. As a check that
+the work is the same, pybvh's root positions must equal ``read_bvh``'s values bit for
+bit.
 
 Run: ``python benchmarks/run.py bvh`` or ``make bench``.
 """
@@ -195,7 +196,8 @@ def main() -> None:
             cpu_ratios.append(cpu_ratio)
             print(
                 f"{'':<40} ratio read_bvh / {fastest}: {ratio:.1f}x (CPU time: "
-                f"{cpu_ratio:.1f}x; {size_mb:.2f} MB, {n_frames} frames; {_same_values(path)})"
+                f"{cpu_ratio:.1f}x)\n"
+                f"{'':<40} {size_mb:.2f} MB, {n_frames} frames; {_same_values(path)}"
             )
         print()
     if ratios:
@@ -203,8 +205,8 @@ def main() -> None:
         verdict = "meets" if worst >= TARGET_RATIO else "misses"
         print(
             f"ratio to the fastest other reader: min {worst:.1f}x, max {max(ratios):.1f}x "
-            f"({verdict} the {TARGET_RATIO:.0f}x target); by CPU time min "
-            f"{min(cpu_ratios):.1f}x, max {max(cpu_ratios):.1f}x"
+            f"({verdict} the {TARGET_RATIO:.0f}x target); by CPU time "
+            f"min {min(cpu_ratios):.1f}x, max {max(cpu_ratios):.1f}x"
         )
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from puppetcap.formats.io import load_motion
 from puppetcap.paths import resolve_data_dir
-from puppetcap.pose import solve_poses
+from puppetcap.pose import PoseTracker, solve_pose, solve_poses
 from puppetcap.pose.evaluate import evaluate_occlusion
 from puppetcap.pose.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
 from puppetcap.rig import load_rig, rig_pose_from_motion
@@ -70,6 +70,25 @@ def time_per_frame_ms(n: int, n_hidden: int, method: str = "general") -> float:
         solve_poses(rig, cfm, method=method)
         best = min(best, time.perf_counter() - start)
     return 1e3 * best / n
+
+
+def single_frame_ms(n: int) -> tuple[float, float]:
+    """Per-call time of :func:`solve_pose` and :meth:`PoseTracker.update`, 2 hidden, ms."""
+    rig = load_rig("humanoid-10")
+    cfm = _frames(n, 2, seed=1)
+    frames = [
+        {rig.marker_ids[s]: c[s] for s in range(10) if np.all(np.isfinite(c[s]))} for c in cfm
+    ]
+    solve_pose(rig, frames[0])
+    start = time.perf_counter()
+    for markers in frames:
+        solve_pose(rig, markers)
+    one = (time.perf_counter() - start) / n
+    tracker = PoseTracker(rig)
+    start = time.perf_counter()
+    for markers in frames:
+        tracker.update(markers)
+    return 1e3 * one, 1e3 * (time.perf_counter() - start) / n
 
 
 def _baseline(n: int) -> dict[str, float]:
@@ -128,8 +147,16 @@ def main() -> None:
             f"speed-up x{slow[k] / fast[k]:.0f}"
         )
     print(f"  1 hidden, paper closed forms: {paper:.4f} ms")
+    one, tracked = single_frame_ms(300)
+    print(
+        f"  single-frame API, 2 hidden (dict in, PoseFrame out): solve_pose {one:.3f} ms, "
+        f"PoseTracker.update {tracked:.3f} ms"
+    )
     worst = max(fast.values())
-    print(f"  target <= 0.2 ms: worst {worst:.4f} ms ({'met' if worst <= 0.2 else 'MISSED'})")
+    print(
+        f"  target <= 0.2 ms (batched): worst {worst:.4f} ms "
+        f"({'met' if worst <= 0.2 else 'MISSED'})"
+    )
 
 
 if __name__ == "__main__":

@@ -72,17 +72,14 @@ def bench_kernel() -> None:
     known = np.ones((n, RIG_DIMS), dtype=bool)
     a = np.ascontiguousarray(q[:, :, 0])
     b = np.ascontiguousarray(x[:, :, 0], dtype=np.float64)
-    t_dtai = _best_of(lambda: dtw_ndim.distance_fast(a, b))
-    cells = n * m
-    print(f"kernel, {n} x {m} cells, {RIG_DIMS} dims (best of 5):")
-    print(f"  dtaidistance dtw_ndim.distance_fast (C): {t_dtai / cells * 1e9:7.2f} ns/cell")
+    runs: dict[str, Callable[[], object]] = {"dtaidistance": lambda: dtw_ndim.distance_fast(a, b)}
     for cost in ("canberra", "canberra-paper", "l1"):
         for subsequence in (False, True):
             options = DtwOptions(cost=cost, subsequence=subsequence, norm="none")
-            prepared = prepare_query(q, known, options)
+            p = prepare_query(q, known, options)
             kind, step, norm = options.codes
-
-            def run(p=prepared, k=kind, s=step, nm=norm, sub=subsequence, o=options) -> None:
+            label = f"{cost}, {'subsequence' if subsequence else 'whole clip'}"
+            runs[label] = lambda p=p, k=kind, s=step, nm=norm, sub=subsequence, o=options: (
                 dtw_kernel(
                     p.values,
                     p.weights,
@@ -99,13 +96,25 @@ def bench_kernel() -> None:
                     np.inf,
                     np.zeros(n),
                 )
-
-            t = _best_of(run)
-            label = f"{cost}, {'subsequence' if subsequence else 'whole clip'}"
-            print(
-                f"  puppetcap {label:32s}: {t / cells * 1e9:7.2f} ns/cell, "
-                f"{t_dtai / t:5.2f}x dtaidistance (target >= 2x)"
             )
+    # interleaved rounds, best per method: the machine is shared, load comes and goes
+    best = {name: np.inf for name in runs}
+    for fn in runs.values():
+        fn()
+    for _ in range(7):
+        for name, fn in runs.items():
+            start = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - start)
+    cells = n * m
+    t_dtai = best.pop("dtaidistance")
+    print(f"kernel, {n} x {m} cells, {RIG_DIMS} dims (best of 7 interleaved rounds):")
+    print(f"  dtaidistance dtw_ndim.distance_fast (C): {t_dtai / cells * 1e9:7.2f} ns/cell")
+    for label, t in best.items():
+        print(
+            f"  puppetcap {label:30s}: {t / cells * 1e9:7.2f} ns/cell, "
+            f"{t_dtai / t:5.2f}x dtaidistance (target >= 2x)"
+        )
 
 
 def _queries(db: MotionDb, engine: SearchEngine, count: int) -> dict[str, list[Query]]:

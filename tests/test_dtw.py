@@ -7,10 +7,12 @@ import pytest
 
 from puppetcap.retrieval.dtw import (
     COST_KINDS,
+    ClipSet,
     DtwOptions,
     clip_envelopes,
     dtw,
     frame_lower_bounds,
+    prepare_query,
 )
 from puppetcap.retrieval.reference import dtw_reference, local_cost_matrix
 from puppetcap.skeleton.rotations import random_quaternions
@@ -130,3 +132,25 @@ def test_bad_options_rejected() -> None:
     q = np.zeros((3, 2, 3))
     with pytest.raises(ValueError, match="known"):
         dtw(q, np.ones((3, 3), bool), q.astype(np.float32), DtwOptions())
+
+
+@pytest.mark.parametrize("cost", COST_KINDS)
+def test_batched_clip_set_equals_single_calls(cost: str) -> None:
+    rng = np.random.default_rng(21)
+    clips = [_random_case(rng, cost, 6, int(m))[2] for m in (40, 17, 65)]
+    q, known, _ = _random_case(rng, cost, 6, 10)
+    frames = np.concatenate(clips)
+    offsets = np.cumsum([0] + [len(c) for c in clips[:-1]])
+    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8)
+    options = DtwOptions(cost=cost)
+    prepared = prepare_query(q, known, options)
+    order = np.array([2, 0, 1])
+    bounds = clip_set.frame_bounds(prepared, order, options)
+    costs, starts, ends = clip_set.dtw_many(prepared, order, options)
+    for k, c in enumerate(order):
+        lo, hi = clip_envelopes(clips[c], block=8)
+        single = frame_lower_bounds(q, known, lo, hi, options)
+        assert bounds[k] == pytest.approx(single, rel=1e-9, abs=1e-12)
+        one = dtw(q, known, clips[c], options)
+        assert costs[k] == pytest.approx(one.cost, rel=1e-6)
+        assert (starts[k], ends[k]) == (one.start, one.end)

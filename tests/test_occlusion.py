@@ -88,3 +88,17 @@ def test_hidden_sets_sample_without_repeats() -> None:
     assert len(hidden_sets(10, 2, rng, 5)) == 45
     triples = hidden_sets(10, 3, rng, 20)
     assert len(triples) == len(set(triples)) == 20 and all(len(t) == 3 for t in triples)
+
+
+def test_continuous_mode_predicts_hidden_leaves(clips: list[str], capsys) -> None:
+    code, out, _ = _run(capsys, "--motions", *clips, "--frames", "6", "--triples", "2",
+                        "--continuous", "--json")  # fmt: skip
+    assert code == 0
+    rows = json.loads(out)["rows"]
+    by = {(r["hidden"], r["method"], r["state"]): r for r in rows}
+    # 4 leaves (forearms, shins) x 2 clips x 6 tracked frames, all predicted from the prior
+    assert by[(1, "general", "predicted")]["count"] == 4 * 2 * 6
+    assert (1, "general", "unknown") not in by
+    # 6 frames at 30 fps: the prediction is still close; inferred joints as in keyframes
+    assert by[(1, "general", "predicted")]["median_deg"] < 15
+    assert by[(1, "general", "inferred")]["median_deg"] < 3

@@ -148,3 +148,8 @@ def test_track_cli_errors(tmp_path: Path, capsys) -> None:
     cv2.imwrite(str(frames / "a.png"), np.zeros((48, 64, 3), np.uint8))
     assert main(["track", str(frames), "--rig", "humanoid-10", "--calib", str(bad), "-o", out]) == 2
     assert "camera_matrix" in capsys.readouterr().err
+    # live mode without a camera: a clear message, no traceback
+    assert main(["track", "--camera", "97", "--rig", "humanoid-10", "-o", out]) == 2
+    assert "cannot open camera 97" in capsys.readouterr().err
+    assert main(["calibrate-camera", "--camera", "97", "-o", str(tmp_path / "c.yaml")]) == 2
+    assert "cannot open camera 97" in capsys.readouterr().err

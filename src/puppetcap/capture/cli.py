@@ -275,6 +275,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         "median (deg)",
         "p95 (deg)",
         "joints known",
+        "observed median",
+        "observed p95",
     ):
         table.add_column(name, justify="right")
     for r in rows:
@@ -286,6 +288,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             f"{r.median_deg:.2f}",
             f"{r.p95_deg:.2f}",
             f"{r.coverage:.3f}",
+            f"{r.observed_median_deg:.2f}",
+            f"{r.observed_p95_deg:.2f}",
         )
     Console().print(table)
     return 0

@@ -87,17 +87,13 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
 
 
 def tracking_parameters() -> cv2.aruco.DetectorParameters:
-    """Leaner OpenCV parameters for video: three threshold windows, no corner refinement.
+    """OpenCV's default parameters (three threshold windows) without corner refinement.
 
     For frames where markers are at least about 20 px a side (the virtual studio, a
     webcam at arm's length); the tracker refines corners itself with ``cornerSubPix``.
     """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-    params.minMarkerPerimeterRate = 0.02
-    params.adaptiveThreshWinSizeMin = 7
-    params.adaptiveThreshWinSizeMax = 27
-    params.adaptiveThreshWinSizeStep = 10
     return params
 
 

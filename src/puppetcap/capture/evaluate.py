@@ -10,7 +10,9 @@ and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true in
   true projection);
 - joint angle error: for every non-root joint the tracker reports, the angle of the
   rotation between its ``parent_from_child`` and the true one (degrees); median and 95th
-  percentile over frames and joints; ``coverage`` is the fraction of those joints known.
+  percentile over frames and joints; ``coverage`` is the fraction of those joints known;
+  ``observed_*`` restrict the error to joints whose two markers were both seen (the
+  others are the pose stage's occlusion recovery).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from puppetcap.capture.ippe import marker_object_points
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.formats.io import load_motion
+from puppetcap.pose import JointState
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.rig.model import Rig
 from puppetcap.sim.studio import Studio, StudioSettings
@@ -47,6 +50,8 @@ class TrackingScore:
     median_deg: float
     p95_deg: float
     coverage: float
+    observed_median_deg: float
+    observed_p95_deg: float
 
     def as_dict(self) -> dict[str, float | int]:
         """The JSON row."""
@@ -58,6 +63,8 @@ class TrackingScore:
             "median_deg": round(self.median_deg, 3),
             "p95_deg": round(self.p95_deg, 3),
             "coverage": round(self.coverage, 4),
+            "observed_median_deg": round(self.observed_median_deg, 3),
+            "observed_p95_deg": round(self.observed_p95_deg, 3),
         }
 
 
@@ -77,6 +84,7 @@ class _Tally:
 
     def __post_init__(self) -> None:
         self.errors: list[float] = []
+        self.observed_errors: list[float] = []
 
 
 def evaluate_clip(
@@ -129,7 +137,10 @@ def evaluate_clip(
         if known.any():
             est_rot = joint_rotations_from_angles(rig, np.nan_to_num(est))[child][known]
             true_rot = joint_rotations_from_angles(rig, truth.joint_angles[k])[child][known]
-            tally.errors.extend(_geodesic_deg(est_rot, true_rot).tolist())
+            errors = _geodesic_deg(est_rot, true_rot)
+            tally.errors.extend(errors.tolist())
+            observed = np.asarray(result.pose.states)[child][known] == JointState.OBSERVED
+            tally.observed_errors.extend(errors[observed].tolist())
 
 
 def evaluate_tracking(
@@ -167,6 +178,7 @@ def evaluate_tracking(
         for path in motion_paths:
             evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress)
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
+        seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
         rows.append(
             TrackingScore(
                 hidden,
@@ -176,6 +188,8 @@ def evaluate_tracking(
                 float(np.median(errors)),
                 float(np.percentile(errors, 95)),
                 tally.known / max(tally.joints, 1),
+                float(np.median(seen)),
+                float(np.percentile(seen, 95)),
             )
         )
     return rows

@@ -90,12 +90,14 @@ UNIT_CANDIDATES: Mapping[str, float] = {
 TYPICAL_SPAN_M = 2.1
 
 #: Files of at least this many bytes may go to the compiled reader
-#: (:mod:`puppetcap.formats.bvh_numbers`, about 4x :func:`numpy.loadtxt`); smaller ones
-#: always use :func:`numpy.loadtxt`. Both give exactly the values ``float(token)`` gives.
+#: (:mod:`puppetcap.formats.bvh_numbers`, 5 to 8x :func:`numpy.loadtxt` on the shared
+#: files); smaller ones always use :func:`numpy.loadtxt`. Both give exactly the values
+#: ``float(token)`` gives.
 COMPILED_PARSE_BYTES = 256 * 1024
-#: Starting the compiled reader costs 1 to 3 s once per process (importing numba and
-#: loading its cache), so it starts by itself only after the process has read this many
-#: bytes of large BVH files; :func:`use_compiled_reader` starts it at once.
+#: Starting the compiled reader costs 1 to 5 s once per process (importing numba, 1 to
+#: 2 s, and loading its cache; more on a busy machine), so it starts by itself only after
+#: the process has read this many bytes of large BVH files; :func:`use_compiled_reader`
+#: starts it at once.
 COMPILED_AFTER_BYTES = 32 * 1024 * 1024
 #: Numbers outside the compiled reader's exact fast path (over 18 digits, exponents
 #: beyond 22, subnormals) that it hands to ``float()`` one by one; a file with more
@@ -121,7 +123,7 @@ class _CompiledReader:
 
 
 def use_compiled_reader() -> None:
-    """Start the compiled MOTION reader now (1 to 3 s once; compiles on first ever use).
+    """Start the compiled MOTION reader now (1 to 5 s once; compiles on first ever use).
 
     Worth it before reading many or large files (a motion database, a benchmark);
     otherwise it starts by itself after :data:`COMPILED_AFTER_BYTES`.
@@ -722,7 +724,11 @@ def _parse_large(
     from puppetcap.formats.bvh_numbers import OK, parse_rows
 
     status, values = parse_rows(
-        raw, n_frames, n_channels, start=newline + 1, max_slow=_MAX_SLOW_NUMBERS
+        raw,
+        n_frames,
+        n_channels,
+        start=newline + 1,
+        max_slow=_MAX_SLOW_NUMBERS,
     )
     return (joints, frame_time, values) if status == OK else None
 

@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import math
 import mmap
+from collections.abc import Callable
+from typing import Any, cast
 
 import numba
 import numpy as np
+import numpy.typing as npt
 from numba.core import types
 from numba.core.extending import intrinsic
 
@@ -42,7 +45,7 @@ _U10 = np.uint64(10)
 
 
 @intrinsic
-def _byte(typingctx, buf, index):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _load_byte(typingctx: Any, buf: Any, index: Any) -> Any:  # pragma: no cover
     """``buf[index]`` for a C-contiguous uint8 array, with no index wraparound or check.
 
     Numba's own indexing adds a test for negative indices to every load; the loops
@@ -56,15 +59,25 @@ def _byte(typingctx, buf, index):  # type: ignore[no-untyped-def]  # pragma: no 
     ):
         return None
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         array = context.make_array(signature.args[0])(context, builder, args[0])
         return builder.load(builder.gep(array.data, [args[1]]))
 
     return types.uint8(buf, index), codegen
 
 
+#: :func:`_load_byte` as called from compiled code: ``_byte(buf, index)``.
+_byte = cast(Callable[[npt.NDArray[np.uint8], int], int], _load_byte)
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
-def _parse(buf, start, out, pow10, slow):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _parse(
+    buf: npt.NDArray[np.uint8],
+    start: int,
+    out: FloatArray,
+    pow10: FloatArray,
+    slow: npt.NDArray[np.int64],
+) -> tuple[int, int]:  # pragma: no cover
     """Fill ``out`` from ``buf[start:]``, whose last byte is ``\\n``.
 
     Returns ``(status, n_slow)``: numbers outside the fast path are left in ``out`` as
@@ -105,7 +118,7 @@ def _parse(buf, start, out, pow10, slow):  # type: ignore[no-untyped-def]  # pra
         negative = c == 45  # -
         sign = -1.0 if negative else 1.0
         token_start = i
-        i += np.int64(negative) + np.int64(c == 43)
+        i += int(negative) + int(c == 43)
         mantissa = np.uint64(0)  # modulo 2**64: used only if no digit was lost
         begin = i
         d = np.uint8(_byte(buf, i) - 48)
@@ -137,7 +150,7 @@ def _parse(buf, start, out, pow10, slow):  # type: ignore[no-untyped-def]  # pra
             d = np.uint8(_byte(buf, i) - 48)
             while d < 10:
                 if exponent < 100000:
-                    exponent = exponent * 10 + np.int64(d)
+                    exponent = exponent * 10 + int(d)
                 i += 1
                 d = np.uint8(_byte(buf, i) - 48)
             if i == exp_begin:
@@ -175,7 +188,11 @@ def _parse(buf, start, out, pow10, slow):  # type: ignore[no-untyped-def]  # pra
 
 
 def parse_rows(
-    data: bytes | mmap.mmap, n_rows: int, n_cols: int, start: int = 0, max_slow: int = 0
+    data: bytes | mmap.mmap,
+    n_rows: int,
+    n_cols: int,
+    start: int = 0,
+    max_slow: int = 0,
 ) -> tuple[int, FloatArray]:
     """Parse ``n_rows`` lines of ``n_cols`` decimal numbers each.
 

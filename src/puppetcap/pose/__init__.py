@@ -2,7 +2,9 @@
 
 Public API: :class:`JointState`, :class:`PoseFrame`, :func:`solve_pose` (one frame),
 :func:`solve_poses` (batched keyframes), :class:`PoseTracker` (continuous mode), the track
-file (:mod:`puppetcap.pose.track`) and the paper's Euler formulas (:mod:`puppetcap.pose.euler`).
+file (:mod:`puppetcap.pose.track`), the paper's Euler formulas (:mod:`puppetcap.pose.euler`),
+synthetic observations with a stated noise model (:mod:`puppetcap.pose.synthetic`) and the
+occlusion evaluation behind ``puppetcap eval occlusion`` (:mod:`puppetcap.pose.evaluate`).
 
 Conventions: camera frame (OpenCV), metres, radians, column vectors, ``a_from_b``; angles
 in the layout of :mod:`puppetcap.rig.kinematics` (Euler YXZ; hinges ``(angle, 0, 0)``).

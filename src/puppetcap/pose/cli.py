@@ -42,6 +42,9 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
                    help="frames per motion, evenly spaced (default 20)")  # fmt: skip
     p.add_argument("--triples", type=int, default=20, metavar="N",
                    help="random hidden triples per frame (default 20)")  # fmt: skip
+    p.add_argument("--continuous", action="store_true",
+                   help="consecutive frames through the tracker (prior from recent frames, "
+                   "predicted joints) instead of independent keyframes")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="PNG", default=None,
                    help="also draw median / 95th percentile per hidden count")  # fmt: skip
@@ -120,6 +123,7 @@ def _occlusion(args: argparse.Namespace) -> int:
         rows = evaluate_occlusion(
             rig, motions, noise, seed=args.seed, frames_per_motion=args.frames,
             triples_per_frame=args.triples, progress=lambda: progress.advance(solve),
+            continuous=args.continuous,
         )  # fmt: skip
     if args.plot:
         _plot(rows, args.plot)
@@ -127,8 +131,8 @@ def _occlusion(args: argparse.Namespace) -> int:
         sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}, indent=1) + "\n")
         return 0
     table = Table(
-        title=f"occlusion recovery, rig {rig.name}, {len(motions)} motions x {args.frames} "
-        f"frames; noise: {noise.describe()}"
+        title=f"occlusion recovery ({'continuous' if args.continuous else 'keyframes'}), rig "
+        f"{rig.name}, {len(motions)} motions x {args.frames} frames; noise: {noise.describe()}"
     )
     for col in ("hidden", "method", "state", "count", "median deg", "p95 deg"):
         table.add_column(

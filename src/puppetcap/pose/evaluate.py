@@ -9,6 +9,12 @@ triples. The error of a joint is the geodesic angle between the solved and the t
 the number of hidden markers, the method and the joint's state. The paper's method is
 counted only for hidden sets where its closed forms recovered every hidden segment that
 was recovered at all (its Eq. 7-10 cases); the general solver for every hidden set.
+
+Keyframe mode (default) solves every frame on its own, so a segment that cannot be
+recovered is unknown. Continuous mode takes a window of consecutive frames (30 fps) from
+each motion and runs a :class:`~puppetcap.pose.PoseTracker`: all markers are seen for the
+first 5 frames, then the hidden set stays hidden, so such segments are predicted from the
+recent frames (until the tracker gives up) and the table has ``predicted`` rows.
 """
 
 from __future__ import annotations
@@ -20,15 +26,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from puppetcap.pose.solver import METHODS, solve_poses
-from puppetcap.pose.states import JointState
+from puppetcap.pose.states import JointState, PoseFrame
 from puppetcap.pose.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
+from puppetcap.pose.tracker import PoseTracker
 from puppetcap.rig.kinematics import joint_rotations_from_poses
 from puppetcap.rig.mapping import rig_pose_from_motion
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.model import FloatArray, Motion
 from puppetcap.skeleton.rotations import quaternion_from_matrix
 
-REPORTED_STATES = (JointState.OBSERVED, JointState.INFERRED, JointState.PREDICTED)
+#: Continuous mode: frame rate of the tracked window, and frames with every marker seen
+#: before the hidden ones disappear.
+CONTINUOUS_FPS = 30.0
+WARM_UP = 5
+
+
+def _paper_covers(frame: PoseFrame, hidden: tuple[int, ...]) -> bool:
+    """True if every recovered hidden segment was recovered by the paper's closed forms."""
+    recovered = [s for s in hidden if frame.segment_states[s] in (JointState.INFERRED,)]
+    return all(frame.paper_applied[s] for s in recovered)
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,7 @@ def evaluate_occlusion(
     triples_per_frame: int = 20,
     max_hidden: int = 3,
     progress: Callable[[], None] | None = None,
+    continuous: bool = False,
 ) -> list[OcclusionRow]:
     """Error statistics of occlusion recovery (see the module docstring).
 
@@ -108,12 +125,16 @@ def evaluate_occlusion(
     seed : int
         Seeds the noise and the sample of hidden triples.
     frames_per_motion : int
-        Frames taken evenly from each motion.
+        Frames taken evenly from each motion (continuous: consecutive frames at 30 fps
+        after the warm-up).
     triples_per_frame : int
         Random hidden sets per frame for 3 (and more) hidden markers.
     max_hidden : int
     progress : callable, optional
         Called once per motion done.
+    continuous : bool
+        Continuous mode (see the module docstring): consecutive frames through a
+        :class:`~puppetcap.pose.PoseTracker`, instead of independent keyframes.
 
     Returns
     -------
@@ -123,13 +144,42 @@ def evaluate_occlusion(
     rng = np.random.default_rng(seed)
     n = rig.n_segments
     errors: dict[tuple[int, str, int], list[FloatArray]] = {}
+
+    def collect(k: int, method: str, err: FloatArray, states: np.ndarray) -> None:
+        for state in JointState:
+            mask = states == state
+            chunk = err[mask] if state != JointState.UNKNOWN else np.full(int(mask.sum()), np.nan)
+            errors.setdefault((k, method, int(state)), []).append(chunk)
+
     for motion in motions:
         pose = rig_pose_from_motion(rig, motion)
-        frames = np.unique(np.linspace(0, pose.n_frames - 1, frames_per_motion).astype(int))
+        if continuous:
+            stride = max(1, round(motion.fps / CONTINUOUS_FPS))
+            length = (WARM_UP + frames_per_motion) * stride
+            first = int(rng.integers(0, max(1, pose.n_frames - length)))
+            frames = np.arange(first, min(pose.n_frames, first + length), stride)
+        else:
+            frames = np.unique(np.linspace(0, pose.n_frames - 1, frames_per_motion).astype(int))
         truth_pose = puppet_in_front(pose.world_from_segment[frames])
         truth = joint_rotations_from_poses(rig, truth_pose)
         observed = noisy_marker_poses(truth_pose @ rig.segment_from_marker, noise, rng)
         for k in range(max_hidden + 1):
+            if continuous:
+                for hidden in hidden_sets(n, k, rng, triples_per_frame):
+                    for method in reversed(METHODS):
+                        tracker = PoseTracker(rig, method)
+                        for f in range(len(frames)):
+                            seen = range(n) if f < WARM_UP else set(range(n)) - set(hidden)
+                            frame = tracker.update(
+                                {rig.marker_ids[s]: observed[f, s] for s in seen}
+                            )
+                            if f < WARM_UP or (
+                                method == "paper" and not _paper_covers(frame, hidden)
+                            ):
+                                continue
+                            err = rotation_error_deg(frame.parent_from_child[:, :3, :3], truth[f])
+                            collect(k, method, err, frame.states)
+                continue
             batch, truth_rows, hidden_rows = [], [], []
             for f in range(len(frames)):
                 for hidden in hidden_sets(n, k, rng, triples_per_frame):
@@ -150,15 +200,7 @@ def evaluate_occlusion(
                         ]
                         rows[i] = all(result.paper_applied[i, s] for s in recovered)
                 err = rotation_error_deg(result.parent_from_child[rows, :, :3, :3], truth_all[rows])
-                states = result.states[rows]
-                for state in JointState:
-                    mask = states == state
-                    key = (k, method, int(state))
-                    errors.setdefault(key, []).append(
-                        err[mask]
-                        if state != JointState.UNKNOWN
-                        else np.full(int(mask.sum()), np.nan)
-                    )
+                collect(k, method, err, result.states[rows])
         if progress is not None:
             progress()
     table = []

@@ -26,7 +26,7 @@ OBSERVED, INFERRED, PREDICTED, UNKNOWN = 0, 1, 2, 3
 _jit = numba.njit(cache=True, nogil=True)
 
 #: Levenberg-Marquardt iteration cap per start.
-MAX_ITERATIONS = 100
+MAX_ITERATIONS = 30
 #: Convergence: largest parameter step (radians / metres) or relative cost decrease.
 STEP_TOL = 1e-10
 COST_TOL = 1e-10

@@ -34,7 +34,8 @@ class JointState(IntEnum):
 
 @dataclass(frozen=True, eq=False)
 class PoseFrame:
-    """The rig's pose in one camera frame.
+    """The rig's pose in one camera frame (or in many: every field then has a leading
+    ``n_frames`` axis, as :func:`puppetcap.pose.solve_poses` returns it).
 
     Attributes
     ----------

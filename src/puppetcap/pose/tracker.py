@@ -66,9 +66,9 @@ class PoseTracker:
         self.position_sigma = position_sigma
         self.rotation_sigma = rotation_sigma
         n = rig.n_segments
-        self._last = np.full((n, 3, 3), np.nan)
-        self._velocity = np.zeros((n, 3))
-        self._since = np.full(n, max_predicted_frames + 1)
+        self._last: FloatArray = np.full((n, 3, 3), np.nan)
+        self._velocity: FloatArray = np.zeros((n, 3))
+        self._since: np.ndarray = np.full(n, max_predicted_frames + 1)
         self._root: FloatArray = np.full(3, np.nan)
         self._root_velocity: FloatArray = np.zeros(3)
 

@@ -275,17 +275,17 @@ def _dtw_kernel(
                 diag = _INF
                 diag_start = -1
             for j in range(lo, hi + 1):
-                best = diag
-                best_start = diag_start
+                # selects, not branches: the comparisons are unpredictable
                 up = prev[j]
-                if up < best:
-                    best = up
-                    best_start = prev_start[j]
-                if left < best:
-                    best = left
-                    best_start = left_start
+                up_start = prev_start[j]
+                take_up = up < diag
+                best = up if take_up else diag
+                best_start = up_start if take_up else diag_start
+                take_left = left < best
+                best = left if take_left else best
+                best_start = left_start if take_left else best_start
                 diag = up
-                diag_start = prev_start[j]
+                diag_start = up_start
                 value = best + cost[j]
                 curr[j] = value
                 curr_start[j] = best_start
@@ -301,9 +301,9 @@ def _dtw_kernel(
                 curr[j] = value
                 curr_start[j] = run_start
                 row_min = min(row_min, value)
-                if prev[j] < run:
-                    run = prev[j]
-                    run_start = prev_start[j]
+                take = prev[j] < run
+                run = prev[j] if take else run
+                run_start = prev_start[j] if take else run_start
         if row_min + lb_rest[i] > limit:
             return _INF, -1, -1
         prev, curr = curr, prev
@@ -411,6 +411,63 @@ def _batch_bounds_serial(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
     out = np.empty((clips.shape[0], q.shape[0]), dtype=np.float64)
     for c in range(clips.shape[0]):
         _clip_bounds(q, w, cols, lo, hi, block_offsets, clips[c], kind, tau, out[c])
+    return out
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def _frame_block_bounds(q, w, cols, i, lo_t, hi_t, kind, tau, row):
+    """Bounds of query frame ``i`` against every block, into ``row`` (per-dimension costs).
+
+    ``lo_t``, ``hi_t`` are the envelopes transposed, shape (n_groups, n_dims, n_blocks), so
+    the inner loop runs over contiguous blocks (SIMD); the same bound as :func:`_frame_bound`.
+    """
+    two_pi = 2.0 * np.pi
+    n_blocks = row.shape[0]
+    row[:] = 0.0
+    for a in range(q.shape[1]):
+        wa = np.float64(w[i, a])
+        if wa == 0.0:
+            continue
+        c = cols[a]
+        for d in range(q.shape[2]):
+            u = np.float64(q[i, a, d])
+            au = abs(u)
+            lo = lo_t[c, d]
+            hi = hi_t[c, d]
+            if kind == 0:
+                for b in range(n_blocks):
+                    v = min(max(u, lo[b]), hi[b])
+                    row[b] += wa * abs(u - v) / max(au + abs(v), 1e-300)
+            else:
+                uw = _wrap(u)
+                for b in range(n_blocks):
+                    d1 = abs(uw - lo[b])
+                    d1 = min(d1, two_pi - d1)
+                    d2 = abs(uw - hi[b])
+                    d2 = min(d2, two_pi - d2)
+                    inside = lo[b] <= uw and uw <= hi[b]
+                    dist = 0.0 if inside else min(d1, d2)
+                    if kind == 1:
+                        row[b] += wa * dist / (au + max(abs(lo[b]), abs(hi[b])) + tau)
+                    else:
+                        row[b] += wa * dist
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
+    """Per-frame bounds against listed clips via :func:`_frame_block_bounds` (parallel)."""
+    n = q.shape[0]
+    n_blocks = lo_t.shape[2]
+    out = np.empty((clips.shape[0], n), dtype=np.float64)
+    for i in numba.prange(n):
+        row = np.empty(n_blocks, dtype=np.float64)
+        _frame_block_bounds(q, w, cols, i, lo_t, hi_t, kind, tau, row)
+        for c in range(clips.shape[0]):
+            clip = clips[c]
+            best = _INF
+            for b in range(block_offsets[clip], block_offsets[clip + 1]):
+                best = min(best, row[b])
+            out[c, i] = best * BOUND_MARGIN
     return out
 
 
@@ -735,6 +792,9 @@ class ClipSet:
         else:
             shape = (0,) + frames.shape[1:]
             self.lo, self.hi = np.zeros(shape), np.zeros(shape)
+        #: Envelopes transposed to (n_groups, n_dims, n_blocks) for the vectorised bounds.
+        self.lo_t = np.ascontiguousarray(np.transpose(self.lo, (1, 2, 0)))
+        self.hi_t = np.ascontiguousarray(np.transpose(self.hi, (1, 2, 0)))
 
     @property
     def n_clips(self) -> int:
@@ -753,6 +813,21 @@ class ClipSet:
         if clips.size == 0:
             return np.zeros((0, query.n_frames))
         clips = np.ascontiguousarray(clips, dtype=np.int64)
+        kind = options.codes[0]
+        if kind <= 2:
+            return np.asarray(
+                _batch_block_bounds(
+                    query.values,
+                    query.weights,
+                    query.columns,
+                    self.lo_t,
+                    self.hi_t,
+                    self.block_offsets,
+                    clips,
+                    kind,
+                    options.tau,
+                )
+            )
         run = (
             _batch_bounds_parallel
             if self._parallel(query, clips, 1) and self.block > 1
