@@ -16,9 +16,9 @@ channel value as float64):
 - ``puppetcap read_bvh numpy``: the :func:`numpy.loadtxt` path a short single command
   takes before the compiled reader pays for its start-up;
 - ``puppetcap load_bvh``: ``read_bvh`` plus conversion to a Motion (quaternions);
-- ``pybvh read_bvh_file`` with ``world_up="+y"`` (its fastest setting: it skips the
-  up-axis guess; values in radians), and ``bvhio readAsBvh`` (values into per-joint
-  keyframe lists). pybvh assumes three channels on non-root joints and so cannot read
+- ``pybvh read_bvh_file`` with ``world_up="+y"`` (no up-axis guess, though that costs
+  it nothing measurable; values in radians), and ``bvhio readAsBvh`` (values into
+  per-joint keyframe lists). pybvh assumes three channels on non-root joints and so cannot read
   the Bandai files; a failing reader is shown and left out of that file's ratio.
 
 The ratio is ``read_bvh``'s throughput over the fastest other library's on the same
@@ -49,7 +49,7 @@ from puppetcap.paths import resolve_data_dir
 
 TARGET_RATIO = 5.0
 N_FILES = 4
-REPEATS = 7
+REPEATS = 10
 OURS = "puppetcap read_bvh"
 
 

@@ -10,13 +10,14 @@ numbers it hands over) and by both readers of :func:`puppetcap.formats.bvh.parse
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats.bvh import BvhParseError, parse_bvh
+from puppetcap.formats.bvh import BvhParseError, parse_bvh, read_bvh
 from puppetcap.formats.bvh_numbers import MALFORMED, NOT_FAST, OK, parse_rows
 
 HARD_TOKENS = [
@@ -168,3 +169,27 @@ def test_both_bvh_readers_equal_float(frames: list[tuple[str, str, str]]) -> Non
     assert _bits(parse_bvh(text.encode(), reader="compiled").values) == expected
     assert _bits(parse_bvh(text, reader="compiled").values) == expected
     assert _bits(parse_bvh(text.encode(), reader="numpy").values) == expected
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        (b"OFFSET", b"OFFSTE", "'OFFSET'"),  # in the hierarchy
+        (b"Frame Time:", b"Frame Tim:", "'Frame Time:'"),  # in the MOTION header
+        (b" 0 0 0 ", b" 0 0x0 ", "a finite number"),  # in a frame line
+    ],
+)
+def test_errors_in_a_memory_mapped_file_are_located(
+    data_dir: Path, tmp_path: Path, old: bytes, new: bytes, expected: str
+) -> None:
+    """read_bvh maps large files for the compiled reader; their errors still name the line."""
+    source = data_dir / "cmu" / "bvh" / "01_01.bvh"
+    raw = source.read_bytes()
+    at = raw.index(old, raw.index(b"MOTION") if old == b" 0 0 0 " else 0)
+    broken = tmp_path / "broken.bvh"
+    broken.write_bytes(raw[:at] + new + raw[at + len(old) :])
+    with pytest.raises(BvhParseError, match=expected) as error:
+        read_bvh(broken, reader="compiled")
+    assert error.value.line == raw[:at].count(b"\n") + 1
+    compiled, general = read_bvh(source, reader="compiled"), read_bvh(source, reader="numpy")
+    assert _bits(compiled.values) == _bits(general.values)

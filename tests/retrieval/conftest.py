@@ -28,5 +28,5 @@ def shared_db(shared_build: BuildReport) -> MotionDb:
 
 @pytest.fixture(scope="session")
 def engine(shared_db: MotionDb) -> SearchEngine:
-    """A search engine over the shared database."""
-    return SearchEngine(shared_db)
+    """A search engine over the shared database that always prunes (never compares all)."""
+    return SearchEngine(shared_db, direct_below=0)

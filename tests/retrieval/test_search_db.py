@@ -72,6 +72,8 @@ def test_pruned_search_equals_brute_force_and_shards_merge(engine: SearchEngine,
         assert stats.completed + stats.abandoned + stats.pruned_by_bound == stats.candidates
         sharded = search_sharded(engine, query, VARIANTS[name], 5, 3)
         assert sharded == got
+        direct = SearchEngine(engine.db, engine.rig, direct_below=10**6)
+        assert direct.search(query, VARIANTS[name], 5) == got
 
 
 def test_pruning_skips_most_candidates(engine: SearchEngine) -> None:

@@ -44,6 +44,7 @@ from puppetcap.capture.ippe import (
     MarkerPose,
     choose_marker_pose,
     is_ambiguous,
+    marker_object_points,
     marker_pose_candidates,
 )
 from puppetcap.pose import PoseFrame, solve_pose
@@ -58,8 +59,9 @@ FloatArray = NDArray[np.float64]
 JOINT_GAP_DECISIVE_M = 0.004
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
-#: least this often (frames), so a marker that reappears is picked up quickly.
-REDETECT_WHILE_MISSING = 4
+#: least this often (frames); in between, the crops also cover where the pose stage
+#: expects the missing markers, so a marker that reappears there is picked up at once.
+REDETECT_WHILE_MISSING = 3
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
@@ -166,6 +168,7 @@ class MarkerTracker:
         self.rig = rig
         self.use_prior = use_prior
         self._pose_tracker = PoseTracker(rig)
+        self._last_pose: PoseFrame | None = None
         self.camera = camera
         self.redetect_every = max(1, int(redetect_every))
         self.smooth = smooth
@@ -198,6 +201,7 @@ class MarkerTracker:
         self._filters.clear()
         self._since_full = 0
         self._pose_tracker.reset()
+        self._last_pose = None
 
     def _search_window(
         self, det: MarkerDetection, velocity: FloatArray, width: int, height: int
@@ -219,11 +223,18 @@ class MarkerTracker:
         """
         height, width = gray.shape
         tiles = []
-        for marker_id, previous in self._previous.items():
+        required = set(self._previous)
+        places_to_look = dict(self._previous)
+        places_to_look.update(
+            {k: v for k, v in self._expected_missing(width, height).items() if k not in required}
+        )
+        for marker_id, previous in places_to_look.items():
             velocity = self._velocity.get(marker_id, np.zeros(2))
             x0, y0, x1, y1 = self._search_window(previous, velocity, width, height)
             if x1 - x0 < 8 or y1 - y0 < 8:
-                return None
+                if marker_id in required:
+                    return None
+                continue
             crop = gray[y0:y1, x0:x1]
             scale = min(1.0, SEARCH_SIDE_PX / max(previous.side_px, 1.0))
             if scale < 1.0:
@@ -261,8 +272,45 @@ class MarkerTracker:
                 found[marker_id] = MarkerDetection(marker_id, refine_corners_subpix(gray, corners))
                 break
             else:
-                return None
+                if marker_id in required:
+                    return None
         return found
+
+    def _expected_missing(self, width: int, height: int) -> dict[int, MarkerDetection]:
+        """Where the pose stage expects markers not tracked last frame (projected corners).
+
+        Uses the last frame's segment poses (seen, inferred or predicted); markers that would
+        be out of view, turned away or smaller than 10 px are left out.
+        """
+        pose = self._last_pose
+        out: dict[int, MarkerDetection] = {}
+        if pose is None:
+            return out
+        for s, seg in enumerate(self.rig.segments):
+            if seg.marker_id in self._previous or not np.all(
+                np.isfinite(pose.camera_from_segment[s])
+            ):
+                continue
+            camera_from_marker = pose.camera_from_segment[s] @ seg.segment_from_marker
+            toward = -camera_from_marker[:3, 3]
+            depth = camera_from_marker[2, 3]
+            if depth < 0.02 or camera_from_marker[:3, 2] @ toward < 0.2 * np.linalg.norm(toward):
+                continue
+            obj = marker_object_points(seg.marker_size)
+            pixels, _ = cv2.projectPoints(
+                obj,
+                cv2.Rodrigues(camera_from_marker[:3, :3])[0],
+                camera_from_marker[:3, 3],
+                self.camera.camera_matrix,
+                self.camera.distortion,
+            )
+            corners = pixels.reshape(4, 2).astype(np.float64)
+            inside = (corners >= 0).all() and (corners[:, 0] < width).all()
+            if inside and (corners[:, 1] < height).all():
+                det = MarkerDetection(seg.marker_id, corners)
+                if det.side_px >= 10:
+                    out[seg.marker_id] = det
+        return out
 
     def _detect(self, gray: NDArray[Any]) -> tuple[list[MarkerDetection], bool]:
         period = self.redetect_every
@@ -411,5 +459,6 @@ class MarkerTracker:
             frame.pose = self._pose_tracker.update(markers)
         else:
             frame.pose = solve_pose(rig, markers)
+        self._last_pose = frame.pose
         self._index += 1
         return frame

@@ -600,8 +600,8 @@ def read_bvh(path: str | Path, reader: str = "auto") -> BvhFile:
         size = os.fstat(file.fileno()).st_size
         compiled = _want_compiled(reader, size)
         if compiled and size > 0:
-            # The compiled reader reads the file's pages in place: no copy into fresh
-            # memory (whose page faults cost as much as half the parse).
+            # The compiled reader reads the file's pages in place: copying the file into
+            # fresh memory first took about half as long as the whole parse.
             quick = _parse_mapped(file, str(path))
             if quick is not None:
                 return BvhFile(quick[0], quick[1], quick[2], path)
@@ -687,9 +687,10 @@ def _parse_large(
 
     Decodes only the hierarchy and hands the MOTION block's bytes to the compiled
     reader. Anything unusual (no plain ``MOTION`` line, a bad frame line, old Mac line
-    endings, numbers outside the exact fast path) returns None and the caller takes the
-    general path, which also gives the located error message (a BvhParseError raised
-    here is discarded by the caller for the same reason).
+    endings, more than ``_MAX_SLOW_NUMBERS`` numbers outside the reader's exact fast path)
+    returns None and the caller takes the general path, which also gives the located
+    error message (a BvhParseError raised here is discarded by the caller for the same
+    reason).
     """
     match = _MOTION_LINE.search(raw)
     if match is None:

@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -22,10 +24,13 @@ from puppetcap.formats.io import find_motion_files
 from puppetcap.motiondb.build import DEFAULT_FPS, BuildReport, add_files, build_database
 from puppetcap.motiondb.storage import MotionDb, remove_motions
 
+if TYPE_CHECKING:
+    from puppetcap.cli import CommandGroups
 
-def register(commands: argparse._SubParsersAction, groups: object) -> None:
+
+def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
     """Add the ``db`` sub-commands."""
-    db = groups.group("db")  # type: ignore[attr-defined]
+    db = groups.group("db")
     build = db.add_parser(
         "build",
         help="build a motion database from BVH / ASF+AMC files and folders",
@@ -63,7 +68,11 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     info.set_defaults(handler=run_info)
 
 
-def _progress_files(sources: list[str], verb: str, work: object) -> BuildReport:
+def _progress_files(
+    sources: list[str],
+    verb: str,
+    work: Callable[[list[Path], Callable[[Path], None]], BuildReport],
+) -> BuildReport:
     files = find_motion_files(sources)
     if not files:
         raise PuppetcapError(f"no .bvh or .amc files found in {', '.join(sources)}")
@@ -80,7 +89,7 @@ def _progress_files(sources: list[str], verb: str, work: object) -> BuildReport:
         def step(path: Path) -> None:
             progress.update(task, advance=1, description=path.name)
 
-        return work(files, step)  # type: ignore[operator]
+        return work(files, step)
 
 
 def _report(report: BuildReport, verb: str) -> int:
@@ -156,12 +165,15 @@ def run_info(args: argparse.Namespace) -> int:
         return 0
     console = Console(highlight=False)
     sys.stdout.write(
-        f"{summary['path']}: {summary['motions']} motions, {summary['frames']} frames "
-        f"({float(summary['seconds']) / 60:.1f} min at {summary['fps']:g} fps), "  # type: ignore[arg-type]
-        f"rig {summary['rig']}, {int(summary['bytes']) / 1e6:.1f} MB of frames\n"  # type: ignore[call-overload]
+        f"{db.path}: {len(db.records)} motions, {db.total_frames} frames "
+        f"({db.total_frames / db.fps / 60:.1f} min at {db.fps:g} fps), "
+        f"rig {db.rig}, {db.frames.nbytes / 1e6:.1f} MB of frames\n"
     )
     table = Table("class", "motions")
-    for label, count in summary["classes"].items():  # type: ignore[attr-defined]
+    counts: dict[str, int] = {}
+    for r in db.records:
+        counts[r.label] = counts.get(r.label, 0) + 1
+    for label, count in sorted(counts.items()):
         table.add_row(label, str(count))
     console.print(table)
     if args.motions:

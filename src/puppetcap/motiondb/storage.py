@@ -33,6 +33,7 @@ import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -354,7 +355,7 @@ def _write_meta(
 
 
 def _append(
-    handle: object,
+    handle: IO[bytes],
     motions: Iterable[NewMotion],
     n_joints: int,
     first_id: int,
@@ -372,7 +373,7 @@ def _append(
                 path=m.source,
             )
         wrapped = wrap_angles(angles)
-        handle.write(np.ascontiguousarray(wrapped, dtype=np.float32).tobytes())  # type: ignore[attr-defined]
+        handle.write(np.ascontiguousarray(wrapped, dtype=np.float32).tobytes())
         records.append(
             MotionRecord(
                 next_id,

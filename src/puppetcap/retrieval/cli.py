@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rich.console import Console
@@ -40,10 +41,13 @@ from puppetcap.retrieval.search import (
     get_variant,
 )
 
+if TYPE_CHECKING:
+    from puppetcap.cli import CommandGroups
+
 DEFAULT_CLASSES = "walk,kick,throw"
 
 
-def register(commands: argparse._SubParsersAction, groups: object) -> None:
+def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
     """Add ``search`` and ``eval retrieval``."""
     search = commands.add_parser(
         "search",
@@ -76,7 +80,7 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     )
     search.set_defaults(handler=run_search)
 
-    ev = groups.group("eval").add_parser(  # type: ignore[attr-defined]
+    ev = groups.group("eval").add_parser(
         "retrieval",
         help="leave-one-out retrieval accuracy with synthetic puppet input",
         description="Top-1/top-3 accuracy per class, mode and occlusion beside the paper's.",
@@ -144,15 +148,16 @@ def run_search(args: argparse.Namespace) -> int:
         f"{', '.join(stats.compared_joints)}; {stats.candidates} candidates, "
         f"{stats.completed} compared in full",
     )
-    for row in results:
+    for rank, m in enumerate(matches, start=1):
+        r = db.record(m.motion_id)
         table.add_row(
-            str(row["rank"]),
-            str(row["motion_id"]),
-            str(row["trial"]),
-            str(row["class"]),
-            f"{row['score']:.4f}",
-            f"{row['frames'][0]}-{row['frames'][1]}",  # type: ignore[index]
-            str(row["description"]),
+            str(rank),
+            str(m.motion_id),
+            r.trial,
+            r.label,
+            f"{m.score:.4f}",
+            f"{m.start}-{m.end}",
+            r.description,
         )
     console.print(table)
     return 0

@@ -230,8 +230,8 @@ def _dtw_kernel(
     limit = threshold * scale
     prev = np.full(m, _INF)
     curr = np.full(m, _INF)
-    prev_start = np.full(m, -1, dtype=np.int64)
-    curr_start = np.full(m, -1, dtype=np.int64)
+    prev_start = np.full(m, -1, dtype=np.int32)
+    curr_start = np.full(m, -1, dtype=np.int32)
     cost = np.empty(m, dtype=np.float32)
     tmp = np.empty(m, dtype=np.float32)
     use_band = band >= 0 and not subsequence and step == 0
@@ -243,8 +243,11 @@ def _dtw_kernel(
             lo = max(0, int(np.ceil(centre - band)))
             hi = min(m - 1, int(np.floor(centre + band)))
         _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, cost, tmp)
-        curr[:] = _INF
-        curr_start[:] = -1
+        if use_band:
+            # cells outside the band stay unreachable; without a band every cell of the
+            # row is written below (row 0 starts from the initial INF arrays)
+            curr[:] = _INF
+            curr_start[:] = -1
         row_min = _INF
         if i == 0:
             if subsequence:
@@ -264,6 +267,17 @@ def _dtw_kernel(
                 curr[0] = cost[0]
                 curr_start[0] = 0
                 row_min = cost[0]
+        elif step == 0 and not subsequence:
+            # whole clip: the path starts at (0, 0), no start to track
+            left = _INF
+            diag = prev[lo - 1] if lo > 0 else _INF
+            for j in range(lo, hi + 1):
+                up = prev[j]
+                value = min(min(diag, up), left) + cost[j]
+                diag = up
+                curr[j] = value
+                left = value
+                row_min = min(row_min, value)
         elif step == 0:
             # (i-1, j-1), (i-1, j), (i, j-1); ties prefer that order
             left = _INF

@@ -10,6 +10,7 @@ The pipeline (the paper's Section 4, with the variants the evaluation compares):
 3. Every candidate gets a lower bound from per-block envelopes; candidates are visited in
    increasing bound order and the compiled DTW kernel abandons a candidate as soon as it
    cannot beat the current k-th best. Visiting stops when the next bound exceeds it.
+   With few candidates (``direct_below``) all are compared in full instead: faster there.
 4. Results are ranked by (cost, motion id); each carries the matched segment ``[start, end]``
    (database frames at the database rate).
 
@@ -37,6 +38,9 @@ from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
 from puppetcap.retrieval.features import COST_FEATURE, compute_features
 from puppetcap.rig.model import Rig, load_rig
+
+#: Candidate counts up to which a search compares every candidate in full (no bounds).
+DIRECT_BELOW = 400
 
 #: Query modes: a handful of key poses, or a continuous window of frames.
 MODES = ("keyframe", "continuous")
@@ -235,10 +239,17 @@ class SearchEngine:
     db : MotionDb
     rig : Rig, optional
         Default: the database's rig, by name.
+    direct_below : int
+        With at most this many candidates every one is compared in full, without bounds
+        (measured faster for small databases: ``benchmarks/bench_retrieval.py``); the
+        result is the same either way.
     """
 
-    def __init__(self, db: MotionDb, rig: Rig | None = None) -> None:
+    def __init__(
+        self, db: MotionDb, rig: Rig | None = None, direct_below: int = DIRECT_BELOW
+    ) -> None:
         self.db = db
+        self.direct_below = direct_below
         self.rig = rig if rig is not None else load_rig(db.rig)
         if self.rig.n_segments != db.n_joints:
             raise RetrievalError(
@@ -383,6 +394,15 @@ class SearchEngine:
         if rows.size == 0:
             return []
         clips = self.clip_set(kind)
+        if rows.size <= self.direct_below:
+            costs, starts, ends = clips.dtw_many(prepared, rows, options)
+            stats.completed = int(rows.size)
+            found = [
+                Match(int(self.ids[r]), float(c), int(s), int(e))
+                for r, c, s, e in zip(rows, costs, starts, ends, strict=True)
+                if np.isfinite(c)
+            ]
+            return merge_top([found], top)
         bounds = clips.frame_bounds(prepared, rows, options)
         n = prepared.n_frames
         if options.norm == "query":
@@ -427,11 +447,17 @@ def search_sharded(
     variant: Variant,
     top: int,
     n_shards: int,
-    **kwargs: object,
+    *,
+    joints: str | list[str] = "auto",
+    exclude: frozenset[int] | set[int] = frozenset(),
 ) -> list[Match]:
-    """Search each of ``n_shards`` shards on its own and merge their top-k lists."""
+    """Search each of ``n_shards`` shards on its own and merge their top-k lists.
+
+    Equal to ``engine.search(query, variant, top, joints=joints, exclude=exclude)``; each
+    shard's search could run on another machine over its part of the database.
+    """
     lists = [
-        engine.search(query, variant, top, shard=(s, n_shards), **kwargs)  # type: ignore[arg-type]
+        engine.search(query, variant, top, joints=joints, exclude=exclude, shard=(s, n_shards))
         for s in range(n_shards)
     ]
     return merge_top(lists, top)
