@@ -1,16 +1,56 @@
 #!/usr/bin/env bash
-# The main job, end to end on the shared data: `make demo` runs it. Outputs go to $1.
+# The main job, end to end on the shared data (`make demo`). Outputs go to $1 (default out/demo).
+#
+#   motion files -> the puppet -> virtual studio video -> tracking -> motion database
+#   -> search with the puppet's performance -> retarget onto a character -> preview
 set -euo pipefail
 OUT=${1:-out/demo}
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PC="$ROOT/.venv/bin/puppetcap"
 DATA="${PUPPETCAP_DATA:-$ROOT/../shared/data}"
 mkdir -p "$OUT"
-echo "== puppetcap demo: outputs in $OUT"
+step() { printf '\n\033[1m== %s\033[0m\n' "$*"; }
 
-echo "== 1. Motion files: a CMU clip (BVH and ASF/AMC) and a Bandai Namco clip"
+step "1. Motion files: a CMU clip (BVH and ASF/AMC) and a Bandai Namco clip"
 "$PC" info "$DATA/cmu/bvh/10_01.bvh" --plot "$OUT/10_01-trajectories.png"
 "$PC" info "$DATA/cmu/asfamc/01_01.amc" --asf "$DATA/cmu/asfamc/01.asf"
-"$PC" convert "$DATA/cmu/asfamc/01_01.amc" --asf "$DATA/cmu/asfamc/01.asf" -o "$OUT/01_01-from-amc.bvh" --fps 30
-"$PC" info "$OUT/01_01-from-amc.bvh" --json > "$OUT/01_01-from-amc.json"
-echo "== done: see $OUT"
+"$PC" convert "$DATA/cmu/asfamc/01_01.amc" --asf "$DATA/cmu/asfamc/01.asf" \
+    -o "$OUT/01_01-from-amc.bvh" --fps 30
+"$PC" info "$DATA/bandai/dataset-1/data/dataset-1_kick_normal_001.bvh" --json > "$OUT/bandai-kick-info.json"
+
+step "2. The puppet: the humanoid-10 rig and its printable markers"
+"$PC" rig show humanoid-10 -o "$OUT/humanoid-10.png"
+"$PC" markers --rig humanoid-10 -o "$OUT/markers.pdf"
+"$PC" markers --charuco -o "$OUT/charuco-board.pdf"
+
+step "3. Virtual studio: the puppet performs a CMU soccer kick in front of a webcam"
+"$PC" simulate "$DATA/cmu/bvh/10_01.bvh" --rig humanoid-10 -o "$OUT/kick.mp4" \
+    --size 640x480 --fps 30 --frames 90 --seed 1 --ground-truth "$OUT/kick-gt.json"
+
+step "4. Tracking: markers -> joint angles (observed / inferred / predicted / unknown)"
+"$PC" track "$OUT/kick.mp4" --rig humanoid-10 -o "$OUT/kick-track.json" --preview "$OUT/kick-preview.mp4"
+
+step "5. Motion database: every shared CMU and Bandai Namco clip, indexed by the joints that move"
+"$PC" db build "$DATA/cmu/bvh" "$DATA/bandai/dataset-1/data" -o "$OUT/db" --rig humanoid-10 --fps 30
+"$PC" db info "$OUT/db"
+
+step "6. Search: the tracked performance against the database (DTW, top 5)"
+"$PC" search "$OUT/kick-track.json" --db "$OUT/db" --mode continuous --top 5 --plot "$OUT/search-match.png"
+"$PC" search "$OUT/kick-track.json" --db "$OUT/db" --mode continuous --top 5 --json > "$OUT/search.json"
+BEST=$("$ROOT/.venv/bin/python" -c 'import json,sys; r=json.load(open(sys.argv[1]))[0]; print(f"{r[\"motion_id\"]}:{r[\"frames\"][0]}-{r[\"frames\"][1]}")' "$OUT/search.json")
+echo "best match: $BEST"
+
+step "7. Retarget the chosen motion onto Xbot at the puppet's tempo, and preview it"
+"$PC" retarget "$BEST" --db "$OUT/db" --to "$DATA/models/Xbot.glb" -o "$OUT/xbot-best.glb" \
+    --timing "$OUT/kick-track.json"
+"$PC" render "$OUT/xbot-best.glb" -o "$OUT/xbot-best.mp4" --size 640x480
+"$PC" render "$OUT/xbot-best.glb" -o "$OUT/xbot-best-sheet.png" --sheet 8 --size 240x240
+
+step "8. The same kick on each shared character"
+for model in RobotExpressive Michelle; do
+    "$PC" retarget "$DATA/cmu/bvh/10_01.bvh" --to "$DATA/models/$model.glb" -o "$OUT/$model-kick.glb" --fps 30
+    "$PC" render "$OUT/$model-kick.glb" -o "$OUT/$model-kick-sheet.png" --sheet 8 --size 240x240
+done
+
+step "done: outputs in $OUT"
+ls -1 "$OUT"

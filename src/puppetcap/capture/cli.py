@@ -266,17 +266,21 @@ def _eval_tracking(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
         return 0
-    table = Table(title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name})")
+    table = Table(
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name})",
+        caption="angle errors in degrees; known = joints with angles; obs = joints whose "
+        "two markers were both seen",
+    )
     for name in (
         "hidden",
         "frames",
-        "detection rate",
-        "false det.",
-        "median (deg)",
-        "p95 (deg)",
-        "joints known",
-        "observed median",
-        "observed p95",
+        "det rate",
+        "false",
+        "median",
+        "p95",
+        "known",
+        "obs med",
+        "obs p95",
     ):
         table.add_column(name, justify="right")
     for r in rows:

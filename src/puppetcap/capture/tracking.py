@@ -419,20 +419,20 @@ class MarkerTracker:
         detections, full = self._detect(gray)
         rig = self.rig
         candidates: dict[int, list[MarkerPose]] = {}
+        by_segment: dict[int, MarkerDetection] = {}
         for det in detections:
             segment = rig.segment_of_marker(det.marker_id)
             if segment is None:
                 continue
             size = rig.segments[segment].marker_size
             candidates[segment] = marker_pose_candidates(det.corners, self.camera, size)
+            by_segment[segment] = det
         result = self._choose_poses(candidates)
         observations = []
-        by_segment = {rig.segment_of_marker(d.marker_id): d for d in detections}
         new_previous: dict[int, MarkerDetection] = {}
         for segment in sorted(result):
             pose, ambiguous = result[segment]
             det = by_segment[segment]
-            assert det is not None
             marker_id = det.marker_id
             transform = pose.camera_from_marker
             if self.smooth:

@@ -44,30 +44,46 @@ _MAX_EXACT = np.uint64(2**53)
 _U10 = np.uint64(10)
 
 
-@intrinsic
-def _load_byte(typingctx: Any, buf: Any, index: Any) -> Any:  # pragma: no cover
-    """``buf[index]`` for a C-contiguous uint8 array, with no index wraparound or check.
+def _is_flat_array(array: Any) -> bool:
+    return isinstance(array, types.Array) and array.ndim == 1 and array.layout == "C"
 
-    Numba's own indexing adds a test for negative indices to every load; the loops
-    below only ever use indices they have checked against the final newline.
+
+@intrinsic
+def _load_item(typingctx: Any, array: Any, index: Any) -> Any:  # pragma: no cover
+    """``array[index]`` for a 1-D C-contiguous array, with no index wraparound or check.
+
+    Numba's own indexing adds a test for negative indices to every access (and its
+    stores are slower still); the loops below only use indices they have checked.
     """
-    if not (
-        isinstance(buf, types.Array)
-        and buf.dtype == types.uint8
-        and buf.layout == "C"
-        and isinstance(index, types.Integer)
-    ):
+    if not (_is_flat_array(array) and isinstance(index, types.Integer)):
         return None
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        array = context.make_array(signature.args[0])(context, builder, args[0])
-        return builder.load(builder.gep(array.data, [args[1]]))
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        return builder.load(builder.gep(data, [args[1]]))
 
-    return types.uint8(buf, index), codegen
+    return array.dtype(array, index), codegen
 
 
-#: :func:`_load_byte` as called from compiled code: ``_byte(buf, index)``.
-_byte = cast(Callable[[npt.NDArray[np.uint8], int], int], _load_byte)
+@intrinsic
+def _store_item(typingctx: Any, array: Any, index: Any, value: Any) -> Any:  # pragma: no cover
+    """``array[index] = value`` for a 1-D C-contiguous array (see :func:`_load_item`)."""
+    if not (_is_flat_array(array) and isinstance(index, types.Integer) and value == array.dtype):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        builder.store(args[2], builder.gep(data, [args[1]]))
+        return context.get_dummy_value()
+
+    return types.none(array, index, value), codegen
+
+
+# As called from compiled code (the intrinsics' Python signatures include the typing
+# context).
+_byte = cast(Callable[[npt.NDArray[np.uint8], int], int], _load_item)
+_item = cast(Callable[[FloatArray, int], float], _load_item)
+_set_item = cast(Callable[[FloatArray, int, float], None], _store_item)
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
@@ -168,9 +184,9 @@ def _parse(
             if scale == 0:
                 value = float(mantissa)
             elif -22 <= scale < 0:
-                value = float(mantissa) / pow10[-scale]
+                value = float(mantissa) / _item(pow10, -scale)
             elif 0 < scale <= 22:
-                value = float(mantissa) * pow10[scale]
+                value = float(mantissa) * _item(pow10, scale)
             elif mantissa != np.uint64(0):
                 fast = False
         if not fast:
@@ -180,7 +196,7 @@ def _parse(
             slow[n_slow, 1] = token_start
             slow[n_slow, 2] = i
             n_slow += 1
-        flat[k] = sign * value  # -1.0 * 0.0 is -0.0, as float("-0") is
+        _set_item(flat, k, sign * value)  # -1.0 * 0.0 is -0.0, as float("-0") is
         k += 1
         if c == 32:  # the usual separator: skip it here rather than in a loop trip
             i += 1

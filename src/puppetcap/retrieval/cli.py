@@ -26,7 +26,7 @@ from rich.table import Table
 
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.evaluate import VIAS, evaluate, paper_figure
-from puppetcap.retrieval.features import COST_FEATURE, compute_features
+from puppetcap.retrieval.features import compute_features
 from puppetcap.retrieval.query import load_query, parse_frames
 from puppetcap.retrieval.reference import dtw_reference
 from puppetcap.retrieval.search import (
@@ -174,7 +174,7 @@ def _plot_best(
         chosen[db.joint_names.index(name)] = True
     known = q.known & chosen[None]
     keep = known.any(axis=1)
-    kind = COST_FEATURE[v.cost]
+    kind = v.feature_kind(q.mode)
     options = v.dtw_options(q.mode)
     q_feat = compute_features(engine.rig, q.angles[keep], kind)
     clip_angles = np.asarray(db.angles(motion_id), dtype=np.float64)

@@ -14,6 +14,19 @@ Feature kinds (:data:`FEATURES`):
 ``position``
     each segment's bone end in the root segment's frame (so independent of where the
     performer faced), divided by the rig's height: shape (n, n_segments, 3), unitless.
+``direction``
+    each segment's unit bone direction in the root segment's frame: shape
+    (n, n_segments, 3), unitless. Unlike Euler angles it never wraps and has no gimbal
+    lock; unlike ``position`` a joint's error does not spread down its chain. It ignores the
+    twist about the bone, which a person posing a puppet sets least precisely.
+``direction-upright``
+    as ``direction``, in a frame that turns with the root's heading only (Euler YXZ: the
+    first angle), so the lean of the pelvis (forward in a run, sideways in a kick) counts.
+``direction-velocity``
+    ``direction-upright`` with its time derivative appended (central differences over
+    :data:`VELOCITY_SPAN` frames on each side, scaled by :data:`VELOCITY_WEIGHT` so it
+    is in bone directions per ``VELOCITY_WEIGHT`` frames): shape (n, n_segments, 6).
+    For continuous input at the database rate only: key poses have no velocity.
 
 Each local cost of :mod:`puppetcap.retrieval.dtw` goes with one kind (:data:`COST_FEATURE`).
 """
@@ -23,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from puppetcap.rig.kinematics import (
+    EULER_ORDER,
     forward_kinematics,
     joint_quaternions,
     joint_rotations_from_angles,
@@ -30,8 +44,21 @@ from puppetcap.rig.kinematics import (
     segment_points,
 )
 from puppetcap.rig.model import Rig
+from puppetcap.skeleton.rotations import matrix_from_euler
 
-FEATURES = ("euler", "quaternion", "position")
+FEATURES = (
+    "euler",
+    "quaternion",
+    "position",
+    "direction",
+    "direction-upright",
+    "direction-velocity",
+)
+
+#: Frames on each side of a frame for the velocity of ``direction-velocity``.
+VELOCITY_SPAN = 2
+#: Scale of the velocity in ``direction-velocity``: change over this many frames.
+VELOCITY_WEIGHT = 6.0
 
 #: The feature kind each local cost compares.
 COST_FEATURE = {
@@ -50,7 +77,12 @@ def rig_height(rig: Rig) -> float:
     return float(max(ys.max() - ys.min(), 1e-9))
 
 
-def compute_features(rig: Rig, angles: np.ndarray, kind: str) -> np.ndarray:
+def compute_features(
+    rig: Rig,
+    angles: np.ndarray,
+    kind: str,
+    clips: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """Features of one kind from joint angles.
 
     Parameters
@@ -59,6 +91,9 @@ def compute_features(rig: Rig, angles: np.ndarray, kind: str) -> np.ndarray:
     angles : ndarray, shape (n_frames, n_segments, 3), radians
     kind : str
         One of :data:`FEATURES`.
+    clips : (offsets, lengths), ndarray of int each, optional
+        The frames hold these clips back to back: velocities never cross a clip boundary
+        (default: one clip).
 
     Returns
     -------
@@ -76,4 +111,45 @@ def compute_features(rig: Rig, angles: np.ndarray, kind: str) -> np.ndarray:
         poses = forward_kinematics(rig, rotations, np.zeros(3))
         _, ends = segment_points(rig, poses)
         return np.asarray(ends / rig_height(rig))
+    if kind in ("direction", "direction-upright", "direction-velocity"):
+        rotations = rotations.copy()
+        if kind == "direction":
+            rotations[:, 0] = np.eye(3)
+        else:
+            upright = a[:, 0].copy()
+            upright[:, 0] = 0.0
+            rotations[:, 0] = matrix_from_euler(upright, EULER_ORDER)
+        poses = forward_kinematics(rig, rotations, np.zeros(3))
+        bone = np.stack([seg.direction for seg in rig.segments])
+        directions = np.einsum("fsij,sj->fsi", poses[..., :3, :3], bone)
+        if kind != "direction-velocity":
+            return np.asarray(directions)
+        velocity = np.zeros_like(directions)
+        if clips is None:
+            velocity = direction_velocity(directions)
+        else:
+            for off, n in zip(clips[0], clips[1], strict=True):
+                velocity[off : off + n] = direction_velocity(directions[off : off + n])
+        return np.concatenate([directions, velocity], axis=2)
     raise ValueError(f"feature kind must be one of {', '.join(FEATURES)}, got {kind!r}")
+
+
+def direction_velocity(directions: np.ndarray) -> np.ndarray:
+    """Scaled central-difference velocity of per-frame features (see ``direction-velocity``).
+
+    Parameters
+    ----------
+    directions : ndarray, shape (n_frames, n_segments, 3)
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_segments, 3), per :data:`VELOCITY_WEIGHT` frames
+    """
+    n = directions.shape[0]
+    idx = np.arange(n)
+    ahead = directions[np.minimum(idx + VELOCITY_SPAN, n - 1)]
+    behind = directions[np.maximum(idx - VELOCITY_SPAN, 0)]
+    span = np.maximum(
+        np.minimum(idx + VELOCITY_SPAN, n - 1) - np.maximum(idx - VELOCITY_SPAN, 0), 1
+    )
+    return np.asarray((ahead - behind) * (VELOCITY_WEIGHT / span)[:, None, None])

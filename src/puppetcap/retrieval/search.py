@@ -78,6 +78,11 @@ class Variant:
         Affected-joint threshold of the index.
     min_similarity : float
         Jaccard similarity of moved and affected joints for a candidate (the index).
+    feature : str
+        A :data:`puppetcap.retrieval.features.FEATURES` kind compared by ``cost``;
+        empty: the cost's own (:data:`~puppetcap.retrieval.features.COST_FEATURE`).
+    continuous_feature : str
+        The kind for continuous queries; empty: as ``feature``.
     """
 
     name: str
@@ -91,6 +96,14 @@ class Variant:
     joints: str = "moved"
     threshold: float = AFFECTED_THRESHOLD
     min_similarity: float = MIN_SIMILARITY
+    feature: str = ""
+    continuous_feature: str = ""
+
+    def feature_kind(self, mode: str) -> str:
+        """The feature kind compared for a query mode."""
+        if mode == "continuous" and self.continuous_feature:
+            return self.continuous_feature
+        return self.feature or COST_FEATURE[self.cost]
 
     def dtw_options(self, mode: str) -> DtwOptions:
         """DTW options for a query mode."""
@@ -274,7 +287,9 @@ class SearchEngine:
             if kind == "euler":
                 frames = np.asarray(self.db.frames).reshape(-1, self.db.n_joints * 3, 1)
             else:
-                frames = compute_features(self.rig, self.db.frames, kind).astype(np.float32)
+                frames = compute_features(
+                    self.rig, self.db.frames, kind, (self.offsets, self.lengths)
+                ).astype(np.float32)
             self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
         return self._clipsets[kind]
 
@@ -377,7 +392,7 @@ class SearchEngine:
         chosen = self.joint_selection(query, variant, joints)
         stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
         options = variant.dtw_options(query.mode)
-        kind = COST_FEATURE[variant.cost]
+        kind = variant.feature_kind(query.mode)
         prepared = self.prepared_query(query, chosen, kind, options)
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
