@@ -23,21 +23,26 @@ step "2. The puppet: the humanoid-10 rig and its printable markers"
 "$PC" markers --rig humanoid-10 -o "$OUT/markers.pdf"
 "$PC" markers --charuco -o "$OUT/charuco-board.pdf"
 
-step "3. Virtual studio: the puppet performs a CMU soccer kick in front of a webcam"
-"$PC" simulate "$DATA/cmu/bvh/10_01.bvh" --rig humanoid-10 -o "$OUT/kick.mp4" \
-    --size 640x480 --fps 30 --frames 90 --seed 1 --ground-truth "$OUT/kick-gt.json"
+step "3. Virtual studio: the puppet performs a soccer kick (CMU 11_01, ASF/AMC) in front of a webcam"
+"$PC" simulate "$DATA/cmu/asfamc/11_01.amc" --rig humanoid-10 -o "$OUT/kick.mp4" \
+    --size 640x480 --fps 30 --seed 1 --ground-truth "$OUT/kick-gt.json"
 
 step "4. Tracking: markers -> joint angles (observed / inferred / predicted / unknown)"
 "$PC" track "$OUT/kick.mp4" --rig humanoid-10 -o "$OUT/kick-track.json" --preview "$OUT/kick-preview.mp4"
 
-step "5. Motion database: every shared CMU and Bandai Namco clip, indexed by the joints that move"
+step "5. Motion database: the shared CMU BVH and Bandai Namco clips (not 11_01), indexed by the joints that move"
 "$PC" db build "$DATA/cmu/bvh" "$DATA/bandai/dataset-1/data" -o "$OUT/db" --rig humanoid-10 --fps 30
 "$PC" db info "$OUT/db"
 
 step "6. Search: the tracked performance against the database (DTW, top 5)"
 "$PC" search "$OUT/kick-track.json" --db "$OUT/db" --mode continuous --top 5 --plot "$OUT/search-match.png"
 "$PC" search "$OUT/kick-track.json" --db "$OUT/db" --mode continuous --top 5 --json > "$OUT/search.json"
-BEST=$("$ROOT/.venv/bin/python" -c 'import json,sys; r=json.load(open(sys.argv[1]))[0]; print(f"{r[\"motion_id\"]}:{r[\"frames\"][0]}-{r[\"frames\"][1]}")' "$OUT/search.json")
+BEST=$("$ROOT/.venv/bin/python" - "$OUT/search.json" <<'PY'
+import json, sys
+best = json.load(open(sys.argv[1]))[0]
+print(f"{best['motion_id']}:{best['frames'][0]}-{best['frames'][1]}")
+PY
+)
 echo "best match: $BEST"
 
 step "7. Retarget the chosen motion onto Xbot at the puppet's tempo, and preview it"

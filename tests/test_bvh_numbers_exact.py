@@ -193,3 +193,9 @@ def test_errors_in_a_memory_mapped_file_are_located(
     assert error.value.line == raw[:at].count(b"\n") + 1
     compiled, general = read_bvh(source, reader="compiled"), read_bvh(source, reader="numpy")
     assert _bits(compiled.values) == _bits(general.values)
+
+
+@pytest.mark.parametrize("start", [-1, 5])
+def test_a_start_outside_the_text_is_refused(start: int) -> None:
+    with pytest.raises(ValueError, match=r"start must be in 0\.\.4, got"):
+        parse_rows(b"1 2\n", 1, 2, start=start)

@@ -108,3 +108,92 @@ class PoseFilter:
         out[:3, :3] = matrix_from_quaternion(q_f)
         out[:3, 3] = self.translation(transform[:3, 3], dt)
         return out
+
+
+class PoseFilterBank:
+    """One Euro filters for many rigid poses at once (one slot per marker), vectorised.
+
+    Each slot behaves as a :class:`PoseFilter` with the same settings: quaternion and
+    translation filtered separately, the quaternion sign-aligned with the slot's previous
+    output; a slot's first sample (or the first after :meth:`reset`) passes unchanged.
+
+    Parameters
+    ----------
+    n_slots : int
+    rotation_cutoff, rotation_beta : float
+        Minimum cut-off (Hz) and speed coefficient for the quaternion.
+    translation_cutoff, translation_beta : float
+        The same for the translation (speed in metres per second).
+    derivative_cutoff : float, Hz
+    """
+
+    def __init__(
+        self,
+        n_slots: int,
+        *,
+        rotation_cutoff: float = 1.5,
+        rotation_beta: float = 0.8,
+        translation_cutoff: float = 1.5,
+        translation_beta: float = 20.0,
+        derivative_cutoff: float = 1.0,
+    ) -> None:
+        self._cutoff = np.array([rotation_cutoff, translation_cutoff])
+        self._beta = np.array([rotation_beta, translation_beta])
+        self.derivative_cutoff = derivative_cutoff
+        self._q = np.zeros((n_slots, 4))
+        self._q_speed = np.zeros((n_slots, 4))
+        self._t = np.zeros((n_slots, 3))
+        self._t_speed = np.zeros((n_slots, 3))
+        self._started = np.zeros(n_slots, dtype=bool)
+
+    def reset(self, slots: NDArray[np.intp] | None = None) -> None:
+        """Forget the history of ``slots`` (all when None)."""
+        if slots is None:
+            self._started[:] = False
+        else:
+            self._started[slots] = False
+
+    def __call__(self, slots: NDArray[np.intp], transforms: FloatArray, dt: float) -> FloatArray:
+        """Filter one sample per slot.
+
+        Parameters
+        ----------
+        slots : ndarray, shape (m,), int
+            Distinct slot indices.
+        transforms : ndarray, shape (m, 4, 4), metres
+            Rigid transforms, one per slot.
+        dt : float, seconds since the previous sample (> 0)
+
+        Returns
+        -------
+        ndarray, shape (m, 4, 4)
+            The smoothed transforms.
+        """
+        from puppetcap.skeleton.rotations import matrix_from_quaternion, quaternion_from_matrix
+
+        slots = np.asarray(slots, dtype=np.intp)
+        q = quaternion_from_matrix(transforms[:, :3, :3])
+        t = np.asarray(transforms[:, :3, 3], dtype=np.float64)
+        started = self._started[slots] & (dt > 0)
+        q = np.where(((q * self._q[slots]).sum(axis=1) < 0)[:, None] & started[:, None], -q, q)
+        q_speed = (q - self._q[slots]) / max(dt, 1e-9)
+        t_speed = (t - self._t[slots]) / max(dt, 1e-9)
+        a_d = _alpha(self.derivative_cutoff, max(dt, 1e-9))
+        q_speed = a_d * q_speed + (1 - a_d) * self._q_speed[slots]
+        t_speed = a_d * t_speed + (1 - a_d) * self._t_speed[slots]
+        speeds = np.stack([np.linalg.norm(q_speed, axis=1), np.linalg.norm(t_speed, axis=1)], 1)
+        a = _alpha(self._cutoff + self._beta * speeds, max(dt, 1e-9))
+        q_out = a[:, :1] * q + (1 - a[:, :1]) * self._q[slots]
+        t_out = a[:, 1:] * t + (1 - a[:, 1:]) * self._t[slots]
+        q_out = np.where(started[:, None], q_out, q)
+        t_out = np.where(started[:, None], t_out, t)
+        q_out /= np.linalg.norm(q_out, axis=1, keepdims=True)
+        self._q[slots], self._t[slots] = q_out, t_out
+        self._q_speed[slots] = np.where(started[:, None], q_speed, 0.0)
+        self._t_speed[slots] = np.where(started[:, None], t_speed, 0.0)
+        self._started[slots] = True
+        out = np.zeros((len(slots), 4, 4))
+        out[:, :3, :3] = matrix_from_quaternion(q_out)
+        out[:, :3, 3] = t_out
+        out[:, 3, 3] = 1.0
+        return out

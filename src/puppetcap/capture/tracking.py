@@ -3,27 +3,40 @@
 Speed comes from detecting in small crops around where markers were in the previous
 frame (each crop grown by the marker's size and its last motion, shrunk so the marker is
 about :data:`SEARCH_SIDE_PX` a side, all crops tiled into one small image for a single
-detector call, corners refined at full resolution with ``cv2.cornerSubPix``) instead of
-the whole image. The whole frame is searched again
-every ``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some
-of the rig's markers are not tracked), and at once when a marker seen in the previous
-frame is not found in its crop, so markers that appear are picked up within
-``redetect_every`` frames and lost ones are searched for immediately.
+detector call, corners refined at full resolution with one ``cv2.cornerSubPix`` call per
+window size) instead of the whole image. The whole frame is searched again every
+``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some of the
+rig's markers are not tracked), and at once when a marker seen in the previous frame is
+not found in its crop, so markers that appear are picked up within ``redetect_every``
+frames and lost ones are searched for immediately.
 
-Each detected marker gets both IPPE poses (:mod:`puppetcap.capture.ippe`). When their
-reprojection errors do not decide, the rig does: a segment's joint placed by its own
-marker must meet the joint placed by its parent's (and its children's) marker, and a
-flipped solution misses it by centimetres. Markers with no decided neighbour fall back to
-the pose closest to their previous frame's. Continuous input may be smoothed with
-a One Euro filter per marker (:mod:`puppetcap.capture.filters`).
+Each detected marker gets both IPPE poses, all markers of a frame in one vectorised call
+(:func:`puppetcap.capture.ippe.marker_pose_candidates_batch`). The choice between them is
+made jointly for all markers of the frame (exactly, by dynamic programming over the rig's
+tree) minimising a sum of squared, noise-scaled terms:
+
+- reprojection: each hypothesis' corner residuals at :data:`CORNER_SIGMA_PX`;
+- rig consistency: for every joint whose two markers are seen, the distance between the
+  joint placed by the parent's marker and by the child's marker, at
+  :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres);
+- temporal consistency: the rotation from the segment's pose in the previous frame
+  (seen, inferred or predicted by the pose stage), at :data:`TEMPORAL_SIGMA_RAD`.
+
+Continuous input may be smoothed with a One Euro filter per marker
+(:class:`puppetcap.capture.filters.PoseFilterBank`).
 
 Joint angles and states come from the pose stage, which also recovers joints whose
 markers are hidden: :class:`puppetcap.pose.tracker.PoseTracker` for continuous input,
 :func:`puppetcap.pose.solve_pose` per frame for keyframes.
+
+Every call of :meth:`MarkerTracker.process` adds its stage times (seconds) to
+:attr:`MarkerTracker.stage_seconds`: ``detect`` (search and corner refinement), ``ippe``
+(both poses and the choice), ``filter``, ``pose`` (the pose stage).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,13 +52,13 @@ from puppetcap.capture.detect import (
     tracking_parameters,
 )
 from puppetcap.capture.dictionaries import get_dictionary
-from puppetcap.capture.filters import PoseFilter
+from puppetcap.capture.filters import PoseFilterBank
 from puppetcap.capture.ippe import (
+    DECISIVE_ERROR_PX,
+    DECISIVE_RATIO,
     MarkerPose,
-    choose_marker_pose,
-    is_ambiguous,
     marker_object_points,
-    marker_pose_candidates,
+    marker_pose_candidates_batch,
 )
 from puppetcap.pose import PoseFrame, solve_pose
 from puppetcap.pose.tracker import PoseTracker
@@ -54,9 +67,15 @@ from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
 
-#: Two IPPE hypotheses whose joint gaps differ by less than this (metres) are not told
-#: apart by the rig; the previous frame decides.
-JOINT_GAP_DECISIVE_M = 0.004
+#: Corner noise (pixels, 1 sigma) that scales the reprojection term of the IPPE choice.
+CORNER_SIGMA_PX = 0.5
+#: Joint placement disagreement (metres, 1 sigma) between a parent's and a child's marker.
+JOINT_GAP_SIGMA_M = 0.006
+#: Rotation from the previous frame's segment pose (radians, 1 sigma).
+TEMPORAL_SIGMA_RAD = 0.35
+#: Hinge joints: tilt of the relative rotation off the hinge axis, and excess over the
+#: joint's limits (radians, 1 sigma).
+HINGE_SIGMA_RAD = 0.15
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -66,15 +85,37 @@ REDETECT_WHILE_MISSING = 3
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
+_TILE_GAP = 6
+
+
+def _side_lengths(corners: FloatArray) -> FloatArray:
+    """Side lengths, shape (n, 4), pixels, of quads ``corners`` (n, 4, 2)."""
+    return np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)
 
 
 def refine_corners_subpix(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
-    """OpenCV ``cornerSubPix`` on a marker's corners, window scaled to the marker."""
-    side = float(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).min())
-    half = int(np.clip(side / 8, 2, 6))
-    points = np.asarray(corners, np.float32).reshape(-1, 1, 2).copy()
-    cv2.cornerSubPix(gray, points, (half, half), (-1, -1), _SUBPIX_CRITERIA)
-    return points.reshape(4, 2).astype(np.float64)
+    """OpenCV ``cornerSubPix`` on markers' corners, each window scaled to its marker.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (height, width), uint8
+    corners : ndarray, shape (4, 2) or (n, 4, 2), pixels
+
+    Returns
+    -------
+    ndarray, same shape as ``corners``, pixels
+        One ``cornerSubPix`` call per distinct window size.
+    """
+    corners = np.asarray(corners, np.float64)
+    quads = corners.reshape(-1, 4, 2)
+    halves = np.clip(_side_lengths(quads).min(axis=1) / 8, 2, 6).astype(int)
+    out = np.empty_like(quads)
+    for half in np.unique(halves):
+        rows = np.flatnonzero(halves == half)
+        points = quads[rows].astype(np.float32).reshape(-1, 1, 2)
+        cv2.cornerSubPix(gray, points, (int(half), int(half)), (-1, -1), _SUBPIX_CRITERIA)
+        out[rows] = points.reshape(-1, 4, 2)
+    return out.reshape(corners.shape)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,7 +130,7 @@ class MarkerObservation:
     pose : MarkerPose
         ``camera_from_marker`` (after smoothing, if any) and reprojection error.
     ambiguous : bool
-        True when the two IPPE solutions fitted about equally well.
+        True when the two IPPE solutions' reprojection errors did not decide on their own.
     """
 
     detection: MarkerDetection
@@ -136,6 +177,48 @@ class TrackedFrame:
         return out
 
 
+def choose_hypotheses(
+    parents: NDArray[np.int64],
+    unary: FloatArray,
+    pair_cost: dict[tuple[int, int], FloatArray],
+) -> NDArray[np.intp]:
+    """The labelling of two-hypothesis nodes on a forest with the least total cost.
+
+    Parameters
+    ----------
+    parents : ndarray, shape (n,), int
+        Parent node per node, ``-1`` for roots; parents must come before their children.
+    unary : ndarray, shape (n, 2)
+        Cost of each node's hypothesis 0 and 1.
+    pair_cost : dict
+        ``(parent, child) -> ndarray, shape (2, 2)``, cost of ``(parent's, child's)``
+        hypotheses, for every edge of the forest.
+
+    Returns
+    -------
+    ndarray, shape (n,), int
+        The chosen hypothesis (0 or 1) of every node (exact min-sum by dynamic programming).
+    """
+    n = len(parents)
+    subtree = np.array(unary, dtype=np.float64)
+    best_child: dict[int, NDArray[np.intp]] = {}
+    for child in range(n - 1, -1, -1):
+        parent = int(parents[child])
+        if parent < 0:
+            continue
+        table = pair_cost[(parent, child)] + subtree[child][None, :]
+        best_child[child] = np.argmin(table, axis=1)
+        subtree[parent] += table.min(axis=1)
+    choice = np.zeros(n, dtype=np.intp)
+    for node in range(n):
+        parent = int(parents[node])
+        if parent < 0:
+            choice[node] = int(np.argmin(subtree[node]))
+        else:
+            choice[node] = best_child[node][choice[parent]]
+    return choice
+
+
 class MarkerTracker:
     """Track a rig's markers through a frame sequence.
 
@@ -153,6 +236,12 @@ class MarkerTracker:
         Solve poses with the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker`
         (continuous input: recent frames predict hidden joints); False solves every frame
         on its own with :func:`~puppetcap.pose.solve_pose` (keyframes).
+
+    Attributes
+    ----------
+    stage_seconds : dict of str to float
+        Time spent per stage over all frames so far (``detect``, ``ippe``, ``filter``,
+        ``pose``), seconds.
     """
 
     def __init__(
@@ -176,10 +265,9 @@ class MarkerTracker:
         self.detector = MarkerDetector(
             rig.marker_dictionary, refine="none", parameters=tracking_parameters()
         )
-        self._previous: dict[int, MarkerDetection] = {}
+        self._previous: dict[int, FloatArray] = {}
         self._velocity: dict[int, FloatArray] = {}
-        self._previous_pose: dict[int, FloatArray] = {}
-        self._filters: dict[int, PoseFilter] = {}
+        self._filters = PoseFilterBank(rig.n_segments)
         self._since_full = 0
         self._index = 0
         self._wanted = set(rig.marker_ids)
@@ -188,31 +276,34 @@ class MarkerTracker:
         self._mosaic = cv2.aruco.ArucoDetector(
             get_dictionary(rig.marker_dictionary), self._mosaic_parameters
         )
-        self._segment_from_marker_inv = [
-            invert_transform(seg.segment_from_marker) for seg in rig.segments
-        ]
-        self._children = [rig.children(s) for s in range(rig.n_segments)]
+        self._segment_of = {seg.marker_id: s for s, seg in enumerate(rig.segments)}
+        self._parents = rig.parents
+        self._sizes = np.array([seg.marker_size for seg in rig.segments])
+        self._marker_from_segment = np.stack(
+            [invert_transform(seg.segment_from_marker) for seg in rig.segments]
+        )
+        self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
+        self._is_hinge = np.array([seg.dof == 1 for seg in rig.segments])
+        self._axis = np.stack([np.asarray(seg.axis, float) for seg in rig.segments])
+        self._hinge_limits = np.array(
+            [
+                seg.limits[0] if seg.dof == 1 and seg.limits is not None else (-np.pi, np.pi)
+                for seg in rig.segments
+            ],
+            dtype=np.float64,
+        )
+        self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0, "pose": 0.0}
 
     def reset(self) -> None:
         """Forget all history (next frame is searched in full)."""
         self._previous.clear()
         self._velocity.clear()
-        self._previous_pose.clear()
-        self._filters.clear()
+        self._filters.reset()
         self._since_full = 0
         self._pose_tracker.reset()
         self._last_pose = None
 
-    def _search_window(
-        self, det: MarkerDetection, velocity: FloatArray, width: int, height: int
-    ) -> tuple[int, int, int, int]:
-        corners = det.corners + velocity
-        grow = 0.5 * det.side_px + 8.0 + float(np.abs(velocity).max())
-        x0, y0 = corners.min(axis=0) - grow
-        x1, y1 = corners.max(axis=0) + grow
-        return (max(int(x0), 0), max(int(y0), 0), min(int(x1) + 1, width), min(int(y1) + 1, height))
-
-    def _detect_near_all(self, gray: NDArray[Any]) -> dict[int, MarkerDetection] | None:
+    def _detect_near_all(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray] | None:
         """Look for every tracked marker near its predicted place, in one detector call.
 
         Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
@@ -222,69 +313,79 @@ class MarkerTracker:
         soon as a tracked marker is missing (the caller then searches the whole frame).
         """
         height, width = gray.shape
-        tiles = []
-        required = set(self._previous)
-        places_to_look = dict(self._previous)
-        places_to_look.update(
-            {k: v for k, v in self._expected_missing(width, height).items() if k not in required}
+        places = dict(self._previous)
+        for marker_id, corners in self._expected_missing(width, height).items():
+            places.setdefault(marker_id, corners)
+        ids = np.array(list(places), dtype=np.int64)
+        required = np.array([i in self._previous for i in places])
+        zero = np.zeros(2)
+        velocity = np.stack([self._velocity.get(int(i), zero) for i in ids])
+        predicted = np.stack(list(places.values())) + velocity[:, None, :]
+        side = _side_lengths(predicted).mean(axis=1)
+        grow = 0.5 * side + 8.0 + np.abs(velocity).max(axis=1)
+        low = np.maximum((predicted.min(axis=1) - grow[:, None]).astype(int), 0)
+        high = np.minimum(
+            (predicted.max(axis=1) + grow[:, None]).astype(int) + 1, np.array([width, height])
         )
-        for marker_id, previous in places_to_look.items():
-            velocity = self._velocity.get(marker_id, np.zeros(2))
-            x0, y0, x1, y1 = self._search_window(previous, velocity, width, height)
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                if marker_id in required:
-                    return None
-                continue
-            crop = gray[y0:y1, x0:x1]
-            scale = min(1.0, SEARCH_SIDE_PX / max(previous.side_px, 1.0))
-            if scale < 1.0:
-                crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            tiles.append((marker_id, crop, scale, x0, y0))
-        gap = 6
-        canvas_h = max(t[1].shape[0] for t in tiles) + 2 * gap
-        canvas_w = sum(t[1].shape[1] + gap for t in tiles) + gap
-        canvas = np.full((canvas_h, canvas_w), 128, np.uint8)
-        places = []
-        x = gap
-        for _, crop, _, _, _ in tiles:
-            canvas[gap : gap + crop.shape[0], x : x + crop.shape[1]] = crop
-            places.append(x)
-            x += crop.shape[1] + gap
-        found: dict[int, MarkerDetection] = {}
-        params = self._mosaic_parameters
-        params.minMarkerPerimeterRate = 2.0 * SEARCH_SIDE_PX / max(canvas.shape)
-        self._mosaic.setDetectorParameters(params)
-        quads, ids, _ = self._mosaic.detectMarkers(canvas)
-        detections = []
-        if ids is not None:
-            detections = [
-                MarkerDetection(int(i), q.reshape(4, 2).astype(np.float64))
-                for i, q in zip(ids.ravel(), quads, strict=True)
-            ]
-        for (marker_id, crop, scale, x0, y0), left in zip(tiles, places, strict=True):
-            for det in detections:
-                cx, cy = det.centre
-                inside = left <= cx < left + crop.shape[1] and gap <= cy < gap + crop.shape[0]
-                if det.marker_id != marker_id or not inside:
+        usable = ((high - low) >= 8).all(axis=1)
+        if (required & ~usable).any():
+            return None
+        scale = np.minimum(1.0, SEARCH_SIDE_PX / np.maximum(side, 1.0))
+        crops, keep = [], np.flatnonzero(usable)
+        for k in keep:
+            crop = gray[low[k, 1] : high[k, 1], low[k, 0] : high[k, 0]]
+            if scale[k] < 1.0:
+                crop = cv2.resize(
+                    crop, None, fx=scale[k], fy=scale[k], interpolation=cv2.INTER_AREA
+                )
+            crops.append(crop)
+        widths = np.array([c.shape[1] for c in crops])
+        lefts = _TILE_GAP + np.concatenate([[0], np.cumsum(widths + _TILE_GAP)[:-1]])
+        canvas = np.full(
+            (
+                max(c.shape[0] for c in crops) + 2 * _TILE_GAP,
+                int(lefts[-1] + widths[-1]) + _TILE_GAP,
+            ),
+            128,
+            np.uint8,
+        )
+        for crop, left in zip(crops, lefts, strict=True):
+            canvas[_TILE_GAP : _TILE_GAP + crop.shape[0], left : left + crop.shape[1]] = crop
+        self._mosaic_parameters.minMarkerPerimeterRate = 2.0 * SEARCH_SIDE_PX / max(canvas.shape)
+        self._mosaic.setDetectorParameters(self._mosaic_parameters)
+        quads, found_ids, _ = self._mosaic.detectMarkers(canvas)
+        corners = np.full((len(ids), 4, 2), np.nan)
+        if found_ids is not None:
+            found_quads = np.asarray(quads, np.float64).reshape(-1, 4, 2)
+            centres = found_quads.mean(axis=1)
+            tile = np.searchsorted(lefts, centres[:, 0], side="right") - 1
+            for quad, centre, t, marker_id in zip(
+                found_quads, centres, tile, found_ids.ravel(), strict=True
+            ):
+                k = keep[t] if t >= 0 else -1
+                if k < 0 or ids[k] != marker_id or not np.isnan(corners[k, 0, 0]):
                     continue
-                local = det.corners - np.array([left, gap], dtype=np.float64)
-                corners = (local + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64)
-                found[marker_id] = MarkerDetection(marker_id, refine_corners_subpix(gray, corners))
-                break
-            else:
-                if marker_id in required:
-                    return None
-        return found
+                inside_x = centre[0] < lefts[t] + crops[t].shape[1]
+                inside_y = _TILE_GAP <= centre[1] < _TILE_GAP + crops[t].shape[0]
+                if inside_x and inside_y:
+                    local = quad - np.array([lefts[t], _TILE_GAP], dtype=np.float64)
+                    corners[k] = (local + 0.5) / scale[k] - 0.5 + low[k]
+        seen = ~np.isnan(corners[:, 0, 0])
+        if (required & ~seen).any():
+            return None
+        if not seen.any():
+            return ids[seen], corners[seen]
+        return ids[seen], refine_corners_subpix(gray, corners[seen])
 
-    def _expected_missing(self, width: int, height: int) -> dict[int, MarkerDetection]:
+    def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
 
         Uses the last frame's segment poses (seen, inferred or predicted); markers that would
         be out of view, turned away or smaller than 10 px are left out.
         """
         pose = self._last_pose
-        out: dict[int, MarkerDetection] = {}
-        if pose is None:
+        out: dict[int, FloatArray] = {}
+        if pose is None or len(self._previous) == len(self._wanted):
             return out
         for s, seg in enumerate(self.rig.segments):
             if seg.marker_id in self._previous or not np.all(
@@ -296,9 +397,8 @@ class MarkerTracker:
             depth = camera_from_marker[2, 3]
             if depth < 0.02 or camera_from_marker[:3, 2] @ toward < 0.2 * np.linalg.norm(toward):
                 continue
-            obj = marker_object_points(seg.marker_size)
             pixels, _ = cv2.projectPoints(
-                obj,
+                marker_object_points(seg.marker_size),
                 cv2.Rodrigues(camera_from_marker[:3, :3])[0],
                 camera_from_marker[:3, 3],
                 self.camera.camera_matrix,
@@ -306,159 +406,180 @@ class MarkerTracker:
             )
             corners = pixels.reshape(4, 2).astype(np.float64)
             inside = (corners >= 0).all() and (corners[:, 0] < width).all()
-            if inside and (corners[:, 1] < height).all():
-                det = MarkerDetection(seg.marker_id, corners)
-                if det.side_px >= 10:
-                    out[seg.marker_id] = det
+            if (
+                inside
+                and (corners[:, 1] < height).all()
+                and _side_lengths(corners[None]).mean() >= 10
+            ):
+                out[seg.marker_id] = corners
         return out
 
-    def _detect(self, gray: NDArray[Any]) -> tuple[list[MarkerDetection], bool]:
+    def _detect(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray, bool]:
         period = self.redetect_every
         if len(self._previous) < len(self._wanted):
             period = min(period, REDETECT_WHILE_MISSING)
         full = not self._previous or self._since_full >= period - 1
-        found: dict[int, MarkerDetection] = {}
-        if not full:
-            near = self._detect_near_all(gray)
-            if near is None:
-                full = True
-            else:
-                found = near
-        if full:
-            found = {}
+        near = None if full else self._detect_near_all(gray)
+        if near is None:
+            full = True
+            found: dict[int, FloatArray] = {}
             for det in self.detector.detect(gray):
                 if det.marker_id in self._wanted and det.marker_id not in found:
-                    found[det.marker_id] = MarkerDetection(
-                        det.marker_id, refine_corners_subpix(gray, det.corners)
-                    )
+                    found[det.marker_id] = det.corners
+            ids = np.array(list(found), dtype=np.int64)
+            corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
+            if len(ids):
+                corners = refine_corners_subpix(gray, corners)
             self._since_full = 0
         else:
+            ids, corners = near
             self._since_full += 1
-        return sorted(found.values(), key=lambda d: d.marker_id), full
+        order = np.argsort(ids, kind="stable")
+        return ids[order], corners[order], full
 
-    def _segment_options(
-        self, candidates: dict[int, list[MarkerPose]]
-    ) -> dict[int, list[FloatArray]]:
-        """``camera_from_segment`` of every hypothesis of every seen marker."""
-        return {
-            segment: [h.camera_from_marker @ self._segment_from_marker_inv[segment] for h in hyps]
-            for segment, hyps in candidates.items()
-        }
+    def _hinge_cost(
+        self, children: NDArray[np.intp], parent_rotation: FloatArray, child_rotation: FloatArray
+    ) -> FloatArray:
+        """Hinge consistency cost, shape (e, 2, 2), of (parent, child) hypothesis pairs.
 
-    def _pair_gap(
-        self, camera_from_parent: FloatArray, child: int, camera_from_child: FloatArray
-    ) -> float:
-        """Distance (metres) between a child's joint placed by its marker and by its parent's."""
-        joint = camera_from_parent[:3, :3] @ self.rig.segments[child].position
-        return float(np.linalg.norm(joint + camera_from_parent[:3, 3] - camera_from_child[:3, 3]))
-
-    def _joint_gap(
-        self, segment: int, camera_from_segment: FloatArray, options: dict[int, list[FloatArray]]
-    ) -> float:
-        """Mean distance (metres) between joints placed by this segment pose and by neighbours.
-
-        A segment's joint seen from its own marker must coincide with the joint its parent's
-        marker places (``camera_from_parent @ segment.position``), likewise for its
-        children; a flipped IPPE solution moves the joint by centimetres. ``options`` holds
-        each neighbour's ``camera_from_segment``: the chosen one, or both hypotheses while
-        it is undecided (the better fitting one counts).
+        ``children`` (e,) segments; ``parent_rotation`` (e, 2, 3, 3) and ``child_rotation``
+        (e, 2, 3, 3) ``camera_from_segment`` rotations. For hinge children the relative
+        rotation must turn about the hinge axis (its tilt off the axis counts) within the
+        joint's limits (the excess counts), both at :data:`HINGE_SIGMA_RAD`; 0 for ball
+        joints.
         """
-        gaps = []
-        parent = self.rig.segments[segment].parent
-        if parent >= 0 and parent in options:
-            gaps.append(
-                min(self._pair_gap(p, segment, camera_from_segment) for p in options[parent])
-            )
-        for child in self._children[segment]:
-            if child in options:
-                gaps.append(
-                    min(self._pair_gap(camera_from_segment, child, c) for c in options[child])
-                )
-        return float(np.mean(gaps)) if gaps else float("nan")
+        out = np.zeros((len(children), 2, 2))
+        hinge = self._is_hinge[children]
+        if not hinge.any():
+            return out
+        relative = np.einsum("ehji,efjk->ehfik", parent_rotation[hinge], child_rotation[hinge])
+        axis = self._axis[children[hinge]]
+        turned = np.einsum("ehfij,ej->ehfi", relative, axis)
+        tilt = np.arccos(np.clip(np.einsum("ehfi,ei->ehf", turned, axis), -1.0, 1.0))
+        sine = 0.5 * np.stack(
+            [
+                relative[..., 2, 1] - relative[..., 1, 2],
+                relative[..., 0, 2] - relative[..., 2, 0],
+                relative[..., 1, 0] - relative[..., 0, 1],
+            ],
+            axis=-1,
+        )
+        cosine = 0.5 * (np.trace(relative, axis1=-2, axis2=-1) - 1.0)
+        angle = np.arctan2(np.einsum("ehfi,ei->ehf", sine, axis), cosine)
+        low, high = self._hinge_limits[children[hinge]].T
+        excess = np.maximum(low[:, None, None] - angle, 0.0) + np.maximum(
+            angle - high[:, None, None], 0.0
+        )
+        out[hinge] = ((tilt + excess) / HINGE_SIGMA_RAD) ** 2
+        return out
 
-    def _choose_poses(
-        self, candidates: dict[int, list[MarkerPose]]
-    ) -> dict[int, tuple[MarkerPose, bool]]:
-        """Resolve each marker's IPPE ambiguity: errors, then rig joints, then last frame."""
-        segment_poses = self._segment_options(candidates)
-        options: dict[int, list[FloatArray]] = {}
-        result: dict[int, tuple[MarkerPose, bool]] = {}
-        pending = []
-        for segment, hypotheses in candidates.items():
-            if is_ambiguous(hypotheses):
-                pending.append(segment)
-                options[segment] = segment_poses[segment][:2]
-            else:
-                options[segment] = segment_poses[segment][:1]
-                result[segment] = (hypotheses[0], False)
-        for _ in range(3):
-            still = []
-            for segment in pending:
-                gaps = [
-                    self._joint_gap(segment, pose, options) for pose in segment_poses[segment][:2]
-                ]
-                if np.isnan(gaps).any() or abs(gaps[0] - gaps[1]) < JOINT_GAP_DECISIVE_M:
-                    still.append(segment)
-                    continue
-                best = int(np.argmin(gaps))
-                options[segment] = [segment_poses[segment][best]]
-                result[segment] = (candidates[segment][best], True)
-            if len(still) == len(pending):
-                break
-            pending = still
-        for segment in pending:
-            marker_id = self.rig.segments[segment].marker_id
-            previous = self._previous_pose.get(marker_id)
-            reference = previous[:3, :3] if previous is not None else None
-            result[segment] = (choose_marker_pose(candidates[segment], reference), True)
-        return result
+    def _choose(
+        self, segments: NDArray[np.intp], poses: FloatArray, errors: FloatArray
+    ) -> NDArray[np.intp]:
+        """Index (0 or 1) of the chosen IPPE hypothesis of each seen marker.
+
+        ``segments`` (m,) ascending; ``poses`` (m, 2, 4, 4) ``camera_from_marker``;
+        ``errors`` (m, 2) RMS reprojection errors, pixels. See the module docstring.
+        """
+        m = len(segments)
+        camera_from_segment = poses @ self._marker_from_segment[segments][:, None]
+        unary = 8.0 * (errors / CORNER_SIGMA_PX) ** 2
+        last = self._last_pose
+        if last is not None:
+            previous = last.camera_from_segment[segments, :3, :3]
+            known = np.isfinite(previous).all(axis=(1, 2))
+            if known.any():
+                relative = np.einsum(
+                    "mji,mhjk->mhik", previous[known], camera_from_segment[known, :, :3, :3]
+                )
+                cos = (np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0
+                angle = np.arccos(np.clip(cos, -1.0, 1.0))
+                unary[known] += (angle / TEMPORAL_SIGMA_RAD) ** 2
+        index_of = {int(s): k for k, s in enumerate(segments)}
+        parent_node = np.array([index_of.get(int(self._parents[s]), -1) for s in segments])
+        children = np.flatnonzero(parent_node >= 0)
+        pair_cost: dict[tuple[int, int], FloatArray] = {}
+        if len(children):
+            parent_pose = camera_from_segment[parent_node[children]]
+            joint = (
+                np.einsum(
+                    "ehij,ej->ehi",
+                    parent_pose[..., :3, :3],
+                    self._joint_position[segments[children]],
+                )
+                + parent_pose[..., :3, 3]
+            )
+            gap = np.linalg.norm(
+                joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
+            )
+            cost = (gap / JOINT_GAP_SIGMA_M) ** 2
+            cost += self._hinge_cost(
+                segments[children],
+                parent_pose[..., :3, :3],
+                camera_from_segment[children][..., :3, :3],
+            )
+            for e, child in enumerate(children):
+                pair_cost[(int(parent_node[child]), int(child))] = cost[e]
+        if m == 0:
+            return np.zeros(0, dtype=np.intp)
+        return choose_hypotheses(parent_node, unary, pair_cost)
 
     def process(self, image: NDArray[Any]) -> TrackedFrame:
         """Track one frame (BGR or grey)."""
+        clock = time.perf_counter()
         gray = as_gray(image)
-        detections, full = self._detect(gray)
-        rig = self.rig
-        candidates: dict[int, list[MarkerPose]] = {}
-        by_segment: dict[int, MarkerDetection] = {}
-        for det in detections:
-            segment = rig.segment_of_marker(det.marker_id)
-            if segment is None:
-                continue
-            size = rig.segments[segment].marker_size
-            candidates[segment] = marker_pose_candidates(det.corners, self.camera, size)
-            by_segment[segment] = det
-        result = self._choose_poses(candidates)
-        observations = []
-        new_previous: dict[int, MarkerDetection] = {}
-        for segment in sorted(result):
-            pose, ambiguous = result[segment]
-            det = by_segment[segment]
-            marker_id = det.marker_id
-            transform = pose.camera_from_marker
-            if self.smooth:
-                filt = self._filters.setdefault(marker_id, PoseFilter())
-                transform = filt(transform, 1.0 / self.fps)
-            self._previous_pose[marker_id] = pose.camera_from_marker
-            if marker_id in self._previous:
-                self._velocity[marker_id] = det.centre - self._previous[marker_id].centre
-            new_previous[marker_id] = det
-            observations.append(
-                MarkerObservation(
-                    det, segment, MarkerPose(transform, pose.reprojection_error), ambiguous
-                )
-            )
-        for marker_id in set(self._previous_pose) - set(new_previous):
-            self._previous_pose.pop(marker_id, None)
-            self._velocity.pop(marker_id, None)
-            if marker_id in self._filters:
-                self._filters[marker_id].reset()
+        ids, corners, full = self._detect(gray)
+        segments = np.array([self._segment_of[int(i)] for i in ids], dtype=np.intp)
+        now = time.perf_counter()
+        self.stage_seconds["detect"] += now - clock
+        clock = now
+        poses, errors = marker_pose_candidates_batch(corners, self.camera, self._sizes[segments])
+        choice = self._choose(segments, poses, errors)
+        rows = np.arange(len(ids))
+        chosen, chosen_error = poses[rows, choice], errors[rows, choice]
+        ambiguous = ~(
+            (errors[:, 1] > DECISIVE_ERROR_PX)
+            & (errors[:, 1] > DECISIVE_RATIO * np.maximum(errors[:, 0], 1e-9))
+        )
+        now = time.perf_counter()
+        self.stage_seconds["ippe"] += now - clock
+        clock = now
+        lost = [
+            s
+            for s in set(self._segment_of[i] for i in self._previous)
+            if s not in set(segments.tolist())
+        ]
+        if lost:
+            self._filters.reset(np.array(lost, dtype=np.intp))
+        reported = chosen
+        if self.smooth and len(ids):
+            reported = self._filters(segments, chosen, 1.0 / self.fps)
+        new_previous = dict(zip(ids.tolist(), corners, strict=True))
+        self._velocity = {
+            i: c.mean(axis=0) - self._previous[i].mean(axis=0)
+            for i, c in new_previous.items()
+            if i in self._previous
+        }
         self._previous = new_previous
+        observations = [
+            MarkerObservation(
+                MarkerDetection(int(ids[k]), corners[k]),
+                int(segments[k]),
+                MarkerPose(reported[k], float(chosen_error[k])),
+                bool(ambiguous[k]),
+            )
+            for k in range(len(ids))
+        ]
+        now = time.perf_counter()
+        self.stage_seconds["filter"] += now - clock
+        clock = now
         frame = TrackedFrame(self._index, observations, full_search=full)
-        markers = {o.detection.marker_id: o.pose.camera_from_marker for o in observations}
+        markers = {int(ids[k]): reported[k] for k in range(len(ids))}
         if self.use_prior:
             frame.pose = self._pose_tracker.update(markers)
         else:
-            frame.pose = solve_pose(rig, markers)
+            frame.pose = solve_pose(self.rig, markers)
         self._last_pose = frame.pose
         self._index += 1
+        self.stage_seconds["pose"] += time.perf_counter() - clock
         return frame

@@ -13,8 +13,9 @@ failure and the caller uses a slower exact path that also says where the problem
 The loop is byte-wise and branchy, which suits the branch predictor on the regular text
 of a MOTION block (word-wise SWAR digit parsing was tried and was slower: it chains
 each number's end to the next number's start through loads and bit counts, where
-predicted branches let the processor run ahead). Bytes are loaded without numba's
-negative-index wraparound. It is compiled with numba on first use (cached on disk).
+predicted branches let the processor run ahead). Array items are loaded and stored
+through two small intrinsics, without numba's negative-index wraparound (7 % of the
+time). It is compiled with numba on first use (cached on disk).
 """
 
 from __future__ import annotations
@@ -219,7 +220,7 @@ def parse_rows(
         ``\\r`` makes the text count as malformed); blank lines are skipped.
     n_rows, n_cols : int
     start : int
-        Offset in ``data`` where the rows begin.
+        Offset in ``data`` where the rows begin (0 to ``len(data)``).
     max_slow : int
         How many numbers outside the exact fast path (see the module docstring) are
         converted one by one with ``float()``; with more, the status is
@@ -234,8 +235,15 @@ def parse_rows(
         array is then meaningless.
     values : ndarray, shape (n_rows, n_cols)
         Exactly ``float(token)`` for every number.
+
+    Raises
+    ------
+    ValueError
+        If ``start`` is outside ``data``.
     """
     size = len(data) - start
+    if start < 0 or size < 0:
+        raise ValueError(f"start must be in 0..{len(data)}, got {start}")
     # Each value takes at least two bytes (a digit and a separator), which bounds a
     # plausible row count before any memory is allocated for it.
     if n_rows * n_cols > size // 2 + 1:

@@ -95,7 +95,10 @@ def moved_joints(
 
 
 def candidate_mask(
-    affected: np.ndarray, moved: np.ndarray, min_similarity: float = MIN_SIMILARITY
+    affected: np.ndarray,
+    moved: np.ndarray,
+    min_similarity: float = MIN_SIMILARITY,
+    min_count: int = 0,
 ) -> BoolArray:
     """Motions whose affected joints resemble the query's moved joints (module docstring).
 
@@ -105,6 +108,9 @@ def candidate_mask(
     moved : ndarray, shape (n_joints,), bool
     min_similarity : float
         Jaccard similarity threshold in [0, 1]; 0 selects everything.
+    min_count : int
+        At least this many motions (or all): if fewer reach ``min_similarity``, the
+        ``min_count`` most similar ones are taken (ties at the cut included).
 
     Returns
     -------
@@ -118,6 +124,10 @@ def candidate_mask(
     shared = np.sum(a & q[None], axis=1)
     either = np.sum(a | q[None], axis=1)
     mask = shared >= min_similarity * either - 1e-9
+    if 0 < min_count < a.shape[0] and mask.sum() < min_count:
+        similarity = shared / np.maximum(either, 1)
+        cut = np.sort(similarity)[::-1][min_count - 1]
+        mask = similarity >= cut - 1e-9
     if not mask.any():
         return np.ones(a.shape[0], dtype=bool)
     return np.asarray(mask)

@@ -142,7 +142,79 @@ def _wrap(d: float) -> float:
     return d
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+@numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
+def _canberra_row(q, w, cols, i, xt, off, lo, hi, kind, tau, o):
+    """Canberra local costs (``kind`` 0 or 1) of query frame ``i`` into ``o`` (width hi-lo+1).
+
+    The known dimensions of the frame are listed first (no mask tests in the inner loop),
+    each weight is folded into its denominator, ``w * n / e = n / (e / w)``, and two terms
+    share one division, ``n1 / e1 + n2 / e2 = (n1 e2 + n2 e1) / (e1 e2)``: the division is
+    the most expensive operation of the loop. Denominators are kept >= 1e-18 (the paper's
+    form, where ``|a| + |b|`` can be 0 with a numerator of 0), so products stay normal.
+    """
+    n_dims = q.shape[2]
+    two_pi = np.float32(2.0 * np.pi)
+    tiny = np.float32(1e-18)
+    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
+    one = np.float32(1.0)
+    size = q.shape[1] * n_dims
+    rows = np.empty(size, dtype=np.int64)
+    values = np.empty(size, dtype=np.float32)
+    inv_w = np.empty(size, dtype=np.float32)
+    count = 0
+    for a in range(q.shape[1]):
+        if w[i, a] == 0.0:
+            continue
+        for d in range(n_dims):
+            rows[count] = cols[a] * n_dims + d
+            values[count] = q[i, a, d]
+            inv_w[count] = one / w[i, a]
+            count += 1
+    flat = xt.reshape(xt.shape[0] * n_dims, xt.shape[2])
+    width = o.shape[0]
+    o[:] = 0.0
+    k = 0
+    while k < count:
+        pair = k + 1 < count
+        u1 = values[k]
+        r1 = flat[rows[k], off + lo : off + hi + 1]
+        s1 = inv_w[k]
+        b1 = (abs(u1) + soft) * s1
+        if pair:
+            u2 = values[k + 1]
+            r2 = flat[rows[k + 1], off + lo : off + hi + 1]
+            s2 = inv_w[k + 1]
+            b2 = (abs(u2) + soft) * s2
+            if kind == 1:
+                for j in range(width):
+                    d1 = abs(u1 - r1[j])
+                    d1 = min(d1, two_pi - d1)
+                    d2 = abs(u2 - r2[j])
+                    d2 = min(d2, two_pi - d2)
+                    e1 = abs(r1[j]) * s1 + b1
+                    e2 = abs(r2[j]) * s2 + b2
+                    o[j] += (d1 * e2 + d2 * e1) / (e1 * e2)
+            else:
+                for j in range(width):
+                    d1 = abs(u1 - r1[j])
+                    d2 = abs(u2 - r2[j])
+                    e1 = max(abs(r1[j]) * s1 + b1, tiny)
+                    e2 = max(abs(r2[j]) * s2 + b2, tiny)
+                    o[j] += (d1 * e2 + d2 * e1) / (e1 * e2)
+            k += 2
+        else:
+            if kind == 1:
+                for j in range(width):
+                    d1 = abs(u1 - r1[j])
+                    d1 = min(d1, two_pi - d1)
+                    o[j] += d1 / (abs(r1[j]) * s1 + b1)
+            else:
+                for j in range(width):
+                    o[j] += abs(u1 - r1[j]) / max(abs(r1[j]) * s1 + b1, tiny)
+            k += 1
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
 def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
     """Local costs of query frame ``i`` against clip frames ``lo..hi`` into ``out[lo:hi+1]``.
 
@@ -152,19 +224,20 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
     ``w[i, a]`` is 0 for unknown groups and ``1 / (number of known dims)`` (per-dimension
     costs) or ``1 / (number of known joints)`` (per-joint costs) otherwise, so the sum is
     the mean over what is known. Per-dimension costs take inputs in [-pi, pi], where a
-    difference wraps with one reflection.
+    difference wraps with one reflection. The Canberra costs go to :func:`_canberra_row`.
     """
     n_active = q.shape[1]
     n_dims = q.shape[2]
     two_pi = np.float32(2.0 * np.pi)
-    tiny = np.float32(1e-30)
-    tau32 = np.float32(tau)
     one = np.float32(1.0)
     two = np.float32(2.0)
     # slices, so that the inner loops index from 0 and vectorise (float32, 16 lanes)
     o = out[lo : hi + 1]
     t = tmp[lo : hi + 1]
     width = o.shape[0]
+    if kind <= 1:
+        _canberra_row(q, w, cols, i, xt, off, lo, hi, kind, tau, o)
+        return
     o[:] = 0.0
     for a in range(n_active):
         wa = w[i, a]
@@ -174,22 +247,10 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
         if kind <= 2:
             for d in range(n_dims):
                 u = q[i, a, d]
-                au = abs(u)
                 row = xt[c, d, off + lo : off + hi + 1]
-                if kind == 0:
-                    for j in range(width):
-                        v = row[j]
-                        o[j] += wa * abs(u - v) / max(au + abs(v), tiny)
-                elif kind == 1:
-                    for j in range(width):
-                        v = row[j]
-                        diff = abs(u - v)
-                        diff = min(diff, two_pi - diff)
-                        o[j] += wa * diff / (au + abs(v) + tau32)
-                else:
-                    for j in range(width):
-                        diff = abs(u - row[j])
-                        o[j] += wa * min(diff, two_pi - diff)
+                for j in range(width):
+                    diff = abs(u - row[j])
+                    o[j] += wa * min(diff, two_pi - diff)
         else:
             t[:] = 0.0
             for d in range(n_dims):
@@ -210,15 +271,175 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
                     o[j] += wa * np.sqrt(t[j])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, inline="always")
+def _pick(diag, diag_start, up, up_start, left, left_start, c):
+    """Symmetric step into one cell: (value, start); ties prefer diag, then up, then left.
+
+    Selects, not branches: the comparisons are unpredictable.
+    """
+    take_up = up < diag
+    best = up if take_up else diag
+    best_start = up_start if take_up else diag_start
+    take_left = left < best
+    best = left if take_left else best
+    best_start = left_start if take_left else best_start
+    return best + c, best_start
+
+
+@numba.njit(cache=True, inline="always")
+def _pick_value(diag, up, left, c):
+    """Symmetric step into one cell without start tracking (whole-clip DTW)."""
+    return min(min(diag, up), left) + c
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _rows_symmetric(prev, prev_start, cost, n_rows, track):
+    """Advance ``prev`` (the last finished row) by ``n_rows`` rows of the symmetric step.
+
+    ``cost[r]`` holds the local costs of the ``r``-th new row. Rows go four at a time in one
+    sweep over the columns: the four recurrences are independent chains within a column
+    sweep, so the CPU overlaps them instead of waiting on one chain's min-add latency.
+    Returns the minimum of the last new row. ``prev`` and ``prev_start`` are overwritten
+    with the last new row.
+    """
+    m = prev.shape[0]
+    row_min = _INF
+    r = 0
+    while r + 4 <= n_rows:
+        c0, c1, c2, c3 = cost[r], cost[r + 1], cost[r + 2], cost[r + 3]
+        d0 = _INF
+        l0 = _INF
+        l1 = _INF
+        l2 = _INF
+        l3 = _INF
+        ds0 = np.int32(-1)
+        s0 = np.int32(-1)
+        s1 = np.int32(-1)
+        s2 = np.int32(-1)
+        s3 = np.int32(-1)
+        row_min = _INF
+        if track:
+            for j in range(m):
+                u0 = prev[j]
+                us0 = prev_start[j]
+                v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j])
+                v1, t1 = _pick(l0, s0, v0, t0, l1, s1, c1[j])
+                v2, t2 = _pick(l1, s1, v1, t1, l2, s2, c2[j])
+                v3, t3 = _pick(l2, s2, v2, t2, l3, s3, c3[j])
+                d0 = u0
+                ds0 = us0
+                l0, l1, l2, l3 = v0, v1, v2, v3
+                s0, s1, s2, s3 = t0, t1, t2, t3
+                prev[j] = v3
+                prev_start[j] = t3
+                row_min = min(row_min, v3)
+        else:
+            for j in range(m):
+                u0 = prev[j]
+                v0 = _pick_value(d0, u0, l0, c0[j])
+                v1 = _pick_value(l0, v0, l1, c1[j])
+                v2 = _pick_value(l1, v1, l2, c2[j])
+                v3 = _pick_value(l2, v2, l3, c3[j])
+                d0 = u0
+                l0, l1, l2, l3 = v0, v1, v2, v3
+                prev[j] = v3
+                row_min = min(row_min, v3)
+        r += 4
+    while r < n_rows:
+        c0 = cost[r]
+        d0 = _INF
+        l0 = _INF
+        ds0 = np.int32(-1)
+        s0 = np.int32(-1)
+        row_min = _INF
+        for j in range(m):
+            u0 = prev[j]
+            us0 = prev_start[j]
+            v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j])
+            d0 = u0
+            ds0 = us0
+            l0 = v0
+            s0 = t0
+            prev[j] = v0
+            prev_start[j] = t0
+            row_min = min(row_min, v0)
+        r += 1
+    return row_min
+
+
+@numba.njit(cache=True, inline="always")
+def _run_update(run, run_start, value, value_start):
+    take = value < run
+    return (value if take else run), (value_start if take else run_start)
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _rows_keyframe(prev, prev_start, cost, n_rows):
+    """Like :func:`_rows_symmetric` for the keyframe step.
+
+    ``D[i, j] = c[i, j] + min_{j' < j} D[i-1, j']``: each row keeps a running minimum (and
+    its start) of the row above; ties keep the earliest column.
+    """
+    m = prev.shape[0]
+    row_min = _INF
+    r = 0
+    while r + 4 <= n_rows:
+        c0, c1, c2, c3 = cost[r], cost[r + 1], cost[r + 2], cost[r + 3]
+        run0 = _INF
+        run1 = _INF
+        run2 = _INF
+        run3 = _INF
+        rs0 = np.int32(-1)
+        rs1 = np.int32(-1)
+        rs2 = np.int32(-1)
+        rs3 = np.int32(-1)
+        row_min = _INF
+        for j in range(m):
+            v0 = run0 + c0[j]
+            v1 = run1 + c1[j]
+            v2 = run2 + c2[j]
+            v3 = run3 + c3[j]
+            t0, t1, t2, t3 = rs0, rs1, rs2, rs3
+            run0, rs0 = _run_update(run0, rs0, prev[j], prev_start[j])
+            run1, rs1 = _run_update(run1, rs1, v0, t0)
+            run2, rs2 = _run_update(run2, rs2, v1, t1)
+            run3, rs3 = _run_update(run3, rs3, v2, t2)
+            prev[j] = v3
+            prev_start[j] = t3
+            row_min = min(row_min, v3)
+        r += 4
+    while r < n_rows:
+        c0 = cost[r]
+        run0 = _INF
+        rs0 = np.int32(-1)
+        row_min = _INF
+        for j in range(m):
+            v0 = run0 + c0[j]
+            t0 = rs0
+            run0, rs0 = _run_update(run0, rs0, prev[j], prev_start[j])
+            prev[j] = v0
+            prev_start[j] = t0
+            row_min = min(row_min, v0)
+        r += 1
+    return row_min
+
+
+#: Query rows whose local costs are computed together before the recurrence sweeps them.
+ROW_BLOCK = 8
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
 def _dtw_kernel(
     q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
 ):
-    """Rolling-row DTW; returns (normalised cost, start, end) or (inf, -1, -1) if abandoned.
+    """DTW over rolling rows; returns (normalised cost, start, end), or (inf, -1, -1).
 
     The clip is ``xt[:, :, off : off + m]`` (see :func:`_cost_row`). ``threshold`` is in
-    normalised units; ``lb_rest[i]`` bounds the cost still to come after row ``i`` (sum of
-    frame lower bounds of rows ``i+1 ..``).
+    normalised units: the result is ``inf`` whenever the cost exceeds it, and the kernel
+    stops as soon as the best partial cost of a finished row plus ``lb_rest`` of that row
+    (a bound on the cost still to come: sum of frame lower bounds of the rows after it)
+    exceeds it. Local costs are computed :data:`ROW_BLOCK` rows at a time (vectorised over
+    the clip frames), separately from the recurrence, which sweeps four rows at a time.
     """
     n = q.shape[0]
     if norm == 1:
@@ -228,100 +449,50 @@ def _dtw_kernel(
     else:
         scale = 1.0
     limit = threshold * scale
-    prev = np.full(m, _INF)
-    curr = np.full(m, _INF)
-    prev_start = np.full(m, -1, dtype=np.int32)
-    curr_start = np.full(m, -1, dtype=np.int32)
-    cost = np.empty(m, dtype=np.float32)
+    if band >= 0 and not subsequence and step == 0:
+        return _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale)
+    prev = np.empty(m)
+    prev_start = np.empty(m, dtype=np.int32)
+    cost = np.empty((ROW_BLOCK, m), dtype=np.float32)
     tmp = np.empty(m, dtype=np.float32)
-    use_band = band >= 0 and not subsequence and step == 0
-    for i in range(n):
-        lo = 0
-        hi = m - 1
-        if use_band:
-            centre = (i * (m - 1)) / (n - 1) if n > 1 else 0.0
-            lo = max(0, int(np.ceil(centre - band)))
-            hi = min(m - 1, int(np.floor(centre + band)))
-        _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, cost, tmp)
-        if use_band:
-            # cells outside the band stay unreachable; without a band every cell of the
-            # row is written below (row 0 starts from the initial INF arrays)
-            curr[:] = _INF
-            curr_start[:] = -1
-        row_min = _INF
-        if i == 0:
-            if subsequence:
-                for j in range(lo, hi + 1):
-                    curr[j] = cost[j]
-                    curr_start[j] = j
-                    row_min = min(row_min, cost[j])
-            elif step == 0:
-                # whole-clip symmetric: the first row accumulates from (0, 0)
-                total = 0.0
-                for j in range(0, hi + 1):
-                    total += cost[j]
-                    curr[j] = total
-                    curr_start[j] = 0
-                row_min = cost[0]
-            else:
-                curr[0] = cost[0]
-                curr_start[0] = 0
-                row_min = cost[0]
-        elif step == 0 and not subsequence:
-            # whole clip: the path starts at (0, 0), no start to track
-            left = _INF
-            diag = prev[lo - 1] if lo > 0 else _INF
-            for j in range(lo, hi + 1):
-                up = prev[j]
-                value = min(min(diag, up), left) + cost[j]
-                diag = up
-                curr[j] = value
-                left = value
-                row_min = min(row_min, value)
-        elif step == 0:
-            # (i-1, j-1), (i-1, j), (i, j-1); ties prefer that order
-            left = _INF
-            left_start = -1
-            if lo > 0:
-                diag = prev[lo - 1]
-                diag_start = prev_start[lo - 1]
-            else:
-                diag = _INF
-                diag_start = -1
-            for j in range(lo, hi + 1):
-                # selects, not branches: the comparisons are unpredictable
-                up = prev[j]
-                up_start = prev_start[j]
-                take_up = up < diag
-                best = up if take_up else diag
-                best_start = up_start if take_up else diag_start
-                take_left = left < best
-                best = left if take_left else best
-                best_start = left_start if take_left else best_start
-                diag = up
-                diag_start = up_start
-                value = best + cost[j]
-                curr[j] = value
-                curr_start[j] = best_start
-                left = value
-                left_start = best_start
-                row_min = min(row_min, value)
+    _cost_row(q, w, cols, 0, xt, off, 0, m - 1, kind, tau, cost[0], tmp)
+    c0 = cost[0]
+    if subsequence:
+        for j in range(m):
+            prev[j] = c0[j]
+            prev_start[j] = j
+    elif step == 0:
+        # whole-clip symmetric: the first row accumulates from (0, 0)
+        total = 0.0
+        for j in range(m):
+            total += c0[j]
+            prev[j] = total
+        prev_start[:] = 0
+    else:
+        prev[:] = _INF
+        prev_start[:] = -1
+        prev[0] = c0[0]
+        prev_start[0] = 0
+    row_min = _INF
+    for j in range(m):
+        row_min = min(row_min, prev[j])
+    if row_min + lb_rest[0] > limit:
+        return _INF, -1, -1
+    track = subsequence
+    i = 1
+    while i < n:
+        # blocks of 1, 1, 2, 4, 8, 8, ... rows: the abandoning test runs after each block,
+        # so a candidate dropped after k rows costs at most about 2k rows of work
+        rows = min(ROW_BLOCK, i, n - i)
+        for r in range(rows):
+            _cost_row(q, w, cols, i + r, xt, off, 0, m - 1, kind, tau, cost[r], tmp)
+        if step == 0:
+            row_min = _rows_symmetric(prev, prev_start, cost, rows, track)
         else:
-            # keyframe step: D[i, j] = c[i, j] + min_{j' < j} D[i-1, j'] (running minimum)
-            run = _INF
-            run_start = -1
-            for j in range(m):
-                value = run + cost[j]
-                curr[j] = value
-                curr_start[j] = run_start
-                row_min = min(row_min, value)
-                take = prev[j] < run
-                run = prev[j] if take else run
-                run_start = prev_start[j] if take else run_start
-        if row_min + lb_rest[i] > limit:
+            row_min = _rows_keyframe(prev, prev_start, cost, rows)
+        i += rows
+        if row_min + lb_rest[i - 1] > limit:
             return _INF, -1, -1
-        prev, curr = curr, prev
-        prev_start, curr_start = curr_start, prev_start
     if subsequence:
         best = _INF
         end = -1
@@ -329,10 +500,50 @@ def _dtw_kernel(
             if prev[j] < best:
                 best = prev[j]
                 end = j
-        if end < 0:
+        if end < 0 or best > limit:
             return _INF, -1, -1
         return best / scale, prev_start[end], end
-    if prev[m - 1] == _INF:
+    if prev[m - 1] == _INF or prev[m - 1] > limit:
+        return _INF, -1, -1
+    return prev[m - 1] / scale, 0, m - 1
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
+    """Whole-clip symmetric DTW inside a Sakoe-Chiba band, row by row (see `_dtw_kernel`)."""
+    n = q.shape[0]
+    prev = np.full(m, _INF)
+    curr = np.full(m, _INF)
+    cost = np.empty(m, dtype=np.float32)
+    tmp = np.empty(m, dtype=np.float32)
+    for i in range(n):
+        centre = (i * (m - 1)) / (n - 1) if n > 1 else 0.0
+        lo = max(0, int(np.ceil(centre - band)))
+        hi = min(m - 1, int(np.floor(centre + band)))
+        _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, cost, tmp)
+        # cells outside the band stay unreachable
+        curr[:] = _INF
+        row_min = _INF
+        if i == 0:
+            total = 0.0
+            for j in range(0, hi + 1):
+                total += cost[j]
+                curr[j] = total
+            row_min = cost[0]
+        else:
+            left = _INF
+            diag = prev[lo - 1] if lo > 0 else _INF
+            for j in range(lo, hi + 1):
+                up = prev[j]
+                value = _pick_value(diag, up, left, cost[j])
+                diag = up
+                curr[j] = value
+                left = value
+                row_min = min(row_min, value)
+        if row_min + lb_rest[i] > limit:
+            return _INF, -1, -1
+        prev, curr = curr, prev
+    if prev[m - 1] == _INF or prev[m - 1] > limit:
         return _INF, -1, -1
     return prev[m - 1] / scale, 0, m - 1
 

@@ -44,9 +44,18 @@ import numpy as np
 from puppetcap.motiondb.storage import MotionDb, MotionRecord
 from puppetcap.pose import solve_poses
 from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
-from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles, transform
+from puppetcap.rig.kinematics import (
+    EULER_ORDER,
+    forward_kinematics,
+    joint_rotations_from_angles,
+    transform,
+)
 from puppetcap.rig.model import Rig
-from puppetcap.skeleton.rotations import matrix_from_axis_angle
+from puppetcap.skeleton.rotations import (
+    euler_from_matrix,
+    matrix_from_axis_angle,
+    matrix_from_euler,
+)
 
 #: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
 #: Keyframe: every class 100 % without occlusion; with two hidden markers kick 95 % (its
@@ -321,6 +330,32 @@ def observe_direct(
     return np.asarray(cfm)
 
 
+def root_angles_in_world(
+    rig: Rig, camera_root_angles: np.ndarray, camera_from_world_rotation: np.ndarray
+) -> np.ndarray:
+    """Root Euler YXZ angles relative to the world from ones relative to the camera.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_root_angles : ndarray, shape (n_frames, 3), radians
+        Euler YXZ of ``camera_from_root``; NaN rows (unknown) stay NaN.
+    camera_from_world_rotation : ndarray, shape (3, 3)
+
+    Returns
+    -------
+    ndarray, shape (n_frames, 3), radians
+        Euler YXZ of ``world_from_root``.
+    """
+    a = np.asarray(camera_root_angles, dtype=np.float64)
+    finite = np.all(np.isfinite(a), axis=1)
+    out = np.full_like(a, np.nan)
+    camera_from_root = matrix_from_euler(a[finite], EULER_ORDER)
+    world_from_root = camera_from_world_rotation.T @ camera_from_root
+    out[finite] = euler_from_matrix(world_from_root, EULER_ORDER)
+    return out
+
+
 def puppet_query(
     rig: Rig,
     angles: np.ndarray,
@@ -343,6 +378,8 @@ def puppet_query(
     puppet = synthesise_input(angles, fps, rig, mode, rng, model)
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
+    world = camera_from_world(model if model is not None else HumanModel())
+    solved[:, 0] = root_angles_in_world(rig, solved[:, 0], world[:3, :3])
     known = np.all(np.isfinite(solved), axis=2)
     return Query(np.where(known[..., None], solved, 0.0), known, mode)
 

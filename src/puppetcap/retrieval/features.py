@@ -8,6 +8,10 @@ Feature kinds (:data:`FEATURES`):
 
 ``euler``
     the angles themselves, wrapped to [-pi, pi), shape (n, n_segments, 3), radians;
+``euler-velocity``
+    ``euler`` with the angles' time derivative appended along the last axis (wrapped
+    central differences as for ``direction-velocity``): shape (n, n_segments, 6), radians
+    and radians per :data:`VELOCITY_WEIGHT` frames. Continuous input only.
 ``quaternion``
     each joint's ``parent_from_child`` rotation as a unit quaternion (w, x, y, z) with
     ``w >= 0``, shape (n, n_segments, 4);
@@ -19,11 +23,19 @@ Feature kinds (:data:`FEATURES`):
     (n, n_segments, 3), unitless. Unlike Euler angles it never wraps and has no gimbal
     lock; unlike ``position`` a joint's error does not spread down its chain. It ignores the
     twist about the bone, which a person posing a puppet sets least precisely.
+``swing``
+    each segment's unit bone direction in its parent's frame (the root's: in its own
+    frame, a constant): the swing of a swing-twist decomposition, joint by joint, so an
+    error in one joint stays in that joint. Shape (n, n_segments, 3), unitless.
 ``direction-upright``
     as ``direction``, in a frame that turns with the root's heading only (Euler YXZ: the
     first angle), so the lean of the pelvis (forward in a run, sideways in a kick) counts.
 ``direction-velocity``
-    ``direction-upright`` with its time derivative appended (central differences over
+    ``swing``
+    each segment's unit bone direction in its parent's frame (the root's: in its own
+    frame, a constant): the swing of a swing-twist decomposition, joint by joint, so an
+    error in one joint stays in that joint. Shape (n, n_segments, 3), unitless.
+``direction-upright`` with its time derivative appended (central differences over
     :data:`VELOCITY_SPAN` frames on each side, scaled by :data:`VELOCITY_WEIGHT` so it
     is in bone directions per ``VELOCITY_WEIGHT`` frames): shape (n, n_segments, 6).
     For continuous input at the database rate only: key poses have no velocity.
@@ -48,9 +60,11 @@ from puppetcap.skeleton.rotations import matrix_from_euler
 
 FEATURES = (
     "euler",
+    "euler-velocity",
     "quaternion",
     "position",
     "direction",
+    "swing",
     "direction-upright",
     "direction-velocity",
 )
@@ -100,8 +114,11 @@ def compute_features(
     ndarray, shape (n_frames, n_segments, 3 or 4), float64
     """
     a = np.asarray(angles, dtype=np.float64)
-    if kind == "euler":
-        return np.asarray((a + np.pi) % (2.0 * np.pi) - np.pi)
+    if kind in ("euler", "euler-velocity"):
+        wrapped = np.asarray((a + np.pi) % (2.0 * np.pi) - np.pi)
+        if kind == "euler":
+            return wrapped
+        return np.concatenate([wrapped, _per_clip_velocity(wrapped, clips, wrap=True)], axis=2)
     rotations = joint_rotations_from_angles(rig, a)
     if kind == "quaternion":
         return np.asarray(joint_quaternions(rotations))
@@ -111,6 +128,11 @@ def compute_features(
         poses = forward_kinematics(rig, rotations, np.zeros(3))
         _, ends = segment_points(rig, poses)
         return np.asarray(ends / rig_height(rig))
+    if kind == "swing":
+        bone = np.stack([seg.direction for seg in rig.segments])
+        swing = np.einsum("fsij,sj->fsi", rotations, bone)
+        swing[:, 0] = bone[0]
+        return np.asarray(swing)
     if kind in ("direction", "direction-upright", "direction-velocity"):
         rotations = rotations.copy()
         if kind == "direction":
@@ -124,27 +146,35 @@ def compute_features(
         directions = np.einsum("fsij,sj->fsi", poses[..., :3, :3], bone)
         if kind != "direction-velocity":
             return np.asarray(directions)
-        velocity = np.zeros_like(directions)
-        if clips is None:
-            velocity = direction_velocity(directions)
-        else:
-            for off, n in zip(clips[0], clips[1], strict=True):
-                velocity[off : off + n] = direction_velocity(directions[off : off + n])
-        return np.concatenate([directions, velocity], axis=2)
+        return np.concatenate([directions, _per_clip_velocity(directions, clips)], axis=2)
     raise ValueError(f"feature kind must be one of {', '.join(FEATURES)}, got {kind!r}")
 
 
-def direction_velocity(directions: np.ndarray) -> np.ndarray:
+def _per_clip_velocity(
+    values: np.ndarray, clips: tuple[np.ndarray, np.ndarray] | None, wrap: bool = False
+) -> np.ndarray:
+    if clips is None:
+        return direction_velocity(values, wrap)
+    velocity = np.zeros_like(values)
+    for off, n in zip(clips[0], clips[1], strict=True):
+        velocity[off : off + n] = direction_velocity(values[off : off + n], wrap)
+    return velocity
+
+
+def direction_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
     """Scaled central-difference velocity of per-frame features (see ``direction-velocity``).
 
     Parameters
     ----------
-    directions : ndarray, shape (n_frames, n_segments, 3)
+    values : ndarray, shape (n_frames, n_segments, n_dims)
+    wrap : bool
+        The values are angles: differences wrap to [-pi, pi).
 
     Returns
     -------
-    ndarray, shape (n_frames, n_segments, 3), per :data:`VELOCITY_WEIGHT` frames
+    ndarray, shape (n_frames, n_segments, n_dims), per :data:`VELOCITY_WEIGHT` frames
     """
+    directions = values
     n = directions.shape[0]
     idx = np.arange(n)
     ahead = directions[np.minimum(idx + VELOCITY_SPAN, n - 1)]
@@ -152,4 +182,7 @@ def direction_velocity(directions: np.ndarray) -> np.ndarray:
     span = np.maximum(
         np.minimum(idx + VELOCITY_SPAN, n - 1) - np.maximum(idx - VELOCITY_SPAN, 0), 1
     )
-    return np.asarray((ahead - behind) * (VELOCITY_WEIGHT / span)[:, None, None])
+    difference = ahead - behind
+    if wrap:
+        difference = (difference + np.pi) % (2.0 * np.pi) - np.pi
+    return np.asarray(difference * (VELOCITY_WEIGHT / span)[:, None, None])

@@ -74,10 +74,17 @@ class Variant:
         ... in these query modes.
     joints : {"moved", "all"}
         Joints compared when the user asks for ``auto``.
+    root_tilt : bool
+        Also compare the root's pitch and roll (``euler`` features): how the pelvis leans,
+        which the query gives relative to gravity (:class:`Query`).
+    continuous_joints : {"", "moved", "all"}
+        The same for continuous queries; empty: as ``joints``.
     threshold : float, radians
         Affected-joint threshold of the index.
     min_similarity : float
         Jaccard similarity of moved and affected joints for a candidate (the index).
+    min_candidates : int
+        If fewer motions pass the index, the most similar ones up to this many are taken.
     feature : str
         A :data:`puppetcap.retrieval.features.FEATURES` kind compared by ``cost``;
         empty: the cost's own (:data:`~puppetcap.retrieval.features.COST_FEATURE`).
@@ -94,8 +101,11 @@ class Variant:
     use_index: bool = True
     index_modes: tuple[str, ...] = ("keyframe", "continuous")
     joints: str = "moved"
+    root_tilt: bool = False
+    continuous_joints: str = ""
     threshold: float = AFFECTED_THRESHOLD
     min_similarity: float = MIN_SIMILARITY
+    min_candidates: int = 0
     feature: str = ""
     continuous_feature: str = ""
 
@@ -286,6 +296,13 @@ class SearchEngine:
         if kind not in self._clipsets:
             if kind == "euler":
                 frames = np.asarray(self.db.frames).reshape(-1, self.db.n_joints * 3, 1)
+            elif kind == "euler-velocity":
+                values = compute_features(
+                    self.rig, self.db.frames, kind, (self.offsets, self.lengths)
+                )
+                # angles, then velocities: group 3 j + d and 3 (n_joints + j) + d
+                frames = np.concatenate([values[..., :3], values[..., 3:]], axis=1)
+                frames = frames.reshape(-1, self.db.n_joints * 6, 1).astype(np.float32)
             else:
                 frames = compute_features(
                     self.rig, self.db.frames, kind, (self.offsets, self.lengths)
@@ -294,27 +311,46 @@ class SearchEngine:
         return self._clipsets[kind]
 
     def prepared_query(
-        self, query: Query, chosen: np.ndarray, kind: str, options: DtwOptions
+        self,
+        query: Query,
+        chosen: np.ndarray,
+        kind: str,
+        options: DtwOptions,
+        root_tilt: bool = False,
     ) -> PreparedQuery:
         """The query in the kernels' layout, comparing only the ``chosen`` joints.
 
-        Frames with none of the chosen joints known are dropped.
+        Frames with none of the chosen joints known are dropped. With ``root_tilt`` (``euler``
+        features only) the root's pitch and roll (its 2nd and 3rd Euler YXZ angles, which do
+        not depend on the heading) are compared too, wherever the root is known.
         """
         known = query.known & chosen[None, :]
         keep = known.any(axis=1)
         if not keep.any():
             raise RetrievalError("the query has no known joints to compare")
         features = compute_features(self.rig, query.angles[keep], kind)
-        known = known[keep]
-        if kind != "euler":
+        if kind not in ("euler", "euler-velocity"):
+            known = known[keep]
             joints = np.flatnonzero(chosen)
             return prepare_query(features[:, joints], known[:, joints], options, joints)
-        columns = []
+        if root_tilt:
+            known = known.copy()
+            known[:, 0] = query.known[:, 0]
+        known = known[keep]
+        columns = [1, 2] if root_tilt else []
         for j in np.flatnonzero(chosen):
             dims = 1 if self.rig.segments[j].dof == 1 else 3
             columns += [3 * j + d for d in range(dims)]
         cols = np.asarray(columns, dtype=np.int64)
-        flat = features.reshape(features.shape[0], -1, 1)[:, cols]
+        n_frames = features.shape[0]
+        if kind == "euler-velocity":
+            angles = features[..., :3].reshape(n_frames, -1, 1)[:, cols]
+            velocity = features[..., 3:].reshape(n_frames, -1, 1)[:, cols]
+            both = np.concatenate([angles, velocity], axis=1)
+            both_cols = np.concatenate([cols, cols + 3 * self.db.n_joints])
+            both_known = np.concatenate([known[:, cols // 3]] * 2, axis=1)
+            return prepare_query(both, both_known, options, both_cols)
+        flat = features.reshape(n_frames, -1, 1)[:, cols]
         return prepare_query(flat, known[:, cols // 3], options, cols)
 
     def affected(self, threshold: float) -> np.ndarray:
@@ -339,7 +375,11 @@ class SearchEngine:
                         token="joints",
                     )
                 chosen[self.db.joint_names.index(name)] = True
-        elif variant.joints == "moved":
+        elif (
+            variant.continuous_joints
+            if query.mode == "continuous" and variant.continuous_joints
+            else variant.joints
+        ) == "moved":
             chosen = np.asarray(
                 moved_joints(query.angles, query.known, variant.threshold), dtype=bool
             )
@@ -393,7 +433,7 @@ class SearchEngine:
         stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
         options = variant.dtw_options(query.mode)
         kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(query, chosen, kind, options)
+        prepared = self.prepared_query(query, chosen, kind, options, variant.root_tilt)
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
@@ -402,7 +442,10 @@ class SearchEngine:
             moved[~chosen] = False
             rows = rows[
                 candidate_mask(
-                    self.affected(variant.threshold)[rows], moved, variant.min_similarity
+                    self.affected(variant.threshold)[rows],
+                    moved,
+                    variant.min_similarity,
+                    variant.min_candidates,
                 )
             ]
         stats.candidates = int(rows.size)
