@@ -7,8 +7,13 @@ frames in the same run:
 - ``track``: :meth:`MarkerTracker.process` per frame (detection in crops around last
   frame's markers with periodic full-frame search, both IPPE poses and their resolution,
   the pose stage's joint angles and occlusion handling);
+- its detection stage alone (``MarkerTracker.stage_seconds["detect"]``: crops, one
+  detector call on the tiled crops or a full-frame search, ``cornerSubPix`` refinement),
+  and its other stages (``ippe``: both poses of every marker and the joint choice;
+  ``filter``: One Euro smoothing; ``pose``: the pose stage), measured inside the same
+  ``track`` run;
 - baseline: ``cv2.aruco.ArucoDetector(dictionary, DetectorParameters())`` on the whole
-  grey frame (detection only, OpenCV defaults).
+  grey frame (detection only, OpenCV defaults, no sub-pixel refinement).
 
 Detection rate: detected markers the ground truth marks visible / visible markers.
 Target: 640x480 at <= 8 ms per frame, faster than the baseline, no loss in detection rate.
@@ -57,6 +62,7 @@ def _measure(size: tuple[int, int]) -> dict[str, float]:
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), cv2.aruco.DetectorParameters()
     )
     track_times, bare_times, track_rates, bare_rates, full = [], [], [], [], []
+    stages: dict[str, list[float]] = {}
     for studio, grays in clips:
         truth = studio.ground_truth
         assert truth is not None
@@ -69,6 +75,8 @@ def _measure(size: tuple[int, int]) -> dict[str, float]:
                 found_t.append({o.detection.marker_id for o in frame.observations})
                 full.append(frame.full_search)
             track_times.append((time.perf_counter() - start) / len(grays))
+            for name, seconds in tracker.stage_seconds.items():
+                stages.setdefault(name, []).append(seconds / len(grays))
             found_b = []
             start = time.perf_counter()
             for g in grays:
@@ -77,31 +85,38 @@ def _measure(size: tuple[int, int]) -> dict[str, float]:
             bare_times.append((time.perf_counter() - start) / len(grays))
         track_rates.append(_rate(found_t, truth.visible, rig))
         bare_rates.append(_rate(found_b, truth.visible, rig))
-    return {
+    out = {
         "track_ms": 1000 * float(np.median(track_times)),
         "bare_ms": 1000 * float(np.median(bare_times)),
         "track_rate": float(np.mean(track_rates)),
         "bare_rate": float(np.mean(bare_rates)),
         "full_search": float(np.mean(full)),
     }
+    out.update({f"{name}_ms": 1000 * float(np.median(v)) for name, v in stages.items()})
+    return out
 
 
 def main() -> None:
     cv2.setNumThreads(1)
     print(
-        f"{'size':>10} {'track ms':>9} {'bare ms':>8} {'ratio':>6} {'track det':>9} "
-        f"{'bare det':>8} {'full-frame searches':>19}"
+        f"{'size':>10} {'bare ms':>8} {'detect ms':>9} {'det/bare':>8} {'track ms':>8} "
+        f"{'trk/bare':>8} {'ippe':>5} {'filter':>6} {'pose':>5} {'track det':>9} "
+        f"{'bare det':>8} {'full-frame':>10}"
     )
     for size in ((640, 480), (1280, 720)):
         r = _measure(size)
         print(
-            f"{size[0]:>5}x{size[1]:<4} {r['track_ms']:9.2f} {r['bare_ms']:8.2f} "
-            f"{r['track_ms'] / r['bare_ms']:6.2f} {r['track_rate']:9.3f} {r['bare_rate']:8.3f} "
-            f"{r['full_search']:19.2f}"
+            f"{size[0]:>5}x{size[1]:<4} {r['bare_ms']:8.2f} {r['detect_ms']:9.2f} "
+            f"{r['detect_ms'] / r['bare_ms']:8.2f} {r['track_ms']:8.2f} "
+            f"{r['track_ms'] / r['bare_ms']:8.2f} {r['ippe_ms']:5.2f} {r['filter_ms']:6.2f} "
+            f"{r['pose_ms']:5.2f} {r['track_rate']:9.3f} {r['bare_rate']:8.3f} "
+            f"{r['full_search']:10.2f}"
         )
     print(
-        "ratio = track / bare (below 1: track is faster); target 640x480 <= 8 ms, ratio < 1, "
-        "track det >= bare det"
+        "detect = track's detection stage alone, track = whole track (detect + ippe + filter +"
+        " pose), ms per frame, medians of runs; ratios against bare full-frame detection on the"
+        " same frames (below 1: faster); full-frame = share of frames searched in full. "
+        "Target: 640x480 track <= 8 ms, faster than bare, track det >= bare det."
     )
 
 

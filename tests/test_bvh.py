@@ -10,6 +10,7 @@ import pytest
 from puppetcap.formats.bvh import (
     UNIT_CANDIDATES,
     BvhFile,
+    BvhJoint,
     BvhParseError,
     bvh_from_motion,
     format_bvh,
@@ -506,3 +507,22 @@ def test_error_in_a_real_file_names_its_line(data_dir: Path, tmp_path: Path) -> 
         read_bvh(truncated)
     assert info.value.line == len(truncated.read_text().split("\n"))
     assert "96 values" in str(info.value)
+
+
+def test_write_reorders_columns_of_joints_not_in_depth_first_order(tmp_path: Path) -> None:
+    """A hierarchy listed breadth first is written depth first, with each joint's values."""
+    rot = ("Zrotation", "Xrotation", "Yrotation")
+    joints = (
+        BvhJoint("root", -1, np.zeros(3), ("Xposition", "Yposition", "Zposition", *rot)),
+        BvhJoint("a", 0, np.array([1.0, 0, 0]), rot),
+        BvhJoint("b", 0, np.array([-1.0, 0, 0]), rot),
+        BvhJoint("a_child", 1, np.array([1.0, 0, 0]), rot, end_site=np.array([0.5, 0, 0])),
+    )
+    values = np.arange(2 * 15, dtype=np.float64).reshape(2, 15)
+    source = BvhFile(joints, 1 / 30, values)
+    write_bvh(tmp_path / "bfs.bvh", source)
+    back = read_bvh(tmp_path / "bfs.bvh")
+    assert back.names == ("root", "a", "a_child", "b")
+    for j, joint in enumerate(joints):
+        k = back.names.index(joint.name)
+        np.testing.assert_array_equal(back.values[:, back.columns(k)], values[:, source.columns(j)])

@@ -1,39 +1,29 @@
-"""The JSON written by ``puppetcap track``: per frame, marker observations and joint angles.
+"""The track file written by ``puppetcap track``: :mod:`puppetcap.pose.track`'s, unchanged.
 
-It is the track file of :mod:`puppetcap.pose.track` (``read_track`` reads it back); this
-module adds the detection details (corners, IPPE ambiguity) that the pose stage ignores.
-
-Layout::
-
-    {"format": "puppetcap-track", "version": 1, "rig": "humanoid-10", "fps": 30.0,
-     "camera": {"camera_matrix": [[3x3]], "distortion_coefficients": [...],
-                "image_width": w, "image_height": h, "default": false},
-     "segments": ["pelvis", ...], "angle_units": "radians",
-     "frames": [{"frame": 0, "t": 0.0, "keyframe": false,
-                 "markers": [{"id": 7, "segment": "shin_l", "corners": [[x, y] x 4],
-                              "rotation": [[3x3]], "translation": [x, y, z],
-                              "reprojection_error": px, "ambiguous": false}],
-                 "joint_angles": [[a, b, c] or null per segment],
-                 "states": ["observed" | "inferred" | "predicted" | "unknown", ...]}]}
-
-Angles in radians (the rig layout, :mod:`puppetcap.rig.kinematics`), translations in
-metres, corners in pixels.
+``puppetcap track`` converts its :class:`~puppetcap.capture.tracking.TrackedFrame` results
+to :class:`puppetcap.pose.track.TrackFrame` and writes them with
+:func:`puppetcap.pose.track.write_track`, so the layout (and its validation by
+``read_track``) has one owner. Per marker the file holds ``id``, ``rotation``,
+``translation`` (metres) and ``reprojection_error`` (pixels); per frame ``t`` (seconds,
+frame index / fps), ``angles_deg`` and ``states``; the camera (intrinsics, and whether
+they are the announced default) goes in the free-form ``camera`` object. Detection
+details (corners, the IPPE ambiguity flag) are not written; ``puppetcap detect --json``
+reports corners.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.tracking import TrackedFrame
-from puppetcap.pose import JointState
+from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.rig.model import Rig
 
 
 def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
-    """The JSON form of a camera model."""
+    """The JSON form of a camera model (the track file's ``camera`` object)."""
     return {
         "camera_matrix": camera.camera_matrix.tolist(),
         "distortion_coefficients": camera.distortion.tolist(),
@@ -43,51 +33,21 @@ def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
     }
 
 
-def frame_to_dict(
-    rig: Rig, frame: TrackedFrame, fps: float, keyframe: bool = False
-) -> dict[str, Any]:
-    """The JSON form of one tracked frame (``t`` = frame index / ``fps``, seconds)."""
-    markers = []
-    for obs in frame.observations:
-        pose = obs.pose.camera_from_marker
-        markers.append(
-            {
-                "id": obs.detection.marker_id,
-                "segment": rig.segments[obs.segment].name,
-                "corners": np.round(obs.detection.corners, 3).tolist(),
-                "rotation": np.round(pose[:3, :3], 7).tolist(),
-                "translation": np.round(pose[:3, 3], 6).tolist(),
-                "reprojection_error": round(obs.pose.reprojection_error, 4),
-                "ambiguous": obs.ambiguous,
-            }
+def track_frame(frame: TrackedFrame, t: float) -> TrackFrame:
+    """The pose stage's track-file frame of one tracked frame at time ``t`` (seconds)."""
+    markers = tuple(
+        MarkerObservation(
+            obs.detection.marker_id, obs.pose.camera_from_marker, obs.pose.reprojection_error
         )
-    angles: list[Any] = []
-    states: list[str] = []
-    if frame.pose is not None:
-        for row, state in zip(frame.pose.angles, frame.pose.states, strict=True):
-            angles.append(None if np.isnan(row).any() else np.round(row, 7).tolist())
-            states.append(JointState(int(state)).name.lower())
-    return {
-        "frame": frame.index,
-        "t": round(frame.index / fps, 6),
-        "keyframe": keyframe,
-        "markers": markers,
-        "joint_angles": angles,
-        "states": states,
-    }
+        for obs in frame.observations
+    )
+    if frame.pose is None:
+        return TrackFrame(t, markers)
+    return TrackFrame(t, markers, frame.pose.angles, frame.pose.states)
 
 
-def track_to_dict(
-    rig: Rig, camera: CameraModel, fps: float, frames: list[dict[str, Any]]
-) -> dict[str, Any]:
-    """The whole track file from frame dictionaries (:func:`frame_to_dict`)."""
-    return {
-        "format": "puppetcap-track",
-        "version": 1,
-        "rig": rig.name,
-        "fps": fps,
-        "camera": camera_to_dict(camera),
-        "segments": list(rig.names),
-        "angle_units": "radians",
-        "frames": frames,
-    }
+def write_tracked(
+    path: str | Path, rig: Rig, camera: CameraModel, fps: float, frames: list[TrackFrame]
+) -> None:
+    """Write ``frames`` (from :func:`track_frame`) with :func:`puppetcap.pose.track.write_track`."""
+    write_track(path, Track(rig.name, fps, tuple(frames), camera_to_dict(camera)))

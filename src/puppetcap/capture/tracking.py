@@ -13,14 +13,17 @@ frames and lost ones are searched for immediately.
 Each detected marker gets both IPPE poses, all markers of a frame in one vectorised call
 (:func:`puppetcap.capture.ippe.marker_pose_candidates_batch`). The choice between them is
 made jointly for all markers of the frame (exactly, by dynamic programming over the rig's
-tree) minimising a sum of squared, noise-scaled terms:
+tree), for every marker whether or not its errors look decisive, minimising a sum of
+squared, noise-scaled terms:
 
 - reprojection: each hypothesis' corner residuals at :data:`CORNER_SIGMA_PX`;
 - rig consistency: for every joint whose two markers are seen, the distance between the
   joint placed by the parent's marker and by the child's marker, at
-  :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres);
-- temporal consistency: the rotation from the segment's pose in the previous frame
-  (seen, inferred or predicted by the pose stage), at :data:`TEMPORAL_SIGMA_RAD`.
+  :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres).
+
+(A term for the rotation from the previous frame's segment pose, and one for hinge
+joints turning about their axis, were tried on ``puppetcap eval tracking`` and made the
+choice worse: they lock in a wrong choice, or are swamped by rotation noise.)
 
 Continuous input may be smoothed with a One Euro filter per marker
 (:class:`puppetcap.capture.filters.PoseFilterBank`).
@@ -68,14 +71,9 @@ from puppetcap.rig.model import Rig
 FloatArray = NDArray[np.float64]
 
 #: Corner noise (pixels, 1 sigma) that scales the reprojection term of the IPPE choice.
-CORNER_SIGMA_PX = 0.5
+CORNER_SIGMA_PX = 0.2
 #: Joint placement disagreement (metres, 1 sigma) between a parent's and a child's marker.
 JOINT_GAP_SIGMA_M = 0.006
-#: Rotation from the previous frame's segment pose (radians, 1 sigma).
-TEMPORAL_SIGMA_RAD = 0.35
-#: Hinge joints: tilt of the relative rotation off the hinge axis, and excess over the
-#: joint's limits (radians, 1 sigma).
-HINGE_SIGMA_RAD = 0.15
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -283,15 +281,6 @@ class MarkerTracker:
             [invert_transform(seg.segment_from_marker) for seg in rig.segments]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
-        self._is_hinge = np.array([seg.dof == 1 for seg in rig.segments])
-        self._axis = np.stack([np.asarray(seg.axis, float) for seg in rig.segments])
-        self._hinge_limits = np.array(
-            [
-                seg.limits[0] if seg.dof == 1 and seg.limits is not None else (-np.pi, np.pi)
-                for seg in rig.segments
-            ],
-            dtype=np.float64,
-        )
         self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0, "pose": 0.0}
 
     def reset(self) -> None:
@@ -437,42 +426,6 @@ class MarkerTracker:
         order = np.argsort(ids, kind="stable")
         return ids[order], corners[order], full
 
-    def _hinge_cost(
-        self, children: NDArray[np.intp], parent_rotation: FloatArray, child_rotation: FloatArray
-    ) -> FloatArray:
-        """Hinge consistency cost, shape (e, 2, 2), of (parent, child) hypothesis pairs.
-
-        ``children`` (e,) segments; ``parent_rotation`` (e, 2, 3, 3) and ``child_rotation``
-        (e, 2, 3, 3) ``camera_from_segment`` rotations. For hinge children the relative
-        rotation must turn about the hinge axis (its tilt off the axis counts) within the
-        joint's limits (the excess counts), both at :data:`HINGE_SIGMA_RAD`; 0 for ball
-        joints.
-        """
-        out = np.zeros((len(children), 2, 2))
-        hinge = self._is_hinge[children]
-        if not hinge.any():
-            return out
-        relative = np.einsum("ehji,efjk->ehfik", parent_rotation[hinge], child_rotation[hinge])
-        axis = self._axis[children[hinge]]
-        turned = np.einsum("ehfij,ej->ehfi", relative, axis)
-        tilt = np.arccos(np.clip(np.einsum("ehfi,ei->ehf", turned, axis), -1.0, 1.0))
-        sine = 0.5 * np.stack(
-            [
-                relative[..., 2, 1] - relative[..., 1, 2],
-                relative[..., 0, 2] - relative[..., 2, 0],
-                relative[..., 1, 0] - relative[..., 0, 1],
-            ],
-            axis=-1,
-        )
-        cosine = 0.5 * (np.trace(relative, axis1=-2, axis2=-1) - 1.0)
-        angle = np.arctan2(np.einsum("ehfi,ei->ehf", sine, axis), cosine)
-        low, high = self._hinge_limits[children[hinge]].T
-        excess = np.maximum(low[:, None, None] - angle, 0.0) + np.maximum(
-            angle - high[:, None, None], 0.0
-        )
-        out[hinge] = ((tilt + excess) / HINGE_SIGMA_RAD) ** 2
-        return out
-
     def _choose(
         self, segments: NDArray[np.intp], poses: FloatArray, errors: FloatArray
     ) -> NDArray[np.intp]:
@@ -484,17 +437,6 @@ class MarkerTracker:
         m = len(segments)
         camera_from_segment = poses @ self._marker_from_segment[segments][:, None]
         unary = 8.0 * (errors / CORNER_SIGMA_PX) ** 2
-        last = self._last_pose
-        if last is not None:
-            previous = last.camera_from_segment[segments, :3, :3]
-            known = np.isfinite(previous).all(axis=(1, 2))
-            if known.any():
-                relative = np.einsum(
-                    "mji,mhjk->mhik", previous[known], camera_from_segment[known, :, :3, :3]
-                )
-                cos = (np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0
-                angle = np.arccos(np.clip(cos, -1.0, 1.0))
-                unary[known] += (angle / TEMPORAL_SIGMA_RAD) ** 2
         index_of = {int(s): k for k, s in enumerate(segments)}
         parent_node = np.array([index_of.get(int(self._parents[s]), -1) for s in segments])
         children = np.flatnonzero(parent_node >= 0)
@@ -513,11 +455,6 @@ class MarkerTracker:
                 joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
             )
             cost = (gap / JOINT_GAP_SIGMA_M) ** 2
-            cost += self._hinge_cost(
-                segments[children],
-                parent_pose[..., :3, :3],
-                camera_from_segment[children][..., :3, :3],
-            )
             for e, child in enumerate(children):
                 pair_cost[(int(parent_node[child]), int(child))] = cost[e]
         if m == 0:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 from typing import Any
 
 import cv2
@@ -15,9 +14,9 @@ from rich.progress import Progress
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.overlay import draw_tracked_frame
-from puppetcap.capture.trackfile import frame_to_dict, track_to_dict
+from puppetcap.capture.trackfile import track_frame, write_tracked
 from puppetcap.capture.tracking import MarkerTracker
-from puppetcap.io_utils import atomic_write_text
+from puppetcap.pose.track import TrackFrame
 from puppetcap.rig.model import Rig, load_rig
 from puppetcap.sim.video import FrameWriter, read_frames, video_fps
 
@@ -46,7 +45,7 @@ def run_track(args: argparse.Namespace) -> int:
     tracker = MarkerTracker(
         rig, camera, smooth=not args.keyframes, fps=fps, use_prior=not args.keyframes
     )
-    results: list[dict[str, Any]] = []
+    results: list[TrackFrame] = []
     preview = FrameWriter(args.preview, fps) if args.preview is not None else None
     with Progress(console=_err, transient=True) as progress:
         task = progress.add_task("tracking", total=None)
@@ -56,7 +55,7 @@ def run_track(args: argparse.Namespace) -> int:
             image: NDArray[Any] | None = first
             while image is not None:
                 frame = tracker.process(image)
-                results.append(frame_to_dict(rig, frame, fps, keyframe=args.keyframes))
+                results.append(track_frame(frame, frame.index / fps))
                 if preview is not None:
                     drawn = image.copy()
                     draw_tracked_frame(drawn, rig, camera, frame)
@@ -69,8 +68,8 @@ def run_track(args: argparse.Namespace) -> int:
             raise
         if preview is not None:
             preview.__exit__(None, None, None)
-    atomic_write_text(args.output, json.dumps(track_to_dict(rig, camera, fps, results)) + "\n")
-    seen = sum(len(r["markers"]) for r in results)
+    write_tracked(args.output, rig, camera, fps, results)
+    seen = sum(len(r.markers) for r in results)
     _err.print(
         f"{len(results)} frames, {seen / max(len(results), 1):.1f} markers per frame "
         f"-> {args.output}"
@@ -96,7 +95,7 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
         fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
         tracker = MarkerTracker(rig, camera, smooth=True, fps=fps)
         keyframer = MarkerTracker(rig, camera, smooth=False, use_prior=False)
-        results: list[dict[str, Any]] = []
+        results: list[TrackFrame] = []
         _err.print("live: space = record keyframe, hold c = record continuous, q = quit")
         while ok:
             frame = tracker.process(image)
@@ -114,14 +113,14 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
             if key in QUIT_KEYS:
                 break
             if key == KEYFRAME_KEY:
-                results.append(frame_to_dict(rig, keyframer.process(image), fps, keyframe=True))
+                results.append(track_frame(keyframer.process(image), frame.index / fps))
             elif key == CONTINUOUS_KEY:
-                results.append(frame_to_dict(rig, frame, fps, keyframe=False))
+                results.append(track_frame(frame, frame.index / fps))
             ok, image = capture.read()
     finally:
         capture.release()
         with contextlib.suppress(cv2.error):
             cv2.destroyAllWindows()
-    atomic_write_text(args.output, json.dumps(track_to_dict(rig, camera, fps, results)) + "\n")
+    write_tracked(args.output, rig, camera, fps, results)
     _err.print(f"{len(results)} recorded frames -> {args.output}")
     return 0

@@ -97,8 +97,9 @@ COMPILED_PARSE_BYTES = 256 * 1024
 #: Starting the compiled reader costs 1 to 5 s once per process (importing numba, 1 to
 #: 2 s, and loading its cache; more on a busy machine), so it starts by itself only after
 #: the process has read this many bytes of large BVH files; :func:`use_compiled_reader`
-#: starts it at once.
-COMPILED_AFTER_BYTES = 32 * 1024 * 1024
+#: starts it at once. It saves about 8.5 ms per MB over :func:`numpy.loadtxt`, so it pays
+#: for its start only after some 250 to 450 MB (measured with ``benchmarks/bench_bvh.py``).
+COMPILED_AFTER_BYTES = 256 * 1024 * 1024
 #: Numbers outside the compiled reader's exact fast path (over 18 digits, exponents
 #: beyond 22, subnormals) that it hands to ``float()`` one by one; a file with more
 #: goes to :func:`numpy.loadtxt` as a whole.
@@ -1059,9 +1060,11 @@ def format_bvh(bvh: BvhFile, precision: int | None = None) -> str:
         return " ".join(_format_number(float(v)) for v in offset)
 
     # Iterative depth-first walk: ("open", joint) writes the header, ("close", joint)
-    # writes the End Site and the closing brace.
+    # writes the End Site and the closing brace. The MOTION columns follow the order in
+    # which the walk opens the joints, which is the order a reader assigns them.
     work: list[tuple[str, int]] = [("open", i) for i in reversed(children.get(-1, []))]
     depth: dict[int, int] = {}
+    written: list[int] = []
     while work:
         action, i = work.pop()
         joint = bvh.joints[i]
@@ -1069,6 +1072,7 @@ def format_bvh(bvh: BvhFile, precision: int | None = None) -> str:
         pad = "\t" * level
         if action == "open":
             depth[i] = level
+            written.append(i)
             keyword = "ROOT" if joint.parent < 0 else "JOINT"
             out.append(f"{pad}{keyword} {joint.name}")
             out.append(f"{pad}{{")
@@ -1086,7 +1090,11 @@ def format_bvh(bvh: BvhFile, precision: int | None = None) -> str:
     out.append("MOTION")
     out.append(f"Frames: {bvh.n_frames}")
     out.append(f"Frame Time: {_format_number(float(bvh.frame_time))}")
-    rows = bvh.values.tolist()
+    values = bvh.values
+    if written != sorted(written):
+        columns = [np.arange(bvh.columns(j).start, bvh.columns(j).stop) for j in written]
+        values = values[:, np.concatenate(columns)] if columns else values
+    rows = values.tolist()
     if precision is None:
         # Python's float repr is the shortest text that reads back as the same float64;
         # the list repr applies it in C, far faster than a call per value.

@@ -10,8 +10,9 @@ Feature kinds (:data:`FEATURES`):
     the angles themselves, wrapped to [-pi, pi), shape (n, n_segments, 3), radians;
 ``euler-velocity``
     ``euler`` with the angles' time derivative appended along the last axis (wrapped
-    central differences as for ``direction-velocity``): shape (n, n_segments, 6), radians
-    and radians per :data:`VELOCITY_WEIGHT` frames. Continuous input only.
+    central differences as for ``direction-velocity``, clipped to [-pi/2, pi/2] so that
+    the wrapped angle costs compare them as plain numbers): shape (n, n_segments, 6),
+    radians and radians per :data:`VELOCITY_WEIGHT` frames. Continuous input only.
 ``quaternion``
     each joint's ``parent_from_child`` rotation as a unit quaternion (w, x, y, z) with
     ``w >= 0``, shape (n, n_segments, 4);
@@ -185,4 +186,8 @@ def direction_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
     difference = ahead - behind
     if wrap:
         difference = (difference + np.pi) % (2.0 * np.pi) - np.pi
-    return np.asarray(difference * (VELOCITY_WEIGHT / span)[:, None, None])
+    velocity = difference * (VELOCITY_WEIGHT / span)[:, None, None]
+    if wrap:
+        # the angle costs wrap differences at pi: keep two velocities' difference below it
+        velocity = np.clip(velocity, -np.pi / 2, np.pi / 2)
+    return np.asarray(velocity)
