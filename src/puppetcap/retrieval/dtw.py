@@ -550,10 +550,12 @@ def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy")
 def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):
-    """Lower bound of ``_local_cost`` of query frame ``i`` over the frames of block ``b``."""
+    """Lower bound of the per-joint cost (``kind`` 3 or 4) of query frame ``i`` over block ``b``.
+
+    Per-dimension costs use :func:`_batch_block_bounds`.
+    """
     n_active = q.shape[1]
     n_dims = q.shape[2]
-    two_pi = 2.0 * np.pi
     total = 0.0
     for a in range(n_active):
         if w[i, a] == 0.0:
@@ -565,51 +567,34 @@ def _frame_bound(q, w, cols, i, lo, hi, b, kind, tau):
                 u = q[i, a, d]
                 dot += max(abs(u * lo[b, c, d]), abs(u * hi[b, c, d]))
             total += w[i, a] * 2.0 * np.arccos(min(dot, 1.0))
-        elif kind == 4:
+        else:
             ss = 0.0
             for d in range(n_dims):
                 u = q[i, a, d]
                 gap = max(lo[b, c, d] - u, 0.0) + max(u - hi[b, c, d], 0.0)
                 ss += gap * gap
             total += w[i, a] * np.sqrt(ss)
-        else:
-            s = 0.0
-            for d in range(n_dims):
-                u = q[i, a, d]
-                vlo = lo[b, c, d]
-                vhi = hi[b, c, d]
-                if kind == 0:
-                    # the Canberra term is smallest at the interval point nearest to u
-                    v = min(max(u, vlo), vhi)
-                    s += abs(u - v) / max(abs(u) + abs(v), 1e-300)
-                else:
-                    if vlo <= u <= vhi:
-                        dist = 0.0
-                    else:
-                        d1 = abs(u - vlo)
-                        d2 = abs(u - vhi)
-                        dist = min(min(d1, two_pi - d1), min(d2, two_pi - d2))
-                    if kind == 1:
-                        s += dist / (abs(u) + max(abs(vlo), abs(vhi)) + tau)
-                    else:
-                        s += dist
-            total += w[i, a] * s
     return total
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _block_minmax(frames, starts, ends, lo, hi):
+def _block_minmax(frames, starts, ends, lo_t, hi_t):
+    """Envelopes of frames ``[starts[b], ends[b])`` into ``lo_t[:, :, b]``, ``hi_t[:, :, b]``.
+
+    ``frames`` has shape (total, n_groups, n_dims); the envelopes (n_groups, n_dims,
+    n_blocks) are float32 (exact: the minimum and maximum of float32 values).
+    """
     for b in numba.prange(starts.shape[0]):
         for k in range(frames.shape[1]):
             for d in range(frames.shape[2]):
-                vmin = np.float64(frames[starts[b], k, d])
+                vmin = np.float32(frames[starts[b], k, d])
                 vmax = vmin
                 for j in range(starts[b] + 1, ends[b]):
-                    v = np.float64(frames[j, k, d])
+                    v = np.float32(frames[j, k, d])
                     vmin = min(vmin, v)
                     vmax = max(vmax, v)
-                lo[b, k, d] = vmin
-                hi[b, k, d] = vmax
+                lo_t[k, d, b] = vmin
+                hi_t[k, d, b] = vmax
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -639,60 +624,71 @@ def _batch_bounds_serial(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
     return out
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
-def _frame_block_bounds(q, w, cols, i, lo_t, hi_t, kind, tau, row):
-    """Bounds of query frame ``i`` against every block, into ``row`` (per-dimension costs).
-
-    ``lo_t``, ``hi_t`` are the envelopes transposed, shape (n_groups, n_dims, n_blocks), so
-    the inner loop runs over contiguous blocks (SIMD); the same bound as :func:`_frame_bound`.
-    """
-    two_pi = 2.0 * np.pi
-    n_blocks = row.shape[0]
-    row[:] = 0.0
-    for a in range(q.shape[1]):
-        wa = np.float64(w[i, a])
-        if wa == 0.0:
-            continue
-        c = cols[a]
-        for d in range(q.shape[2]):
-            u = np.float64(q[i, a, d])
-            au = abs(u)
-            lo = lo_t[c, d]
-            hi = hi_t[c, d]
-            if kind == 0:
-                for b in range(n_blocks):
-                    v = min(max(u, lo[b]), hi[b])
-                    row[b] += wa * abs(u - v) / max(au + abs(v), 1e-300)
-            else:
-                uw = _wrap(u)
-                for b in range(n_blocks):
-                    d1 = abs(uw - lo[b])
-                    d1 = min(d1, two_pi - d1)
-                    d2 = abs(uw - hi[b])
-                    d2 = min(d2, two_pi - d2)
-                    inside = lo[b] <= uw and uw <= hi[b]
-                    dist = 0.0 if inside else min(d1, d2)
-                    if kind == 1:
-                        row[b] += wa * dist / (au + max(abs(lo[b]), abs(hi[b])) + tau)
-                    else:
-                        row[b] += wa * dist
-
-
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
 def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
-    """Per-frame bounds against listed clips via :func:`_frame_block_bounds` (parallel)."""
+    """Per-frame bounds against listed clips, per-dimension costs (``kind`` 0, 1, 2).
+
+    ``lo_t``, ``hi_t`` are float32 envelopes, shape (n_groups, n_dims, n_blocks). The
+    bound of a frame against a block is the cost against the nearest point of the block's
+    box, with the kernel's own float32 operations (the same bound as :func:`_frame_bound`).
+    Parallel over clips; for each block the inner loop runs over the query frames
+    (vectorised), so every envelope value is read once per query and stays in cache.
+    """
     n = q.shape[0]
-    n_blocks = lo_t.shape[2]
+    n_dims = q.shape[2]
+    size = q.shape[1] * n_dims
+    two_pi = np.float32(2.0 * np.pi)
+    tiny = np.float32(1e-18)
+    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
+    # the query transposed to (dimension, frame)
+    values = np.empty((size, n), dtype=np.float32)
+    weights = np.empty((size, n), dtype=np.float32)
+    rows = np.empty(size, dtype=np.int64)
+    for a in range(q.shape[1]):
+        for d in range(n_dims):
+            k = a * n_dims + d
+            rows[k] = cols[a] * n_dims + d
+            for i in range(n):
+                values[k, i] = q[i, a, d]
+                weights[k, i] = w[i, a]
+    lo_f = lo_t.reshape(lo_t.shape[0] * n_dims, lo_t.shape[2])
+    hi_f = hi_t.reshape(hi_t.shape[0] * n_dims, hi_t.shape[2])
     out = np.empty((clips.shape[0], n), dtype=np.float64)
-    for i in numba.prange(n):
-        row = np.empty(n_blocks, dtype=np.float64)
-        _frame_block_bounds(q, w, cols, i, lo_t, hi_t, kind, tau, row)
-        for c in range(clips.shape[0]):
-            clip = clips[c]
-            best = _INF
-            for b in range(block_offsets[clip], block_offsets[clip + 1]):
-                best = min(best, row[b])
-            out[c, i] = best * BOUND_MARGIN
+    for c in numba.prange(clips.shape[0]):
+        clip = clips[c]
+        best = np.full(n, np.inf, dtype=np.float32)
+        acc = np.empty(n, dtype=np.float32)
+        for b in range(block_offsets[clip], block_offsets[clip + 1]):
+            acc[:] = 0.0
+            for k in range(size):
+                vlo = lo_f[rows[k], b]
+                vhi = hi_f[rows[k], b]
+                u = values[k]
+                wk = weights[k]
+                if kind == 0:
+                    for i in range(n):
+                        # the paper's term is smallest at the box point nearest to u; with
+                        # weights <= 1 this guard is below the kernel's (see _canberra_row)
+                        v = min(max(u[i], vlo), vhi)
+                        acc[i] += wk[i] * abs(u[i] - v) / max(abs(u[i]) + abs(v), tiny)
+                else:
+                    vmax = max(abs(vlo), abs(vhi))
+                    for i in range(n):
+                        d1 = abs(u[i] - vlo)
+                        d1 = min(d1, two_pi - d1)
+                        d2 = abs(u[i] - vhi)
+                        d2 = min(d2, two_pi - d2)
+                        inside = vlo <= u[i] and u[i] <= vhi
+                        dist = np.float32(0.0) if inside else min(d1, d2)
+                        if kind == 1:
+                            acc[i] += wk[i] * dist / (vmax + abs(u[i]) + soft)
+                        else:
+                            acc[i] += wk[i] * dist
+            for i in range(n):
+                best[i] = min(best[i], acc[i])
+        for i in range(n):
+            # float rounding in the kernel may differ from the bound's: keep a margin
+            out[c, i] = np.float64(best[i]) * BOUND_MARGIN
     return out
 
 
@@ -863,10 +859,15 @@ def clip_envelopes(x: np.ndarray, block: int = ENVELOPE_BLOCK) -> tuple[FloatArr
         raise ValueError(f"clip must have shape (m > 0, n_joints, n_dims), got {x.shape}")
     starts = np.arange(0, x.shape[0], block, dtype=np.int64)
     ends = np.minimum(starts + block, x.shape[0])
-    lo = np.empty((starts.size,) + x.shape[1:])
-    hi = np.empty_like(lo)
-    _block_minmax(np.ascontiguousarray(x), starts, ends, lo, hi)
-    return lo, hi
+    lo_t = np.empty(x.shape[1:] + (starts.size,), dtype=np.float32)
+    hi_t = np.empty_like(lo_t)
+    _block_minmax(np.ascontiguousarray(x, dtype=np.float32), starts, ends, lo_t, hi_t)
+    return _untranspose(lo_t), _untranspose(hi_t)
+
+
+def _untranspose(envelope_t: np.ndarray) -> FloatArray:
+    """(n_groups, n_dims, n_blocks) float32 -> (n_blocks, n_groups, n_dims) float64."""
+    return np.ascontiguousarray(np.transpose(envelope_t, (2, 0, 1)), dtype=np.float64)
 
 
 def frame_lower_bounds(
@@ -883,7 +884,7 @@ def frame_lower_bounds(
     q : ndarray, shape (n, n_joints, n_dims)
     known : ndarray, shape (n, n_joints), bool
     lo, hi : ndarray, shape (n_blocks, n_joints, n_dims)
-        From :func:`clip_envelopes`.
+        From :func:`clip_envelopes` (rounded to float32 for the per-dimension costs).
     options : DtwOptions
 
     Returns
@@ -892,15 +893,25 @@ def frame_lower_bounds(
         In local-cost units; their sum (divided by the normaliser) bounds the DTW cost.
     """
     prepared = prepare_query(q, known, options)
-    out = _batch_bounds_serial(
+    kind = options.codes[0]
+    if kind <= 2:
+        # per-dimension costs: the float32 kernel the searches use (envelopes as float32)
+        lo_arg = np.ascontiguousarray(np.transpose(lo, (1, 2, 0)), dtype=np.float32)
+        hi_arg = np.ascontiguousarray(np.transpose(hi, (1, 2, 0)), dtype=np.float32)
+        run = _batch_block_bounds
+    else:
+        lo_arg = np.ascontiguousarray(lo, dtype=np.float64)
+        hi_arg = np.ascontiguousarray(hi, dtype=np.float64)
+        run = _batch_bounds_serial
+    out = run(
         prepared.values,
         prepared.weights,
         prepared.columns,
-        np.ascontiguousarray(lo, dtype=np.float64),
-        np.ascontiguousarray(hi, dtype=np.float64),
+        lo_arg,
+        hi_arg,
         np.array([0, lo.shape[0]], dtype=np.int64),
         np.zeros(1, dtype=np.int64),
-        options.codes[0],
+        kind,
         options.tau,
     )
     return np.asarray(out[0])
@@ -1010,16 +1021,24 @@ class ClipSet:
                 starts + block,
                 np.repeat(self.offsets + self.lengths, counts),
             )
-            # each block covers frames [start, end) of one clip
-            self.lo = np.empty((starts.size,) + frames.shape[1:])
-            self.hi = np.empty_like(self.lo)
-            _block_minmax(np.ascontiguousarray(frames), starts, ends, self.lo, self.hi)
         else:
-            shape = (0,) + frames.shape[1:]
-            self.lo, self.hi = np.zeros(shape), np.zeros(shape)
-        #: Envelopes transposed to (n_groups, n_dims, n_blocks) for the vectorised bounds.
-        self.lo_t = np.ascontiguousarray(np.transpose(self.lo, (1, 2, 0)))
-        self.hi_t = np.ascontiguousarray(np.transpose(self.hi, (1, 2, 0)))
+            starts = ends = np.zeros(0, dtype=np.int64)
+        #: Per-block envelopes, shape (n_groups, n_dims, n_blocks), float32; block ``b``
+        #: covers frames ``[starts[b], ends[b])`` of one clip.
+        self.lo_t = np.empty(frames.shape[1:] + (starts.size,), dtype=np.float32)
+        self.hi_t = np.empty_like(self.lo_t)
+        _block_minmax(np.ascontiguousarray(frames), starts, ends, self.lo_t, self.hi_t)
+        self._lo_hi: tuple[FloatArray, FloatArray] | None = None
+
+    @property
+    def lo_hi(self) -> tuple[FloatArray, FloatArray]:
+        """Envelopes as (n_blocks, n_groups, n_dims) float64, made on first use.
+
+        Only the per-joint costs (geodesic, euclidean) need this layout.
+        """
+        if self._lo_hi is None:
+            self._lo_hi = (_untranspose(self.lo_t), _untranspose(self.hi_t))
+        return self._lo_hi
 
     @property
     def n_clips(self) -> int:
@@ -1058,13 +1077,14 @@ class ClipSet:
             if self._parallel(query, clips, 1) and self.block > 1
             else _batch_bounds_serial
         )
+        lo, hi = self.lo_hi
         return np.asarray(
             run(
                 query.values,
                 query.weights,
                 query.columns,
-                self.lo,
-                self.hi,
+                lo,
+                hi,
                 self.block_offsets,
                 clips,
                 options.codes[0],
