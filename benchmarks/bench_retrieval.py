@@ -2,14 +2,19 @@
 
 1. Kernel: ns per DTW cell at the rig's dimension (19 angles: five 3-DOF joints and four
    hinges of ``humanoid-10``, root excluded) for a 120-frame query against a 2000-frame
-   clip, whole-clip symmetric DTW, beside ``dtaidistance.dtw_ndim.distance_fast`` (its C
-   kernel, squared Euclidean) on the same arrays in the same run. Target: >= 2x faster.
+   clip, whole-clip and subsequence symmetric DTW, beside
+   ``dtaidistance.dtw_ndim.distance_fast`` (its C kernel, squared Euclidean local cost, no
+   window, no pruning) on the same arrays (float64 for it, float32 clip for ours) in the
+   same run; every method is warmed up first (compilation excluded), then timed in 25
+   interleaved rounds, best round per method. Target: >= 2x faster per cell.
 2. Query latency of the default variant on the shared database (built here, in a temporary
    directory) and on a database scaled by augmentation (time-warped, noised copies of the
    shared clips) to about 1,000,000 frames at 30 fps: a 5-keyframe query (target <= 50 ms)
-   and a 4-second continuous query (target <= 500 ms); beside the same search without
-   bounds and abandoning (every candidate compared in full), measured in the same run.
-3. Memory: resident set size added by loading the large database and preparing it.
+   and a 4-second continuous query (target <= 500 ms), median over 8 queries of each
+   query's best of 3; beside the same search without bounds and abandoning (every
+   candidate compared in full), measured in the same run.
+3. Memory: resident set size added by loading the large database and preparing the
+   default variant's search arrays, split into private memory and page cache.
 
 Run: ``python benchmarks/run.py retrieval``.
 """
@@ -31,7 +36,6 @@ from puppetcap.paths import resolve_data_dir
 from puppetcap.retrieval.dtw import DtwOptions, prepare_query
 from puppetcap.retrieval.dtw import _dtw_kernel as dtw_kernel
 from puppetcap.retrieval.evaluate import synthesise_input
-from puppetcap.retrieval.features import COST_FEATURE
 from puppetcap.retrieval.search import (
     DEFAULT_VARIANT,
     VARIANTS,
@@ -42,11 +46,14 @@ from puppetcap.retrieval.search import (
 
 RIG_DIMS = 19
 TARGET_FRAMES = 1_000_000
+#: Interleaved timing rounds of the kernel comparison (each about 1-2 ms per method).
+KERNEL_ROUNDS = 25
 
 
-def _rss_mb() -> float:
+def _rss_mb(field: str = "VmRSS") -> float:
+    """A resident-memory field of /proc/self/status (``VmRSS``, ``RssAnon``, ``RssFile``), MB."""
     for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(field + ":"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
 
@@ -101,14 +108,14 @@ def bench_kernel() -> None:
     best = {name: np.inf for name in runs}
     for fn in runs.values():
         fn()
-    for _ in range(7):
+    for _ in range(KERNEL_ROUNDS):
         for name, fn in runs.items():
             start = time.perf_counter()
             fn()
             best[name] = min(best[name], time.perf_counter() - start)
     cells = n * m
     t_dtai = best.pop("dtaidistance")
-    print(f"kernel, {n} x {m} cells, {RIG_DIMS} dims (best of 7 interleaved rounds):")
+    print(f"kernel, {n} x {m} cells, {RIG_DIMS} dims (best of {KERNEL_ROUNDS} interleaved rounds):")
     print(f"  dtaidistance dtw_ndim.distance_fast (C): {t_dtai / cells * 1e9:7.2f} ns/cell")
     for label, t in best.items():
         print(
@@ -133,19 +140,20 @@ def _queries(db: MotionDb, engine: SearchEngine, count: int) -> dict[str, list[Q
 def _brute_force(engine: SearchEngine, query: Query) -> None:
     variant = VARIANTS[DEFAULT_VARIANT]
     options = variant.dtw_options(query.mode)
-    kind = COST_FEATURE[variant.cost]
+    kind = variant.feature_kind(query.mode)
     chosen = engine.joint_selection(query, variant)
-    prepared = engine.prepared_query(query, chosen, kind, options)
+    prepared = engine.prepared_query(query, chosen, kind, options, variant.root_tilt)
     engine.clip_set(kind).dtw_many(prepared, np.arange(len(engine.ids)), options)
 
 
 def bench_latency(db: MotionDb, label: str, brute_force: bool = True) -> None:
     engine = SearchEngine(db)
+    variant = VARIANTS[DEFAULT_VARIANT]
     start = time.perf_counter()
-    engine.clip_set("euler")
+    for mode in ("keyframe", "continuous"):
+        engine.clip_set(variant.feature_kind(mode))
     prepare = time.perf_counter() - start
     queries = _queries(db, engine, 8)
-    variant = VARIANTS[DEFAULT_VARIANT]
     print(
         f"{label}: {len(db.records)} motions, {db.total_frames} frames "
         f"({db.total_frames / db.fps / 3600:.1f} h at {db.fps:g} fps); prepared in {prepare:.2f} s"
@@ -157,9 +165,9 @@ def bench_latency(db: MotionDb, label: str, brute_force: bool = True) -> None:
         compared = []
         for q in qs:
             stats = SearchStats()
-            t0 = time.perf_counter()
             engine.search(q, variant, 5, stats=stats)
-            times.append(time.perf_counter() - t0)
+            # best of 3 per query: the machine is shared, load comes and goes
+            times.append(_best_of(lambda q=q: engine.search(q, variant, 5), repeats=3))
             compared.append(stats.completed / max(stats.candidates, 1))
         median = statistics.median(times)
         line = (
@@ -218,16 +226,22 @@ def main() -> None:
         )
         print(f"built the augmented database in {time.perf_counter() - start:.1f} s")
         gc.collect()
-        before = _rss_mb()
+        before = {f: _rss_mb(f) for f in ("VmRSS", "RssAnon", "RssFile")}
         big = MotionDb(big_path)
         loaded = _rss_mb()
         engine = SearchEngine(big)
-        engine.clip_set("euler")
-        prepared = _rss_mb()
+        variant = VARIANTS[DEFAULT_VARIANT]
+        kinds = sorted({variant.feature_kind(mode) for mode in ("keyframe", "continuous")})
+        for kind in kinds:
+            engine.clip_set(kind)
+        gc.collect()
+        grown = {f: _rss_mb(f) - before[f] for f in before}
         print(
             f"memory: frames file {big.frames.nbytes / 1e6:.0f} MB (memory-mapped); "
-            f"RSS +{loaded - before:.0f} MB after loading, "
-            f"+{prepared - before:.0f} MB with search arrays (transposed frames, envelopes)"
+            f"RSS +{loaded - before['VmRSS']:.0f} MB after loading, "
+            f"+{grown['VmRSS']:.0f} MB with search arrays for {', '.join(kinds)} "
+            f"(+{grown['RssAnon']:.0f} MB private: transposed float32 features and float32 "
+            f"envelopes; +{grown['RssFile']:.0f} MB page cache of the mapped frames file)"
         )
         del engine
         bench_latency(big, "augmented database", brute_force=True)

@@ -7,6 +7,7 @@ import pytest
 
 from puppetcap.retrieval.dtw import (
     COST_KINDS,
+    ROW_BOUNDS_BELOW,
     ClipSet,
     DtwOptions,
     clip_envelopes,
@@ -150,7 +151,74 @@ def test_batched_clip_set_equals_single_calls(cost: str) -> None:
     for k, c in enumerate(order):
         lo, hi = clip_envelopes(clips[c], block=8)
         single = frame_lower_bounds(q, known, lo, hi, options)
-        assert bounds[k] == pytest.approx(single, rel=1e-9, abs=1e-12)
+        # float32 bound arithmetic (summation order may differ between kernels)
+        assert bounds[k] == pytest.approx(single, rel=1e-6, abs=1e-12)
         one = dtw(q, known, clips[c], options)
         assert costs[k] == pytest.approx(one.cost, rel=1e-6)
         assert (starts[k], ends[k]) == (one.start, one.end)
+
+
+@pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
+def test_long_queries_equal_reference(cost: str) -> None:
+    # 17-29 query rows run through the 4-row sweeps and 8-row cost blocks of the kernel;
+    # 5 joints x 3 dims with some unknown give both even and odd counts of known dims
+    rng = np.random.default_rng(31)
+    for options in OPTION_SETS:
+        if options.band >= 0:
+            continue
+        opts = DtwOptions(
+            cost=cost, step=options.step, subsequence=options.subsequence, norm=options.norm
+        )
+        n, m = int(rng.integers(17, 30)), int(rng.integers(20, 45))
+        q, known, x = _random_case(rng, cost, n, m, n_joints=5)
+        got = dtw(q, known, x, opts)
+        ref = dtw_reference(q, known, x, opts)
+        assert got.cost == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
+        assert (got.start, got.end) == (ref.start, ref.end)
+
+
+@pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
+def test_short_and_long_query_bounds_agree_and_bound(cost: str) -> None:
+    # key-pose queries (< ROW_BOUNDS_BELOW frames) and long ones take different bound kernels
+    rng = np.random.default_rng(41)
+    clips = [_random_case(rng, cost, 2, int(m))[2] for m in (50, 23, 81, 9)]
+    frames = np.concatenate(clips)
+    offsets = np.cumsum([0] + [len(c) for c in clips[:-1]])
+    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8)
+    options = DtwOptions(cost=cost)
+    q, known, _ = _random_case(rng, cost, ROW_BOUNDS_BELOW + 4, 10)
+    order = np.array([3, 1, 0, 2])
+    long_bounds = clip_set.frame_bounds(prepare_query(q, known, options), order, options)
+    short = slice(0, ROW_BOUNDS_BELOW - 1)
+    short_bounds = clip_set.frame_bounds(
+        prepare_query(q[short], known[short], options), order, options
+    )
+    assert short_bounds == pytest.approx(long_bounds[:, short], rel=1e-6, abs=1e-9)
+    for k, c in enumerate(order):
+        floor = local_cost_matrix(q, known, clips[c], cost, options.tau).min(axis=1)
+        assert np.all(long_bounds[k] <= floor * (1 + 1e-6) + 1e-9)
+        assert np.any(long_bounds[k] > 0)
+
+
+def test_leading_groups_view_equals_a_set_built_from_those_groups() -> None:
+    rng = np.random.default_rng(51)
+    frames = rng.uniform(-np.pi, np.pi, size=(90, 6, 1)).astype(np.float32)
+    offsets, lengths = np.array([0, 35]), np.array([35, 55])
+    full = ClipSet(frames, offsets, lengths, block=8)
+    view = full.leading_groups(4)
+    alone = ClipSet(frames[:, :4], offsets, lengths, block=8)
+    assert np.shares_memory(view.frames_t, full.frames_t)
+    q = rng.uniform(-np.pi, np.pi, size=(7, 4, 1))
+    known = rng.random((7, 4)) < 0.8
+    known[:, 0] = True
+    options = DtwOptions(cost="l1")
+    prepared = prepare_query(q, known, options)
+    clips = np.array([1, 0])
+    assert np.array_equal(
+        view.frame_bounds(prepared, clips, options), alone.frame_bounds(prepared, clips, options)
+    )
+    got, want = view.dtw_many(prepared, clips, options), alone.dtw_many(prepared, clips, options)
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="count"):
+        full.leading_groups(7)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 
@@ -11,8 +13,10 @@ from puppetcap.capture.ippe import (
     is_ambiguous,
     marker_object_points,
     marker_pose_candidates,
+    marker_pose_candidates_batch,
     rotation_angle,
 )
+from puppetcap.capture.tracking import choose_hypotheses
 
 
 def _facing(rvec: np.ndarray) -> np.ndarray:
@@ -83,3 +87,55 @@ def test_reference_is_ignored_when_the_errors_decide() -> None:
     assert not is_ambiguous(candidates)
     chosen = choose_marker_pose(candidates, reference_rotation=wrong)
     assert chosen is candidates[0]
+
+
+def test_batched_closed_form_matches_opencv_ippe_square() -> None:
+    """Both poses and errors as ``cv2.solvePnPGeneric(SOLVEPNP_IPPE_SQUARE)``, with distortion."""
+    rng = np.random.default_rng(11)
+    base = default_camera(640, 480)
+    camera = type(base)(
+        base.camera_matrix, np.array([-0.12, 0.03, 0.001, -0.002, 0.0]), 640, 480, False
+    )
+    corners, sizes = [], []
+    for _ in range(40):
+        size = rng.uniform(0.02, 0.06)
+        translation = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), 0.5])
+        corners.append(
+            _corners(camera, _facing(rng.normal(0, 0.5, 3)), translation, size, 0.3, rng)
+        )
+        sizes.append(size)
+    poses, errors = marker_pose_candidates_batch(np.array(corners), camera, np.array(sizes))
+    assert poses.shape == (40, 2, 4, 4) and errors.shape == (40, 2)
+    assert (errors[:, 0] <= errors[:, 1]).all()
+    for k in range(40):
+        count, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+            marker_object_points(sizes[k]),
+            corners[k].reshape(4, 1, 2),
+            camera.camera_matrix,
+            camera.distortion,
+            flags=cv2.SOLVEPNP_IPPE_SQUARE,
+        )
+        order = np.argsort(np.ravel(errs)[:count])
+        for mine, theirs in enumerate(order):
+            rotation = cv2.Rodrigues(rvecs[theirs])[0]
+            assert np.allclose(poses[k, mine, :3, :3], rotation, atol=1e-6)
+            assert np.allclose(poses[k, mine, :3, 3], tvecs[theirs].ravel(), atol=1e-7)
+            assert abs(errors[k, mine] - np.ravel(errs)[theirs]) < 1e-6
+
+
+def test_joint_choice_is_the_least_cost_labelling() -> None:
+    """Dynamic programming over the tree gives the brute-force optimum on random forests."""
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        n = int(rng.integers(1, 9))
+        parents = np.array([-1] + [int(rng.integers(-1, i)) for i in range(1, n)])
+        unary = rng.exponential(1.0, (n, 2))
+        pair = {(int(p), c): rng.exponential(3.0, (2, 2)) for c, p in enumerate(parents) if p >= 0}
+        choice = choose_hypotheses(parents, unary, pair)
+
+        def cost(labels: tuple[int, ...], unary=unary, pair=pair) -> float:
+            total = sum(unary[i, label] for i, label in enumerate(labels))
+            return total + sum(v[labels[p], labels[c]] for (p, c), v in pair.items())
+
+        best = min(itertools.product((0, 1), repeat=n), key=cost)
+        assert np.isclose(cost(tuple(int(c) for c in choice)), cost(best))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from puppetcap.capture.detect import MarkerDetector, tracking_parameters
-from puppetcap.capture.filters import OneEuroFilter, PoseFilter
+from puppetcap.capture.filters import OneEuroFilter, PoseFilter, PoseFilterBank
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
@@ -153,3 +153,26 @@ def test_track_cli_errors(tmp_path: Path, capsys) -> None:
     assert "cannot open camera 97" in capsys.readouterr().err
     assert main(["calibrate-camera", "--camera", "97", "-o", str(tmp_path / "c.yaml")]) == 2
     assert "cannot open camera 97" in capsys.readouterr().err
+
+
+def test_pose_filter_bank_matches_one_filter_per_slot_and_resets() -> None:
+    rng = np.random.default_rng(4)
+    bank, singles = PoseFilterBank(3), [PoseFilter(), PoseFilter()]
+    slots = np.array([2, 0])
+    for k in range(40):
+        poses = np.tile(np.eye(4), (2, 1, 1))
+        for i in range(2):
+            poses[i, :3, :3] = cv2.Rodrigues(
+                np.array([0.3 * i, 0.02 * k, 0.0]) + rng.normal(0, 0.03, 3)
+            )[0]
+            poses[i, :3, 3] = [0.1 * i, 0.0, 0.5 + 0.01 * k] + rng.normal(0, 0.002, 3)
+        if k == 25:
+            bank.reset(np.array([0]))
+            singles[1].reset()
+        out = bank(slots, poses, 1 / FPS)
+        for i in range(2):
+            ref = singles[i](poses[i], 1 / FPS)
+            cos = (np.trace(out[i, :3, :3].T @ ref[:3, :3]) - 1) / 2
+            assert np.degrees(np.arccos(min(cos, 1.0))) < 0.5
+            assert np.allclose(out[i, :3, 3], ref[:3, 3], atol=1e-4)
+        assert np.allclose(out[1], poses[1]) == (k in (0, 25))

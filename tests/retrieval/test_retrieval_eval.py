@@ -122,3 +122,18 @@ def test_eval_cli_json_and_plot(
     assert plot.read_bytes()[:4] == b"\x89PNG"
     assert main(["eval", "retrieval", "--db", str(shared_db.path), "--classes", "swim"]) == 2
     assert "not found: swim" in capsys.readouterr().err
+
+
+def test_eval_cli_summary_over_classes(
+    shared_db: MotionDb, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["eval", "retrieval", "--db", str(shared_db.path), "--classes", "kick,throw"]
+    argv += ["--mode", "keyframe", "--occlude", "0", "--max-clips", "2"]
+    argv += ["--variant", "default,l1-euler"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "over all the classes' queries" in out
+    summary = out[out.index("over all the classes' queries") :]
+    lines = [line for line in summary.splitlines() if "keyframe" in line]
+    assert len(lines) == 2  # one per variant
+    assert all(" 4 " in line for line in lines)  # 2 kick + 2 throw queries

@@ -12,7 +12,6 @@ from puppetcap.cli import main
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.retrieval.evaluate import HumanModel, observe_direct
-from puppetcap.retrieval.features import COST_FEATURE
 from puppetcap.retrieval.query import keyframe_indices, load_query
 from puppetcap.retrieval.search import (
     VARIANTS,
@@ -42,14 +41,22 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     engine.search(query, variant, 1, stats=stats)  # for the compared joints
     chosen = np.isin(engine.db.joint_names, stats.compared_joints)
     options = variant.dtw_options(query.mode)
-    prepared = engine.prepared_query(query, chosen, COST_FEATURE[variant.cost], options)
+    kind = variant.feature_kind(query.mode)
+    prepared = engine.prepared_query(query, chosen, kind, options, variant.root_tilt)
     rows = np.arange(len(engine.ids))
     if variant.use_index and query.mode in variant.index_modes:
         from puppetcap.motiondb.index import candidate_mask, moved_joints
 
         moved = moved_joints(query.angles, query.known, variant.threshold) & chosen
-        rows = rows[candidate_mask(engine.affected(variant.threshold), moved)]
-    clips = engine.clip_set(COST_FEATURE[variant.cost])
+        rows = rows[
+            candidate_mask(
+                engine.affected(variant.threshold),
+                moved,
+                variant.min_similarity,
+                variant.min_candidates,
+            )
+        ]
+    clips = engine.clip_set(kind)
     costs, starts, ends = clips.dtw_many(prepared, rows, options)
     found = [
         Match(int(engine.ids[r]), float(c), int(s), int(e))
@@ -58,7 +65,9 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     return merge_top([found], top)
 
 
-@pytest.mark.parametrize("name", ["default", "canberra", "paper", "canberra-band"])
+@pytest.mark.parametrize(
+    "name", ["default", "l1-euler", "l1-all-min20", "swing", "canberra", "paper", "canberra-band"]
+)
 def test_pruned_search_equals_brute_force_and_shards_merge(engine: SearchEngine, name: str) -> None:
     rng = np.random.default_rng(7)
     for trial, mode in (("10_02", "keyframe"), ("35_05", "continuous"), ("60_02", "keyframe")):

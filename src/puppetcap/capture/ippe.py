@@ -2,7 +2,8 @@
 
 A planar square seen nearly face-on, small or noisy, fits two poses almost equally well:
 OpenCV's ``SOLVEPNP_IPPE_SQUARE`` returns both (mirror images about the line of sight).
-:func:`marker_pose_candidates` gives both with their reprojection errors;
+:func:`marker_pose_candidates_batch` gives both for many markers at once (OpenCV's
+closed form, vectorised; the tracker uses it), :func:`marker_pose_candidates` for one;
 :func:`choose_marker_pose` picks one using, when the errors do not decide, a reference
 orientation: the marker's pose in the previous frame, or the orientation the rig predicts
 from a neighbouring segment. Marker frame: see :mod:`puppetcap.capture`.

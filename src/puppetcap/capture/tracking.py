@@ -19,11 +19,14 @@ squared, noise-scaled terms:
 - reprojection: each hypothesis' corner residuals at :data:`CORNER_SIGMA_PX`;
 - rig consistency: for every joint whose two markers are seen, the distance between the
   joint placed by the parent's marker and by the child's marker, at
-  :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres).
+  :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres);
+- temporal consistency: the rotation from the marker's own chosen pose in the previous
+  frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`.
 
-(A term for the rotation from the previous frame's segment pose, and one for hinge
-joints turning about their axis, were tried on ``puppetcap eval tracking`` and made the
-choice worse: they lock in a wrong choice, or are swamped by rotation noise.)
+(Two other terms were tried on ``puppetcap eval tracking`` and made the choice worse:
+the rotation from the pose stage's previous segment pose, which also covers inferred and
+predicted segments and locks in wrong choices, and hinge joints turning about their
+axis, which is swamped by the markers' rotation noise.)
 
 Continuous input may be smoothed with a One Euro filter per marker
 (:class:`puppetcap.capture.filters.PoseFilterBank`).
@@ -74,6 +77,8 @@ FloatArray = NDArray[np.float64]
 CORNER_SIGMA_PX = 0.2
 #: Joint placement disagreement (metres, 1 sigma) between a parent's and a child's marker.
 JOINT_GAP_SIGMA_M = 0.006
+#: Rotation of a marker from its own chosen pose in the previous frame (radians, 1 sigma).
+TEMPORAL_SIGMA_RAD = 0.35
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -82,6 +87,10 @@ REDETECT_WHILE_MISSING = 3
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
+#: The tiled crops are thresholded once, with this adaptive window (pixels): the markers
+#: there are all about :data:`SEARCH_SIDE_PX` a side, so OpenCV's default scan over
+#: window sizes (3 to 23) only costs time.
+MOSAIC_THRESHOLD_WINDOW_PX = 13
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 _TILE_GAP = 6
 
@@ -264,13 +273,16 @@ class MarkerTracker:
             rig.marker_dictionary, refine="none", parameters=tracking_parameters()
         )
         self._previous: dict[int, FloatArray] = {}
+        self._previous_centre: dict[int, FloatArray] = {}
+        self._previous_rotation: dict[int, FloatArray] = {}
         self._velocity: dict[int, FloatArray] = {}
         self._filters = PoseFilterBank(rig.n_segments)
         self._since_full = 0
         self._index = 0
         self._wanted = set(rig.marker_ids)
         self._mosaic_parameters = tracking_parameters()
-        self._mosaic_parameters.adaptiveThreshWinSizeMax = 17
+        self._mosaic_parameters.adaptiveThreshWinSizeMin = MOSAIC_THRESHOLD_WINDOW_PX
+        self._mosaic_parameters.adaptiveThreshWinSizeMax = MOSAIC_THRESHOLD_WINDOW_PX
         self._mosaic = cv2.aruco.ArucoDetector(
             get_dictionary(rig.marker_dictionary), self._mosaic_parameters
         )
@@ -286,6 +298,8 @@ class MarkerTracker:
     def reset(self) -> None:
         """Forget all history (next frame is searched in full)."""
         self._previous.clear()
+        self._previous_centre.clear()
+        self._previous_rotation.clear()
         self._velocity.clear()
         self._filters.reset()
         self._since_full = 0
@@ -348,16 +362,16 @@ class MarkerTracker:
             found_quads = np.asarray(quads, np.float64).reshape(-1, 4, 2)
             centres = found_quads.mean(axis=1)
             tile = np.searchsorted(lefts, centres[:, 0], side="right") - 1
-            for quad, centre, t, marker_id in zip(
+            for quad, centre, place, found_id in zip(
                 found_quads, centres, tile, found_ids.ravel(), strict=True
             ):
-                k = keep[t] if t >= 0 else -1
-                if k < 0 or ids[k] != marker_id or not np.isnan(corners[k, 0, 0]):
+                k = keep[place] if place >= 0 else -1
+                if k < 0 or ids[k] != found_id or not np.isnan(corners[k, 0, 0]):
                     continue
-                inside_x = centre[0] < lefts[t] + crops[t].shape[1]
-                inside_y = _TILE_GAP <= centre[1] < _TILE_GAP + crops[t].shape[0]
+                inside_x = centre[0] < lefts[place] + crops[place].shape[1]
+                inside_y = _TILE_GAP <= centre[1] < _TILE_GAP + crops[place].shape[0]
                 if inside_x and inside_y:
-                    local = quad - np.array([lefts[t], _TILE_GAP], dtype=np.float64)
+                    local = quad - np.array([lefts[place], _TILE_GAP], dtype=np.float64)
                     corners[k] = (local + 0.5) / scale[k] - 0.5 + low[k]
         seen = ~np.isnan(corners[:, 0, 0])
         if (required & ~seen).any():
@@ -437,6 +451,11 @@ class MarkerTracker:
         m = len(segments)
         camera_from_segment = poses @ self._marker_from_segment[segments][:, None]
         unary = 8.0 * (errors / CORNER_SIGMA_PX) ** 2
+        for k, segment in enumerate(segments.tolist()):
+            previous = self._previous_rotation.get(segment)
+            if previous is not None:
+                cos = 0.5 * (np.einsum("ij,hij->h", previous, poses[k, :, :3, :3]) - 1.0)
+                unary[k] += (np.arccos(np.clip(cos, -1.0, 1.0)) / TEMPORAL_SIGMA_RAD) ** 2
         index_of = {int(s): k for k, s in enumerate(segments)}
         parent_node = np.array([index_of.get(int(self._parents[s]), -1) for s in segments])
         children = np.flatnonzero(parent_node >= 0)
@@ -471,33 +490,31 @@ class MarkerTracker:
         self.stage_seconds["detect"] += now - clock
         clock = now
         poses, errors = marker_pose_candidates_batch(corners, self.camera, self._sizes[segments])
-        choice = self._choose(segments, poses, errors)
         rows = np.arange(len(ids))
-        chosen, chosen_error = poses[rows, choice], errors[rows, choice]
         ambiguous = ~(
             (errors[:, 1] > DECISIVE_ERROR_PX)
             & (errors[:, 1] > DECISIVE_RATIO * np.maximum(errors[:, 0], 1e-9))
         )
+        choice = self._choose(segments, poses, errors)
+        chosen, chosen_error = poses[rows, choice], errors[rows, choice]
+        self._previous_rotation = dict(zip(segments.tolist(), chosen[:, :3, :3], strict=True))
         now = time.perf_counter()
         self.stage_seconds["ippe"] += now - clock
         clock = now
-        lost = [
-            s
-            for s in set(self._segment_of[i] for i in self._previous)
-            if s not in set(segments.tolist())
-        ]
+        lost = [self._segment_of[i] for i in self._previous.keys() - set(ids.tolist())]
         if lost:
             self._filters.reset(np.array(lost, dtype=np.intp))
         reported = chosen
         if self.smooth and len(ids):
             reported = self._filters(segments, chosen, 1.0 / self.fps)
-        new_previous = dict(zip(ids.tolist(), corners, strict=True))
+        centres = corners.mean(axis=1)
         self._velocity = {
-            i: c.mean(axis=0) - self._previous[i].mean(axis=0)
-            for i, c in new_previous.items()
-            if i in self._previous
+            i: centre - self._previous_centre[i]
+            for i, centre in zip(ids.tolist(), centres, strict=True)
+            if i in self._previous_centre
         }
-        self._previous = new_previous
+        self._previous = dict(zip(ids.tolist(), corners, strict=True))
+        self._previous_centre = dict(zip(ids.tolist(), centres, strict=True))
         observations = [
             MarkerObservation(
                 MarkerDetection(int(ids[k]), corners[k]),

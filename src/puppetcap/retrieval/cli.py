@@ -25,7 +25,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from puppetcap.motiondb.storage import MotionDb
-from puppetcap.retrieval.evaluate import VIAS, evaluate, paper_figure
+from puppetcap.retrieval.evaluate import VIAS, EvalRow, evaluate, paper_figure
 from puppetcap.retrieval.features import compute_features
 from puppetcap.retrieval.query import load_query, parse_frames
 from puppetcap.retrieval.reference import dtw_reference
@@ -279,5 +279,31 @@ def run_eval(args: argparse.Namespace) -> int:
             f"{paper[0]:.0%}" if paper else "-",
             f"{paper[1]:.0%}" if paper and paper[1] is not None else "-",
         )
-    Console(highlight=False).print(table)
+    console = Console(highlight=False)
+    console.print(table)
+    if len(classes) > 1:
+        console.print(_summary_table(rows))
     return 0
+
+
+def _summary_table(rows: list[EvalRow]) -> Table:
+    """Accuracy over all the classes' queries, per variant, mode and occlusion."""
+    totals: dict[tuple[str, str, int], list[float]] = {}
+    for r in rows:
+        t = totals.setdefault((r.variant, r.mode, r.occlude), [0.0, 0.0, 0.0])
+        t[0] += r.n
+        t[1] += r.top1 * r.n
+        t[2] += r.top3 * r.n
+    table = Table(
+        "variant", "mode", "hidden", "n", "top-1", "top-3", title="over all the classes' queries"
+    )
+    for (variant, mode, occlude), (n, t1, t3) in totals.items():
+        table.add_row(
+            variant,
+            mode,
+            str(occlude),
+            str(int(n)),
+            f"{t1 / n:.0%}" if n else "-",
+            f"{t3 / n:.0%}" if n else "-",
+        )
+    return table

@@ -47,7 +47,15 @@ cost against any frame of a clip, from per-block envelopes of the clip (an LB_Ke
 bound adapted to each cost). Because every warping path visits every query row at least
 once, their sum bounds the DTW cost from below; the kernel also abandons early when the best
 partial cost of a row plus the bounds of the remaining rows exceeds a threshold (the current
-k-th best in a search).
+k-th best in a search), and returns ``inf`` for any cost above the threshold.
+
+Speed (``benchmarks/bench_retrieval.py``): local costs are float32, computed a block of
+query rows at a time with the inner loop over contiguous clip frames (SIMD, ``fastmath``:
+results stay within float32 rounding of the float64 reference); the known dimensions of a
+frame are listed first, so masks cost nothing in the inner loop, and the Canberra terms
+share one division per pair. The recurrence (float64) then sweeps four rows at a time, so
+four independent min-add chains overlap in the CPU. Envelopes are float32 (exact: minima
+and maxima of float32 frames).
 """
 
 from __future__ import annotations
@@ -132,14 +140,6 @@ class DtwOptions:
             STEPS.index(self.step),
             NORMS.index(self.norm),
         )
-
-
-@numba.njit(cache=True, inline="always")
-def _wrap(d: float) -> float:
-    """``d`` wrapped to [-pi, pi]."""
-    two_pi = 2.0 * np.pi
-    d = d - two_pi * np.floor((d + np.pi) / two_pi)
-    return d
 
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
@@ -692,6 +692,60 @@ def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau)
     return out
 
 
+@numba.njit(cache=True, parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
+def _batch_row_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
+    """Same bounds as :func:`_batch_block_bounds`, for queries of few frames (key poses).
+
+    Parallel over query frames; the inner loop runs over every block of the set
+    (vectorised), then each listed clip takes the minimum over its blocks.
+    """
+    n = q.shape[0]
+    n_dims = q.shape[2]
+    n_blocks = lo_t.shape[2]
+    two_pi = np.float32(2.0 * np.pi)
+    tiny = np.float32(1e-18)
+    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
+    out = np.empty((clips.shape[0], n), dtype=np.float64)
+    for i in numba.prange(n):
+        acc = np.zeros(n_blocks, dtype=np.float32)
+        for a in range(q.shape[1]):
+            wk = w[i, a]
+            if wk == 0.0:
+                continue
+            for d in range(n_dims):
+                u = q[i, a, d]
+                lo = lo_t[cols[a], d]
+                hi = hi_t[cols[a], d]
+                if kind == 0:
+                    for b in range(n_blocks):
+                        v = min(max(u, lo[b]), hi[b])
+                        acc[b] += wk * abs(u - v) / max(abs(u) + abs(v), tiny)
+                else:
+                    for b in range(n_blocks):
+                        d1 = abs(u - lo[b])
+                        d1 = min(d1, two_pi - d1)
+                        d2 = abs(u - hi[b])
+                        d2 = min(d2, two_pi - d2)
+                        inside = lo[b] <= u and u <= hi[b]
+                        dist = np.float32(0.0) if inside else min(d1, d2)
+                        if kind == 1:
+                            vmax = max(abs(lo[b]), abs(hi[b]))
+                            acc[b] += wk * dist / (vmax + abs(u) + soft)
+                        else:
+                            acc[b] += wk * dist
+        for c in range(clips.shape[0]):
+            clip = clips[c]
+            best = np.float32(np.inf)
+            for b in range(block_offsets[clip], block_offsets[clip + 1]):
+                best = min(best, acc[b])
+            out[c, i] = np.float64(best) * BOUND_MARGIN
+    return out
+
+
+#: Queries with fewer frames than this get their bounds from :func:`_batch_row_bounds`.
+ROW_BOUNDS_BELOW = 16
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _batch_dtw_parallel(
     q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests
@@ -898,7 +952,7 @@ def frame_lower_bounds(
         # per-dimension costs: the float32 kernel the searches use (envelopes as float32)
         lo_arg = np.ascontiguousarray(np.transpose(lo, (1, 2, 0)), dtype=np.float32)
         hi_arg = np.ascontiguousarray(np.transpose(hi, (1, 2, 0)), dtype=np.float32)
-        run = _batch_block_bounds
+        run = _batch_row_bounds if q.shape[0] < ROW_BOUNDS_BELOW else _batch_block_bounds
     else:
         lo_arg = np.ascontiguousarray(lo, dtype=np.float64)
         hi_arg = np.ascontiguousarray(hi, dtype=np.float64)
@@ -944,7 +998,7 @@ def dtw(
         Clip features (float32 from the database, or any float array).
     options : DtwOptions
     threshold : float
-        Abandon (return ``inf``) once the normalised cost must exceed this.
+        Return ``inf`` if the normalised cost exceeds this (stopping as soon as it must).
     frame_bounds : ndarray, shape (n,), optional
         Lower bounds from :func:`frame_lower_bounds`, sharpening early abandoning.
 
@@ -1040,6 +1094,35 @@ class ClipSet:
             self._lo_hi = (_untranspose(self.lo_t), _untranspose(self.hi_t))
         return self._lo_hi
 
+    def leading_groups(self, count: int) -> ClipSet:
+        """The same clips restricted to their first ``count`` groups, sharing this set's memory.
+
+        For feature kinds that extend another (e.g. angles followed by their velocities):
+        the shorter kind's set costs no second copy of the frames.
+
+        Parameters
+        ----------
+        count : int
+            Number of leading groups kept, 1 <= count <= n_groups.
+
+        Returns
+        -------
+        ClipSet
+        """
+        if not 1 <= count <= self.frames_t.shape[0]:
+            raise ValueError(f"count must be in [1, {self.frames_t.shape[0]}], got {count}")
+        view = object.__new__(ClipSet)
+        view.offsets = self.offsets
+        view.lengths = self.lengths
+        view.block = self.block
+        view.block_offsets = self.block_offsets
+        # slices along the first axis of C-ordered arrays stay C-contiguous views
+        view.frames_t = self.frames_t[:count]
+        view.lo_t = self.lo_t[:count]
+        view.hi_t = self.hi_t[:count]
+        view._lo_hi = None
+        return view
+
     @property
     def n_clips(self) -> int:
         """Number of clips."""
@@ -1059,8 +1142,11 @@ class ClipSet:
         clips = np.ascontiguousarray(clips, dtype=np.int64)
         kind = options.codes[0]
         if kind <= 2:
+            per_dim = (
+                _batch_row_bounds if query.n_frames < ROW_BOUNDS_BELOW else _batch_block_bounds
+            )
             return np.asarray(
-                _batch_block_bounds(
+                per_dim(
                     query.values,
                     query.weights,
                     query.columns,
@@ -1109,7 +1195,7 @@ class ClipSet:
             Clip indices.
         options : DtwOptions
         threshold : float
-            Abandon clips whose normalised cost must exceed it (``inf`` in the result).
+            Clips whose normalised cost exceeds it get ``inf`` (abandoned as soon as it must).
         frame_bounds : ndarray, shape (k, n), optional
 
         Returns

@@ -29,9 +29,12 @@ Then the puppet's markers are observed:
 ``occlude`` markers (never the root's) are hidden, chosen at random per key pose or once
 per continuous query, and the joint angles are solved with the pose stage's occlusion
 recovery (:func:`puppetcap.pose.solve_poses`); joints it cannot determine are unknown in
-the query. The query is searched with every record of the same trial excluded (the clip
-itself, and its copy from another file format), and the rank of the first result of the
-clip's class is recorded: top-1 and top-3 accuracy per class.
+the query. The solved root orientation (relative to the camera) is turned into one
+relative to the world with the known camera
+(:func:`~puppetcap.retrieval.features.root_angles_in_world`), as a level webcam facing the
+puppet gives it. The query is searched with every record of the same trial excluded (the
+clip itself, and its copy from another file format), and the rank of the first result of
+the clip's class is recorded: top-1 and top-3 accuracy per class.
 """
 
 from __future__ import annotations
@@ -43,19 +46,15 @@ import numpy as np
 
 from puppetcap.motiondb.storage import MotionDb, MotionRecord
 from puppetcap.pose import solve_poses
+from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
 from puppetcap.rig.kinematics import (
-    EULER_ORDER,
     forward_kinematics,
     joint_rotations_from_angles,
     transform,
 )
 from puppetcap.rig.model import Rig
-from puppetcap.skeleton.rotations import (
-    euler_from_matrix,
-    matrix_from_axis_angle,
-    matrix_from_euler,
-)
+from puppetcap.skeleton.rotations import matrix_from_axis_angle
 
 #: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
 #: Keyframe: every class 100 % without occlusion; with two hidden markers kick 95 % (its
@@ -330,32 +329,6 @@ def observe_direct(
     return np.asarray(cfm)
 
 
-def root_angles_in_world(
-    rig: Rig, camera_root_angles: np.ndarray, camera_from_world_rotation: np.ndarray
-) -> np.ndarray:
-    """Root Euler YXZ angles relative to the world from ones relative to the camera.
-
-    Parameters
-    ----------
-    rig : Rig
-    camera_root_angles : ndarray, shape (n_frames, 3), radians
-        Euler YXZ of ``camera_from_root``; NaN rows (unknown) stay NaN.
-    camera_from_world_rotation : ndarray, shape (3, 3)
-
-    Returns
-    -------
-    ndarray, shape (n_frames, 3), radians
-        Euler YXZ of ``world_from_root``.
-    """
-    a = np.asarray(camera_root_angles, dtype=np.float64)
-    finite = np.all(np.isfinite(a), axis=1)
-    out = np.full_like(a, np.nan)
-    camera_from_root = matrix_from_euler(a[finite], EULER_ORDER)
-    world_from_root = camera_from_world_rotation.T @ camera_from_root
-    out[finite] = euler_from_matrix(world_from_root, EULER_ORDER)
-    return out
-
-
 def puppet_query(
     rig: Rig,
     angles: np.ndarray,
@@ -379,7 +352,7 @@ def puppet_query(
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
     world = camera_from_world(model if model is not None else HumanModel())
-    solved[:, 0] = root_angles_in_world(rig, solved[:, 0], world[:3, :3])
+    solved[:, 0] = root_angles_in_world(solved[:, 0], world[:3, :3])
     known = np.all(np.isfinite(solved), axis=2)
     return Query(np.where(known[..., None], solved, 0.0), known, mode)
 

@@ -10,9 +10,11 @@ Feature kinds (:data:`FEATURES`):
     the angles themselves, wrapped to [-pi, pi), shape (n, n_segments, 3), radians;
 ``euler-velocity``
     ``euler`` with the angles' time derivative appended along the last axis (wrapped
-    central differences as for ``direction-velocity``, clipped to [-pi/2, pi/2] so that
-    the wrapped angle costs compare them as plain numbers): shape (n, n_segments, 6),
-    radians and radians per :data:`VELOCITY_WEIGHT` frames. Continuous input only.
+    central differences over :data:`VELOCITY_SPAN` frames on each side, scaled by
+    :data:`VELOCITY_WEIGHT`, clipped to [-pi/2, pi/2] so that the wrapped angle costs
+    compare them as plain numbers): shape (n, n_segments, 6), radians and radians per
+    :data:`VELOCITY_WEIGHT` frames. For continuous input at the database rate only (key
+    poses have no velocity); a database's clips each get their own, never across clips.
 ``quaternion``
     each joint's ``parent_from_child`` rotation as a unit quaternion (w, x, y, z) with
     ``w >= 0``, shape (n, n_segments, 4);
@@ -23,23 +25,14 @@ Feature kinds (:data:`FEATURES`):
     each segment's unit bone direction in the root segment's frame: shape
     (n, n_segments, 3), unitless. Unlike Euler angles it never wraps and has no gimbal
     lock; unlike ``position`` a joint's error does not spread down its chain. It ignores the
-    twist about the bone, which a person posing a puppet sets least precisely.
+    twist about the bone.
 ``swing``
     each segment's unit bone direction in its parent's frame (the root's: in its own
     frame, a constant): the swing of a swing-twist decomposition, joint by joint, so an
     error in one joint stays in that joint. Shape (n, n_segments, 3), unitless.
-``direction-upright``
-    as ``direction``, in a frame that turns with the root's heading only (Euler YXZ: the
-    first angle), so the lean of the pelvis (forward in a run, sideways in a kick) counts.
-``direction-velocity``
-    ``swing``
-    each segment's unit bone direction in its parent's frame (the root's: in its own
-    frame, a constant): the swing of a swing-twist decomposition, joint by joint, so an
-    error in one joint stays in that joint. Shape (n, n_segments, 3), unitless.
-``direction-upright`` with its time derivative appended (central differences over
-    :data:`VELOCITY_SPAN` frames on each side, scaled by :data:`VELOCITY_WEIGHT` so it
-    is in bone directions per ``VELOCITY_WEIGHT`` frames): shape (n, n_segments, 6).
-    For continuous input at the database rate only: key poses have no velocity.
+
+Measured against each other in ``docs/retrieval.md``: the Euler angles with the wrapped
+difference beat the direction kinds and positions on the shared database.
 
 Each local cost of :mod:`puppetcap.retrieval.dtw` goes with one kind (:data:`COST_FEATURE`).
 """
@@ -57,7 +50,7 @@ from puppetcap.rig.kinematics import (
     segment_points,
 )
 from puppetcap.rig.model import Rig
-from puppetcap.skeleton.rotations import matrix_from_euler
+from puppetcap.skeleton.rotations import euler_from_matrix, matrix_from_euler
 
 FEATURES = (
     "euler",
@@ -66,14 +59,17 @@ FEATURES = (
     "position",
     "direction",
     "swing",
-    "direction-upright",
-    "direction-velocity",
 )
 
-#: Frames on each side of a frame for the velocity of ``direction-velocity``.
+#: Frames on each side of a frame for the velocity of ``euler-velocity``.
 VELOCITY_SPAN = 2
-#: Scale of the velocity in ``direction-velocity``: change over this many frames.
-VELOCITY_WEIGHT = 6.0
+#: Scale of the velocity in ``euler-velocity``: change over this many frames.
+VELOCITY_WEIGHT = 3.0
+
+#: ``camera_from_world`` rotation of a level camera facing the puppet (world x = the
+#: puppet's left, y = up, z = towards the camera; OpenCV camera x right, y down, z forward):
+#: what a query's root orientation is taken relative to when only the camera's is known.
+LEVEL_CAMERA_FROM_WORLD = np.diag([1.0, -1.0, -1.0])
 
 #: The feature kind each local cost compares.
 COST_FEATURE = {
@@ -134,20 +130,12 @@ def compute_features(
         swing = np.einsum("fsij,sj->fsi", rotations, bone)
         swing[:, 0] = bone[0]
         return np.asarray(swing)
-    if kind in ("direction", "direction-upright", "direction-velocity"):
+    if kind == "direction":
         rotations = rotations.copy()
-        if kind == "direction":
-            rotations[:, 0] = np.eye(3)
-        else:
-            upright = a[:, 0].copy()
-            upright[:, 0] = 0.0
-            rotations[:, 0] = matrix_from_euler(upright, EULER_ORDER)
+        rotations[:, 0] = np.eye(3)
         poses = forward_kinematics(rig, rotations, np.zeros(3))
         bone = np.stack([seg.direction for seg in rig.segments])
-        directions = np.einsum("fsij,sj->fsi", poses[..., :3, :3], bone)
-        if kind != "direction-velocity":
-            return np.asarray(directions)
-        return np.concatenate([directions, _per_clip_velocity(directions, clips)], axis=2)
+        return np.asarray(np.einsum("fsij,sj->fsi", poses[..., :3, :3], bone))
     raise ValueError(f"feature kind must be one of {', '.join(FEATURES)}, got {kind!r}")
 
 
@@ -155,15 +143,15 @@ def _per_clip_velocity(
     values: np.ndarray, clips: tuple[np.ndarray, np.ndarray] | None, wrap: bool = False
 ) -> np.ndarray:
     if clips is None:
-        return direction_velocity(values, wrap)
+        return feature_velocity(values, wrap)
     velocity = np.zeros_like(values)
     for off, n in zip(clips[0], clips[1], strict=True):
-        velocity[off : off + n] = direction_velocity(values[off : off + n], wrap)
+        velocity[off : off + n] = feature_velocity(values[off : off + n], wrap)
     return velocity
 
 
-def direction_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
-    """Scaled central-difference velocity of per-frame features (see ``direction-velocity``).
+def feature_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
+    """Scaled central-difference velocity of per-frame features (see ``euler-velocity``).
 
     Parameters
     ----------
@@ -175,11 +163,10 @@ def direction_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
     -------
     ndarray, shape (n_frames, n_segments, n_dims), per :data:`VELOCITY_WEIGHT` frames
     """
-    directions = values
-    n = directions.shape[0]
+    n = values.shape[0]
     idx = np.arange(n)
-    ahead = directions[np.minimum(idx + VELOCITY_SPAN, n - 1)]
-    behind = directions[np.maximum(idx - VELOCITY_SPAN, 0)]
+    ahead = values[np.minimum(idx + VELOCITY_SPAN, n - 1)]
+    behind = values[np.maximum(idx - VELOCITY_SPAN, 0)]
     span = np.maximum(
         np.minimum(idx + VELOCITY_SPAN, n - 1) - np.maximum(idx - VELOCITY_SPAN, 0), 1
     )
@@ -191,3 +178,33 @@ def direction_velocity(values: np.ndarray, wrap: bool = False) -> np.ndarray:
         # the angle costs wrap differences at pi: keep two velocities' difference below it
         velocity = np.clip(velocity, -np.pi / 2, np.pi / 2)
     return np.asarray(velocity)
+
+
+def root_angles_in_world(
+    camera_root_angles: np.ndarray,
+    camera_from_world: np.ndarray = LEVEL_CAMERA_FROM_WORLD,
+) -> np.ndarray:
+    """Root Euler YXZ angles relative to the world from ones relative to the camera.
+
+    The pose stage gives the root's orientation as ``camera_from_root``; the database holds
+    ``world_from_root`` (y up). Comparing the root's lean needs the latter.
+
+    Parameters
+    ----------
+    camera_root_angles : ndarray, shape (n_frames, 3), radians
+        Euler YXZ of ``camera_from_root``; rows with NaN (unknown) stay NaN.
+    camera_from_world : ndarray, shape (3, 3)
+        Rotation; default a level camera facing the puppet (:data:`LEVEL_CAMERA_FROM_WORLD`).
+
+    Returns
+    -------
+    ndarray, shape (n_frames, 3), radians
+        Euler YXZ of ``world_from_root``.
+    """
+    a = np.asarray(camera_root_angles, dtype=np.float64)
+    finite = np.all(np.isfinite(a), axis=1)
+    out = np.full_like(a, np.nan)
+    camera_from_root = matrix_from_euler(a[finite], EULER_ORDER)
+    world_from_root = np.asarray(camera_from_world, dtype=np.float64).T @ camera_from_root
+    out[finite] = euler_from_matrix(world_from_root, EULER_ORDER)
+    return out

@@ -3,9 +3,12 @@
 - Track file (:func:`puppetcap.pose.track.read_track`): each frame's solved angles if the
   file has them (``null`` rows are unknown joints), else the angles solved here from its
   marker poses (:func:`puppetcap.pose.solve_poses`, occlusion recovery included; joints it
-  cannot determine are unknown). Continuous queries are resampled to the database rate by
-  nearest frame in time; keyframe queries take every frame of a short track (at most
-  :data:`MAX_TRACK_KEYFRAMES`) or ``keyframes`` frames spread evenly over a longer one.
+  cannot determine are unknown). The root's orientation, relative to the camera there, is
+  turned into one relative to the world assuming a level camera facing the puppet
+  (:func:`puppetcap.retrieval.features.root_angles_in_world`). Continuous queries are
+  resampled to the database rate by nearest frame in time; keyframe queries take every
+  frame of a short track (at most :data:`MAX_TRACK_KEYFRAMES`) or ``keyframes`` frames
+  spread evenly over a longer one.
 - Motion file: converted like a database motion (:func:`puppetcap.motiondb.build.
   motion_angles`), optionally cut to database frames ``A:B``; ``keyframes`` N poses are
   spread evenly over the (cut) motion.
@@ -21,6 +24,7 @@ from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import solve_poses
 from puppetcap.pose.track import read_track
+from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError
 from puppetcap.rig.model import Rig
 
@@ -99,6 +103,10 @@ def query_from_track(
             f"angles for {n_seg} segments of rig {rig.name!r} expected, got {angles.shape[1]}",
             path=path,
         )
+    # the pose stage gives the root relative to the camera; the database relative to the
+    # world: assume a level camera facing the puppet
+    angles = angles.copy()
+    angles[:, 0] = root_angles_in_world(angles[:, 0])
     known = np.all(np.isfinite(angles), axis=2)
     times = np.array([f.t for f in track.frames])
     if mode == "continuous":

@@ -145,7 +145,30 @@ VARIANTS: dict[str, Variant] = {
             keyframe_step=False,
             joints="all",
         ),
-        Variant("default", cost="l1", index_modes=("keyframe",)),
+        Variant(
+            "default",
+            cost="l1",
+            index_modes=("keyframe",),
+            root_tilt=True,
+            continuous_feature="euler-velocity",
+        ),
+        Variant("l1-euler", cost="l1", index_modes=("keyframe",)),
+        Variant("l1-tilt", cost="l1", index_modes=("keyframe",), root_tilt=True),
+        Variant(
+            "l1-velocity",
+            cost="l1",
+            index_modes=("keyframe",),
+            continuous_feature="euler-velocity",
+        ),
+        Variant("l1-min20", cost="l1", index_modes=("keyframe",), min_candidates=20),
+        Variant(
+            "l1-all-min20",
+            cost="l1",
+            index_modes=("keyframe",),
+            joints="all",
+            continuous_joints="moved",
+            min_candidates=20,
+        ),
         Variant("paper-subsequence", cost="canberra-paper", joints="all"),
         Variant("canberra", cost="canberra"),
         Variant("canberra-all", cost="canberra", joints="all"),
@@ -164,15 +187,21 @@ VARIANTS: dict[str, Variant] = {
         Variant("geodesic", cost="geodesic"),
         Variant("geodesic-noindex", cost="geodesic", use_index=False),
         Variant("position", cost="euclidean"),
+        Variant("direction", cost="euclidean", feature="direction", index_modes=("keyframe",)),
+        Variant("swing", cost="euclidean", feature="swing", index_modes=("keyframe",)),
     )
 }
 
 #: The variant used when none is named: the best on ``puppetcap eval retrieval`` (all
-#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct): subsequence
-#: DTW with the wrapped angle difference (``l1``), keyframe step for key poses, the index
-#: for key poses only (with continuous input the user moves two limbs at a time, and the
-#: index then drops right answers more often than it removes wrong ones). ``l1`` and
-#: ``geodesic`` measured about equal and above both Canberra forms; ``l1`` is the cheapest.
+#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct; the table and
+#: commands are in ``docs/retrieval.md``): subsequence DTW with the wrapped angle
+#: difference (``l1``) on the rig's Euler angles, keyframe step for key poses, the index
+#: for key poses only, the root's lean (pitch and roll, not the heading) compared too, and,
+#: for continuous input, each angle's velocity beside it (``euler-velocity``). Over the
+#: previous default (``l1-euler``), over all 7 classes' 194 clips, seed 0, it raised
+#: top-1 / top-3 from 70 / 82 % to 73 / 85 % (continuous: 68 / 80 to 74 / 84; keyframe:
+#: 73 / 84 to 73 / 86); bone directions (``direction``, ``swing``) and joint positions
+#: measured below the Euler angles.
 DEFAULT_VARIANT = "default"
 
 
@@ -194,7 +223,9 @@ class Query:
     ----------
     angles : ndarray, shape (n_frames, n_segments, 3), radians
         Rig joint angles (see :mod:`puppetcap.retrieval.features`); at the database rate for
-        continuous queries, any spacing for key poses.
+        continuous queries, any spacing for key poses. The root's orientation is relative to
+        the world (y up), like the database's (its heading is never compared, its lean with
+        ``Variant.root_tilt``).
     known : ndarray, shape (n_frames, n_segments), bool
         False where a joint could not be measured in that frame.
     mode : {"keyframe", "continuous"}

@@ -43,9 +43,15 @@ from puppetcap.render.raster import (
     quad_mesh,
     render,
 )
-from puppetcap.rig.kinematics import joint_angles_from_rotations, joint_rotations_from_poses
+from puppetcap.rig.kinematics import (
+    forward_kinematics,
+    joint_angles_from_rotations,
+    joint_rotations_from_angles,
+    joint_rotations_from_poses,
+)
 from puppetcap.rig.mapping import RigPose, rig_pose_from_motion
 from puppetcap.rig.model import Rig
+from puppetcap.sim.cli import SimError
 from puppetcap.skeleton.model import Motion
 
 FloatArray = NDArray[np.float64]
@@ -367,39 +373,149 @@ class Studio:
         keyframes: int = 0,
         max_frames: int = 0,
     ) -> None:
+        pose = rig_pose_from_motion(rig, motion)
+        self._stage(rig, _held_in_place(pose), motion.fps, settings, keyframes, max_frames)
+        self._cover(hidden_segments, random_hidden, None)
+
+    @classmethod
+    def from_world_poses(
+        cls,
+        rig: Rig,
+        world_from_segment: FloatArray,
+        fps: float,
+        settings: StudioSettings,
+        *,
+        stills: bool = False,
+        hidden: NDArray[np.bool_] | None = None,
+        hidden_segments: tuple[int, ...] = (),
+        random_hidden: int = 0,
+        max_frames: int = 0,
+    ) -> Studio:
+        """Stage a puppet pose sequence given directly (no Motion, not held in place).
+
+        Parameters
+        ----------
+        rig : Rig
+        world_from_segment : ndarray, shape (n_poses, n_segments, 4, 4), metres
+            Segment poses in world axes (y up), e.g. from
+            :func:`puppetcap.rig.kinematics.forward_kinematics`.
+        fps : float
+            Rate of the poses (unused with ``stills``).
+        settings : StudioSettings
+        stills : bool
+            Render each pose as one still frame (key poses: no motion blur, random
+            occlusion changed per frame) instead of a video at ``settings.fps``.
+        hidden : ndarray, shape (n_frames, n_segments), bool, optional
+            Markers covered in each rendered frame (one frame per pose with ``stills`` or
+            ``fps == settings.fps``); replaces ``hidden_segments`` and ``random_hidden``.
+        hidden_segments, random_hidden, max_frames
+            As for the constructor.
+
+        Returns
+        -------
+        Studio
+        """
+        poses = np.asarray(world_from_segment, dtype=np.float64)
+        if poses.ndim != 4 or poses.shape[1:] != (rig.n_segments, 4, 4) or not len(poses):
+            raise SimError(
+                f"world_from_segment: expected shape (n_poses > 0, {rig.n_segments}, 4, 4), "
+                f"got {poses.shape}"
+            )
+        studio = cls.__new__(cls)
+        studio._stage(rig, poses, fps, settings, -1 if stills else 0, max_frames)
+        studio._cover(hidden_segments, random_hidden, hidden)
+        return studio
+
+    @classmethod
+    def from_joint_angles(
+        cls,
+        rig: Rig,
+        joint_angles: FloatArray,
+        fps: float,
+        settings: StudioSettings,
+        **options: Any,
+    ) -> Studio:
+        """Stage rig joint angles, the root at the rig's rest position.
+
+        Parameters
+        ----------
+        rig : Rig
+        joint_angles : ndarray, shape (n_poses, n_segments, 3), radians
+            Layout of :mod:`puppetcap.rig.kinematics` (root: ``world_from_root``).
+        fps : float
+        settings : StudioSettings
+        **options
+            Keywords of :meth:`from_world_poses` (``stills``, ``hidden``, ...).
+
+        Returns
+        -------
+        Studio
+        """
+        rotations = joint_rotations_from_angles(rig, joint_angles)
+        poses = forward_kinematics(rig, rotations, rig.segments[0].position)
+        return cls.from_world_poses(rig, poses, fps, settings, **options)
+
+    def _stage(
+        self,
+        rig: Rig,
+        world_from_segment: FloatArray,
+        source_fps: float,
+        settings: StudioSettings,
+        keyframes: int,
+        max_frames: int,
+    ) -> None:
+        """Frame times and camera; ``keyframes`` -1 renders every pose as a still."""
         self.rig = rig
         self.settings = settings
         self.camera = settings.camera_model()
-        pose = rig_pose_from_motion(rig, motion)
-        self.world_from_segment = _held_in_place(pose)
-        self.motion_fps = motion.fps
-        n = pose.n_frames
-        if keyframes > 0:
+        self.world_from_segment = world_from_segment
+        self.motion_fps = source_fps
+        n = world_from_segment.shape[0]
+        times: NDArray[Any]
+        if keyframes < 0:
+            times = np.arange(n, dtype=np.float64)
+            self.blur_samples = 1
+        elif keyframes > 0:
             times = np.linspace(0, n - 1, keyframes + 2)[1:-1] if n > 2 else np.zeros(keyframes)
             self.blur_samples = 1
         else:
-            step = motion.fps / settings.fps
+            step = source_fps / settings.fps
             times = np.arange(0, n - 1 + 1e-9, step)
             self.blur_samples = max(1, settings.blur_samples)
         if max_frames > 0:
             times = times[:max_frames]
         self.times: FloatArray = np.asarray(times, dtype=np.float64)
-        self.keyframes = keyframes
+        self.keyframes = len(times) if keyframes < 0 else keyframes
         self.camera_from_world: FloatArray = place_camera(rig, self.world_from_segment, settings)
         self.texture, self.rects = marker_texture(rig)
-        rng = np.random.default_rng(settings.seed)
-        self.hidden = np.zeros((len(times), rig.n_segments), dtype=bool)
+        self._rng = np.random.default_rng(settings.seed)
+        self.ground_truth: ClipGroundTruth | None = None
+
+    def _cover(
+        self,
+        hidden_segments: tuple[int, ...],
+        random_hidden: int,
+        hidden: NDArray[np.bool_] | None,
+    ) -> None:
+        """Which markers are covered in each frame (:attr:`hidden`)."""
+        n, n_seg = len(self.times), self.rig.n_segments
+        self.hidden = np.zeros((n, n_seg), dtype=bool)
+        if hidden is not None:
+            mask = np.asarray(hidden, dtype=bool)
+            if mask.shape != self.hidden.shape:
+                raise SimError(
+                    f"hidden: expected shape {self.hidden.shape} (frames, segments), "
+                    f"got {mask.shape}"
+                )
+            self.hidden[:] = mask
+            return
         for s in hidden_segments:
             self.hidden[:, s] = True
         if random_hidden > 0:
-            period = 1 if keyframes else max(1, round(settings.fps))
-            for start in range(0, len(times), period):
-                chosen = rng.choice(
-                    rig.n_segments, size=min(random_hidden, rig.n_segments), replace=False
-                )
+            period = 1 if self.keyframes else max(1, round(self.settings.fps))
+            for start in range(0, n, period):
+                chosen = self._rng.choice(n_seg, size=min(random_hidden, n_seg), replace=False)
                 self.hidden[start : start + period, chosen] = True
-        self._rng = rng
-        self.ground_truth: ClipGroundTruth | None = None
 
     @property
     def n_frames(self) -> int:

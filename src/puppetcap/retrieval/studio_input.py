@@ -1,0 +1,200 @@
+"""Synthetic puppet input observed through the virtual studio and the real tracker.
+
+``eval retrieval --via studio``: the joint angles :func:`puppetcap.retrieval.evaluate.
+synthesise_input` makes for a clip pose the rig's puppet in the virtual studio
+(:meth:`puppetcap.sim.studio.Studio.from_joint_angles`, the root at the rig's rest
+position, the camera placed in front of the puppet so it fills the view), every frame is
+rendered in memory (no files) and goes through the real capture stage
+(:class:`puppetcap.capture.tracking.MarkerTracker`: ArUco detection, IPPE, the pose
+stage with its occlusion recovery):
+
+``keyframe``
+    each key pose is a still (no motion blur) tracked on its own: the tracker is reset
+    before every still, no smoothing, every frame solved with
+    :func:`puppetcap.pose.solve_pose`;
+``continuous``
+    one frame per input pose (the studio films at the input's rate, with motion blur),
+    tracked as a video: One Euro smoothing and the pose stage's
+    :class:`~puppetcap.pose.tracker.PoseTracker`.
+
+``occlude`` markers (never the root's) are covered in the render by the studio's
+occluders, chosen at random per key pose or once for a continuous query, as
+:func:`~puppetcap.retrieval.evaluate.observe_direct` hides them. The root's angles are
+turned from the camera frame into the world frame with the studio's camera pose (what a
+levelled, calibrated webcam gives). Joints the tracker cannot determine are unknown (NaN).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.pose import JointState
+from puppetcap.retrieval.features import root_angles_in_world
+from puppetcap.retrieval.search import MODES, Query, RetrievalError
+from puppetcap.rig.model import Rig
+from puppetcap.sim.studio import Studio, StudioSettings
+
+FloatArray = NDArray[np.float64]
+
+#: Studio settings of the evaluation: 640x480 (markers about 20-40 px a side), two
+#: sub-frame renders of motion blur for continuous input (stills have none).
+DEFAULT_SETTINGS = StudioSettings(width=640, height=480, blur_samples=2, supersample=2)
+
+
+@dataclass(frozen=True, eq=False)
+class StudioObservation:
+    """What the tracker made of the rendered puppet input.
+
+    Attributes
+    ----------
+    angles : ndarray, shape (n_frames, n_segments, 3), radians
+        Rig joint angles; the root's relative to the world (y up); NaN where unknown.
+    states : ndarray, shape (n_frames, n_segments), int (JointState)
+        Per-joint state from the pose stage.
+    hidden : ndarray, shape (n_frames, n_segments), bool
+        Markers covered in the render.
+    detected : ndarray, shape (n_frames, n_segments), bool
+        Markers the tracker found.
+    camera_from_world : ndarray, shape (4, 4), metres
+        The studio camera's pose.
+    """
+
+    angles: FloatArray
+    states: NDArray[np.int64]
+    hidden: NDArray[np.bool_]
+    detected: NDArray[np.bool_]
+    camera_from_world: FloatArray
+
+    @property
+    def known(self) -> NDArray[np.bool_]:
+        """Joints with finite angles, shape (n_frames, n_segments), bool."""
+        out: NDArray[np.bool_] = np.all(np.isfinite(self.angles), axis=2)
+        return out
+
+    def query(self, mode: str) -> Query:
+        """The search query (unknown joints masked out, their angles zero)."""
+        known = self.known
+        return Query(np.where(known[..., None], self.angles, 0.0), known, mode)
+
+
+def occlusion_mask(
+    n_frames: int, n_segments: int, occlude: int, per_frame: bool, rng: np.random.Generator
+) -> NDArray[np.bool_]:
+    """``occlude`` covered markers per frame, never the root's (segment 0).
+
+    Parameters
+    ----------
+    n_frames, n_segments : int
+    occlude : int
+        Markers covered in each frame.
+    per_frame : bool
+        A new random choice every frame (key poses), else one for all frames.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_segments), bool
+    """
+    if not 0 <= occlude < n_segments:
+        raise RetrievalError(
+            f"occlude must be between 0 and {n_segments - 1} markers, got {occlude}",
+            token="occlude",
+        )
+    mask = np.zeros((n_frames, n_segments), dtype=bool)
+    if occlude == 0:
+        return mask
+    choices = np.arange(1, n_segments)
+    fixed = rng.choice(choices, size=occlude, replace=False)
+    for f in range(n_frames):
+        mask[f, rng.choice(choices, size=occlude, replace=False) if per_frame else fixed] = True
+    return mask
+
+
+def observe_studio(
+    rig: Rig,
+    puppet_angles: FloatArray,
+    fps: float,
+    mode: str,
+    occlude: int,
+    rng: np.random.Generator,
+    settings: StudioSettings | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> StudioObservation:
+    """Render puppet input in the virtual studio and track it (see the module docstring).
+
+    Parameters
+    ----------
+    rig : Rig
+    puppet_angles : ndarray, shape (n_frames, n_segments, 3), radians
+        Key poses or frames at ``fps`` (:func:`~puppetcap.retrieval.evaluate.
+        synthesise_input`); the root's relative to the world.
+    fps : float
+        Rate of continuous input (the studio films at it).
+    mode : {"keyframe", "continuous"}
+    occlude : int
+        Markers covered per frame (see :func:`occlusion_mask`).
+    rng : numpy.random.Generator
+        Chooses the covered markers and seeds the studio's noise.
+    settings : StudioSettings, optional
+        Default :data:`DEFAULT_SETTINGS` (its ``fps`` and ``seed`` are replaced).
+    progress : callable, optional
+        ``progress(done, total)`` after each rendered frame.
+
+    Returns
+    -------
+    StudioObservation
+    """
+    if mode not in MODES:
+        raise RetrievalError(f"mode must be one of {', '.join(MODES)}, got {mode!r}", token="mode")
+    angles = np.asarray(puppet_angles, dtype=np.float64)
+    if angles.ndim != 3 or angles.shape[1:] != (rig.n_segments, 3) or not len(angles):
+        raise RetrievalError(
+            f"puppet angles of shape (n_frames > 0, {rig.n_segments}, 3) expected, "
+            f"got {angles.shape}"
+        )
+    keyframe = mode == "keyframe"
+    hidden = occlusion_mask(len(angles), rig.n_segments, occlude, keyframe, rng)
+    base = settings if settings is not None else DEFAULT_SETTINGS
+    studio_settings = replace(base, fps=float(fps), seed=int(rng.integers(2**31)))
+    studio = Studio.from_joint_angles(
+        rig, angles, fps, studio_settings, stills=keyframe, hidden=hidden
+    )
+    tracker = MarkerTracker(
+        rig, studio.camera, smooth=not keyframe, fps=float(fps), use_prior=not keyframe
+    )
+    n, n_seg = studio.n_frames, rig.n_segments
+    solved = np.full((n, n_seg, 3), np.nan)
+    states = np.full((n, n_seg), int(JointState.UNKNOWN), dtype=np.int64)
+    detected = np.zeros((n, n_seg), dtype=bool)
+    for image, k in studio.frames(progress):
+        if keyframe:
+            tracker.reset()
+        frame = tracker.process(image)
+        detected[k, [obs.segment for obs in frame.observations]] = True
+        if frame.pose is not None:
+            solved[k] = frame.pose.angles
+            states[k] = frame.pose.states
+    solved[:, 0] = root_angles_in_world(solved[:, 0], studio.camera_from_world[:3, :3])
+    unknown = states == JointState.UNKNOWN
+    solved[unknown] = np.nan
+    return StudioObservation(
+        solved, states, studio.hidden.copy(), detected, studio.camera_from_world
+    )
+
+
+def studio_query(
+    rig: Rig,
+    puppet_angles: FloatArray,
+    fps: float,
+    mode: str,
+    occlude: int,
+    rng: np.random.Generator,
+    settings: StudioSettings | None = None,
+) -> Query:
+    """The search query of puppet input seen through the studio (:func:`observe_studio`)."""
+    return observe_studio(rig, puppet_angles, fps, mode, occlude, rng, settings).query(mode)
