@@ -10,7 +10,7 @@ import pytest
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import JointState, solve_poses
-from puppetcap.retrieval.evaluate import HumanModel, observe_direct, synthesise_input
+from puppetcap.retrieval.evaluate import HumanModel, observe_direct, puppet_query, synthesise_input
 from puppetcap.retrieval.evaluate import camera_from_world as direct_camera_from_world
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.studio_input import observe_studio, occlusion_mask, studio_query
@@ -130,3 +130,14 @@ def test_continuous_input_is_tracked_as_a_video(rig, kick) -> None:
     assert query.known[:, 0].all() and query.known.mean() > 0.7
     error = _angle_error_deg(rig, query.angles, puppet)[:, 1:][query.known[:, 1:]]
     assert np.median(error) < 4.0
+
+
+def test_eval_puppet_query_via_studio_agrees_with_direct(rig, kick) -> None:
+    # the same seed gives the same synthetic input; the two observations of it agree,
+    # the root's orientation in the world included
+    studio = puppet_query(rig, kick, FPS, "keyframe", 0, "studio", np.random.default_rng(11))
+    direct = puppet_query(rig, kick, FPS, "keyframe", 0, "direct", np.random.default_rng(11))
+    assert studio.mode == "keyframe" and studio.angles.shape == direct.angles.shape
+    assert direct.known.all() and studio.known[:, 0].all()
+    error = _angle_error_deg(rig, studio.angles, direct.angles)
+    assert np.median(error[:, 0]) < 3.0 and np.median(error[studio.known]) < 3.0

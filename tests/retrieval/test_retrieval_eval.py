@@ -55,8 +55,8 @@ def test_direct_observation_and_occlusion(engine: SearchEngine) -> None:
     exact = HumanModel(marker_rotation_noise_deg=0.0, marker_position_noise_m=0.0)
     clean = puppet_query(rig, angles, 30.0, "keyframe", 0, "direct", rng, exact)
     assert clean.angles.shape == angles.shape
-    with pytest.raises(RetrievalError, match="--via studio"):
-        puppet_query(rig, angles, 30.0, "keyframe", 0, "studio", rng)
+    with pytest.raises(RetrievalError, match="via must be one of"):
+        puppet_query(rig, angles, 30.0, "keyframe", 0, "camera", rng)
 
 
 def test_evaluate_rows(engine: SearchEngine) -> None:

@@ -23,8 +23,11 @@ Then the puppet's markers are observed:
     marker poses straight from the rig's forward kinematics in a camera 0.7 m in front,
     with noise (``marker_rotation_noise_deg``, ``marker_position_noise_m``);
 ``studio``
-    rendered in the virtual studio and tracked (:mod:`puppetcap.sim`); not available yet
-    (:class:`~puppetcap.retrieval.search.RetrievalError`).
+    rendered in memory in the virtual studio (key poses as stills, continuous input as a
+    30 fps video with motion blur, hidden markers covered by the studio's occluders) and
+    tracked by the real detector, tracker and pose stage
+    (:mod:`puppetcap.retrieval.studio_input`); about 1 s per key-pose query and 30-50 s
+    per continuous one on this machine (``--max-clips`` caps the clips per class).
 
 ``occlude`` markers (never the root's) are hidden, chosen at random per key pose or once
 per continuous query, and the joint angles are solved with the pose stage's occlusion
@@ -48,6 +51,7 @@ from puppetcap.motiondb.storage import MotionDb, MotionRecord
 from puppetcap.pose import solve_poses
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
+from puppetcap.retrieval.studio_input import studio_query
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     joint_rotations_from_angles,
@@ -342,13 +346,9 @@ def puppet_query(
     """Synthesise puppet input for a clip, observe it, solve it: the query it gives."""
     if via not in VIAS:
         raise RetrievalError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
-    if via == "studio":
-        raise RetrievalError(
-            "--via studio needs rendering and tracking of synthetic input, which this "
-            "evaluation does not drive yet; use --via direct",
-            token="via",
-        )
     puppet = synthesise_input(angles, fps, rig, mode, rng, model)
+    if via == "studio":
+        return studio_query(rig, puppet, fps, mode, occlude, rng)
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
     world = camera_from_world(model if model is not None else HumanModel())
