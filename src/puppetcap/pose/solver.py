@@ -144,15 +144,29 @@ def segment_poses_from_markers(
     arrays = rig_arrays(rig)
     out = np.full((rig.n_segments, 4, 4), np.nan)
     seen = np.zeros(rig.n_segments, dtype=bool)
+    segments: list[int] = []
+    poses: list[ArrayLike] = []
     for marker_id, pose in camera_from_marker.items():
         s = rig.segment_of_marker(int(marker_id))
-        if s is None:
-            continue
-        m = np.asarray(pose, dtype=np.float64)
-        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-            raise PoseError(f"camera_from_marker[{marker_id}]: expected a finite 4x4 matrix")
-        out[s] = m @ arrays.marker_from_segment[s]
-        seen[s] = True
+        if s is not None:
+            segments.append(s)
+            poses.append(pose)
+    if not segments:
+        return out, seen
+    try:
+        stacked = np.asarray(poses, dtype=np.float64)
+    except ValueError:
+        stacked = np.empty(0)
+    if stacked.shape != (len(segments), 4, 4) or not np.isfinite(stacked).all():
+        for marker_id, pose in camera_from_marker.items():
+            if rig.segment_of_marker(int(marker_id)) is None:
+                continue
+            m = np.asarray(pose, dtype=np.float64)
+            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+                raise PoseError(f"camera_from_marker[{marker_id}]: expected a finite 4x4 matrix")
+    index = np.asarray(segments)
+    out[index] = stacked @ arrays.marker_from_segment[index]
+    seen[index] = True
     return out, seen
 
 
