@@ -17,6 +17,10 @@ frames in the same run:
 
 Detection rate: detected markers the ground truth marks visible / visible markers.
 Target: 640x480 at <= 8 ms per frame, faster than the baseline, no loss in detection rate.
+
+Then the accuracy table of ``puppetcap eval tracking`` (the same code): detection rate, false
+detections and joint-angle error against ground truth with 0 and 2 hidden markers, on
+virtual-studio renders of the default clips (walk, kick, throw), 60 frames each.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import time
 import cv2
 import numpy as np
 
+from puppetcap.capture.evaluate import DEFAULT_CLIPS, evaluate_tracking
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.formats.io import load_motion
 from puppetcap.paths import resolve_data_dir
@@ -118,6 +123,25 @@ def main() -> None:
         " same frames (below 1: faster); full-frame = share of frames searched in full. "
         "Target: 640x480 track <= 8 ms, faster than bare, track det >= bare det."
     )
+    print_accuracy()
+
+
+def print_accuracy(frames: int = 60) -> None:
+    """The ``eval tracking`` table: 0 and 2 hidden markers on the default clips."""
+    data = resolve_data_dir()
+    rows = evaluate_tracking(
+        load_rig("humanoid-10"), [data / c for c in DEFAULT_CLIPS], (0, 2), max_frames=frames
+    )
+    print(
+        f"\naccuracy on virtual-studio renders ({', '.join(DEFAULT_CLIPS)}; {frames} frames each)"
+    )
+    print(f"{'hidden':>6} {'frames':>6} {'det rate':>8} {'false':>5} {'median':>7} {'p95':>7}")
+    for r in rows:
+        d = r.as_dict()
+        print(
+            f"{d['hidden']:>6} {d['frames']:>6} {d['detection_rate']:8.3f} "
+            f"{d['false_detections']:>5} {d['median_deg']:7.2f} {d['p95_deg']:7.2f}"
+        )
 
 
 if __name__ == "__main__":
