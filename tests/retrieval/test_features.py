@@ -1,5 +1,6 @@
-"""Features beyond raw Euler angles, the root's lean, the index's candidate floor, and the
-default variant's search equal to the plain reference DTW on random queries."""
+"""Features beyond raw Euler angles (velocities, centered angles), the root's lean, the
+index's candidate floor, and the default variant's search equal to the plain reference DTW
+on random queries."""
 
 from __future__ import annotations
 
@@ -77,6 +78,50 @@ def test_velocity_is_per_clip_and_scaled() -> None:
     np.testing.assert_allclose(alone[0][k, :, :3], wrapped[k], atol=1e-12)
 
 
+def _plain_moving_deviation(values: np.ndarray, window: int) -> np.ndarray:
+    """Reference: each frame's deviation from the circular mean of its window, by loops."""
+    n = values.shape[0]
+    out = np.empty_like(values)
+    for f in range(n):
+        lo = min(max(f - window // 2, 0), max(n - window, 0))
+        part = values[lo : lo + min(window, n)]
+        mean = np.arctan2(np.sin(part).sum(axis=0), np.cos(part).sum(axis=0))
+        out[f] = (values[f] - mean + np.pi) % (2 * np.pi) - np.pi
+    return out
+
+
+def test_centered_part_drops_a_constant_posture() -> None:
+    rig = load_rig("humanoid-10")
+    rng = np.random.default_rng(5)
+    first = np.cumsum(rng.normal(0, 0.08, size=(40, rig.n_segments, 3)), axis=0)
+    second = np.cumsum(rng.normal(0, 0.08, size=(7, rig.n_segments, 3)), axis=0) - 2.0
+    both = np.concatenate([first, second])
+    clips = (np.array([0, 40]), np.array([40, 7]))
+    together = compute_features(rig, both, "euler-centered", clips, center_window=10)
+    assert together.shape == (47, rig.n_segments, 6)
+    wrapped = (both + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(together[..., :3], wrapped, atol=1e-12)
+    # a moving window inside the long clip, the whole clip for the short one
+    np.testing.assert_allclose(together[:40, :, 3:], _plain_moving_deviation(first, 10), atol=1e-9)
+    np.testing.assert_allclose(together[40:, :, 3:], _plain_moving_deviation(second, 10), atol=1e-9)
+    # a style's constant offset (across the wrap too) changes the angles, not the deviation
+    offset = rng.uniform(-3.0, 3.0, size=(1, rig.n_segments, 3))
+    shifted = compute_features(rig, both + offset, "euler-centered", clips, center_window=10)
+    np.testing.assert_allclose(shifted[..., 3:], together[..., 3:], atol=1e-9)
+    # a query's mean is over its known frames only: unknown frames' values do not matter
+    known = rng.random((12, rig.n_segments)) > 0.3
+    query = first[:12].copy()
+    a = compute_features(rig, query, "euler-centered", known=known)
+    query[~known] = 99.0
+    b = compute_features(rig, query, "euler-centered", known=known)
+    np.testing.assert_allclose(a[known], b[known], atol=1e-9)
+    three = compute_features(rig, both, "euler-centered-velocity", clips, center_window=10)
+    np.testing.assert_allclose(three[..., :6], together, atol=1e-12)
+    np.testing.assert_allclose(
+        three[..., 6:], compute_features(rig, both, "euler-velocity", clips)[..., 3:], atol=1e-12
+    )
+
+
 def test_root_angles_in_world_undo_the_camera() -> None:
     rng = np.random.default_rng(2)
     world = _random_angles(rng, 8, 1)[:, 0]
@@ -121,35 +166,42 @@ def test_candidate_floor_takes_the_most_similar() -> None:
 
 @pytest.mark.parametrize("mode", ["keyframe", "continuous"])
 def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) -> None:
-    """Root lean and (continuous) velocities through the compiled search, against the
-    textbook DTW on features built here from each clip alone, on random queries."""
+    """Root lean, centered angles, (continuous) velocities and part weights through the
+    compiled search, against the textbook DTW on features built here from each clip alone,
+    on random queries (a part weight of 2 is the reference's column listed twice)."""
     rng = np.random.default_rng(4)
     db, rig = engine.db, engine.rig
     variant = VARIANTS["default"]
     n = 5 if mode == "keyframe" else 25
     angles = _random_angles(rng, n, rig.n_segments) * 0.6
     known = rng.random((n, rig.n_segments)) > 0.15
+    known[:, 1] = True  # every frame keeps a compared joint
     query = Query(angles, known, mode)
     exclude = {r.id for r in db.records[6:]}  # six clips left: reference DTW is slow
     everything = list(db.joint_names[1:])
     found = engine.search(query, variant, 6, joints=everything, exclude=exclude)
     assert found
     kind = variant.feature_kind(mode)
-    assert kind == ("euler-velocity" if mode == "continuous" else "euler")
+    expected_kind = "euler-centered-velocity" if mode == "continuous" else "euler-centered"
+    assert kind == expected_kind
+    assert variant.part_weights == (1.0, 2.0, 2.0)
     columns = [(0, 1), (0, 2)]
     for j in range(1, rig.n_segments):
         columns += [(j, d) for d in range(1 if rig.segments[j].dof == 1 else 3)]
-    parts = [0, 3] if kind == "euler-velocity" else [0]
+    n_parts = 3 if mode == "continuous" else 2
+    repeat = {0: 1, 1: 2, 2: 2}
+    parts = [3 * p for p in range(n_parts) for _ in range(repeat[p])]
 
     def flat(features: np.ndarray) -> np.ndarray:
         return np.stack([features[:, j, p + d] for p in parts for j, d in columns], axis=1)
 
-    q = flat(compute_features(rig, angles, kind))[:, :, None]
+    q = flat(compute_features(rig, angles, kind, known=known))[:, :, None]
     q_known = np.stack([known[:, j] for _ in parts for j, _ in columns], axis=1)
     options = variant.dtw_options(mode)
     for match in found:
         clip = np.asarray(db.angles(match.motion_id), dtype=np.float64)
-        x = flat(compute_features(rig, clip, kind))[:, :, None]
-        ref = dtw_reference(q, q_known, x, options)
+        whole = (np.array([0]), np.array([clip.shape[0]]))
+        x = flat(compute_features(rig, clip, kind, whole, center_window=engine.center_window))
+        ref = dtw_reference(q, q_known, x[:, :, None], options)
         assert match.score == pytest.approx(ref.cost, rel=1e-4, abs=1e-6)
         assert (match.start, match.end) == (ref.start, ref.end)

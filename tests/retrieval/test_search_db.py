@@ -42,7 +42,9 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     chosen = np.isin(engine.db.joint_names, stats.compared_joints)
     options = variant.dtw_options(query.mode)
     kind = variant.feature_kind(query.mode)
-    prepared = engine.prepared_query(query, chosen, kind, options, variant.root_tilt)
+    prepared = engine.prepared_query(
+        query, chosen, kind, options, variant.root_tilt, variant.part_weights
+    )
     rows = np.arange(len(engine.ids))
     if variant.use_index and query.mode in variant.index_modes:
         from puppetcap.motiondb.index import candidate_mask, moved_joints

@@ -15,6 +15,15 @@ Feature kinds (:data:`FEATURES`):
     compare them as plain numbers): shape (n, n_segments, 6), radians and radians per
     :data:`VELOCITY_WEIGHT` frames. For continuous input at the database rate only (key
     poses have no velocity); a database's clips each get their own, never across clips.
+``euler-centered``
+    ``euler`` with the angles' deviation from their local circular mean appended along the
+    last axis: shape (n, n_segments, 6), radians. A database clip's mean is taken over a
+    window of :data:`CENTER_WINDOW_S` around each frame (the span of a query; the whole clip
+    if shorter), a query's over its own known frames. The deviation keeps the movement and
+    drops the constant posture that a style (old, tired, proud ...) or a puppeteer's offset
+    adds to every frame: measured the largest single gain in ``docs/retrieval.md``.
+``euler-centered-velocity``
+    both: angle, deviation and velocity, shape (n, n_segments, 9).
 ``quaternion``
     each joint's ``parent_from_child`` rotation as a unit quaternion (w, x, y, z) with
     ``w >= 0``, shape (n, n_segments, 4);
@@ -52,9 +61,16 @@ from puppetcap.rig.kinematics import (
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.rotations import euler_from_matrix, matrix_from_euler
 
+#: Kinds made of Euler-angle parts, each (n, n_segments, 3), concatenated on the last axis.
+EULER_PARTS = {
+    "euler": ("angle",),
+    "euler-velocity": ("angle", "velocity"),
+    "euler-centered": ("angle", "centered"),
+    "euler-centered-velocity": ("angle", "centered", "velocity"),
+}
+
 FEATURES = (
-    "euler",
-    "euler-velocity",
+    *EULER_PARTS,
     "quaternion",
     "position",
     "direction",
@@ -65,6 +81,8 @@ FEATURES = (
 VELOCITY_SPAN = 2
 #: Scale of the velocity in ``euler-velocity``: change over this many frames.
 VELOCITY_WEIGHT = 3.0
+#: Window of the local mean of a database clip's ``centered`` part, seconds.
+CENTER_WINDOW_S = 4.0
 
 #: ``camera_from_world`` rotation of a level camera facing the puppet (world x = the
 #: puppet's left, y = up, z = towards the camera; OpenCV camera x right, y down, z forward):
@@ -93,6 +111,8 @@ def compute_features(
     angles: np.ndarray,
     kind: str,
     clips: tuple[np.ndarray, np.ndarray] | None = None,
+    known: np.ndarray | None = None,
+    center_window: int = 0,
 ) -> np.ndarray:
     """Features of one kind from joint angles.
 
@@ -103,19 +123,31 @@ def compute_features(
     kind : str
         One of :data:`FEATURES`.
     clips : (offsets, lengths), ndarray of int each, optional
-        The frames hold these clips back to back: velocities never cross a clip boundary
-        (default: one clip).
+        The frames hold these clips back to back (a database): velocities and local means
+        never cross a clip boundary. Default: one query.
+    known : ndarray, shape (n_frames, n_segments), bool, optional
+        Without ``clips``: the frames whose joints take part in a query's mean (default all).
+    center_window : int, frames
+        With ``clips``: the local mean's window (0 or longer than a clip: the whole clip).
 
     Returns
     -------
     ndarray, shape (n_frames, n_segments, 3 or 4), float64
     """
     a = np.asarray(angles, dtype=np.float64)
-    if kind in ("euler", "euler-velocity"):
+    if kind in EULER_PARTS:
         wrapped = np.asarray((a + np.pi) % (2.0 * np.pi) - np.pi)
-        if kind == "euler":
-            return wrapped
-        return np.concatenate([wrapped, _per_clip_velocity(wrapped, clips, wrap=True)], axis=2)
+        parts = []
+        for part in EULER_PARTS[kind]:
+            if part == "angle":
+                parts.append(wrapped)
+            elif part == "velocity":
+                parts.append(_per_clip_velocity(wrapped, clips, wrap=True))
+            elif clips is None:
+                parts.append(_centered(wrapped, known))
+            else:
+                parts.append(_per_clip_centered(wrapped, clips, center_window))
+        return np.concatenate(parts, axis=2)
     rotations = joint_rotations_from_angles(rig, a)
     if kind == "quaternion":
         return np.asarray(joint_quaternions(rotations))
@@ -137,6 +169,39 @@ def compute_features(
         bone = np.stack([seg.direction for seg in rig.segments])
         return np.asarray(np.einsum("fsij,sj->fsi", poses[..., :3, :3], bone))
     raise ValueError(f"feature kind must be one of {', '.join(FEATURES)}, got {kind!r}")
+
+
+def _centered(values: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
+    """Wrapped deviation of each angle from its circular mean over the ``known`` frames."""
+    w = np.ones(values.shape[:2]) if known is None else known.astype(np.float64)
+    w = w[..., None]
+    mean = np.arctan2((np.sin(values) * w).sum(axis=0), (np.cos(values) * w).sum(axis=0))
+    return np.asarray((values - mean[None] + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _moving_centered(values: np.ndarray, window: int) -> np.ndarray:
+    """Wrapped deviation from the circular mean of the ``window`` frames around each frame
+    (shifted inside the clip at its ends)."""
+    n = values.shape[0]
+    if window <= 0 or window >= n:
+        return _centered(values)
+    half = window // 2
+    s = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(np.sin(values), axis=0)])
+    c = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(np.cos(values), axis=0)])
+    idx = np.arange(n)
+    lo = np.clip(idx - half, 0, n - window)
+    hi = lo + window
+    mean = np.arctan2(s[hi] - s[lo], c[hi] - c[lo])
+    return np.asarray((values - mean + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _per_clip_centered(
+    values: np.ndarray, clips: tuple[np.ndarray, np.ndarray], window: int
+) -> np.ndarray:
+    out = np.zeros_like(values)
+    for off, n in zip(clips[0], clips[1], strict=True):
+        out[off : off + n] = _moving_centered(values[off : off + n], window)
+    return out
 
 
 def _per_clip_velocity(

@@ -36,7 +36,12 @@ from puppetcap.motiondb.index import (
 )
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
-from puppetcap.retrieval.features import COST_FEATURE, compute_features
+from puppetcap.retrieval.features import (
+    CENTER_WINDOW_S,
+    COST_FEATURE,
+    EULER_PARTS,
+    compute_features,
+)
 from puppetcap.rig.model import Rig, load_rig
 
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
@@ -90,6 +95,10 @@ class Variant:
         empty: the cost's own (:data:`~puppetcap.retrieval.features.COST_FEATURE`).
     continuous_feature : str
         The kind for continuous queries; empty: as ``feature``.
+    part_weights : tuple of float
+        For kinds made of several Euler parts (:data:`~puppetcap.retrieval.features.
+        EULER_PARTS`), the weight of each part's terms in the local cost's mean (angle,
+        centered, velocity ...); empty: all equal.
     """
 
     name: str
@@ -108,6 +117,7 @@ class Variant:
     min_candidates: int = 0
     feature: str = ""
     continuous_feature: str = ""
+    part_weights: tuple[float, ...] = ()
 
     def feature_kind(self, mode: str) -> str:
         """The feature kind compared for a query mode."""
@@ -147,6 +157,50 @@ VARIANTS: dict[str, Variant] = {
         ),
         Variant(
             "default",
+            cost="canberra",
+            index_modes=("keyframe",),
+            joints="all",
+            root_tilt=True,
+            continuous_joints="moved",
+            min_candidates=20,
+            feature="euler-centered",
+            continuous_feature="euler-centered-velocity",
+            part_weights=(1.0, 2.0, 2.0),
+        ),
+        Variant(
+            "centered-l1",
+            cost="l1",
+            index_modes=("keyframe",),
+            joints="all",
+            root_tilt=True,
+            continuous_joints="moved",
+            min_candidates=20,
+            feature="euler-centered",
+            continuous_feature="euler-centered-velocity",
+            part_weights=(1.0, 2.0, 2.0),
+        ),
+        Variant(
+            "centered-equal",
+            cost="canberra",
+            index_modes=("keyframe",),
+            joints="all",
+            root_tilt=True,
+            continuous_joints="moved",
+            min_candidates=20,
+            feature="euler-centered",
+            continuous_feature="euler-centered-velocity",
+        ),
+        Variant(
+            "centered-moved",
+            cost="canberra",
+            index_modes=("keyframe",),
+            root_tilt=True,
+            feature="euler-centered",
+            continuous_feature="euler-centered-velocity",
+            part_weights=(1.0, 2.0, 2.0),
+        ),
+        Variant(
+            "tilt-velocity",
             cost="l1",
             index_modes=("keyframe",),
             root_tilt=True,
@@ -193,15 +247,16 @@ VARIANTS: dict[str, Variant] = {
 }
 
 #: The variant used when none is named: the best on ``puppetcap eval retrieval`` (all
-#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct; the table and
-#: commands are in ``docs/retrieval.md``): subsequence DTW with the wrapped angle
-#: difference (``l1``) on the rig's Euler angles, keyframe step for key poses, the index
-#: for key poses only, the root's lean (pitch and roll, not the heading) compared too, and,
-#: for continuous input, each angle's velocity beside it (``euler-velocity``). Over the
-#: previous default (``l1-euler``), over all 7 classes' 194 clips, seed 0, it raised
-#: top-1 / top-3 from 70 / 82 % to 73 / 85 % (continuous: 68 / 80 to 74 / 84; keyframe:
-#: 73 / 84 to 73 / 86); bone directions (``direction``, ``swing``) and joint positions
-#: measured below the Euler angles.
+#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct, three seeds; the
+#: tables and commands are in ``docs/retrieval.md``): subsequence DTW with the robust
+#: Canberra distance (the paper's, made safe for angles near 0 and the wrap) on the rig's
+#: Euler angles and their deviation from the local mean posture (``euler-centered``, weighted
+#: 2:1 over the angles), keyframe step for key poses, every joint compared for key poses and
+#: the moved ones for continuous input (which also gets the velocities:
+#: ``euler-centered-velocity``), the root's lean, the index for key poses only with a floor
+#: of 20 candidates. Over the previous default (``tilt-velocity``: l1 on angles, velocities),
+#: over all 7 classes' 194 clips and 3 seeds it raised top-1 / top-3 from 73 / 85 % to
+#: 78 / 90 %.
 DEFAULT_VARIANT = "default"
 
 
@@ -315,30 +370,48 @@ class SearchEngine:
         self.offsets = np.array([r.frame_offset for r in db.records], dtype=np.int64)
         self.lengths = np.array([r.n_frames for r in db.records], dtype=np.int64)
         self._clipsets: dict[str, ClipSet] = {}
+        #: Clip frames over which the ``centered`` feature part takes its local mean.
+        self.center_window = max(2, round(CENTER_WINDOW_S * db.fps))
         self._affected: dict[float, np.ndarray] = {}
 
     def clip_set(self, kind: str) -> ClipSet:
         """All clips as features of ``kind``, computed on first use.
 
-        ``euler`` features are the stored angles with one group per Euler angle
-        (shape (total, n_joints * 3, 1)), so a hinge compares only its one angle; the others
-        have one group per joint.
+        Euler kinds (:data:`~puppetcap.retrieval.features.EULER_PARTS`) have one group per
+        Euler angle and part, part ``p`` of joint ``j``'s angle ``d`` in group
+        ``3 (p n_joints + j) + d`` (shape (total, n_joints * 3 * n_parts, 1)), so a hinge
+        compares only its one angle; the others have one group per joint. ``euler`` is the
+        memory-mapped database itself; ``euler-centered`` the leading groups of
+        ``euler-centered-velocity``: one copy serves both modes of the default variant.
         """
-        if kind not in self._clipsets:
-            if kind == "euler":
-                frames = np.asarray(self.db.frames).reshape(-1, self.db.n_joints * 3, 1)
-            elif kind == "euler-velocity":
-                values = compute_features(
-                    self.rig, self.db.frames, kind, (self.offsets, self.lengths)
-                )
-                # angles, then velocities: group 3 j + d and 3 (n_joints + j) + d
-                frames = np.concatenate([values[..., :3], values[..., 3:]], axis=1)
-                frames = frames.reshape(-1, self.db.n_joints * 6, 1).astype(np.float32)
-            else:
-                frames = compute_features(
-                    self.rig, self.db.frames, kind, (self.offsets, self.lengths)
-                ).astype(np.float32)
-            self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
+        if kind in self._clipsets:
+            return self._clipsets[kind]
+        widest = "euler-centered-velocity"
+        n_groups = self.db.n_joints * 3
+        if kind in EULER_PARTS and kind not in ("euler", widest):
+            parts = EULER_PARTS[kind]
+            if parts == EULER_PARTS[widest][: len(parts)]:
+                view = self.clip_set(widest).leading_groups(n_groups * len(parts))
+                self._clipsets[kind] = view
+                return view
+        if kind == "euler":
+            frames = np.asarray(self.db.frames).reshape(-1, n_groups, 1)
+        elif kind in EULER_PARTS:
+            values = compute_features(
+                self.rig,
+                self.db.frames,
+                kind,
+                (self.offsets, self.lengths),
+                center_window=self.center_window,
+            )
+            n_parts = len(EULER_PARTS[kind])
+            frames = np.concatenate(np.split(values, n_parts, axis=2), axis=1)
+            frames = frames.reshape(-1, n_groups * n_parts, 1).astype(np.float32)
+        else:
+            frames = compute_features(
+                self.rig, self.db.frames, kind, (self.offsets, self.lengths)
+            ).astype(np.float32)
+        self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
         return self._clipsets[kind]
 
     def prepared_query(
@@ -348,19 +421,21 @@ class SearchEngine:
         kind: str,
         options: DtwOptions,
         root_tilt: bool = False,
+        part_weights: tuple[float, ...] = (),
     ) -> PreparedQuery:
         """The query in the kernels' layout, comparing only the ``chosen`` joints.
 
         Frames with none of the chosen joints known are dropped. With ``root_tilt`` (``euler``
         features only) the root's pitch and roll (its 2nd and 3rd Euler YXZ angles, which do
         not depend on the heading) are compared too, wherever the root is known.
+        ``part_weights`` weight the parts of Euler kinds (see ``Variant.part_weights``).
         """
         known = query.known & chosen[None, :]
         keep = known.any(axis=1)
         if not keep.any():
             raise RetrievalError("the query has no known joints to compare")
-        features = compute_features(self.rig, query.angles[keep], kind)
-        if kind not in ("euler", "euler-velocity"):
+        if kind not in EULER_PARTS:
+            features = compute_features(self.rig, query.angles[keep], kind)
             known = known[keep]
             joints = np.flatnonzero(chosen)
             return prepare_query(features[:, joints], known[:, joints], options, joints)
@@ -368,21 +443,42 @@ class SearchEngine:
             known = known.copy()
             known[:, 0] = query.known[:, 0]
         known = known[keep]
+        features = compute_features(self.rig, query.angles[keep], kind, known=known)
         columns = [1, 2] if root_tilt else []
         for j in np.flatnonzero(chosen):
             dims = 1 if self.rig.segments[j].dof == 1 else 3
             columns += [3 * j + d for d in range(dims)]
         cols = np.asarray(columns, dtype=np.int64)
         n_frames = features.shape[0]
-        if kind == "euler-velocity":
-            angles = features[..., :3].reshape(n_frames, -1, 1)[:, cols]
-            velocity = features[..., 3:].reshape(n_frames, -1, 1)[:, cols]
-            both = np.concatenate([angles, velocity], axis=1)
-            both_cols = np.concatenate([cols, cols + 3 * self.db.n_joints])
-            both_known = np.concatenate([known[:, cols // 3]] * 2, axis=1)
-            return prepare_query(both, both_known, options, both_cols)
-        flat = features.reshape(n_frames, -1, 1)[:, cols]
-        return prepare_query(flat, known[:, cols // 3], options, cols)
+        n_parts = len(EULER_PARTS[kind])
+        # part p of group 3 j + d is clip group 3 (p n_joints + j) + d (see clip_set)
+        parts = np.split(features, n_parts, axis=2)
+        values = np.concatenate([p.reshape(n_frames, -1, 1)[:, cols] for p in parts], axis=1)
+        part_cols = np.concatenate([cols + 3 * self.db.n_joints * p for p in range(n_parts)])
+        part_known = np.concatenate([known[:, cols // 3]] * n_parts, axis=1)
+        prepared = prepare_query(values, part_known, options, part_cols)
+        return self.part_weighted(prepared, part_weights) if part_weights else prepared
+
+    def part_weighted(
+        self, prepared: PreparedQuery, part_weights: tuple[float, ...]
+    ) -> PreparedQuery:
+        """The query with each feature part's groups weighted (see ``Variant.part_weights``).
+
+        A frame's local cost stays a weighted mean over its known groups: the weights of a
+        frame still sum to 1.
+        """
+        part = prepared.columns // (3 * self.db.n_joints)
+        if part.max() >= len(part_weights):
+            raise RetrievalError(
+                f"part_weights needs {part.max() + 1} weights, got {len(part_weights)}",
+                token="part_weights",
+            )
+        weights = prepared.weights * np.asarray(part_weights, dtype=np.float64)[part][None, :]
+        total = weights.sum(axis=1, keepdims=True)
+        weights = np.where(total > 0, weights / np.maximum(total, 1e-30), 0.0)
+        return PreparedQuery(
+            prepared.values, np.ascontiguousarray(weights, dtype=np.float32), prepared.columns
+        )
 
     def affected(self, threshold: float) -> np.ndarray:
         """Affected joints of every stored motion, shape (n_motions, n_joints), bool."""
@@ -464,7 +560,9 @@ class SearchEngine:
         stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
         options = variant.dtw_options(query.mode)
         kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(query, chosen, kind, options, variant.root_tilt)
+        prepared = self.prepared_query(
+            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        )
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
