@@ -61,7 +61,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     clips = engine.clip_set(kind)
     costs, starts, ends = clips.dtw_many(prepared, rows, options)
     found = [
-        Match(int(engine.ids[r]), float(c), int(s), int(e))
+        Match(int(engine.ids[r]), float(c), int(s), int(e), engine.trials[r])
         for r, c, s, e in zip(rows, costs, starts, ends, strict=True)
     ]
     return merge_top([found], top)
@@ -111,6 +111,26 @@ def test_subsequence_reports_the_window(engine: SearchEngine, data_dir: Path) ->
     assert keyframes.angles.shape[0] == 6
     top = engine.search(keyframes, VARIANTS["canberra"], 3)
     assert engine.db.record(top[0].motion_id).trial == "11_01"
+
+
+def test_a_trial_stored_twice_is_listed_once(engine: SearchEngine, data_dir: Path) -> None:
+    """01_01 is in the database as BVH and as ASF/AMC: one place in the list, its best."""
+    copies = [r.id for r in engine.db.records if r.trial == "01_01"]
+    assert len(copies) == 2
+    query = load_query(
+        data_dir / "cmu" / "asfamc" / "01_01.amc", engine.rig, 30.0, "continuous", frames=(60, 150)
+    )
+    for name in ("default", "canberra", "l1-euler"):
+        top = engine.search(query, VARIANTS[name], 5)
+        trials = [engine.db.record(m.motion_id).trial for m in top]
+        assert trials[0] == "01_01"
+        assert trials.count("01_01") == 1
+        assert len(top) == 5
+        # the listed copy is the better one of the two
+        other = next(i for i in copies if i != top[0].motion_id)
+        alone = engine.search(query, VARIANTS[name], 5, exclude={top[0].motion_id})
+        assert alone[0].motion_id == other
+        assert alone[0].score >= top[0].score
 
 
 def test_unknown_joints_and_bad_queries(engine: SearchEngine) -> None:

@@ -315,12 +315,16 @@ class Match:
         Normalised DTW dissimilarity (lower is better).
     start, end : int
         Matched database frames, inclusive (whole clip for whole-clip variants).
+    trial : str
+        The motion's trial id: one recording stored from two files (a CMU trial as BVH and
+        as ASF/AMC) is listed once, by its best match (:func:`merge_top`).
     """
 
     motion_id: int
     score: float
     start: int
     end: int
+    trial: str = ""
 
 
 @dataclass
@@ -335,9 +339,22 @@ class SearchStats:
 
 
 def merge_top(lists: list[list[Match]], top: int) -> list[Match]:
-    """Merge per-shard top-k lists into one top-k list, ordered by (score, motion id)."""
+    """Merge top-k lists into one, ordered by (score, motion id), one match per trial.
+
+    A trial stored twice (the same recording from two files) keeps its best match, so it
+    takes one place in the list, not two; matches without a trial are all kept.
+    """
     merged = sorted((m for lst in lists for m in lst), key=lambda m: (m.score, m.motion_id))
-    return merged[:top]
+    out: list[Match] = []
+    seen: set[str] = set()
+    for m in merged:
+        if m.trial and m.trial in seen:
+            continue
+        seen.add(m.trial)
+        out.append(m)
+        if len(out) == top:
+            break
+    return out
 
 
 class SearchEngine:
@@ -367,6 +384,7 @@ class SearchEngine:
                 path=db.path,
             )
         self.ids = np.array([r.id for r in db.records], dtype=np.int64)
+        self.trials = [r.trial for r in db.records]
         self.offsets = np.array([r.frame_offset for r in db.records], dtype=np.int64)
         self.lengths = np.array([r.n_frames for r in db.records], dtype=np.int64)
         self._clipsets: dict[str, ClipSet] = {}
@@ -585,7 +603,7 @@ class SearchEngine:
             costs, starts, ends = clips.dtw_many(prepared, rows, options)
             stats.completed = int(rows.size)
             found = [
-                Match(int(self.ids[r]), float(c), int(s), int(e))
+                Match(int(self.ids[r]), float(c), int(s), int(e), self.trials[r])
                 for r, c, s, e in zip(rows, costs, starts, ends, strict=True)
                 if np.isfinite(c)
             ]
@@ -620,11 +638,12 @@ class SearchEngine:
             for c, s, e, row in zip(costs, starts, ends, rows[take], strict=True):
                 if np.isfinite(c):
                     stats.completed += 1
-                    best.append(Match(int(self.ids[row]), float(c), int(s), int(e)))
+                    best.append(
+                        Match(int(self.ids[row]), float(c), int(s), int(e), self.trials[row])
+                    )
                 else:
                     stats.abandoned += 1
-            best.sort(key=lambda m: (m.score, m.motion_id))
-            del best[top:]
+            best = merge_top([best], top)
         return best
 
 
