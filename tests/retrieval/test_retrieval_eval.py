@@ -13,6 +13,7 @@ from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.evaluate import (
     HumanModel,
     evaluate,
+    marker_visibility,
     observe_direct,
     puppet_query,
     synthesise_input,
@@ -38,8 +39,33 @@ def test_synthetic_input_is_human_like(engine: SearchEngine) -> None:
     assert 60 <= cont.shape[0] <= 120
     moving = np.ptp(cont[:, 1:], axis=0).max(axis=1) > np.radians(3.0)
     assert 1 <= moving.sum() <= 4  # two limbs at most (hinges included)
-    # the heading is removed: the puppet faces the camera on average
-    assert abs(np.arctan2(np.sin(cont[:, 0, 0]).mean(), np.cos(cont[:, 0, 0]).mean())) < 1e-6
+    # the person holds the puppet at one of the turns that show its markers, all along
+    turns = np.radians(HumanModel().turn_options_deg)
+    assert np.ptp(cont[:, 0, 0]) == 0.0
+    assert np.min(np.abs(turns - cont[0, 0, 0])) < 1e-9
+
+
+def test_the_person_turns_the_puppet_to_show_its_markers(engine: SearchEngine) -> None:
+    """Each key pose is turned to the heading that shows the markers best; without it only
+    the mean heading is removed. The pose itself (every angle but the heading) is the same."""
+    clip = _clip(engine.db, "10_01")
+    rig = engine.rig
+    turned = synthesise_input(clip, 30.0, rig, "keyframe", np.random.default_rng(4))
+    plain = synthesise_input(
+        clip, 30.0, rig, "keyframe", np.random.default_rng(4), HumanModel(turn_to_camera=False)
+    )
+    np.testing.assert_array_equal(turned[:, 1:], plain[:, 1:])
+    np.testing.assert_array_equal(turned[:, 0, 1:], plain[:, 0, 1:])
+    mean = np.arctan2(np.sin(plain[:, 0, 0]).mean(), np.cos(plain[:, 0, 0]).mean())
+    assert abs(mean) < 1e-6
+    for k in range(turned.shape[0]):
+        chosen = marker_visibility(rig, turned[k : k + 1], float(turned[k, 0, 0]))[0]
+        for turn in np.radians(HumanModel().turn_options_deg):
+            assert chosen >= marker_visibility(rig, turned[k : k + 1], float(turn))[0] - 1e-12
+    # facing the camera squarely, every marker of the rest pose counts fully
+    rest = np.zeros((1, rig.n_segments, 3))
+    assert marker_visibility(rig, rest, 0.0)[0] == pytest.approx(rig.n_segments)
+    assert marker_visibility(rig, rest, np.pi)[0] == 0.0
 
 
 def test_direct_observation_and_occlusion(engine: SearchEngine) -> None:

@@ -16,7 +16,9 @@ from it as a person would:
     limbs hold the pose they had at the start. Offsets, amplitude error and a small
     noise as above.
 
-The root's heading is removed (the puppet faces the camera); the root stays in place.
+The person keeps the puppet facing the camera and turns it to show its markers: the root's
+heading is set per key pose (once for continuous input) to the turn, among a few, at
+which the markers face the camera best (:func:`marker_visibility`); the root stays in place.
 Then the puppet's markers are observed:
 
 ``direct``
@@ -112,6 +114,12 @@ class HumanModel:
     marker_rotation_noise_deg : float, degrees
     marker_position_noise_m : float, metres
     camera_distance_m : float, metres
+    turn_to_camera : bool
+        The person keeps the puppet facing the camera and turns it to show its markers:
+        the root's heading is set, per key pose or once for continuous input, to the one of
+        ``turn_options_deg`` that shows the markers best (:func:`marker_visibility`).
+        Off: only the mean heading is removed.
+    turn_options_deg : tuple of float, degrees
     """
 
     n_keyframes: int = 5
@@ -126,6 +134,8 @@ class HumanModel:
     marker_rotation_noise_deg: float = 1.5
     marker_position_noise_m: float = 0.002
     camera_distance_m: float = 0.7
+    turn_to_camera: bool = True
+    turn_options_deg: tuple[float, ...] = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
 
 
 @dataclass(frozen=True)
@@ -282,10 +292,40 @@ def synthesise_input(
         # a held limb stays put on the puppet; only the moving ones shake
         shaking = _dof_mask(rig) & ~held[:, None]
         out = out + np.radians(model.pose_noise_deg * 0.5) * smooth * shaking[None]
-    # the puppet faces the camera: remove the root's mean heading (Euler YXZ: Y first)
     out = out.copy()
-    out[:, 0, 0] = _wrap(out[:, 0, 0] - _circular_mean(out[:, 0, 0]))
+    if not model.turn_to_camera:
+        # the puppet faces the camera on average: remove the mean heading (YXZ: Y first)
+        out[:, 0, 0] = _wrap(out[:, 0, 0] - _circular_mean(out[:, 0, 0]))
+        return out
+    out[:, 0, 0] = 0.0
+    turns = np.radians(np.asarray(model.turn_options_deg, dtype=np.float64))
+    score = np.stack([marker_visibility(rig, out, turn) for turn in turns], axis=1)
+    if mode == "keyframe":
+        best = turns[np.argmax(score, axis=1)]
+    else:
+        best = np.full(out.shape[0], turns[np.argmax(score.sum(axis=0))])
+    out[:, 0, 0] = best
     return out
+
+
+def marker_visibility(rig: Rig, angles: np.ndarray, turn: float) -> np.ndarray:
+    """How squarely the markers face a camera on the world's +z axis, per frame.
+
+    The sum over markers of ``clip((cos - 0.25) / 0.75, 0, 1)``, ``cos`` the cosine between
+    a marker's normal and +z, with the puppet turned by ``turn`` (radians) about the
+    vertical: the detector loses a marker seen at more than about 75 degrees.
+
+    Returns
+    -------
+    ndarray, shape (n_frames,)
+    """
+    turned = angles.copy()
+    turned[:, 0, 0] = turn
+    rotations = joint_rotations_from_angles(rig, turned)
+    world_from_segment = forward_kinematics(rig, rotations, np.zeros(3))
+    world_from_marker = world_from_segment @ rig.segment_from_marker
+    cos = world_from_marker[..., 2, 2]
+    return np.asarray(np.clip((cos - 0.25) / 0.75, 0.0, 1.0).sum(axis=1))
 
 
 def camera_from_world(model: HumanModel) -> np.ndarray:
