@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -143,3 +144,115 @@ def test_bad_options_exit_2(data_dir: Path, tmp_path: Path, capsys) -> None:
     assert main(["simulate", bvh, "-o", str(tmp_path / "a.mp4"), "--occlude", "tail"]) == 2
     assert "no segment 'tail'" in capsys.readouterr().err
     assert not (tmp_path / "a.mp4").exists()
+
+
+@pytest.fixture(scope="module")
+def staged(data_dir: Path):
+    """A studio staging of the CMU kick 10_01 (rig joint angles at 30 fps)."""
+    from puppetcap.formats.io import load_motion
+    from puppetcap.motiondb.build import motion_angles
+    from puppetcap.sim.studio import Studio, StudioSettings
+
+    rig = load_rig("humanoid-10")
+    angles = motion_angles(rig, load_motion(data_dir / "cmu/bvh/10_01.bvh"), 30.0)[40:52]
+    return Studio.from_joint_angles(rig, angles, 30.0, StudioSettings(), stills=True)
+
+
+def _camera(studio):
+    from puppetcap.render.raster import PinholeCamera
+
+    s = studio.settings
+    return PinholeCamera(
+        studio.camera_from_world,
+        *studio.camera.focal_length,
+        *studio.camera.principal_point,
+        s.width,
+        s.height,
+    )
+
+
+def test_renderer_gives_render_s_pixels_frame_after_frame(staged) -> None:
+    from puppetcap.render.raster import Renderer, render
+    from puppetcap.sim.studio import PuppetGeometry
+
+    cam = _camera(staged)
+    geometry = PuppetGeometry(staged.rig, staged.rects)
+    renderer = Renderer(cam, supersample=2)
+    culled = Renderer(cam, supersample=2, cull_back_faces=True)
+    changed = 0
+    # poses far apart and one hiding a marker: the previous frame's window is cleared
+    for k, hidden in ((0, set()), (11, {3}), (5, set())):
+        mesh = geometry.mesh(staged.world_from_segment[k], hidden)
+        lighting = staged._lighting(k)
+        expected, expected_depth = render(mesh, cam, lighting, texture=staged.texture)
+        image, depth = renderer.render(mesh, lighting, texture=staged.texture)
+        np.testing.assert_array_equal(image, expected)
+        np.testing.assert_array_equal(depth, expected_depth)
+        y0, y1, x0, x1 = renderer.window
+        outside = np.ones(image.shape[:2], bool)
+        outside[y0:y1, x0:x1] = False
+        assert outside.any() and (image[outside] == renderer.background).all()
+        # the puppet is closed: culling back faces changes at most a few edge pixels
+        changed += int((culled.render(mesh, lighting, texture=staged.texture)[0] != image).sum())
+    assert changed < 0.0005 * image.size * 3
+
+
+def test_interleaved_blur_averages_the_instants(staged) -> None:
+    from puppetcap.render.raster import Renderer
+
+    renderer = Renderer(_camera(staged), supersample=2)
+    lighting = staged._lighting(0)
+    from puppetcap.sim.studio import PuppetGeometry
+
+    geometry = PuppetGeometry(staged.rig, staged.rects)
+    first, last = (geometry.mesh(staged.world_from_segment[k], set()) for k in (0, 2))
+    still, still_depth = renderer.render(first, lighting, texture=staged.texture)
+    twice, twice_depth = renderer.render_interleaved(
+        [first, first], lighting, texture=staged.texture
+    )
+    np.testing.assert_array_equal(twice, still)
+    np.testing.assert_array_equal(twice_depth, still_depth)
+    a, _ = renderer.render(first, lighting, texture=staged.texture)
+    b, b_depth = renderer.render(last, lighting, texture=staged.texture)
+    blurred, depth = renderer.render_interleaved([first, last], lighting, texture=staged.texture)
+    np.testing.assert_array_equal(depth, b_depth)
+    error = np.abs(blurred - (a + b) / 2) * 255
+    moved = np.abs(a - b).max(axis=2) * 255 > 10
+    assert moved.sum() > 500
+    assert error.mean() < 0.5 and np.median(error[moved]) < 0.25 * np.median(
+        np.abs(a - b)[moved] * 255
+    )
+    with pytest.raises(ValueError, match="1 or 2 meshes"):
+        renderer.render_interleaved([first, first, last], lighting)
+
+
+def test_distortion_of_a_window_is_the_full_distortion(staged) -> None:
+    from puppetcap.render.raster import Renderer, distort_image
+    from puppetcap.sim.studio import PuppetGeometry
+
+    renderer = Renderer(_camera(staged), supersample=1)
+    mesh = PuppetGeometry(staged.rig, staged.rects).mesh(staged.world_from_segment[3], set())
+    image, _ = renderer.render(mesh, staged._lighting(3), texture=staged.texture)
+    k, dist = staged.camera.camera_matrix, staged.camera.distortion
+    full = distort_image(image, k, dist)
+    windowed = distort_image(image, k, dist, window=renderer.window, background=renderer.background)
+    assert np.abs(windowed - full).max() < 1e-6
+    # a window at the image's corner: the edge replicated beyond it is resampled too
+    corner = np.empty_like(image)
+    corner[:] = renderer.background
+    corner[:30, :50] = 0.9
+    full = distort_image(corner, k, dist)
+    windowed = distort_image(corner, k, dist, window=(0, 30, 0, 50), background=renderer.background)
+    assert np.abs(windowed - full).max() < 1e-6 and full[0, 0, 0] > 0.8
+
+
+def test_sensor_noise_is_gaussian_and_new_every_frame(staged) -> None:
+    frames = [frame for frame, _ in itertools.islice(staged.frames(), 4)]
+    # a corner far from the puppet shows the background (BGR 0.58, 0.55, 0.55 of 255,
+    # truncated to 8 bits) with the sensor's noise
+    patches = np.array([f[:40, :60].astype(float) for f in frames])
+    expected = np.array([0.58, 0.55, 0.55]) * 255 - 0.5
+    assert np.abs(patches.mean(axis=(0, 1, 2)) - expected).max() < 0.15
+    assert abs(patches.std(axis=(0, 1, 2)).mean() - staged.settings.noise_sigma) < 0.2
+    difference = patches[1] - patches[0]
+    assert abs(difference.std() - np.sqrt(2) * staged.settings.noise_sigma) < 0.25

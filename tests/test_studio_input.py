@@ -20,6 +20,9 @@ from puppetcap.sim.cli import SimError
 from puppetcap.sim.studio import Studio, StudioSettings
 
 FPS = 30.0
+#: The puppeteer of these tracking tests holds the puppet facing the camera on average (the
+#: turn to show the markers is tested in tests/retrieval/test_retrieval_eval.py).
+FACING = HumanModel(turn_to_camera=False)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +87,7 @@ def test_occlusion_mask_never_hides_the_root() -> None:
 
 
 def test_keyframes_through_the_studio_match_the_direct_path(rig, kick) -> None:
-    puppet = synthesise_input(kick, FPS, rig, "keyframe", np.random.default_rng(7))
+    puppet = synthesise_input(kick, FPS, rig, "keyframe", np.random.default_rng(7), FACING)
     studio = observe_studio(rig, puppet, FPS, "keyframe", 0, np.random.default_rng(8))
     direct_cfm = observe_direct(rig, puppet, 0, np.random.default_rng(9))
     direct = np.asarray(solve_poses(rig, direct_cfm).angles)
@@ -107,7 +110,7 @@ def test_keyframes_through_the_studio_match_the_direct_path(rig, kick) -> None:
 
 
 def test_hidden_markers_are_not_seen_and_come_back_inferred_or_unknown(rig, kick) -> None:
-    puppet = synthesise_input(kick, FPS, rig, "keyframe", np.random.default_rng(3))
+    puppet = synthesise_input(kick, FPS, rig, "keyframe", np.random.default_rng(3), FACING)
     obs = observe_studio(rig, puppet, FPS, "keyframe", 2, np.random.default_rng(5))
     assert (obs.hidden.sum(axis=1) == 2).all() and not obs.hidden[:, 0].any()
     assert not (obs.hidden & obs.detected).any()
@@ -123,13 +126,34 @@ def test_hidden_markers_are_not_seen_and_come_back_inferred_or_unknown(rig, kick
 
 
 def test_continuous_input_is_tracked_as_a_video(rig, kick) -> None:
-    puppet = synthesise_input(kick, FPS, rig, "continuous", np.random.default_rng(2))[:8]
+    puppet = synthesise_input(kick, FPS, rig, "continuous", np.random.default_rng(2), FACING)[:8]
     settings = StudioSettings(supersample=1, blur_samples=2)
     query = studio_query(rig, puppet, FPS, "continuous", 1, np.random.default_rng(6), settings)
     assert query.mode == "continuous" and query.angles.shape == puppet.shape
     assert query.known[:, 0].all() and query.known.mean() > 0.7
     error = _angle_error_deg(rig, query.angles, puppet)[:, 1:][query.known[:, 1:]]
     assert np.median(error) < 4.0
+
+
+def test_interleaved_motion_blur_tracks_like_rendering_each_instant(rig, kick) -> None:
+    puppet = synthesise_input(kick, FPS, rig, "continuous", np.random.default_rng(2), FACING)[30:40]
+    queries = [
+        observe_studio(
+            rig,
+            puppet,
+            FPS,
+            "continuous",
+            0,
+            np.random.default_rng(6),
+            StudioSettings(blur_samples=2, supersample=2, interleaved_blur=interleaved),
+        )
+        for interleaved in (True, False)
+    ]
+    both = queries[0].known & queries[1].known
+    assert both.mean() > 0.7
+    assert (queries[0].detected == queries[1].detected).mean() > 0.9
+    error = _angle_error_deg(rig, queries[0].angles, queries[1].angles)[both]
+    assert np.median(error) < 0.5
 
 
 def test_eval_puppet_query_via_studio_agrees_with_direct(rig, kick) -> None:

@@ -42,7 +42,7 @@ def test_synthetic_input_is_human_like(engine: SearchEngine) -> None:
     # the person holds the puppet at one of the turns that show its markers, all along
     turns = np.radians(HumanModel().turn_options_deg)
     assert np.ptp(cont[:, 0, 0]) == 0.0
-    assert np.min(np.abs(turns - cont[0, 0, 0])) < 1e-9
+    assert np.min(np.abs(turns - cont[0, 0, 0])) < np.radians(4 * HumanModel().turn_sd_deg)
 
 
 def test_the_person_turns_the_puppet_to_show_its_markers(engine: SearchEngine) -> None:
@@ -50,7 +50,9 @@ def test_the_person_turns_the_puppet_to_show_its_markers(engine: SearchEngine) -
     the mean heading is removed. The pose itself (every angle but the heading) is the same."""
     clip = _clip(engine.db, "10_01")
     rig = engine.rig
-    turned = synthesise_input(clip, 30.0, rig, "keyframe", np.random.default_rng(4))
+    turned = synthesise_input(
+        clip, 30.0, rig, "keyframe", np.random.default_rng(4), HumanModel(turn_sd_deg=0.0)
+    )
     plain = synthesise_input(
         clip, 30.0, rig, "keyframe", np.random.default_rng(4), HumanModel(turn_to_camera=False)
     )

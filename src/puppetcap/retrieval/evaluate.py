@@ -120,6 +120,10 @@ class HumanModel:
         ``turn_options_deg`` that shows the markers best (:func:`marker_visibility`).
         Off: only the mean heading is removed.
     turn_options_deg : tuple of float, degrees
+    turn_sd_deg : float, degrees
+        How far from the chosen turn a hand holds it (normal, per key pose or query); a
+        marker held exactly square to the camera is also the hardest case for planar pose
+        (the IPPE ambiguity), which no hand keeps.
     """
 
     n_keyframes: int = 5
@@ -136,6 +140,7 @@ class HumanModel:
     camera_distance_m: float = 0.7
     turn_to_camera: bool = True
     turn_options_deg: tuple[float, ...] = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
+    turn_sd_deg: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -300,10 +305,11 @@ def synthesise_input(
     out[:, 0, 0] = 0.0
     turns = np.radians(np.asarray(model.turn_options_deg, dtype=np.float64))
     score = np.stack([marker_visibility(rig, out, turn) for turn in turns], axis=1)
+    jitter = np.radians(model.turn_sd_deg)
     if mode == "keyframe":
-        best = turns[np.argmax(score, axis=1)]
+        best = turns[np.argmax(score, axis=1)] + rng.normal(0.0, jitter, size=out.shape[0])
     else:
-        best = np.full(out.shape[0], turns[np.argmax(score.sum(axis=0))])
+        best = np.full(out.shape[0], turns[np.argmax(score.sum(axis=0))] + rng.normal(0.0, jitter))
     out[:, 0, 0] = best
     return out
 

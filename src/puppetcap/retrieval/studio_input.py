@@ -41,8 +41,9 @@ from puppetcap.sim.studio import Studio, StudioSettings
 
 FloatArray = NDArray[np.float64]
 
-#: Studio settings of the evaluation: 640x480 (markers about 20-40 px a side), two
-#: sub-frame renders of motion blur for continuous input (stills have none).
+#: Studio settings of the evaluation: 640x480 (markers about 20-40 px a side), 2x2
+#: supersampling, two sub-frame instants of motion blur for continuous input, interleaved
+#: over each pixel's samples (stills have no blur).
 DEFAULT_SETTINGS = StudioSettings(width=640, height=480, blur_samples=2, supersample=2)
 
 

@@ -10,8 +10,17 @@ Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mappin
   than the marker, hovering a few millimetres above it);
 - a pinhole camera facing the puppet's front, placed automatically so the puppet fills
   the view over the whole clip, with radial lens distortion;
-- a directional light that drifts and changes strength, shadows, motion blur (several
-  sub-frame renders averaged) and sensor noise.
+- a directional light that drifts and changes strength, shadows, motion blur (sub-frame
+  instants averaged; with as many instants as the supersampling factor each is drawn at
+  its share of every pixel's samples,
+  :meth:`~puppetcap.render.raster.Renderer.render_interleaved`) and sensor noise
+  (Gaussian, independent for every pixel, channel and frame, drawn through a table of
+  :data:`NOISE_LEVELS` quantiles).
+
+Frames are rendered in memory by one :class:`~puppetcap.render.raster.Renderer` per pass
+over the clip (buffers kept from frame to frame, back faces culled: the puppet's boxes are
+closed and its marker squares never seen from behind); the puppet's mesh is built once in
+the segments' frames (:class:`PuppetGeometry`) and posed per frame.
 
 Ground truth per frame: ``camera_from_marker`` of every marker (metres), whether each
 marker is visible (in view, facing the camera, not covered), and the rig's joint angles
@@ -20,6 +29,7 @@ marker is visible (in view, facing the camera, not covered), and the rig's joint
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -27,8 +37,10 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import ndtri
 
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.dictionaries import get_dictionary
@@ -37,11 +49,11 @@ from puppetcap.render.raster import (
     Lighting,
     Mesh,
     PinholeCamera,
+    Renderer,
     box_mesh,
     distort_image,
     merge_meshes,
     quad_mesh,
-    render,
 )
 from puppetcap.rig.kinematics import (
     forward_kinematics,
@@ -85,6 +97,11 @@ class StudioSettings:
         Amplitude of the light's strength changes (0 = constant).
     supersample : int
         Anti-aliasing factor of the rasterizer.
+    interleaved_blur : bool
+        With as many blur samples as the supersampling factor, draw each sub-frame
+        instant at its share of every pixel's samples
+        (:meth:`~puppetcap.render.raster.Renderer.render_interleaved`) instead of
+        rendering each in full and averaging.
     seed : int
     """
 
@@ -98,6 +115,7 @@ class StudioSettings:
     noise_sigma: float = 2.0
     lighting_variation: float = 0.25
     supersample: int = 2
+    interleaved_blur: bool = True
     seed: int = 0
 
     def camera_model(self) -> CameraModel:
@@ -163,45 +181,71 @@ def _segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
 _COLOURS = ((0.78, 0.62, 0.42), (0.70, 0.52, 0.36))
 
 
-def puppet_mesh(
-    rig: Rig,
-    world_from_segment: FloatArray,
-    rects: dict[int, tuple[float, float, float, float]],
-    hidden: set[int],
-) -> Mesh:
-    """The posed puppet: boxes, marker squares, and occluders over ``hidden`` segments.
+class PuppetGeometry:
+    """The posed puppet: boxes, marker squares, and occluders over hidden segments.
+
+    The parts are built once in their segments' frames; :meth:`mesh` poses them with one
+    matrix product per vertex. Parts of segment ``s``, in segment order: its box, its
+    marker square (lifted 0.2 mm along the marker's normal) and, if its marker is hidden,
+    the occluder box (a "hand" 6 mm above the marker).
 
     Parameters
     ----------
     rig : Rig
-    world_from_segment : ndarray, shape (n_segments, 4, 4), metres
     rects : dict
         From :func:`marker_texture`.
-    hidden : set of int
-        Segment indices whose marker is covered.
-
-    Returns
-    -------
-    Mesh
     """
-    parts = []
-    for s, seg in enumerate(rig.segments):
-        centre, half = _segment_box(rig, s)
-        box_pose = world_from_segment[s].copy()
-        box_pose[:3, 3] = world_from_segment[s, :3, :3] @ centre + world_from_segment[s, :3, 3]
-        parts.append(box_mesh(box_pose, half, _COLOURS[s % 2]))
-        world_from_marker = world_from_segment[s] @ seg.segment_from_marker
-        lifted = world_from_marker.copy()
-        lifted[:3, 3] += 0.0002 * world_from_marker[:3, 2]
-        parts.append(
-            quad_mesh(lifted, 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE), rects[seg.marker_id])
-        )
-        if s in hidden:
-            cover = world_from_marker.copy()
-            cover[:3, 3] += 0.006 * world_from_marker[:3, 2]
+
+    def __init__(self, rig: Rig, rects: dict[int, tuple[float, float, float, float]]) -> None:
+        self._parts: list[tuple[int, bool, Mesh]] = []
+        for s, seg in enumerate(rig.segments):
+            centre, half = _segment_box(rig, s)
+            box_pose = np.eye(4)
+            box_pose[:3, 3] = centre
+            self._parts.append((s, False, box_mesh(box_pose, half, _COLOURS[s % 2])))
+            marker = seg.segment_from_marker
+            lifted = marker.copy()
+            lifted[:3, 3] += 0.0002 * marker[:3, 2]
+            half_quad = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
+            self._parts.append((s, False, quad_mesh(lifted, half_quad, rects[seg.marker_id])))
+            cover = marker.copy()
+            cover[:3, 3] += 0.006 * marker[:3, 2]
             size = 0.5 * seg.marker_size * 1.35
-            parts.append(box_mesh(cover, np.array([size, size, 0.004]), _SKIN))
-    return merge_meshes(parts)
+            self._parts.append((s, True, box_mesh(cover, np.array([size, size, 0.004]), _SKIN)))
+        self._local: dict[frozenset[int], tuple[Mesh, NDArray[np.int64]]] = {}
+
+    def _segment_frame_mesh(self, hidden: frozenset[int]) -> tuple[Mesh, NDArray[np.int64]]:
+        """The mesh in segment frames and each vertex's segment (cached per hidden set)."""
+        if hidden not in self._local:
+            chosen = [(s, m) for s, cover, m in self._parts if not cover or s in hidden]
+            owner = np.concatenate([np.full(m.positions.shape[0], s) for s, m in chosen])
+            self._local[hidden] = (merge_meshes([m for _, m in chosen]), owner)
+        return self._local[hidden]
+
+    def mesh(self, world_from_segment: FloatArray, hidden: set[int] | frozenset[int]) -> Mesh:
+        """The puppet in world coordinates.
+
+        Parameters
+        ----------
+        world_from_segment : ndarray, shape (n_segments, 4, 4), metres
+        hidden : set of int
+            Segment indices whose marker is covered.
+
+        Returns
+        -------
+        Mesh
+        """
+        local, owner = self._segment_frame_mesh(frozenset(hidden))
+        rotation = world_from_segment[owner, :3, :3]
+        positions = np.einsum("vij,vj->vi", rotation, local.positions)
+        return Mesh(
+            positions + world_from_segment[owner, :3, 3],
+            np.einsum("vij,vj->vi", rotation, local.normals),
+            local.colours,
+            local.triangles,
+            local.uvs,
+            local.textured,
+        )
 
 
 def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSettings) -> FloatArray:
@@ -237,15 +281,52 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     f = settings.camera_model().camera_matrix[0, 0]
     half_w, half_h = 0.5 * settings.width / f, 0.5 * settings.height / f
     margin = 1.15
-    distance = 0.0
-    for x, y, z in rel:
-        distance = max(distance, z + margin * abs(x) / half_w, z + margin * abs(y) / half_h)
-    distance = max(distance, 0.15)
+    x, y, z = rel.T
+    reach = np.maximum(z + margin * np.abs(x) / half_w, z + margin * np.abs(y) / half_h)
+    distance = max(float(reach.max()), 0.15)
     eye = centre - distance * view
     camera_from_world = np.eye(4)
     camera_from_world[:3, :3] = rotation
     camera_from_world[:3, 3] = -rotation @ eye
     return camera_from_world
+
+
+#: Sensor noise resolution: a noise value is one of this many quantiles of the normal law.
+NOISE_LEVELS = 4096
+
+
+@functools.cache
+def _noise_quantiles(sigma: float) -> NDArray[np.float32]:
+    """Sensor noise values, grey levels: the quantiles of N(0, sigma^2), shape (NOISE_LEVELS,).
+
+    A uniformly random code picks one, so each pixel gets an independent sample of the
+    normal distribution resolved to 1/4096 in probability (tails cut at 3.5 sigma); the
+    table stays in the CPU's first-level cache.
+    """
+    out: NDArray[np.float32] = (
+        sigma * ndtri((np.arange(NOISE_LEVELS) + 0.5) / NOISE_LEVELS)
+    ).astype(np.float32)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _expose_kernel(
+    rgb: NDArray[Any], codes: NDArray[np.uint16], noise: NDArray[np.float32], out: NDArray[Any]
+) -> None:  # pragma: no cover - compiled
+    """``out`` (BGR uint8) = truncate(clip(rgb * 255 + noise, 0, 255)), codes in C order.
+
+    The noise value of each pixel and channel is ``noise[code % len(noise)]``
+    (``len(noise)`` a power of two dividing 65536, so all values are equally likely).
+    """
+    height, width = rgb.shape[0], rgb.shape[1]
+    mask = noise.shape[0] - 1
+    k = 0
+    for y in range(height):
+        for x in range(width):
+            for c in range(3):
+                value = rgb[y, x, 2 - c] * 255.0 + noise[codes[k] & mask]
+                out[y, x, c] = np.uint8(min(max(value, 0.0), 255.0))
+                k += 1
 
 
 def _held_in_place(pose: RigPose) -> FloatArray:
@@ -315,31 +396,34 @@ def _marker_visibility(
     camera: CameraModel,
     hidden: set[int],
 ) -> NDArray[np.bool_]:
-    """Which markers a detector could see: in view, facing the camera, not covered."""
+    """Which markers a detector could see: in view, facing the camera, not covered.
+
+    A marker counts as visible if the corners of its central 90 % lie in front of the
+    camera and at least 2 pixels inside the (pinhole) image, it faces the camera (cosine
+    at least 0.2), and the depth buffer shows it (not something nearer) at those corners
+    and its centre.
+    """
     from puppetcap.capture.ippe import marker_object_points
 
-    visible = np.zeros(rig.n_segments, dtype=bool)
     height, width = depth.shape
-    for s, seg in enumerate(rig.segments):
-        if s in hidden:
-            continue
-        pose = camera_from_marker[s]
-        obj = marker_object_points(seg.marker_size * 0.9)
-        pts = obj @ pose[:3, :3].T + pose[:3, 3]
-        if np.any(pts[:, 2] <= 0.01):
-            continue
-        to_camera = -pose[:3, 3] / np.linalg.norm(pose[:3, 3])
-        if float(pose[:3, 2] @ to_camera) < 0.2:
-            continue
-        pix = pts[:, :2] / pts[:, 2:3] * camera.focal_length + camera.principal_point
-        if np.any(pix < 2) or np.any(pix[:, 0] > width - 3) or np.any(pix[:, 1] > height - 3):
-            continue
-        samples = np.concatenate([pts, [pose[:3, 3]]])
-        uv = np.rint(
-            samples[:, :2] / samples[:, 2:3] * camera.focal_length + camera.principal_point
-        ).astype(int)
-        seen = depth[uv[:, 1], uv[:, 0]] >= samples[:, 2] - 0.002
-        visible[s] = bool(seen.all())
+    sizes = 0.9 * np.array([seg.marker_size for seg in rig.segments])
+    corners = marker_object_points(1.0)[None] * sizes[:, None, None]
+    rotation, centre = camera_from_marker[:, :3, :3], camera_from_marker[:, :3, 3]
+    samples = np.concatenate(
+        [np.einsum("sij,skj->ski", rotation, corners) + centre[:, None], centre[:, None]], axis=1
+    )
+    candidate = np.all(samples[:, :4, 2] > 0.01, axis=1)
+    candidate[list(hidden)] = False
+    facing = np.einsum("si,si->s", rotation[:, :, 2], -centre) / np.linalg.norm(centre, axis=1)
+    candidate &= facing >= 0.2
+    z = np.where(samples[..., 2:3] > 0.01, samples[..., 2:3], 1.0)
+    pix = samples[..., :2] / z * camera.focal_length + camera.principal_point
+    inside = (pix >= 2) & (pix <= np.array([width - 3, height - 3]))
+    candidate &= np.all(inside[:, :4], axis=(1, 2))
+    visible = np.zeros(rig.n_segments, dtype=bool)
+    uv = np.rint(pix[candidate]).astype(int)
+    seen = depth[uv[..., 1], uv[..., 0]] >= samples[candidate][..., 2] - 0.002
+    visible[candidate] = seen.all(axis=1)
     return visible
 
 
@@ -531,6 +615,15 @@ class Studio:
         gain = 1.0 + s.lighting_variation * np.sin(0.7 * phase + 1.0)
         return Lighting(direction, intensity=0.75 * gain, ambient=0.4, shadow_map_size=768)
 
+    def _expose(self, image: NDArray[Any]) -> NDArray[np.uint8]:
+        """The sensor's 8-bit BGR frame of a linear RGB image, with fresh Gaussian noise."""
+        table = _noise_quantiles(self.settings.noise_sigma)
+        count = image.size
+        codes = self._rng.bit_generator.random_raw(-(-count // 4)).view(np.uint16)[:count]
+        frame = np.empty(image.shape, dtype=np.uint8)
+        _expose_kernel(np.ascontiguousarray(image, dtype=np.float32), codes, table, frame)
+        return frame
+
     def frames(
         self, progress: Callable[[int, int], None] | None = None
     ) -> Iterator[tuple[NDArray[Any], int]]:
@@ -548,6 +641,9 @@ class Studio:
             s.width,
             s.height,
         )
+        renderer = Renderer(cam, supersample=s.supersample, cull_back_faces=True)
+        interleave = s.interleaved_blur and self.blur_samples == renderer.factor > 1
+        geometry = PuppetGeometry(rig, self.rects)
         camera_from_marker = np.empty((n, rig.n_segments, 4, 4))
         visible = np.zeros((n, rig.n_segments), dtype=bool)
         for k, t in enumerate(self.times):
@@ -559,27 +655,29 @@ class Studio:
             )
             poses = _interpolate_poses(self.world_from_segment, t + offsets)
             lighting = self._lighting(k)
-            accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
-            depth = None
-            for pose in poses:
-                mesh = puppet_mesh(rig, pose, self.rects, hidden)
-                image, depth = render(
-                    mesh, cam, lighting, texture=self.texture, supersample=s.supersample
-                )
-                accum += image
-            image = accum / len(poses)
-            image = distort_image(image, self.camera.camera_matrix, self.camera.distortion)
-            noisy = image[..., ::-1] * 255.0 + self._rng.normal(0.0, s.noise_sigma, image.shape)
-            frame = np.clip(noisy, 0, 255).astype(np.uint8)
+            meshes = [geometry.mesh(pose, hidden) for pose in poses]
+            if interleave:
+                image, depth = renderer.render_interleaved(meshes, lighting, texture=self.texture)
+            else:
+                accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
+                for mesh in meshes:
+                    image, depth = renderer.render(mesh, lighting, texture=self.texture)
+                    accum += image
+                image = accum / len(meshes)
+            image = distort_image(
+                image,
+                self.camera.camera_matrix,
+                self.camera.distortion,
+                window=renderer.window,
+                background=renderer.background,
+            )
+            frame = self._expose(image)
             final = poses[-1]
             camera_from_marker[k] = self.camera_from_world @ final @ rig.segment_from_marker
-            if depth is not None:
-                visible[k] = _marker_visibility(
-                    rig, camera_from_marker[k], depth, self.camera, hidden
-                )
+            visible[k] = _marker_visibility(rig, camera_from_marker[k], depth, self.camera, hidden)
             if progress is not None:
                 progress(k + 1, n)
-            yield np.ascontiguousarray(frame), k
+            yield frame, k
         camera_from_segment = self.camera_from_world @ _interpolate_poses(
             self.world_from_segment, self.times
         )
