@@ -5,7 +5,7 @@
    clip, whole-clip and subsequence symmetric DTW, beside
    ``dtaidistance.dtw_ndim.distance_fast`` (its C kernel, squared Euclidean local cost, no
    window, no pruning) on the same arrays (float64 for it, float32 clip for ours) in the
-   same run; every method is warmed up first (compilation excluded), then timed in 25
+   same run; every method is warmed up first (compilation excluded), then timed in 40
    interleaved rounds, best round per method. Target: >= 2x faster per cell.
 2. Query latency of the default variant on the shared database (built here, in a temporary
    directory) and on a database scaled by augmentation (time-warped, noised copies of the
@@ -16,13 +16,15 @@
 3. Memory: resident set size added by loading the large database and preparing the
    default variant's search arrays, split into private memory and page cache.
 
-Run: ``python benchmarks/run.py retrieval``.
+Run: ``python benchmarks/run.py retrieval``; the kernel figures alone (seconds, no database):
+``python benchmarks/bench_retrieval.py kernel``.
 """
 
 from __future__ import annotations
 
 import gc
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -46,8 +48,8 @@ from puppetcap.retrieval.search import (
 
 RIG_DIMS = 19
 TARGET_FRAMES = 1_000_000
-#: Interleaved timing rounds of the kernel comparison (each about 1-2 ms per method).
-KERNEL_ROUNDS = 25
+#: Interleaved timing rounds of the kernel comparison (each about 1 ms per method).
+KERNEL_ROUNDS = 40
 
 
 def _rss_mb(field: str = "VmRSS") -> float:
@@ -142,7 +144,9 @@ def _brute_force(engine: SearchEngine, query: Query) -> None:
     options = variant.dtw_options(query.mode)
     kind = variant.feature_kind(query.mode)
     chosen = engine.joint_selection(query, variant)
-    prepared = engine.prepared_query(query, chosen, kind, options, variant.root_tilt)
+    prepared = engine.prepared_query(
+        query, chosen, kind, options, variant.root_tilt, variant.part_weights
+    )
     engine.clip_set(kind).dtw_many(prepared, np.arange(len(engine.ids)), options)
 
 
@@ -248,4 +252,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["kernel"]:
+        bench_kernel()
+    else:
+        main()

@@ -10,6 +10,11 @@ from puppetcap.retrieval.dtw import (
     ROW_BOUNDS_BELOW,
     ClipSet,
     DtwOptions,
+    PreparedQuery,
+    _batch_bounds_parallel,
+    _batch_bounds_serial,
+    _batch_dtw_parallel,
+    _batch_dtw_serial,
     clip_envelopes,
     dtw,
     frame_lower_bounds,
@@ -123,6 +128,10 @@ def test_wrap_around_and_zero_handling() -> None:
     assert robust < 0.01 and paper == pytest.approx(1.0)
     zero = np.zeros((1, 1, 3))
     assert dtw(zero, known, zero.astype(np.float32), DtwOptions(cost="canberra-paper")).cost == 0
+    # the paper's term is 1 for any pair of opposite signs or with one zero, however small
+    tiny_q = np.array([[[1e-30, 0.0, -2e-20]]])
+    tiny_x = np.array([[[0.0, 1e-30, 3e-20]]], dtype=np.float32)
+    assert dtw(tiny_q, known, tiny_x, DtwOptions(cost="canberra-paper")).cost == pytest.approx(1.0)
 
 
 def test_bad_options_rejected() -> None:
@@ -175,6 +184,90 @@ def test_long_queries_equal_reference(cost: str) -> None:
         ref = dtw_reference(q, known, x, opts)
         assert got.cost == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
         assert (got.start, got.end) == (ref.start, ref.end)
+
+
+@pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
+@pytest.mark.parametrize("n_joints", [4, 5])
+def test_fully_known_long_queries_equal_reference(cost: str, n_joints: int) -> None:
+    # consecutive frames that know the same joints share one pass over the clip; 12 and 15
+    # known dims give an even and an odd count per frame; one frame knows fewer joints
+    rng = np.random.default_rng(61 + n_joints)
+    q, _, x = _random_case(rng, cost, 21, 37, n_joints=n_joints)
+    known = np.ones(q.shape[:2], dtype=bool)
+    known[9, 1] = False
+    for options in OPTION_SETS:
+        opts = DtwOptions(
+            cost=cost,
+            step=options.step,
+            subsequence=options.subsequence,
+            norm=options.norm,
+            band=options.band,
+        )
+        got = dtw(q, known, x, opts)
+        ref = dtw_reference(q, known, x, opts)
+        assert got.cost == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
+        assert (got.start, got.end) == (ref.start, ref.end)
+
+
+@pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
+def test_unequal_weights_equal_a_reference_with_repeated_groups(cost: str) -> None:
+    # weighting a group twice as much as the others is the plain mean over the groups with
+    # that group listed twice: the weighted kernels against the reference on the repeats
+    rng = np.random.default_rng(71)
+    q, known, x = _random_case(rng, cost, 12, 33, n_joints=3)
+    repeats = np.array([0, 0, 1, 2])
+    multiplicity = np.bincount(repeats, minlength=3).astype(np.float64)
+    dims_known = (known * multiplicity).sum(axis=1, keepdims=True) * q.shape[2]
+    weights = np.where(known, multiplicity / np.maximum(dims_known, 1), 0.0)
+    query = PreparedQuery(
+        q.astype(np.float32), weights.astype(np.float32), np.arange(3, dtype=np.int64)
+    )
+    clip_set = ClipSet(x, np.array([0]), np.array([x.shape[0]]))
+    for options in (DtwOptions(cost=cost), DtwOptions(cost=cost, subsequence=False, norm="sum")):
+        costs, starts, ends = clip_set.dtw_many(query, np.array([0]), options)
+        ref = dtw_reference(q[:, repeats], known[:, repeats], x[:, repeats], options)
+        assert costs[0] == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
+        assert (starts[0], ends[0]) == (ref.start, ref.end)
+
+
+def test_serial_and_parallel_batches_agree_and_compile_apart() -> None:
+    # numba names its on-disk cache after the function and keys it by signature, not by
+    # flags: each parallel batch kernel must be built from its own function, or one build
+    # would load the other's machine code from the cache
+    for serial, parallel in (
+        (_batch_dtw_serial, _batch_dtw_parallel),
+        (_batch_bounds_serial, _batch_bounds_parallel),
+    ):
+        assert serial.py_func.__qualname__ != parallel.py_func.__qualname__
+        assert parallel.targetoptions["parallel"] and "parallel" not in serial.targetoptions
+    rng = np.random.default_rng(81)
+    for cost in ("canberra", "geodesic"):
+        clips = [_random_case(rng, cost, 6, int(m))[2] for m in (40, 17, 65, 23)]
+        q, known, _ = _random_case(rng, cost, 6, 10)
+        frames = np.concatenate(clips)
+        offsets = np.cumsum([0] + [len(c) for c in clips[:-1]]).astype(np.int64)
+        lengths = np.array([len(c) for c in clips], dtype=np.int64)
+        clip_set = ClipSet(frames, offsets, lengths, block=8)
+        options = DtwOptions(cost=cost)
+        p = prepare_query(q, known, options)
+        order = np.array([3, 0, 2, 1], dtype=np.int64)
+        kind, step, norm = options.codes
+        codes = np.array([kind, step, 1, norm, -1], dtype=np.int64)
+        rests = np.zeros((order.size, q.shape[0]))
+        args = (p.values, p.weights, p.columns, clip_set.frames_t, offsets, lengths, order)
+        want = _batch_dtw_serial(*args, codes, options.tau, np.inf, rests)
+        got = _batch_dtw_parallel(*args, codes, options.tau, np.inf, rests)
+        for a, b in zip(got, want, strict=True):
+            assert np.array_equal(a, b)
+        assert np.all(np.isfinite(want[0]))
+    # per-joint bounds (batched over clips) of the geodesic case, the last one above
+    lo, hi = clip_set.lo_hi
+    bounds_args = (p.values, p.weights, p.columns, lo, hi, clip_set.block_offsets, order)
+    kind = DtwOptions(cost="geodesic").codes[0]
+    want_bounds = _batch_bounds_serial(*bounds_args, kind, 0.35)
+    got_bounds = _batch_bounds_parallel(*bounds_args, kind, 0.35)
+    assert np.array_equal(got_bounds, want_bounds)
+    assert np.all(want_bounds >= 0.0)
 
 
 @pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])

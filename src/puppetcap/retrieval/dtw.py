@@ -49,17 +49,22 @@ once, their sum bounds the DTW cost from below; the kernel also abandons early w
 partial cost of a row plus the bounds of the remaining rows exceeds a threshold (the current
 k-th best in a search), and returns ``inf`` for any cost above the threshold.
 
-Speed (``benchmarks/bench_retrieval.py``): local costs are float32, computed a block of
-query rows at a time with the inner loop over contiguous clip frames (SIMD, ``fastmath``:
-results stay within float32 rounding of the float64 reference); the known dimensions of a
-frame are listed first, so masks cost nothing in the inner loop, and the Canberra terms
-share one division per pair. The recurrence (float64) then sweeps four rows at a time, so
-four independent min-add chains overlap in the CPU. Envelopes are float32 (exact: minima
-and maxima of float32 frames).
+Speed (``benchmarks/bench_retrieval.py``): local costs are float32 sums, computed a block of
+query rows at a time with the inner loops over contiguous clip frames (SIMD, fast-math:
+results stay within float32 rounding of the float64 reference), and handed to the
+recurrence as float64; the known dimensions of a frame are listed first, so masks cost
+nothing in the inner loops. The Canberra loops, where the reciprocal of each denominator
+dominates, count operations: two terms share one reciprocal (``vrcpps`` and a Newton step),
+two consecutive query frames that know the same joints share one pass over the clip (its
+values and magnitudes), and a frame whose known joints are equally weighted sums
+unweighted terms and applies the weight once per cost. The recurrence (float64) then sweeps
+four rows at a time, so four independent min-add chains overlap in the CPU. Envelopes are
+float32 (exact: minima and maxima of float32 frames).
 """
 
 from __future__ import annotations
 
+import types
 from dataclasses import dataclass
 
 import numba
@@ -142,120 +147,194 @@ class DtwOptions:
         )
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
-def _canberra_row(q, w, cols, i, xt, off, lo, hi, kind, tau, o):
-    """Canberra local costs (``kind`` 0 or 1) of query frame ``i`` into ``o`` (width hi-lo+1).
+#: 2 pi in float32, for wrapping angle differences in the per-dimension cost loops.
+_TWO_PI32 = np.float32(2.0 * np.pi)
+#: Floor of the query part of a Canberra denominator, the smallest normal float32: the
+#: paper's 0/0 case costs 0, and nothing else moves by more than rounding.
+_TINY32 = np.float32(np.finfo(np.float32).tiny)
+#: Two Canberra terms share one reciprocal when the query parts of both denominators are at
+#: least this: their product stays a normal float32.
+_PAIR_SOFT = np.float32(1e-18)
+#: Fast-math flags of the Canberra loops: all but ``reassoc``, so LLVM keeps
+#: ``n * (1 / e)`` as a refined reciprocal (``vrcpps`` and one Newton step, 3 operations)
+#: fused into the accumulation, instead of re-forming a division (4 operations and an add).
+_CANBERRA_FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 
-    The known dimensions of the frame are listed first (no mask tests in the inner loop),
-    each weight is folded into its denominator, ``w * n / e = n / (e / w)``, and two terms
-    share one division, ``n1 / e1 + n2 / e2 = (n1 e2 + n2 e1) / (e1 e2)``: the division is
-    the most expensive operation of the loop. Denominators are kept >= 1e-18 (the paper's
-    form, where ``|a| + |b|`` can be 0 with a numerator of 0), so products stay normal.
+
+@numba.njit(cache=True, inline="always")
+def _canberra_soft(u, tau, kind):
+    """Query part of a Canberra denominator: ``|u| + tau`` (kind 1) or ``|u|`` (kind 0)."""
+    return abs(u) + tau if kind == 1 else abs(u)
+
+
+@numba.njit(cache=True, inline="always")
+def _canberra_parts(u, soft, x, ax, kind):
+    """Numerator and denominator of the Canberra term of query value ``u`` and clip value ``x``.
+
+    ``soft`` is :func:`_canberra_soft` of ``u`` (at least the float32 floor) and ``ax`` is
+    ``|x|``: kind 1 (robust) gives ``(|wrap(u - x)|, |x| + |u| + tau)``, kind 0 (paper)
+    ``(|u - x|, |x| + |u|)``.
+    """
+    d = abs(u - x)
+    if kind == 1:
+        d = min(d, _TWO_PI32 - d)
+    return d, ax + soft
+
+
+@numba.njit(cache=True, inline="always")
+def _canberra_pair(u1, s1, u2, s2, x1, a1, x2, a2, kind):
+    """Two Canberra terms with one reciprocal: ``n1 / e1 + n2 / e2 = (n1 e2 + n2 e1) / (e1 e2)``."""
+    n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
+    n2, e2 = _canberra_parts(u2, s2, x2, a2, kind)
+    return (n1 * e2 + n2 * e1) * (np.float32(1.0) / (e1 * e2))
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _row_weight(w, i):
+    """Weight shared by the known groups of query frame ``i``: 0 if none is known, -1 if unequal."""
+    common = np.float32(0.0)
+    for a in range(w.shape[1]):
+        wa = w[i, a]
+        if wa == 0.0:
+            continue
+        if common == 0.0:
+            common = wa
+        elif wa != common:
+            return np.float32(-1.0)
+    return common
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _same_known(w, i, k):
+    """Whether query frames ``i`` and ``k`` know the same groups."""
+    differ = 0
+    for a in range(w.shape[1]):
+        differ += (w[i, a] == 0.0) != (w[k, a] == 0.0)
+    return differ == 0
+
+
+@numba.njit(cache=True, fastmath=_CANBERRA_FASTMATH, error_model="numpy", boundscheck=False)
+def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
+    """Canberra sums (``kind`` 0 or 1) of query frame ``i`` (and ``i + 1`` with ``two``).
+
+    Writes ``o0`` (and ``o1``), float32 of one width, for the clip frames from column
+    ``start`` of ``xt`` (see :func:`_cost_rows`), and returns the factors that turn them
+    into local costs. When all known groups of a frame share one weight (the mean over
+    known dimensions that :func:`prepare_query` gives), the sums are unweighted and the
+    factor is that weight; otherwise each term is weighted and the factor is 1. ``two``
+    (the caller checks that both frames have one weight each and the same known groups)
+    serves both frames from one pass over the clip: clip values and magnitudes are loaded
+    and computed once. The known dimensions are listed first (no mask tests in the inner
+    loops) and two dimensions share one reciprocal (:func:`_canberra_pair`), the most
+    expensive operation of the loop. ``kind`` and ``two`` are literals at the call sites,
+    so each case compiles to its own loops.
     """
     n_dims = q.shape[2]
-    two_pi = np.float32(2.0 * np.pi)
-    tiny = np.float32(1e-18)
-    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
-    one = np.float32(1.0)
+    tau32 = np.float32(tau)
     size = q.shape[1] * n_dims
     rows = np.empty(size, dtype=np.int64)
-    values = np.empty(size, dtype=np.float32)
-    inv_w = np.empty(size, dtype=np.float32)
+    values = np.empty((2, size), dtype=np.float32)
+    softs = np.empty((2, size), dtype=np.float32)
+    weights = np.empty(size, dtype=np.float32)
+    i1 = i + 1 if two else i
+    # the known dimensions, first those that may share a reciprocal (see _PAIR_SOFT)
     count = 0
-    for a in range(q.shape[1]):
-        if w[i, a] == 0.0:
-            continue
-        for d in range(n_dims):
-            rows[count] = cols[a] * n_dims + d
-            values[count] = q[i, a, d]
-            inv_w[count] = one / w[i, a]
-            count += 1
+    pairable = 0
+    for first in (True, False):
+        for a in range(q.shape[1]):
+            if w[i, a] == 0.0:
+                continue
+            for d in range(n_dims):
+                s0 = _canberra_soft(q[i, a, d], tau32, kind)
+                s1 = _canberra_soft(q[i1, a, d], tau32, kind)
+                if (s0 >= _PAIR_SOFT and s1 >= _PAIR_SOFT) != first:
+                    continue
+                rows[count] = cols[a] * n_dims + d
+                values[0, count] = q[i, a, d]
+                softs[0, count] = max(s0, _TINY32)
+                values[1, count] = q[i1, a, d]
+                softs[1, count] = max(s1, _TINY32)
+                weights[count] = w[i, a]
+                count += 1
+        if first:
+            pairable = count
+    common = _row_weight(w, i)
     flat = xt.reshape(xt.shape[0] * n_dims, xt.shape[2])
-    width = o.shape[0]
-    o[:] = 0.0
+    width = o0.shape[0]
+    stop = start + width
+    o0[:] = 0.0
+    if two:
+        o1[:] = 0.0
     k = 0
-    while k < count:
-        pair = k + 1 < count
-        u1 = values[k]
-        r1 = flat[rows[k], off + lo : off + hi + 1]
-        s1 = inv_w[k]
-        b1 = (abs(u1) + soft) * s1
-        if pair:
-            u2 = values[k + 1]
-            r2 = flat[rows[k + 1], off + lo : off + hi + 1]
-            s2 = inv_w[k + 1]
-            b2 = (abs(u2) + soft) * s2
-            if kind == 1:
-                for j in range(width):
-                    d1 = abs(u1 - r1[j])
-                    d1 = min(d1, two_pi - d1)
-                    d2 = abs(u2 - r2[j])
-                    d2 = min(d2, two_pi - d2)
-                    e1 = abs(r1[j]) * s1 + b1
-                    e2 = abs(r2[j]) * s2 + b2
-                    o[j] += (d1 * e2 + d2 * e1) / (e1 * e2)
-            else:
-                for j in range(width):
-                    d1 = abs(u1 - r1[j])
-                    d2 = abs(u2 - r2[j])
-                    e1 = max(abs(r1[j]) * s1 + b1, tiny)
-                    e2 = max(abs(r2[j]) * s2 + b2, tiny)
-                    o[j] += (d1 * e2 + d2 * e1) / (e1 * e2)
+    if common > 0.0:
+        while k + 1 < pairable:
+            r1 = flat[rows[k], start:stop]
+            r2 = flat[rows[k + 1], start:stop]
+            u1, u2 = values[0, k], values[0, k + 1]
+            s1, s2 = softs[0, k], softs[0, k + 1]
+            v1, v2 = values[1, k], values[1, k + 1]
+            t1, t2 = softs[1, k], softs[1, k + 1]
+            for j in range(width):
+                x1 = r1[j]
+                x2 = r2[j]
+                a1 = abs(x1)
+                a2 = abs(x2)
+                o0[j] += _canberra_pair(u1, s1, u2, s2, x1, a1, x2, a2, kind)
+                if two:
+                    o1[j] += _canberra_pair(v1, t1, v2, t2, x1, a1, x2, a2, kind)
             k += 2
-        else:
-            if kind == 1:
-                for j in range(width):
-                    d1 = abs(u1 - r1[j])
-                    d1 = min(d1, two_pi - d1)
-                    o[j] += d1 / (abs(r1[j]) * s1 + b1)
-            else:
-                for j in range(width):
-                    o[j] += abs(u1 - r1[j]) / max(abs(r1[j]) * s1 + b1, tiny)
-            k += 1
+    # dimensions left over, those with query parts below _PAIR_SOFT (the paper's term at
+    # u = 0), or each dimension of a frame with unequal weights
+    while k < count:
+        r1 = flat[rows[k], start:stop]
+        u1, s1 = values[0, k], softs[0, k]
+        v1, t1 = values[1, k], softs[1, k]
+        g = np.float32(1.0) if common > 0.0 else weights[k]
+        for j in range(width):
+            x1 = r1[j]
+            a1 = abs(x1)
+            n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
+            o0[j] += (g * n1) * (np.float32(1.0) / e1)
+            if two:
+                n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
+                o1[j] += n2 * (np.float32(1.0) / e2)
+        k += 1
+    scale0 = common if common > 0.0 else np.float32(1.0)
+    scale1 = _row_weight(w, i1) if two else scale0
+    return scale0, scale1
 
 
 @numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
-def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
-    """Local costs of query frame ``i`` against clip frames ``lo..hi`` into ``out[lo:hi+1]``.
+def _other_row(q, w, cols, i, xt, start, kind, o, t):
+    """Local costs (``kind`` 2, 3 or 4) of query frame ``i`` into ``o`` (see :func:`_cost_rows`).
 
-    ``xt`` holds clips transposed, shape (n_groups, n_dims, total_frames), C order, so the
-    inner loop runs over contiguous clip frames (SIMD); the clip starts at column ``off``.
-    ``q[i, a]`` is compared with clip group ``cols[a]``;
-    ``w[i, a]`` is 0 for unknown groups and ``1 / (number of known dims)`` (per-dimension
-    costs) or ``1 / (number of known joints)`` (per-joint costs) otherwise, so the sum is
-    the mean over what is known. Per-dimension costs take inputs in [-pi, pi], where a
-    difference wraps with one reflection. The Canberra costs go to :func:`_canberra_row`.
+    The clip frames start at column ``start`` of ``xt``; ``t`` is float32 scratch of the
+    width of ``o``. Per-dimension costs take inputs in [-pi, pi], where a difference wraps
+    with one reflection.
     """
-    n_active = q.shape[1]
     n_dims = q.shape[2]
-    two_pi = np.float32(2.0 * np.pi)
     one = np.float32(1.0)
     two = np.float32(2.0)
-    # slices, so that the inner loops index from 0 and vectorise (float32, 16 lanes)
-    o = out[lo : hi + 1]
-    t = tmp[lo : hi + 1]
     width = o.shape[0]
-    if kind <= 1:
-        _canberra_row(q, w, cols, i, xt, off, lo, hi, kind, tau, o)
-        return
+    stop = start + width
     o[:] = 0.0
-    for a in range(n_active):
+    for a in range(q.shape[1]):
         wa = w[i, a]
         if wa == 0.0:
             continue
         c = cols[a]
-        if kind <= 2:
+        if kind == 2:
             for d in range(n_dims):
                 u = q[i, a, d]
-                row = xt[c, d, off + lo : off + hi + 1]
+                row = xt[c, d, start:stop]
                 for j in range(width):
                     diff = abs(u - row[j])
-                    o[j] += wa * min(diff, two_pi - diff)
+                    o[j] += wa * min(diff, _TWO_PI32 - diff)
         else:
             t[:] = 0.0
             for d in range(n_dims):
                 u = q[i, a, d]
-                row = xt[c, d, off + lo : off + hi + 1]
+                row = xt[c, d, start:stop]
                 if kind == 3:
                     for j in range(width):
                         t[j] += u * row[j]
@@ -269,6 +348,61 @@ def _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, out, tmp):
             else:
                 for j in range(width):
                     o[j] += wa * np.sqrt(t[j])
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy", boundscheck=False)
+def _store_row(dst, src, scale):
+    """``dst[j] = scale * src[j]`` in float64 (the recurrence's type)."""
+    s = np.float64(scale)
+    for j in range(src.shape[0]):
+        dst[j] = s * np.float64(src[j])
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _cost_rows(q, w, cols, i, n_rows, xt, start, width, kind, tau, cost, scratch):
+    """Local costs of query frames ``i .. i + n_rows - 1`` against clip frames ``start ..``.
+
+    Row ``r`` goes to ``cost[r, :width]`` (float64, the recurrence's type; the costs
+    themselves are float32 sums). ``xt`` holds clips transposed, shape (n_groups, n_dims,
+    total_frames), C order, so the inner loops run over ``width`` contiguous clip frames
+    (SIMD). ``q[i, a]`` is compared with clip group ``cols[a]``; ``w[i, a]`` is 0 for
+    unknown groups and ``1 / (number of known dims)`` (per-dimension costs) or ``1 /
+    (number of known joints)`` (per-joint costs) otherwise, so the sum is the mean over what
+    is known. ``scratch`` is float32, shape (2, >= width). Consecutive frames with the same
+    known groups and one shared weight each take one Canberra pass over the clip together
+    (:func:`_canberra_rows`).
+    """
+    o0 = scratch[0, :width]
+    o1 = scratch[1, :width]
+    r = 0
+    while r < n_rows:
+        row = i + r
+        if kind > 1:
+            _other_row(q, w, cols, row, xt, start, kind, o0, o1)
+            _store_row(cost[r, :width], o0, np.float32(1.0))
+            r += 1
+            continue
+        weight = _row_weight(w, row)
+        two = (
+            r + 1 < n_rows
+            and weight > 0.0
+            and _row_weight(w, row + 1) > 0.0
+            and _same_known(w, row, row + 1)
+        )
+        # literal (kind, two): one compiled copy of the loops per case, no tests inside them
+        if kind == 1:
+            if two:
+                s0, s1 = _canberra_rows(q, w, cols, row, xt, start, tau, o0, o1, 1, True)
+            else:
+                s0, s1 = _canberra_rows(q, w, cols, row, xt, start, tau, o0, o1, 1, False)
+        elif two:
+            s0, s1 = _canberra_rows(q, w, cols, row, xt, start, tau, o0, o1, 0, True)
+        else:
+            s0, s1 = _canberra_rows(q, w, cols, row, xt, start, tau, o0, o1, 0, False)
+        _store_row(cost[r, :width], o0, s0)
+        if two:
+            _store_row(cost[r + 1, :width], o1, s1)
+        r += 2 if two else 1
 
 
 @numba.njit(cache=True, inline="always")
@@ -429,34 +563,9 @@ ROW_BLOCK = 8
 
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
-def _dtw_kernel(
-    q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
-):
-    """DTW over rolling rows; returns (normalised cost, start, end), or (inf, -1, -1).
-
-    The clip is ``xt[:, :, off : off + m]`` (see :func:`_cost_row`). ``threshold`` is in
-    normalised units: the result is ``inf`` whenever the cost exceeds it, and the kernel
-    stops as soon as the best partial cost of a finished row plus ``lb_rest`` of that row
-    (a bound on the cost still to come: sum of frame lower bounds of the rows after it)
-    exceeds it. Local costs are computed :data:`ROW_BLOCK` rows at a time (vectorised over
-    the clip frames), separately from the recurrence, which sweeps four rows at a time.
-    """
-    n = q.shape[0]
-    if norm == 1:
-        scale = float(n)
-    elif norm == 2:
-        scale = float(n + m)
-    else:
-        scale = 1.0
-    limit = threshold * scale
-    if band >= 0 and not subsequence and step == 0:
-        return _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale)
-    prev = np.empty(m)
-    prev_start = np.empty(m, dtype=np.int32)
-    cost = np.empty((ROW_BLOCK, m), dtype=np.float32)
-    tmp = np.empty(m, dtype=np.float32)
-    _cost_row(q, w, cols, 0, xt, off, 0, m - 1, kind, tau, cost[0], tmp)
-    c0 = cost[0]
+def _first_row(prev, prev_start, c0, subsequence, step):
+    """Accumulated costs and path starts of query row 0 into ``prev``, ``prev_start``; their min."""
+    m = prev.shape[0]
     if subsequence:
         for j in range(m):
             prev[j] = c0[j]
@@ -476,17 +585,46 @@ def _dtw_kernel(
     row_min = _INF
     for j in range(m):
         row_min = min(row_min, prev[j])
-    if row_min + lb_rest[0] > limit:
-        return _INF, -1, -1
+    return row_min
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _dtw_kernel(
+    q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
+):
+    """DTW over rolling rows; returns (normalised cost, start, end), or (inf, -1, -1).
+
+    The clip is ``xt[:, :, off : off + m]`` (see :func:`_cost_rows`). ``threshold`` is in
+    normalised units: the result is ``inf`` whenever the cost exceeds it, and the kernel
+    stops as soon as the best partial cost of a finished row plus ``lb_rest`` of that row
+    (a bound on the cost still to come: sum of frame lower bounds of the rows after it)
+    exceeds it. Local costs are computed :data:`ROW_BLOCK` rows at a time (vectorised over
+    the clip frames), separately from the recurrence, which sweeps four rows at a time.
+    """
+    n = q.shape[0]
+    if norm == 1:
+        scale = float(n)
+    elif norm == 2:
+        scale = float(n + m)
+    else:
+        scale = 1.0
+    limit = threshold * scale
+    if band >= 0 and not subsequence and step == 0:
+        return _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale)
+    prev = np.empty(m)
+    prev_start = np.empty(m, dtype=np.int32)
+    cost = np.empty((ROW_BLOCK, m))
+    scratch = np.empty((2, m), dtype=np.float32)
     track = subsequence
-    i = 1
+    i = np.int64(0)  # not a literal, which would compile a second copy of _cost_rows
     while i < n:
         # blocks of 1, 1, 2, 4, 8, 8, ... rows: the abandoning test runs after each block,
         # so a candidate dropped after k rows costs at most about 2k rows of work
-        rows = min(ROW_BLOCK, i, n - i)
-        for r in range(rows):
-            _cost_row(q, w, cols, i + r, xt, off, 0, m - 1, kind, tau, cost[r], tmp)
-        if step == 0:
+        rows = max(1, min(ROW_BLOCK, i, n - i))
+        _cost_rows(q, w, cols, i, rows, xt, off, m, kind, tau, cost, scratch)
+        if i == 0:
+            row_min = _first_row(prev, prev_start, cost[0], subsequence, step)
+        elif step == 0:
             row_min = _rows_symmetric(prev, prev_start, cost, rows, track)
         else:
             row_min = _rows_keyframe(prev, prev_start, cost, rows)
@@ -514,14 +652,16 @@ def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
     n = q.shape[0]
     prev = np.full(m, _INF)
     curr = np.full(m, _INF)
-    cost = np.empty(m, dtype=np.float32)
-    tmp = np.empty(m, dtype=np.float32)
+    block = np.empty((1, m))
+    scratch = np.empty((2, m), dtype=np.float32)
     for i in range(n):
         centre = (i * (m - 1)) / (n - 1) if n > 1 else 0.0
         lo = max(0, int(np.ceil(centre - band)))
         hi = min(m - 1, int(np.floor(centre + band)))
-        _cost_row(q, w, cols, i, xt, off, lo, hi, kind, tau, cost, tmp)
-        # cells outside the band stay unreachable
+        # np.int64(1), not the literal 1, which would compile another copy of _cost_rows
+        _cost_rows(q, w, cols, i, np.int64(1), xt, off + lo, hi - lo + 1, kind, tau, block, scratch)
+        # the costs of clip frames lo..hi; cells outside the band stay unreachable
+        cost = block[0, : hi - lo + 1]
         curr[:] = _INF
         row_min = _INF
         if i == 0:
@@ -535,7 +675,7 @@ def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
             diag = prev[lo - 1] if lo > 0 else _INF
             for j in range(lo, hi + 1):
                 up = prev[j]
-                value = _pick_value(diag, up, left, cost[j])
+                value = _pick_value(diag, up, left, cost[j - lo])
                 diag = up
                 curr[j] = value
                 left = value
@@ -608,20 +748,34 @@ def _clip_bounds(q, w, cols, lo, hi, block_offsets, clip, kind, tau, out):
         out[i] = best * BOUND_MARGIN
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def _batch_bounds_parallel(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
+def _serial_and_parallel(impl, **flags):
+    """``impl`` compiled twice: serial, and parallel (its ``numba.prange`` spread over threads).
+
+    numba names a function's on-disk cache after its qualified name and keys it by
+    signature, not by compile flags, so two builds of one function would load each other's
+    machine code. The parallel build is therefore made from a copy of ``impl`` renamed
+    ``<name>_parallel``, which gets its own cache files.
+    """
+    name = impl.__name__ + "_parallel"
+    copy = types.FunctionType(impl.__code__, impl.__globals__, name, impl.__defaults__)
+    copy.__qualname__ = name
+    copy.__doc__ = impl.__doc__
+    serial = numba.njit(cache=True, **flags)(impl)
+    parallel = numba.njit(cache=True, parallel=True, **flags)(copy)
+    return serial, parallel
+
+
+def _batch_bounds(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
+    """Frame lower bounds (per-joint costs) of the query against each listed clip, (k, n)."""
     out = np.empty((clips.shape[0], q.shape[0]), dtype=np.float64)
     for c in numba.prange(clips.shape[0]):
         _clip_bounds(q, w, cols, lo, hi, block_offsets, clips[c], kind, tau, out[c])
     return out
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _batch_bounds_serial(q, w, cols, lo, hi, block_offsets, clips, kind, tau):
-    out = np.empty((clips.shape[0], q.shape[0]), dtype=np.float64)
-    for c in range(clips.shape[0]):
-        _clip_bounds(q, w, cols, lo, hi, block_offsets, clips[c], kind, tau, out[c])
-    return out
+_batch_bounds_serial, _batch_bounds_parallel = _serial_and_parallel(
+    _batch_bounds, error_model="numpy"
+)
 
 
 @numba.njit(cache=True, parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
@@ -638,7 +792,6 @@ def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau)
     n_dims = q.shape[2]
     size = q.shape[1] * n_dims
     two_pi = np.float32(2.0 * np.pi)
-    tiny = np.float32(1e-18)
     soft = np.float32(tau) if kind == 1 else np.float32(0.0)
     # the query transposed to (dimension, frame)
     values = np.empty((size, n), dtype=np.float32)
@@ -667,10 +820,10 @@ def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau)
                 wk = weights[k]
                 if kind == 0:
                     for i in range(n):
-                        # the paper's term is smallest at the box point nearest to u; with
-                        # weights <= 1 this guard is below the kernel's (see _canberra_row)
+                        # the paper's term is smallest at the box point nearest to u; the
+                        # guard is the kernel's (see _canberra_parts)
                         v = min(max(u[i], vlo), vhi)
-                        acc[i] += wk[i] * abs(u[i] - v) / max(abs(u[i]) + abs(v), tiny)
+                        acc[i] += wk[i] * abs(u[i] - v) / (abs(v) + max(abs(u[i]), _TINY32))
                 else:
                     vmax = max(abs(vlo), abs(vhi))
                     for i in range(n):
@@ -703,7 +856,6 @@ def _batch_row_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
     n_dims = q.shape[2]
     n_blocks = lo_t.shape[2]
     two_pi = np.float32(2.0 * np.pi)
-    tiny = np.float32(1e-18)
     soft = np.float32(tau) if kind == 1 else np.float32(0.0)
     out = np.empty((clips.shape[0], n), dtype=np.float64)
     for i in numba.prange(n):
@@ -719,7 +871,7 @@ def _batch_row_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
                 if kind == 0:
                     for b in range(n_blocks):
                         v = min(max(u, lo[b]), hi[b])
-                        acc[b] += wk * abs(u - v) / max(abs(u) + abs(v), tiny)
+                        acc[b] += wk * abs(u - v) / (abs(v) + max(abs(u), _TINY32))
                 else:
                     for b in range(n_blocks):
                         d1 = abs(u - lo[b])
@@ -746,10 +898,8 @@ def _batch_row_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
 ROW_BOUNDS_BELOW = 16
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def _batch_dtw_parallel(
-    q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests
-):
+def _batch_dtw(q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests):
+    """:func:`_dtw_kernel` of the query against each listed clip: (costs, starts, ends), (k,)."""
     k = clips.shape[0]
     costs = np.empty(k, dtype=np.float64)
     starts = np.empty(k, dtype=np.int64)
@@ -776,32 +926,7 @@ def _batch_dtw_parallel(
     return costs, starts, ends
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _batch_dtw_serial(q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests):
-    k = clips.shape[0]
-    costs = np.empty(k, dtype=np.float64)
-    starts = np.empty(k, dtype=np.int64)
-    ends = np.empty(k, dtype=np.int64)
-    kind, step, subsequence, norm, band = codes[0], codes[1], codes[2] != 0, codes[3], codes[4]
-    for c in range(k):
-        clip = clips[c]
-        costs[c], starts[c], ends[c] = _dtw_kernel(
-            q,
-            w,
-            cols,
-            frames_t,
-            offsets[clip],
-            lengths[clip],
-            kind,
-            step,
-            subsequence,
-            norm,
-            band,
-            tau,
-            threshold,
-            rests[c],
-        )
-    return costs, starts, ends
+_batch_dtw_serial, _batch_dtw_parallel = _serial_and_parallel(_batch_dtw, error_model="numpy")
 
 
 @dataclass(frozen=True)
