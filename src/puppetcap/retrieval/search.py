@@ -46,6 +46,10 @@ from puppetcap.rig.model import Rig, load_rig
 
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
 DIRECT_BELOW = 400
+#: Most candidates compared in one batch of the bounded search (batches double from 4): big
+#: enough for the kernel's threads (measured: 5-keyframe queries on 1M frames 70 -> 42 ms from
+#: 64), small enough that the k-th best tightens in between.
+MAX_CHUNK = 1024
 
 #: Query modes: a handful of key poses, or a continuous window of frames.
 MODES = ("keyframe", "continuous")
@@ -631,7 +635,7 @@ class SearchEngine:
             stats.pruned_by_bound += int(take.size - within.sum())
             take = take[within]
             pos += chunk
-            chunk = min(chunk * 2, 64)
+            chunk = min(chunk * 2, MAX_CHUNK)
             costs, starts, ends = clips.dtw_many(
                 prepared, rows[take], options, threshold, bounds[take]
             )
