@@ -45,7 +45,7 @@ def _best(fn, repeats: int = 2) -> float:
 def main() -> None:
     data = resolve_data_dir()
     rig = load_rig("humanoid-10")
-    dictionary = get_dictionary(rig.dictionary)
+    dictionary = get_dictionary(rig.marker_dictionary)
     bare = cv2.aruco.ArucoDetector(dictionary, detector_parameters())
     full_blur = replace(DEFAULT_SETTINGS, interleaved_blur=False)
     print(

@@ -283,6 +283,27 @@ def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
                 if two:
                     o1[j] += _canberra_pair(v1, t1, v2, t2, x1, a1, x2, a2, kind)
             k += 2
+    elif not two:
+        # unequal weights (e.g. feature parts weighted, Variant.part_weights): two
+        # dimensions of one weight still share a reciprocal, the pair's sum weighted once
+        while k + 1 < pairable:
+            g = weights[k]
+            r1 = flat[rows[k], start:stop]
+            u1, s1 = values[0, k], softs[0, k]
+            if weights[k + 1] != g:
+                for j in range(width):
+                    x1 = r1[j]
+                    n1, e1 = _canberra_parts(u1, s1, x1, abs(x1), kind)
+                    o0[j] += (g * n1) * (np.float32(1.0) / e1)
+                k += 1
+                continue
+            r2 = flat[rows[k + 1], start:stop]
+            u2, s2 = values[0, k + 1], softs[0, k + 1]
+            for j in range(width):
+                x1 = r1[j]
+                x2 = r2[j]
+                o0[j] += g * _canberra_pair(u1, s1, u2, s2, x1, abs(x1), x2, abs(x2), kind)
+            k += 2
     # dimensions left over, those with query parts below _PAIR_SOFT (the paper's term at
     # u = 0), or each dimension of a frame with unequal weights
     while k < count:

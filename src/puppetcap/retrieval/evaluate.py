@@ -28,8 +28,9 @@ Then the puppet's markers are observed:
     rendered in memory in the virtual studio (key poses as stills, continuous input as a
     30 fps video with motion blur, hidden markers covered by the studio's occluders) and
     tracked by the real detector, tracker and pose stage
-    (:mod:`puppetcap.retrieval.studio_input`); about 1 s per key-pose query and 30-50 s
-    per continuous one on this machine (``--max-clips`` caps the clips per class).
+    (:mod:`puppetcap.retrieval.studio_input`); about 0.2 s per key-pose query and 4 s
+    per continuous one on this machine (``benchmarks/bench_studio.py``; ``--max-clips``
+    caps the clips per class).
 
 ``occlude`` markers (never the root's) are hidden, chosen at random per key pose or once
 per continuous query, and the joint angles are solved with the pose stage's occlusion
