@@ -22,7 +22,7 @@ distributed search takes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -138,6 +138,20 @@ class Variant:
         )
 
 
+#: The default variant (see :data:`DEFAULT_VARIANT`).
+DEFAULT = Variant(
+    "default",
+    cost="canberra",
+    index_modes=("keyframe",),
+    joints="all",
+    root_tilt=True,
+    continuous_joints="moved",
+    min_candidates=20,
+    feature="euler-centered",
+    continuous_feature="euler-centered-velocity",
+    part_weights=(1.0, 2.0, 2.0),
+)
+
 #: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
 #: the Canberra distance on raw joint angles, all joints, unnormalised sum.
 VARIANTS: dict[str, Variant] = {
@@ -159,49 +173,11 @@ VARIANTS: dict[str, Variant] = {
             keyframe_step=False,
             joints="all",
         ),
-        Variant(
-            "default",
-            cost="canberra",
-            index_modes=("keyframe",),
-            joints="all",
-            root_tilt=True,
-            continuous_joints="moved",
-            min_candidates=20,
-            feature="euler-centered",
-            continuous_feature="euler-centered-velocity",
-            part_weights=(1.0, 2.0, 2.0),
-        ),
-        Variant(
-            "centered-l1",
-            cost="l1",
-            index_modes=("keyframe",),
-            joints="all",
-            root_tilt=True,
-            continuous_joints="moved",
-            min_candidates=20,
-            feature="euler-centered",
-            continuous_feature="euler-centered-velocity",
-            part_weights=(1.0, 2.0, 2.0),
-        ),
-        Variant(
-            "centered-equal",
-            cost="canberra",
-            index_modes=("keyframe",),
-            joints="all",
-            root_tilt=True,
-            continuous_joints="moved",
-            min_candidates=20,
-            feature="euler-centered",
-            continuous_feature="euler-centered-velocity",
-        ),
-        Variant(
-            "centered-moved",
-            cost="canberra",
-            index_modes=("keyframe",),
-            root_tilt=True,
-            feature="euler-centered",
-            continuous_feature="euler-centered-velocity",
-            part_weights=(1.0, 2.0, 2.0),
+        DEFAULT,
+        replace(DEFAULT, name="centered-l1", cost="l1"),
+        replace(DEFAULT, name="centered-equal", part_weights=()),
+        replace(
+            DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
         ),
         Variant(
             "tilt-velocity",
