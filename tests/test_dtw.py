@@ -209,12 +209,18 @@ def test_fully_known_long_queries_equal_reference(cost: str, n_joints: int) -> N
         assert (got.start, got.end) == (ref.start, ref.end)
 
 
+@pytest.mark.parametrize("fully_known", [False, True])
 @pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
-def test_unequal_weights_equal_a_reference_with_repeated_groups(cost: str) -> None:
+def test_unequal_weights_equal_a_reference_with_repeated_groups(
+    cost: str, fully_known: bool
+) -> None:
     # weighting a group twice as much as the others is the plain mean over the groups with
-    # that group listed twice: the weighted kernels against the reference on the repeats
+    # that group listed twice: the weighted kernels against the reference on the repeats;
+    # fully known, consecutive frames share their unequal weights (one pass for two frames)
     rng = np.random.default_rng(71)
     q, known, x = _random_case(rng, cost, 12, 33, n_joints=3)
+    if fully_known:
+        known = np.ones_like(known)
     repeats = np.array([0, 0, 1, 2])
     multiplicity = np.bincount(repeats, minlength=3).astype(np.float64)
     dims_known = (known * multiplicity).sum(axis=1, keepdims=True) * q.shape[2]

@@ -205,6 +205,15 @@ def _row_weight(w, i):
 
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _same_weights(w, i, k):
+    """Whether query frames ``i`` and ``k`` weight every group alike."""
+    differ = 0
+    for a in range(w.shape[1]):
+        differ += w[i, a] != w[k, a]
+    return differ == 0
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
 def _same_known(w, i, k):
     """Whether query frames ``i`` and ``k`` know the same groups."""
     differ = 0
@@ -283,26 +292,37 @@ def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
                 if two:
                     o1[j] += _canberra_pair(v1, t1, v2, t2, x1, a1, x2, a2, kind)
             k += 2
-    elif not two:
-        # unequal weights (e.g. feature parts weighted, Variant.part_weights): two
-        # dimensions of one weight still share a reciprocal, the pair's sum weighted once
+    else:
+        # unequal weights (e.g. feature parts weighted, Variant.part_weights; with ``two``
+        # the same in both frames): two dimensions of one weight still share a reciprocal,
+        # the pair's sum weighted once
         while k + 1 < pairable:
             g = weights[k]
             r1 = flat[rows[k], start:stop]
             u1, s1 = values[0, k], softs[0, k]
+            v1, t1 = values[1, k], softs[1, k]
             if weights[k + 1] != g:
                 for j in range(width):
                     x1 = r1[j]
-                    n1, e1 = _canberra_parts(u1, s1, x1, abs(x1), kind)
+                    a1 = abs(x1)
+                    n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
                     o0[j] += (g * n1) * (np.float32(1.0) / e1)
+                    if two:
+                        n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
+                        o1[j] += (g * n2) * (np.float32(1.0) / e2)
                 k += 1
                 continue
             r2 = flat[rows[k + 1], start:stop]
             u2, s2 = values[0, k + 1], softs[0, k + 1]
+            v2, t2 = values[1, k + 1], softs[1, k + 1]
             for j in range(width):
                 x1 = r1[j]
                 x2 = r2[j]
-                o0[j] += g * _canberra_pair(u1, s1, u2, s2, x1, abs(x1), x2, abs(x2), kind)
+                a1 = abs(x1)
+                a2 = abs(x2)
+                o0[j] += g * _canberra_pair(u1, s1, u2, s2, x1, a1, x2, a2, kind)
+                if two:
+                    o1[j] += g * _canberra_pair(v1, t1, v2, t2, x1, a1, x2, a2, kind)
             k += 2
     # dimensions left over, those with query parts below _PAIR_SOFT (the paper's term at
     # u = 0), or each dimension of a frame with unequal weights
@@ -318,10 +338,10 @@ def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
             o0[j] += (g * n1) * (np.float32(1.0) / e1)
             if two:
                 n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
-                o1[j] += n2 * (np.float32(1.0) / e2)
+                o1[j] += (g * n2) * (np.float32(1.0) / e2)
         k += 1
     scale0 = common if common > 0.0 else np.float32(1.0)
-    scale1 = _row_weight(w, i1) if two else scale0
+    scale1 = _row_weight(w, i1) if (two and common > 0.0) else scale0
     return scale0, scale1
 
 
@@ -406,9 +426,8 @@ def _cost_rows(q, w, cols, i, n_rows, xt, start, width, kind, tau, cost, scratch
         weight = _row_weight(w, row)
         two = (
             r + 1 < n_rows
-            and weight > 0.0
-            and _row_weight(w, row + 1) > 0.0
             and _same_known(w, row, row + 1)
+            and ((weight > 0.0 and _row_weight(w, row + 1) > 0.0) or _same_weights(w, row, row + 1))
         )
         # literal (kind, two): one compiled copy of the loops per case, no tests inside them
         if kind == 1:
