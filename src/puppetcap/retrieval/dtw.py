@@ -204,6 +204,20 @@ def _row_weight(w, i):
     return common
 
 
+@numba.njit(cache=True, inline="always")
+def _canberra_single(r1, u1, s1, v1, t1, g, o0, o1, kind, two):
+    """Add one dimension's Canberra terms, weighted ``g``, over clip row ``r1`` to ``o0``
+    (query value ``u1``, soft ``s1``) and, with ``two``, to ``o1`` (``v1``, ``t1``)."""
+    for j in range(o0.shape[0]):
+        x1 = r1[j]
+        a1 = abs(x1)
+        n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
+        o0[j] += (g * n1) * (np.float32(1.0) / e1)
+        if two:
+            n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
+            o1[j] += (g * n2) * (np.float32(1.0) / e2)
+
+
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
 def _same_weights(w, i, k):
     """Whether query frames ``i`` and ``k`` weight every group alike."""
@@ -302,14 +316,7 @@ def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
             u1, s1 = values[0, k], softs[0, k]
             v1, t1 = values[1, k], softs[1, k]
             if weights[k + 1] != g:
-                for j in range(width):
-                    x1 = r1[j]
-                    a1 = abs(x1)
-                    n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
-                    o0[j] += (g * n1) * (np.float32(1.0) / e1)
-                    if two:
-                        n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
-                        o1[j] += (g * n2) * (np.float32(1.0) / e2)
+                _canberra_single(r1, u1, s1, v1, t1, g, o0, o1, kind, two)
                 k += 1
                 continue
             r2 = flat[rows[k + 1], start:stop]
@@ -331,14 +338,7 @@ def _canberra_rows(q, w, cols, i, xt, start, tau, o0, o1, kind, two):
         u1, s1 = values[0, k], softs[0, k]
         v1, t1 = values[1, k], softs[1, k]
         g = np.float32(1.0) if common > 0.0 else weights[k]
-        for j in range(width):
-            x1 = r1[j]
-            a1 = abs(x1)
-            n1, e1 = _canberra_parts(u1, s1, x1, a1, kind)
-            o0[j] += (g * n1) * (np.float32(1.0) / e1)
-            if two:
-                n2, e2 = _canberra_parts(v1, t1, x1, a1, kind)
-                o1[j] += (g * n2) * (np.float32(1.0) / e2)
+        _canberra_single(r1, u1, s1, v1, t1, g, o0, o1, kind, two)
         k += 1
     scale0 = common if common > 0.0 else np.float32(1.0)
     scale1 = _row_weight(w, i1) if (two and common > 0.0) else scale0
