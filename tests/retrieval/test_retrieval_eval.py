@@ -116,6 +116,23 @@ def test_evaluate_rows(engine: SearchEngine) -> None:
     assert again[0] == walk  # same seed, same queries
 
 
+def test_evaluate_in_database_protocol(engine: SearchEngine) -> None:
+    # the paper's protocol: the clip copied is in the database and must come back itself
+    rows = evaluate(
+        engine,
+        ["kick"],
+        ["keyframe"],
+        [0],
+        [VARIANTS["default"]],
+        seed=1,
+        protocol="in-database",
+    )
+    assert rows[0].protocol == "in-database" and rows[0].to_dict()["protocol"] == "in-database"
+    assert rows[0].n == 8 and rows[0].top3 >= 0.75
+    with pytest.raises(RetrievalError, match="protocol must be one of"):
+        evaluate(engine, ["kick"], ["keyframe"], [0], [VARIANTS["default"]], protocol="paper")
+
+
 def test_eval_cli_json_and_plot(
     shared_db: MotionDb, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -41,6 +41,11 @@ relative to the world with the known camera
 puppet gives it. The query is searched with every record of the same trial excluded (the
 clip itself, and its copy from another file format), and the rank of the first result of
 the clip's class is recorded: top-1 and top-3 accuracy per class.
+
+That is the ``leave-one-out`` protocol, the default. The paper's own experiment (Section
+5) is the ``in-database`` protocol: people copied motions that were in the database, and a
+query counts as right when the motion it copies (its trial) comes back; nothing is
+excluded. Leave-one-out asks more: another clip of the class must be like the one copied.
 """
 
 from __future__ import annotations
@@ -79,6 +84,8 @@ PAPER_FIGURES: dict[tuple[str, str, int], tuple[float, float | None]] = {
 }
 
 VIAS = ("direct", "studio")
+#: How a query's right answer is defined (see the module docstring).
+PROTOCOLS = ("leave-one-out", "in-database")
 
 #: Limbs a person moves as a unit, by rig segment name.
 LIMBS = (
@@ -156,6 +163,7 @@ class EvalRow:
     n: int
     top1: float
     top3: float
+    protocol: str = "leave-one-out"
 
     def to_dict(self) -> dict[str, object]:
         """The JSON row of ``eval retrieval --json``."""
@@ -168,6 +176,7 @@ class EvalRow:
             "n": self.n,
             "top1": self.top1,
             "top3": self.top3,
+            "protocol": self.protocol,
         }
 
 
@@ -424,6 +433,7 @@ def evaluate(
     model: HumanModel | None = None,
     progress: Callable[[], None] | None = None,
     max_clips: int | None = None,
+    protocol: str = "leave-one-out",
 ) -> list[EvalRow]:
     """Leave-one-out top-1 / top-3 accuracy (see the module docstring).
 
@@ -445,14 +455,23 @@ def evaluate(
         Called after each query.
     max_clips : int, optional
         At most this many clips per class (the first ones by id).
+    protocol : {"leave-one-out", "in-database"}
+        ``leave-one-out``: the clip's trial is excluded and the first result of its class
+        counts; ``in-database`` (the paper's): nothing is excluded and the clip's own
+        trial must come back.
 
     Returns
     -------
     list of EvalRow
         One per (class, mode, occlusion, variant), classes in the order given.
     """
+    if protocol not in PROTOCOLS:
+        raise RetrievalError(
+            f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}", token="protocol"
+        )
     db: MotionDb = engine.db
     variants = list(variants)
+    in_database = protocol == "in-database"
     by_class: dict[str, list[MotionRecord]] = {}
     for r in db.records:
         by_class.setdefault(r.label, []).append(r)
@@ -460,6 +479,7 @@ def evaluate(
     for r in db.records:
         trial_ids.setdefault(r.trial, set()).add(r.id)
     labels = {r.id: r.label for r in db.records}
+    trials = {r.id: r.trial for r in db.records}
     rows: list[EvalRow] = []
     for label in classes:
         clips = by_class.get(label, [])
@@ -475,10 +495,14 @@ def evaluate(
                         query = puppet_query(
                             engine.rig, angles, db.fps, mode, occlude, via, rng, model
                         )
-                        exclude = trial_ids[clip.trial]
+                        exclude = set() if in_database else trial_ids[clip.trial]
                         for v in variants:
                             found = engine.search(query, v, 3, exclude=exclude)
-                            rank = first_right_rank([labels[m.motion_id] for m in found], label)
+                            if in_database:
+                                got = [trials[m.motion_id] for m in found]
+                                rank = first_right_rank(got, clip.trial)
+                            else:
+                                rank = first_right_rank([labels[m.motion_id] for m in found], label)
                             h = hits[v.name]
                             h[0] += 1
                             h[1] += rank == 1
@@ -497,6 +521,7 @@ def evaluate(
                             n,
                             t1 / n if n else 0.0,
                             t3 / n if n else 0.0,
+                            protocol,
                         )
                     )
     return rows
