@@ -4,6 +4,12 @@ Each stage package that offers commands has a ``cli`` module with a function
 ``register(commands, groups)`` that adds its sub-commands. A command's handler takes the
 parsed arguments and returns the exit code. User errors (:class:`PuppetcapError` and
 missing or unreadable files) are printed as one line and give exit code 2; no traceback.
+
+Building the parser must stay cheap (``puppetcap --help`` and every command pay for it):
+a stage's ``cli`` module imports its heavy modules (numba kernels, OpenCV, SciPy) inside
+the handlers, and a command whose options need such a module (a list of choices, say)
+passes ``arguments=fill`` to ``add_parser``: :class:`CommandParser` calls ``fill(parser)``
+only when that command is parsed or its help is shown.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Callable, Sequence
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from puppetcap import __version__
 from puppetcap.errors import PuppetcapError
@@ -35,6 +41,46 @@ STAGES = (
 )
 
 Handler = Callable[[argparse.Namespace], int]
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An argument parser whose arguments can be added when it is first used.
+
+    Every parser of the ``puppetcap`` command line is one, so each ``add_parser`` accepts
+    ``arguments``: a function that adds the command's arguments to the parser, called once,
+    before the command is parsed or its usage or help is formatted.
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending_arguments = arguments
+
+    def _add_pending_arguments(self) -> None:
+        fill, self._pending_arguments = self._pending_arguments, None
+        if fill is not None:
+            fill(self)
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        """Add the pending arguments, then parse as :class:`argparse.ArgumentParser`."""
+        self._add_pending_arguments()
+        return super().parse_known_args(args, namespace)
+
+    def format_usage(self) -> str:
+        """The usage line, with the pending arguments added."""
+        self._add_pending_arguments()
+        return super().format_usage()
+
+    def format_help(self) -> str:
+        """The help text, with the pending arguments added."""
+        self._add_pending_arguments()
+        return super().format_help()
 
 
 class CommandGroups:
@@ -63,7 +109,7 @@ class CommandGroups:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every available stage's commands."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="puppetcap",
         description="Animate a 3D character by posing a puppet with printed markers.",
     )

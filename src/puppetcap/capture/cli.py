@@ -15,17 +15,16 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cv2
-import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from puppetcap.capture.camera import CameraModel, default_camera, load_camera
 from puppetcap.capture.errors import CaptureError
-from puppetcap.paths import resolve_data_dir
+
+if TYPE_CHECKING:
+    from puppetcap.capture.camera import CameraModel
 
 _err = Console(stderr=True)
 
@@ -134,6 +133,8 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
 
 def camera_for(calib: Path | None, width: int, height: int, *, quiet: bool = False) -> CameraModel:
     """The calibration from ``calib`` (rescaled to the frame size) or the announced default."""
+    from puppetcap.capture.camera import default_camera, load_camera
+
     if calib is not None:
         camera = load_camera(calib)
         if camera.width * height != camera.height * width:
@@ -154,6 +155,9 @@ def camera_for(calib: Path | None, width: int, height: int, *, quiet: bool = Fal
 
 
 def _detect(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
     from puppetcap.capture.detect import MarkerDetector
     from puppetcap.capture.dictionaries import dictionary_constant
     from puppetcap.capture.ippe import marker_pose_candidates
@@ -228,6 +232,7 @@ def _track(args: argparse.Namespace) -> int:
 
 def _eval_tracking(args: argparse.Namespace) -> int:
     from puppetcap.capture.evaluate import DEFAULT_CLIPS, evaluate_tracking
+    from puppetcap.paths import resolve_data_dir
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import StudioSettings
 

@@ -6,13 +6,14 @@ import argparse
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cv2
-from numpy.typing import NDArray
 from rich.console import Console
 
 from puppetcap.capture.errors import CaptureError
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
 
 _err = Console(stderr=True)
 
@@ -82,6 +83,8 @@ def _markers(args: argparse.Namespace) -> int:
 
 
 def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
+    import cv2
+
     if not directory.is_dir():
         raise FileNotFoundError(2, "No such directory", str(directory))
     files = sorted(
@@ -107,6 +110,8 @@ def _video_frames(path: Path, every: int) -> Iterator[NDArray[Any]]:
 
 
 def _camera_frames(index: int, every: int, views: int) -> Iterator[NDArray[Any]]:
+    import cv2
+
     capture = cv2.VideoCapture(index)
     if not capture.isOpened():
         raise CaptureError(f"cannot open camera {index}", token=f"--camera {index}")

@@ -5,14 +5,35 @@
 - :mod:`puppetcap.data.cli` -- the ``data fetch cmu`` command.
 """
 
-from puppetcap.data.cmu_index import (
-    normalize_trial_id,
-    read_cmu_index,
-    read_labels,
-    trials_of_subjects,
-)
-from puppetcap.data.errors import CmuIndexError, DataError, HttpStatusError
-from puppetcap.data.fetch import FetchResult, download, fetch_cmu, select_trials
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.data.cmu_index import (
+        normalize_trial_id,
+        read_cmu_index,
+        read_labels,
+        trials_of_subjects,
+    )
+    from puppetcap.data.errors import CmuIndexError, DataError, HttpStatusError
+    from puppetcap.data.fetch import FetchResult, download, fetch_cmu, select_trials
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "normalize_trial_id": "puppetcap.data.cmu_index",
+    "read_cmu_index": "puppetcap.data.cmu_index",
+    "read_labels": "puppetcap.data.cmu_index",
+    "trials_of_subjects": "puppetcap.data.cmu_index",
+    "CmuIndexError": "puppetcap.data.errors",
+    "DataError": "puppetcap.data.errors",
+    "HttpStatusError": "puppetcap.data.errors",
+    "FetchResult": "puppetcap.data.fetch",
+    "download": "puppetcap.data.fetch",
+    "fetch_cmu": "puppetcap.data.fetch",
+    "select_trials": "puppetcap.data.fetch",
+}
 
 __all__ = [
     "CmuIndexError",
@@ -27,3 +48,13 @@ __all__ = [
     "select_trials",
     "trials_of_subjects",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

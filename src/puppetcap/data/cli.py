@@ -15,16 +15,7 @@ from typing import TYPE_CHECKING
 
 from rich.console import Console
 
-from puppetcap.data.cmu_index import read_cmu_index
 from puppetcap.data.errors import DataError
-from puppetcap.data.fetch import (
-    DEFAULT_BASE_URL,
-    check_base_url,
-    default_dest,
-    fetch_cmu,
-    find_index,
-    select_trials,
-)
 
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
@@ -40,7 +31,14 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         "cmu",
         help="CMU motion capture database (ASF/AMC)",
         description="Download CMU ASF/AMC trials (resumable) with their descriptions.",
+        arguments=_cmu_arguments,
     )
+    cmu.set_defaults(handler=run_fetch_cmu)
+
+
+def _cmu_arguments(cmu: argparse.ArgumentParser) -> None:
+    from puppetcap.data.fetch import DEFAULT_BASE_URL
+
     which = cmu.add_mutually_exclusive_group(required=True)
     which.add_argument("--trials", metavar="LIST", help="trial ids, e.g. 02_01,10_01")
     which.add_argument("--subjects", metavar="LIST", help="subject numbers, e.g. 2,10")
@@ -62,7 +60,6 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     cmu.add_argument(
         "--retries", type=int, default=3, help="resumes of a dropped download (default 3)"
     )
-    cmu.set_defaults(handler=run_fetch_cmu)
 
 
 def _split(text: str) -> list[str]:
@@ -82,6 +79,15 @@ def _subjects(text: str) -> list[int]:
 
 def run_fetch_cmu(args: argparse.Namespace) -> int:
     """Handler of ``data fetch cmu``; returns the exit code."""
+    from puppetcap.data.cmu_index import read_cmu_index
+    from puppetcap.data.fetch import (
+        check_base_url,
+        default_dest,
+        fetch_cmu,
+        find_index,
+        select_trials,
+    )
+
     if not args.timeout > 0:
         raise DataError(f"--timeout: expected a positive number of seconds, found {args.timeout}")
     if args.retries < 0:

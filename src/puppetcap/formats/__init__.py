@@ -5,18 +5,41 @@ pick the format from the file extension; :mod:`puppetcap.formats.bvh` reads and 
 BVH exactly as written.
 """
 
-from puppetcap.formats.bvh import (
-    BvhFile,
-    BvhJoint,
-    BvhParseError,
-    bvh_from_motion,
-    load_bvh,
-    parse_bvh,
-    read_bvh,
-    use_compiled_reader,
-    write_bvh,
-)
-from puppetcap.formats.io import FormatError, find_motion_files, load_motion, save_motion
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.formats.bvh import (
+        BvhFile,
+        BvhJoint,
+        BvhParseError,
+        bvh_from_motion,
+        load_bvh,
+        parse_bvh,
+        read_bvh,
+        use_compiled_reader,
+        write_bvh,
+    )
+    from puppetcap.formats.io import FormatError, find_motion_files, load_motion, save_motion
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "BvhFile": "puppetcap.formats.bvh",
+    "BvhJoint": "puppetcap.formats.bvh",
+    "BvhParseError": "puppetcap.formats.bvh",
+    "bvh_from_motion": "puppetcap.formats.bvh",
+    "load_bvh": "puppetcap.formats.bvh",
+    "parse_bvh": "puppetcap.formats.bvh",
+    "read_bvh": "puppetcap.formats.bvh",
+    "use_compiled_reader": "puppetcap.formats.bvh",
+    "write_bvh": "puppetcap.formats.bvh",
+    "FormatError": "puppetcap.formats.io",
+    "find_motion_files": "puppetcap.formats.io",
+    "load_motion": "puppetcap.formats.io",
+    "save_motion": "puppetcap.formats.io",
+}
 
 __all__ = [
     "BvhFile",
@@ -33,3 +56,13 @@ __all__ = [
     "use_compiled_reader",
     "write_bvh",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

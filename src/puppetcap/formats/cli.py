@@ -15,17 +15,16 @@ import json
 import sys
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from puppetcap.errors import PuppetcapError
-from puppetcap.formats.bvh import BvhFile, bvh_from_motion, read_bvh, write_bvh
-from puppetcap.formats.io import WRITE_EXTENSIONS, FormatError, load_motion
-from puppetcap.skeleton.kinematics import end_site_positions, forward_kinematics, resample
-from puppetcap.skeleton.model import Motion
+
+if TYPE_CHECKING:
+    from puppetcap.formats.bvh import BvhFile
+    from puppetcap.skeleton.model import Motion
 
 #: Decimal places of converted or resampled channel values (degrees, file units).
 DEFAULT_PRECISION = 6
@@ -126,6 +125,10 @@ def summarise(
         duration_s, metres_per_unit, bbox_min_units, bbox_max_units, bbox_min_m,
         bbox_max_m, size_m`` and, for BVH, ``channels`` and ``n_channels``.
     """
+    import numpy as np
+
+    from puppetcap.skeleton.kinematics import end_site_positions, forward_kinematics
+
     pose = forward_kinematics(motion)
     points = [pose.positions.reshape(-1, 3)]
     points += [p.reshape(-1, 3) for p in end_site_positions(motion, pose).values()]
@@ -207,6 +210,9 @@ def _print_summary(summary: dict[str, Any]) -> None:
 def _load(
     path: Path, asf: Path | None, metres_per_unit: float | None
 ) -> tuple[Motion, BvhFile | None]:
+    from puppetcap.formats.bvh import read_bvh
+    from puppetcap.formats.io import load_motion
+
     _check_unit(metres_per_unit)
     if path.suffix.lower() == ".bvh":
         if not path.is_file():
@@ -236,6 +242,10 @@ def run_info(args: argparse.Namespace) -> int:
 
 def run_convert(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap convert``."""
+    from puppetcap.formats.bvh import bvh_from_motion, write_bvh
+    from puppetcap.formats.io import WRITE_EXTENSIONS, FormatError
+    from puppetcap.skeleton.kinematics import resample
+
     output: Path = args.output
     if output.suffix.lower() not in WRITE_EXTENSIONS:
         raise FormatError(

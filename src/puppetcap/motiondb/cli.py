@@ -20,12 +20,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from puppetcap.errors import PuppetcapError
-from puppetcap.formats.io import find_motion_files
-from puppetcap.motiondb.build import DEFAULT_FPS, BuildReport, add_files, build_database
-from puppetcap.motiondb.storage import MotionDb, remove_motions
 
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
+    from puppetcap.motiondb.build import BuildReport
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
@@ -36,17 +34,7 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         help="build a motion database from BVH / ASF+AMC files and folders",
         description="Convert each motion to the rig's joint angles at a common rate and store "
         "it with its description and class.",
-    )
-    build.add_argument("sources", nargs="+", metavar="SOURCE", help="files or folders")
-    build.add_argument("-o", "--output", required=True, metavar="DB", type=Path)
-    build.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
-    build.add_argument("--fps", type=float, default=DEFAULT_FPS, help="database frame rate")
-    build.add_argument(
-        "--labels",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="CSV with columns trial, description[, class]",
+        arguments=_build_arguments,
     )
     build.set_defaults(handler=run_build)
 
@@ -68,11 +56,29 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     info.set_defaults(handler=run_info)
 
 
+def _build_arguments(build: argparse.ArgumentParser) -> None:
+    from puppetcap.motiondb.build import DEFAULT_FPS
+
+    build.add_argument("sources", nargs="+", metavar="SOURCE", help="files or folders")
+    build.add_argument("-o", "--output", required=True, metavar="DB", type=Path)
+    build.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
+    build.add_argument("--fps", type=float, default=DEFAULT_FPS, help="database frame rate")
+    build.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="CSV with columns trial, description[, class]",
+    )
+
+
 def _progress_files(
     sources: list[str],
     verb: str,
     work: Callable[[list[Path], Callable[[Path], None]], BuildReport],
 ) -> BuildReport:
+    from puppetcap.formats.io import find_motion_files
+
     files = find_motion_files(sources)
     if not files:
         raise PuppetcapError(f"no .bvh or .amc files found in {', '.join(sources)}")
@@ -103,6 +109,8 @@ def _report(report: BuildReport, verb: str) -> int:
 
 def run_build(args: argparse.Namespace) -> int:
     """``db build``."""
+    from puppetcap.motiondb.build import build_database
+
     report = _progress_files(
         args.sources,
         "indexing",
@@ -125,6 +133,8 @@ def run_build(args: argparse.Namespace) -> int:
 
 def run_add(args: argparse.Namespace) -> int:
     """``db add``."""
+    from puppetcap.motiondb.build import add_files
+
     report = _progress_files(
         args.sources,
         "adding",
@@ -137,6 +147,8 @@ def run_add(args: argparse.Namespace) -> int:
 
 def run_remove(args: argparse.Namespace) -> int:
     """``db remove``."""
+    from puppetcap.motiondb.storage import remove_motions
+
     removed = remove_motions(args.db, args.ids)
     for r in removed:
         sys.stdout.write(f"removed {r.id} {r.trial} ({r.label})\n")
@@ -145,6 +157,8 @@ def run_remove(args: argparse.Namespace) -> int:
 
 def run_info(args: argparse.Namespace) -> int:
     """``db info``."""
+    from puppetcap.motiondb.storage import MotionDb
+
     db = MotionDb(args.db)
     summary = db.summary()
     motions = [

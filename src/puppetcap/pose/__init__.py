@@ -10,16 +10,36 @@ Conventions: camera frame (OpenCV), metres, radians, column vectors, ``a_from_b`
 in the layout of :mod:`puppetcap.rig.kinematics` (Euler YXZ; hinges ``(angle, 0, 0)``).
 """
 
-from puppetcap.pose.solver import (
-    METHODS,
-    PoseError,
-    rig_arrays,
-    segment_poses_from_markers,
-    solve_pose,
-    solve_poses,
-)
-from puppetcap.pose.states import JointState, PoseFrame
-from puppetcap.pose.tracker import PoseTracker, track_poses
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.pose.solver import (
+        METHODS,
+        PoseError,
+        rig_arrays,
+        segment_poses_from_markers,
+        solve_pose,
+        solve_poses,
+    )
+    from puppetcap.pose.states import JointState, PoseFrame
+    from puppetcap.pose.tracker import PoseTracker, track_poses
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "METHODS": "puppetcap.pose.solver",
+    "PoseError": "puppetcap.pose.solver",
+    "rig_arrays": "puppetcap.pose.solver",
+    "segment_poses_from_markers": "puppetcap.pose.solver",
+    "solve_pose": "puppetcap.pose.solver",
+    "solve_poses": "puppetcap.pose.solver",
+    "JointState": "puppetcap.pose.states",
+    "PoseFrame": "puppetcap.pose.states",
+    "PoseTracker": "puppetcap.pose.tracker",
+    "track_poses": "puppetcap.pose.tracker",
+}
 
 __all__ = [
     "METHODS",
@@ -33,3 +53,13 @@ __all__ = [
     "solve_poses",
     "track_poses",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

@@ -6,16 +6,15 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from puppetcap.pose.evaluate import OcclusionRow, evaluate_occlusion
-from puppetcap.pose.solver import PoseError
-from puppetcap.pose.synthetic import MarkerNoise
-from puppetcap.rig.model import load_rig
+if TYPE_CHECKING:
+    from puppetcap.pose.evaluate import OcclusionRow
+    from puppetcap.pose.synthetic import MarkerNoise
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
@@ -53,6 +52,11 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 def parse_noise(text: str) -> MarkerNoise:
     """``"MM,DEG"`` (or ``"0"``) to a :class:`MarkerNoise`; PoseError naming the option."""
+    import numpy as np
+
+    from puppetcap.pose.solver import PoseError
+    from puppetcap.pose.synthetic import MarkerNoise
+
     parts = [p.strip() for p in text.split(",")]
     try:
         values = [float(p) for p in parts]
@@ -71,6 +75,7 @@ def _fmt(value: float | None) -> str:
 
 def _plot(rows: list[OcclusionRow], path: str) -> None:
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -104,6 +109,9 @@ def _plot(rows: list[OcclusionRow], path: str) -> None:
 
 def _occlusion(args: argparse.Namespace) -> int:
     from puppetcap.formats.io import find_motion_files, load_motion
+    from puppetcap.pose.evaluate import evaluate_occlusion
+    from puppetcap.pose.solver import PoseError
+    from puppetcap.rig.model import load_rig
 
     noise = parse_noise(args.noise)
     if args.frames < 1 or args.triples < 1:

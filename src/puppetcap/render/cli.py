@@ -15,20 +15,13 @@ import argparse
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from puppetcap.formats.gltf import load_gltf_skeleton, read_animation
-from puppetcap.render.preview import (
-    OUTPUT_SUFFIXES,
-    RenderError,
-    Subject,
-    character_subject,
-    skeleton_subject,
-    write_preview,
-)
-from puppetcap.retarget.sources import MODEL_SUFFIXES, load_source_motion
+if TYPE_CHECKING:
+    from puppetcap.render.preview import Subject
 
 _SIZE = re.compile(r"^(\d+)[xX](\d+)$")
 
@@ -81,6 +74,8 @@ def parse_size(text: str) -> tuple[int, int]:
     RenderError
         If the text is not WxH with both between 16 and 8192.
     """
+    from puppetcap.render.preview import RenderError
+
     match = _SIZE.match(text.strip())
     if not match:
         raise RenderError(f"--size: expected WxH such as 640x480, got {text!r}", token="--size")
@@ -94,6 +89,10 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
     """What to draw for the INPUT argument."""
+    from puppetcap.formats.gltf import load_gltf_skeleton, read_animation
+    from puppetcap.render.preview import character_subject, skeleton_subject
+    from puppetcap.retarget.sources import MODEL_SUFFIXES, load_source_motion
+
     path = Path(input_)
     if db is None and path.suffix.lower() in MODEL_SUFFIXES:
         doc, rig = load_gltf_skeleton(path)
@@ -104,6 +103,8 @@ def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
 
 def run_render(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap render``."""
+    from puppetcap.render.preview import OUTPUT_SUFFIXES, RenderError, write_preview
+
     size = parse_size(args.size)
     if args.output.suffix.lower() not in OUTPUT_SUFFIXES:
         raise RenderError(

@@ -7,15 +7,33 @@ feet (:mod:`puppetcap.retarget.contacts`). :mod:`puppetcap.retarget.timewarp` re
 motion to a puppet track.
 """
 
-from puppetcap.retarget.bone_map import (
-    CANONICAL_JOINTS,
-    REQUIRED_JOINTS,
-    automatic_bone_map,
-    bone_map,
-    load_map_file,
-)
-from puppetcap.retarget.core import RetargetResult, retarget
-from puppetcap.retarget.errors import RetargetError
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.retarget.bone_map import (
+        CANONICAL_JOINTS,
+        REQUIRED_JOINTS,
+        automatic_bone_map,
+        bone_map,
+        load_map_file,
+    )
+    from puppetcap.retarget.core import RetargetResult, retarget
+    from puppetcap.retarget.errors import RetargetError
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "CANONICAL_JOINTS": "puppetcap.retarget.bone_map",
+    "REQUIRED_JOINTS": "puppetcap.retarget.bone_map",
+    "automatic_bone_map": "puppetcap.retarget.bone_map",
+    "bone_map": "puppetcap.retarget.bone_map",
+    "load_map_file": "puppetcap.retarget.bone_map",
+    "RetargetResult": "puppetcap.retarget.core",
+    "retarget": "puppetcap.retarget.core",
+    "RetargetError": "puppetcap.retarget.errors",
+}
 
 __all__ = [
     "CANONICAL_JOINTS",
@@ -27,3 +45,13 @@ __all__ = [
     "load_map_file",
     "retarget",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

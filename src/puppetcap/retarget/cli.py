@@ -17,13 +17,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from puppetcap.formats.gltf import add_animation, write_gltf
-from puppetcap.formats.io import save_motion
-from puppetcap.retarget.bone_map import load_map_file
-from puppetcap.retarget.core import retarget
 from puppetcap.retarget.errors import RetargetError
-from puppetcap.retarget.sources import frame_range_ok, load_source_motion, load_target
-from puppetcap.skeleton.kinematics import resample
 
 OUTPUT_SUFFIXES = (".glb", ".gltf", ".bvh")
 
@@ -81,6 +75,13 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 def run_retarget(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap retarget``."""
+    from puppetcap.formats.gltf import add_animation, write_gltf
+    from puppetcap.formats.io import save_motion
+    from puppetcap.retarget.bone_map import load_map_file
+    from puppetcap.retarget.core import retarget
+    from puppetcap.retarget.sources import frame_range_ok, load_source_motion, load_target
+    from puppetcap.skeleton.kinematics import resample
+
     out_suffix = args.output.suffix.lower()
     if out_suffix not in OUTPUT_SUFFIXES:
         raise RetargetError(

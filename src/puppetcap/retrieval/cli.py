@@ -19,41 +19,45 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from puppetcap.motiondb.storage import MotionDb
-from puppetcap.retrieval.evaluate import VIAS, EvalRow, evaluate, paper_figure
-from puppetcap.retrieval.features import compute_features
-from puppetcap.retrieval.query import load_query, parse_frames
-from puppetcap.retrieval.reference import dtw_reference
-from puppetcap.retrieval.search import (
-    DEFAULT_VARIANT,
-    MODES,
-    VARIANTS,
-    Query,
-    RetrievalError,
-    SearchEngine,
-    SearchStats,
-    Variant,
-    get_variant,
-)
-
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
+    from puppetcap.motiondb.storage import MotionDb
+    from puppetcap.retrieval.evaluate import EvalRow
+    from puppetcap.retrieval.search import Query, SearchEngine, SearchStats, Variant
 
 DEFAULT_CLASSES = "walk,kick,throw"
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
-    """Add ``search`` and ``eval retrieval``."""
+    """Add ``search`` and ``eval retrieval``.
+
+    Their options list the variants and modes of :mod:`puppetcap.retrieval.search` (which
+    compiles the DTW kernels), so the arguments are added only when the command is used.
+    """
     search = commands.add_parser(
         "search",
         help="find the database motions closest to a puppet query",
         description="Index by moved joints, DTW with a Canberra local cost, rank.",
+        arguments=_search_arguments,
     )
+    search.set_defaults(handler=run_search)
+
+    ev = groups.group("eval").add_parser(
+        "retrieval",
+        help="leave-one-out retrieval accuracy with synthetic puppet input",
+        description="Top-1/top-3 accuracy per class, mode and occlusion beside the paper's.",
+        arguments=_eval_arguments,
+    )
+    ev.set_defaults(handler=run_eval)
+
+
+def _search_arguments(search: argparse.ArgumentParser) -> None:
+    from puppetcap.retrieval.search import DEFAULT_VARIANT, MODES, VARIANTS
+
     search.add_argument("query", metavar="QUERY", type=Path, help="track .json, .bvh or .amc")
     search.add_argument("--db", required=True, type=Path, metavar="DB")
     search.add_argument("--top", type=int, default=5, metavar="K")
@@ -78,13 +82,12 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         metavar="OUT.png",
         help="query vs best match angle curves and the warping path",
     )
-    search.set_defaults(handler=run_search)
 
-    ev = groups.group("eval").add_parser(
-        "retrieval",
-        help="leave-one-out retrieval accuracy with synthetic puppet input",
-        description="Top-1/top-3 accuracy per class, mode and occlusion beside the paper's.",
-    )
+
+def _eval_arguments(ev: argparse.ArgumentParser) -> None:
+    from puppetcap.retrieval.evaluate import VIAS
+    from puppetcap.retrieval.search import DEFAULT_VARIANT, MODES, VARIANTS
+
     ev.add_argument("--db", required=True, type=Path, metavar="DB")
     ev.add_argument(
         "--classes",
@@ -104,11 +107,14 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     ev.add_argument("--max-clips", type=int, default=None, help="at most N clips per class")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
-    ev.set_defaults(handler=run_eval)
 
 
 def run_search(args: argparse.Namespace) -> int:
     """``search``."""
+    from puppetcap.motiondb.storage import MotionDb
+    from puppetcap.retrieval.query import load_query, parse_frames
+    from puppetcap.retrieval.search import SearchEngine, SearchStats, get_variant
+
     variant = get_variant(args.variant)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
@@ -166,7 +172,11 @@ def run_search(args: argparse.Namespace) -> int:
 def _plot_best(
     path: Path, engine: SearchEngine, q: Query, v: Variant, motion_id: int, stats: SearchStats
 ) -> None:
+    import numpy as np
+
+    from puppetcap.retrieval.features import compute_features
     from puppetcap.retrieval.plots import plot_match
+    from puppetcap.retrieval.reference import dtw_reference
 
     db = engine.db
     chosen = np.zeros(db.n_joints, dtype=bool)
@@ -194,6 +204,8 @@ def _plot_best(
 
 
 def _classes(db: MotionDb, text: str) -> list[str]:
+    from puppetcap.retrieval.search import RetrievalError
+
     if text == "all5":
         counts: dict[str, int] = {}
         for r in db.records:
@@ -214,6 +226,16 @@ def _classes(db: MotionDb, text: str) -> list[str]:
 
 def run_eval(args: argparse.Namespace) -> int:
     """``eval retrieval``."""
+    from puppetcap.motiondb.storage import MotionDb
+    from puppetcap.retrieval.evaluate import evaluate, paper_figure
+    from puppetcap.retrieval.search import (
+        MODES,
+        VARIANTS,
+        RetrievalError,
+        SearchEngine,
+        get_variant,
+    )
+
     db = MotionDb(args.db)
     engine = SearchEngine(db)
     classes = _classes(db, args.classes)

@@ -14,37 +14,73 @@ Conventions: metres, radians, column vectors, ``a_from_b``; at the rest pose eve
 frame is parallel to the root's (humanoids: T-pose, x left, y up, z forward).
 """
 
-from puppetcap.rig.calibrate import CalibrationReport, calibrate_rig
-from puppetcap.rig.kinematics import (
-    forward_kinematics,
-    hinge_angle,
-    invert_transform,
-    joint_angles_from_rotations,
-    joint_quaternions,
-    joint_rotations_from_angles,
-    joint_rotations_from_poses,
-    rest_pose,
-    transform,
-)
-from puppetcap.rig.mapping import (
-    HUMANOID_SEGMENTS,
-    MotionMappingError,
-    RigPose,
-    detect_family,
-    joint_angles_from_motion,
-    joint_quaternions_from_motion,
-    motion_mapping,
-    rig_pose_from_motion,
-)
-from puppetcap.rig.model import (
-    MARKER_DICTIONARIES,
-    Rig,
-    RigError,
-    Segment,
-    builtin_rig_names,
-    load_rig,
-    save_rig,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.rig.calibrate import CalibrationReport, calibrate_rig
+    from puppetcap.rig.kinematics import (
+        forward_kinematics,
+        hinge_angle,
+        invert_transform,
+        joint_angles_from_rotations,
+        joint_quaternions,
+        joint_rotations_from_angles,
+        joint_rotations_from_poses,
+        rest_pose,
+        transform,
+    )
+    from puppetcap.rig.mapping import (
+        HUMANOID_SEGMENTS,
+        MotionMappingError,
+        RigPose,
+        detect_family,
+        joint_angles_from_motion,
+        joint_quaternions_from_motion,
+        motion_mapping,
+        rig_pose_from_motion,
+    )
+    from puppetcap.rig.model import (
+        MARKER_DICTIONARIES,
+        Rig,
+        RigError,
+        Segment,
+        builtin_rig_names,
+        load_rig,
+        save_rig,
+    )
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "CalibrationReport": "puppetcap.rig.calibrate",
+    "calibrate_rig": "puppetcap.rig.calibrate",
+    "forward_kinematics": "puppetcap.rig.kinematics",
+    "hinge_angle": "puppetcap.rig.kinematics",
+    "invert_transform": "puppetcap.rig.kinematics",
+    "joint_angles_from_rotations": "puppetcap.rig.kinematics",
+    "joint_quaternions": "puppetcap.rig.kinematics",
+    "joint_rotations_from_angles": "puppetcap.rig.kinematics",
+    "joint_rotations_from_poses": "puppetcap.rig.kinematics",
+    "rest_pose": "puppetcap.rig.kinematics",
+    "transform": "puppetcap.rig.kinematics",
+    "HUMANOID_SEGMENTS": "puppetcap.rig.mapping",
+    "MotionMappingError": "puppetcap.rig.mapping",
+    "RigPose": "puppetcap.rig.mapping",
+    "detect_family": "puppetcap.rig.mapping",
+    "joint_angles_from_motion": "puppetcap.rig.mapping",
+    "joint_quaternions_from_motion": "puppetcap.rig.mapping",
+    "motion_mapping": "puppetcap.rig.mapping",
+    "rig_pose_from_motion": "puppetcap.rig.mapping",
+    "MARKER_DICTIONARIES": "puppetcap.rig.model",
+    "Rig": "puppetcap.rig.model",
+    "RigError": "puppetcap.rig.model",
+    "Segment": "puppetcap.rig.model",
+    "builtin_rig_names": "puppetcap.rig.model",
+    "load_rig": "puppetcap.rig.model",
+    "save_rig": "puppetcap.rig.model",
+}
 
 __all__ = [
     "HUMANOID_SEGMENTS",
@@ -74,3 +110,13 @@ __all__ = [
     "save_rig",
     "transform",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

@@ -5,13 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
-
-from puppetcap.rig.calibrate import calibrate_rig
-from puppetcap.rig.model import RigError, builtin_rig_names, load_rig, save_rig
-from puppetcap.skeleton.rotations import matrix_angle
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
@@ -46,6 +41,8 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 
 def _list(args: argparse.Namespace) -> int:
+    from puppetcap.rig.model import builtin_rig_names, load_rig
+
     console = Console()
     for name in builtin_rig_names():
         rig = load_rig(name)
@@ -63,6 +60,7 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
+    from puppetcap.rig.model import load_rig
     from puppetcap.rig.plot import plot_rig
 
     plot_rig(load_rig(args.rig), args.output)
@@ -70,7 +68,12 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from puppetcap.pose.track import read_track
+    from puppetcap.rig.calibrate import calibrate_rig
+    from puppetcap.rig.model import RigError, load_rig, save_rig
+    from puppetcap.skeleton.rotations import matrix_angle
 
     track = read_track(args.track)
     rig = load_rig(args.rig if args.rig is not None else track.rig)

@@ -1,12 +1,29 @@
 """Skeletons, motions, rotations and forward kinematics (stage 2 of the data flow)."""
 
-from puppetcap.skeleton.kinematics import (
-    WorldPose,
-    end_site_positions,
-    forward_kinematics,
-    resample,
-)
-from puppetcap.skeleton.model import Motion, Skeleton, rest_motion
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from puppetcap.skeleton.kinematics import (
+        WorldPose,
+        end_site_positions,
+        forward_kinematics,
+        resample,
+    )
+    from puppetcap.skeleton.model import Motion, Skeleton, rest_motion
+
+#: Module of each public name, imported on first use (importing a submodule stays cheap).
+_HOMES = {
+    "WorldPose": "puppetcap.skeleton.kinematics",
+    "end_site_positions": "puppetcap.skeleton.kinematics",
+    "forward_kinematics": "puppetcap.skeleton.kinematics",
+    "resample": "puppetcap.skeleton.kinematics",
+    "Motion": "puppetcap.skeleton.model",
+    "Skeleton": "puppetcap.skeleton.model",
+    "rest_motion": "puppetcap.skeleton.model",
+}
 
 __all__ = [
     "Motion",
@@ -17,3 +34,13 @@ __all__ = [
     "resample",
     "rest_motion",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name``, imported from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value

@@ -1,0 +1,141 @@
+"""Building the ``puppetcap`` command line imports no heavy module (numba, SciPy, OpenCV).
+
+``puppetcap --help`` and every command pay for building the parser, so the stage ``cli``
+modules import their libraries inside the handlers. Which modules a fresh interpreter has
+loaded is checked in a subprocess (this test process has imported everything already).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pytest
+
+from puppetcap.cli import CommandParser, build_parser
+from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS
+
+#: Modules whose import costs far more than parsing: the numba and DTW kernels, SciPy,
+#: OpenCV, matplotlib.
+HEAVY = ("numba", "scipy", "cv2", "matplotlib", "puppetcap.retrieval.dtw")
+
+#: Run ``main(argv)`` in a fresh interpreter; print the exit code, the help text and which
+#: HEAVY modules were loaded (after importing the stage packages first, when asked, so
+#: that only what the ``cli`` modules add is counted).
+_PROBE = """
+import contextlib, importlib, importlib.util, io, json, sys
+from puppetcap.cli import STAGES, main
+argv, heavy, packages_first = json.loads(sys.argv[1])
+if packages_first:
+    for stage in STAGES:
+        if importlib.util.find_spec(f"puppetcap.{stage}") is not None:
+            importlib.import_module(f"puppetcap.{stage}")
+before = [m for m in heavy if m in sys.modules]
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+after = [m for m in heavy if m in sys.modules]
+print(json.dumps({"code": code, "help": out.getvalue(), "before": before, "after": after}))
+"""
+
+#: Commands whose ``--help`` must stay cheap. ``search`` and ``eval retrieval`` list the
+#: variants of :mod:`puppetcap.retrieval.search` in their options, so they import it when
+#: used (see :func:`test_search_options_are_added_when_the_command_is_used`).
+COMMANDS = [
+    ["info"],
+    ["convert"],
+    ["data", "fetch", "cmu"],
+    ["rig", "calibrate"],
+    ["detect"],
+    ["track"],
+    ["markers"],
+    ["calibrate-camera"],
+    ["simulate"],
+    ["eval"],
+    ["eval", "tracking"],
+    ["eval", "occlusion"],
+    ["db", "build"],
+    ["db", "info"],
+    ["retarget"],
+    ["render"],
+]
+
+
+def probe(argv: list[str], heavy: tuple[str, ...], *, packages_first: bool = False) -> dict:
+    """Exit code, stdout and loaded heavy modules of ``puppetcap ARGV`` in a new process."""
+    result = subprocess.run(
+        [sys.executable, "-c", _PROBE, json.dumps([argv, heavy, packages_first])],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.splitlines()[-1])
+
+
+def test_help_imports_no_heavy_module() -> None:
+    shown = probe(["--help"], HEAVY)
+    assert shown["code"] == 0
+    assert "usage: puppetcap" in shown["help"]
+    assert "search" in shown["help"]
+    assert shown["after"] == []
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_command_help_adds_no_heavy_module(command: list[str]) -> None:
+    shown = probe([*command, "--help"], HEAVY, packages_first=True)
+    assert shown["code"] == 0
+    assert f"usage: puppetcap {' '.join(command)}" in shown["help"]
+    assert shown["after"] == shown["before"]
+
+
+def test_search_options_are_added_when_the_command_is_used() -> None:
+    search = "puppetcap.retrieval.search"
+    top = probe(["--help"], (search,))
+    assert top["after"] == []
+    used = probe(["search", "--help"], (search,))
+    assert used["code"] == 0
+    assert used["after"] == [search]
+    assert "{" + ",".join(sorted(VARIANTS)) + "}" in " ".join(used["help"].split())
+    args = build_parser().parse_args(["search", "q.json", "--db", "DB", "--variant", "paper"])
+    assert (args.variant, args.mode, args.top, args.handler.__name__) == (
+        "paper",
+        "keyframe",
+        5,
+        "run_search",
+    )
+    args = build_parser().parse_args(["eval", "retrieval", "--db", "DB"])
+    assert (args.variant, args.via, args.handler.__name__) == (
+        DEFAULT_VARIANT,
+        "direct",
+        "run_eval",
+    )
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["search", "q.json", "--db", "DB", "--variant", "no-such"])
+    assert exc.value.code == 2
+
+
+def test_command_parser_adds_arguments_once_on_first_use() -> None:
+    calls: list[argparse.ArgumentParser] = []
+
+    def fill(parser: argparse.ArgumentParser) -> None:
+        calls.append(parser)
+        parser.add_argument("--count", type=int, default=3)
+
+    parser = CommandParser(prog="tool")
+    commands = parser.add_subparsers(dest="command", required=True)
+    sub = commands.add_parser("run", help="run it", arguments=fill)
+    assert "run it" in parser.format_help()
+    assert calls == []
+    assert parser.parse_args(["run", "--count", "5"]).count == 5
+    assert parser.parse_args(["run"]).count == 3
+    assert calls == [sub]
+    fresh = CommandParser(prog="tool run", arguments=fill)
+    assert "--count COUNT" in fresh.format_usage()
+    assert calls == [sub, fresh]
