@@ -181,6 +181,45 @@ def test_track_file_query(engine: SearchEngine, tmp_path: Path) -> None:
     assert db.record(best[0].motion_id).label == "kick"
 
 
+def test_continuous_track_file_is_smoothed(
+    engine: SearchEngine, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = engine.db
+    record = next(r for r in db.records if r.trial == "10_04")
+    truth = np.asarray(db.angles(record.id), dtype=np.float64)[30:90]
+    truth[:, 0] = 0.0  # the puppet faces the camera
+    model = HumanModel(marker_rotation_noise_deg=3.0)
+    cfm = observe_direct(engine.rig, truth, 0, np.random.default_rng(4), model)
+    hidden = engine.rig.index("forearm_l")
+    frames = tuple(
+        TrackFrame(
+            k / db.fps,
+            tuple(
+                MarkerObservation(engine.rig.marker_ids[s], cfm[k, s])
+                for s in range(engine.rig.n_segments)
+                if not (s == hidden and 20 <= k < 25)
+            ),
+        )
+        for k in range(len(truth))
+    )
+    path = tmp_path / "walk.json"
+    write_track(path, Track("humanoid-10", db.fps, frames))
+    smoothed = load_query(path, engine.rig, db.fps, "continuous")
+    raw = load_query(path, engine.rig, db.fps, "continuous", smooth=False)
+    np.testing.assert_array_equal(smoothed.known, raw.known)
+    assert not smoothed.known[20:25, hidden].any() and smoothed.known.sum() > 0.9 * raw.known.size
+    # the smoothed track is nearer the performance (non-root joints, known frames)
+    error = {}
+    for name, query in (("smoothed", smoothed), ("raw", raw)):
+        diff = np.abs((query.angles - truth + np.pi) % (2 * np.pi) - np.pi)[:, 1:]
+        error[name] = np.median(diff[query.known[:, 1:]])
+    assert error["smoothed"] < 0.8 * error["raw"]
+    for flag in ([], ["--no-smooth"]):
+        argv = ["search", str(path), "--db", str(db.path), "--mode", "continuous", "--json"]
+        assert main(argv + flag) == 0
+        assert json.loads(capsys.readouterr().out)[0]["class"] == "walk"
+
+
 def test_search_cli_json_and_plot(
     shared_db: MotionDb, data_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -74,6 +74,12 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
     search.add_argument(
         "--frames", default=None, metavar="A:B", help="database-rate frame window of a motion file"
     )
+    search.add_argument(
+        "--no-smooth",
+        dest="smooth",
+        action="store_false",
+        help="continuous track files: search the raw track (default: smoothed without lag)",
+    )
     search.add_argument("--json", action="store_true")
     search.add_argument(
         "--plot",
@@ -85,7 +91,7 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
 
 
 def _eval_arguments(ev: argparse.ArgumentParser) -> None:
-    from puppetcap.retrieval.evaluate import VIAS
+    from puppetcap.retrieval.evaluate import PROTOCOLS, VIAS
     from puppetcap.retrieval.search import DEFAULT_VARIANT, MODES, VARIANTS
 
     ev.add_argument("--db", required=True, type=Path, metavar="DB")
@@ -98,6 +104,13 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     ev.add_argument("--occlude", type=int, choices=(0, 2), default=None)
     ev.add_argument("--via", choices=VIAS, default="direct")
     ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument(
+        "--protocol",
+        choices=PROTOCOLS,
+        default=PROTOCOLS[0],
+        help="leave-one-out: another clip of the class must come first (default); "
+        "in-database: the paper's, the copied clip itself must come back",
+    )
     ev.add_argument(
         "--variant",
         default=DEFAULT_VARIANT,
@@ -119,7 +132,9 @@ def run_search(args: argparse.Namespace) -> int:
     db = MotionDb(args.db)
     engine = SearchEngine(db)
     frames = parse_frames(args.frames) if args.frames is not None else None
-    query = load_query(args.query, engine.rig, db.fps, args.mode, args.keyframes, frames)
+    query = load_query(
+        args.query, engine.rig, db.fps, args.mode, args.keyframes, frames, smooth=args.smooth
+    )
     stats = SearchStats()
     matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
     results = []
@@ -268,11 +283,16 @@ def run_eval(args: argparse.Namespace) -> int:
             repeats=args.repeats,
             progress=lambda: progress.advance(task),
             max_clips=args.max_clips,
+            protocol=args.protocol,
         )
     if args.plot is not None:
         from puppetcap.retrieval.plots import plot_accuracy
 
-        plot_accuracy(args.plot, rows, f"retrieval accuracy, via {args.via}, seed {args.seed}")
+        plot_accuracy(
+            args.plot,
+            rows,
+            f"retrieval accuracy, {args.protocol}, via {args.via}, seed {args.seed}",
+        )
     if args.json:
         sys.stdout.write(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=2) + "\n")
         return 0
@@ -286,7 +306,7 @@ def run_eval(args: argparse.Namespace) -> int:
         "top-3",
         "paper top-1",
         "paper top-3",
-        title=f"leave-one-out retrieval, via {args.via}",
+        title=f"{args.protocol} retrieval, via {args.via}",
     )
     for r in rows:
         paper = paper_figure(r.label, r.mode, r.occlude)

@@ -6,7 +6,9 @@
   cannot determine are unknown). The root's orientation, relative to the camera there, is
   turned into one relative to the world assuming a level camera facing the puppet
   (:func:`puppetcap.retrieval.features.root_angles_in_world`). Continuous queries are
-  resampled to the database rate by nearest frame in time; keyframe queries take every
+  smoothed as a recorded track, without lag (:func:`puppetcap.pose.smoothing.
+  smooth_recorded_angles`, unless ``smooth`` is off), then resampled to the database rate
+  by nearest frame in time; keyframe queries take every
   frame of a short track (at most :data:`MAX_TRACK_KEYFRAMES`) or ``keyframes`` frames
   spread evenly over a longer one.
 - Motion file: converted like a database motion (:func:`puppetcap.motiondb.build.
@@ -23,6 +25,7 @@ import numpy as np
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import solve_poses
+from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.pose.track import read_track
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError
@@ -81,7 +84,12 @@ def query_from_motion_file(
 
 
 def query_from_track(
-    path: str | Path, rig: Rig, fps: float, mode: str, keyframes: int | None = None
+    path: str | Path,
+    rig: Rig,
+    fps: float,
+    mode: str,
+    keyframes: int | None = None,
+    smooth: bool = True,
 ) -> Query:
     """A query from a track file (see the module docstring)."""
     track = read_track(path)
@@ -109,6 +117,8 @@ def query_from_track(
     angles[:, 0] = root_angles_in_world(angles[:, 0])
     known = np.all(np.isfinite(angles), axis=2)
     times = np.array([f.t for f in track.frames])
+    if mode == "continuous" and smooth and np.all(np.diff(times) > 0):
+        angles = smooth_recorded_angles(rig, angles, times)
     if mode == "continuous":
         wanted = np.arange(0.0, times[-1] - times[0] + 1e-9, 1.0 / fps) + times[0]
         pick = np.clip(np.searchsorted(times, wanted), 0, len(times) - 1)
@@ -131,11 +141,16 @@ def load_query(
     mode: str,
     keyframes: int | None = None,
     frames: tuple[int, int] | None = None,
+    smooth: bool = True,
 ) -> Query:
-    """A query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``)."""
+    """A query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``).
+
+    ``smooth``: a continuous track file is smoothed as a recorded track (motion files are
+    motion capture, never smoothed).
+    """
     p = Path(path)
     if p.suffix.lower() == ".json":
         if frames is not None:
             raise RetrievalError("--frames applies to motion files, not track files", path=p)
-        return query_from_track(p, rig, fps, mode, keyframes)
+        return query_from_track(p, rig, fps, mode, keyframes, smooth)
     return query_from_motion_file(p, rig, fps, mode, keyframes, frames)

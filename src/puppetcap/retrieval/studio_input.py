@@ -17,6 +17,10 @@ stage with its occlusion recovery):
     tracked as a video: One Euro smoothing and the pose stage's
     :class:`~puppetcap.pose.tracker.PoseTracker`.
 
+The continuous query is the recorded track smoothed without lag
+(:func:`puppetcap.pose.smoothing.smooth_recorded_angles`), as ``puppetcap search`` does with
+a recorded track file; key poses are single frames and are not smoothed.
+
 ``occlude`` markers (never the root's) are covered in the render by the studio's
 occluders, chosen at random per key pose or once for a continuous query, as
 :func:`~puppetcap.retrieval.evaluate.observe_direct` hides them. The root's angles are
@@ -34,6 +38,7 @@ from numpy.typing import NDArray
 
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.pose import JointState
+from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import MODES, Query, RetrievalError
 from puppetcap.rig.model import Rig
@@ -63,6 +68,8 @@ class StudioObservation:
         Markers the tracker found.
     camera_from_world : ndarray, shape (4, 4), metres
         The studio camera's pose.
+    fps : float
+        Frame rate of the rendered video (continuous input).
     """
 
     angles: FloatArray
@@ -70,6 +77,7 @@ class StudioObservation:
     hidden: NDArray[np.bool_]
     detected: NDArray[np.bool_]
     camera_from_world: FloatArray
+    fps: float = 30.0
 
     @property
     def known(self) -> NDArray[np.bool_]:
@@ -77,10 +85,18 @@ class StudioObservation:
         out: NDArray[np.bool_] = np.all(np.isfinite(self.angles), axis=2)
         return out
 
-    def query(self, mode: str) -> Query:
-        """The search query (unknown joints masked out, their angles zero)."""
+    def query(self, mode: str, rig: Rig | None = None) -> Query:
+        """The search query (unknown joints masked out, their angles zero).
+
+        With ``rig``, continuous input is smoothed as a recorded track
+        (:func:`~puppetcap.pose.smoothing.smooth_recorded_angles`); key poses never are.
+        """
         known = self.known
-        return Query(np.where(known[..., None], self.angles, 0.0), known, mode)
+        angles = self.angles
+        if rig is not None and mode == "continuous":
+            times = np.arange(len(angles)) / self.fps
+            angles = smooth_recorded_angles(rig, angles, times)
+        return Query(np.where(known[..., None], angles, 0.0), known, mode)
 
 
 def occlusion_mask(
@@ -184,7 +200,7 @@ def observe_studio(
     unknown = states == JointState.UNKNOWN
     solved[unknown] = np.nan
     return StudioObservation(
-        solved, states, studio.hidden.copy(), detected, studio.camera_from_world
+        solved, states, studio.hidden.copy(), detected, studio.camera_from_world, float(fps)
     )
 
 
@@ -196,6 +212,11 @@ def studio_query(
     occlude: int,
     rng: np.random.Generator,
     settings: StudioSettings | None = None,
+    smooth: bool = True,
 ) -> Query:
-    """The search query of puppet input seen through the studio (:func:`observe_studio`)."""
-    return observe_studio(rig, puppet_angles, fps, mode, occlude, rng, settings).query(mode)
+    """The search query of puppet input seen through the studio (:func:`observe_studio`).
+
+    ``smooth``: continuous input is smoothed as a recorded track (the module docstring).
+    """
+    observation = observe_studio(rig, puppet_angles, fps, mode, occlude, rng, settings)
+    return observation.query(mode, rig if smooth else None)
