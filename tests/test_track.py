@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from puppetcap.capture.detect import MarkerDetector, tracking_parameters
+from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.filters import OneEuroFilter, PoseFilter, PoseFilterBank
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.cli import main
@@ -93,6 +94,35 @@ def test_tracker_finds_what_full_frame_detection_finds(walk) -> None:
         cos = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1) / 2
         errors.extend(np.degrees(np.arccos(np.clip(cos, -1, 1))))
     assert np.median(errors) < 4.0 and np.percentile(errors, 95) < 15.0
+
+
+def _marker_rotation_errors_deg(rig, studio, frames, corner_refinement: str) -> np.ndarray:
+    """Angle between each tracked marker's rotation and the true one, degrees."""
+    tracker = MarkerTracker(rig, studio.camera, corner_refinement=corner_refinement)
+    truth = studio.ground_truth
+    errors = []
+    for k, frame in enumerate(frames):
+        for obs in tracker.process(frame).observations:
+            true = truth.camera_from_marker[k, obs.segment, :3, :3]
+            cos = (np.trace(obs.pose.camera_from_marker[:3, :3].T @ true) - 1) / 2
+            errors.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    return np.array(errors)
+
+
+def test_edge_refinement_turns_markers_less_wrong_than_corner_subpix(data_dir: Path) -> None:
+    """The default corner refinement (edge fits) gives marker rotations closer to the
+    truth than ``cornerSubPix`` on the same studio frames (a kick)."""
+    rig = load_rig("humanoid-10")
+    motion = load_motion(data_dir / "cmu/bvh/10_01.bvh").slice_frames(1, 120)
+    studio = Studio(rig, motion, StudioSettings(), max_frames=24)
+    frames = [f for f, _ in studio.frames()]
+    edges = _marker_rotation_errors_deg(rig, studio, frames, "edges")
+    subpix = _marker_rotation_errors_deg(rig, studio, frames, "subpix")
+    assert len(edges) >= 200 and len(subpix) >= 200
+    assert np.median(edges) < 0.8 * np.median(subpix)
+    assert np.percentile(edges, 90) < 0.95 * np.percentile(subpix, 90)
+    with pytest.raises(CaptureError, match="corner refinement must be edges or subpix"):
+        MarkerTracker(rig, studio.camera, corner_refinement="harris")
 
 
 def test_track_cli_writes_track_and_preview(walk, tmp_path: Path, capsys) -> None:

@@ -3,8 +3,18 @@
 Candidates and ids come from OpenCV's ``cv2.aruco.ArucoDetector`` (contour pipeline, tuned
 for small markers). Its corners are then refined by fitting a straight line to each of the
 four black-to-white edges, located to sub-pixel accuracy along the edge normal, and
-intersecting neighbouring lines. This gives the same corners as the AprilTag library's
-edge fit (well under a pixel on real photos) while keeping the contour pipeline's recall.
+intersecting neighbouring lines (:func:`refine_corners_by_edges_batch`, two passes). This
+gives the same corners as the AprilTag library's edge fit (well under a pixel on real
+photos) while keeping the contour pipeline's recall.
+
+The edge fit is one numba-compiled kernel for all markers of an image (bilinear sampling,
+profile smoothing and peak search, robust line fits and intersections, no per-edge
+Python). It gives the corners of the NumPy formulation it replaced (one ``cv2.remap``,
+SciPy smoothing and ``np.linalg`` per edge, kept in ``tests/test_corner_refine.py`` as the
+reference) within 1e-6 px on the shared photos, at 0.02-0.1 ms per marker instead of
+3-12 ms (``benchmarks/bench_tracking.py``: 0.05-0.06 ms per marker on 640x480 studio
+frames, 0.08-0.09 ms at 1280x720). The kernel is compiled on first use and cached on disk
+(``cache=True``; about 10 s once, then about 0.5 s to load per process).
 
 Image coordinates: OpenCV's (pixel centres at integers). Corner order: ArUco's, the
 marker image's top-left, top-right, bottom-right, bottom-left. See :mod:`puppetcap.capture`.
@@ -17,9 +27,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import convolve1d
 
 from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.capture.errors import CaptureError
@@ -29,6 +39,11 @@ FloatArray = NDArray[np.float64]
 _PROFILE_STEP = 0.25
 _PROFILE_KERNEL = np.exp(-0.5 * (np.arange(-4, 5) * _PROFILE_STEP / 0.6) ** 2)
 _PROFILE_KERNEL /= _PROFILE_KERNEL.sum()
+#: Most samples along one edge, and across it (a reach of at most 4 px in 0.25 px steps).
+_MAX_ALONG = 40
+_MAX_ACROSS = 33
+#: Corners farther than this from the origin (pixels) are left as given.
+_MAX_COORDINATE = 1e7
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +89,7 @@ def as_gray(image: NDArray[Any]) -> NDArray[Any]:
 def detector_parameters() -> cv2.aruco.DetectorParameters:
     """OpenCV detector parameters tuned for small markers (>= about 12 px a side).
 
-    Corner refinement is left to :func:`refine_corners_by_edges`.
+    Corner refinement is left to :func:`refine_corners_by_edges_batch`.
     """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
@@ -90,68 +105,306 @@ def tracking_parameters() -> cv2.aruco.DetectorParameters:
     """OpenCV's default parameters (three threshold windows) without corner refinement.
 
     For frames where markers are at least about 20 px a side (the virtual studio, a
-    webcam at arm's length); the tracker refines corners itself with ``cornerSubPix``.
+    webcam at arm's length); the tracker refines corners itself (by default with
+    :func:`refine_corners_by_edges_batch`).
     """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
     return params
 
 
-def _sample(gray: NDArray[Any], points: FloatArray) -> FloatArray:
-    """Bilinear samples of ``gray`` at ``points`` (..., 2) pixels, border replicated."""
-    flat = points.reshape(-1, 2).astype(np.float32)
-    values = cv2.remap(
-        gray,
-        flat[:, 0].reshape(1, -1),
-        flat[:, 1].reshape(1, -1),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return values.reshape(points.shape[:-1]).astype(np.float64)
+@numba.njit(cache=True, error_model="numpy")
+def _median(values: FloatArray, n: int, work: FloatArray) -> float:  # pragma: no cover
+    """``np.median(values[:n])`` by insertion sort into ``work`` (n is at most 40)."""
+    for i in range(n):
+        value = values[i]
+        j = i
+        while j > 0 and work[j - 1] > value:
+            work[j] = work[j - 1]
+            j -= 1
+        work[j] = value
+    half = n // 2
+    return work[half] if n % 2 else 0.5 * (work[half - 1] + work[half])
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _bilinear(
+    gray: NDArray[Any], x0: int, y0: int, width: int, height: int, x: float, y: float
+) -> float:  # pragma: no cover
+    """Bilinear sample at patch coordinates ``(x, y)`` (rounded to float32, as OpenCV's
+    maps are), the patch ``gray[y0 : y0 + height, x0 : x0 + width]`` border-replicated."""
+    x = float(np.float32(x))
+    y = float(np.float32(y))
+    ix = int(np.floor(x))
+    iy = int(np.floor(y))
+    fx = x - ix
+    fy = y - iy
+    xa = min(max(ix, 0), width - 1) + x0
+    xb = min(max(ix + 1, 0), width - 1) + x0
+    ya = min(max(iy, 0), height - 1) + y0
+    yb = min(max(iy + 1, 0), height - 1) + y0
+    top = (1.0 - fx) * gray[ya, xa] + fx * gray[ya, xb]
+    bottom = (1.0 - fx) * gray[yb, xa] + fx * gray[yb, xb]
+    return (1.0 - fy) * top + fy * bottom
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _fit_edge_line(
-    gray: NDArray[Any], start: FloatArray, end: FloatArray, outward: FloatArray, reach: float
-) -> tuple[FloatArray, FloatArray] | None:
-    """A line (point, unit normal) through the dark-to-light edge between two corners."""
-    length = float(np.linalg.norm(end - start))
-    n_along = int(np.clip(length / 1.5, 6, 40))
-    along = np.linspace(0.15, 0.85, n_along)
-    offsets = np.arange(-reach, reach + 1e-9, _PROFILE_STEP)
-    base = start[None, :] + along[:, None] * (end - start)[None, :]
-    grid = base[:, None, :] + offsets[None, :, None] * outward[None, None, :]
-    profile = _sample(gray, grid)
-    smooth = convolve1d(profile, _PROFILE_KERNEL, axis=1, mode="nearest")
-    slope = np.gradient(smooth, axis=1)
-    prior = np.exp(-0.5 * (offsets / (0.6 * reach)) ** 2)
-    best = np.argmax((slope * prior[None, :])[:, 1:-1], axis=1) + 1
-    rows = np.arange(n_along)
-    y0, y1, y2 = slope[rows, best - 1], slope[rows, best], slope[rows, best + 1]
-    denom = y0 - 2 * y1 + y2
-    shift = np.where(np.abs(denom) > 1e-12, 0.5 * (y0 - y2) / np.where(denom == 0, 1, denom), 0)
-    strength = y1
-    keep = strength > 0.25 * max(float(np.median(strength)), 1e-6)
-    if keep.sum() < 4:
-        return None
-    edge_offset = offsets[best] + np.clip(shift, -1, 1) * _PROFILE_STEP
-    points = base + edge_offset[:, None] * outward[None, :]
-    points, weights = points[keep], strength[keep]
+    gray: NDArray[Any],
+    patch: NDArray[np.int64],
+    start: FloatArray,
+    end: FloatArray,
+    outward: FloatArray,
+    reach: float,
+    scratch: FloatArray,
+    line: FloatArray,
+) -> bool:  # pragma: no cover
+    """Fit the dark-to-light edge between two corners (patch coordinates).
+
+    ``patch`` is (x0, y0, width, height) of the patch in ``gray``; ``scratch`` is
+    (4, _MAX_ALONG, _MAX_ACROSS) work space. On success writes the line's point and unit
+    normal into ``line`` (4,) and returns True.
+    """
+    x0, y0, width, height = patch[0], patch[1], patch[2], patch[3]
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    length = np.sqrt(dx * dx + dy * dy)
+    n_along = int(min(max(length / 1.5, 6.0), float(_MAX_ALONG)))
+    # np.arange(-reach, reach + 1e-9, step) and np.linspace(0.15, 0.85, n_along), exactly
+    n_across = int(np.ceil(((reach + 1e-9) - (-reach)) / _PROFILE_STEP))
+    offsets = np.empty(n_across)
+    delta = (-reach + _PROFILE_STEP) - (-reach)
+    for k in range(n_across):
+        offsets[k] = -reach + k * delta
+    offsets[0] = -reach
+    along_step = (0.85 - 0.15) / (n_along - 1)
+    profile, smooth, slope = scratch[0], scratch[1], scratch[2]
+    base = np.empty((n_along, 2))
+    for j in range(n_along):
+        t = j * along_step + 0.15 if j < n_along - 1 else 0.85
+        base[j, 0] = start[0] + t * dx
+        base[j, 1] = start[1] + t * dy
+        for k in range(n_across):
+            profile[j, k] = _bilinear(
+                gray,
+                x0,
+                y0,
+                width,
+                height,
+                base[j, 0] + offsets[k] * outward[0],
+                base[j, 1] + offsets[k] * outward[1],
+            )
+    half = len(_PROFILE_KERNEL) // 2
+    for j in range(n_along):
+        for k in range(n_across):
+            total = 0.0
+            for t in range(len(_PROFILE_KERNEL)):
+                total += _PROFILE_KERNEL[t] * profile[j, min(max(k + t - half, 0), n_across - 1)]
+            smooth[j, k] = total
+        slope[j, 0] = smooth[j, 1] - smooth[j, 0]
+        for k in range(1, n_across - 1):
+            slope[j, k] = (smooth[j, k + 1] - smooth[j, k - 1]) / 2.0
+        slope[j, n_across - 1] = smooth[j, n_across - 1] - smooth[j, n_across - 2]
+    prior = np.empty(n_across)
+    for k in range(n_across):
+        prior[k] = np.exp(-0.5 * (offsets[k] / (0.6 * reach)) ** 2)
+    strength = np.empty(n_along)
+    edge_offset = np.empty(n_along)
+    for j in range(n_along):
+        best = 1
+        for k in range(2, n_across - 1):
+            if slope[j, k] * prior[k] > slope[j, best] * prior[best]:
+                best = k
+        a, b, c = slope[j, best - 1], slope[j, best], slope[j, best + 1]
+        denom = a - 2.0 * b + c
+        shift = 0.5 * (a - c) / denom if abs(denom) > 1e-12 else 0.0
+        strength[j] = b
+        edge_offset[j] = offsets[best] + min(max(shift, -1.0), 1.0) * _PROFILE_STEP
+    work = np.empty(n_along)
+    threshold = 0.25 * max(_median(strength, n_along, work), 1e-6)
+    points = scratch[3, :, :2]
+    weights = scratch[3, :, 2]
+    n_points = 0
+    for j in range(n_along):
+        if strength[j] > threshold:
+            points[n_points, 0] = base[j, 0] + edge_offset[j] * outward[0]
+            points[n_points, 1] = base[j, 1] + edge_offset[j] * outward[1]
+            weights[n_points] = strength[j]
+            n_points += 1
+    if n_points < 4:
+        return False
+    residual = np.empty(n_along)
     for _ in range(2):
-        centre = (weights[:, None] * points).sum(0) / weights.sum()
-        d = points - centre
-        cov = (weights[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0)
-        _, vectors = np.linalg.eigh(cov)
-        normal = vectors[:, 0]
-        residual = np.abs(d @ normal)
-        inliers = residual <= max(3.0 * float(np.median(residual)), 0.3)
-        if inliers.sum() < 4 or inliers.all():
+        total = cx = cy = 0.0
+        for j in range(n_points):
+            total += weights[j]
+            cx += weights[j] * points[j, 0]
+            cy += weights[j] * points[j, 1]
+        cx /= total
+        cy /= total
+        sxx = sxy = syy = 0.0
+        for j in range(n_points):
+            ex, ey = points[j, 0] - cx, points[j, 1] - cy
+            sxx += weights[j] * ex * ex
+            sxy += weights[j] * ex * ey
+            syy += weights[j] * ey * ey
+        # unit eigenvector of the smaller eigenvalue of [[sxx, sxy], [sxy, syy]]
+        small = 0.5 * (sxx + syy) - np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy * sxy)
+        ax, ay = sxy, small - sxx
+        bx, by = small - syy, sxy
+        if ax * ax + ay * ay >= bx * bx + by * by:
+            nx, ny = ax, ay
+        else:
+            nx, ny = bx, by
+        norm = np.sqrt(nx * nx + ny * ny)
+        if norm > 0.0:
+            nx, ny = nx / norm, ny / norm
+        elif sxx <= syy:
+            nx, ny = 1.0, 0.0
+        else:
+            nx, ny = 0.0, 1.0
+        for j in range(n_points):
+            residual[j] = abs((points[j, 0] - cx) * nx + (points[j, 1] - cy) * ny)
+        limit = max(3.0 * _median(residual, n_points, work), 0.3)
+        kept = 0
+        for j in range(n_points):
+            if residual[j] <= limit:
+                kept += 1
+        if kept < 4 or kept == n_points:
             break
-        points, weights = points[inliers], weights[inliers]
-    return centre, normal
+        kept = 0
+        for j in range(n_points):
+            if residual[j] <= limit:
+                points[kept, 0], points[kept, 1] = points[j, 0], points[j, 1]
+                weights[kept] = weights[j]
+                kept += 1
+        n_points = kept
+    line[0], line[1], line[2], line[3] = cx, cy, nx, ny
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refine_by_edges_kernel(
+    gray: NDArray[Any], corners: FloatArray
+) -> FloatArray:  # pragma: no cover
+    """:func:`refine_corners_by_edges_batch` on C-contiguous ``gray`` and ``corners``."""
+    height, width = gray.shape
+    out = corners.copy()
+    scratch = np.empty((4, _MAX_ALONG, _MAX_ACROSS))
+    lines = np.empty((4, 4))
+    fitted = np.zeros(4, dtype=np.bool_)
+    patch = np.empty(4, dtype=np.int64)
+    outward = np.empty(2)
+    for m in range(corners.shape[0]):
+        quad = corners[m]
+        side = np.inf
+        min_x = min_y = np.inf
+        max_x = max_y = -np.inf
+        usable = True
+        for i in range(4):
+            j = (i + 1) % 4
+            side = min(
+                side, np.sqrt((quad[j, 0] - quad[i, 0]) ** 2 + (quad[j, 1] - quad[i, 1]) ** 2)
+            )
+            x, y = quad[i, 0], quad[i, 1]
+            usable = usable and abs(x) <= _MAX_COORDINATE and abs(y) <= _MAX_COORDINATE
+            min_x, max_x = min(min_x, x), max(max_x, x)
+            min_y, max_y = min(min_y, y), max(max_y, y)
+        if not usable:
+            continue
+        # the patch gray[y0 : y1 + 1, x0 : x1 + 1] (Python slicing) around the corners
+        low_x = max(int(np.floor(min_x - 8.0)), 0)
+        low_y = max(int(np.floor(min_y - 8.0)), 0)
+        stop_x = int(np.ceil(max_x + 8.0)) + 1
+        stop_y = int(np.ceil(max_y + 8.0)) + 1
+        stop_x = min(max(stop_x + width if stop_x < 0 else stop_x, 0), width)
+        stop_y = min(max(stop_y + height if stop_y < 0 else stop_y, 0), height)
+        patch[0], patch[1] = low_x, low_y
+        patch[2], patch[3] = stop_x - min(low_x, width), stop_y - min(low_y, height)
+        if patch[2] <= 0 or patch[3] <= 0:
+            continue
+        refined = np.empty((4, 2))
+        centroid_x = centroid_y = 0.0
+        for i in range(4):
+            refined[i, 0], refined[i, 1] = quad[i, 0] - low_x, quad[i, 1] - low_y
+            centroid_x += refined[i, 0]
+            centroid_y += refined[i, 1]
+        centroid_x /= 4.0
+        centroid_y /= 4.0
+        for reach in (min(max(0.12 * side, 1.5), 4.0), 1.25):
+            for i in range(4):
+                start, end = refined[i], refined[(i + 1) % 4]
+                dx, dy = end[0] - start[0], end[1] - start[1]
+                length = max(np.sqrt(dx * dx + dy * dy), 1e-9)
+                outward[0], outward[1] = dy / length, -dx / length
+                mid_x = 0.5 * (start[0] + end[0]) - centroid_x
+                mid_y = 0.5 * (start[1] + end[1]) - centroid_y
+                if outward[0] * mid_x + outward[1] * mid_y < 0:
+                    outward[0], outward[1] = -outward[0], -outward[1]
+                fitted[i] = _fit_edge_line(
+                    gray, patch, start, end, outward, reach, scratch, lines[i]
+                )
+            new = refined.copy()
+            for i in range(4):
+                h = (i - 1) % 4
+                if not (fitted[h] and fitted[i]):
+                    continue
+                a0, a1, b0, b1 = lines[h, 2], lines[h, 3], lines[i, 2], lines[i, 3]
+                det = a0 * b1 - a1 * b0
+                if abs(det) < 1e-3:
+                    continue
+                ra = a0 * lines[h, 0] + a1 * lines[h, 1]
+                rb = b0 * lines[i, 0] + b1 * lines[i, 1]
+                px, py = (ra * b1 - a1 * rb) / det, (a0 * rb - ra * b0) / det
+                if np.sqrt((px - refined[i, 0]) ** 2 + (py - refined[i, 1]) ** 2) < 0.5 * side:
+                    new[i, 0], new[i, 1] = px, py
+            refined = new
+        for i in range(4):
+            out[m, i, 0], out[m, i, 1] = refined[i, 0] + low_x, refined[i, 1] + low_y
+    return out
+
+
+def refine_corners_by_edges_batch(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
+    """Refine markers' corners by line fits to their four outer edges (compiled, batched).
+
+    For each marker, in a patch reaching 8 px beyond its corners (border replicated): for
+    each edge, intensity profiles along the outward normal at points spread over the
+    middle 70 % of the edge (0.25 px steps, reach ``clip(0.12 * side, 1.5, 4)`` px),
+    smoothed (Gaussian, sigma 0.6 px), differentiated; the steepest dark-to-light rise
+    per profile (parabolic peak, weighted towards the current edge) gives an edge point;
+    a weighted total-least-squares line through the strong points, refit once without
+    outliers; neighbouring lines are intersected. A second pass with a 1.25 px reach
+    starts from the first pass's corners. A corner keeps its previous value where either
+    edge could not be fit (fewer than 4 strong points), the lines are nearly parallel, or
+    the intersection is more than half the shortest side away.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (height, width), uint8
+        Other dtypes are read as float32.
+    corners : ndarray, shape (n, 4, 2), pixels
+        Approximate corners (within about 2 px), in order around each marker.
+
+    Returns
+    -------
+    ndarray, shape (n, 4, 2), pixels
+        Refined corners in the same order; a marker's input corners where its patch is
+        empty (outside the image) or its corners are not finite.
+    """
+    gray = np.asarray(gray)
+    if gray.ndim != 2:
+        raise CaptureError(f"expected a grey image, got an array of shape {gray.shape}")
+    quads = np.asarray(corners, dtype=np.float64)
+    if quads.ndim != 3 or quads.shape[1:] != (4, 2):
+        raise CaptureError(f"expected corners of shape (n, 4, 2), got {quads.shape}")
+    if gray.dtype != np.uint8:
+        gray = gray.astype(np.float32)
+    return _refine_by_edges_kernel(np.ascontiguousarray(gray), np.ascontiguousarray(quads))
 
 
 def refine_corners_by_edges(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
-    """Refine a marker's corners by line fits to its four outer edges.
+    """Refine one marker's corners by line fits to its four outer edges.
+
+    :func:`refine_corners_by_edges_batch` for a single marker.
 
     Parameters
     ----------
@@ -164,39 +417,10 @@ def refine_corners_by_edges(gray: NDArray[Any], corners: FloatArray) -> FloatArr
     ndarray, shape (4, 2), pixels
         Refined corners in the same order; the input corners where an edge could not be fit.
     """
-    corners = np.asarray(corners, dtype=np.float64)
-    side = float(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).min())
-    x0, y0 = np.floor(corners.min(axis=0) - 8).astype(int)
-    x1, y1 = np.ceil(corners.max(axis=0) + 8).astype(int)
-    x0, y0 = max(x0, 0), max(y0, 0)
-    patch = gray[y0 : y1 + 1, x0 : x1 + 1].astype(np.float32)
-    if patch.size == 0:
-        return corners
-    local = corners - np.array([x0, y0], dtype=np.float64)
-    centroid = local.mean(axis=0)
-    refined = local
-    for reach in (float(np.clip(0.12 * side, 1.5, 4.0)), 1.25):
-        lines = []
-        for i in range(4):
-            start, end = refined[i], refined[(i + 1) % 4]
-            direction = (end - start) / max(float(np.linalg.norm(end - start)), 1e-9)
-            outward = np.array([direction[1], -direction[0]])
-            if np.dot(outward, 0.5 * (start + end) - centroid) < 0:
-                outward = -outward
-            lines.append(_fit_edge_line(patch, start, end, outward, reach))
-        new = refined.copy()
-        for i in range(4):
-            a, b = lines[(i - 1) % 4], lines[i]
-            if a is None or b is None:
-                continue
-            normals = np.stack([a[1], b[1]])
-            if abs(np.linalg.det(normals)) < 1e-3:
-                continue
-            point = np.linalg.solve(normals, np.array([a[1] @ a[0], b[1] @ b[0]]))
-            if np.linalg.norm(point - refined[i]) < 0.5 * side:
-                new[i] = point
-        refined = new
-    return refined + np.array([x0, y0], dtype=np.float64)
+    quad = np.asarray(corners, dtype=np.float64)
+    if quad.shape != (4, 2):
+        raise CaptureError(f"expected corners of shape (4, 2), got {quad.shape}")
+    return refine_corners_by_edges_batch(gray, quad[None])[0]
 
 
 def code_distance(
@@ -296,13 +520,13 @@ class MarkerDetector:
         OpenCV name, e.g. ``"apriltag_36h11"`` or ``"4x4_50"``.
     refine : {"apriltag", "edges", "none"}
         Corner refinement: ``"apriltag"`` runs OpenCV's AprilTag quad fit on a crop
-        around each marker and falls back to :func:`refine_corners_by_edges`; ``"edges"``
+        around each marker and falls back to :func:`refine_corners_by_edges_batch`; ``"edges"``
         is the edge fit alone (faster; used by tracking); ``"none"`` keeps OpenCV's
         contour corners.
     parameters : cv2.aruco.DetectorParameters, optional
         OpenCV parameters (default :func:`detector_parameters`; tracking uses
-        :func:`tracking_parameters` with ``refine="none"``, keeping OpenCV's sub-pixel
-        corners).
+        :func:`tracking_parameters` with ``refine="none"`` and refines the corners
+        itself).
     upsample : int
         Detect on the image enlarged this many times (cubic), which finds markers down to
         about 12 px a side in small photos; corners are mapped back and refined at the
@@ -356,19 +580,22 @@ class MarkerDetector:
                 gray, None, fx=self.upsample, fy=self.upsample, interpolation=cv2.INTER_CUBIC
             )
         corners, ids, _ = self._detector.detectMarkers(search)
-        found = []
-        if ids is not None:
-            for marker_id, quad in zip(ids.ravel(), corners, strict=True):
-                points = _upsampled_to_original(
-                    quad.reshape(4, 2).astype(np.float64), self.upsample
-                )
-                refined = None
-                if self.refine == "apriltag":
-                    refined = _refine_by_apriltag_fit(self._apriltag, gray, points, int(marker_id))
-                if refined is None and self.refine != "none":
-                    refined = refine_corners_by_edges(gray, points)
-                if refined is not None:
-                    points = refined
-                found.append(MarkerDetection(int(marker_id), points + np.asarray(offset, float)))
+        if ids is None:
+            return []
+        marker_ids = ids.ravel().astype(int)
+        points = _upsampled_to_original(
+            np.asarray(corners, np.float64).reshape(-1, 4, 2), self.upsample
+        )
+        by_edges = np.full(len(points), self.refine != "none")
+        if self.refine == "apriltag":
+            for k, marker_id in enumerate(marker_ids):
+                fitted = _refine_by_apriltag_fit(self._apriltag, gray, points[k], int(marker_id))
+                if fitted is not None:
+                    points[k] = fitted
+                    by_edges[k] = False
+        if by_edges.any():
+            points[by_edges] = refine_corners_by_edges_batch(gray, points[by_edges])
+        points += np.asarray(offset, float)
+        found = [MarkerDetection(int(i), p.copy()) for i, p in zip(marker_ids, points, strict=True)]
         found.sort(key=lambda d: (d.marker_id, float(d.corners[:, 0].mean())))
         return found

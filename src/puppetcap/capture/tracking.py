@@ -3,12 +3,25 @@
 Speed comes from detecting in small crops around where markers were in the previous
 frame (each crop grown by the marker's size and its last motion, shrunk so the marker is
 about :data:`SEARCH_SIDE_PX` a side, all crops tiled into one small image for a single
-detector call, corners refined at full resolution with one ``cv2.cornerSubPix`` call per
-window size) instead of the whole image. The whole frame is searched again every
+detector call) instead of the whole image. The whole frame is searched again every
 ``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some of the
 rig's markers are not tracked), and at once when a marker seen in the previous frame is
 not found in its crop, so markers that appear are picked up within ``redetect_every``
 frames and lost ones are searched for immediately.
+
+Corners found either way are refined at full resolution by line fits to each marker's
+four outer edges, all markers of the frame in one compiled call
+(:func:`puppetcap.capture.detect.refine_corners_by_edges_batch`, two passes). This
+replaced ``cv2.cornerSubPix`` (still available as ``corner_refinement="subpix"``), whose
+windows pick up neighbouring structure on markers seen nearly face-on (the pelvis of a
+puppet facing the camera) and turned them 10-17 degrees. Measured on ``puppetcap eval
+tracking`` (walk, kick, throw; 60 frames each), joint-angle error median / p95, degrees:
+1.27 / 8.5 with edges vs 2.41 / 17.3 with ``cornerSubPix`` (observed joints 1.21 / 6.3 vs
+2.21 / 11.1); with 2 hidden markers 1.29 / 10.1 vs 2.59 / 20.5; detection rates unchanged.
+Edges alone also beat ``cornerSubPix`` followed by edges (1.30 / 8.5). The cost is
+0.05-0.06 ms per marker at 640x480 (0.08-0.09 ms at 1280x720) against 0.02 ms for
+``cornerSubPix``: the detection stage takes 0.4-0.7 ms more per frame at 640x480, about
+1 ms more at 1280x720 (``benchmarks/bench_tracking.py``).
 
 Each detected marker gets both IPPE poses, all markers of a frame in one vectorised call
 (:func:`puppetcap.capture.ippe.marker_pose_candidates_batch`). The choice between them is
@@ -55,9 +68,11 @@ from puppetcap.capture.detect import (
     MarkerDetection,
     MarkerDetector,
     as_gray,
+    refine_corners_by_edges_batch,
     tracking_parameters,
 )
 from puppetcap.capture.dictionaries import get_dictionary
+from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.filters import PoseFilterBank
 from puppetcap.capture.ippe import (
     DECISIVE_ERROR_PX,
@@ -243,6 +258,11 @@ class MarkerTracker:
         Solve poses with the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker`
         (continuous input: recent frames predict hidden joints); False solves every frame
         on its own with :func:`~puppetcap.pose.solve_pose` (keyframes).
+    corner_refinement : {"edges", "subpix"}
+        How detected corners are refined at full resolution:
+        :func:`~puppetcap.capture.detect.refine_corners_by_edges_batch` (line fits to the
+        markers' edges) or :func:`refine_corners_subpix` (OpenCV ``cornerSubPix``; faster,
+        less accurate on markers seen face-on; see the module docstring).
 
     Attributes
     ----------
@@ -260,7 +280,15 @@ class MarkerTracker:
         smooth: bool = False,
         fps: float = 30.0,
         use_prior: bool = True,
+        corner_refinement: str = "edges",
     ) -> None:
+        refiners = {"edges": refine_corners_by_edges_batch, "subpix": refine_corners_subpix}
+        if corner_refinement not in refiners:
+            raise CaptureError(
+                f"corner refinement must be edges or subpix, got {corner_refinement!r}",
+                token=corner_refinement,
+            )
+        self._refine_corners = refiners[corner_refinement]
         self.rig = rig
         self.use_prior = use_prior
         self._pose_tracker = PoseTracker(rig)
@@ -312,7 +340,7 @@ class MarkerTracker:
         Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
         crops are tiled side by side on a grey canvas (one OpenCV call instead of one per
         marker). A detection counts only for the marker its tile was cut for; corners are
-        mapped back and refined with ``cornerSubPix`` at full resolution. Returns None as
+        mapped back and refined at full resolution (``corner_refinement``). Returns None as
         soon as a tracked marker is missing (the caller then searches the whole frame).
         """
         height, width = gray.shape
@@ -378,7 +406,7 @@ class MarkerTracker:
             return None
         if not seen.any():
             return ids[seen], corners[seen]
-        return ids[seen], refine_corners_subpix(gray, corners[seen])
+        return ids[seen], self._refine_corners(gray, corners[seen])
 
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
@@ -432,7 +460,7 @@ class MarkerTracker:
             ids = np.array(list(found), dtype=np.int64)
             corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
             if len(ids):
-                corners = refine_corners_subpix(gray, corners)
+                corners = self._refine_corners(gray, corners)
             self._since_full = 0
         else:
             ids, corners = near
