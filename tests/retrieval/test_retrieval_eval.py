@@ -117,7 +117,8 @@ def test_evaluate_rows(engine: SearchEngine) -> None:
 
 
 def test_evaluate_in_database_protocol(engine: SearchEngine) -> None:
-    # the paper's protocol: the clip copied is in the database and must come back itself
+    # the paper's protocol: the clip copied stays in the database, so even the kicks that
+    # have no like (74_03, the Bandai kick) find a kick: themselves
     rows = evaluate(
         engine,
         ["kick"],
@@ -128,7 +129,7 @@ def test_evaluate_in_database_protocol(engine: SearchEngine) -> None:
         protocol="in-database",
     )
     assert rows[0].protocol == "in-database" and rows[0].to_dict()["protocol"] == "in-database"
-    assert rows[0].n == 8 and rows[0].top3 >= 0.75
+    assert rows[0].n == 8 and rows[0].top1 == 1.0
     with pytest.raises(RetrievalError, match="protocol must be one of"):
         evaluate(engine, ["kick"], ["keyframe"], [0], [VARIANTS["default"]], protocol="paper")
 

@@ -109,7 +109,7 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
         choices=PROTOCOLS,
         default=PROTOCOLS[0],
         help="leave-one-out: another clip of the class must come first (default); "
-        "in-database: the paper's, the copied clip itself must come back",
+        "in-database: the paper's, the copied clip stays in the database",
     )
     ev.add_argument(
         "--variant",

@@ -43,9 +43,10 @@ clip itself, and its copy from another file format), and the rank of the first r
 the clip's class is recorded: top-1 and top-3 accuracy per class.
 
 That is the ``leave-one-out`` protocol, the default. The paper's own experiment (Section
-5) is the ``in-database`` protocol: people copied motions that were in the database, and a
-query counts as right when the motion it copies (its trial) comes back; nothing is
-excluded. Leave-one-out asks more: another clip of the class must be like the one copied.
+5) is the ``in-database`` protocol: people copied motions (walking, kicking, throwing) that
+were in the database, so nothing is excluded, and the rank of the first result of the
+clip's class is recorded (the copied clip itself counts). Leave-one-out asks more: another
+clip of the class must be like the one copied.
 """
 
 from __future__ import annotations
@@ -456,9 +457,8 @@ def evaluate(
     max_clips : int, optional
         At most this many clips per class (the first ones by id).
     protocol : {"leave-one-out", "in-database"}
-        ``leave-one-out``: the clip's trial is excluded and the first result of its class
-        counts; ``in-database`` (the paper's): nothing is excluded and the clip's own
-        trial must come back.
+        ``leave-one-out``: the clip's trial is excluded; ``in-database`` (the paper's):
+        nothing is; either way the first result of the clip's class counts.
 
     Returns
     -------
@@ -479,7 +479,6 @@ def evaluate(
     for r in db.records:
         trial_ids.setdefault(r.trial, set()).add(r.id)
     labels = {r.id: r.label for r in db.records}
-    trials = {r.id: r.trial for r in db.records}
     rows: list[EvalRow] = []
     for label in classes:
         clips = by_class.get(label, [])
@@ -498,11 +497,7 @@ def evaluate(
                         exclude = set() if in_database else trial_ids[clip.trial]
                         for v in variants:
                             found = engine.search(query, v, 3, exclude=exclude)
-                            if in_database:
-                                got = [trials[m.motion_id] for m in found]
-                                rank = first_right_rank(got, clip.trial)
-                            else:
-                                rank = first_right_rank([labels[m.motion_id] for m in found], label)
+                            rank = first_right_rank([labels[m.motion_id] for m in found], label)
                             h = hits[v.name]
                             h[0] += 1
                             h[1] += rank == 1
