@@ -14,7 +14,8 @@
    query's best of 3; beside the same search without bounds and abandoning (every
    candidate compared in full), measured in the same run.
 3. Memory: resident set size added by loading the large database and preparing the
-   default variant's search arrays, split into private memory and page cache.
+   default variant's search arrays (transposed features, coarse envelopes for long queries
+   and fine ones for key poses), split into private memory and page cache.
 
 Run: ``python benchmarks/run.py retrieval``; the kernel figures alone (seconds, no database):
 ``python benchmarks/bench_retrieval.py kernel``.
@@ -35,7 +36,7 @@ import numpy as np
 from puppetcap.motiondb.build import build_database
 from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.paths import resolve_data_dir
-from puppetcap.retrieval.dtw import DtwOptions, prepare_query
+from puppetcap.retrieval.dtw import ENVELOPE_BLOCK, FINE_BLOCK, DtwOptions, prepare_query
 from puppetcap.retrieval.dtw import _dtw_kernel as dtw_kernel
 from puppetcap.retrieval.evaluate import synthesise_input
 from puppetcap.retrieval.search import (
@@ -244,8 +245,9 @@ def main() -> None:
             f"memory: frames file {big.frames.nbytes / 1e6:.0f} MB (memory-mapped); "
             f"RSS +{loaded - before['VmRSS']:.0f} MB after loading, "
             f"+{grown['VmRSS']:.0f} MB with search arrays for {', '.join(kinds)} "
-            f"(+{grown['RssAnon']:.0f} MB private: transposed float32 features and float32 "
-            f"envelopes; +{grown['RssFile']:.0f} MB page cache of the mapped frames file)"
+            f"(+{grown['RssAnon']:.0f} MB private: transposed float32 features, float32 "
+            f"envelopes of {ENVELOPE_BLOCK} and {FINE_BLOCK} frames; +{grown['RssFile']:.0f} MB "
+            f"page cache of the mapped frames file)"
         )
         del engine
         bench_latency(big, "augmented database", brute_force=True)

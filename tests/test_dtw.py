@@ -151,7 +151,8 @@ def test_batched_clip_set_equals_single_calls(cost: str) -> None:
     q, known, _ = _random_case(rng, cost, 6, 10)
     frames = np.concatenate(clips)
     offsets = np.cumsum([0] + [len(c) for c in clips[:-1]])
-    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8)
+    # short queries take the fine envelopes: here as coarse as the single-clip ones
+    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8, fine_block=8)
     options = DtwOptions(cost=cost)
     prepared = prepare_query(q, known, options)
     order = np.array([2, 0, 1])
@@ -279,24 +280,90 @@ def test_serial_and_parallel_batches_agree_and_compile_apart() -> None:
 @pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
 def test_short_and_long_query_bounds_agree_and_bound(cost: str) -> None:
     # key-pose queries (< ROW_BOUNDS_BELOW frames) and long ones take different bound kernels
+    # and envelopes: alike for blocks alike, the short ones' finer blocks bound tighter
     rng = np.random.default_rng(41)
     clips = [_random_case(rng, cost, 2, int(m))[2] for m in (50, 23, 81, 9)]
     frames = np.concatenate(clips)
     offsets = np.cumsum([0] + [len(c) for c in clips[:-1]])
-    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8)
+    lengths = [len(c) for c in clips]
+    same = ClipSet(frames, offsets, lengths, block=8, fine_block=8)
+    finer = ClipSet(frames, offsets, lengths, block=8, fine_block=2)
     options = DtwOptions(cost=cost)
     q, known, _ = _random_case(rng, cost, ROW_BOUNDS_BELOW + 4, 10)
     order = np.array([3, 1, 0, 2])
-    long_bounds = clip_set.frame_bounds(prepare_query(q, known, options), order, options)
-    short = slice(0, ROW_BOUNDS_BELOW - 1)
-    short_bounds = clip_set.frame_bounds(
-        prepare_query(q[short], known[short], options), order, options
+    long_bounds = same.frame_bounds(prepare_query(q, known, options), order, options)
+    assert np.array_equal(
+        long_bounds, finer.frame_bounds(prepare_query(q, known, options), order, options)
     )
+    short = slice(0, ROW_BOUNDS_BELOW - 1)
+    short_query = prepare_query(q[short], known[short], options)
+    short_bounds = same.frame_bounds(short_query, order, options)
+    fine_bounds = finer.frame_bounds(short_query, order, options)
     assert short_bounds == pytest.approx(long_bounds[:, short], rel=1e-6, abs=1e-9)
+    assert np.all(fine_bounds >= short_bounds * (1 - 1e-6))
+    assert np.sum(fine_bounds) > np.sum(short_bounds)
     for k, c in enumerate(order):
         floor = local_cost_matrix(q, known, clips[c], cost, options.tau).min(axis=1)
         assert np.all(long_bounds[k] <= floor * (1 + 1e-6) + 1e-9)
+        assert np.all(fine_bounds[k] <= floor[short] * (1 + 1e-6) + 1e-9)
         assert np.any(long_bounds[k] > 0)
+
+
+def _box_reference(q, known, lo, hi, cost, tau):
+    """Float64 bounds by brute force: each term's minimum over many points of each block's
+    interval (its ends and the query value, clipped into it, among them), summed over the
+    known dimensions, the minimum over blocks."""
+    grid = np.linspace(0.0, 1.0, 401)
+    v = lo[..., None] + grid * (hi - lo)[..., None]  # (blocks, joints, dims, points)
+    u = q[:, None, :, :, None]
+    nearest = np.clip(u, lo[None, ..., None], hi[None, ..., None])
+    v = np.concatenate(np.broadcast_arrays(v[None], nearest), axis=-1)
+    if cost == "canberra-paper":
+        den = np.abs(u) + np.abs(v)
+        term = np.where(den > 0, np.abs(u - v) / np.where(den > 0, den, 1.0), 0.0)
+    else:
+        d = np.abs(u - v)
+        d = np.minimum(d, 2 * np.pi - d)
+        term = d / (np.abs(u) + np.abs(v) + tau) if cost == "canberra" else d
+    per_block = np.where(known[:, None, :], term.min(axis=-1).sum(axis=-1), 0.0)
+    count = known.sum(axis=1) * q.shape[2]
+    return (per_block.sum(axis=-1) / np.maximum(count, 1)[:, None]).min(axis=1)
+
+
+@pytest.mark.parametrize("cost", ["canberra-paper", "canberra", "l1"])
+def test_short_query_bounds_are_the_box_minimum(cost: str) -> None:
+    # the fine bounds take each term at its best point of a block's interval: the smaller
+    # end term (robust Canberra, wrapping or not) or the nearest end (the cheap path, where
+    # no difference can wrap); checked against a dense search of each interval, on clips of
+    # narrow ranges (no wrap), ranges across the wrap, and query values near +-pi
+    rng = np.random.default_rng(91)
+    clips = [
+        rng.uniform(-0.4, 0.6, size=(37, 3, 3)),
+        rng.uniform(-np.pi, np.pi, size=(29, 3, 3)),
+        np.concatenate(
+            [rng.uniform(2.8, np.pi, size=(20, 3, 3)), rng.uniform(-np.pi, -2.9, (20, 3, 3))]
+        ),
+    ]
+    clips = [c.astype(np.float32) for c in clips]
+    frames = np.concatenate(clips)
+    offsets = np.cumsum([0] + [len(c) for c in clips[:-1]])
+    clip_set = ClipSet(frames, offsets, [len(c) for c in clips], block=8, fine_block=4)
+    options = DtwOptions(cost=cost)
+    q = rng.uniform(-0.5, 0.5, size=(6, 3, 3))
+    q[1] = rng.uniform(-np.pi, np.pi, size=(3, 3))
+    q[2] = rng.choice([-1.0, 1.0], size=(3, 3)) * rng.uniform(3.0, np.pi, size=(3, 3))
+    q[3, 0] = 0.0
+    known = rng.random((6, 3)) < 0.8
+    known[:, 1] = True
+    bounds = clip_set.frame_bounds(prepare_query(q, known, options), np.arange(3), options)
+    for c, clip in enumerate(clips):
+        lo, hi = clip_envelopes(clip, block=4)
+        ref = _box_reference(q, known, lo, hi, cost, options.tau)
+        assert np.all(bounds[c] <= ref * (1 + 1e-5) + 1e-9)
+        assert bounds[c] == pytest.approx(ref, rel=2e-4, abs=1e-6)
+        floor = local_cost_matrix(q, known, clip, cost, options.tau).min(axis=1)
+        assert np.all(bounds[c] <= floor * (1 + 1e-6) + 1e-9)
+    assert np.all(bounds[[0, 2]][:, [0, 2]] > 0)
 
 
 def test_leading_groups_view_equals_a_set_built_from_those_groups() -> None:
@@ -321,3 +388,54 @@ def test_leading_groups_view_equals_a_set_built_from_those_groups() -> None:
         assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="count"):
         full.leading_groups(7)
+
+
+def test_fine_envelopes_cover_the_leading_groups_only() -> None:
+    # a set whose fine envelopes cover its first groups: short queries on those take them
+    # (as a set fine everywhere), short queries comparing a later group the coarse ones
+    rng = np.random.default_rng(61)
+    walk = np.cumsum(rng.normal(0.0, 0.05, size=(120, 6, 1)), axis=0)
+    frames = np.clip(walk, -np.pi, np.pi).astype(np.float32)
+    offsets, lengths = np.array([0, 50]), np.array([50, 70])
+    part = ClipSet(frames, offsets, lengths, block=16, fine_block=4, fine_groups=4)
+    everywhere = ClipSet(frames, offsets, lengths, block=16, fine_block=4)
+    coarse = ClipSet(frames, offsets, lengths, block=16, fine_block=16)
+    q = frames[rng.integers(0, 120, size=5)] + rng.normal(0.0, 0.3, size=(5, 6, 1))
+    known = np.ones((5, 6), dtype=bool)
+    options = DtwOptions()
+    clips = np.array([1, 0])
+    leading = prepare_query(q[:, :4], known[:, :4], options, np.arange(4))
+    later = prepare_query(q[:, 2:], known[:, 2:], options, np.arange(2, 6))
+    got = part.frame_bounds(leading, clips, options)
+    assert np.array_equal(got, everywhere.frame_bounds(leading, clips, options))
+    assert np.sum(got) > np.sum(coarse.frame_bounds(leading, clips, options))
+    # the coarse envelopes through the long queries' kernel: alike up to float32 rounding
+    assert part.frame_bounds(later, clips, options) == pytest.approx(
+        coarse.frame_bounds(later, clips, options), rel=1e-6, abs=1e-9
+    )
+    view = part.leading_groups(3)
+    first = prepare_query(q[:, :3], known[:, :3], options, np.arange(3))
+    assert np.array_equal(
+        view.frame_bounds(first, clips, options), everywhere.frame_bounds(first, clips, options)
+    )
+    with pytest.raises(ValueError, match="fine_groups"):
+        ClipSet(frames, offsets, lengths, fine_groups=7)
+
+
+def test_bounds_hold_for_tiny_values_without_softening() -> None:
+    # tau = 0 and magnitudes near 1e-25: the bound terms divide by each end's own
+    # denominator (a product of two would underflow to 0); the floor is the kernel's own
+    # best cost of each query frame (the reference's wrap rounds such differences to 0)
+    rng = np.random.default_rng(71)
+    x = (rng.uniform(1.0, 2.0, size=(40, 2, 3)) * 1e-25).astype(np.float32)
+    x[:8] = np.float32(np.pi)  # differences to these may wrap: the general bound term
+    q = rng.uniform(3.0, 4.0, size=(4, 2, 3)) * 1e-25
+    known = np.ones((4, 2), dtype=bool)
+    options = DtwOptions(cost="canberra", tau=0.0)
+    floor = np.array([dtw(q[i : i + 1], known[i : i + 1], x, options).cost for i in range(4)])
+    for fine_block in (4, 8):
+        clip_set = ClipSet(x, np.array([0]), np.array([40]), block=8, fine_block=fine_block)
+        bounds = clip_set.frame_bounds(prepare_query(q, known, options), np.array([0]), options)
+        assert np.all(np.isfinite(bounds))
+        assert np.all(bounds[0] <= floor * (1 + 1e-5))
+        assert np.all(bounds[0] > 0.1 * floor)

@@ -96,6 +96,18 @@ def test_pruning_skips_most_candidates(engine: SearchEngine) -> None:
     assert stats.completed < 0.25 * stats.candidates
 
 
+def test_key_pose_bounds_leave_few_candidates_for_the_kernel(engine: SearchEngine) -> None:
+    # key poses are bounded from fine envelopes: most candidates never reach the kernel
+    # (with the coarse ones alone, over half of them did)
+    rng = np.random.default_rng(7)
+    for trial in ("10_02", "60_02", "35_05", "01_01"):
+        query = _query(engine.db, trial, "keyframe", rng)
+        stats = SearchStats()
+        engine.search(query, VARIANTS["canberra-noindex"], 5, stats=stats)
+        assert stats.candidates == len(engine.db.records)
+        assert stats.completed + stats.abandoned < 0.4 * stats.candidates
+
+
 def test_subsequence_reports_the_window(engine: SearchEngine, data_dir: Path) -> None:
     query = load_query(
         data_dir / "cmu" / "bvh" / "10_04.bvh", engine.rig, 30.0, "continuous", frames=(30, 90)

@@ -44,10 +44,15 @@ length ``n``: the mean cost per query frame), ``sum`` (divided by ``n + m``).
 
 Pruning: :func:`frame_lower_bounds` gives, for each query frame, a lower bound on its local
 cost against any frame of a clip, from per-block envelopes of the clip (an LB_Keogh-style
-bound adapted to each cost). Because every warping path visits every query row at least
-once, their sum bounds the DTW cost from below; the kernel also abandons early when the best
-partial cost of a row plus the bounds of the remaining rows exceeds a threshold (the current
-k-th best in a search), and returns ``inf`` for any cost above the threshold.
+bound adapted to each cost: each per-dimension term at its smallest over the block's
+interval, which is at an end of it, or 0 inside). Because every warping path visits every
+query row at least once, their sum bounds the DTW cost from below; the kernel also abandons
+early when the best partial cost of a row plus the bounds of the remaining rows exceeds a
+threshold (the current k-th best in a search), and returns ``inf`` for any cost above the
+threshold. A :class:`ClipSet` keeps envelopes of :data:`ENVELOPE_BLOCK` frames for long
+queries (their bounds cost ``n`` terms per block) and of :data:`FINE_BLOCK` frames, stored
+clip by clip, for short ones (key poses): a handful of query frames makes fine blocks cheap,
+and their much tighter bounds leave few candidates for the kernel.
 
 Speed (``benchmarks/bench_retrieval.py``): local costs are float32 sums, computed a block of
 query rows at a time with the inner loops over contiguous clip frames (SIMD, fast-math:
@@ -59,7 +64,9 @@ two consecutive query frames that know the same joints share one pass over the c
 values and magnitudes), and a frame whose known joints are equally weighted sums
 unweighted terms and applies the weight once per cost. The recurrence (float64) then sweeps
 four rows at a time, so four independent min-add chains overlap in the CPU. Envelopes are
-float32 (exact: minima and maxima of float32 frames).
+float32 (exact: minima and maxima of float32 frames). The bound loops use the cheaper term
+at the interval's nearest end wherever no difference between a query value and a clip's
+values can wrap (a quarter of the operations of the general term).
 """
 
 from __future__ import annotations
@@ -90,8 +97,10 @@ BOUND_MARGIN = 1.0 - 1e-4
 #: it, starting the thread pool costs more than it saves on a busy machine.
 PARALLEL_WORK = 4_000_000
 
-#: Clip frames per envelope block in :func:`clip_envelopes`.
+#: Clip frames per envelope block in :func:`clip_envelopes` and :class:`ClipSet`.
 ENVELOPE_BLOCK = 16
+#: Clip frames per block of the finer envelopes of :class:`ClipSet` for short queries.
+FINE_BLOCK = 4
 
 _INF = np.inf
 
@@ -818,120 +827,309 @@ _batch_bounds_serial, _batch_bounds_parallel = _serial_and_parallel(
 )
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
-def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
-    """Per-frame bounds against listed clips, per-dimension costs (``kind`` 0, 1, 2).
+#: The fine envelopes of a clip are padded to a multiple of this many blocks per row (the
+#: float32 SIMD width of AVX2), so the vectorised loops over them need no scalar remainder.
+LANES = 8
+#: Below this distance between a query value and every value of a clip's dimension
+#: (radians, a little under pi), no difference wraps: the cheaper bound of
+#: :func:`_clip_box_bounds` applies.
+_NO_WRAP = np.float32(3.14)
 
-    ``lo_t``, ``hi_t`` are float32 envelopes, shape (n_groups, n_dims, n_blocks). The
-    bound of a frame against a block is the cost against the nearest point of the block's
-    box, with the kernel's own float32 operations (the same bound as :func:`_frame_bound`).
-    Parallel over clips; for each block the inner loop runs over the query frames
-    (vectorised), so every envelope value is read once per query and stays in cache.
+
+@numba.njit(cache=True, inline="always")
+def _box_term(u, soft, lo, hi, kind):
+    """Smallest per-dimension cost (``kind`` 0, 1, 2) of query value ``u`` against any clip
+    value in ``[lo, hi]``, float32.
+
+    ``soft`` is the query part of a Canberra denominator, as the kernel forms it
+    (:func:`_canberra_soft` floored at the smallest normal float32). Each cost is smallest at
+    an end of the interval (or 0 inside it): moving towards ``u`` along the shorter arc
+    lowers the (wrapped) difference at slope 1, and the Canberra denominator ``|v| + soft``
+    changes at slope 1 at most while staying above the difference. So the paper's term takes
+    the end nearest to ``u``; the robust Canberra term the smaller of the two ends' terms (no
+    product of the two denominators, which could underflow with ``tau = 0``); ``l1`` the
+    smaller difference.
+    """
+    if kind == 0:
+        v = min(max(u, lo), hi)
+        return abs(u - v) / (abs(v) + soft)
+    d1 = abs(u - lo)
+    d1 = min(d1, _TWO_PI32 - d1)
+    d2 = abs(u - hi)
+    d2 = min(d2, _TWO_PI32 - d2)
+    outside = (u < lo) | (hi < u)
+    g = min(d1 / (abs(lo) + soft), d2 / (abs(hi) + soft)) if kind == 1 else min(d1, d2)
+    return g if outside else np.float32(0.0)
+
+
+@numba.njit(cache=True, error_model="numpy", boundscheck=False)
+def _query_by_dimension(q, w, cols, kind, tau):
+    """The query's known (dimension, frame) pairs for the bound kernels.
+
+    Returns ``rows`` (n_active * n_dims,): the clip row (group * n_dims + dim) of each query
+    dimension, and ``values``, ``softs``, ``weights`` of shape (n_active * n_dims, n) float32
+    (dimension by frame; weight 0 where unknown; ``softs`` as :func:`_box_term` takes them).
     """
     n = q.shape[0]
     n_dims = q.shape[2]
     size = q.shape[1] * n_dims
-    two_pi = np.float32(2.0 * np.pi)
-    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
-    # the query transposed to (dimension, frame)
-    values = np.empty((size, n), dtype=np.float32)
-    weights = np.empty((size, n), dtype=np.float32)
+    tau32 = np.float32(tau)
     rows = np.empty(size, dtype=np.int64)
+    values = np.empty((size, n), dtype=np.float32)
+    softs = np.empty((size, n), dtype=np.float32)
+    weights = np.empty((size, n), dtype=np.float32)
     for a in range(q.shape[1]):
         for d in range(n_dims):
             k = a * n_dims + d
             rows[k] = cols[a] * n_dims + d
             for i in range(n):
-                values[k, i] = q[i, a, d]
+                u = q[i, a, d]
+                values[k, i] = u
+                softs[k, i] = max(_canberra_soft(u, tau32, kind), _TINY32)
                 weights[k, i] = w[i, a]
-    lo_f = lo_t.reshape(lo_t.shape[0] * n_dims, lo_t.shape[2])
-    hi_f = hi_t.reshape(hi_t.shape[0] * n_dims, hi_t.shape[2])
+    return rows, values, softs, weights
+
+
+@numba.njit(cache=True, fastmath=_CANBERRA_FASTMATH, error_model="numpy", boundscheck=False)
+def _clip_block_bounds(best, lo_f, hi_f, first, last, rows, free, values, softs, weights, kind):
+    """Bounds of every query frame against blocks ``first .. last - 1`` into ``best`` (n,).
+
+    ``best`` starts at +inf and ends as each frame's minimum over the blocks of the sum over
+    its known dimensions (:func:`_query_by_dimension`) of the smallest term over the block's
+    interval. ``free[k]``: no difference between dimension ``k``'s query values and the
+    clip's can wrap, so the term is the plain one at the interval's end nearest to the query
+    value (see :func:`_clip_box_bounds`). ``kind`` is a literal at the call sites.
+    """
+    n = best.shape[0]
+    one = np.float32(1.0)
+    acc = np.empty(n, dtype=np.float32)
+    for b in range(first, last):
+        acc[:] = 0.0
+        for k in range(rows.shape[0]):
+            vlo = lo_f[rows[k], b]
+            vhi = hi_f[rows[k], b]
+            u = values[k]
+            s = softs[k]
+            wk = weights[k]
+            if kind == 0 or free[k]:
+                for i in range(n):
+                    v = min(max(u[i], vlo), vhi)
+                    if kind == 2:
+                        acc[i] += wk[i] * abs(u[i] - v)
+                    else:
+                        acc[i] += (wk[i] * abs(u[i] - v)) * (one / (abs(v) + s[i]))
+            else:
+                for i in range(n):
+                    acc[i] += wk[i] * _box_term(u[i], s[i], vlo, vhi, kind)
+        for i in range(n):
+            best[i] = min(best[i], acc[i])
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", boundscheck=False)
+def _batch_block_bounds(q, w, cols, lo_t, hi_t, block_offsets, low, high, clips, kind, tau):
+    """Per-frame bounds against listed clips, per-dimension costs (``kind`` 0, 1, 2).
+
+    ``lo_t``, ``hi_t`` are float32 envelopes, shape (n_groups, n_dims, n_blocks); ``low``,
+    ``high`` (n_clips, n_groups * n_dims) each clip's range per row (group * n_dims + dim).
+    The bound of a frame against a block is the sum over its known dimensions of the
+    smallest term over the block's interval (:func:`_box_term`), the minimum over a clip's
+    blocks its bound against the clip. Parallel over clips; for each block the inner loop
+    runs over the query frames (vectorised), so every envelope value is read once per query
+    and stays in cache.
+    """
+    n = q.shape[0]
+    rows, values, softs, weights = _query_by_dimension(q, w, cols, kind, tau)
+    size = rows.shape[0]
+    # each dimension's range of known query values
+    u_min = np.full(size, np.inf, dtype=np.float32)
+    u_max = np.full(size, -np.inf, dtype=np.float32)
+    for k in range(size):
+        for i in range(n):
+            if weights[k, i] != 0.0:
+                u_min[k] = min(u_min[k], values[k, i])
+                u_max[k] = max(u_max[k], values[k, i])
+    lo_f = lo_t.reshape(lo_t.shape[0] * lo_t.shape[1], lo_t.shape[2])
+    hi_f = hi_t.reshape(hi_t.shape[0] * hi_t.shape[1], hi_t.shape[2])
     out = np.empty((clips.shape[0], n), dtype=np.float64)
     for c in numba.prange(clips.shape[0]):
         clip = clips[c]
+        free = np.empty(size, dtype=np.bool_)
+        for k in range(size):
+            r = rows[k]
+            free[k] = high[clip, r] - u_min[k] <= _NO_WRAP and u_max[k] - low[clip, r] <= _NO_WRAP
         best = np.full(n, np.inf, dtype=np.float32)
-        acc = np.empty(n, dtype=np.float32)
-        for b in range(block_offsets[clip], block_offsets[clip + 1]):
-            acc[:] = 0.0
-            for k in range(size):
-                vlo = lo_f[rows[k], b]
-                vhi = hi_f[rows[k], b]
-                u = values[k]
-                wk = weights[k]
-                if kind == 0:
-                    for i in range(n):
-                        # the paper's term is smallest at the box point nearest to u; the
-                        # guard is the kernel's (see _canberra_parts)
-                        v = min(max(u[i], vlo), vhi)
-                        acc[i] += wk[i] * abs(u[i] - v) / (abs(v) + max(abs(u[i]), _TINY32))
-                else:
-                    vmax = max(abs(vlo), abs(vhi))
-                    for i in range(n):
-                        d1 = abs(u[i] - vlo)
-                        d1 = min(d1, two_pi - d1)
-                        d2 = abs(u[i] - vhi)
-                        d2 = min(d2, two_pi - d2)
-                        inside = vlo <= u[i] and u[i] <= vhi
-                        dist = np.float32(0.0) if inside else min(d1, d2)
-                        if kind == 1:
-                            acc[i] += wk[i] * dist / (vmax + abs(u[i]) + soft)
-                        else:
-                            acc[i] += wk[i] * dist
-            for i in range(n):
-                best[i] = min(best[i], acc[i])
+        first = block_offsets[clip]
+        last = block_offsets[clip + 1]
+        args = (rows, free, values, softs, weights)
+        if kind == 0:
+            _clip_block_bounds(best, lo_f, hi_f, first, last, *args, 0)
+        elif kind == 1:
+            _clip_block_bounds(best, lo_f, hi_f, first, last, *args, 1)
+        else:
+            _clip_block_bounds(best, lo_f, hi_f, first, last, *args, 2)
         for i in range(n):
             # float rounding in the kernel may differ from the bound's: keep a margin
             out[c, i] = np.float64(best[i]) * BOUND_MARGIN
     return out
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
-def _batch_row_bounds(q, w, cols, lo_t, hi_t, block_offsets, clips, kind, tau):
-    """Same bounds as :func:`_batch_block_bounds`, for queries of few frames (key poses).
+@numba.njit(cache=True, fastmath=_CANBERRA_FASTMATH, error_model="numpy", boundscheck=False)
+def _clip_box_bounds(acc, env, base, rows, low, high, values, softs, weights, kind):
+    """Add every known (dimension, frame) term of one clip's blocks to ``acc`` (n, padded).
 
-    Parallel over query frames; the inner loop runs over every block of the set
-    (vectorised), then each listed clip takes the minimum over its blocks.
+    The clip's envelopes start at ``base`` of the clip-major ``env`` (see
+    :func:`_batch_row_bounds`), ``low`` and ``high`` (row_size,) are the clip's smallest and
+    largest value of each row; the query is given by :func:`_query_by_dimension`. Where no
+    difference between the query value and the clip's values can wrap (all within
+    :data:`_NO_WRAP`), the smallest term over a block is the plain one at the block's end
+    nearest to the query value, ``|u - v| / (|v| + soft)`` (``l1``: ``|u - v|``), a quarter
+    of the operations of :func:`_box_term`. ``kind`` is a literal at the call sites: one
+    compiled copy per cost, whose inner loops over the clip's blocks have no branches and
+    vectorise (the reciprocal as ``vrcpps`` and a Newton step, see ``_CANBERRA_FASTMATH``).
     """
-    n = q.shape[0]
-    n_dims = q.shape[2]
-    n_blocks = lo_t.shape[2]
-    two_pi = np.float32(2.0 * np.pi)
-    soft = np.float32(tau) if kind == 1 else np.float32(0.0)
-    out = np.empty((clips.shape[0], n), dtype=np.float64)
-    for i in numba.prange(n):
-        acc = np.zeros(n_blocks, dtype=np.float32)
-        for a in range(q.shape[1]):
-            wk = w[i, a]
+    padded = acc.shape[1]
+    one = np.float32(1.0)
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        start = base + 2 * r * padded
+        lo = env[start : start + padded]
+        hi = env[start + padded : start + 2 * padded]
+        for i in range(acc.shape[0]):
+            wk = weights[k, i]
             if wk == 0.0:
                 continue
-            for d in range(n_dims):
-                u = q[i, a, d]
-                lo = lo_t[cols[a], d]
-                hi = hi_t[cols[a], d]
-                if kind == 0:
-                    for b in range(n_blocks):
-                        v = min(max(u, lo[b]), hi[b])
-                        acc[b] += wk * abs(u - v) / (abs(v) + max(abs(u), _TINY32))
-                else:
-                    for b in range(n_blocks):
-                        d1 = abs(u - lo[b])
-                        d1 = min(d1, two_pi - d1)
-                        d2 = abs(u - hi[b])
-                        d2 = min(d2, two_pi - d2)
-                        inside = lo[b] <= u and u <= hi[b]
-                        dist = np.float32(0.0) if inside else min(d1, d2)
-                        if kind == 1:
-                            vmax = max(abs(lo[b]), abs(hi[b]))
-                            acc[b] += wk * dist / (vmax + abs(u) + soft)
-                        else:
-                            acc[b] += wk * dist
-        for c in range(clips.shape[0]):
-            clip = clips[c]
+            u = values[k, i]
+            soft = softs[k, i]
+            row = acc[i]
+            if kind == 0 or (high[r] - u <= _NO_WRAP and u - low[r] <= _NO_WRAP):
+                for b in range(padded):
+                    v = min(max(u, lo[b]), hi[b])
+                    if kind == 2:
+                        row[b] += wk * abs(u - v)
+                    else:
+                        row[b] += (wk * abs(u - v)) * (one / (abs(v) + soft))
+            else:
+                for b in range(padded):
+                    row[b] += wk * _box_term(u, soft, lo[b], hi[b], kind)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", boundscheck=False)
+def _batch_row_bounds(q, w, cols, env, bases, counts, low, high, clips, kind, tau):
+    """Same bounds as :func:`_batch_block_bounds`, for queries of few frames (key poses).
+
+    ``env`` holds clip-major float32 envelopes (:func:`_clip_major`): clip ``c``'s
+    ``counts[c]`` blocks are one contiguous stretch from ``bases[c]``, row by row (``row``
+    = group * n_dims + dim; its minima, then its maxima), each padded to a multiple of
+    :data:`LANES` blocks. So a clip's envelopes are read forward through memory, and for
+    each known (dimension, frame) the inner loop runs over the clip's blocks (vectorised).
+    ``low``, ``high`` (n_clips, row_size) are each clip's range per row. Parallel over
+    clips; only the listed clips' envelopes are read.
+    """
+    n = q.shape[0]
+    rows, values, softs, weights = _query_by_dimension(q, w, cols, kind, tau)
+    out = np.empty((clips.shape[0], n), dtype=np.float64)
+    for c in numba.prange(clips.shape[0]):
+        clip = clips[c]
+        count = counts[clip]
+        padded = (count + LANES - 1) // LANES * LANES
+        acc = np.zeros((n, padded), dtype=np.float32)
+        args = (rows, low[clip], high[clip], values, softs, weights)
+        if kind == 0:
+            _clip_box_bounds(acc, env, bases[clip], *args, 0)
+        elif kind == 1:
+            _clip_box_bounds(acc, env, bases[clip], *args, 1)
+        else:
+            _clip_box_bounds(acc, env, bases[clip], *args, 2)
+        for i in range(n):
             best = np.float32(np.inf)
-            for b in range(block_offsets[clip], block_offsets[clip + 1]):
-                best = min(best, acc[b])
+            for b in range(count):
+                best = min(best, acc[i, b])
+            # float rounding in the kernel may differ from the bound's: keep a margin
             out[c, i] = np.float64(best) * BOUND_MARGIN
     return out
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", boundscheck=False)
+def _clip_major(lo_t, hi_t, block_offsets, bases):
+    """Envelopes (n_groups, n_dims, n_blocks) rearranged clip by clip (flat, float32).
+
+    Clip ``c``'s stretch starts at ``bases[c]`` and holds its blocks row by row (``row`` =
+    group * n_dims + dim): the row's minima, then its maxima, each padded with copies of
+    its last block to a multiple of :data:`LANES`.
+    """
+    row_size = lo_t.shape[0] * lo_t.shape[1]
+    flat_lo = lo_t.reshape(row_size, lo_t.shape[2])
+    flat_hi = hi_t.reshape(row_size, hi_t.shape[2])
+    out = np.empty(bases[-1], dtype=np.float32)
+    for c in numba.prange(block_offsets.shape[0] - 1):
+        first = block_offsets[c]
+        count = block_offsets[c + 1] - first
+        padded = (count + LANES - 1) // LANES * LANES
+        for r in range(row_size):
+            start = bases[c] + 2 * r * padded
+            for b in range(padded):
+                last = first + min(b, count - 1)
+                out[start + b] = flat_lo[r, last]
+                out[start + padded + b] = flat_hi[r, last]
+    return out
+
+
+@dataclass(frozen=True)
+class FineEnvelopes:
+    """Clip-major envelopes for the bounds of short queries (:func:`_batch_row_bounds`).
+
+    Attributes
+    ----------
+    env : ndarray, shape (size,), float32
+        Clip ``c``'s blocks from ``bases[c]``, row by row: minima then maxima, each padded
+        to :data:`LANES` blocks.
+    bases : ndarray, shape (n_clips + 1,), int64
+    counts : ndarray, shape (n_clips,), int64
+        Blocks of each clip.
+    low, high : ndarray, shape (n_clips, >= row_size), float32
+        Each clip's smallest and largest value of each row (group * n_dims + dim).
+    """
+
+    env: np.ndarray
+    bases: np.ndarray
+    counts: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    @classmethod
+    def build(
+        cls,
+        lo_t: np.ndarray,
+        hi_t: np.ndarray,
+        block_offsets: np.ndarray,
+        low: np.ndarray,
+        high: np.ndarray,
+    ) -> FineEnvelopes:
+        """From envelopes of shape (n_groups, n_dims, n_blocks), each clip's first block, and
+        the clips' ranges (:func:`_clip_ranges`, at least these rows)."""
+        counts = np.diff(block_offsets).astype(np.int64)
+        row_size = lo_t.shape[0] * lo_t.shape[1]
+        padded = (counts + LANES - 1) // LANES * LANES
+        bases = np.concatenate([[0], np.cumsum(2 * padded * row_size)]).astype(np.int64)
+        return cls(_clip_major(lo_t, hi_t, block_offsets, bases), bases, counts, low, high)
+
+    def bounds(self, query: PreparedQuery, clips: np.ndarray, kind: int, tau: float) -> FloatArray:
+        """Per-frame lower bounds of the query against the listed clips, shape (k, n)."""
+        return np.asarray(
+            _batch_row_bounds(
+                query.values,
+                query.weights,
+                query.columns,
+                self.env,
+                self.bases,
+                self.counts,
+                self.low,
+                self.high,
+                clips,
+                kind,
+                tau,
+            )
+        )
 
 
 #: Queries with fewer frames than this get their bounds from :func:`_batch_row_bounds`.
@@ -1113,26 +1311,25 @@ def frame_lower_bounds(
     """
     prepared = prepare_query(q, known, options)
     kind = options.codes[0]
-    if kind <= 2:
-        # per-dimension costs: the float32 kernel the searches use (envelopes as float32)
-        lo_arg = np.ascontiguousarray(np.transpose(lo, (1, 2, 0)), dtype=np.float32)
-        hi_arg = np.ascontiguousarray(np.transpose(hi, (1, 2, 0)), dtype=np.float32)
-        run = _batch_row_bounds if q.shape[0] < ROW_BOUNDS_BELOW else _batch_block_bounds
+    block_offsets = np.array([0, lo.shape[0]], dtype=np.int64)
+    clips = np.zeros(1, dtype=np.int64)
+    args = (prepared.values, prepared.weights, prepared.columns)
+    if kind > 2:
+        lo64 = np.ascontiguousarray(lo, dtype=np.float64)
+        hi64 = np.ascontiguousarray(hi, dtype=np.float64)
+        out = _batch_bounds_serial(*args, lo64, hi64, block_offsets, clips, kind, options.tau)
+        return np.asarray(out[0])
+    # per-dimension costs: the float32 kernels the searches use (envelopes as float32)
+    lo_t = np.ascontiguousarray(np.transpose(lo, (1, 2, 0)), dtype=np.float32)
+    hi_t = np.ascontiguousarray(np.transpose(hi, (1, 2, 0)), dtype=np.float32)
+    low, high = _clip_ranges(lo_t, hi_t, block_offsets)
+    if q.shape[0] < ROW_BOUNDS_BELOW:
+        fine = FineEnvelopes.build(lo_t, hi_t, block_offsets, low, high)
+        out = fine.bounds(prepared, clips, kind, options.tau)
     else:
-        lo_arg = np.ascontiguousarray(lo, dtype=np.float64)
-        hi_arg = np.ascontiguousarray(hi, dtype=np.float64)
-        run = _batch_bounds_serial
-    out = run(
-        prepared.values,
-        prepared.weights,
-        prepared.columns,
-        lo_arg,
-        hi_arg,
-        np.array([0, lo.shape[0]], dtype=np.int64),
-        np.zeros(1, dtype=np.int64),
-        kind,
-        options.tau,
-    )
+        out = _batch_block_bounds(
+            *args, lo_t, hi_t, block_offsets, low, high, clips, kind, options.tau
+        )
     return np.asarray(out[0])
 
 
@@ -1194,6 +1391,49 @@ def dtw(
     return DtwResult(float(cost), int(start), int(end))
 
 
+def _envelopes(
+    frames: np.ndarray, offsets: np.ndarray, lengths: np.ndarray, block: int
+) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
+    """Per-block envelopes of clips stored back to back (see :class:`ClipSet`).
+
+    Returns ``block_offsets`` (n_clips + 1,): the first block of each clip, and ``lo_t``,
+    ``hi_t`` of shape (n_groups, n_dims, n_blocks) float32.
+    """
+    counts = (lengths + block - 1) // block
+    block_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    if lengths.size:
+        starts = np.concatenate(
+            [off + np.arange(0, n, block) for off, n in zip(offsets, lengths, strict=True)]
+        )
+        ends = np.minimum(starts + block, np.repeat(offsets + lengths, counts))
+    else:
+        starts = ends = np.zeros(0, dtype=np.int64)
+    lo_t = np.empty(frames.shape[1:] + (starts.size,), dtype=np.float32)
+    hi_t = np.empty_like(lo_t)
+    _block_minmax(frames, starts, ends, lo_t, hi_t)
+    return block_offsets, lo_t, hi_t
+
+
+def _clip_ranges(
+    lo_t: np.ndarray, hi_t: np.ndarray, block_offsets: np.ndarray
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Each clip's smallest and largest value per row, from its envelopes.
+
+    Returns ``low``, ``high`` of shape (n_clips, n_groups * n_dims), float32.
+    """
+    row_size = lo_t.shape[0] * lo_t.shape[1]
+    if block_offsets.size < 2:
+        empty = np.zeros((0, row_size), dtype=np.float32)
+        return empty, empty
+    starts = block_offsets[:-1]
+    low = np.minimum.reduceat(lo_t.reshape(row_size, -1), starts, axis=1).T
+    high = np.maximum.reduceat(hi_t.reshape(row_size, -1), starts, axis=1).T
+    return (
+        np.ascontiguousarray(low, dtype=np.float32),
+        np.ascontiguousarray(high, dtype=np.float32),
+    )
+
+
 class ClipSet:
     """Many clips in one array, with per-block envelopes, for batched bounded DTW.
 
@@ -1205,6 +1445,12 @@ class ClipSet:
         Row of each clip's first frame and its number of frames.
     block : int
         Frames per envelope block.
+    fine_block : int
+        Frames per block of the finer envelopes that bound short queries (fewer than
+        :data:`ROW_BOUNDS_BELOW` frames, per-dimension costs).
+    fine_groups : int, optional
+        Leading groups given fine envelopes (default: all); short queries comparing others
+        take the coarse ones.
     """
 
     def __init__(
@@ -1213,40 +1459,45 @@ class ClipSet:
         offsets: np.ndarray,
         lengths: np.ndarray,
         block: int = ENVELOPE_BLOCK,
+        fine_block: int = FINE_BLOCK,
+        fine_groups: int | None = None,
     ) -> None:
+        if block < 1 or fine_block < 1:
+            raise ValueError(f"blocks must be >= 1 frame, got {block} and {fine_block}")
         self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
         self.lengths = np.ascontiguousarray(lengths, dtype=np.int64)
         if frames.ndim != 3:
             raise ValueError(
                 f"frames must have shape (total, n_groups, n_dims), got {frames.shape}"
             )
+        #: Leading groups with fine envelopes.
+        self.fine_groups = frames.shape[1] if fine_groups is None else fine_groups
+        if not 0 <= self.fine_groups <= frames.shape[1]:
+            raise ValueError(f"fine_groups must be in [0, {frames.shape[1]}], got {fine_groups}")
         if np.any(self.lengths < 1):
             raise ValueError("every clip needs at least one frame")
         if self.lengths.size and int((self.offsets + self.lengths).max()) > frames.shape[0]:
             raise ValueError("clip offsets and lengths run past the frames array")
         #: Clips transposed to (n_groups, n_dims, total_frames), float32: the kernels' layout.
         self.frames_t = np.ascontiguousarray(np.transpose(frames, (1, 2, 0)), dtype=np.float32)
-        counts = (self.lengths + block - 1) // block
-        self.block_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        contiguous = np.ascontiguousarray(frames)
         self.block = block
-        if self.lengths.size:
-            starts = np.concatenate(
-                [
-                    off + np.arange(0, n, block)
-                    for off, n in zip(self.offsets, self.lengths, strict=True)
-                ]
-            )
-            ends = np.minimum(
-                starts + block,
-                np.repeat(self.offsets + self.lengths, counts),
-            )
-        else:
-            starts = ends = np.zeros(0, dtype=np.int64)
-        #: Per-block envelopes, shape (n_groups, n_dims, n_blocks), float32; block ``b``
-        #: covers frames ``[starts[b], ends[b])`` of one clip.
-        self.lo_t = np.empty(frames.shape[1:] + (starts.size,), dtype=np.float32)
-        self.hi_t = np.empty_like(self.lo_t)
-        _block_minmax(np.ascontiguousarray(frames), starts, ends, self.lo_t, self.hi_t)
+        #: Per-block envelopes, shape (n_groups, n_dims, n_blocks), float32: clip ``c`` has
+        #: blocks ``block_offsets[c] .. block_offsets[c + 1] - 1``, of ``block`` frames each
+        #: from its first frame (the last may be shorter).
+        self.block_offsets, self.lo_t, self.hi_t = _envelopes(
+            contiguous, self.offsets, self.lengths, block
+        )
+        #: Each clip's smallest and largest value per row (group * n_dims + dim), shape
+        #: (n_clips, n_groups * n_dims), float32.
+        self.low, self.high = _clip_ranges(self.lo_t, self.hi_t, self.block_offsets)
+        self.fine_block = fine_block
+        #: Envelopes of the leading ``fine_groups`` groups at ``fine_block`` frames per
+        #: block, clip-major: the bounds of short queries.
+        fine_offsets, fine_lo_t, fine_hi_t = _envelopes(
+            contiguous[:, : self.fine_groups], self.offsets, self.lengths, fine_block
+        )
+        self.fine = FineEnvelopes.build(fine_lo_t, fine_hi_t, fine_offsets, self.low, self.high)
         self._lo_hi: tuple[FloatArray, FloatArray] | None = None
 
     @property
@@ -1281,6 +1532,12 @@ class ClipSet:
         view.lengths = self.lengths
         view.block = self.block
         view.block_offsets = self.block_offsets
+        view.low = self.low
+        view.high = self.high
+        view.fine_block = self.fine_block
+        # clip-major, row by row: the view reads the leading rows of each clip's stretch
+        view.fine_groups = min(self.fine_groups, count)
+        view.fine = self.fine
         # slices along the first axis of C-ordered arrays stay C-contiguous views
         view.frames_t = self.frames_t[:count]
         view.lo_t = self.lo_t[:count]
@@ -1307,22 +1564,25 @@ class ClipSet:
         clips = np.ascontiguousarray(clips, dtype=np.int64)
         kind = options.codes[0]
         if kind <= 2:
-            per_dim = (
-                _batch_row_bounds if query.n_frames < ROW_BOUNDS_BELOW else _batch_block_bounds
+            args = (query.values, query.weights, query.columns)
+            fine = query.n_frames < ROW_BOUNDS_BELOW and (
+                query.columns.size == 0 or int(query.columns.max()) < self.fine_groups
             )
-            return np.asarray(
-                per_dim(
-                    query.values,
-                    query.weights,
-                    query.columns,
+            if fine:
+                out = self.fine.bounds(query, clips, kind, options.tau)
+            else:
+                out = _batch_block_bounds(
+                    *args,
                     self.lo_t,
                     self.hi_t,
                     self.block_offsets,
+                    self.low,
+                    self.high,
                     clips,
                     kind,
                     options.tau,
                 )
-            )
+            return np.asarray(out)
         run = (
             _batch_bounds_parallel
             if self._parallel(query, clips, 1) and self.block > 1

@@ -8,8 +8,9 @@ The pipeline (the paper's Section 4, with the variants the evaluation compares):
    the moved ones or (``"all"``) every non-root joint; unknown joints are skipped per frame.
    The root segment's rotation (where the puppet faces) is never compared.
 3. Every candidate gets a lower bound from per-block envelopes; candidates are visited in
-   increasing bound order and the compiled DTW kernel abandons a candidate as soon as it
-   cannot beat the current k-th best. Visiting stops when the next bound exceeds it.
+   increasing bound order, in batches each compared in database order (forward through
+   memory), and the compiled DTW kernel abandons a candidate as soon as it cannot beat the
+   current k-th best. Visiting stops when the next bound exceeds it.
    With few candidates (``direct_below``) all are compared in full instead: faster there.
 4. Results are ranked by (cost, motion id); each carries the matched segment ``[start, end]``
    (database frames at the database rate).
@@ -48,7 +49,8 @@ from puppetcap.rig.model import Rig, load_rig
 DIRECT_BELOW = 400
 #: Most candidates compared in one batch of the bounded search (batches double from 4): big
 #: enough for the kernel's threads (measured: 5-keyframe queries on 1M frames 70 -> 42 ms from
-#: 64), small enough that the k-th best tightens in between.
+#: 64, before their bounds were computed from finer envelopes, which leave few candidates),
+#: small enough that the k-th best tightens in between.
 MAX_CHUNK = 1024
 
 #: Query modes: a handful of key poses, or a continuous window of frames.
@@ -392,6 +394,7 @@ class SearchEngine:
                 view = self.clip_set(widest).leading_groups(n_groups * len(parts))
                 self._clipsets[kind] = view
                 return view
+        fine_groups = None
         if kind == "euler":
             frames = np.asarray(self.db.frames).reshape(-1, n_groups, 1)
         elif kind in EULER_PARTS:
@@ -402,14 +405,21 @@ class SearchEngine:
                 (self.offsets, self.lengths),
                 center_window=self.center_window,
             )
-            n_parts = len(EULER_PARTS[kind])
-            frames = np.concatenate(np.split(values, n_parts, axis=2), axis=1)
-            frames = frames.reshape(-1, n_groups * n_parts, 1).astype(np.float32)
+            parts = EULER_PARTS[kind]
+            frames = np.concatenate(np.split(values, len(parts), axis=2), axis=1)
+            frames = frames.reshape(-1, n_groups * len(parts), 1).astype(np.float32)
+            # velocities serve continuous input only (key poses have none), whose long
+            # queries take the coarse envelopes: the fine ones cover the parts before them
+            fine_groups = n_groups * (
+                parts.index("velocity") if "velocity" in parts else len(parts)
+            )
         else:
             frames = compute_features(
                 self.rig, self.db.frames, kind, (self.offsets, self.lengths)
             ).astype(np.float32)
-        self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths)
+            # compared by per-joint costs, which bound from the coarse envelopes only
+            fine_groups = 0
+        self._clipsets[kind] = ClipSet(frames, self.offsets, self.lengths, fine_groups=fine_groups)
         return self._clipsets[kind]
 
     def prepared_query(
@@ -609,7 +619,8 @@ class SearchEngine:
             take = order[pos : pos + chunk]
             within = lower[take] <= threshold
             stats.pruned_by_bound += int(take.size - within.sum())
-            take = take[within]
+            # in database order: the batch's clips are read forward through memory
+            take = np.sort(take[within])
             pos += chunk
             chunk = min(chunk * 2, MAX_CHUNK)
             costs, starts, ends = clips.dtw_many(
