@@ -15,6 +15,7 @@ import sys
 import pytest
 
 from puppetcap.cli import CommandParser, build_parser
+from puppetcap.retrieval.evaluate import PROTOCOLS, VIAS
 from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS
 
 #: Modules whose import costs far more than parsing: the numba and DTW kernels, SciPy,
@@ -44,11 +45,14 @@ print(json.dumps({"code": code, "help": out.getvalue(), "before": before, "after
 """
 
 #: Commands whose ``--help`` must stay cheap. ``search`` and ``eval retrieval`` list the
-#: variants of :mod:`puppetcap.retrieval.search` in their options, so they import it when
-#: used (see :func:`test_search_options_are_added_when_the_command_is_used`).
+#: variants of :mod:`puppetcap.retrieval.variants` in their options, which they import when
+#: used (see :func:`test_search_options_are_added_when_the_command_is_used`), not the search
+#: itself.
 COMMANDS = [
     ["info"],
     ["convert"],
+    ["search"],
+    ["eval", "retrieval"],
     ["data", "fetch", "cmu"],
     ["rig", "calibrate"],
     ["detect"],
@@ -96,13 +100,21 @@ def test_command_help_adds_no_heavy_module(command: list[str]) -> None:
 
 
 def test_search_options_are_added_when_the_command_is_used() -> None:
-    search = "puppetcap.retrieval.search"
-    top = probe(["--help"], (search,))
+    light = ("puppetcap.retrieval.variants", "puppetcap.retrieval.search")
+    retrieval = (*light, "puppetcap.retrieval.evaluate")
+    top = probe(["--help"], retrieval)
     assert top["after"] == []
-    used = probe(["search", "--help"], (search,))
+    used = probe(["search", "--help"], (*retrieval, *HEAVY))
     assert used["code"] == 0
-    assert used["after"] == [search]
+    assert used["after"] == [light[0]]
     assert "{" + ",".join(sorted(VARIANTS)) + "}" in " ".join(used["help"].split())
+    ev = probe(["eval", "retrieval", "--help"], (*retrieval, *HEAVY))
+    assert ev["code"] == 0
+    assert ev["after"] == [light[0]]
+    flat = " ".join(ev["help"].split())
+    assert "--via {" + ",".join(VIAS) + "}" in flat
+    assert "--protocol {" + ",".join(PROTOCOLS) + "}" in flat
+    assert ",".join(VARIANTS) in "".join(flat.split())
     args = build_parser().parse_args(["search", "q.json", "--db", "DB", "--variant", "paper"])
     assert (args.variant, args.mode, args.top, args.handler.__name__) == (
         "paper",
@@ -119,6 +131,18 @@ def test_search_options_are_added_when_the_command_is_used() -> None:
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(["search", "q.json", "--db", "DB", "--variant", "no-such"])
     assert exc.value.code == 2
+
+
+def test_search_and_evaluate_use_the_constants_the_options_list() -> None:
+    from puppetcap.retrieval import evaluate, search, variants
+
+    assert search.VARIANTS is variants.VARIANTS
+    assert search.MODES is variants.MODES
+    assert search.get_variant(DEFAULT_VARIANT) is variants.DEFAULT
+    assert search.RetrievalError is variants.RetrievalError
+    assert (evaluate.VIAS, evaluate.PROTOCOLS) == (variants.VIAS, variants.PROTOCOLS)
+    with pytest.raises(search.RetrievalError, match="variant must be one of"):
+        variants.get_variant("no-such")
 
 
 def test_command_parser_adds_arguments_once_on_first_use() -> None:

@@ -35,8 +35,10 @@ DEFAULT_CLASSES = "walk,kick,throw"
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
     """Add ``search`` and ``eval retrieval``.
 
-    Their options list the variants and modes of :mod:`puppetcap.retrieval.search` (which
-    compiles the DTW kernels), so the arguments are added only when the command is used.
+    Their options list the variants, modes and evaluation settings of
+    :mod:`puppetcap.retrieval.variants`, which is cheap to import (unlike
+    :mod:`puppetcap.retrieval.search`, which compiles the DTW kernels); the arguments are
+    still added only when the command is used.
     """
     search = commands.add_parser(
         "search",
@@ -56,7 +58,7 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
 
 
 def _search_arguments(search: argparse.ArgumentParser) -> None:
-    from puppetcap.retrieval.search import DEFAULT_VARIANT, MODES, VARIANTS
+    from puppetcap.retrieval.variants import DEFAULT_VARIANT, MODES, VARIANTS
 
     search.add_argument("query", metavar="QUERY", type=Path, help="track .json, .bvh or .amc")
     search.add_argument("--db", required=True, type=Path, metavar="DB")
@@ -91,8 +93,7 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
 
 
 def _eval_arguments(ev: argparse.ArgumentParser) -> None:
-    from puppetcap.retrieval.evaluate import PROTOCOLS, VIAS
-    from puppetcap.retrieval.search import DEFAULT_VARIANT, MODES, VARIANTS
+    from puppetcap.retrieval.variants import DEFAULT_VARIANT, MODES, PROTOCOLS, VARIANTS, VIAS
 
     ev.add_argument("--db", required=True, type=Path, metavar="DB")
     ev.add_argument(

@@ -61,6 +61,11 @@ from puppetcap.pose import solve_poses
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
 from puppetcap.retrieval.studio_input import studio_query
+
+# How queries are observed and judged (see the module docstring); in the light module the
+# command line imports.
+from puppetcap.retrieval.variants import PROTOCOLS as PROTOCOLS
+from puppetcap.retrieval.variants import VIAS as VIAS
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     joint_rotations_from_angles,
@@ -83,10 +88,6 @@ PAPER_FIGURES: dict[tuple[str, str, int], tuple[float, float | None]] = {
     ("all", "continuous", 0): (0.8, 1.0),
     ("all", "continuous", 2): (0.7, 1.0),
 }
-
-VIAS = ("direct", "studio")
-#: How a query's right answer is defined (see the module docstring).
-PROTOCOLS = ("leave-one-out", "in-database")
 
 #: Limbs a person moves as a unit, by rig segment name.
 LIMBS = (

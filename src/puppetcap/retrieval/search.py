@@ -19,30 +19,32 @@ Pruning is exact: the top-k list equals the one from comparing every candidate i
 :func:`search_sharded` splits the database rows into shards, searches each on its own and
 merges the per-shard top-k lists (:func:`merge_top`), which gives the same list: the form a
 distributed search takes.
+
+The named variants (:data:`VARIANTS`, :class:`Variant`, :func:`get_variant`), the query
+:data:`MODES` and :class:`RetrievalError` are defined in :mod:`puppetcap.retrieval.variants`
+(cheap to import, for the command line) and re-exported here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from puppetcap.errors import PuppetcapError
-from puppetcap.motiondb.index import (
-    AFFECTED_THRESHOLD,
-    MIN_SIMILARITY,
-    affected_joints,
-    candidate_mask,
-    moved_joints,
-)
+from puppetcap.motiondb.index import affected_joints, candidate_mask, moved_joints
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
-from puppetcap.retrieval.features import (
-    CENTER_WINDOW_S,
-    COST_FEATURE,
-    EULER_PARTS,
-    compute_features,
-)
+from puppetcap.retrieval.features import CENTER_WINDOW_S, EULER_PARTS, compute_features
+
+# The variants, modes and the stage's error live in the light module the command line
+# imports; they are re-exported here, where they have always been used from.
+from puppetcap.retrieval.variants import DEFAULT as DEFAULT
+from puppetcap.retrieval.variants import DEFAULT_VARIANT as DEFAULT_VARIANT
+from puppetcap.retrieval.variants import MODES as MODES
+from puppetcap.retrieval.variants import VARIANTS as VARIANTS
+from puppetcap.retrieval.variants import RetrievalError as RetrievalError
+from puppetcap.retrieval.variants import Variant as Variant
+from puppetcap.retrieval.variants import get_variant as get_variant
 from puppetcap.rig.model import Rig, load_rig
 
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
@@ -52,204 +54,6 @@ DIRECT_BELOW = 400
 #: 64, before their bounds were computed from finer envelopes, which leave few candidates),
 #: small enough that the k-th best tightens in between.
 MAX_CHUNK = 1024
-
-#: Query modes: a handful of key poses, or a continuous window of frames.
-MODES = ("keyframe", "continuous")
-
-
-class RetrievalError(PuppetcapError):
-    """A query or search request that cannot be served."""
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One retrieval method: local cost, alignment and candidate selection.
-
-    Attributes
-    ----------
-    name : str
-    cost : str
-        A :data:`puppetcap.retrieval.dtw.COST_KINDS` name.
-    subsequence : bool
-        Match the best segment inside each clip (else the whole clip).
-    norm : str
-        DTW cost normalisation.
-    band : int
-        Sakoe-Chiba radius for whole-clip DTW, frames (``-1``: none).
-    keyframe_step : bool
-        In keyframe mode, match each key pose to one clip frame (strictly increasing),
-        skipping the frames between (else the symmetric DTW steps).
-    use_index : bool
-        Select candidates with the affected-joints index ...
-    index_modes : tuple of str
-        ... in these query modes.
-    joints : {"moved", "all"}
-        Joints compared when the user asks for ``auto``.
-    root_tilt : bool
-        Also compare the root's pitch and roll (``euler`` features): how the pelvis leans,
-        which the query gives relative to gravity (:class:`Query`).
-    continuous_joints : {"", "moved", "all"}
-        The same for continuous queries; empty: as ``joints``.
-    threshold : float, radians
-        Affected-joint threshold of the index.
-    min_similarity : float
-        Jaccard similarity of moved and affected joints for a candidate (the index).
-    min_candidates : int
-        If fewer motions pass the index, the most similar ones up to this many are taken.
-    feature : str
-        A :data:`puppetcap.retrieval.features.FEATURES` kind compared by ``cost``;
-        empty: the cost's own (:data:`~puppetcap.retrieval.features.COST_FEATURE`).
-    continuous_feature : str
-        The kind for continuous queries; empty: as ``feature``.
-    part_weights : tuple of float
-        For kinds made of several Euler parts (:data:`~puppetcap.retrieval.features.
-        EULER_PARTS`), the weight of each part's terms in the local cost's mean (angle,
-        centered, velocity ...); empty: all equal.
-    """
-
-    name: str
-    cost: str = "canberra"
-    subsequence: bool = True
-    norm: str = "query"
-    band: int = -1
-    keyframe_step: bool = True
-    use_index: bool = True
-    index_modes: tuple[str, ...] = ("keyframe", "continuous")
-    joints: str = "moved"
-    root_tilt: bool = False
-    continuous_joints: str = ""
-    threshold: float = AFFECTED_THRESHOLD
-    min_similarity: float = MIN_SIMILARITY
-    min_candidates: int = 0
-    feature: str = ""
-    continuous_feature: str = ""
-    part_weights: tuple[float, ...] = ()
-
-    def feature_kind(self, mode: str) -> str:
-        """The feature kind compared for a query mode."""
-        if mode == "continuous" and self.continuous_feature:
-            return self.continuous_feature
-        return self.feature or COST_FEATURE[self.cost]
-
-    def dtw_options(self, mode: str) -> DtwOptions:
-        """DTW options for a query mode."""
-        step = "keyframe" if (mode == "keyframe" and self.keyframe_step) else "symmetric"
-        band = self.band if (step == "symmetric" and not self.subsequence) else -1
-        return DtwOptions(
-            cost=self.cost, step=step, subsequence=self.subsequence, norm=self.norm, band=band
-        )
-
-
-#: The default variant (see :data:`DEFAULT_VARIANT`).
-DEFAULT = Variant(
-    "default",
-    cost="canberra",
-    index_modes=("keyframe",),
-    joints="all",
-    root_tilt=True,
-    continuous_joints="moved",
-    min_candidates=20,
-    feature="euler-centered",
-    continuous_feature="euler-centered-velocity",
-    part_weights=(1.0, 2.0, 2.0),
-)
-
-#: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
-#: the Canberra distance on raw joint angles, all joints, unnormalised sum.
-VARIANTS: dict[str, Variant] = {
-    v.name: v
-    for v in (
-        Variant(
-            "paper",
-            cost="canberra-paper",
-            subsequence=False,
-            norm="none",
-            keyframe_step=False,
-            joints="all",
-        ),
-        Variant(
-            "paper-normalised",
-            cost="canberra-paper",
-            subsequence=False,
-            norm="sum",
-            keyframe_step=False,
-            joints="all",
-        ),
-        DEFAULT,
-        replace(DEFAULT, name="centered-l1", cost="l1"),
-        replace(DEFAULT, name="centered-equal", part_weights=()),
-        replace(
-            DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
-        ),
-        Variant(
-            "tilt-velocity",
-            cost="l1",
-            index_modes=("keyframe",),
-            root_tilt=True,
-            continuous_feature="euler-velocity",
-        ),
-        Variant("l1-euler", cost="l1", index_modes=("keyframe",)),
-        Variant("l1-tilt", cost="l1", index_modes=("keyframe",), root_tilt=True),
-        Variant(
-            "l1-velocity",
-            cost="l1",
-            index_modes=("keyframe",),
-            continuous_feature="euler-velocity",
-        ),
-        Variant("l1-min20", cost="l1", index_modes=("keyframe",), min_candidates=20),
-        Variant(
-            "l1-all-min20",
-            cost="l1",
-            index_modes=("keyframe",),
-            joints="all",
-            continuous_joints="moved",
-            min_candidates=20,
-        ),
-        Variant("paper-subsequence", cost="canberra-paper", joints="all"),
-        Variant("canberra", cost="canberra"),
-        Variant("canberra-all", cost="canberra", joints="all"),
-        Variant("canberra-noindex", cost="canberra", use_index=False),
-        Variant("canberra-symmetric", cost="canberra", keyframe_step=False),
-        Variant(
-            "canberra-band",
-            cost="canberra",
-            subsequence=False,
-            norm="sum",
-            band=30,
-            keyframe_step=False,
-        ),
-        Variant("l1", cost="l1"),
-        Variant("l1-noindex", cost="l1", use_index=False),
-        Variant("geodesic", cost="geodesic"),
-        Variant("geodesic-noindex", cost="geodesic", use_index=False),
-        Variant("position", cost="euclidean"),
-        Variant("direction", cost="euclidean", feature="direction", index_modes=("keyframe",)),
-        Variant("swing", cost="euclidean", feature="swing", index_modes=("keyframe",)),
-    )
-}
-
-#: The variant used when none is named: the best on ``puppetcap eval retrieval`` (all
-#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct, three seeds; the
-#: tables and commands are in ``docs/retrieval.md``): subsequence DTW with the robust
-#: Canberra distance (the paper's, made safe for angles near 0 and the wrap) on the rig's
-#: Euler angles and their deviation from the local mean posture (``euler-centered``, weighted
-#: 2:1 over the angles), keyframe step for key poses, every joint compared for key poses and
-#: the moved ones for continuous input (which also gets the velocities:
-#: ``euler-centered-velocity``), the root's lean, the index for key poses only with a floor
-#: of 20 candidates. Over the previous default (``tilt-velocity``: l1 on angles, velocities),
-#: over all 7 classes' 194 clips and 3 seeds it raised top-1 / top-3 from 73 / 85 % to
-#: 78 / 90 %.
-DEFAULT_VARIANT = "default"
-
-
-def get_variant(name: str) -> Variant:
-    """The named variant, or a :class:`RetrievalError` listing the names."""
-    try:
-        return VARIANTS[name]
-    except KeyError:
-        raise RetrievalError(
-            f"variant must be one of {', '.join(VARIANTS)}, got {name!r}", token="variant"
-        ) from None
 
 
 @dataclass(frozen=True)
