@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from puppetcap.capture.detect import MarkerDetector, tracking_parameters
+from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.filters import OneEuroFilter, PoseFilter, PoseFilterBank
-from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.capture.tracking import MarkerTracker, illumination_normalised
 from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
 from puppetcap.rig import load_rig
@@ -206,3 +207,29 @@ def test_pose_filter_bank_matches_one_filter_per_slot_and_resets() -> None:
             assert np.degrees(np.arccos(min(cos, 1.0))) < 0.5
             assert np.allclose(out[i, :3, 3], ref[:3, 3], atol=1e-4)
         assert np.allclose(out[1], poses[1]) == (k in (0, 25))
+
+
+def _shadowed_marker(marker_id: int, shade: float) -> np.ndarray:
+    """A 36 px 4x4 marker on white, the right half of the picture in a hard shadow."""
+    pattern = cv2.aruco.generateImageMarker(get_dictionary("4x4_50"), marker_id, 36)
+    image = np.full((120, 120), 235, np.uint8)
+    image[42:78, 42:78] = np.where(pattern > 128, 235, 20)
+    image[:, 60:] = (image[:, 60:] * shade).astype(np.uint8)
+    return np.asarray(cv2.GaussianBlur(image, (0, 0), 0.7))
+
+
+def test_a_shadow_across_a_marker_is_read_after_dividing_out_the_lighting() -> None:
+    detector = cv2.aruco.ArucoDetector(get_dictionary("4x4_50"), tracking_parameters())
+    plain = normalised = 0
+    for marker_id in range(6):
+        image = _shadowed_marker(marker_id, 0.35)
+        ids = detector.detectMarkers(image)[1]
+        plain += ids is not None and marker_id in ids.ravel()
+        ids = detector.detectMarkers(illumination_normalised(image))[1]
+        normalised += ids is not None and marker_id in ids.ravel()
+    assert plain <= 1 and normalised == 6
+    # the lighting is divided out: a uniformly darker picture comes out the same
+    image = _shadowed_marker(0, 1.0)
+    darker = (image * 0.5).astype(np.uint8)
+    diff = np.abs(illumination_normalised(image).astype(int) - illumination_normalised(darker))
+    assert np.median(diff) <= 2

@@ -70,6 +70,46 @@ def test_the_person_turns_the_puppet_to_show_its_markers(engine: SearchEngine) -
     assert marker_visibility(rig, rest, np.pi)[0] == 0.0
 
 
+def test_the_person_sees_markers_the_puppet_covers_itself(engine: SearchEngine) -> None:
+    """The covered-marker test against the virtual studio's depth buffer on kick key poses:
+    what it calls covered the studio does not show, and it finds most of what the studio
+    hides behind the puppet's own segments."""
+    from dataclasses import replace
+
+    from puppetcap.retrieval.evaluate import _covered
+    from puppetcap.retrieval.studio_input import DEFAULT_SETTINGS
+    from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles
+    from puppetcap.sim.studio import Studio
+
+    rig = engine.rig
+    both = model_only = studio_only = 0
+    for trial in ("10_01", "10_02", "10_05", "79_91"):
+        poses = synthesise_input(
+            _clip(engine.db, trial), 30.0, rig, "keyframe", np.random.default_rng(1)
+        )
+        settings = replace(DEFAULT_SETTINGS, fps=30.0, seed=3)
+        studio = Studio.from_joint_angles(
+            rig, poses, 30.0, settings, stills=True, hidden=np.zeros(poses.shape[:2], bool)
+        )
+        for _ in studio.frames():
+            pass
+        truth = studio.ground_truth
+        assert truth is not None
+        c = truth.camera_from_marker
+        facing = np.einsum("fsi,fsi->fs", c[..., :3, 2], -c[..., :3, 3]) >= 0.2 * np.linalg.norm(
+            c[..., :3, 3], axis=-1
+        )
+        hidden_by_puppet = ~truth.visible & facing
+        world = forward_kinematics(rig, joint_rotations_from_angles(rig, poses), np.zeros(3))
+        covered = _covered(rig, world, world @ rig.segment_from_marker)
+        both += int((covered & hidden_by_puppet).sum())
+        model_only += int((covered & facing & ~hidden_by_puppet).sum())
+        studio_only += int((~covered & hidden_by_puppet).sum())
+    assert both >= 5
+    assert model_only <= 0.25 * both
+    assert both >= studio_only
+
+
 def test_direct_observation_and_occlusion(engine: SearchEngine) -> None:
     rig = engine.rig
     rng = np.random.default_rng(1)

@@ -7,7 +7,11 @@ detector call) instead of the whole image. The whole frame is searched again eve
 ``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some of the
 rig's markers are not tracked), and at once when a marker seen in the previous frame is
 not found in its crop, so markers that appear are picked up within ``redetect_every``
-frames and lost ones are searched for immediately.
+frames and lost ones are searched for immediately. When a whole-frame search misses some
+of the rig's markers, it is repeated once on the frame with its lighting divided out
+(:func:`illumination_normalised`): a hard shadow edge across a marker makes OpenCV misread
+its bits, and on the virtual studio's key poses of walk, kick and throw this second look
+finds 97.4 % of the visible markers instead of 93.0 %.
 
 Corners found either way are refined at full resolution by line fits to each marker's
 four outer edges, all markers of the frame in one compiled call
@@ -106,6 +110,10 @@ SEARCH_SIDE_PX = 28.0
 #: there are all about :data:`SEARCH_SIDE_PX` a side, so OpenCV's default scan over
 #: window sizes (3 to 23) only costs time.
 MOSAIC_THRESHOLD_WINDOW_PX = 13
+#: Scale (pixels, Gaussian sigma) of the lighting divided out for the second full-frame
+#: search: a few marker cells, so a shadow edge across a marker is flattened but the
+#: marker's own black and white are kept.
+ILLUMINATION_SIGMA_PX = 8.0
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 _TILE_GAP = 6
 
@@ -113,6 +121,22 @@ _TILE_GAP = 6
 def _side_lengths(corners: FloatArray) -> FloatArray:
     """Side lengths, shape (n, 4), pixels, of quads ``corners`` (n, 4, 2)."""
     return np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)
+
+
+def illumination_normalised(gray: NDArray[Any]) -> NDArray[np.uint8]:
+    """``gray`` divided by its Gaussian blur (:data:`ILLUMINATION_SIGMA_PX`), mid-grey 128.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (height, width), uint8
+
+    Returns
+    -------
+    ndarray, shape (height, width), uint8
+    """
+    image = gray.astype(np.float32)
+    lighting = cv2.GaussianBlur(image, (0, 0), ILLUMINATION_SIGMA_PX)
+    return np.clip(image / np.maximum(lighting, 1.0) * 128.0, 0, 255).astype(np.uint8)
 
 
 def refine_corners_subpix(gray: NDArray[Any], corners: FloatArray) -> FloatArray:
@@ -457,6 +481,12 @@ class MarkerTracker:
             for det in self.detector.detect(gray):
                 if det.marker_id in self._wanted and det.marker_id not in found:
                     found[det.marker_id] = det.corners
+            if len(found) < len(self._wanted):
+                # a shadow edge across a marker spoils its bits: look again with the
+                # lighting divided out
+                for det in self.detector.detect(illumination_normalised(gray)):
+                    if det.marker_id in self._wanted and det.marker_id not in found:
+                        found[det.marker_id] = det.corners
             ids = np.array(list(found), dtype=np.int64)
             corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
             if len(ids):

@@ -72,6 +72,7 @@ from puppetcap.rig.kinematics import (
     transform,
 )
 from puppetcap.rig.model import Rig
+from puppetcap.sim.studio import segment_box
 from puppetcap.skeleton.rotations import matrix_from_axis_angle
 
 #: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
@@ -88,6 +89,9 @@ PAPER_FIGURES: dict[tuple[str, str, int], tuple[float, float | None]] = {
     ("all", "continuous", 0): (0.8, 1.0),
     ("all", "continuous", 2): (0.7, 1.0),
 }
+
+#: A segment covers a marker when its surface is this much nearer the camera (metres).
+COVER_TOLERANCE_M = 0.002
 
 #: Limbs a person moves as a unit, by rig segment name.
 LIMBS = (
@@ -327,11 +331,14 @@ def synthesise_input(
 
 
 def marker_visibility(rig: Rig, angles: np.ndarray, turn: float) -> np.ndarray:
-    """How squarely the markers face a camera on the world's +z axis, per frame.
+    """How well the markers show to a camera on the world's +z axis, per frame.
 
     The sum over markers of ``clip((cos - 0.25) / 0.75, 0, 1)``, ``cos`` the cosine between
     a marker's normal and +z, with the puppet turned by ``turn`` (radians) about the
-    vertical: the detector loses a marker seen at more than about 75 degrees.
+    vertical: the detector loses a marker seen at more than about 75 degrees. A marker
+    behind another segment's box (the virtual studio's, :func:`puppetcap.sim.studio.
+    segment_box`) along the line of sight, as a raised arm covers the chest, counts 0: the
+    person sees that too.
 
     Returns
     -------
@@ -343,7 +350,44 @@ def marker_visibility(rig: Rig, angles: np.ndarray, turn: float) -> np.ndarray:
     world_from_segment = forward_kinematics(rig, rotations, np.zeros(3))
     world_from_marker = world_from_segment @ rig.segment_from_marker
     cos = world_from_marker[..., 2, 2]
-    return np.asarray(np.clip((cos - 0.25) / 0.75, 0.0, 1.0).sum(axis=1))
+    score = np.clip((cos - 0.25) / 0.75, 0.0, 1.0)
+    return np.asarray((score * ~_covered(rig, world_from_segment, world_from_marker)).sum(axis=1))
+
+
+def _covered(rig: Rig, world_from_segment: np.ndarray, world_from_marker: np.ndarray) -> np.ndarray:
+    """(n_frames, n_markers) bool: another segment's box lies between the marker and +z.
+
+    Lines of sight from the marker's centre and the corners of its central 90 % run along
+    +z (the camera is far compared with the puppet); slab test in each box's frame. A line
+    is blocked where a box's surface lies more than :data:`COVER_TOLERANCE_M` nearer the
+    camera (the studio's depth test: segments touch at the joints); covered if any line is
+    blocked (the detector needs the whole marker).
+    """
+    boxes = [segment_box(rig, s) for s in range(rig.n_segments)]
+    centre = np.stack([c for c, _ in boxes])
+    half = np.stack([h for _, h in boxes])
+    sizes = 0.45 * np.array([seg.marker_size for seg in rig.segments])
+    square = np.array([[0.0, 0.0], [-1.0, 1.0], [1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
+    local = np.zeros((rig.n_segments, len(square), 4))
+    local[..., :2] = square[None] * sizes[:, None, None]
+    local[..., 3] = 1.0
+    start = np.einsum("fmij,mpj->fmpi", world_from_marker, local)[..., :3]
+    rotation = world_from_segment[..., :3, :3]
+    # ray starts and direction in every segment's frame: (frames, markers, points, segments, 3)
+    relative = start[:, :, :, None, :] - world_from_segment[:, None, None, :, :3, 3]
+    origin = np.einsum("fsji,fmpsj->fmpsi", rotation, relative) - centre
+    direction = np.broadcast_to(rotation[:, None, None, :, 2, :], origin.shape)
+    flat = np.abs(direction) < 1e-12
+    safe = np.where(flat, 1.0, direction)
+    # a line parallel to a slab misses the box unless it runs inside that slab
+    t1 = np.where(flat, -np.inf, (-half - origin) / safe)
+    t2 = np.where(flat, np.inf, (half - origin) / safe)
+    outside = (flat & (np.abs(origin) > half)).any(axis=-1)
+    near = np.minimum(t1, t2).max(axis=-1)
+    far = np.maximum(t1, t2).min(axis=-1)
+    hit = (far >= near) & (far > COVER_TOLERANCE_M) & ~outside
+    own = np.eye(rig.n_segments, dtype=bool)[None, :, None, :]
+    return np.asarray((hit & ~own).any(axis=(2, 3)))
 
 
 def camera_from_world(model: HumanModel) -> np.ndarray:

@@ -149,7 +149,7 @@ def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float
     return rgb, rects
 
 
-def _segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
+def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
     """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
     seg = rig.segments[s]
     marker = seg.segment_from_marker
@@ -199,7 +199,7 @@ class PuppetGeometry:
     def __init__(self, rig: Rig, rects: dict[int, tuple[float, float, float, float]]) -> None:
         self._parts: list[tuple[int, bool, Mesh]] = []
         for s, seg in enumerate(rig.segments):
-            centre, half = _segment_box(rig, s)
+            centre, half = segment_box(rig, s)
             box_pose = np.eye(4)
             box_pose[:3, 3] = centre
             self._parts.append((s, False, box_mesh(box_pose, half, _COLOURS[s % 2])))
