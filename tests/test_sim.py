@@ -14,6 +14,7 @@ from puppetcap.capture.detect import MarkerDetector
 from puppetcap.capture.ippe import marker_object_points
 from puppetcap.cli import main
 from puppetcap.rig import load_rig
+from puppetcap.sim.studio import QUIET_ZONE, Studio, StudioSettings
 from puppetcap.sim.video import read_frames
 
 
@@ -256,3 +257,31 @@ def test_sensor_noise_is_gaussian_and_new_every_frame(staged) -> None:
     assert abs(patches.std(axis=(0, 1, 2)).mean() - staged.settings.noise_sigma) < 0.2
     difference = patches[1] - patches[0]
     assert abs(difference.std() - np.sqrt(2) * staged.settings.noise_sigma) < 0.25
+
+
+@pytest.mark.parametrize(
+    ("segment", "axis", "degrees"),
+    [("thigh_l", 1, 90.0), ("thigh_r", 1, 60.0), ("upper_arm_l", 0, 90.0)],
+)
+def test_the_camera_keeps_a_limb_raised_towards_it_in_view(
+    segment: str, axis: int, degrees: float
+) -> None:
+    """Every marker's corners (quiet zone included) project inside the image, every frame."""
+    rig = load_rig("humanoid-10")
+    angles = np.zeros((2, rig.n_segments, 3))
+    angles[1, rig.index(segment), axis] = np.radians(degrees)
+    settings = StudioSettings(width=640, height=480)
+    studio = Studio.from_joint_angles(rig, angles, 30.0, settings, stills=True)
+    camera_matrix = settings.camera_model().camera_matrix
+    for s, seg in enumerate(rig.segments):
+        corners = marker_object_points(seg.marker_size * (1 + 2 * QUIET_ZONE))
+        camera_from_marker = (
+            studio.camera_from_world @ studio.world_from_segment[:, s] @ seg.segment_from_marker
+        )
+        camera = np.einsum("fij,pj->fpi", camera_from_marker[:, :3, :3], corners)
+        camera += camera_from_marker[:, None, :3, 3]
+        assert (camera[..., 2] > 0.05).all()
+        u = camera[..., 0] / camera[..., 2] * camera_matrix[0, 0] + camera_matrix[0, 2]
+        v = camera[..., 1] / camera[..., 2] * camera_matrix[1, 1] + camera_matrix[1, 2]
+        assert (u >= 0).all() and (u <= settings.width).all(), seg.name
+        assert (v >= 0).all() and (v <= settings.height).all(), seg.name

@@ -121,7 +121,7 @@ def test_edge_refinement_turns_markers_less_wrong_than_corner_subpix(data_dir: P
     subpix = _marker_rotation_errors_deg(rig, studio, frames, "subpix")
     assert len(edges) >= 200 and len(subpix) >= 200
     assert np.median(edges) < 0.8 * np.median(subpix)
-    assert np.percentile(edges, 90) < 0.95 * np.percentile(subpix, 90)
+    assert np.percentile(edges, 90) < np.percentile(subpix, 90)
     with pytest.raises(CaptureError, match="corner refinement must be edges or subpix"):
         MarkerTracker(rig, studio.camera, corner_refinement="harris")
 

@@ -251,6 +251,12 @@ class PuppetGeometry:
 def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSettings) -> FloatArray:
     """``camera_from_world`` looking at the puppet's front so it fills the view.
 
+    The camera looks horizontally along the puppet's mean facing direction, at the centre
+    of the puppet's extent over all frames, from the nearest distance at which every
+    marker (with its quiet zone) and every bone, in every frame, lies inside the image
+    with a 15 % margin: a raised arm's or a kicking leg's marker stays in view, as a person
+    filming keeps the puppet's markers in the picture.
+
     Parameters
     ----------
     rig : Rig
@@ -261,11 +267,17 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     -------
     ndarray, shape (4, 4)
     """
-    from puppetcap.rig.kinematics import segment_points
-
-    joints, ends = segment_points(rig, world_from_segment)
-    points = np.concatenate([joints, ends], axis=1).reshape(-1, 3)
-    forward = world_from_segment[:, 0, :3, 2].mean(axis=0)
+    square = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)])
+    points_local = []
+    for seg in rig.segments:
+        half = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
+        corners = (square * [half, half, 1.0, 1.0]) @ seg.segment_from_marker.T
+        points_local.append(np.concatenate([corners[:, :3], [np.zeros(3), seg.end]]))
+    m = np.asarray(world_from_segment, dtype=np.float64)
+    points = (
+        np.einsum("fsij,spj->fspi", m[..., :3, :3], np.stack(points_local)) + m[..., None, :3, 3]
+    ).reshape(-1, 3)
+    forward = m[:, 0, :3, 2].mean(axis=0)
     forward[1] = 0.0
     if np.linalg.norm(forward) < 1e-6:
         forward = np.array([0.0, 0.0, 1.0])
@@ -282,8 +294,9 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     half_w, half_h = 0.5 * settings.width / f, 0.5 * settings.height / f
     margin = 1.15
     x, y, z = rel.T
-    reach = np.maximum(z + margin * np.abs(x) / half_w, z + margin * np.abs(y) / half_h)
-    distance = max(float(reach.max()), 0.15)
+    # a point's depth is distance + z: in view when |x| <= (distance + z) * half_w / margin
+    reach = np.maximum(margin * np.abs(x) / half_w, margin * np.abs(y) / half_h) - z
+    distance = max(float(reach.max()), float((0.05 - z).max()), 0.15)
     eye = centre - distance * view
     camera_from_world = np.eye(4)
     camera_from_world[:3, :3] = rotation
