@@ -14,7 +14,13 @@ from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import BuildReport, add_files, build_database, motion_angles
 from puppetcap.motiondb.classes import LabelError, classify, read_labels_csv
-from puppetcap.motiondb.index import affected_joints, candidate_mask, joint_spread
+from puppetcap.motiondb.index import (
+    affected_joints,
+    candidate_mask,
+    joint_spread,
+    judged_joints,
+    moved_joints,
+)
 from puppetcap.motiondb.storage import (
     MotionDb,
     MotionDbError,
@@ -197,3 +203,27 @@ def test_labels_csv_and_classes(tmp_path: Path) -> None:
     assert classify("playground - forward jumps, turn around") == "jump"
     assert classify("salsa dance") == "dance"
     assert classify("washing") == "other"
+
+
+def test_joints_a_query_rarely_shows_are_not_judged_still() -> None:
+    """A raised arm the tracker lost in most key poses counts neither as moved nor as still."""
+    n_frames, n_joints = 5, 4
+    known = np.ones((n_frames, n_joints), dtype=bool)
+    known[:3, 2] = False  # joint 2 known in 2 of 5 frames
+    known[:, 3] = False
+    known[4, 3] = True  # joint 3 known once
+    angles = np.zeros((n_frames, n_joints, 3))
+    angles[:, 1, 0] = np.radians(np.linspace(0.0, 60.0, n_frames))  # joint 1 moves
+    moved = moved_joints(angles, known)
+    assert moved.tolist() == [False, True, False, False]
+    judged = judged_joints(known, moved)
+    assert judged.tolist() == [True, True, False, False]
+    # a motion moving joints 1 and 2 (Jaccard 1/2 with moved {1}) and one moving 1 only
+    affected = np.array([[False, True, True, False], [False, True, False, False]])
+    assert candidate_mask(affected, moved, 0.6).tolist() == [False, True]
+    # with joint 2 unjudged both motions fully agree with the query
+    assert candidate_mask(affected, moved, 0.6, judged=judged).tolist() == [True, True]
+    # seen in 3 of 5 frames and still: judged still, so the first motion is out again
+    known[2, 2] = True
+    judged = judged_joints(known, moved)
+    assert candidate_mask(affected, moved, 0.6, judged=judged).tolist() == [False, True]

@@ -47,15 +47,17 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     )
     rows = np.arange(len(engine.ids))
     if variant.use_index and query.mode in variant.index_modes:
-        from puppetcap.motiondb.index import candidate_mask, moved_joints
+        from puppetcap.motiondb.index import candidate_mask, judged_joints, moved_joints
 
         moved = moved_joints(query.angles, query.known, variant.threshold) & chosen
+        judged = judged_joints(query.known, moved) if variant.index_judged else None
         rows = rows[
             candidate_mask(
                 engine.affected(variant.threshold),
                 moved,
                 variant.min_similarity,
                 variant.min_candidates,
+                judged,
             )
         ]
     clips = engine.clip_set(kind)
@@ -165,6 +167,31 @@ def test_unknown_joints_and_bad_queries(engine: SearchEngine) -> None:
     assert a == b
     with pytest.raises(RetrievalError, match="mode"):
         Query(query.angles, known, "dance")
+
+
+def test_an_upper_body_seen_in_two_key_poses_still_finds_the_throw(
+    engine: SearchEngine,
+) -> None:
+    """The index does not take arms the tracker lost for arms held still (``index_judged``).
+
+    Five key poses from the throw's middle; the chest and arms were seen in the last two
+    only, in the same pose, so they do not look moved.
+    """
+    db = engine.db
+    record = next(r for r in db.records if r.trial == "143_20")
+    angles = np.asarray(db.angles(record.id), dtype=np.float64)
+    poses = angles[np.linspace(100, 250, 5).astype(np.int64)]
+    names = ("chest", "upper_arm_l", "forearm_l", "upper_arm_r", "forearm_r")
+    upper = [db.joint_names.index(n) for n in names]
+    poses[4, upper] = poses[3, upper]
+    known = np.ones(poses.shape[:2], dtype=bool)
+    known[:3, upper] = False
+    query = Query(poses, known, "keyframe")
+    found = engine.search(query, VARIANTS["default"], 3)
+    assert found[0].motion_id == record.id
+    # counted as still, the lost arms rule the throw out of the candidates
+    unjudged = engine.search(query, VARIANTS["centered-unjudged"], 3)
+    assert record.id not in [m.motion_id for m in unjudged]
 
 
 def test_track_file_query(engine: SearchEngine, tmp_path: Path) -> None:

@@ -18,6 +18,11 @@ similarity (shared joints over joints in either set) of at least ``min_similarit
 measured worse (``puppetcap eval retrieval``): imprecise key poses make a few joints look
 moved that the motion keeps still. If no motion qualifies, every motion is a candidate
 (the index narrows the search, it never leaves a user without an answer).
+
+A joint the query rarely shows says nothing about whether it moved: the tracker may have
+lost a raised arm in most key poses. Only **judged** joints (:func:`judged_joints`: moved,
+or known in at least :data:`MIN_JUDGED_FRACTION` of the query's frames and in two) enter
+the similarity; the others count neither as moved nor as still.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from numpy.typing import NDArray
 AFFECTED_THRESHOLD = float(np.radians(25.0))
 #: Default Jaccard similarity of moved and affected joints for a motion to be a candidate.
 MIN_SIMILARITY = 0.5
+#: Fraction of a query's frames in which a joint must be known to count as still.
+MIN_JUDGED_FRACTION = 0.5
 
 BoolArray = NDArray[np.bool_]
 
@@ -94,11 +101,36 @@ def moved_joints(
     return out
 
 
+def judged_joints(
+    known: np.ndarray, moved: np.ndarray, min_fraction: float = MIN_JUDGED_FRACTION
+) -> BoolArray:
+    """Joints whose movement a query tells: moved, or known often enough to be still.
+
+    Parameters
+    ----------
+    known : ndarray, shape (n_frames, n_joints), bool
+    moved : ndarray, shape (n_joints,), bool
+        From :func:`moved_joints`.
+    min_fraction : float
+        A joint not moved is judged still when known in at least this fraction of the
+        frames (and in two).
+
+    Returns
+    -------
+    ndarray, shape (n_joints,), bool
+    """
+    k = np.asarray(known, dtype=bool)
+    count = k.sum(axis=0)
+    still = (count >= 2) & (count >= min_fraction * k.shape[0] - 1e-9)
+    return np.asarray(still | np.asarray(moved, dtype=bool))
+
+
 def candidate_mask(
     affected: np.ndarray,
     moved: np.ndarray,
     min_similarity: float = MIN_SIMILARITY,
     min_count: int = 0,
+    judged: np.ndarray | None = None,
 ) -> BoolArray:
     """Motions whose affected joints resemble the query's moved joints (module docstring).
 
@@ -111,6 +143,8 @@ def candidate_mask(
     min_count : int
         At least this many motions (or all): if fewer reach ``min_similarity``, the
         ``min_count`` most similar ones are taken (ties at the cut included).
+    judged : ndarray, shape (n_joints,), bool, optional
+        Joints that enter the similarity (:func:`judged_joints`); default all.
 
     Returns
     -------
@@ -119,6 +153,9 @@ def candidate_mask(
     """
     a = np.asarray(affected, dtype=bool)
     q = np.asarray(moved, dtype=bool)
+    if judged is not None:
+        a = a & np.asarray(judged, dtype=bool)[None]
+        q = q & np.asarray(judged, dtype=bool)
     if not q.any() or min_similarity <= 0:
         return np.ones(a.shape[0], dtype=bool)
     shared = np.sum(a & q[None], axis=1)

@@ -31,7 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from puppetcap.motiondb.index import affected_joints, candidate_mask, moved_joints
+from puppetcap.motiondb.index import (
+    affected_joints,
+    candidate_mask,
+    judged_joints,
+    moved_joints,
+)
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
 from puppetcap.retrieval.features import CENTER_WINDOW_S, EULER_PARTS, compute_features
@@ -381,12 +386,14 @@ class SearchEngine:
         if variant.use_index and query.mode in variant.index_modes and rows.size:
             moved = moved_joints(query.angles, query.known, variant.threshold)
             moved[~chosen] = False
+            judged = judged_joints(query.known, moved) if variant.index_judged else None
             rows = rows[
                 candidate_mask(
                     self.affected(variant.threshold)[rows],
                     moved,
                     variant.min_similarity,
                     variant.min_candidates,
+                    judged,
                 )
             ]
         stats.candidates = int(rows.size)

@@ -82,6 +82,10 @@ class Variant:
         For kinds made of several Euler parts (:data:`~puppetcap.retrieval.features.
         EULER_PARTS`), the weight of each part's terms in the local cost's mean (angle,
         centered, velocity ...); empty: all equal.
+    index_judged : bool
+        The index compares only the joints the query tells about
+        (:func:`puppetcap.motiondb.index.judged_joints`): a joint the tracker rarely saw
+        counts neither as moved nor as still. Off: an unseen joint counts as still.
     """
 
     name: str
@@ -101,6 +105,7 @@ class Variant:
     feature: str = ""
     continuous_feature: str = ""
     part_weights: tuple[float, ...] = ()
+    index_judged: bool = False
 
     def feature_kind(self, mode: str) -> str:
         """The feature kind compared for a query mode."""
@@ -133,6 +138,7 @@ DEFAULT = Variant(
     feature="euler-centered",
     continuous_feature="euler-centered-velocity",
     part_weights=(1.0, 2.0, 2.0),
+    index_judged=True,
 )
 
 #: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
@@ -158,6 +164,7 @@ VARIANTS: dict[str, Variant] = {
         ),
         DEFAULT,
         replace(DEFAULT, name="centered-l1", cost="l1"),
+        replace(DEFAULT, name="centered-unjudged", index_judged=False),
         replace(DEFAULT, name="centered-equal", part_weights=()),
         replace(
             DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
@@ -217,9 +224,12 @@ VARIANTS: dict[str, Variant] = {
 #: 2:1 over the angles), keyframe step for key poses, every joint compared for key poses and
 #: the moved ones for continuous input (which also gets the velocities:
 #: ``euler-centered-velocity``), the root's lean, the index for key poses only with a floor
-#: of 20 candidates. Over the previous default (``tilt-velocity``: l1 on angles, velocities),
-#: over all 7 classes' 194 clips and 3 seeds it raised top-1 / top-3 from 73 / 85 % to
-#: 78 / 90 %.
+#: of 20 candidates, comparing only the joints the query tells about (``index_judged``;
+#: through the virtual studio, all 7 classes' key poses, seed 0, 0 and 2 hidden markers:
+#: top-1 / top-3 67.8 / 79.6 -> 71.1 / 84.0 %, via direct 76.7 / 91.8 -> 77.1 / 91.8 over
+#: three seeds; ``centered-unjudged`` is the default without it). Over the previous default
+#: (``tilt-velocity``: l1 on angles, velocities), over all 7 classes' 194 clips and 3 seeds
+#: it raised top-1 / top-3 from 73 / 85 % to 78 / 90 %.
 DEFAULT_VARIANT = "default"
 
 
