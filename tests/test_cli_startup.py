@@ -163,3 +163,22 @@ def test_command_parser_adds_arguments_once_on_first_use() -> None:
     fresh = CommandParser(prog="tool run", arguments=fill)
     assert "--count COUNT" in fresh.format_usage()
     assert calls == [sub, fresh]
+
+
+def test_stage_packages_import_their_names_on_first_use() -> None:
+    """A package's public name comes from its module (then cached); others raise."""
+    code = (
+        "import sys, puppetcap.pose as pose\n"
+        "assert 'puppetcap.pose.solver' not in sys.modules\n"
+        "from puppetcap.pose import solve_poses\n"
+        "from puppetcap.pose.solver import solve_poses as home\n"
+        "assert solve_poses is home and vars(pose)['solve_poses'] is home\n"
+        "try:\n"
+        "    pose.no_such_name\n"
+        "except AttributeError as error:\n"
+        "    print(error)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.strip() == "module 'puppetcap.pose' has no attribute 'no_such_name'"
