@@ -469,6 +469,13 @@ class MarkerTracker:
                 out[seg.marker_id] = corners
         return out
 
+    def _add_detections(self, found: dict[int, FloatArray], image: NDArray[Any]) -> None:
+        """Add the rig's markers detected in the whole ``image`` to ``found`` (id -> corners),
+        keeping those already there."""
+        for det in self.detector.detect(image):
+            if det.marker_id in self._wanted and det.marker_id not in found:
+                found[det.marker_id] = det.corners
+
     def _detect(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray, bool]:
         period = self.redetect_every
         if len(self._previous) < len(self._wanted):
@@ -478,15 +485,11 @@ class MarkerTracker:
         if near is None:
             full = True
             found: dict[int, FloatArray] = {}
-            for det in self.detector.detect(gray):
-                if det.marker_id in self._wanted and det.marker_id not in found:
-                    found[det.marker_id] = det.corners
+            self._add_detections(found, gray)
             if len(found) < len(self._wanted):
                 # a shadow edge across a marker spoils its bits: look again with the
                 # lighting divided out
-                for det in self.detector.detect(illumination_normalised(gray)):
-                    if det.marker_id in self._wanted and det.marker_id not in found:
-                        found[det.marker_id] = det.corners
+                self._add_detections(found, illumination_normalised(gray))
             ids = np.array(list(found), dtype=np.int64)
             corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
             if len(ids):

@@ -149,10 +149,10 @@ def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float
     return rgb, rects
 
 
-def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
-    """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
+def segment_outline(rig: Rig, s: int) -> FloatArray:
+    """What must show of segment ``s``, in its frame: the corners of its marker with the
+    quiet zone, the joint and the bone's end, shape (6, 3), metres."""
     seg = rig.segments[s]
-    marker = seg.segment_from_marker
     half_marker = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
     corners = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)]) * [
         half_marker,
@@ -160,7 +160,13 @@ def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
         1,
         1,
     ]
-    points = np.concatenate([(corners @ marker.T)[:, :3], [np.zeros(3), seg.end]])
+    return np.concatenate([(corners @ seg.segment_from_marker.T)[:, :3], [np.zeros(3), seg.end]])
+
+
+def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
+    """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
+    marker = rig.segments[s].segment_from_marker
+    points = segment_outline(rig, s)
     lo, hi = points.min(axis=0), points.max(axis=0)
     normal_axis = int(np.argmax(np.abs(marker[:3, 2])))
     face = marker[normal_axis, 3]
@@ -253,7 +259,8 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
 
     The camera looks horizontally along the puppet's mean facing direction, at the centre
     of the puppet's extent over all frames, from the nearest distance at which every
-    marker (with its quiet zone) and every bone, in every frame, lies inside the image
+    marker (with its quiet zone) and every bone (:func:`segment_outline`), in every frame,
+    lies inside the image
     with a 15 % margin: a raised arm's or a kicking leg's marker stays in view, as a person
     filming keeps the puppet's markers in the picture.
 
@@ -267,16 +274,10 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     -------
     ndarray, shape (4, 4)
     """
-    square = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)])
-    points_local = []
-    for seg in rig.segments:
-        half = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
-        corners = (square * [half, half, 1.0, 1.0]) @ seg.segment_from_marker.T
-        points_local.append(np.concatenate([corners[:, :3], [np.zeros(3), seg.end]]))
+    outlines = np.stack([segment_outline(rig, s) for s in range(rig.n_segments)])
     m = np.asarray(world_from_segment, dtype=np.float64)
-    points = (
-        np.einsum("fsij,spj->fspi", m[..., :3, :3], np.stack(points_local)) + m[..., None, :3, 3]
-    ).reshape(-1, 3)
+    world = np.einsum("fsij,spj->fspi", m[..., :3, :3], outlines) + m[..., None, :3, 3]
+    points = world.reshape(-1, 3)
     forward = m[:, 0, :3, 2].mean(axis=0)
     forward[1] = 0.0
     if np.linalg.norm(forward) < 1e-6:
