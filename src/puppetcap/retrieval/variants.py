@@ -226,7 +226,7 @@ VARIANTS: dict[str, Variant] = {
 #: ``euler-centered-velocity``), the root's lean, the index for key poses only with a floor
 #: of 20 candidates, comparing only the joints the query tells about (``index_judged``;
 #: through the virtual studio, all 7 classes' key poses, seed 0, 0 and 2 hidden markers:
-#: top-1 / top-3 67.8 / 79.6 -> 71.1 / 84.0 %, via direct 76.7 / 91.8 -> 77.1 / 91.8 over
+#: top-1 / top-3 68.0 / 81.2 -> 69.6 / 84.5 %, via direct 76.7 / 91.8 -> 77.1 / 91.8 over
 #: three seeds; ``centered-unjudged`` is the default without it). Over the previous default
 #: (``tilt-velocity``: l1 on angles, velocities), over all 7 classes' 194 clips and 3 seeds
 #: it raised top-1 / top-3 from 73 / 85 % to 78 / 90 %.
