@@ -81,6 +81,17 @@ def test_round_trip(tmp_path: Path) -> None:
         (lambda d: d["frames"][0]["markers"][1].__setitem__("id", -1), "frames[0].markers[1].id"),
         (lambda d: d["frames"][0].__setitem__("states", ["seen"]), "frames[0].states: expected"),
         (lambda d: d["frames"][1].pop("t"), "frames[1].t: expected a finite number, found None"),
+        (
+            lambda d: d["frames"][2].__setitem__("t", d["frames"][1]["t"]),
+            "frames[2].t: expected a time after frames[1] (0.033333 s), found 0.033333",
+        ),
+        (
+            lambda d: [
+                f.__setitem__("frame", n) or f.pop("t")
+                for f, n in zip(d["frames"], (0, 5, 4), strict=True)
+            ],
+            "frames[2].frame: expected a time after frames[1] (0.166667 s), found 4",
+        ),
     ],
 )
 def test_bad_fields_are_named(tmp_path: Path, edit, message: str) -> None:

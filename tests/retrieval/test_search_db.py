@@ -257,6 +257,13 @@ def test_continuous_track_file_is_smoothed(
         argv = ["search", str(path), "--db", str(db.path), "--mode", "continuous", "--json"]
         assert main(argv + flag) == 0
         assert json.loads(capsys.readouterr().out)[0]["class"] == "walk"
+    # a frame that does not come after the one before it is named, not smoothed over
+    shuffled = tmp_path / "shuffled.json"
+    write_track(shuffled, Track("humanoid-10", db.fps, frames[:30] + frames[29:30] + frames[31:]))
+    argv = ["search", str(shuffled), "--db", str(db.path), "--mode", "continuous"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frames[30].t: expected a time after frames[29]" in err[0], err
 
 
 def test_search_cli_json_and_plot(

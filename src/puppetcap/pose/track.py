@@ -29,7 +29,8 @@ by retrieval. JSON, UTF-8, written atomically. Schema (version 1)::
 Also read (as ``puppetcap track`` writes them): a frame index ``"frame"`` instead of
 ``"t"`` (``t = frame / fps``), and ``"joint_angles"`` in the unit named by a top-level
 ``"angle_units"`` (default ``"radians"``) instead of ``"angles_deg"``; other fields
-(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored.
+(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored. Each frame's time must
+come after the one before it.
 
 Camera frame: OpenCV (x right, y down, z forward from the lens). Marker frame: OpenCV
 ArUco/AprilTag (origin at the centre, z out of the paper). In memory angles are radians.
@@ -242,6 +243,11 @@ def read_track(path: str | Path) -> Track:
     if units not in ("radians", "degrees"):
         raise _fail(path, "angle_units", "'radians' or 'degrees'", units)
     frames = tuple(_frame(path, i, f, fps, units == "radians") for i, f in enumerate(raw))
+    for i in range(1, len(frames)):
+        if not frames[i].t > frames[i - 1].t:
+            key = "t" if "t" in raw[i] else "frame"
+            after = f"a time after frames[{i - 1}] ({frames[i - 1].t:g} s)"
+            raise _fail(path, f"frames[{i}].{key}", after, raw[i][key])
     return Track(rig, fps, frames, camera)
 
 

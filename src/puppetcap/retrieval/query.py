@@ -117,7 +117,7 @@ def query_from_track(
     angles[:, 0] = root_angles_in_world(angles[:, 0])
     known = np.all(np.isfinite(angles), axis=2)
     times = np.array([f.t for f in track.frames])
-    if mode == "continuous" and smooth and np.all(np.diff(times) > 0):
+    if mode == "continuous" and smooth:
         angles = smooth_recorded_angles(rig, angles, times)
     if mode == "continuous":
         wanted = np.arange(0.0, times[-1] - times[0] + 1e-9, 1.0 / fps) + times[0]
