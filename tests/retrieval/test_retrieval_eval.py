@@ -43,6 +43,13 @@ def test_synthetic_input_is_human_like(engine: SearchEngine) -> None:
     turns = np.radians(HumanModel().turn_options_deg)
     assert np.ptp(cont[:, 0, 0]) == 0.0
     assert np.min(np.abs(turns - cont[0, 0, 0])) < np.radians(4 * HumanModel().turn_sd_deg)
+    # a clip shorter than the performance ends it: the last pose is not held for seconds
+    short = clip[:31]
+    slowest, fastest = HumanModel().speed_range
+    for seed in range(5):
+        cont = synthesise_input(short, 30.0, rig, "continuous", np.random.default_rng(seed))
+        assert 30 / (fastest * 1.15) <= cont.shape[0] <= 30 / (slowest * 0.85) + 2
+        assert np.abs(cont[-1, 1:] - cont[-2, 1:]).max() > 0.0
 
 
 def test_the_person_turns_the_puppet_to_show_its_markers(engine: SearchEngine) -> None:

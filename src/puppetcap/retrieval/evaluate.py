@@ -289,7 +289,10 @@ def synthesise_input(
         span = source_t[-1]
         start_t = _action_start(a, min(m, int(span * fps) + 1), rng) / fps
         frames = np.clip(start_t + source_t - source_t[0], 0.0, (m - 1) / fps) * fps
-        frames = frames[: max(2, int(np.searchsorted(frames, m - 1, side="right")))]
+        # a clip shorter than the performance ends it: cut at the first frame at its end
+        # (the person does not hold the last pose for the rest of the seconds)
+        at_end = np.flatnonzero(frames >= m - 1 - 1e-6)
+        frames = frames[: max(2, int(at_end[0]) + 1 if at_end.size else frames.size)]
         lo = np.floor(frames).astype(np.int64)
         hi = np.minimum(lo + 1, m - 1)
         w = (frames - lo)[:, None, None]
