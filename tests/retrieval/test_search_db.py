@@ -45,21 +45,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     prepared = engine.prepared_query(
         query, chosen, kind, options, variant.root_tilt, variant.part_weights
     )
-    rows = np.arange(len(engine.ids))
-    if variant.use_index and query.mode in variant.index_modes:
-        from puppetcap.motiondb.index import candidate_mask, judged_joints, moved_joints
-
-        moved = moved_joints(query.angles, query.known, variant.threshold) & chosen
-        judged = judged_joints(query.known, moved) if variant.index_judged else None
-        rows = rows[
-            candidate_mask(
-                engine.affected(variant.threshold),
-                moved,
-                variant.min_similarity,
-                variant.min_candidates,
-                judged,
-            )
-        ]
+    rows = engine.candidate_rows(query, variant, chosen, np.arange(len(engine.ids)))
     clips = engine.clip_set(kind)
     costs, starts, ends = clips.dtw_many(prepared, rows, options)
     found = [
@@ -192,6 +178,33 @@ def test_an_upper_body_seen_in_two_key_poses_still_finds_the_throw(
     # counted as still, the lost arms rule the throw out of the candidates
     unjudged = engine.search(query, VARIANTS["centered-unjudged"], 3)
     assert record.id not in [m.motion_id for m in unjudged]
+
+
+def test_continuous_input_of_two_limbs_keeps_motions_that_move_more(
+    engine: SearchEngine,
+) -> None:
+    """In continuous input a person moves a limb or two and holds the rest: the index asks
+    that a candidate moves the query's moved joints (``index_moved_only``), and held joints
+    count neither way. Counted as still, the held arms and a chest the tracker flipped for
+    a few frames would rule out the walk the legs came from."""
+    from dataclasses import replace
+
+    db, rig = engine.db, engine.rig
+    record = next(r for r in db.records if r.trial == "dataset-1_walk_normal_001")
+    angles = np.asarray(db.angles(record.id), dtype=np.float64)[30:150]
+    legs = [rig.index(n) for n in ("thigh_l", "shin_l", "thigh_r", "shin_r")]
+    held = np.setdiff1d(np.arange(1, rig.n_segments), legs)
+    angles[:, held] = angles[:1, held]
+    angles[40:46, rig.index("chest"), 1] += np.radians(35.0)
+    query = Query(angles, np.ones(angles.shape[:2], dtype=bool), "continuous")
+    row = int(np.flatnonzero(engine.ids == record.id)[0])
+    rows = np.arange(len(engine.ids))
+    default = VARIANTS["default"]
+    chosen = engine.joint_selection(query, default)
+    assert row in engine.candidate_rows(query, default, chosen, rows)
+    as_still = replace(default, index_moved_only=())
+    assert row not in engine.candidate_rows(query, as_still, chosen, rows)
+    assert db.record(engine.search(query, default, 3)[0].motion_id).label == "walk"
 
 
 def test_track_file_query(engine: SearchEngine, tmp_path: Path) -> None:

@@ -23,6 +23,12 @@ A joint the query rarely shows says nothing about whether it moved: the tracker 
 lost a raised arm in most key poses. Only **judged** joints (:func:`judged_joints`: moved,
 or known in at least :data:`MIN_JUDGED_FRACTION` of the query's frames and in two) enter
 the similarity; the others count neither as moved nor as still.
+
+Continuous input is different: a person moves a limb or two at a time and holds the rest,
+so a held joint says nothing either. There only the moved joints are judged (pass
+``judged=moved``): the similarity becomes the share of the query's moved joints that the
+motion moves (containment at ``min_similarity``). Through the virtual studio this is what
+keeps a walk whose legs the user moved, when a held forearm flickers past the threshold.
 """
 
 from __future__ import annotations

@@ -334,6 +334,45 @@ class SearchEngine:
         chosen[0] = False
         return chosen
 
+    def candidate_rows(
+        self, query: Query, variant: Variant, chosen: np.ndarray, rows: np.ndarray
+    ) -> np.ndarray:
+        """The database rows the affected-joints index keeps for a query.
+
+        Parameters
+        ----------
+        query : Query
+        variant : Variant
+        chosen : ndarray, shape (n_joints,), bool
+            Compared joints (:meth:`joint_selection`); only these count as moved.
+        rows : ndarray, shape (n_rows,), int
+            Rows to choose from.
+
+        Returns
+        -------
+        ndarray, shape (n_kept,), int
+            ``rows`` itself when the variant does not use the index for this mode.
+        """
+        if not (variant.use_index and query.mode in variant.index_modes and rows.size):
+            return rows
+        moved = moved_joints(query.angles, query.known, variant.threshold)
+        moved[~chosen] = False
+        if query.mode in variant.index_moved_only:
+            judged: np.ndarray | None = moved
+        elif variant.index_judged:
+            judged = judged_joints(query.known, moved)
+        else:
+            judged = None
+        return rows[
+            candidate_mask(
+                self.affected(variant.threshold)[rows],
+                moved,
+                variant.min_similarity,
+                variant.min_candidates,
+                judged,
+            )
+        ]
+
     def search(
         self,
         query: Query,
@@ -383,19 +422,7 @@ class SearchEngine:
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
-        if variant.use_index and query.mode in variant.index_modes and rows.size:
-            moved = moved_joints(query.angles, query.known, variant.threshold)
-            moved[~chosen] = False
-            judged = judged_joints(query.known, moved) if variant.index_judged else None
-            rows = rows[
-                candidate_mask(
-                    self.affected(variant.threshold)[rows],
-                    moved,
-                    variant.min_similarity,
-                    variant.min_candidates,
-                    judged,
-                )
-            ]
+        rows = self.candidate_rows(query, variant, chosen, rows)
         stats.candidates = int(rows.size)
         if rows.size == 0:
             return []

@@ -86,6 +86,11 @@ class Variant:
         The index compares only the joints the query tells about
         (:func:`puppetcap.motiondb.index.judged_joints`): a joint the tracker rarely saw
         counts neither as moved nor as still. Off: an unseen joint counts as still.
+    index_moved_only : tuple of str
+        Query modes in which the index judges only the moved joints: a candidate must move
+        at least ``min_similarity`` of them (containment), and the joints the user held
+        count neither way. In continuous input a person moves a limb or two at a time and
+        holds the rest, which says nothing about the motion.
     """
 
     name: str
@@ -106,6 +111,7 @@ class Variant:
     continuous_feature: str = ""
     part_weights: tuple[float, ...] = ()
     index_judged: bool = False
+    index_moved_only: tuple[str, ...] = ()
 
     def feature_kind(self, mode: str) -> str:
         """The feature kind compared for a query mode."""
@@ -130,7 +136,6 @@ class Variant:
 DEFAULT = Variant(
     "default",
     cost="canberra",
-    index_modes=("keyframe",),
     joints="all",
     root_tilt=True,
     continuous_joints="moved",
@@ -139,6 +144,7 @@ DEFAULT = Variant(
     continuous_feature="euler-centered-velocity",
     part_weights=(1.0, 2.0, 2.0),
     index_judged=True,
+    index_moved_only=("continuous",),
 )
 
 #: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
@@ -165,6 +171,9 @@ VARIANTS: dict[str, Variant] = {
         DEFAULT,
         replace(DEFAULT, name="centered-l1", cost="l1"),
         replace(DEFAULT, name="centered-unjudged", index_judged=False),
+        replace(
+            DEFAULT, name="centered-keyframe-index", index_modes=("keyframe",), index_moved_only=()
+        ),
         replace(DEFAULT, name="centered-equal", part_weights=()),
         replace(
             DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
