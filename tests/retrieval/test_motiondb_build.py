@@ -227,3 +227,19 @@ def test_joints_a_query_rarely_shows_are_not_judged_still() -> None:
     known[2, 2] = True
     judged = judged_joints(known, moved)
     assert candidate_mask(affected, moved, 0.6, judged=judged).tolist() == [False, True]
+
+
+def test_a_few_frames_of_tracker_noise_do_not_make_a_held_joint_moved() -> None:
+    """Continuous input: the spread between the 5th and 95th percentile, as the database's,
+    ignores a 4-frame flip in 120 frames that the minimum-to-maximum spread takes for a move;
+    a real movement counts either way."""
+    n_frames = 120
+    angles = np.zeros((n_frames, 3, 3))
+    angles[50:54, 1, 1] = np.radians(40.0)  # joint 1 held, flipped for 4 frames
+    angles[:, 2, 0] = np.radians(30.0) * np.sin(np.linspace(0.0, 4.0 * np.pi, n_frames))
+    known = np.ones((n_frames, 3), dtype=bool)
+    assert moved_joints(angles, known).tolist() == [False, True, True]
+    assert moved_joints(angles, known, percentile=5.0).tolist() == [False, False, True]
+    # the same spike as 1 of 5 key poses is the pose, so key poses keep minimum to maximum
+    keys = angles[[0, 25, 52, 80, 110]]
+    assert moved_joints(keys, known[:5]).tolist() == [False, True, True]

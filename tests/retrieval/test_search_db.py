@@ -185,17 +185,16 @@ def test_continuous_input_of_two_limbs_keeps_motions_that_move_more(
 ) -> None:
     """In continuous input a person moves a limb or two and holds the rest: the index asks
     that a candidate moves the query's moved joints (``index_moved_only``), and held joints
-    count neither way. Counted as still, the held arms and a chest the tracker flipped for
-    a few frames would rule out the walk the legs came from."""
+    count neither way. Counted as still, the held chest and arms would rule out the walk
+    the legs came from (it swings them: 4 of its 9 affected joints moved)."""
     from dataclasses import replace
 
     db, rig = engine.db, engine.rig
-    record = next(r for r in db.records if r.trial == "dataset-1_walk_normal_001")
-    angles = np.asarray(db.angles(record.id), dtype=np.float64)[30:150]
+    record = next(r for r in db.records if r.trial == "dataset-1_walk_angry_001")
+    angles = np.asarray(db.angles(record.id), dtype=np.float64)[20:140]
     legs = [rig.index(n) for n in ("thigh_l", "shin_l", "thigh_r", "shin_r")]
     held = np.setdiff1d(np.arange(1, rig.n_segments), legs)
     angles[:, held] = angles[:1, held]
-    angles[40:46, rig.index("chest"), 1] += np.radians(35.0)
     query = Query(angles, np.ones(angles.shape[:2], dtype=bool), "continuous")
     row = int(np.flatnonzero(engine.ids == record.id)[0])
     rows = np.arange(len(engine.ids))

@@ -10,8 +10,11 @@ per-joint percentile ranges stored by :func:`puppetcap.motiondb.storage.joint_ra
 - The root segment (index 0) carries the global orientation, which depends on where the
   performer faced, so it is never part of the index.
 
-A query's **moved** joints are found the same way from its own frames (spread between the
-minimum and maximum, since a query may hold only a handful of key poses). Candidate
+A query's **moved** joints are found the same way from its own frames: for key poses the
+spread between the minimum and maximum (a query may hold only a handful of poses), for
+continuous input between the same percentiles as the database (``Variant.
+continuous_moved_percentile``), so that a few frames of tracker noise do not make a held
+joint look moved. Candidate
 motions are those whose affected set overlaps the query's moved set with a Jaccard
 similarity (shared joints over joints in either set) of at least ``min_similarity``
 (default 0.5). Requiring every moved joint to be affected instead (containment) was
@@ -79,7 +82,10 @@ def affected_joints(ranges: np.ndarray, threshold: float = AFFECTED_THRESHOLD) -
 
 
 def moved_joints(
-    angles: np.ndarray, known: np.ndarray, threshold: float = AFFECTED_THRESHOLD
+    angles: np.ndarray,
+    known: np.ndarray,
+    threshold: float = AFFECTED_THRESHOLD,
+    percentile: float = 0.0,
 ) -> BoolArray:
     """Joints a query visibly moves (root excluded; unknown frames ignored per joint).
 
@@ -88,6 +94,11 @@ def moved_joints(
     angles : ndarray, shape (n_frames, n_joints, 3), radians
     known : ndarray, shape (n_frames, n_joints), bool
     threshold : float, radians
+    percentile : float
+        The spread is taken between this percentile of a joint's deviation and
+        ``100 - percentile`` (0: the minimum and maximum, for a handful of key poses; 5: as
+        the database's ranges, for continuous input, where a few frames of tracker noise
+        would otherwise make a held joint look moved).
 
     Returns
     -------
@@ -103,7 +114,11 @@ def moved_joints(
             continue
         mean = np.arctan2(np.sin(values).mean(axis=0), np.cos(values).mean(axis=0))
         deviation = (values - mean + np.pi) % (2.0 * np.pi) - np.pi
-        out[j] = float(np.max(deviation.max(axis=0) - deviation.min(axis=0))) >= threshold
+        if percentile > 0.0:
+            low, high = np.percentile(deviation, (percentile, 100.0 - percentile), axis=0)
+        else:
+            low, high = deviation.min(axis=0), deviation.max(axis=0)
+        out[j] = float(np.max(high - low)) >= threshold
     return out
 
 

@@ -303,6 +303,14 @@ class SearchEngine:
             self._affected[threshold] = affected_joints(self.db.ranges, threshold)
         return self._affected[threshold]
 
+    @staticmethod
+    def moved(query: Query, variant: Variant) -> np.ndarray:
+        """Joints the query moves, shape (n_joints,), bool (the variant's threshold and
+        spread percentile; :func:`~puppetcap.motiondb.index.moved_joints`)."""
+        return moved_joints(
+            query.angles, query.known, variant.threshold, variant.moved_percentile(query.mode)
+        )
+
     def joint_selection(
         self, query: Query, variant: Variant, joints: str | list[str] = "auto"
     ) -> np.ndarray:
@@ -324,9 +332,7 @@ class SearchEngine:
             if query.mode == "continuous" and variant.continuous_joints
             else variant.joints
         ) == "moved":
-            chosen = np.asarray(
-                moved_joints(query.angles, query.known, variant.threshold), dtype=bool
-            )
+            chosen = np.asarray(self.moved(query, variant), dtype=bool)
             if not chosen.any():
                 chosen = np.ones(n, dtype=bool)
         else:
@@ -355,7 +361,7 @@ class SearchEngine:
         """
         if not (variant.use_index and query.mode in variant.index_modes and rows.size):
             return rows
-        moved = moved_joints(query.angles, query.known, variant.threshold)
+        moved = self.moved(query, variant)
         moved[~chosen] = False
         if query.mode in variant.index_moved_only:
             judged: np.ndarray | None = moved

@@ -91,6 +91,10 @@ class Variant:
         at least ``min_similarity`` of them (containment), and the joints the user held
         count neither way. In continuous input a person moves a limb or two at a time and
         holds the rest, which says nothing about the motion.
+    continuous_moved_percentile : float
+        A continuous query's moved joints are those whose spread between this percentile
+        and ``100 - percentile`` reaches ``threshold`` (0: minimum to maximum, as for key
+        poses; :func:`puppetcap.motiondb.index.moved_joints`).
     """
 
     name: str
@@ -112,6 +116,11 @@ class Variant:
     part_weights: tuple[float, ...] = ()
     index_judged: bool = False
     index_moved_only: tuple[str, ...] = ()
+    continuous_moved_percentile: float = 0.0
+
+    def moved_percentile(self, mode: str) -> float:
+        """The spread percentile of :func:`~puppetcap.motiondb.index.moved_joints`."""
+        return self.continuous_moved_percentile if mode == "continuous" else 0.0
 
     def feature_kind(self, mode: str) -> str:
         """The feature kind compared for a query mode."""
@@ -145,6 +154,7 @@ DEFAULT = Variant(
     part_weights=(1.0, 2.0, 2.0),
     index_judged=True,
     index_moved_only=("continuous",),
+    continuous_moved_percentile=5.0,
 )
 
 #: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
@@ -172,8 +182,13 @@ VARIANTS: dict[str, Variant] = {
         replace(DEFAULT, name="centered-l1", cost="l1"),
         replace(DEFAULT, name="centered-unjudged", index_judged=False),
         replace(
-            DEFAULT, name="centered-keyframe-index", index_modes=("keyframe",), index_moved_only=()
+            DEFAULT,
+            name="centered-keyframe-index",
+            index_modes=("keyframe",),
+            index_moved_only=(),
+            continuous_moved_percentile=0.0,
         ),
+        replace(DEFAULT, name="centered-minmax", continuous_moved_percentile=0.0),
         replace(DEFAULT, name="centered-equal", part_weights=()),
         replace(
             DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
