@@ -82,6 +82,14 @@ def test_round_trip(tmp_path: Path) -> None:
         (lambda d: d["frames"][0].__setitem__("states", ["seen"]), "frames[0].states: expected"),
         (lambda d: d["frames"][1].pop("t"), "frames[1].t: expected a finite number, found None"),
         (
+            lambda d: d["frames"][2]["angles_deg"].pop(),
+            "frames[2].angles_deg: expected 10 rows, as the frames before, found 9",
+        ),
+        (
+            lambda d: d["frames"][1]["states"].append("observed"),
+            "frames[1].states: expected 10 rows, as the frames before, found 11",
+        ),
+        (
             lambda d: d["frames"][2].__setitem__("t", d["frames"][1]["t"]),
             "frames[2].t: expected a time after frames[1] (0.033333 s), found 0.033333",
         ),

@@ -207,6 +207,22 @@ def _frame(path: Path | str, index: int, data: Any, fps: float, radians: bool) -
     return TrackFrame(t, markers, angles, states)
 
 
+def _check_rows(path: Path, raw: list[Any], frames: tuple[TrackFrame, ...]) -> None:
+    """Every frame's angles and states have as many rows as the first frame's that has them."""
+    for name, keys in (("angles", ("angles_deg", "joint_angles")), ("states", ("states",))):
+        expected = None
+        for i, frame in enumerate(frames):
+            rows = getattr(frame, name)
+            if rows is None:
+                continue
+            if expected is None:
+                expected = len(rows)
+            elif len(rows) != expected:
+                key = next(k for k in keys if raw[i].get(k) is not None)
+                where = f"frames[{i}].{key}"
+                raise _fail(path, where, f"{expected} rows, as the frames before", len(rows))
+
+
 def read_track(path: str | Path) -> Track:
     """Read and validate a track file.
 
@@ -243,6 +259,7 @@ def read_track(path: str | Path) -> Track:
     if units not in ("radians", "degrees"):
         raise _fail(path, "angle_units", "'radians' or 'degrees'", units)
     frames = tuple(_frame(path, i, f, fps, units == "radians") for i, f in enumerate(raw))
+    _check_rows(path, raw, frames)
     for i in range(1, len(frames)):
         if not frames[i].t > frames[i - 1].t:
             key = "t" if "t" in raw[i] else "frame"
