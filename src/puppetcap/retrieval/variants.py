@@ -247,8 +247,11 @@ VARIANTS: dict[str, Variant] = {
 #: Euler angles and their deviation from the local mean posture (``euler-centered``, weighted
 #: 2:1 over the angles), keyframe step for key poses, every joint compared for key poses and
 #: the moved ones for continuous input (which also gets the velocities:
-#: ``euler-centered-velocity``), the root's lean, the index for key poses only with a floor
-#: of 20 candidates, comparing only the joints the query tells about (``index_judged``;
+#: ``euler-centered-velocity``; moved by the 5-95 percentile spread,
+#: ``continuous_moved_percentile``), the root's lean, the index with a floor of 20
+#: candidates, for continuous input judging only the moved joints (``index_moved_only``;
+#: both measured in ``docs/retrieval.md``, "Continuous input through the studio"), for key
+#: poses comparing only the joints the query tells about (``index_judged``;
 #: through the virtual studio, all 7 classes' key poses, seed 0, 0 and 2 hidden markers:
 #: top-1 / top-3 68.0 / 81.2 -> 69.6 / 84.5 %, via direct 76.7 / 91.8 -> 77.1 / 91.8 over
 #: three seeds; ``centered-unjudged`` is the default without it). Over the previous default
