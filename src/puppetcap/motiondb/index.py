@@ -14,13 +14,13 @@ A query's **moved** joints are found the same way from its own frames: for key p
 spread between the minimum and maximum (a query may hold only a handful of poses), for
 continuous input between the same percentiles as the database (``Variant.
 continuous_moved_percentile``), so that a few frames of tracker noise do not make a held
-joint look moved. Candidate
-motions are those whose affected set overlaps the query's moved set with a Jaccard
-similarity (shared joints over joints in either set) of at least ``min_similarity``
-(default 0.5). Requiring every moved joint to be affected instead (containment) was
-measured worse (``puppetcap eval retrieval``): imprecise key poses make a few joints look
-moved that the motion keeps still. If no motion qualifies, every motion is a candidate
-(the index narrows the search, it never leaves a user without an answer).
+joint look moved. Candidate motions are those whose affected set overlaps the query's
+moved set with a Jaccard similarity (shared joints over joints in either set) of at least
+``min_similarity`` (default 0.5). For key poses, requiring every moved joint to be
+affected instead (containment) was measured worse (``puppetcap eval retrieval``):
+imprecise key poses make a few joints look moved that the motion keeps still. If no
+motion qualifies, every motion is a candidate (the index narrows the search, it never
+leaves a user without an answer).
 
 A joint the query rarely shows says nothing about whether it moved: the tracker may have
 lost a raised arm in most key poses. Only **judged** joints (:func:`judged_joints`: moved,
@@ -30,8 +30,8 @@ the similarity; the others count neither as moved nor as still.
 Continuous input is different: a person moves a limb or two at a time and holds the rest,
 so a held joint says nothing either. There only the moved joints are judged (pass
 ``judged=moved``): the similarity becomes the share of the query's moved joints that the
-motion moves (containment at ``min_similarity``). Through the virtual studio this is what
-keeps a walk whose legs the user moved, when a held forearm flickers past the threshold.
+motion moves (containment at ``min_similarity``). It keeps a walk whose legs the user
+moved among the candidates, where counting the held arms as still would rule it out.
 """
 
 from __future__ import annotations
