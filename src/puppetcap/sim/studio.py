@@ -260,9 +260,8 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     The camera looks horizontally along the puppet's mean facing direction, at the centre
     of the puppet's extent over all frames, from the nearest distance at which every
     marker (with its quiet zone) and every bone (:func:`segment_outline`), in every frame,
-    lies inside the image
-    with a 15 % margin: a raised arm's or a kicking leg's marker stays in view, as a person
-    filming keeps the puppet's markers in the picture.
+    lies inside the image with a 15 % margin: a raised arm's or a kicking leg's marker stays
+    in view, as a person filming keeps the puppet's markers in the picture.
 
     Parameters
     ----------
