@@ -19,10 +19,12 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NoReturn
 
 from puppetcap import __version__
 from puppetcap.errors import PuppetcapError
+from puppetcap.io_utils import Terminated, install_termination_handler
+from puppetcap.options import format_bytes, memory_limit
 
 #: Stage packages in data-flow order; those with a ``cli`` module contribute commands.
 STAGES = (
@@ -71,6 +73,10 @@ class CommandParser(argparse.ArgumentParser):
         """Add the pending arguments, then parse as :class:`argparse.ArgumentParser`."""
         self._add_pending_arguments()
         return super().parse_known_args(args, namespace)
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line (``puppetcap COMMAND: MESSAGE; see --help``) and exit with 2."""
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
     def format_usage(self) -> str:
         """The usage line, with the pending arguments added."""
@@ -137,18 +143,44 @@ def _error(message: str) -> int:
     return 2
 
 
+def _os_error(exc: OSError) -> str:
+    """One line for a file the user named that cannot be used."""
+    where = f"{exc.filename}: " if exc.filename is not None else ""
+    if isinstance(exc, IsADirectoryError):
+        return f"{where}is a folder; expected a file"
+    if isinstance(exc, NotADirectoryError):
+        return f"{where}a part of the path is not a folder"
+    if isinstance(exc, FileNotFoundError):
+        return f"{where}no such file or folder"
+    if isinstance(exc, PermissionError):
+        return f"{where}permission denied"
+    return f"{where}{exc.strerror or exc}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    handler: Handler = args.handler
+    """Run the command line; returns the exit code.
+
+    2 for bad input (one line on stderr), 130 after SIGINT and 143 after SIGTERM (outputs
+    being written are removed first, :mod:`puppetcap.io_utils`).
+    """
+    install_termination_handler()
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        handler: Handler = args.handler
         return handler(args)
     except PuppetcapError as exc:
         return _error(str(exc))
     except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-        where = exc.filename if exc.filename is not None else ""
-        return _error(f"{where}: {exc.strerror or exc}")
+        return _error(_os_error(exc))
+    except MemoryError:
+        return _error(
+            "puppetcap: ran out of memory (bound on one allocation: "
+            f"{format_bytes(memory_limit())}, $PUPPETCAP_MEMORY_LIMIT); try smaller inputs"
+        )
+    except Terminated:
+        sys.stderr.write("puppetcap: terminated\n")
+        return 143
     except KeyboardInterrupt:
         sys.stderr.write("puppetcap: interrupted\n")
         return 130

@@ -18,6 +18,12 @@ from numpy.typing import NDArray
 
 from puppetcap.capture.errors import CaptureError
 from puppetcap.io_utils import atomic_path
+from puppetcap.textio import read_text
+
+#: Suffixes OpenCV FileStorage writes.
+CALIBRATION_SUFFIXES = (".yaml", ".yml", ".xml", ".json")
+#: Largest image side a calibration may state (pixels).
+MAX_IMAGE_SIDE = 100000
 
 FloatArray = NDArray[np.float64]
 
@@ -76,7 +82,7 @@ def default_camera(width: int, height: int) -> CameraModel:
 
 def save_camera(camera: CameraModel, path: str | Path) -> None:
     """Write ``camera`` as OpenCV FileStorage YAML (atomically)."""
-    with atomic_path(Path(path).with_suffix(Path(path).suffix or ".yaml")) as tmp:
+    with atomic_path(path, CALIBRATION_SUFFIXES, what="a calibration file") as tmp:
         storage = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
         storage.write("image_width", int(camera.width))
         storage.write("image_height", int(camera.height))
@@ -100,8 +106,24 @@ def load_camera(path: str | Path) -> CameraModel:
         If the file does not exist.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "No such file", str(path))
+    expected = (
+        "an OpenCV FileStorage calibration (%YAML:1.0 with camera_matrix, "
+        "distortion_coefficients, image_width, image_height)"
+    )
+    text = read_text(path, expected)
+    if not text.lstrip().startswith(("%YAML", "<?xml", "{")):
+        raise CaptureError(
+            f"no %YAML:1.0 (or XML) header; expected {expected} (plain YAML is not read)",
+            path=path,
+            line=1,
+        )
+    try:
+        return _camera_from_storage(path)
+    except cv2.error:
+        raise CaptureError(f"cannot be read; expected {expected}", path=path) from None
+
+
+def _camera_from_storage(path: Path) -> CameraModel:
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError):
@@ -130,15 +152,23 @@ def load_camera(path: str | Path) -> CameraModel:
         for name in ("image_width", "image_height"):
             node = storage.getNode(name)
             value = node.real() if not node.empty() else 0.0
-            if not value > 0:
+            if not 0 < value <= MAX_IMAGE_SIDE:
                 raise CaptureError(
-                    f"field {name}: expected a positive number of pixels", path=path, token=name
+                    f"field {name}: expected a number of pixels from 1 to {MAX_IMAGE_SIDE}",
+                    path=path,
+                    token=name,
                 )
             sizes.append(int(value))
         err_node = storage.getNode("avg_reprojection_error")
         error = float(err_node.real()) if not err_node.empty() else None
     finally:
         storage.release()
+    if not np.all(np.isfinite(matrix)) or not np.all(np.isfinite(dist)):
+        raise CaptureError(
+            "field camera_matrix or distortion_coefficients: expected finite numbers",
+            path=path,
+            token="camera_matrix",
+        )
     if not (matrix[0, 0] > 0 and matrix[1, 1] > 0):
         raise CaptureError(
             "field camera_matrix: focal lengths must be positive", path=path, token="camera_matrix"

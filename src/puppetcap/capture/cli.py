@@ -22,21 +22,22 @@ from rich.progress import Progress
 from rich.table import Table
 
 from puppetcap.capture.errors import CaptureError
+from puppetcap.options import float_option, int_option, seed_option
 
 if TYPE_CHECKING:
     from puppetcap.capture.camera import CameraModel
 
 _err = Console(stderr=True)
 
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
+#: Largest ``--upsample`` of ``detect``.
+MAX_UPSAMPLE = 8
+#: Bytes marker detection takes per pixel of the (enlarged) image: grey copies, thresholded
+#: scales, contours; estimated before allocating.
+DETECT_BYTES_PER_PIXEL = 24
+#: Image suffixes OpenCV writes (``--overlay``).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+#: Live camera indices ``--camera`` takes.
+MAX_CAMERA = 63
 
 
 def register(commands: argparse._SubParsersAction, groups: Any) -> None:
@@ -62,16 +63,17 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
     )
     detect.add_argument(
         "--marker-size",
-        type=_positive_float,
+        type=float_option(0.0, 10.0, low_open=True),
         metavar="METRES",
         help="side of the black square, metres (for poses)",
     )
     detect.add_argument(
         "--upsample",
-        type=int,
+        type=int_option(1, MAX_UPSAMPLE),
         default=None,
         metavar="N",
-        help="detect on the image enlarged N times (default: 2 below 1000 px wide)",
+        help=f"detect on the image enlarged N times, 1 to {MAX_UPSAMPLE} "
+        "(default: 2 below 1000 px wide)",
     )
     detect.add_argument("--json", action="store_true", help="print a JSON list")
     detect.add_argument("--overlay", type=Path, metavar="OUT.png", help="draw the detections")
@@ -89,7 +91,9 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         metavar="VIDEO",
         help="a video file (.mp4, .y4m, ...) or a directory of PNG frames",
     )
-    track.add_argument("--camera", type=int, metavar="N", help="live camera index instead")
+    track.add_argument(
+        "--camera", type=int_option(0, MAX_CAMERA), metavar="N", help="live camera index instead"
+    )
     track.add_argument("--rig", required=True, help="rig name or YAML file")
     track.add_argument("--calib", type=Path, metavar="camera.yaml")
     track.add_argument("-o", "--output", type=Path, required=True, metavar="TRACK.json")
@@ -120,9 +124,11 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         help="BVH/AMC clips (default: walk, kick and throw from the shared data)",
     )
     evaluate.add_argument("--rig", default="humanoid-10")
-    evaluate.add_argument("--frames", type=int, default=60, help="frames per clip (default 60)")
+    evaluate.add_argument(
+        "--frames", type=int_option(1, 10000), default=60, help="frames per clip (default 60)"
+    )
     evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
-    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--seed", type=seed_option, default=0)
     evaluate.add_argument("--json", action="store_true")
     evaluate.set_defaults(handler=_eval_tracking)
 
@@ -162,11 +168,19 @@ def _detect(args: argparse.Namespace) -> int:
     from puppetcap.capture.dictionaries import dictionary_constant
     from puppetcap.capture.ippe import marker_pose_candidates
     from puppetcap.capture.overlay import draw_detections
+    from puppetcap.io_utils import check_output_suffix, prepare_output
+    from puppetcap.options import check_allocation
+    from puppetcap.textio import check_input_file
 
     dictionary_constant(args.dictionary)
-    if not args.image.is_file():
-        raise FileNotFoundError(2, "No such file", str(args.image))
-    image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    check_input_file(args.image, "an image (PNG, JPEG, ...)")
+    if args.overlay is not None:
+        check_output_suffix(args.overlay, IMAGE_SUFFIXES, "an --overlay image")
+        prepare_output(args.overlay)
+    try:
+        image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    except cv2.error:
+        image = None
     if image is None:
         raise CaptureError("cannot be read as an image (expected PNG, JPEG, ...)", path=args.image)
     if (args.calib is None) != (args.marker_size is None) and args.calib is not None:
@@ -175,6 +189,11 @@ def _detect(args: argparse.Namespace) -> int:
         )
     height, width = image.shape[:2]
     upsample = args.upsample if args.upsample is not None else (2 if width < 1000 else 1)
+    check_allocation(
+        width * height * upsample**2 * DETECT_BYTES_PER_PIXEL,
+        f"--upsample {upsample} of a {width}x{height} image",
+        token="--upsample",
+    )
     detections = MarkerDetector(args.dictionary, upsample=upsample).detect(image)
     camera = None
     if args.marker_size is not None:
@@ -193,8 +212,9 @@ def _detect(args: argparse.Namespace) -> int:
 
         drawn = image.copy()
         draw_detections(drawn, detections)
-        with atomic_path(args.overlay) as tmp:
-            cv2.imwrite(str(tmp), drawn)
+        with atomic_path(args.overlay, IMAGE_SUFFIXES, what="an --overlay image") as tmp:
+            if not cv2.imwrite(str(tmp), drawn):
+                raise CaptureError("cannot write the overlay image", path=args.overlay)
     if args.json:
         sys.stdout.write(json.dumps(rows) + "\n")
         return 0

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 from rich.console import Console
 
 from puppetcap.capture.errors import CaptureError
+from puppetcap.options import int_option
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -39,20 +40,20 @@ def register(commands: argparse._SubParsersAction) -> None:
         "writes OpenCV FileStorage YAML.",
     )
     source = calib.add_mutually_exclusive_group(required=True)
-    source.add_argument("--camera", type=int, metavar="N", help="live camera index")
+    source.add_argument("--camera", type=int_option(0, 63), metavar="N", help="live camera index")
     source.add_argument("--images", type=Path, metavar="DIR", help="directory of images")
     source.add_argument("--video", type=Path, metavar="FILE", help="video file")
     calib.add_argument("-o", "--output", type=Path, required=True, metavar="camera.yaml")
     calib.add_argument(
         "--every",
-        type=int,
+        type=int_option(1, 10**6),
         default=10,
         metavar="N",
         help="video/camera: use every N-th frame (default 10)",
     )
     calib.add_argument(
         "--views",
-        type=int,
+        type=int_option(1, 1000),
         default=25,
         metavar="N",
         help="camera: number of views to grab (default 25)",
@@ -62,9 +63,10 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def _markers(args: argparse.Namespace) -> int:
     from puppetcap.capture.sheets import charuco_page, marker_pages, save_pdf
+    from puppetcap.io_utils import check_output_suffix, prepare_output
 
-    if args.output.suffix.lower() != ".pdf":
-        raise CaptureError("expected an output name ending in .pdf", token=str(args.output))
+    check_output_suffix(args.output, (".pdf",), "a PDF")
+    prepare_output(args.output)
     if args.charuco:
         fig, _ = charuco_page(args.paper)
         save_pdf([fig], args.output)
@@ -85,8 +87,10 @@ def _markers(args: argparse.Namespace) -> int:
 def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
     import cv2
 
+    if directory.is_file():
+        raise CaptureError("is a file; expected a folder of board images", path=directory)
     if not directory.is_dir():
-        raise FileNotFoundError(2, "No such directory", str(directory))
+        raise CaptureError("no such folder (expected a folder of board images)", path=directory)
     files = sorted(
         p
         for p in directory.iterdir()
@@ -134,6 +138,9 @@ def _camera_frames(index: int, every: int, views: int) -> Iterator[NDArray[Any]]
 def _calibrate(args: argparse.Namespace) -> int:
     from puppetcap.capture.calibration import calibrate_from_images
     from puppetcap.capture.camera import save_camera
+    from puppetcap.io_utils import prepare_output
+
+    prepare_output(args.output)
 
     if args.images is not None:
         frames = _image_files(args.images)

@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.options import float_option, int_option
 
 if TYPE_CHECKING:
     from puppetcap.formats.bvh import BvhFile
@@ -28,6 +29,10 @@ if TYPE_CHECKING:
 
 #: Decimal places of converted or resampled channel values (degrees, file units).
 DEFAULT_PRECISION = 6
+#: Most decimal places ``--precision`` takes (float64 holds about 16 significant digits).
+MAX_PRECISION = 15
+#: Highest ``--fps`` of ``convert`` (frames per second).
+MAX_FPS = 10000.0
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
@@ -60,13 +65,17 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         "-o", "--output", metavar="OUT.bvh", type=Path, required=True, help="BVH file to write"
     )
     convert.add_argument(
-        "--fps", type=float, default=None, help="resample to this frame rate (frames/s)"
+        "--fps",
+        type=float_option(0.0, MAX_FPS, low_open=True),
+        default=None,
+        help=f"resample to this frame rate (frames/s, up to {MAX_FPS:g})",
     )
     convert.add_argument(
         "--precision",
-        type=int,
+        type=int_option(0, MAX_PRECISION),
         default=None,
-        help="decimal places of the channel values (default: 6 when converting or "
+        help=f"decimal places of the channel values, 0 to {MAX_PRECISION} (default: 6 when "
+        "converting or "
         "resampling; a BVH copied without --fps keeps its values exactly)",
     )
     convert.add_argument(
@@ -83,7 +92,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--metres-per-unit",
-        type=float,
+        type=float_option(0.0, 1e6, low_open=True),
         default=None,
         help="length unit of a BVH file in metres (default: guessed from the skeleton's size)",
     )
@@ -243,22 +252,13 @@ def run_info(args: argparse.Namespace) -> int:
 def run_convert(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap convert``."""
     from puppetcap.formats.bvh import bvh_from_motion, write_bvh
-    from puppetcap.formats.io import WRITE_EXTENSIONS, FormatError
+    from puppetcap.formats.io import WRITE_EXTENSIONS
+    from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.skeleton.kinematics import resample
 
     output: Path = args.output
-    if output.suffix.lower() not in WRITE_EXTENSIONS:
-        raise FormatError(
-            f"expected an output file ending in .bvh, found {output.suffix or '(none)'!r}",
-            path=output,
-            token=output.suffix,
-        )
-    if args.fps is not None and not args.fps > 0:
-        raise PuppetcapError(f"expected a positive --fps, found {args.fps}", token="--fps")
-    if args.precision is not None and args.precision < 0:
-        raise PuppetcapError(
-            f"expected --precision >= 0, found {args.precision}", token="--precision"
-        )
+    check_output_suffix(output, WRITE_EXTENSIONS, "an output file")
+    prepare_output(output)
     motion, bvh = _load(args.input, args.asf, args.metres_per_unit)
     precision: int | None = args.precision
     if bvh is not None and args.fps is None:

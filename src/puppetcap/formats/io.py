@@ -15,6 +15,7 @@ from pathlib import Path
 from puppetcap.errors import PuppetcapError
 from puppetcap.formats.bvh import load_bvh, write_bvh
 from puppetcap.skeleton.model import Motion
+from puppetcap.textio import check_input_file
 
 __all__ = [
     "MOTION_EXTENSIONS",
@@ -101,6 +102,10 @@ def load_motion(
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if path.is_dir():
+        raise FormatError(
+            f"is a folder; expected a motion file ({', '.join(MOTION_EXTENSIONS)})", path=path
+        )
     if suffix not in MOTION_EXTENSIONS:
         raise FormatError(
             f"expected a motion file ({', '.join(MOTION_EXTENSIONS)}), "
@@ -108,16 +113,42 @@ def load_motion(
             path=path,
             token=path.suffix,
         )
-    if not path.is_file():
-        raise _missing(path)
+    check_input_file(path, f"a motion file ({', '.join(MOTION_EXTENSIONS)})")
     if suffix == ".bvh":
         return load_bvh(path, metres_per_unit)
     asf_path = asf_beside(path) if asf is None else Path(asf)
-    if not asf_path.is_file():
-        raise _missing(asf_path)
+    check_input_file(asf_path, "an ASF skeleton file")
     from puppetcap.formats.asfamc import load_amc
 
     motion: Motion = load_amc(path, asf_path)
+    return motion
+
+
+def require_frames(
+    motion: Motion, path: str | Path, at_least: int = 1, purpose: str = ""
+) -> Motion:
+    """``motion`` itself if it has at least ``at_least`` frames and finite values.
+
+    Raises
+    ------
+    FormatError
+        ``"FILE: expected at least 1 frame to render, found 0"``.
+    """
+    if motion.n_frames < at_least:
+        unit = "frame" if at_least == 1 else "frames"
+        raise FormatError(
+            f"expected at least {at_least} {unit}{' ' + purpose if purpose else ''}, "
+            f"found {motion.n_frames}",
+            path=path,
+            token="Frames",
+        )
+    import numpy as np
+
+    if not (
+        np.all(np.isfinite(motion.local_rotations))
+        and np.all(np.isfinite(motion.local_translations))
+    ):
+        raise FormatError("expected finite channel values, found NaN or infinity", path=path)
     return motion
 
 
@@ -186,6 +217,7 @@ def find_motion_files(paths: Iterable[str | Path]) -> list[Path]:
                 )
             candidates = [path]
         else:
+            check_input_file(path, "a motion file or a folder of them")
             raise _missing(path)
         for candidate in candidates:
             key = candidate.resolve()

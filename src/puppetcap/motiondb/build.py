@@ -28,7 +28,13 @@ from puppetcap.data.cmu_index import default_index_path, read_cmu_index
 from puppetcap.errors import PuppetcapError
 from puppetcap.formats.io import find_motion_files, load_motion
 from puppetcap.motiondb.classes import Label, label_for, read_labels_csv
-from puppetcap.motiondb.storage import MotionDb, NewMotion, add_motions, write_db
+from puppetcap.motiondb.storage import (
+    EmptyDatabaseError,
+    MotionDb,
+    NewMotion,
+    add_motions,
+    write_db,
+)
 from puppetcap.rig import joint_angles_from_motion, load_rig
 from puppetcap.rig.kinematics import EULER_ORDER
 from puppetcap.rig.model import Rig
@@ -41,6 +47,8 @@ DEFAULT_FPS = 30.0
 REFERENCE_POSE_JUMP = float(np.radians(30.0))
 #: Motions shorter than this after resampling are skipped (seconds).
 MIN_DURATION = 0.5
+#: Highest database frame rate (frames per second).
+MAX_FPS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -175,24 +183,42 @@ def build_database(
     -------
     BuildReport
     """
-    if not fps > 0:
-        raise PuppetcapError(f"fps must be positive, got {fps}", token="fps")
+    if not 0 < fps <= MAX_FPS:
+        raise PuppetcapError(
+            f"fps: expected above 0 and at most {MAX_FPS:g}, got {fps}", token="fps"
+        )
     rig = load_rig(rig_name)
     files = find_motion_files(sources) if files is None else files
     user_labels = read_labels_csv(labels) if labels is not None else None
     skipped: list[Skipped] = []
     stream = _converted(files, rig, fps, default_cmu_index(), user_labels, skipped, progress)
     counter = _Counter(stream)
-    write_db(
-        output,
-        counter,
-        rig=rig.name,
-        joint_names=rig.names,
-        euler_order=EULER_ORDER,
-        fps=fps,
-        late_info=lambda: {"skipped": str(len(skipped))},
-    )
+    existed = (Path(output) / "current").is_symlink()
+    try:
+        write_db(
+            output,
+            counter,
+            rig=rig.name,
+            joint_names=rig.names,
+            euler_order=EULER_ORDER,
+            fps=fps,
+            late_info=lambda: {"skipped": str(len(skipped))},
+            require_motions=True,
+        )
+    except EmptyDatabaseError:
+        kept = "the database there is unchanged" if existed else "no database was written"
+        raise EmptyDatabaseError(
+            f"no motion could be read from {len(files)} file(s); {kept}{_first_reason(skipped)}",
+            path=output,
+        ) from None
     return BuildReport(Path(output), counter.count, tuple(skipped))
+
+
+def _first_reason(skipped: list[Skipped]) -> str:
+    if not skipped:
+        return ""
+    more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+    return f"; {skipped[0].path}: {skipped[0].reason}{more}"
 
 
 def add_files(
@@ -210,7 +236,14 @@ def add_files(
     user_labels = read_labels_csv(labels) if labels is not None else None
     skipped: list[Skipped] = []
     stream = _converted(files, rig, db.fps, default_cmu_index(), user_labels, skipped, progress)
-    added = add_motions(db_path, stream)
+    try:
+        added = add_motions(db_path, stream, require_motions=True)
+    except EmptyDatabaseError:
+        raise EmptyDatabaseError(
+            f"no motion could be read from {len(files)} file(s); the database is unchanged"
+            f"{_first_reason(skipped)}",
+            path=db_path,
+        ) from None
     return BuildReport(Path(db_path), len(added), tuple(skipped))
 
 

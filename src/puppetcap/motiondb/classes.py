@@ -17,12 +17,14 @@ matters: "soccer - kick ball" is a kick, "catch and throw" a throw.
 from __future__ import annotations
 
 import csv
+import io
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.textio import read_text
 
 #: (class, keywords) in priority order. A keyword matches at the start of a word.
 CLASS_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -80,7 +82,15 @@ def read_labels_csv(path: str | Path) -> dict[str, Label]:
         On a missing column or an empty trial, naming the file and line.
     """
     p = Path(path)
-    with open(p, encoding="utf-8", newline="") as handle:
+    text = read_text(p, "a labels CSV (trial, description[, class])")
+    try:
+        return _labels_from_csv(p, text)
+    except csv.Error as exc:
+        raise LabelError(f"not a valid CSV ({exc})", path=p) from None
+
+
+def _labels_from_csv(p: Path, text: str) -> dict[str, Label]:
+    with io.StringIO(text, newline="") as handle:
         reader = csv.DictReader(handle)
         fields = [f.strip().lower() for f in (reader.fieldnames or [])]
         for needed in ("trial", "description"):

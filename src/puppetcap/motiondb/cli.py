@@ -57,12 +57,18 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
 
 
 def _build_arguments(build: argparse.ArgumentParser) -> None:
-    from puppetcap.motiondb.build import DEFAULT_FPS
+    from puppetcap.motiondb.build import DEFAULT_FPS, MAX_FPS
+    from puppetcap.options import float_option
 
     build.add_argument("sources", nargs="+", metavar="SOURCE", help="files or folders")
     build.add_argument("-o", "--output", required=True, metavar="DB", type=Path)
     build.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
-    build.add_argument("--fps", type=float, default=DEFAULT_FPS, help="database frame rate")
+    build.add_argument(
+        "--fps",
+        type=float_option(0.0, MAX_FPS, low_open=True),
+        default=DEFAULT_FPS,
+        help=f"database frame rate (up to {MAX_FPS:g})",
+    )
     build.add_argument(
         "--labels",
         type=Path,
@@ -124,10 +130,6 @@ def run_build(args: argparse.Namespace) -> int:
             files=files,
         ),
     )
-    if report.added == 0:
-        raise PuppetcapError(
-            f"no motion could be read ({len(report.skipped)} skipped)", path=args.output
-        )
     return _report(report, "stored")
 
 

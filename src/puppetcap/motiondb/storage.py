@@ -5,6 +5,7 @@ Layout of a database directory ``DB``::
     DB/current -> gen-000003        symbolic link to the live generation
     DB/gen-000003/meta.sqlite       metadata (tables info, motions, joint_ranges)
     DB/gen-000003/frames.f32        float32 array, shape (total_frames, n_joints, 3)
+    DB/gen-000003/checksums.json    CRC-32 and size of the two files above
 
 Conventions this module relies on:
 
@@ -17,9 +18,13 @@ Conventions this module relies on:
   threshold can change without re-reading motion files.
 - Writing never touches the live generation: a new generation is written beside it and
   ``current`` is switched by an atomic rename of a new link, then old generations are
-  removed. An interrupted build, add or remove leaves the previous database intact. A
-  database that does not exist yet is built in a temporary directory beside ``DB`` and
-  renamed into place.
+  removed. An interrupted build, add or remove (SIGINT or SIGTERM) leaves the previous
+  database intact and removes its own partial generation; one a kill left behind is
+  removed by the next write. A database that does not exist yet is built in a temporary
+  directory beside ``DB`` and renamed into place. A build or add that stores no motion
+  (every source failed) changes nothing: a database is never replaced by an empty one.
+- ``checksums.json`` is checked when a database is opened: a damaged file is named in the
+  error instead of being searched. Databases written before it existed open unchecked.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import os
 import shutil
 import sqlite3
 import tempfile
+import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,11 +45,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.io_utils import install_termination_handler
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
 
 FORMAT_VERSION = 1
 FRAMES_FILE = "frames.f32"
 META_FILE = "meta.sqlite"
+CHECKSUMS_FILE = "checksums.json"
 CURRENT_LINK = "current"
+#: Bytes read at a time when checksumming.
+_CHUNK = 16 * 1024 * 1024
 
 #: Percentiles stored per joint and axis for the affected-joints index.
 RANGE_PERCENTILES = (5.0, 95.0)
@@ -73,6 +90,10 @@ CREATE TABLE joint_ranges (
 
 class MotionDbError(PuppetcapError):
     """A motion database that is missing, damaged, or used inconsistently."""
+
+
+class EmptyDatabaseError(MotionDbError):
+    """A build or add that would store no motion (every source failed)."""
 
 
 @dataclass(frozen=True)
@@ -179,6 +200,7 @@ class MotionDb:
         self.path = Path(path)
         gen = _live_generation(self.path)
         meta = gen / META_FILE
+        verify_checksums(gen)
         try:
             with contextlib.closing(sqlite3.connect(f"file:{meta}?mode=ro", uri=True)) as con:
                 self.info = dict(con.execute("SELECT key, value FROM info").fetchall())
@@ -191,20 +213,21 @@ class MotionDb:
                 ).fetchall()
         except sqlite3.Error as exc:
             raise MotionDbError(f"not a readable motion database ({exc})", path=meta) from None
-        if int(self.info.get("format_version", "-1")) != FORMAT_VERSION:
+        try:
+            self._read_info(meta, rows)
+        except (KeyError, ValueError, TypeError) as exc:
             raise MotionDbError(
-                f"format_version {FORMAT_VERSION} expected, "
-                f"found {self.info.get('format_version')}",
-                path=meta,
-                token="format_version",
-            )
-        self.rig = self.info["rig"]
-        self.joint_names = tuple(json.loads(self.info["joint_names"]))
-        self.euler_order = self.info["euler_order"]
-        self.fps = float(self.info["fps"])
-        self.records = [MotionRecord(*row) for row in rows]
+                f"damaged database metadata ({type(exc).__name__}: {exc})", path=meta
+            ) from None
         n_joints = len(self.joint_names)
         total = int(self.info["total_frames"])
+        for r in self.records:
+            if r.frame_offset < 0 or r.n_frames < 1 or r.frame_offset + r.n_frames > total:
+                raise MotionDbError(
+                    f"damaged database metadata: motion {r.id} rows "
+                    f"{r.frame_offset}:{r.frame_offset + r.n_frames} outside {total} frames",
+                    path=meta,
+                )
         frames_path = gen / FRAMES_FILE
         expected_bytes = total * n_joints * 3 * 4
         if not frames_path.is_file() or frames_path.stat().st_size != expected_bytes:
@@ -221,8 +244,31 @@ class MotionDb:
         row_of = {r.id: k for k, r in enumerate(self.records)}
         self.ranges = np.zeros((len(self.records), n_joints, 3, 2))
         for motion_id, joint, axis, low, high in range_rows:
+            if motion_id not in row_of or not (0 <= joint < n_joints and 0 <= axis < 3):
+                raise MotionDbError(
+                    f"damaged database metadata: joint range of motion {motion_id}, joint "
+                    f"{joint}, axis {axis}",
+                    path=meta,
+                )
             self.ranges[row_of[motion_id], joint, axis] = (low, high)
         self._row_of = row_of
+
+    def _read_info(self, meta: Path, rows: list[tuple[object, ...]]) -> None:
+        """Check and unpack the ``info`` table (raises KeyError/ValueError if damaged)."""
+        if int(self.info.get("format_version", "-1")) != FORMAT_VERSION:
+            raise MotionDbError(
+                f"format_version {FORMAT_VERSION} expected, "
+                f"found {self.info.get('format_version')}",
+                path=meta,
+                token="format_version",
+            )
+        self.rig = self.info["rig"]
+        self.joint_names = tuple(str(n) for n in json.loads(self.info["joint_names"]))
+        self.euler_order = self.info["euler_order"]
+        self.fps = float(self.info["fps"])
+        if not (self.joint_names and 0 < self.fps <= 1e4 and int(self.info["total_frames"]) >= 0):
+            raise ValueError("joint_names, fps or total_frames out of range")
+        self.records = [MotionRecord(*row) for row in rows]  # type: ignore[arg-type]
 
     @property
     def n_joints(self) -> int:
@@ -265,13 +311,86 @@ class MotionDb:
         }
 
 
+def _file_checksum(path: Path) -> tuple[str, int]:
+    """CRC-32 (8 hex digits) and size of a file, read in chunks."""
+    crc = 0
+    size = 0
+    with open(path, "rb") as handle:
+        while chunk := handle.read(_CHUNK):
+            crc = zlib.crc32(chunk, crc)
+            size += len(chunk)
+    return f"{crc:08x}", size
+
+
+def _seal(gen: Path) -> None:
+    """Write the generation's ``checksums.json`` (its last file, before it goes live)."""
+    sums = {}
+    for name in (FRAMES_FILE, META_FILE):
+        crc, size = _file_checksum(gen / name)
+        sums[name] = {"crc32": crc, "bytes": size}
+    with open(gen / CHECKSUMS_FILE, "w", encoding="utf-8") as handle:
+        json.dump({"format": 1, "files": sums}, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def verify_checksums(gen: Path) -> None:
+    """Check a generation's files against its ``checksums.json`` (if it has one).
+
+    Raises
+    ------
+    MotionDbError
+        Naming the damaged file.
+    """
+    listing = gen / CHECKSUMS_FILE
+    if not listing.exists():
+        return
+    try:
+        files = json.loads(listing.read_text(encoding="utf-8"))["files"]
+        expected = {name: (str(files[name]["crc32"]), int(files[name]["bytes"])) for name in files}
+    except (OSError, ValueError, KeyError, TypeError):
+        raise MotionDbError("damaged database: unreadable checksums", path=listing) from None
+    for name in (FRAMES_FILE, META_FILE):
+        target = gen / name
+        if name not in expected:
+            raise MotionDbError(f"damaged database: no checksum for {name}", path=listing)
+        if not target.is_file():
+            raise MotionDbError("damaged database: the file is missing", path=target)
+        crc, size = _file_checksum(target)
+        if (crc, size) != expected[name]:
+            raise MotionDbError(
+                f"damaged database: the file does not match its checksum (CRC-32 {crc}, "
+                f"{size} bytes; written as {expected[name][0]}, {expected[name][1]} bytes); "
+                "rebuild it with `puppetcap db build`",
+                path=target,
+            )
+
+
 def _live_generation(path: Path) -> Path:
     link = path / CURRENT_LINK
     if not path.is_dir():
-        raise MotionDbError("no motion database here (a directory made by `db build`)", path=path)
-    if not link.exists():
+        if path.exists():
+            raise MotionDbError(
+                "is a file; expected a motion database (a folder made by `db build`)", path=path
+            )
+        raise MotionDbError("no motion database here (a folder made by `db build`)", path=path)
+    if not link.is_symlink() and not link.exists():
         raise MotionDbError(f"not a motion database (no {CURRENT_LINK!r} link)", path=path)
-    return link.resolve()
+    gen = link.resolve()
+    if not gen.is_dir() or gen.parent != path.resolve():
+        raise MotionDbError(
+            f"damaged database: {CURRENT_LINK!r} does not point to a generation in it", path=path
+        )
+    return gen
+
+
+def _remove_stale(root: Path, live: str | None) -> None:
+    """Remove generations and link temporaries an earlier write left (it was killed)."""
+    for old in root.glob("gen-*"):
+        if old.name != live and old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+    for link in root.glob(f".{CURRENT_LINK}.*.tmp"):
+        link.unlink(missing_ok=True)
 
 
 def _generation_number(path: Path) -> int:
@@ -284,20 +403,33 @@ def _generation_number(path: Path) -> int:
 @contextlib.contextmanager
 def _new_generation(path: Path) -> Iterator[Path]:
     """Directory for a new generation of ``path``; made live when the block succeeds."""
-    fresh = not (path / CURRENT_LINK).exists()
+    install_termination_handler()
+    fresh = not (path / CURRENT_LINK).is_symlink()
     if fresh:
+        if path.exists() and not path.is_dir():
+            raise MotionDbError("exists and is a file; not overwriting it", path=path)
         if path.exists() and any(path.iterdir()):
             raise MotionDbError("exists and is not a motion database; not overwriting", path=path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+            os.chmod(root, 0o777 & ~_umask())
+        except OSError as exc:
+            raise MotionDbError(f"cannot write: {exc.strerror or exc}", path=path) from None
         number = 1
     else:
         root = path
+        live = _live_generation(path).name
         number = _generation_number(path) + 1
+        _remove_stale(path, live)
     gen = root / f"gen-{number:06d}"
     try:
-        gen.mkdir()
+        try:
+            gen.mkdir()
+        except OSError as exc:
+            raise MotionDbError(f"cannot write: {exc.strerror or exc}", path=path) from None
         yield gen
+        _seal(gen)
         link_tmp = root / f".{CURRENT_LINK}.{number}.tmp"
         link_tmp.unlink(missing_ok=True)
         os.symlink(gen.name, link_tmp)
@@ -402,6 +534,7 @@ def write_db(
     fps: float,
     extra_info: dict[str, str] | None = None,
     late_info: Callable[[], dict[str, str]] | None = None,
+    require_motions: bool = False,
 ) -> Path:
     """Write a new database (replacing any database at ``path`` only once complete).
 
@@ -419,6 +552,9 @@ def write_db(
         Extra ``info`` entries.
     late_info : callable, optional
         Called once ``motions`` is consumed; its entries are added too (e.g. ``skipped``).
+    require_motions : bool
+        Refuse (:class:`EmptyDatabaseError`, nothing written or replaced) when ``motions``
+        yields none.
 
     Returns
     -------
@@ -430,6 +566,8 @@ def write_db(
             records, ranges = _append(handle, motions, len(joint_names), 1, 0)
             handle.flush()
             os.fsync(handle.fileno())
+        if require_motions and not records:
+            raise EmptyDatabaseError("no motion to store; nothing was written", path=target)
         info = {
             "format_version": str(FORMAT_VERSION),
             "rig": rig,
@@ -446,8 +584,13 @@ def write_db(
     return target
 
 
-def add_motions(path: str | Path, motions: Iterable[NewMotion]) -> list[MotionRecord]:
+def add_motions(
+    path: str | Path, motions: Iterable[NewMotion], require_motions: bool = False
+) -> list[MotionRecord]:
     """Append motions to a database without re-reading the stored ones.
+
+    ``require_motions``: refuse (:class:`EmptyDatabaseError`, the database unchanged) when
+    ``motions`` yields none.
 
     Returns
     -------
@@ -469,6 +612,8 @@ def add_motions(path: str | Path, motions: Iterable[NewMotion]) -> list[MotionRe
             )
             handle.flush()
             os.fsync(handle.fileno())
+        if require_motions and not added:
+            raise EmptyDatabaseError("no motion to add; the database is unchanged", path=target)
         info = dict(db.info)
         info["total_frames"] = str(int(db.info["total_frames"]) + sum(r.n_frames for r in added))
         info["next_id"] = str(added[-1].id + 1 if added else int(info.get("next_id", 1)))

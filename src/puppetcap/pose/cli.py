@@ -102,7 +102,7 @@ def _plot(rows: list[OcclusionRow], path: str) -> None:
     ax.set_xticks(sorted({r.hidden for r in rows}))
     ax.legend()
     fig.tight_layout()
-    with atomic_path(path) as tmp:
+    with atomic_path(path, (".png",), what="a PNG plot") as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
 

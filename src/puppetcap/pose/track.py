@@ -50,10 +50,16 @@ from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
 from puppetcap.pose.states import JointState
 from puppetcap.rig.kinematics import transform
+from puppetcap.rig.model import Rig, load_rig
 from puppetcap.skeleton.model import FloatArray
+from puppetcap.textio import read_json
 
 TRACK_FORMAT = "puppetcap-track"
 TRACK_VERSION = 1
+#: Highest frame rate a track file may declare (frames per second).
+MAX_TRACK_FPS = 10000.0
+#: Frame times must lie within this many seconds of 0 (about 11 days).
+MAX_TRACK_SECONDS = 1e6
 
 
 class TrackError(PuppetcapError, ValueError):
@@ -176,9 +182,13 @@ def _frame(path: Path | str, index: int, data: Any, fps: float, radians: bool) -
     if not isinstance(data, dict):
         raise _fail(path, where, "an object with t and markers", data)
     if "t" in data or "frame" not in data:
+        key = "t"
         t = _num(path, f"{where}.t", data.get("t"))
     else:
+        key = "frame"
         t = _num(path, f"{where}.frame", data.get("frame")) / fps
+    if not abs(t) <= MAX_TRACK_SECONDS:
+        raise _fail(path, f"{where}.{key}", f"a time within {MAX_TRACK_SECONDS:g} s", data[key])
     raw = data.get("markers")
     if not isinstance(raw, list):
         raise _fail(path, f"{where}.markers", "a list of markers", raw)
@@ -230,14 +240,11 @@ def read_track(path: str | Path) -> Track:
     ------
     TrackError
         Naming the bad field, e.g. ``frames[3].markers[0].rotation``.
-    FileNotFoundError
+    TextInputError
+        If the file is missing, a folder, not UTF-8 or not JSON.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise TrackError(f"not valid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+    data = read_json(path, "a track file (JSON written by `puppetcap track`)")
     if not isinstance(data, dict) or data.get("format") != TRACK_FORMAT:
         found = data.get("format") if isinstance(data, dict) else data
         raise _fail(path, "format", f"{TRACK_FORMAT!r}", found)
@@ -247,8 +254,8 @@ def read_track(path: str | Path) -> Track:
     if not isinstance(rig, str) or not rig:
         raise _fail(path, "rig", "a rig name or path", rig)
     fps = _num(path, "fps", data.get("fps"))
-    if fps <= 0:
-        raise _fail(path, "fps", "a positive number", fps)
+    if not 0 < fps <= MAX_TRACK_FPS:
+        raise _fail(path, "fps", f"a positive number up to {MAX_TRACK_FPS:g}", fps)
     camera = data.get("camera")
     if camera is not None and not isinstance(camera, dict):
         raise _fail(path, "camera", "an object", camera)
@@ -301,3 +308,49 @@ def write_track(path: str | Path, track: Track) -> None:
         data["camera"] = track.camera
     data["frames"] = [_frame_to_dict(f) for f in track.frames]
     atomic_write_text(path, json.dumps(data, indent=1) + "\n")
+
+
+def check_track_rig(track: Track, path: str | Path, rig: Rig, against: str) -> None:
+    """Refuse a track whose rig is not ``rig`` (same segments and marker ids).
+
+    The track's ``rig`` field names a built-in rig or a rig file; a calibrated copy of a rig
+    (other lengths and placements, same segments and markers) matches it. A name that
+    cannot be loaded matches only if every marker the track observed belongs to ``rig``.
+
+    Parameters
+    ----------
+    track : Track
+    path : str or Path
+        The track file, for messages.
+    rig : Rig
+        The rig the track is used with.
+    against : str
+        What ``rig`` belongs to, for messages (``"the database"``, ``"--rig"``).
+
+    Raises
+    ------
+    TrackError
+        Naming the track's ``rig`` field and both rigs.
+    """
+    try:
+        named: Rig | None = load_rig(track.rig)
+    except (PuppetcapError, OSError):
+        named = None
+    if named is None:
+        observed = {m.marker_id for f in track.frames for m in f.markers}
+        foreign = sorted(observed - set(rig.marker_ids))
+        if foreign or not observed:
+            raise TrackError(
+                f"rig: the track names rig {track.rig!r}, which is neither a built-in rig nor a "
+                f"rig file, and its markers are not all of {against}'s rig {rig.name!r}",
+                path=path,
+                token="rig",
+            )
+        return
+    if named.names != rig.names or named.marker_ids != rig.marker_ids:
+        raise TrackError(
+            f"rig: the track is of rig {named.name!r} ({named.n_segments} segments), "
+            f"{against} of rig {rig.name!r} ({rig.n_segments} segments)",
+            path=path,
+            token="rig",
+        )

@@ -12,7 +12,6 @@ contact sheet of N frames.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,10 +19,16 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from puppetcap.options import float_option, int_option
+from puppetcap.options import parse_size as parse_checked_size
+
 if TYPE_CHECKING:
     from puppetcap.render.preview import Subject
 
-_SIZE = re.compile(r"^(\d+)[xX](\d+)$")
+#: Largest ``--sheet`` (tiles of a contact sheet).
+MAX_SHEET = 100
+#: Highest ``--fps`` of a GIF/MP4 preview.
+MAX_FPS = 240.0
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
@@ -55,11 +60,14 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         help="animation name or index in a glTF input (default: the last)",
     )
     parser.add_argument(
-        "--sheet", type=int, default=0, help="for .png: a contact sheet of this many frames"
+        "--sheet",
+        type=int_option(0, MAX_SHEET),
+        default=0,
+        help=f"for .png: a contact sheet of this many frames (at most {MAX_SHEET})",
     )
     parser.add_argument(
         "--fps",
-        type=float,
+        type=float_option(0.0, MAX_FPS, low_open=True),
         default=None,
         help="frame rate of a .gif/.mp4 (default: the motion's, at most 30)",
     )
@@ -71,20 +79,10 @@ def parse_size(text: str) -> tuple[int, int]:
 
     Raises
     ------
-    RenderError
+    OptionError
         If the text is not WxH with both between 16 and 8192.
     """
-    from puppetcap.render.preview import RenderError
-
-    match = _SIZE.match(text.strip())
-    if not match:
-        raise RenderError(f"--size: expected WxH such as 640x480, got {text!r}", token="--size")
-    width, height = int(match.group(1)), int(match.group(2))
-    if not (16 <= width <= 8192 and 16 <= height <= 8192):
-        raise RenderError(
-            f"--size: each side must be 16 to 8192 pixels, got {text}", token="--size"
-        )
-    return width, height
+    return parse_checked_size(text, "--size", 16, 8192)
 
 
 def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
@@ -103,6 +101,7 @@ def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
 
 def run_render(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap render``."""
+    from puppetcap.io_utils import prepare_output
     from puppetcap.render.preview import OUTPUT_SUFFIXES, RenderError, write_preview
 
     size = parse_size(args.size)
@@ -112,8 +111,7 @@ def run_render(args: argparse.Namespace) -> int:
             path=args.output,
             token=args.output.suffix,
         )
-    if args.sheet < 0:
-        raise RenderError(f"--sheet must be >= 0, got {args.sheet}", token="--sheet")
+    prepare_output(args.output)
     subject = load_subject(args.input, args.db, args.animation)
     console = Console(file=sys.stderr)
     with Progress(

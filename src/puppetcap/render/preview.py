@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
-from puppetcap.io_utils import atomic_path
+from puppetcap.io_utils import atomic_path, prepare_output
+from puppetcap.options import check_allocation
 from puppetcap.render.raster import Mesh, merge_meshes, render
 from puppetcap.render.scene import (
     CENTRE_COLOUR,
@@ -44,6 +45,29 @@ from puppetcap.skeleton.rotations import quaternion_apply
 
 Image = NDArray[np.uint8]
 OUTPUT_SUFFIXES = (".png", ".gif", ".mp4")
+#: Bytes rendering takes per output pixel (supersampled depth, ids, attributes and shading;
+#: measured about 134 at 8192x8192), estimated before allocating.
+RENDER_BYTES_PER_PIXEL = 160
+
+
+def preview_bytes(size: tuple[int, int], n_frames: int, suffix: str, sheet: int = 0) -> float:
+    """Estimated peak bytes of :func:`write_preview` (frame buffers, sheet, GIF frames).
+
+    Parameters
+    ----------
+    size : (width, height), pixels
+    n_frames : int
+        Frames of the output (GIF/MP4) or tiles of a contact sheet.
+    suffix : str
+    sheet : int
+    """
+    pixels = float(size[0]) * float(size[1])
+    total = pixels * RENDER_BYTES_PER_PIXEL
+    if suffix == ".png" and sheet > 0:
+        total += 2 * 3 * pixels * min(sheet, n_frames)
+    elif suffix == ".gif":
+        total += 4 * pixels * n_frames
+    return total
 
 
 class RenderError(PuppetcapError, ValueError):
@@ -345,6 +369,26 @@ def write_preview(
             path=path,
             token=path.suffix,
         )
+    n_out = 1
+    rate = 0.0
+    if suffix != ".png":
+        rate = min(30.0, subject_fps(subject)) if fps is None else float(fps)
+        if not 0 < rate <= 1000:
+            raise RenderError(f"--fps must be from 0 to 1000, got {rate}", path=path, token="fps")
+        span = max(subject.n_frames - 1, 0) * subject.frame_time * rate
+        if not span < 1e7:
+            raise RenderError(
+                f"{span:.3g} output frames at {rate:g} fps; at most 1e7", path=path, token="fps"
+            )
+        n_out = max(1, int(np.floor(span + 1e-9)) + 1)
+    check_allocation(
+        preview_bytes(size, n_out if suffix != ".png" else subject.n_frames, suffix, sheet),
+        f"rendering {size[0]}x{size[1]}"
+        + (f" with --sheet {sheet}" if sheet and suffix == ".png" else "")
+        + (f", {n_out} GIF frames" if suffix == ".gif" else ""),
+        token="--size",
+    )
+    prepare_output(path)
     if suffix == ".png":
         if sheet > 0:
             columns = min(4, sheet)
@@ -353,10 +397,6 @@ def write_preview(
         frame = subject.n_frames // 2
         write_image(path, next(render_frames(subject, size, [frame], supersample=2)))
         return 1
-    rate = min(30.0, subject_fps(subject)) if fps is None else float(fps)
-    if not rate > 0:
-        raise RenderError(f"--fps must be positive, got {rate}", path=path, token="fps")
-    n_out = max(1, int(np.floor((subject.n_frames - 1) * subject.frame_time * rate + 1e-9)) + 1)
     frames = [min(subject.n_frames - 1, round(k / rate / subject.frame_time)) for k in range(n_out)]
     images = render_frames(subject, size, frames, on_frame=on_frame)
     with atomic_path(path) as tmp:

@@ -19,10 +19,9 @@ import re
 from collections.abc import Mapping
 from pathlib import Path
 
-import yaml
-
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.skeleton.model import Skeleton
+from puppetcap.textio import parse_yaml, read_text
 
 SIDES = ("left", "right")
 LIMB_PARTS = (
@@ -233,14 +232,8 @@ def load_map_file(path: str | Path) -> dict[str, dict[str, str]]:
         If the file is not such a mapping or names an unknown canonical joint.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise RetargetError(
-            f"not valid YAML: {exc}", path=path, line=mark.line + 1 if mark else None
-        ) from None
+    text = read_text(path, "a bone map (YAML)")
+    data = parse_yaml(text, path, "a bone map (YAML)")
     if not isinstance(data, dict):
         raise RetargetError(
             "expected a mapping 'canonical_joint: bone name' (e.g. 'left_hand: Hand_L')",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton, load_gltf_skeleton
-from puppetcap.formats.io import load_motion
+from puppetcap.formats.io import load_motion, require_frames
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.skeleton.model import Motion, Skeleton
 from puppetcap.skeleton.rotations import quaternion_angle
@@ -91,7 +91,7 @@ def load_source_motion(
             f"{motion!r} looks like a database motion id; give the database with --db DB",
             token=motion,
         )
-    return drop_reference_frame(load_motion(motion, asf))
+    return drop_reference_frame(require_frames(load_motion(motion, asf), motion))
 
 
 #: A first frame whose joints turn more than this (radians) by the second frame is a

@@ -23,11 +23,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from puppetcap.options import int_option, seed_option
+
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.retrieval.evaluate import EvalRow
-    from puppetcap.retrieval.search import Query, SearchEngine, SearchStats, Variant
+    from puppetcap.retrieval.search import Match, Query, SearchEngine, Variant
 
 DEFAULT_CLASSES = "walk,kick,throw"
 
@@ -62,13 +64,13 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
 
     search.add_argument("query", metavar="QUERY", type=Path, help="track .json, .bvh or .amc")
     search.add_argument("--db", required=True, type=Path, metavar="DB")
-    search.add_argument("--top", type=int, default=5, metavar="K")
+    search.add_argument("--top", type=int_option(1, 1000), default=5, metavar="K")
     search.add_argument("--mode", choices=MODES, default="keyframe")
     search.add_argument("--joints", default="auto", help="auto, or comma-separated segments")
     search.add_argument("--variant", default=DEFAULT_VARIANT, choices=sorted(VARIANTS))
     search.add_argument(
         "--keyframes",
-        type=int,
+        type=int_option(1, 10000),
         default=None,
         metavar="N",
         help="key poses sampled from a motion file (keyframe mode; default 5)",
@@ -104,7 +106,7 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     ev.add_argument("--mode", choices=MODES, default=None)
     ev.add_argument("--occlude", type=int, choices=(0, 2), default=None)
     ev.add_argument("--via", choices=VIAS, default="direct")
-    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--seed", type=seed_option, default=0)
     ev.add_argument(
         "--protocol",
         choices=PROTOCOLS,
@@ -117,18 +119,26 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
         default=DEFAULT_VARIANT,
         help=f"comma-separated variants or 'all' ({', '.join(VARIANTS)})",
     )
-    ev.add_argument("--repeats", type=int, default=1, help="queries per clip and setting")
-    ev.add_argument("--max-clips", type=int, default=None, help="at most N clips per class")
+    ev.add_argument(
+        "--repeats", type=int_option(1, 1000), default=1, help="queries per clip and setting"
+    )
+    ev.add_argument(
+        "--max-clips", type=int_option(1, 10**6), default=None, help="at most N clips per class"
+    )
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
 
 
 def run_search(args: argparse.Namespace) -> int:
     """``search``."""
+    from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.retrieval.query import load_query, parse_frames
     from puppetcap.retrieval.search import SearchEngine, SearchStats, get_variant
 
+    if args.plot is not None:
+        check_output_suffix(args.plot, (".png",), "a PNG plot")
+        prepare_output(args.plot)
     variant = get_variant(args.variant)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
@@ -153,7 +163,7 @@ def run_search(args: argparse.Namespace) -> int:
             }
         )
     if args.plot is not None and matches:
-        _plot_best(args.plot, engine, query, variant, matches[0].motion_id, stats)
+        _plot_best(args.plot, engine, query, variant, matches[0], args.joints)
     if args.json:
         sys.stdout.write(json.dumps(results, indent=2) + "\n")
         return 0
@@ -186,36 +196,27 @@ def run_search(args: argparse.Namespace) -> int:
 
 
 def _plot_best(
-    path: Path, engine: SearchEngine, q: Query, v: Variant, motion_id: int, stats: SearchStats
+    path: Path, engine: SearchEngine, q: Query, v: Variant, match: Match, joints: str
 ) -> None:
+    """The listed best match (its frames and score) with its warping path."""
     import numpy as np
 
-    from puppetcap.retrieval.features import compute_features
     from puppetcap.retrieval.plots import plot_match
-    from puppetcap.retrieval.reference import dtw_reference
 
     db = engine.db
-    chosen = np.zeros(db.n_joints, dtype=bool)
-    for name in stats.compared_joints:
-        chosen[db.joint_names.index(name)] = True
+    warping_path, keep, chosen = engine.match_path(q, v, match, joints)
     known = q.known & chosen[None]
-    keep = known.any(axis=1)
-    kind = v.feature_kind(q.mode)
-    options = v.dtw_options(q.mode)
-    q_feat = compute_features(engine.rig, q.angles[keep], kind)
-    clip_angles = np.asarray(db.angles(motion_id), dtype=np.float64)
-    x_feat = compute_features(engine.rig, clip_angles, kind)
-    ref = dtw_reference(q_feat, known[keep], x_feat, options)
-    r = db.record(motion_id)
+    r = db.record(match.motion_id)
     plot_match(
         path,
         q.angles[keep],
         known[keep],
-        clip_angles,
-        ref.path,
+        np.asarray(db.angles(match.motion_id), dtype=np.float64),
+        warping_path,
         db.joint_names,
         list(np.flatnonzero(chosen)),
-        f"best match {r.trial} ({r.label}), frames {ref.start}-{ref.end}, score {ref.cost:.4f}",
+        f"best match {r.trial} ({r.label}), frames {match.start}-{match.end}, "
+        f"score {match.score:.4f}",
     )
 
 
@@ -252,6 +253,11 @@ def run_eval(args: argparse.Namespace) -> int:
         get_variant,
     )
 
+    if args.plot is not None:
+        from puppetcap.io_utils import check_output_suffix, prepare_output
+
+        check_output_suffix(args.plot, (".png",), "a PNG plot")
+        prepare_output(args.plot)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
     classes = _classes(db, args.classes)

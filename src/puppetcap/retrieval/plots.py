@@ -78,7 +78,7 @@ def plot_match(
     ax_path.set_title("DTW warping path")
     ax_path.invert_yaxis()
     fig.tight_layout()
-    with atomic_path(path) as tmp:
+    with atomic_path(path, (".png",), what="a PNG plot") as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
 
@@ -128,6 +128,6 @@ def plot_accuracy(path: str | Path, rows: Sequence[EvalRow], title: str) -> None
     axes[0, -1].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"{title} (black: the paper's figures)")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
+    with atomic_path(path, (".png",), what="a PNG plot") as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)

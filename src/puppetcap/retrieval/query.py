@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from puppetcap.formats.io import load_motion
+from puppetcap.formats.io import load_motion, require_frames
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import solve_poses
 from puppetcap.pose.smoothing import smooth_recorded_angles
-from puppetcap.pose.track import read_track
+from puppetcap.pose.track import check_track_rig, read_track
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError
 from puppetcap.rig.model import Rig
@@ -35,12 +35,19 @@ from puppetcap.rig.model import Rig
 DEFAULT_KEYFRAMES = 5
 #: Keyframe tracks up to this many frames use every frame as a key pose.
 MAX_TRACK_KEYFRAMES = 20
+#: Most frames a query may have (a continuous track resampled to the database rate, or
+#: key poses): about 9 hours at 30 fps.
+MAX_QUERY_FRAMES = 1_000_000
 
 
 def keyframe_indices(n_frames: int, n_keyframes: int) -> np.ndarray:
     """``n_keyframes`` indices spread evenly over ``n_frames`` (ends excluded by half a step)."""
-    if n_keyframes < 1:
-        raise RetrievalError(f"keyframes must be >= 1, got {n_keyframes}", token="keyframes")
+    if not 1 <= n_keyframes <= MAX_QUERY_FRAMES:
+        raise RetrievalError(
+            f"keyframes: expected 1 to {MAX_QUERY_FRAMES}, got {n_keyframes}", token="keyframes"
+        )
+    if n_frames < 1:
+        raise RetrievalError("keyframes: the query has no frames to take them from")
     positions = (np.arange(n_keyframes) + 0.5) * n_frames / n_keyframes
     return np.minimum(np.floor(positions).astype(np.int64), n_frames - 1)
 
@@ -52,7 +59,7 @@ def parse_frames(text: str) -> tuple[int, int]:
         start, stop = int(parts[0]), int(parts[1])
     except (ValueError, IndexError):
         raise RetrievalError(f"frames A:B expected, got {text!r}", token="frames") from None
-    if len(parts) != 2 or not 0 <= start < stop:
+    if len(parts) != 2 or not 0 <= start < stop <= 10**12:
         raise RetrievalError(f"frames A:B with 0 <= A < B expected, got {text!r}", token="frames")
     return start, stop
 
@@ -66,7 +73,10 @@ def query_from_motion_file(
     frames: tuple[int, int] | None = None,
 ) -> Query:
     """A query from a BVH/AMC file (see the module docstring)."""
-    angles = motion_angles(rig, load_motion(path), fps)
+    motion = require_frames(load_motion(path), path, 1, "in a query")
+    angles = motion_angles(rig, motion, fps)
+    if angles.shape[0] == 0:
+        raise RetrievalError("the motion has no frames at the database rate", path=path)
     if frames is not None:
         start, stop = frames
         if start >= angles.shape[0]:
@@ -93,6 +103,7 @@ def query_from_track(
 ) -> Query:
     """A query from a track file (see the module docstring)."""
     track = read_track(path)
+    check_track_rig(track, path, rig, "the database")
     if not track.frames:
         raise RetrievalError("track file has no frames", path=path)
     n_seg = rig.n_segments
@@ -120,6 +131,14 @@ def query_from_track(
     if mode == "continuous" and smooth:
         angles = smooth_recorded_angles(rig, angles, times)
     if mode == "continuous":
+        span = times[-1] - times[0]
+        if not span * fps < MAX_QUERY_FRAMES:
+            raise RetrievalError(
+                f"frames: the track spans {span:.3g} s, {span * fps:.3g} frames at the "
+                f"database's {fps:g} fps; at most {MAX_QUERY_FRAMES} frames",
+                path=path,
+                token="t",
+            )
         wanted = np.arange(0.0, times[-1] - times[0] + 1e-9, 1.0 / fps) + times[0]
         pick = np.clip(np.searchsorted(times, wanted), 0, len(times) - 1)
         earlier = np.clip(pick - 1, 0, len(times) - 1)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from puppetcap.retrieval.dtw import DtwOptions, FloatArray
+from puppetcap.retrieval.dtw import DtwOptions, FloatArray, PreparedQuery
 
 
 def _wrap(d: np.ndarray) -> np.ndarray:
@@ -87,11 +87,67 @@ class ReferenceResult:
     path: np.ndarray
 
 
+def prepared_cost_matrix(
+    query: PreparedQuery, clip: np.ndarray, cost: str, tau: float
+) -> FloatArray:
+    """Local costs of a prepared query (the kernels' form) against every clip frame.
+
+    The same definition as the kernels: for each query frame the weighted sum, over its
+    active groups, of the per-dimension terms (or per-group term for ``geodesic`` and
+    ``euclidean``), with :class:`~puppetcap.retrieval.dtw.PreparedQuery`'s weights.
+
+    Parameters
+    ----------
+    query : PreparedQuery
+        ``values`` shape (n, n_active, n_dims), ``weights`` (n, n_active), ``columns``.
+    clip : ndarray, shape (m, n_groups, n_dims)
+        The clip in the clip set's features (all groups).
+    cost : str
+    tau : float, radians
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+    """
+    values = np.asarray(query.values, dtype=np.float64)
+    weights = np.asarray(query.weights, dtype=np.float64)
+    x = np.asarray(clip, dtype=np.float64)
+    total = np.zeros((values.shape[0], x.shape[0]))
+    for g, column in enumerate(query.columns):
+        a = values[:, g][:, None, :]
+        b = x[:, column][None, :, :]
+        if cost == "geodesic":
+            term = 2.0 * np.arccos(np.minimum(np.abs(np.sum(a * b, axis=-1)), 1.0))
+        elif cost == "euclidean":
+            term = np.linalg.norm(a - b, axis=-1)
+        elif cost == "canberra-paper":
+            den = np.abs(a) + np.abs(b)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = np.where(den > 0, np.abs(a - b) / np.where(den > 0, den, 1.0), 0.0)
+            term = ratio.sum(axis=-1)
+        elif cost == "canberra":
+            term = (np.abs(_wrap(a - b)) / (np.abs(a) + np.abs(b) + tau)).sum(axis=-1)
+        elif cost == "l1":
+            term = np.abs(_wrap(a - b)).sum(axis=-1)
+        else:
+            raise ValueError(f"unknown cost {cost!r}")
+        total += weights[:, g][:, None] * term
+    return total
+
+
 def dtw_reference(
     q: np.ndarray, known: np.ndarray, x: np.ndarray, options: DtwOptions
 ) -> ReferenceResult:
     """DTW by the textbook recursion over the full matrices (see module docstring)."""
-    c = local_cost_matrix(q, known, x, options.cost, options.tau)
+    return dtw_from_costs(local_cost_matrix(q, known, x, options.cost, options.tau), options)
+
+
+def dtw_from_costs(c: np.ndarray, options: DtwOptions, end: int | None = None) -> ReferenceResult:
+    """DTW over a full local-cost matrix, shape (n, m): the recursion and the backtracking.
+
+    ``end`` fixes the last clip frame of a subsequence path (to draw the path of a match
+    found by the kernels); by default it is the best one.
+    """
     n, m = c.shape
     acc = np.full((n, m), np.inf)
     allowed = np.ones((n, m), dtype=bool)
@@ -117,7 +173,8 @@ def dtw_reference(
                 acc[i, j] = c[i, j] + min(preds)
             else:
                 acc[i, j] = c[i, j] + (np.min(acc[i - 1, :j]) if j > 0 else np.inf)
-    end = int(np.argmin(acc[n - 1])) if options.subsequence else m - 1
+    if end is None or not options.subsequence:
+        end = int(np.argmin(acc[n - 1])) if options.subsequence else m - 1
     total = acc[n - 1, end]
     scale = {"none": 1.0, "query": float(n), "sum": float(n + m)}[options.norm]
     if not np.isfinite(total):

@@ -481,6 +481,41 @@ class SearchEngine:
             best = merge_top([best], top)
         return best
 
+    def match_path(
+        self, query: Query, variant: Variant, match: Match, joints: str | list[str] = "auto"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The warping path of a match :meth:`search` returned, for figures.
+
+        Computed by the reference DTW (:mod:`puppetcap.retrieval.reference`) on exactly the
+        features, weights and options :meth:`search` compared, with the path's end fixed
+        at the match's last frame: a figure of it shows the listed result.
+
+        Returns
+        -------
+        path : ndarray, shape (path_length, 2), int
+            (query frame, clip frame) pairs; query frames count only the kept frames.
+        keep : ndarray, shape (n_frames,), bool
+            Query frames compared (those with a compared joint known).
+        chosen : ndarray, shape (n_joints,), bool
+            Joints compared.
+        """
+        from puppetcap.retrieval.reference import dtw_from_costs, prepared_cost_matrix
+
+        chosen = self.joint_selection(query, variant, joints)
+        options = variant.dtw_options(query.mode)
+        kind = variant.feature_kind(query.mode)
+        prepared = self.prepared_query(
+            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        )
+        row = int(np.flatnonzero(self.ids == match.motion_id)[0])
+        clips = self.clip_set(kind)
+        first, length = int(clips.offsets[row]), int(clips.lengths[row])
+        clip = np.transpose(clips.frames_t[:, :, first : first + length], (2, 0, 1))
+        costs = prepared_cost_matrix(prepared, clip, options.cost, options.tau)
+        result = dtw_from_costs(costs, options, end=match.end)
+        keep = (query.known & chosen[None, :]).any(axis=1)
+        return result.path, keep, chosen
+
 
 def search_sharded(
     engine: SearchEngine,

@@ -8,6 +8,8 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
+from puppetcap.options import float_option, int_option
+
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
     """Add ``rig list``, ``rig show`` and ``rig calibrate`` to the shared ``rig`` group."""
@@ -32,9 +34,10 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
                      "(default: the rig named in the track file)")  # fmt: skip
     cal.add_argument("-o", "--output", required=True, metavar="RIG.yaml", help="output rig file")
     group = cal.add_mutually_exclusive_group()
-    group.add_argument("--rest-seconds", type=float, default=None, metavar="S",
+    group.add_argument("--rest-seconds", type=float_option(0.0, 3600.0, low_open=True),
+                       default=None, metavar="S",
                        help="length of the rest-pose part at the start (default 1 s)")  # fmt: skip
-    group.add_argument("--rest-frames", type=int, default=None, metavar="N",
+    group.add_argument("--rest-frames", type=int_option(1, 10**7), default=None, metavar="N",
                        help="number of rest-pose frames at the start")  # fmt: skip
     cal.add_argument("--name", default=None, help="name of the calibrated rig")
     cal.set_defaults(handler=_calibrate)
@@ -60,9 +63,12 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
+    from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.rig.model import load_rig
     from puppetcap.rig.plot import plot_rig
 
+    check_output_suffix(args.output, (".png",), "a PNG")
+    prepare_output(args.output)
     plot_rig(load_rig(args.rig), args.output)
     return 0
 
@@ -70,21 +76,22 @@ def _show(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from puppetcap.pose.track import read_track
+    from puppetcap.io_utils import check_output_suffix, prepare_output
+    from puppetcap.pose.track import check_track_rig, read_track
     from puppetcap.rig.calibrate import calibrate_rig
     from puppetcap.rig.model import RigError, load_rig, save_rig
     from puppetcap.skeleton.rotations import matrix_angle
 
+    check_output_suffix(args.output, (".yaml", ".yml"), "a rig file")
+    prepare_output(args.output)
     track = read_track(args.track)
     rig = load_rig(args.rig if args.rig is not None else track.rig)
+    if args.rig is not None:
+        check_track_rig(track, args.track, rig, "--rig")
     if args.rest_frames is not None:
-        if args.rest_frames < 1:
-            raise RigError(f"--rest-frames: expected a positive integer, found {args.rest_frames}")
         n_rest = args.rest_frames
     else:
         seconds = 1.0 if args.rest_seconds is None else args.rest_seconds
-        if not seconds > 0:
-            raise RigError(f"--rest-seconds: expected a positive number, found {seconds}")
         n_rest = max(1, round(seconds * track.fps))
     if track.n_frames == 0:
         raise RigError("expected at least one frame with markers, found none", path=args.track)

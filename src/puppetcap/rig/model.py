@@ -53,6 +53,7 @@ import yaml
 from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
 from puppetcap.skeleton.model import FloatArray, IntArray
+from puppetcap.textio import parse_yaml, read_text
 
 #: Marker dictionaries a rig may name (OpenCV's predefined dictionaries, without ``DICT_``).
 MARKER_DICTIONARIES = (
@@ -436,9 +437,9 @@ def load_rig(name_or_path: str | Path) -> Rig:
     Raises
     ------
     RigError
-        Unknown name, unreadable YAML or an invalid field (the message names it).
-    FileNotFoundError
-        If a path is given and does not exist.
+        Unknown name or an invalid field (the message names it).
+    TextInputError
+        If a path is given that is missing, a folder, not UTF-8 or not YAML.
     """
     text: str
     where: str
@@ -454,17 +455,9 @@ def load_rig(name_or_path: str | Path) -> Rig:
                 f"unknown rig {name!r}: expected one of {', '.join(builtin_rig_names())} "
                 "or a path to a rig .yaml file"
             )
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path, "a rig file (YAML)")
         where = str(path)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        raise RigError(
-            f"not valid YAML: {getattr(exc, 'problem', exc)}", path=where, line=line
-        ) from None
-    return rig_from_dict(data, where)
+    return rig_from_dict(parse_yaml(text, where, "a rig file (YAML)"), where)
 
 
 def save_rig(rig: Rig, path: str | Path) -> None:

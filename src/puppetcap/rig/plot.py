@@ -63,7 +63,7 @@ def plot_rig(rig: Rig, path: str | Path, world_from_segment: ArrayLike | None = 
     axes[0].set_title(f"{rig.name}: front")
     axes[1].set_title("side (markers blue, ids in the squares)")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
+    with atomic_path(path, (".png",), what="a PNG plot") as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
 

@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,21 @@ from rich.console import Console
 from rich.progress import Progress
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.options import (
+    check_allocation,
+    float_option,
+    int_option,
+    seed_option,
+)
+from puppetcap.options import parse_size as parse_checked_size
+
+#: Highest ``--fps`` (frames per second).
+MAX_FPS = 240.0
+#: Largest ``--size`` side (pixels).
+MAX_SIDE = 4096
+#: Bytes the studio takes per pixel of a frame while rendering (colour, depth, mask,
+#: supersampling), estimated before allocating.
+STUDIO_BYTES_PER_PIXEL = 96
 
 _err = Console(stderr=True)
 
@@ -41,8 +55,10 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         metavar="OUT",
         help=".mp4, .y4m, or a directory for PNG frames",
     )
-    sim.add_argument("--size", default="640x480", metavar="WxH")
-    sim.add_argument("--fps", type=float, default=30.0)
+    sim.add_argument("--size", default="640x480", metavar="WxH", help="even sides, 64 to 4096")
+    sim.add_argument(
+        "--fps", type=float_option(0.0, MAX_FPS, low_open=True), default=30.0, help="up to 240"
+    )
     hide = sim.add_mutually_exclusive_group()
     hide.add_argument(
         "--occlude",
@@ -51,23 +67,24 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
     )
     hide.add_argument(
         "--occlude-random",
-        type=int,
+        type=int_option(0, 1000),
         default=0,
         metavar="N",
         help="cover N random markers (changed every second / keyframe)",
     )
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=seed_option, default=0)
     sim.add_argument("--ground-truth", type=Path, metavar="GT.json")
     sim.add_argument(
         "--keyframes",
-        type=int,
+        type=int_option(0, 100000),
         default=0,
         metavar="N",
-        help="render N still poses sampled from the motion instead of a video",
+        help="render N still poses sampled from the motion instead of a video "
+        "(at most the motion's frames)",
     )
     sim.add_argument(
         "--frames",
-        type=int,
+        type=int_option(0, 10**7),
         default=0,
         metavar="N",
         help="render at most N frames (default: the whole motion)",
@@ -76,31 +93,25 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """``"640x480"`` -> (640, 480); even sizes only (for 4:2:0 video)."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not match:
-        raise SimError(
-            f"--size: expected WIDTHxHEIGHT such as 640x480, got {text!r}", token="--size"
-        )
-    width, height = int(match.group(1)), int(match.group(2))
-    if width < 64 or height < 64 or width % 2 or height % 2:
-        raise SimError(
-            f"--size: width and height must be even and at least 64, got {text!r}", token="--size"
-        )
-    return width, height
+    """``"640x480"`` -> (640, 480); even sides from 64 to :data:`MAX_SIDE` (4:2:0 video)."""
+    return parse_checked_size(text, "--size", 64, MAX_SIDE, even=True)
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from puppetcap.formats.io import load_motion
+    from puppetcap.formats.io import load_motion, require_frames
+    from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import Studio, StudioSettings, save_ground_truth
-    from puppetcap.sim.video import FrameWriter
+    from puppetcap.sim.video import FrameWriter, check_frame_output
 
     width, height = parse_size(args.size)
-    if not args.fps > 0:
-        raise SimError(f"--fps must be positive, got {args.fps}", token="--fps")
-    if args.keyframes < 0 or args.frames < 0 or args.occlude_random < 0:
-        raise SimError("--keyframes, --frames and --occlude-random must not be negative")
+    check_allocation(
+        width * height * STUDIO_BYTES_PER_PIXEL, f"--size {width}x{height}: a studio frame"
+    )
+    check_frame_output(args.output)
+    if args.ground_truth is not None:
+        check_output_suffix(args.ground_truth, (".json",), "--ground-truth")
+        prepare_output(args.ground_truth)
     rig = load_rig(args.rig)
     hidden: tuple[int, ...] = ()
     if args.occlude:
@@ -117,7 +128,14 @@ def _simulate(args: argparse.Namespace) -> int:
         raise SimError(
             f"--occlude-random: the rig has only {rig.n_segments} markers", token="--occlude-random"
         )
-    motion = load_motion(args.motion).slice_frames(1)
+    motion = require_frames(load_motion(args.motion), args.motion, 2, "to simulate").slice_frames(1)
+    if args.keyframes > motion.n_frames:
+        raise SimError(
+            f"--keyframes: expected at most the motion's {motion.n_frames} frames, "
+            f"found {args.keyframes}",
+            path=args.motion,
+            token="--keyframes",
+        )
     if args.frames:
         motion = motion.slice_frames(0, round(args.frames * motion.fps / args.fps) + 1)
     settings = StudioSettings(width=width, height=height, fps=args.fps, seed=args.seed)

@@ -18,7 +18,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.errors import PuppetcapError
-from puppetcap.io_utils import atomic_path, atomic_write
+from puppetcap.io_utils import (
+    OutputError,
+    atomic_dir,
+    atomic_path,
+    atomic_write,
+    check_output_folder,
+    prepare_output,
+)
+from puppetcap.options import check_allocation
+
+#: Video file suffixes :class:`FrameWriter` writes; any other name is a folder of PNGs.
+VIDEO_SUFFIXES = (".mp4", ".y4m")
+#: Largest frame side read from a Y4M header (pixels).
+MAX_SIDE = 16384
+#: The files a PNG frame folder holds (a folder holding anything else is not replaced).
+FRAME_PATTERN = "frame_*.png"
 
 Frame = NDArray[Any]
 
@@ -40,15 +55,41 @@ def _y4m_frame(frame: Frame) -> bytes:
     return b"FRAME\n" + yuv.tobytes()
 
 
+def check_frame_output(path: str | Path) -> Path:
+    """``path`` checked as a :class:`FrameWriter` output, before any frame is made.
+
+    Raises
+    ------
+    OutputError
+        For a file name with another suffix than ``.mp4``/``.y4m`` (``out.avi``: no writer
+        here), a folder named like a video, or a folder holding other files than frames.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in VIDEO_SUFFIXES:
+        return prepare_output(p)
+    if suffix and not p.is_dir():
+        raise OutputError(
+            f"expected a video ending in {', '.join(VIDEO_SUFFIXES)} or a folder for PNG "
+            f"frames (a name without an extension), found {p.suffix!r}",
+            path=p,
+            token=p.suffix,
+        )
+    return check_output_folder(p, (FRAME_PATTERN,))
+
+
 class FrameWriter:
     """Write frames to ``.mp4``, ``.y4m`` or a directory of ``frame_NNNNN.png``.
 
     Use as a context manager; the output appears under its final name on a clean exit.
+    A frame folder is written beside its final name and replaces it as a whole (an
+    earlier run's frames never stay); see :func:`puppetcap.io_utils.atomic_dir`.
 
     Parameters
     ----------
     path : Path
-        A file ending in ``.mp4`` or ``.y4m``, otherwise a directory for PNG files.
+        A file ending in ``.mp4`` or ``.y4m``, otherwise a directory for PNG files
+        (checked by :func:`check_frame_output`).
     fps : float
     """
 
@@ -59,19 +100,22 @@ class FrameWriter:
         self._stack = contextlib.ExitStack()
         self._mp4: Any = None
         self._y4m: IO | None = None
+        self._folder: Path | None = None
         self.kind = {".mp4": "mp4", ".y4m": "y4m"}.get(self.path.suffix.lower(), "png")
 
     def __enter__(self) -> FrameWriter:
+        check_frame_output(self.path)
         if self.kind == "png":
-            self.path.mkdir(parents=True, exist_ok=True)
+            self._folder = self._stack.enter_context(atomic_dir(self.path, (FRAME_PATTERN,)))
         return self
 
     def write(self, frame: Frame) -> None:
         """Append one BGR frame, shape (height, width, 3), uint8."""
         if self.kind == "png":
-            target = self.path / f"frame_{self.count:05d}.png"
-            with atomic_path(target) as tmp:
-                cv2.imwrite(str(tmp), frame)
+            if self._folder is None:
+                raise VideoError("FrameWriter.write called outside its with-block")
+            if not cv2.imwrite(str(self._folder / f"frame_{self.count:05d}.png"), frame):
+                raise OutputError("cannot write a PNG frame", path=self.path)
         elif self.kind == "y4m":
             if self._y4m is None:
                 self._y4m = self._stack.enter_context(atomic_write(self.path, "wb", None))
@@ -92,8 +136,16 @@ class FrameWriter:
         self.count += 1
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
-        if self._mp4 is not None:
-            self._mp4.close()
+        try:
+            if self._mp4 is not None:
+                self._mp4.close()
+        except BaseException as close_exc:
+            self._stack.__exit__(type(close_exc), close_exc, close_exc.__traceback__)
+            raise
+        if exc_type is None and self.count == 0:
+            empty = VideoError("no frames to write", path=self.path)
+            self._stack.__exit__(VideoError, empty, None)
+            raise empty
         self._stack.__exit__(exc_type, exc, tb)  # type: ignore[arg-type]
 
 
@@ -109,6 +161,14 @@ def _read_y4m(path: Path) -> Iterator[Frame]:
             width, height = int(fields["W"]), int(fields["H"])
         except (KeyError, ValueError):
             raise VideoError("header needs W<width> and H<height>", path=path, line=1) from None
+        if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE) or width % 2 or height % 2:
+            raise VideoError(
+                f"frame size {width}x{height}: expected even sides from 2 to {MAX_SIDE} pixels",
+                path=path,
+                line=1,
+                token="W",
+            )
+        check_allocation(width * height * 6, f"{path}: Y4M frames of {width}x{height}")
         colour = fields.get("C", "420jpeg")
         if not colour.startswith("420"):
             raise VideoError(

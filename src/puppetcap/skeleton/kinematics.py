@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppetcap.options import check_allocation
 from puppetcap.skeleton.model import FloatArray, Motion
 from puppetcap.skeleton.rotations import (
     quaternion_apply,
@@ -17,6 +18,10 @@ from puppetcap.skeleton.rotations import (
     quaternion_normalize,
     quaternion_slerp,
 )
+
+#: Bytes :func:`resample` and what follows it (joint angles, a written BVH) take per joint
+#: and output frame, estimated before allocating (quaternions, weights, slerp temporaries).
+RESAMPLE_BYTES_PER_JOINT_FRAME = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,10 +100,16 @@ def resample(motion: Motion, fps: float) -> Motion:
     -------
     Motion
     """
-    if not fps > 0:
-        raise ValueError(f"fps must be positive, got {fps}")
+    if not fps > 0 or not np.isfinite(fps):
+        raise ValueError(f"fps must be positive and finite, got {fps}")
     n = motion.n_frames
     span = (n - 1) * motion.frame_time
+    estimate = span * fps + 1.0
+    check_allocation(
+        estimate * max(motion.skeleton.n_joints, 1) * RESAMPLE_BYTES_PER_JOINT_FRAME,
+        f"resampling {motion.duration:.3g} s to {fps:g} fps ({estimate:.3g} frames)",
+        token="fps",
+    )
     n_new = int(np.floor(span * fps + 1e-9)) + 1
     t_src = np.arange(n_new) / fps / motion.frame_time
     i0 = np.clip(np.floor(t_src).astype(np.int64), 0, n - 1)

@@ -115,6 +115,6 @@ def plot_trajectories(
         title = f"{motion.name or 'motion'}: {motion.n_frames} frames at {motion.fps:.4g} fps"
     figure.suptitle(title)
     target = Path(path)
-    with atomic_path(target) as tmp:
+    with atomic_path(target, (".png",), what="a PNG plot") as tmp:
         figure.savefig(tmp, format="png")
     return target
