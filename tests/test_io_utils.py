@@ -32,3 +32,71 @@ def test_atomic_files_get_the_usual_permissions(tmp_path: Path) -> None:
         os.umask(umask)
     for name in ("a.txt", "b.png"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644
+
+
+def test_sigterm_removes_the_temporary_file_and_keeps_the_earlier_output(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    target = tmp_path / "out.txt"
+    target.write_text("earlier")
+    script = (
+        "import sys, time\n"
+        "from puppetcap.io_utils import Terminated, atomic_write\n"
+        "try:\n"
+        f"    with atomic_write({str(target)!r}) as handle:\n"
+        "        handle.write('half')\n"
+        "        print('ready', flush=True)\n"
+        "        time.sleep(30)\n"
+        "except Terminated:\n"
+        "    sys.exit(143)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 143
+    assert target.read_text() == "earlier"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_errors_name_the_final_path(tmp_path: Path) -> None:
+    from puppetcap.io_utils import OutputError
+
+    with pytest.raises(OutputError, match=r"^/proc/nope\.txt: cannot write"):
+        atomic_write_text("/proc/nope.txt", "x")
+    (tmp_path / "folder.txt").mkdir()
+    with pytest.raises(OutputError, match="is a folder"):
+        atomic_write_text(tmp_path / "folder.txt", "x")
+    with pytest.raises(OutputError, match=r"out\.txt: expected a PNG ending in \.png"):
+        with atomic_path(tmp_path / "out.txt", (".png",), what="a PNG"):
+            pass
+    with pytest.raises(OutputError, match=r"out\.png: nothing was written"):
+        with atomic_path(tmp_path / "out.png"):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.txt"]
+
+
+def test_atomic_dir_replaces_the_whole_folder_or_refuses(tmp_path: Path) -> None:
+    from puppetcap.io_utils import OutputError, atomic_dir
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k in range(5):
+        (frames / f"frame_{k:05d}.png").write_bytes(b"old")
+    with atomic_dir(frames, ("frame_*.png",)) as tmp:
+        (tmp / "frame_00000.png").write_bytes(b"new")
+    assert sorted(p.name for p in frames.iterdir()) == ["frame_00000.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
+    (frames / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match="not replacing it"):
+        with atomic_dir(frames, ("frame_*.png",)):
+            pass
+    with pytest.raises(RuntimeError), atomic_dir(tmp_path / "new", ("frame_*.png",)) as tmp:
+        (tmp / "frame_00000.png").write_bytes(b"half")
+        raise RuntimeError("interrupted")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
+    assert (frames / "notes.txt").read_text() == "mine"

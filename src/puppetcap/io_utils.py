@@ -128,11 +128,14 @@ def _own_error(exc: BaseException, temporaries: Iterable[Path]) -> bool:
 
 @contextlib.contextmanager
 def _output_errors(target: Path, *temporaries: Path) -> Iterator[None]:
-    """Re-raise OSErrors about the temporary output as :class:`OutputError` on ``target``."""
+    """Re-raise OSErrors about the temporary output as :class:`OutputError` on ``target``.
+
+    Without ``temporaries`` (making the temporary itself) every OSError is the output's.
+    """
     try:
         yield
     except OSError as exc:
-        if _own_error(exc, temporaries):
+        if not temporaries or _own_error(exc, temporaries):
             raise OutputError(f"cannot write: {_reason(exc)}", path=target) from None
         raise
 

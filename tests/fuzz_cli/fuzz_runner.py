@@ -180,8 +180,11 @@ def run_case(case: Case, folder: Path, env: dict[str, str]) -> Outcome:
         problems.append("traceback on stderr")
     interrupted = case.signal_after is not None and code in (130, 143, -case.signum)
     if code == 2:
-        if len(lines) != 1 or stderr.strip("\n").count("\n"):
-            problems.append(f"exit 2 with {len(lines)} stderr lines, expected exactly one")
+        if len(lines) != 1 or stderr.count("\n") != 1 or not stderr.endswith("\n"):
+            problems.append(
+                f"exit 2 with {stderr.count(chr(10))} stderr lines ({len(lines)} not blank), "
+                "expected exactly one"
+            )
     elif code == 0:
         if case.expect_failure:
             problems.append("exit 0 where the input must be refused (exit 2)")

@@ -295,3 +295,18 @@ def test_search_cli_json_and_plot(
     assert len(err) == 1 and "frames A:B with 0 <= A < B expected" in err[0]
     assert main(["search", str(bvh), "--db", str(shared_db.path), "--mode", "continuous"]) == 0
     assert "10_05" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("mode", ["keyframe", "continuous"])
+@pytest.mark.parametrize("name", ["default", "paper", "l1-euler"])
+def test_the_plotted_path_is_the_listed_match(engine: SearchEngine, mode: str, name: str) -> None:
+    """``search --plot`` draws the result it illustrates: same frames, same score."""
+    query = _query(engine.db, "10_05", mode, np.random.default_rng(4))
+    variant = VARIANTS[name]
+    for match in engine.search(query, variant, 3):
+        drawn, keep, chosen = engine.match_path(query, variant, match)
+        assert (drawn.start, drawn.end) == (match.start, match.end)
+        assert drawn.path[-1, 1] == match.end
+        assert drawn.path[-1, 0] == int(keep.sum()) - 1
+        assert drawn.cost == pytest.approx(match.score, rel=1e-4, abs=1e-6)
+        assert chosen.sum() > 0

@@ -18,11 +18,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
 
 from puppetcap.capture.errors import CaptureError
 from puppetcap.options import float_option, int_option, seed_option
+from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
     from puppetcap.capture.camera import CameraModel

@@ -9,7 +9,6 @@ from typing import Any
 import cv2
 from numpy.typing import NDArray
 from rich.console import Console
-from rich.progress import Progress
 
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.errors import CaptureError
@@ -17,6 +16,7 @@ from puppetcap.capture.overlay import draw_tracked_frame
 from puppetcap.capture.trackfile import track_frame, write_tracked
 from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.pose.track import TrackFrame
+from puppetcap.progress import Progress
 from puppetcap.rig.model import Rig, load_rig
 from puppetcap.sim.video import FrameWriter, read_frames, video_fps
 

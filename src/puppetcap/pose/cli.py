@@ -9,8 +9,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
+
+from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
     from puppetcap.pose.evaluate import OcclusionRow

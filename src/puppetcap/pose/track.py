@@ -315,7 +315,7 @@ def check_track_rig(track: Track, path: str | Path, rig: Rig, against: str) -> N
 
     The track's ``rig`` field names a built-in rig or a rig file; a calibrated copy of a rig
     (other lengths and placements, same segments and markers) matches it. A name that
-    cannot be loaded matches only if every marker the track observed belongs to ``rig``.
+    cannot be loaded matches nothing.
 
     Parameters
     ----------
@@ -333,20 +333,14 @@ def check_track_rig(track: Track, path: str | Path, rig: Rig, against: str) -> N
         Naming the track's ``rig`` field and both rigs.
     """
     try:
-        named: Rig | None = load_rig(track.rig)
+        named = load_rig(track.rig)
     except (PuppetcapError, OSError):
-        named = None
-    if named is None:
-        observed = {m.marker_id for f in track.frames for m in f.markers}
-        foreign = sorted(observed - set(rig.marker_ids))
-        if foreign or not observed:
-            raise TrackError(
-                f"rig: the track names rig {track.rig!r}, which is neither a built-in rig nor a "
-                f"rig file, and its markers are not all of {against}'s rig {rig.name!r}",
-                path=path,
-                token="rig",
-            )
-        return
+        raise TrackError(
+            f"rig: the track names rig {track.rig!r}, which is neither a built-in rig nor a "
+            f"readable rig file; {against} is of rig {rig.name!r}",
+            path=path,
+            token="rig",
+        ) from None
     if named.names != rig.names or named.marker_ids != rig.marker_ids:
         raise TrackError(
             f"rig: the track is of rig {named.name!r} ({named.n_segments} segments), "

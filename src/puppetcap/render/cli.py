@@ -17,10 +17,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 
 from puppetcap.options import float_option, int_option
 from puppetcap.options import parse_size as parse_checked_size
+from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
     from puppetcap.render.preview import Subject

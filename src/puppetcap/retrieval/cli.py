@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from puppetcap.options import int_option, seed_option
+from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
@@ -204,7 +205,7 @@ def _plot_best(
     from puppetcap.retrieval.plots import plot_match
 
     db = engine.db
-    warping_path, keep, chosen = engine.match_path(q, v, match, joints)
+    drawn, keep, chosen = engine.match_path(q, v, match, joints)
     known = q.known & chosen[None]
     r = db.record(match.motion_id)
     plot_match(
@@ -212,7 +213,7 @@ def _plot_best(
         q.angles[keep],
         known[keep],
         np.asarray(db.angles(match.motion_id), dtype=np.float64),
-        warping_path,
+        drawn.path,
         db.joint_names,
         list(np.flatnonzero(chosen)),
         f"best match {r.trial} ({r.label}), frames {match.start}-{match.end}, "

@@ -28,6 +28,7 @@ The named variants (:data:`VARIANTS`, :class:`Variant`, :func:`get_variant`), th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -51,6 +52,9 @@ from puppetcap.retrieval.variants import RetrievalError as RetrievalError
 from puppetcap.retrieval.variants import Variant as Variant
 from puppetcap.retrieval.variants import get_variant as get_variant
 from puppetcap.rig.model import Rig, load_rig
+
+if TYPE_CHECKING:
+    from puppetcap.retrieval.reference import ReferenceResult
 
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
 DIRECT_BELOW = 400
@@ -483,7 +487,7 @@ class SearchEngine:
 
     def match_path(
         self, query: Query, variant: Variant, match: Match, joints: str | list[str] = "auto"
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[ReferenceResult, np.ndarray, np.ndarray]:
         """The warping path of a match :meth:`search` returned, for figures.
 
         Computed by the reference DTW (:mod:`puppetcap.retrieval.reference`) on exactly the
@@ -492,8 +496,10 @@ class SearchEngine:
 
         Returns
         -------
-        path : ndarray, shape (path_length, 2), int
-            (query frame, clip frame) pairs; query frames count only the kept frames.
+        result : ReferenceResult
+            Its ``path``, shape (path_length, 2), int: (query frame, clip frame) pairs,
+            query frames counting only the kept ones; ``cost``, ``start`` and ``end`` equal
+            the match's (to float32 rounding).
         keep : ndarray, shape (n_frames,), bool
             Query frames compared (those with a compared joint known).
         chosen : ndarray, shape (n_joints,), bool
@@ -514,7 +520,7 @@ class SearchEngine:
         costs = prepared_cost_matrix(prepared, clip, options.cost, options.tau)
         result = dtw_from_costs(costs, options, end=match.end)
         keep = (query.known & chosen[None, :]).any(axis=1)
-        return result.path, keep, chosen
+        return result, keep, chosen
 
 
 def search_sharded(

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import Progress
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.options import (
@@ -22,6 +21,7 @@ from puppetcap.options import (
     seed_option,
 )
 from puppetcap.options import parse_size as parse_checked_size
+from puppetcap.progress import Progress
 
 #: Highest ``--fps`` (frames per second).
 MAX_FPS = 240.0
