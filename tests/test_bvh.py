@@ -455,7 +455,7 @@ MALFORMED = [
     (broken("\t}\n}\nMOTION", "\t}\nMOTION"), 15, ["JOINT, End Site or '}'", "MOTION"]),
     (broken("Frames: 1", "Frames: one"), 17, ["frame count", "one"]),
     (broken("Frames: 1", "Frames: 2"), 19, ["2 frame lines", "found 1"]),
-    (broken("Frame Time: 0.04", "Frame Time: 0"), 18, ["positive frame time", "'0'"]),
+    (broken("Frame Time: 0.04", "Frame Time: 0"), 18, ["a frame time from 1e-06 to 3600 s", "'0'"]),
     (broken("Frame Time: 0.04", "Frame Rate: 25"), 18, ["'Frame Time:'", "Frame Rate"]),
     (broken("1 2 3 4 5 6", "1 2 3 4 5"), 19, ["6 values", "frame line 1", "found 5"]),
     (broken("1 2 3 4 5 6", "1 2 3 4 5 6 7"), 19, ["6 values", "found 7"]),

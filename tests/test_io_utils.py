@@ -71,12 +71,12 @@ def test_errors_name_the_final_path(tmp_path: Path) -> None:
     (tmp_path / "folder.txt").mkdir()
     with pytest.raises(OutputError, match="is a folder"):
         atomic_write_text(tmp_path / "folder.txt", "x")
-    with pytest.raises(OutputError, match=r"out\.txt: expected a PNG ending in \.png"):
-        with atomic_path(tmp_path / "out.txt", (".png",), what="a PNG"):
-            pass
-    with pytest.raises(OutputError, match=r"out\.png: nothing was written"):
-        with atomic_path(tmp_path / "out.png"):
-            pass
+    refused = pytest.raises(OutputError, match=r"out\.txt: expected a PNG ending in \.png")
+    with refused, atomic_path(tmp_path / "out.txt", (".png",), what="a PNG"):
+        pass
+    empty = pytest.raises(OutputError, match=r"out\.png: nothing was written")
+    with empty, atomic_path(tmp_path / "out.png"):
+        pass
     assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.txt"]
 
 
@@ -92,9 +92,8 @@ def test_atomic_dir_replaces_the_whole_folder_or_refuses(tmp_path: Path) -> None
     assert sorted(p.name for p in frames.iterdir()) == ["frame_00000.png"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
     (frames / "notes.txt").write_text("mine")
-    with pytest.raises(OutputError, match="not replacing it"):
-        with atomic_dir(frames, ("frame_*.png",)):
-            pass
+    with pytest.raises(OutputError, match="not replacing it"), atomic_dir(frames, ("frame_*.png",)):
+        pass
     with pytest.raises(RuntimeError), atomic_dir(tmp_path / "new", ("frame_*.png",)) as tmp:
         (tmp / "frame_00000.png").write_bytes(b"half")
         raise RuntimeError("interrupted")

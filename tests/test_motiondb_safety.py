@@ -27,9 +27,7 @@ def _motion(seed: int, n: int = 20) -> NewMotion:
 
 
 def _write(path: Path, motions: list[NewMotion], **kw: object) -> Path:
-    return write_db(
-        path, motions, rig="r", joint_names=JOINTS, euler_order="YXZ", fps=30.0, **kw
-    )  # type: ignore[arg-type]
+    return write_db(path, motions, rig="r", joint_names=JOINTS, euler_order="YXZ", fps=30.0, **kw)  # type: ignore[arg-type]
 
 
 def _tree(path: Path) -> list[str]:

@@ -24,6 +24,7 @@ from typing import Any, ClassVar, NoReturn
 from puppetcap import __version__
 from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import Terminated, install_termination_handler
+from puppetcap.native import quiet_native_logging
 from puppetcap.options import format_bytes, memory_limit
 
 #: Stage packages in data-flow order; those with a ``cli`` module contribute commands.
@@ -152,6 +153,8 @@ def _os_error(exc: OSError) -> str:
         return f"{where}a part of the path is not a folder"
     if isinstance(exc, FileNotFoundError):
         return f"{where}no such file or folder"
+    if isinstance(exc, FileExistsError):
+        return f"{where}exists and is in the way (a file where a folder is expected?)"
     if isinstance(exc, PermissionError):
         return f"{where}permission denied"
     return f"{where}{exc.strerror or exc}"
@@ -164,6 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     being written are removed first, :mod:`puppetcap.io_utils`).
     """
     install_termination_handler()
+    quiet_native_logging()
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -171,7 +175,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return handler(args)
     except PuppetcapError as exc:
         return _error(str(exc))
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+    except (
+        FileNotFoundError,
+        FileExistsError,
+        IsADirectoryError,
+        NotADirectoryError,
+        PermissionError,
+    ) as exc:
         return _error(_os_error(exc))
     except MemoryError:
         return _error(

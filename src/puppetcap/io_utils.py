@@ -140,6 +140,23 @@ def _output_errors(target: Path, *temporaries: Path) -> Iterator[None]:
         raise
 
 
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def hold_signals() -> bool:
+    """Hold SIGINT and SIGTERM back (main thread); True if they were held."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    return True
+
+
+def release_signals(blocked: bool) -> None:
+    """Deliver any signal held back by :func:`hold_signals`."""
+    if blocked:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it replaces ``path``.
@@ -156,7 +173,8 @@ def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-
     ------
     file object
         Write to it; it is renamed to ``path`` when the block exits without an exception
-        and deleted otherwise (also on SIGTERM).
+        and deleted otherwise (also on SIGINT and SIGTERM: the signals are held back while
+        the temporary is created, so no moment leaves it unowned).
 
     Raises
     ------
@@ -165,10 +183,16 @@ def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-
     """
     install_termination_handler()
     target = prepare_output(path)
-    with _output_errors(target):
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    tmp = Path(tmp_name)
+    tmp: Path | None = None
+    blocked = hold_signals()
     try:
+        with _output_errors(target):
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{target.name}.", suffix=".tmp", dir=target.parent
+            )
+        tmp = Path(tmp_name)
+        release_signals(blocked)
+        blocked = False
         with _output_errors(target, tmp):
             os.chmod(tmp, _default_mode())
             if "b" in mode:
@@ -181,8 +205,11 @@ def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-
                 os.fsync(handle.fileno())
             os.replace(tmp, target)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
+    finally:
+        release_signals(blocked)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -205,7 +232,7 @@ def atomic_path(
 
     The temporary name keeps ``path``'s suffix so format detection works. It is renamed to
     ``path`` when the block exits without an exception and deleted otherwise (also on
-    SIGTERM).
+    SIGINT and SIGTERM).
 
     Parameters
     ----------
@@ -225,13 +252,17 @@ def atomic_path(
     if suffixes is not None:
         check_output_suffix(path, suffixes, what)
     target = prepare_output(path)
-    with _output_errors(target):
-        fd, tmp_name = tempfile.mkstemp(
-            prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent
-        )
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp: Path | None = None
+    blocked = hold_signals()
     try:
+        with _output_errors(target):
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent
+            )
+            tmp = Path(tmp_name)
+            os.close(fd)
+        release_signals(blocked)
+        blocked = False
         with _output_errors(target, tmp):
             os.chmod(tmp, _default_mode())
             yield tmp
@@ -242,8 +273,11 @@ def atomic_path(
                 )
             os.replace(tmp, target)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
+    finally:
+        release_signals(blocked)
 
 
 def _folder_is_replaceable(folder: Path, owned: tuple[str, ...]) -> str | None:
@@ -296,7 +330,8 @@ def atomic_dir(path: str | Path, owned: Iterable[str]) -> Iterator[Path]:
     Yields
     ------
     Path
-        The temporary folder to fill; removed with its contents on any exception or signal.
+        The temporary folder to fill; removed with its contents on any exception or signal
+        (the signals are held back while it is made and while the folders are swapped).
 
     Raises
     ------
@@ -307,14 +342,19 @@ def atomic_dir(path: str | Path, owned: Iterable[str]) -> Iterator[Path]:
     patterns = tuple(owned)
     target = check_output_folder(path, patterns)
     parent = target.resolve().parent
-    with _output_errors(target):
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+    tmp: Path | None = None
     old: Path | None = None
+    blocked = hold_signals()
     try:
+        with _output_errors(target):
+            parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+        release_signals(blocked)
+        blocked = False
         with _output_errors(target, tmp):
             os.chmod(tmp, 0o777 & ~_umask())
             yield tmp
+            blocked = hold_signals()
             if target.is_dir():
                 # re-checked: the folder may have changed while the new one was written
                 check_output_folder(target, patterns)
@@ -322,10 +362,12 @@ def atomic_dir(path: str | Path, owned: Iterable[str]) -> Iterator[Path]:
                 os.replace(target, old / "previous")
             os.replace(tmp, target)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         if old is not None and (old / "previous").exists() and not target.exists():
             os.replace(old / "previous", target)
         raise
     finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+        release_signals(blocked)

@@ -35,6 +35,11 @@ from pathlib import Path
 import numpy as np
 from fuzz_runner import Case, Validator
 
+#: A YAML "billion laughs": nine aliases nested seven deep (4.8 million strings).
+_ALIAS_BOMB = b'a: &a ["x","x","x","x","x","x","x","x","x"]\n' + b"".join(
+    f"{n}: &{n} [{','.join([f'*{p}'] * 9)}]\n".encode()
+    for p, n in zip("abcdef", "bcdefg", strict=True)
+)
 NUMERIC_EXTREMES = ("0", "-1", "nan", "inf", "-inf", "1e308", "abc", "1e9")
 INT_EXTREMES = ("0", "-1", "99999999999999999999", "1.5", "abc", "1000000")
 
@@ -48,7 +53,7 @@ def bvh_ok(name: str) -> Validator:
 
         try:
             bvh = read_bvh(folder / name)
-        except Exception as exc:  # noqa: BLE001 - the harness reports any failure
+        except Exception as exc:
             return f"{name}: {exc}"
         return None if bvh.n_frames >= 0 else f"{name}: no frames"
 
@@ -71,7 +76,7 @@ def frames_ok(name: str) -> Validator:
 
         try:
             n = sum(1 for _ in read_frames(folder / name))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None if n else f"{name}: no frames"
 
@@ -82,7 +87,7 @@ def json_ok(name: str) -> Validator:
     def check(folder: Path) -> str | None:
         try:
             json.loads((folder / name).read_text(encoding="utf-8"))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None
 
@@ -95,7 +100,7 @@ def track_ok(name: str) -> Validator:
 
         try:
             read_track(folder / name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None
 
@@ -108,7 +113,7 @@ def db_ok(name: str, at_least: int = 1) -> Validator:
 
         try:
             db = MotionDb(folder / name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None if len(db.records) >= at_least else f"{name}: {len(db.records)} motions"
 
@@ -129,7 +134,7 @@ def rig_ok(name: str) -> Validator:
 
         try:
             load_rig(folder / name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None
 
@@ -142,7 +147,7 @@ def camera_ok(name: str) -> Validator:
 
         try:
             load_camera(folder / name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None
 
@@ -155,7 +160,7 @@ def glb_ok(name: str) -> Validator:
 
         try:
             load_gltf_skeleton(folder / name)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return f"{name}: {exc}"
         return None
 
@@ -186,7 +191,9 @@ def byte_mutations(data: bytes, seed: int) -> list[tuple[str, bytes]]:
     if len(lines) > 4:
         k = int(rng.integers(1, len(lines) - 1))
         out.append(("a line deleted", b"\n".join(lines[:k] + lines[k + 1 :])))
-    out.append(("random bytes", rng.integers(0, 256, min(max(n, 64), 4096), dtype=np.uint8).tobytes()))
+    out.append(
+        ("random bytes", rng.integers(0, 256, min(max(n, 64), 4096), dtype=np.uint8).tobytes())
+    )
     return out
 
 
@@ -223,8 +230,14 @@ def bvh_counts(data: bytes) -> list[tuple[str, bytes]]:
         ("frame time 1e-300", with_(str(len(body)), "Frame Time: 1e-300", body)),
         ("frame time 0", with_(str(len(body)), "Frame Time: 0", body)),
         ("frame time 1e300", with_(str(len(body)), "Frame Time: 1e300", body)),
-        ("values 1e308", with_(str(len(body)), frame_time, [" ".join(["1e308"] * len(r.split())) for r in body])),
-        ("values nan", with_(str(len(body)), frame_time, [" ".join(["nan"] * len(r.split())) for r in body])),
+        (
+            "values 1e308",
+            with_(str(len(body)), frame_time, [" ".join(["1e308"] * len(r.split())) for r in body]),
+        ),
+        (
+            "values nan",
+            with_(str(len(body)), frame_time, [" ".join(["nan"] * len(r.split())) for r in body]),
+        ),
     ]
 
 
@@ -422,52 +435,249 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
     for label, data in track_counts(track):
         bad_track.append(("count", label, w.write("c.json", data)))
     bad_track.append(("wrong kind", "a BVH named .json", w.write("bvh.json", bvh_bytes)))
-    bad_track.append(("wrong kind", "JSON of another kind", w.write("other.json", b'{"format": "x"}')))
+    bad_track.append(
+        ("wrong kind", "JSON of another kind", w.write("other.json", b'{"format": "x"}'))
+    )
     bad_track.append(("folder for file", "a folder named .json", w.folder_named("dir.json")))
 
     # ------------------------------------------------------------------ info, convert
     for kind, label, path in bad_bvh + bad_amc:
         add(Case("info", kind, ["info", path], note=label))
     for kind, label, path in bad_bvh + bad_amc[:3]:
-        add(Case("convert", kind, ["convert", path, "-o", "out.bvh"], ["out.bvh"], bvh_ok("out.bvh"), note=label))
+        add(
+            Case(
+                "convert",
+                kind,
+                ["convert", path, "-o", "out.bvh"],
+                ["out.bvh"],
+                bvh_ok("out.bvh"),
+                note=label,
+            )
+        )
     for value in NUMERIC_EXTREMES:
-        add(Case("convert", "numeric extreme", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", value], ["out.bvh"], bvh_ok("out.bvh")))
+        add(
+            Case(
+                "convert",
+                "numeric extreme",
+                ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", value],
+                ["out.bvh"],
+                bvh_ok("out.bvh"),
+            )
+        )
     for value in INT_EXTREMES + ("100000",):
-        add(Case("convert", "numeric extreme", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--precision", value], ["out.bvh"], bvh_ok("out.bvh")))
+        add(
+            Case(
+                "convert",
+                "numeric extreme",
+                ["convert", str(fx["bvh"]), "-o", "out.bvh", "--precision", value],
+                ["out.bvh"],
+                bvh_ok("out.bvh"),
+            )
+        )
     for value in ("0", "-1", "nan", "1e308"):
         add(Case("info", "numeric extreme", ["info", str(fx["bvh"]), "--metres-per-unit", value]))
-    add(Case("convert", "wrong kind", ["convert", str(fx["bvh"]), "-o", "out.txt"], ["out.txt"], allow_success=False))
-    add(Case("convert", "wrong kind", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--rotation-order", "XXY"], ["out.bvh"], bvh_ok("out.bvh")))
-    add(Case("convert", "folder for file", ["convert", str(fx["bvh"]), "-o", "out.bvh"], ["out.bvh"], setup=_mkdir("out.bvh")))
-    add(Case("convert", "folder for file", ["convert", str(fx["bvh"]), "-o", "afile/out.bvh"], setup=_parent_is_file))
-    add(Case("convert", "read-only target", ["convert", str(fx["bvh"]), "-o", "/proc/puppetcap-out.bvh"]))
-    add(Case("convert", "read-only target", ["convert", str(fx["bvh"]), "-o", "out.bvh"], ["out.bvh"], bvh_ok("out.bvh"), setup=_readonly_file("out.bvh", fx["bvh2"])))
+    add(
+        Case(
+            "convert",
+            "wrong kind",
+            ["convert", str(fx["bvh"]), "-o", "out.txt"],
+            ["out.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "convert",
+            "wrong kind",
+            ["convert", str(fx["bvh"]), "-o", "out.bvh", "--rotation-order", "XXY"],
+            ["out.bvh"],
+            bvh_ok("out.bvh"),
+        )
+    )
+    add(
+        Case(
+            "convert",
+            "folder for file",
+            ["convert", str(fx["bvh"]), "-o", "out.bvh"],
+            ["out.bvh"],
+            setup=_mkdir("out.bvh"),
+        )
+    )
+    add(
+        Case(
+            "convert",
+            "folder for file",
+            ["convert", str(fx["bvh"]), "-o", "afile/out.bvh"],
+            setup=_parent_is_file,
+        )
+    )
+    add(
+        Case(
+            "convert",
+            "read-only target",
+            ["convert", str(fx["bvh"]), "-o", "/proc/puppetcap-out.bvh"],
+        )
+    )
+    add(
+        Case(
+            "convert",
+            "read-only target",
+            ["convert", str(fx["bvh"]), "-o", "out.bvh"],
+            ["out.bvh"],
+            bvh_ok("out.bvh"),
+            setup=_readonly_file("out.bvh", fx["bvh2"]),
+        )
+    )
     add(Case("convert", "read-only target", ["convert", str(fx["bvh"]), "-o", "/sys/out.bvh"]))
-    add(Case("info", "wrong kind", ["info", str(fx["bvh"]), "--plot", "plot.txt"], ["plot.txt"], allow_success=False))
-    add(Case("info", "folder for file", ["info", str(fx["bvh"]), "--plot", "plot.png"], ["plot.png"], setup=_mkdir("plot.png")))
+    add(
+        Case(
+            "info",
+            "wrong kind",
+            ["info", str(fx["bvh"]), "--plot", "plot.txt"],
+            ["plot.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "info",
+            "folder for file",
+            ["info", str(fx["bvh"]), "--plot", "plot.png"],
+            ["plot.png"],
+            setup=_mkdir("plot.png"),
+        )
+    )
     add(Case("info", "read-only target", ["info", str(fx["bvh"]), "--plot", "/proc/x.png"]))
     add(Case("info", "wrong kind", ["info", str(fx["amc"]), "--asf", str(fx["bvh"])]))
     for sig, after in ((signal.SIGTERM, 1.2), (signal.SIGINT, 1.2), (signal.SIGTERM, 2.5)):
-        add(Case("convert", "signal", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", "4000"], ["out.bvh"], bvh_ok("out.bvh"), setup=_earlier("out.bvh", fx["bvh2"]), signal_after=after, signum=sig))
+        add(
+            Case(
+                "convert",
+                "signal",
+                ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", "4000"],
+                ["out.bvh"],
+                bvh_ok("out.bvh"),
+                setup=_earlier("out.bvh", fx["bvh2"]),
+                signal_after=after,
+                signum=sig,
+            )
+        )
 
     # ------------------------------------------------------------------ data fetch
-    fetch = ["data", "fetch", "cmu", "--dest", "dest", "--index", str(fx["index"]), "--base-url", "http://127.0.0.1:9"]
+    fetch = [
+        "data",
+        "fetch",
+        "cmu",
+        "--dest",
+        "dest",
+        "--index",
+        str(fx["index"]),
+        "--base-url",
+        "http://127.0.0.1:9",
+    ]
     for value in ("0", "-1", "nan", "inf", "abc", "1e308"):
-        add(Case("data fetch", "numeric extreme", [*fetch, "--trials", "02_01", "--timeout", value], allow_success=False))
+        add(
+            Case(
+                "data fetch",
+                "numeric extreme",
+                [*fetch, "--trials", "02_01", "--timeout", value],
+                allow_success=False,
+            )
+        )
     for value in ("-1", "abc", "99999999999999999999"):
-        add(Case("data fetch", "numeric extreme", [*fetch, "--trials", "02_01", "--retries", value], allow_success=False))
+        add(
+            Case(
+                "data fetch",
+                "numeric extreme",
+                [*fetch, "--trials", "02_01", "--retries", value],
+                allow_success=False,
+            )
+        )
     for value in ("abc", "-3", "99999", "", ",,"):
         add(Case("data fetch", "wrong kind", [*fetch, "--subjects", value], allow_success=False))
     for value in ("zz_99", "", "../../etc"):
         add(Case("data fetch", "wrong kind", [*fetch, "--trials", value], allow_success=False))
-    add(Case("data fetch", "wrong kind", [*fetch[:-1], "ftp://x", "--trials", "02_01"], allow_success=False))
-    add(Case("data fetch", "wrong kind", [*fetch, "--trials", "02_01"], allow_success=False, note="server refuses"))
+    add(
+        Case(
+            "data fetch",
+            "wrong kind",
+            [*fetch[:-1], "ftp://x", "--trials", "02_01"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "data fetch",
+            "wrong kind",
+            [*fetch, "--trials", "02_01"],
+            allow_success=False,
+            note="server refuses",
+        )
+    )
     for kind, label, path in bad_track[:3] + [bad_track[7]]:
-        args = ["data", "fetch", "cmu", "--dest", "dest", "--index", path, "--base-url", "http://127.0.0.1:9", "--trials", "02_01"]
+        args = [
+            "data",
+            "fetch",
+            "cmu",
+            "--dest",
+            "dest",
+            "--index",
+            path,
+            "--base-url",
+            "http://127.0.0.1:9",
+            "--trials",
+            "02_01",
+        ]
         add(Case("data fetch", kind, args, allow_success=False, note=f"index {label}"))
-    add(Case("data fetch", "folder for file", ["data", "fetch", "cmu", "--dest", "dest", "--index", str(mut), "--base-url", "http://127.0.0.1:9", "--trials", "02_01"], allow_success=False))
-    add(Case("data fetch", "folder for file", [*fetch, "--trials", "02_01"], allow_success=False, setup=lambda f: (f / "dest").write_text("a file")))
-    add(Case("data fetch", "read-only target", ["data", "fetch", "cmu", "--dest", "/proc/cmu", "--index", str(fx["index"]), "--base-url", "http://127.0.0.1:9", "--trials", "02_01"], allow_success=False))
+    add(
+        Case(
+            "data fetch",
+            "folder for file",
+            [
+                "data",
+                "fetch",
+                "cmu",
+                "--dest",
+                "dest",
+                "--index",
+                str(mut),
+                "--base-url",
+                "http://127.0.0.1:9",
+                "--trials",
+                "02_01",
+            ],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "data fetch",
+            "folder for file",
+            [*fetch, "--trials", "02_01"],
+            allow_success=False,
+            setup=lambda f: (f / "dest").write_text("a file"),
+        )
+    )
+    add(
+        Case(
+            "data fetch",
+            "read-only target",
+            [
+                "data",
+                "fetch",
+                "cmu",
+                "--dest",
+                "/proc/cmu",
+                "--index",
+                str(fx["index"]),
+                "--base-url",
+                "http://127.0.0.1:9",
+                "--trials",
+                "02_01",
+            ],
+            allow_success=False,
+        )
+    )
 
     # ------------------------------------------------------------------ rig
     rig_bytes = fx["rig"].read_bytes()
@@ -478,32 +688,139 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         bad_rig.append(("encoding", label, w.write("e.yaml", data)))
     bad_rig.append(("wrong kind", "a BVH named .yaml", w.write("bvh.yaml", bvh_bytes)))
     bad_rig.append(("wrong kind", "a YAML list", w.write("list.yaml", b"- 1\n- 2\n")))
-    bad_rig.append(("wrong kind", "YAML alias bomb", w.write("bomb.yaml", b'a: &a ["x","x","x","x","x","x","x","x","x"]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\nc: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\nd: &d [*c,*c,*c,*c,*c,*c,*c,*c,*c]\ne: &e [*d,*d,*d,*d,*d,*d,*d,*d,*d]\nf: &f [*e,*e,*e,*e,*e,*e,*e,*e,*e]\ng: &g [*f,*f,*f,*f,*f,*f,*f,*f,*f]\n')))
+    bad_rig.append(
+        (
+            "wrong kind",
+            "YAML alias bomb",
+            w.write(
+                "bomb.yaml",
+                _ALIAS_BOMB,
+            ),
+        )
+    )
     bad_rig.append(("wrong kind", "unknown rig name", "no-such-rig"))
     bad_rig.append(("folder for file", "a folder named .yaml", w.folder_named("dir.yaml")))
     for kind, label, path in bad_rig:
-        add(Case("rig show", kind, ["rig", "show", path, "-o", "rig.png"], ["rig.png"], image_ok("rig.png"), note=label))
-    add(Case("rig show", "wrong kind", ["rig", "show", "humanoid-10", "-o", "rig.txt"], ["rig.txt"], allow_success=False))
-    add(Case("rig show", "folder for file", ["rig", "show", "humanoid-10", "-o", "rig.png"], ["rig.png"], setup=_mkdir("rig.png")))
+        add(
+            Case(
+                "rig show",
+                kind,
+                ["rig", "show", path, "-o", "rig.png"],
+                ["rig.png"],
+                image_ok("rig.png"),
+                note=label,
+            )
+        )
+    add(
+        Case(
+            "rig show",
+            "wrong kind",
+            ["rig", "show", "humanoid-10", "-o", "rig.txt"],
+            ["rig.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "rig show",
+            "folder for file",
+            ["rig", "show", "humanoid-10", "-o", "rig.png"],
+            ["rig.png"],
+            setup=_mkdir("rig.png"),
+        )
+    )
     add(Case("rig show", "read-only target", ["rig", "show", "humanoid-10", "-o", "/proc/rig.png"]))
     add(Case("rig list", "wrong kind", ["rig", "list", "extra"], allow_success=False))
     for kind, label, path in bad_track:
-        add(Case("rig calibrate", kind, ["rig", "calibrate", path, "-o", "cal.yaml"], ["cal.yaml"], rig_ok("cal.yaml"), note=label))
+        add(
+            Case(
+                "rig calibrate",
+                kind,
+                ["rig", "calibrate", path, "-o", "cal.yaml"],
+                ["cal.yaml"],
+                rig_ok("cal.yaml"),
+                note=label,
+            )
+        )
     for option, values in (("--rest-seconds", NUMERIC_EXTREMES), ("--rest-frames", INT_EXTREMES)):
         for value in values:
-            add(Case("rig calibrate", "numeric extreme", ["rig", "calibrate", str(fx["track"]), "-o", "cal.yaml", option, value], ["cal.yaml"], rig_ok("cal.yaml")))
+            add(
+                Case(
+                    "rig calibrate",
+                    "numeric extreme",
+                    ["rig", "calibrate", str(fx["track"]), "-o", "cal.yaml", option, value],
+                    ["cal.yaml"],
+                    rig_ok("cal.yaml"),
+                )
+            )
     for kind, label, path in bad_rig[:4] + bad_rig[-3:]:
-        add(Case("rig calibrate", kind, ["rig", "calibrate", str(fx["track"]), "--rig", path, "-o", "cal.yaml"], ["cal.yaml"], rig_ok("cal.yaml"), note=f"rig {label}"))
-    add(Case("rig calibrate", "wrong kind", ["rig", "calibrate", str(fx["track"]), "-o", "cal.txt"], ["cal.txt"], rig_ok("cal.txt")))
-    add(Case("rig calibrate", "folder for file", ["rig", "calibrate", str(fx["track"]), "-o", "cal.yaml"], ["cal.yaml"], setup=_mkdir("cal.yaml")))
-    add(Case("rig calibrate", "read-only target", ["rig", "calibrate", str(fx["track"]), "-o", "/proc/cal.yaml"]))
+        add(
+            Case(
+                "rig calibrate",
+                kind,
+                ["rig", "calibrate", str(fx["track"]), "--rig", path, "-o", "cal.yaml"],
+                ["cal.yaml"],
+                rig_ok("cal.yaml"),
+                note=f"rig {label}",
+            )
+        )
+    add(
+        Case(
+            "rig calibrate",
+            "wrong kind",
+            ["rig", "calibrate", str(fx["track"]), "-o", "cal.txt"],
+            ["cal.txt"],
+            rig_ok("cal.txt"),
+        )
+    )
+    add(
+        Case(
+            "rig calibrate",
+            "folder for file",
+            ["rig", "calibrate", str(fx["track"]), "-o", "cal.yaml"],
+            ["cal.yaml"],
+            setup=_mkdir("cal.yaml"),
+        )
+    )
+    add(
+        Case(
+            "rig calibrate",
+            "read-only target",
+            ["rig", "calibrate", str(fx["track"]), "-o", "/proc/cal.yaml"],
+        )
+    )
 
     # ------------------------------------------------------------------ markers, calibrate-camera
     for kind, label, path in bad_rig[:2] + bad_rig[-3:]:
-        add(Case("markers", kind, ["markers", "--rig", path, "-o", "m.pdf"], ["m.pdf"], prefix_ok("m.pdf", b"%PDF"), note=label))
+        add(
+            Case(
+                "markers",
+                kind,
+                ["markers", "--rig", path, "-o", "m.pdf"],
+                ["m.pdf"],
+                prefix_ok("m.pdf", b"%PDF"),
+                note=label,
+            )
+        )
     add(Case("markers", "wrong kind", ["markers", "-o", "m.png"], ["m.png"], allow_success=False))
-    add(Case("markers", "wrong kind", ["markers", "--paper", "a0", "-o", "m.pdf"], ["m.pdf"], allow_success=False))
-    add(Case("markers", "folder for file", ["markers", "-o", "m.pdf"], ["m.pdf"], setup=_mkdir("m.pdf")))
+    add(
+        Case(
+            "markers",
+            "wrong kind",
+            ["markers", "--paper", "a0", "-o", "m.pdf"],
+            ["m.pdf"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "markers",
+            "folder for file",
+            ["markers", "-o", "m.pdf"],
+            ["m.pdf"],
+            setup=_mkdir("m.pdf"),
+        )
+    )
     add(Case("markers", "read-only target", ["markers", "--charuco", "-o", "/proc/m.pdf"]))
     images = w.folder_named("images")
     Path(images, "a.png").write_bytes(b"not a png")
@@ -521,201 +838,996 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         ("no camera 99", ["--camera", "99"]),
     ):
         kind = "folder for file" if "folder" in label or "file for" in label else "wrong kind"
-        add(Case("calibrate-camera", kind, ["calibrate-camera", *args, "-o", "cam.yaml"], ["cam.yaml"], camera_ok("cam.yaml"), note=label))
+        add(
+            Case(
+                "calibrate-camera",
+                kind,
+                ["calibrate-camera", *args, "-o", "cam.yaml"],
+                ["cam.yaml"],
+                camera_ok("cam.yaml"),
+                note=label,
+            )
+        )
     for option in ("--every", "--views", "--camera"):
         for value in ("0", "-1", "abc", "99999999999999999999"):
-            add(Case("calibrate-camera", "numeric extreme", ["calibrate-camera", "--video", str(fx["video"]), option, value, "-o", "cam.yaml"] if option != "--camera" else ["calibrate-camera", "--camera", value, "-o", "cam.yaml"], ["cam.yaml"], camera_ok("cam.yaml")))
+            add(
+                Case(
+                    "calibrate-camera",
+                    "numeric extreme",
+                    [
+                        "calibrate-camera",
+                        "--video",
+                        str(fx["video"]),
+                        option,
+                        value,
+                        "-o",
+                        "cam.yaml",
+                    ]
+                    if option != "--camera"
+                    else ["calibrate-camera", "--camera", value, "-o", "cam.yaml"],
+                    ["cam.yaml"],
+                    camera_ok("cam.yaml"),
+                )
+            )
 
     # ------------------------------------------------------------------ detect
     image_bytes = fx["image"].read_bytes()
-    bad_image = [("byte mutation", lbl, w.write("m.png", d)) for lbl, d in byte_mutations(image_bytes, 6)]
+    bad_image = [
+        ("byte mutation", lbl, w.write("m.png", d)) for lbl, d in byte_mutations(image_bytes, 6)
+    ]
     bad_image.append(("wrong kind", "a BVH named .png", w.write("bvh.png", bvh_bytes)))
     bad_image.append(("folder for file", "a folder named .png", w.folder_named("dir.png")))
     for kind, label, path in bad_image:
         add(Case("detect", kind, ["detect", path, "--dict", "4x4_50"], note=label))
     camera_bytes = fx["camera"].read_bytes()
-    bad_calib = [("byte mutation", lbl, w.write("m.yaml", d)) for lbl, d in byte_mutations(camera_bytes, 8)[1:]]
-    bad_calib += [("encoding", lbl, w.write("e.yaml", d)) for lbl, d in encoding_mutations(camera_bytes)[:3]]
-    bad_calib.append(("wrong kind", "plain YAML, not FileStorage", w.write("plain.yaml", b"camera_matrix: [[500, 0, 320], [0, 500, 240], [0, 0, 1]]\nimage_width: 640\nimage_height: 480\n")))
+    bad_calib = [
+        ("byte mutation", lbl, w.write("m.yaml", d))
+        for lbl, d in byte_mutations(camera_bytes, 8)[1:]
+    ]
+    bad_calib += [
+        ("encoding", lbl, w.write("e.yaml", d)) for lbl, d in encoding_mutations(camera_bytes)[:3]
+    ]
+    bad_calib.append(
+        (
+            "wrong kind",
+            "plain YAML, not FileStorage",
+            w.write(
+                "plain.yaml",
+                b"camera_matrix: [[500, 0, 320], [0, 500, 240], [0, 0, 1]]\n"
+                b"image_width: 640\nimage_height: 480\n",
+            ),
+        )
+    )
     bad_calib.append(("wrong kind", "a rig file", str(fx["rig"])))
-    bad_calib.append(("count", "zero focal length", w.write("zero.yaml", camera_bytes.replace(b"6.4e+02", b"0.", 1) if b"6.4e+02" in camera_bytes else camera_bytes.replace(b"640.", b"0.", 1))))
-    bad_calib.append(("count", "image size 0x0", w.write("size.yaml", camera_bytes.replace(b"image_width: 640", b"image_width: 0"))))
+    bad_calib.append(
+        (
+            "count",
+            "zero focal length",
+            w.write(
+                "zero.yaml",
+                camera_bytes.replace(b"6.4e+02", b"0.", 1)
+                if b"6.4e+02" in camera_bytes
+                else camera_bytes.replace(b"640.", b"0.", 1),
+            ),
+        )
+    )
+    bad_calib.append(
+        (
+            "count",
+            "image size 0x0",
+            w.write("size.yaml", camera_bytes.replace(b"image_width: 640", b"image_width: 0")),
+        )
+    )
     bad_calib.append(("folder for file", "a folder", w.folder_named("calib.yaml")))
     for kind, label, path in bad_calib:
-        add(Case("detect", kind, ["detect", str(fx["image"]), "--dict", "4x4_50", "--calib", path, "--marker-size", "0.03"], note=label))
+        add(
+            Case(
+                "detect",
+                kind,
+                [
+                    "detect",
+                    str(fx["image"]),
+                    "--dict",
+                    "4x4_50",
+                    "--calib",
+                    path,
+                    "--marker-size",
+                    "0.03",
+                ],
+                note=label,
+            )
+        )
     for value in ("0", "-1", "abc", "1000", "99999999999999999999"):
-        add(Case("detect", "numeric extreme", ["detect", str(fx["image"]), "--dict", "4x4_50", "--upsample", value]))
+        add(
+            Case(
+                "detect",
+                "numeric extreme",
+                ["detect", str(fx["image"]), "--dict", "4x4_50", "--upsample", value],
+            )
+        )
     for value in NUMERIC_EXTREMES:
-        add(Case("detect", "numeric extreme", ["detect", str(fx["image"]), "--dict", "4x4_50", "--marker-size", value]))
+        add(
+            Case(
+                "detect",
+                "numeric extreme",
+                ["detect", str(fx["image"]), "--dict", "4x4_50", "--marker-size", value],
+            )
+        )
     add(Case("detect", "wrong kind", ["detect", str(fx["image"]), "--dict", "nope"]))
-    add(Case("detect", "wrong kind", ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.xyz"], ["o.xyz"], allow_success=False))
-    add(Case("detect", "folder for file", ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.png"], ["o.png"], setup=_mkdir("o.png")))
-    add(Case("detect", "read-only target", ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "/proc/o.png"]))
+    add(
+        Case(
+            "detect",
+            "wrong kind",
+            ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.xyz"],
+            ["o.xyz"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "detect",
+            "folder for file",
+            ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.png"],
+            ["o.png"],
+            setup=_mkdir("o.png"),
+        )
+    )
+    add(
+        Case(
+            "detect",
+            "read-only target",
+            ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "/proc/o.png"],
+        )
+    )
 
     # ------------------------------------------------------------------ track
     video_bytes = fx["video"].read_bytes()
-    bad_video = [("byte mutation", lbl, w.write("m.y4m", d)) for lbl, d in byte_mutations(video_bytes[:200000], 9)[:4]]
-    bad_video.append(("count", "huge frame size in header", w.write("huge.y4m", video_bytes.replace(b"W160 H120", b"W99999999 H99999999", 1))))
-    bad_video.append(("count", "zero frame size", w.write("zero.y4m", video_bytes.replace(b"W160 H120", b"W0 H0", 1))))
+    bad_video = [
+        ("byte mutation", lbl, w.write("m.y4m", d))
+        for lbl, d in byte_mutations(video_bytes[:200000], 9)[:4]
+    ]
+    bad_video.append(
+        (
+            "count",
+            "huge frame size in header",
+            w.write("huge.y4m", video_bytes.replace(b"W160 H120", b"W99999999 H99999999", 1)),
+        )
+    )
+    bad_video.append(
+        (
+            "count",
+            "zero frame size",
+            w.write("zero.y4m", video_bytes.replace(b"W160 H120", b"W0 H0", 1)),
+        )
+    )
     bad_video.append(("wrong kind", "a BVH named .mp4", w.write("bvh.mp4", bvh_bytes)))
     bad_video.append(("folder for file", "an empty folder", w.folder_named("frames")))
     for kind, label, path in bad_video:
-        add(Case("track", kind, ["track", path, "--rig", "humanoid-10", "-o", "t.json"], ["t.json"], track_ok("t.json"), note=label))
+        add(
+            Case(
+                "track",
+                kind,
+                ["track", path, "--rig", "humanoid-10", "-o", "t.json"],
+                ["t.json"],
+                track_ok("t.json"),
+                note=label,
+            )
+        )
     for kind, label, path in bad_rig[-3:] + bad_calib[-4:-1]:
         option = "--rig" if "rig" in label or kind == "folder for file" else "--calib"
-        args = ["track", str(fx["video"]), "--rig", path, "-o", "t.json"] if option == "--rig" else ["track", str(fx["video"]), "--rig", "humanoid-10", "--calib", path, "-o", "t.json"]
+        args = (
+            ["track", str(fx["video"]), "--rig", path, "-o", "t.json"]
+            if option == "--rig"
+            else [
+                "track",
+                str(fx["video"]),
+                "--rig",
+                "humanoid-10",
+                "--calib",
+                path,
+                "-o",
+                "t.json",
+            ]
+        )
         add(Case("track", kind, args, ["t.json"], track_ok("t.json"), note=label))
-    add(Case("track", "wrong kind", ["track", str(fx["video"]), "--rig", "humanoid-10", "-o", "t.json", "--preview", "p.txt"], ["t.json", "p.txt"], allow_success=False))
-    add(Case("track", "folder for file", ["track", str(fx["video"]), "--rig", "humanoid-10", "-o", "t.json"], ["t.json"], setup=_mkdir("t.json")))
-    add(Case("track", "read-only target", ["track", str(fx["video"]), "--rig", "humanoid-10", "-o", "/proc/t.json"]))
+    add(
+        Case(
+            "track",
+            "wrong kind",
+            [
+                "track",
+                str(fx["video"]),
+                "--rig",
+                "humanoid-10",
+                "-o",
+                "t.json",
+                "--preview",
+                "p.txt",
+            ],
+            ["t.json", "p.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "track",
+            "folder for file",
+            ["track", str(fx["video"]), "--rig", "humanoid-10", "-o", "t.json"],
+            ["t.json"],
+            setup=_mkdir("t.json"),
+        )
+    )
+    add(
+        Case(
+            "track",
+            "read-only target",
+            ["track", str(fx["video"]), "--rig", "humanoid-10", "-o", "/proc/t.json"],
+        )
+    )
     for value in ("-1", "abc", "99"):
-        add(Case("track", "numeric extreme", ["track", "--camera", value, "--rig", "humanoid-10", "-o", "t.json"], ["t.json"], allow_success=False))
+        add(
+            Case(
+                "track",
+                "numeric extreme",
+                ["track", "--camera", value, "--rig", "humanoid-10", "-o", "t.json"],
+                ["t.json"],
+                allow_success=False,
+            )
+        )
 
     # ------------------------------------------------------------------ simulate
     for kind, label, path in bad_bvh[:6] + bad_bvh[11:21] + bad_bvh[-4:]:
-        add(Case("simulate", kind, ["simulate", path, "-o", "v.y4m", "--size", "96x64", "--frames", "2"], ["v.y4m"], frames_ok("v.y4m"), note=label))
+        add(
+            Case(
+                "simulate",
+                kind,
+                ["simulate", path, "-o", "v.y4m", "--size", "96x64", "--frames", "2"],
+                ["v.y4m"],
+                frames_ok("v.y4m"),
+                note=label,
+            )
+        )
     sim = ["simulate", str(fx["bvh"]), "--size", "96x64", "--frames", "2"]
-    for value in ("0x0", "63x64", "65x64", "100000x100000", "8192x8192", "abc", "-64x64", "64x64x64"):
-        add(Case("simulate", "numeric extreme", [*sim[:2], "-o", "v.y4m", "--size", value, "--frames", "2"], ["v.y4m"], frames_ok("v.y4m")))
+    for value in (
+        "0x0",
+        "63x64",
+        "65x64",
+        "100000x100000",
+        "8192x8192",
+        "abc",
+        "-64x64",
+        "64x64x64",
+    ):
+        add(
+            Case(
+                "simulate",
+                "numeric extreme",
+                [*sim[:2], "-o", "v.y4m", "--size", value, "--frames", "2"],
+                ["v.y4m"],
+                frames_ok("v.y4m"),
+            )
+        )
     for option in ("--fps", "--keyframes", "--frames", "--occlude-random", "--seed"):
         values = NUMERIC_EXTREMES if option == "--fps" else INT_EXTREMES
         for value in values:
             args = [*sim, "-o", "v.y4m", option, value]
             add(Case("simulate", "numeric extreme", args, ["v.y4m"], frames_ok("v.y4m")))
-    add(Case("simulate", "wrong kind", [*sim, "-o", "v.y4m", "--occlude", "nose"], ["v.y4m"], allow_success=False))
-    add(Case("simulate", "wrong kind", [*sim, "-o", "v.y4m", "--rig", "no-such-rig"], ["v.y4m"], allow_success=False))
-    add(Case("simulate", "wrong kind", [*sim, "-o", "v.y4m", "--ground-truth", "gt.txt"], ["v.y4m", "gt.txt"], allow_success=False))
-    add(Case("simulate", "folder for file", [*sim, "-o", "v.y4m", "--ground-truth", "gt.json"], ["v.y4m", "gt.json"], setup=_mkdir("gt.json")))
-    add(Case("simulate", "folder for file", [*sim, "-o", "v.y4m"], ["v.y4m"], setup=_mkdir("v.y4m")))
-    add(Case("simulate", "folder for file", [*sim, "-o", "frames"], ["frames"], setup=_mkdir("frames", ("notes.txt",))))
-    add(Case("simulate", "folder for file", [*sim, "-o", "frames"], ["frames"], setup=lambda f: (f / "frames").write_text("a file")))
+    add(
+        Case(
+            "simulate",
+            "wrong kind",
+            [*sim, "-o", "v.y4m", "--occlude", "nose"],
+            ["v.y4m"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "simulate",
+            "wrong kind",
+            [*sim, "-o", "v.y4m", "--rig", "no-such-rig"],
+            ["v.y4m"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "simulate",
+            "wrong kind",
+            [*sim, "-o", "v.y4m", "--ground-truth", "gt.txt"],
+            ["v.y4m", "gt.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "simulate",
+            "folder for file",
+            [*sim, "-o", "v.y4m", "--ground-truth", "gt.json"],
+            ["v.y4m", "gt.json"],
+            setup=_mkdir("gt.json"),
+        )
+    )
+    add(
+        Case("simulate", "folder for file", [*sim, "-o", "v.y4m"], ["v.y4m"], setup=_mkdir("v.y4m"))
+    )
+    add(
+        Case(
+            "simulate",
+            "folder for file",
+            [*sim, "-o", "frames"],
+            ["frames"],
+            setup=_mkdir("frames", ("notes.txt",)),
+        )
+    )
+    add(
+        Case(
+            "simulate",
+            "folder for file",
+            [*sim, "-o", "frames"],
+            ["frames"],
+            setup=lambda f: (f / "frames").write_text("a file"),
+        )
+    )
     add(Case("simulate", "read-only target", [*sim, "-o", "/proc/v.y4m"]))
     add(Case("simulate", "read-only target", [*sim, "-o", "/proc/frames"]))
-    for sig, after, out in ((signal.SIGTERM, 2.0, "v.mp4"), (signal.SIGTERM, 2.0, "frames"), (signal.SIGINT, 2.0, "v.y4m"), (signal.SIGTERM, 3.5, "v.y4m")):
+    for sig, after, out in (
+        (signal.SIGTERM, 2.0, "v.mp4"),
+        (signal.SIGTERM, 2.0, "frames"),
+        (signal.SIGINT, 2.0, "v.y4m"),
+        (signal.SIGTERM, 3.5, "v.y4m"),
+    ):
         valid = image_ok("frames/frame_00000.png") if out == "frames" else frames_ok(out)
-        add(Case("simulate", "signal", ["simulate", str(fx["bvh"]), "--size", "320x240", "-o", out], [out], valid, signal_after=after, signum=sig))
+        add(
+            Case(
+                "simulate",
+                "signal",
+                ["simulate", str(fx["bvh"]), "--size", "320x240", "-o", out],
+                [out],
+                valid,
+                signal_after=after,
+                signum=sig,
+            )
+        )
 
     # ------------------------------------------------------------------ db
     for kind, label, path in bad_bvh + bad_amc[:4]:
-        add(Case("db build", kind, ["db", "build", path, "-o", "db"], ["db"], db_ok("db"), note=label))
+        add(
+            Case(
+                "db build", kind, ["db", "build", path, "-o", "db"], ["db"], db_ok("db"), note=label
+            )
+        )
     for kind, label, path in (bad_bvh[0], bad_bvh[6], bad_bvh[11]):
-        add(Case("db build", kind, ["db", "build", path, str(fx["bvh"]), "-o", "db"], ["db"], db_ok("db"), note=f"{label} beside a good file"))
+        add(
+            Case(
+                "db build",
+                kind,
+                ["db", "build", path, str(fx["bvh"]), "-o", "db"],
+                ["db"],
+                db_ok("db"),
+                note=f"{label} beside a good file",
+            )
+        )
     for value in NUMERIC_EXTREMES:
-        add(Case("db build", "numeric extreme", ["db", "build", str(fx["bvh"]), "-o", "db", "--fps", value], ["db"], db_ok("db")))
+        add(
+            Case(
+                "db build",
+                "numeric extreme",
+                ["db", "build", str(fx["bvh"]), "-o", "db", "--fps", value],
+                ["db"],
+                db_ok("db"),
+            )
+        )
     for kind, label, path in bad_rig[-3:]:
-        add(Case("db build", kind, ["db", "build", str(fx["bvh"]), "-o", "db", "--rig", path], ["db"], db_ok("db"), note=label))
+        add(
+            Case(
+                "db build",
+                kind,
+                ["db", "build", str(fx["bvh"]), "-o", "db", "--rig", path],
+                ["db"],
+                db_ok("db"),
+                note=label,
+            )
+        )
     labels_bytes = fx["labels"].read_bytes()
     for label, data in byte_mutations(labels_bytes, 10)[:3] + encoding_mutations(labels_bytes)[:3]:
         path = w.write("labels.csv", data)
-        add(Case("db build", "encoding" if "UTF" in label or "0x" in label or "NUL" in label else "byte mutation", ["db", "build", str(fx["bvh"]), "-o", "db", "--labels", path], ["db"], db_ok("db"), note=f"labels {label}"))
-    add(Case("db build", "folder for file", ["db", "build", str(fx["bvh"]), "-o", "db", "--labels", str(mut)], ["db"], db_ok("db")))
-    add(Case("db build", "listed", ["db", "build", bad_bvh[0][2], bad_bvh[5][2], "-o", "db"], ["db"], expect_failure=True, setup=_earlier("db", fx["db"]), note="all sources fail; existing database kept"))
-    add(Case("db build", "listed", ["db", "build", bad_bvh[0][2], "-o", "db"], ["db"], expect_failure=True, note="all sources fail; no empty database"))
-    add(Case("db build", "listed", ["db", "build", str(fx["bvh"]), "-o", "db"], ["db"], db_ok("db"), setup=_corrupt_db("stale generation", fx["db"]), note="stale generation folder"))
-    add(Case("db build", "folder for file", ["db", "build", str(fx["bvh"]), "-o", "db"], ["db"], setup=_mkdir("db", ("notes.txt",)), allow_success=False))
-    add(Case("db build", "folder for file", ["db", "build", str(fx["bvh"]), "-o", "db"], ["db"], setup=lambda f: (f / "db").write_text("a file"), allow_success=False))
+        add(
+            Case(
+                "db build",
+                "encoding"
+                if "UTF" in label or "0x" in label or "NUL" in label
+                else "byte mutation",
+                ["db", "build", str(fx["bvh"]), "-o", "db", "--labels", path],
+                ["db"],
+                db_ok("db"),
+                note=f"labels {label}",
+            )
+        )
+    add(
+        Case(
+            "db build",
+            "folder for file",
+            ["db", "build", str(fx["bvh"]), "-o", "db", "--labels", str(mut)],
+            ["db"],
+            db_ok("db"),
+        )
+    )
+    add(
+        Case(
+            "db build",
+            "listed",
+            ["db", "build", bad_bvh[0][2], bad_bvh[5][2], "-o", "db"],
+            ["db"],
+            expect_failure=True,
+            setup=_earlier("db", fx["db"]),
+            note="all sources fail; existing database kept",
+        )
+    )
+    add(
+        Case(
+            "db build",
+            "listed",
+            ["db", "build", bad_bvh[0][2], "-o", "db"],
+            ["db"],
+            expect_failure=True,
+            note="all sources fail; no empty database",
+        )
+    )
+    add(
+        Case(
+            "db build",
+            "listed",
+            ["db", "build", str(fx["bvh"]), "-o", "db"],
+            ["db"],
+            db_ok("db"),
+            setup=_corrupt_db("stale generation", fx["db"]),
+            note="stale generation folder",
+        )
+    )
+    add(
+        Case(
+            "db build",
+            "folder for file",
+            ["db", "build", str(fx["bvh"]), "-o", "db"],
+            ["db"],
+            setup=_mkdir("db", ("notes.txt",)),
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "db build",
+            "folder for file",
+            ["db", "build", str(fx["bvh"]), "-o", "db"],
+            ["db"],
+            setup=lambda f: (f / "db").write_text("a file"),
+            allow_success=False,
+        )
+    )
     add(Case("db build", "read-only target", ["db", "build", str(fx["bvh"]), "-o", "/proc/db"]))
     for sig, after in ((signal.SIGTERM, 1.5), (signal.SIGTERM, 3.0), (signal.SIGINT, 2.0)):
-        add(Case("db build", "signal", ["db", "build", str(fx["bvh"]), str(fx["bvh2"]), str(fx["bandai"]), str(fx["amc"]), "-o", "db", "--fps", "120"], ["db"], db_ok("db"), setup=_earlier("db", fx["db"]), signal_after=after, signum=sig))
-    corruptions = ("random frames", "nan frames", "truncated frames", "random meta", "flipped meta byte", "no current link", "dangling current", "stale generation")
+        add(
+            Case(
+                "db build",
+                "signal",
+                [
+                    "db",
+                    "build",
+                    str(fx["bvh"]),
+                    str(fx["bvh2"]),
+                    str(fx["bandai"]),
+                    str(fx["amc"]),
+                    "-o",
+                    "db",
+                    "--fps",
+                    "120",
+                ],
+                ["db"],
+                db_ok("db"),
+                setup=_earlier("db", fx["db"]),
+                signal_after=after,
+                signum=sig,
+            )
+        )
+    corruptions = (
+        "random frames",
+        "nan frames",
+        "truncated frames",
+        "random meta",
+        "flipped meta byte",
+        "no current link",
+        "dangling current",
+        "stale generation",
+    )
     for kind_c in corruptions:
-        add(Case("db info", "byte mutation" if "frames" in kind_c or "meta" in kind_c else "wrong kind", ["db", "info", "db"], setup=_corrupt_db(kind_c, fx["db"]), valid=nothing, note=kind_c, allow_success=kind_c in ("stale generation",)))
-        add(Case("db add", "byte mutation" if "frames" in kind_c or "meta" in kind_c else "wrong kind", ["db", "add", "db", str(fx["amc"])], ["db"], db_ok("db", 4), setup=_corrupt_db(kind_c, fx["db"]), note=kind_c, allow_success=kind_c in ("stale generation",)))
+        add(
+            Case(
+                "db info",
+                "byte mutation" if "frames" in kind_c or "meta" in kind_c else "wrong kind",
+                ["db", "info", "db"],
+                setup=_corrupt_db(kind_c, fx["db"]),
+                valid=nothing,
+                note=kind_c,
+                allow_success=kind_c in ("stale generation",),
+            )
+        )
+        add(
+            Case(
+                "db add",
+                "byte mutation" if "frames" in kind_c or "meta" in kind_c else "wrong kind",
+                ["db", "add", "db", str(fx["amc"])],
+                ["db"],
+                db_ok("db", 4),
+                setup=_corrupt_db(kind_c, fx["db"]),
+                note=kind_c,
+                allow_success=kind_c in ("stale generation",),
+            )
+        )
     add(Case("db info", "folder for file", ["db", "info", str(mut)]))
     add(Case("db info", "folder for file", ["db", "info", str(fx["bvh"])]))
-    add(Case("db add", "listed", ["db", "add", "db", bad_bvh[0][2], bad_bvh[5][2]], ["db"], expect_failure=True, setup=_earlier("db", fx["db"]), note="only unreadable files"))
+    add(
+        Case(
+            "db add",
+            "listed",
+            ["db", "add", "db", bad_bvh[0][2], bad_bvh[5][2]],
+            ["db"],
+            expect_failure=True,
+            setup=_earlier("db", fx["db"]),
+            note="only unreadable files",
+        )
+    )
     for kind, label, path in bad_bvh[6:9]:
-        add(Case("db add", kind, ["db", "add", "db", path, str(fx["amc"])], ["db"], db_ok("db", 4), setup=_earlier("db", fx["db"]), note=label))
+        add(
+            Case(
+                "db add",
+                kind,
+                ["db", "add", "db", path, str(fx["amc"])],
+                ["db"],
+                db_ok("db", 4),
+                setup=_earlier("db", fx["db"]),
+                note=label,
+            )
+        )
     for value in ("0", "-1", "abc", "99999999999999999999", "999"):
-        add(Case("db remove", "numeric extreme", ["db", "remove", "db", value], ["db"], db_ok("db"), setup=_earlier("db", fx["db"])))
-    add(Case("db remove", "listed", ["db", "remove", "db", "1", "2", "3"], ["db"], db_ok("db", 0), setup=_earlier("db", fx["db"]), note="remove every motion"))
-    add(Case("db remove", "byte mutation", ["db", "remove", "db", "1"], ["db"], db_ok("db", 0), setup=_corrupt_db("random frames", fx["db"])))
+        add(
+            Case(
+                "db remove",
+                "numeric extreme",
+                ["db", "remove", "db", value],
+                ["db"],
+                db_ok("db"),
+                setup=_earlier("db", fx["db"]),
+            )
+        )
+    add(
+        Case(
+            "db remove",
+            "listed",
+            ["db", "remove", "db", "1", "2", "3"],
+            ["db"],
+            db_ok("db", 0),
+            setup=_earlier("db", fx["db"]),
+            note="remove every motion",
+        )
+    )
+    add(
+        Case(
+            "db remove",
+            "byte mutation",
+            ["db", "remove", "db", "1"],
+            ["db"],
+            db_ok("db", 0),
+            setup=_corrupt_db("random frames", fx["db"]),
+        )
+    )
     add(Case("db remove", "read-only target", ["db", "remove", "/proc/db", "1"]))
 
     # ------------------------------------------------------------------ search
     for kind, label, path in bad_track:
         add(Case("search", kind, ["search", path, "--db", db], note=label))
     for kind, label, path in bad_track[11:15] + bad_track[16:18]:
-        add(Case("search", kind, ["search", path, "--db", db, "--mode", "continuous"], note=f"continuous, {label}"))
+        add(
+            Case(
+                "search",
+                kind,
+                ["search", path, "--db", db, "--mode", "continuous"],
+                note=f"continuous, {label}",
+            )
+        )
     for kind, label, path in bad_bvh[11:16] + bad_bvh[6:8] + bad_bvh[-5:]:
         add(Case("search", kind, ["search", path, "--db", db], note=label))
     for option in ("--top", "--keyframes"):
         for value in INT_EXTREMES:
-            add(Case("search", "numeric extreme", ["search", str(fx["bvh"]), "--db", db, option, value], valid=nothing))
+            add(
+                Case(
+                    "search",
+                    "numeric extreme",
+                    ["search", str(fx["bvh"]), "--db", db, option, value],
+                    valid=nothing,
+                )
+            )
     for value in ("5:2", "a:b", "-1:4", "0:99999999999999999999", "100000:100001", "1:2:3"):
-        add(Case("search", "numeric extreme", ["search", str(fx["bvh"]), "--db", db, "--frames", value], valid=nothing))
+        add(
+            Case(
+                "search",
+                "numeric extreme",
+                ["search", str(fx["bvh"]), "--db", db, "--frames", value],
+                valid=nothing,
+            )
+        )
     add(Case("search", "wrong kind", ["search", str(fx["track"]), "--db", db, "--joints", "nose"]))
-    add(Case("search", "wrong kind", ["search", str(fx["track"]), "--db", db, "--plot", "out.txt"], ["out.txt"], expect_failure=True, note="--plot out.txt"))
-    add(Case("search", "folder for file", ["search", str(fx["track"]), "--db", db, "--plot", "p.png"], ["p.png"], setup=_mkdir("p.png")))
-    add(Case("search", "read-only target", ["search", str(fx["track"]), "--db", db, "--plot", "/proc/p.png"]))
+    add(
+        Case(
+            "search",
+            "wrong kind",
+            ["search", str(fx["track"]), "--db", db, "--plot", "out.txt"],
+            ["out.txt"],
+            expect_failure=True,
+            note="--plot out.txt",
+        )
+    )
+    add(
+        Case(
+            "search",
+            "folder for file",
+            ["search", str(fx["track"]), "--db", db, "--plot", "p.png"],
+            ["p.png"],
+            setup=_mkdir("p.png"),
+        )
+    )
+    add(
+        Case(
+            "search",
+            "read-only target",
+            ["search", str(fx["track"]), "--db", db, "--plot", "/proc/p.png"],
+        )
+    )
     for kind_c in corruptions[:5]:
-        add(Case("search", "byte mutation", ["search", str(fx["bvh"]), "--db", "db"], setup=_corrupt_db(kind_c, fx["db"]), note=kind_c, expect_failure=True))
+        add(
+            Case(
+                "search",
+                "byte mutation",
+                ["search", str(fx["bvh"]), "--db", "db"],
+                setup=_corrupt_db(kind_c, fx["db"]),
+                note=kind_c,
+                expect_failure=True,
+            )
+        )
     add(Case("search", "folder for file", ["search", str(fx["bvh"]), "--db", str(fx["bvh"])]))
     add(Case("search", "folder for file", ["search", str(mut), "--db", db]))
 
     # ------------------------------------------------------------------ retarget
     model_bytes = fx["model"].read_bytes()
-    bad_model = [("byte mutation", lbl, w.write("m.glb", d)) for lbl, d in byte_mutations(model_bytes, 11)]
+    bad_model = [
+        ("byte mutation", lbl, w.write("m.glb", d)) for lbl, d in byte_mutations(model_bytes, 11)
+    ]
     bad_model.append(("wrong kind", "a BVH named .glb", w.write("bvh.glb", bvh_bytes)))
-    bad_model.append(("wrong kind", "JSON named .gltf", w.write("x.gltf", b'{"asset": {"version": "2.0"}}')))
+    bad_model.append(
+        ("wrong kind", "JSON named .gltf", w.write("x.gltf", b'{"asset": {"version": "2.0"}}'))
+    )
     bad_model.append(("folder for file", "a folder named .glb", w.folder_named("dir.glb")))
     ret = ["retarget", str(fx["bvh"]), "--to", str(fx["model"]), "-o", "out.glb"]
     for kind, label, path in bad_model:
-        add(Case("retarget", kind, ["retarget", str(fx["bvh"]), "--to", path, "-o", "out.bvh"], ["out.bvh"], bvh_ok("out.bvh"), note=label))
+        add(
+            Case(
+                "retarget",
+                kind,
+                ["retarget", str(fx["bvh"]), "--to", path, "-o", "out.bvh"],
+                ["out.bvh"],
+                bvh_ok("out.bvh"),
+                note=label,
+            )
+        )
     for kind, label, path in bad_bvh[:3] + bad_bvh[11:16] + bad_bvh[-4:]:
-        add(Case("retarget", kind, ["retarget", path, "--to", str(fx["model"]), "-o", "out.glb"], ["out.glb"], glb_ok("out.glb"), note=label))
+        add(
+            Case(
+                "retarget",
+                kind,
+                ["retarget", path, "--to", str(fx["model"]), "-o", "out.glb"],
+                ["out.glb"],
+                glb_ok("out.glb"),
+                note=label,
+            )
+        )
     for kind, label, path in bad_track[:2] + bad_track[6:8] + bad_track[11:16] + bad_track[-2:]:
-        add(Case("retarget", kind, [*ret, "--timing", path], ["out.glb"], glb_ok("out.glb"), note=f"timing {label}"))
+        add(
+            Case(
+                "retarget",
+                kind,
+                [*ret, "--timing", path],
+                ["out.glb"],
+                glb_ok("out.glb"),
+                note=f"timing {label}",
+            )
+        )
     for kind, label, path in bad_rig[:3] + bad_rig[-3:-1]:
-        add(Case("retarget", kind, [*ret, "--map", path], ["out.glb"], glb_ok("out.glb"), note=f"map {label}"))
+        add(
+            Case(
+                "retarget",
+                kind,
+                [*ret, "--map", path],
+                ["out.glb"],
+                glb_ok("out.glb"),
+                note=f"map {label}",
+            )
+        )
     for value in NUMERIC_EXTREMES:
-        add(Case("retarget", "numeric extreme", [*ret, "--fps", value], ["out.glb"], glb_ok("out.glb")))
+        add(
+            Case(
+                "retarget",
+                "numeric extreme",
+                [*ret, "--fps", value],
+                ["out.glb"],
+                glb_ok("out.glb"),
+            )
+        )
     for ident in ("abc", "999", "1:5-2", "1:0-99999999999", "-1"):
-        add(Case("retarget", "wrong kind", ["retarget", ident, "--db", db, "--to", str(fx["model"]), "-o", "out.glb"], ["out.glb"], glb_ok("out.glb"), note=f"id {ident}"))
+        add(
+            Case(
+                "retarget",
+                "wrong kind",
+                ["retarget", ident, "--db", db, "--to", str(fx["model"]), "-o", "out.glb"],
+                ["out.glb"],
+                glb_ok("out.glb"),
+                note=f"id {ident}",
+            )
+        )
     add(Case("retarget", "wrong kind", [*ret[:-1], "out.txt"], ["out.txt"], allow_success=False))
-    add(Case("retarget", "wrong kind", ["retarget", str(fx["bvh"]), "--to", str(fx["bvh2"]), "-o", "out.glb"], ["out.glb"], allow_success=False))
-    add(Case("retarget", "folder for file", [*ret[:-1], "out.glb"], ["out.glb"], setup=_mkdir("out.glb")))
+    add(
+        Case(
+            "retarget",
+            "wrong kind",
+            ["retarget", str(fx["bvh"]), "--to", str(fx["bvh2"]), "-o", "out.glb"],
+            ["out.glb"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "retarget",
+            "folder for file",
+            [*ret[:-1], "out.glb"],
+            ["out.glb"],
+            setup=_mkdir("out.glb"),
+        )
+    )
     add(Case("retarget", "read-only target", [*ret[:-1], "/proc/out.glb"]))
 
     # ------------------------------------------------------------------ render
     for kind, label, path in bad_bvh[:2] + bad_bvh[11:17] + bad_bvh[-4:]:
-        add(Case("render", kind, ["render", path, "-o", "r.png", "--size", "64x48"], ["r.png"], image_ok("r.png"), note=label))
+        add(
+            Case(
+                "render",
+                kind,
+                ["render", path, "-o", "r.png", "--size", "64x48"],
+                ["r.png"],
+                image_ok("r.png"),
+                note=label,
+            )
+        )
     for kind, label, path in bad_model[:4] + bad_model[-3:]:
-        add(Case("render", kind, ["render", path, "-o", "r.png", "--size", "64x48"], ["r.png"], image_ok("r.png"), note=label))
+        add(
+            Case(
+                "render",
+                kind,
+                ["render", path, "-o", "r.png", "--size", "64x48"],
+                ["r.png"],
+                image_ok("r.png"),
+                note=label,
+            )
+        )
     for value in ("0x0", "15x15", "8193x16", "8192x8192", "abc", "100000000000x1"):
-        add(Case("render", "numeric extreme", ["render", str(fx["bvh"]), "-o", "r.png", "--size", value], ["r.png"], image_ok("r.png")))
+        add(
+            Case(
+                "render",
+                "numeric extreme",
+                ["render", str(fx["bvh"]), "-o", "r.png", "--size", value],
+                ["r.png"],
+                image_ok("r.png"),
+            )
+        )
     for value in INT_EXTREMES + ("50",):
-        add(Case("render", "numeric extreme", ["render", str(fx["bvh"]), "-o", "r.png", "--size", "64x48", "--sheet", value], ["r.png"], image_ok("r.png")))
+        add(
+            Case(
+                "render",
+                "numeric extreme",
+                ["render", str(fx["bvh"]), "-o", "r.png", "--size", "64x48", "--sheet", value],
+                ["r.png"],
+                image_ok("r.png"),
+            )
+        )
     for value in NUMERIC_EXTREMES:
-        add(Case("render", "numeric extreme", ["render", str(fx["bvh"]), "-o", "r.gif", "--size", "32x32", "--fps", value], ["r.gif"], prefix_ok("r.gif", b"GIF")))
-    add(Case("render", "listed", ["render", str(fx["bvh"]), "-o", "r.png", "--size", "8192x8192", "--sheet", "50"], ["r.png"], image_ok("r.png")))
+        add(
+            Case(
+                "render",
+                "numeric extreme",
+                ["render", str(fx["bvh"]), "-o", "r.gif", "--size", "32x32", "--fps", value],
+                ["r.gif"],
+                prefix_ok("r.gif", b"GIF"),
+            )
+        )
+    add(
+        Case(
+            "render",
+            "listed",
+            ["render", str(fx["bvh"]), "-o", "r.png", "--size", "8192x8192", "--sheet", "50"],
+            ["r.png"],
+            image_ok("r.png"),
+        )
+    )
     for ident in ("abc", "999", "0"):
-        add(Case("render", "wrong kind", ["render", ident, "--db", db, "-o", "r.png", "--size", "64x48"], ["r.png"], image_ok("r.png"), note=f"id {ident}"))
-    add(Case("render", "wrong kind", ["render", str(fx["bvh"]), "-o", "r.txt"], ["r.txt"], allow_success=False))
-    add(Case("render", "wrong kind", ["render", str(fx["model"]), "-o", "r.png", "--size", "64x48", "--animation", "nope"], ["r.png"], image_ok("r.png")))
-    add(Case("render", "folder for file", ["render", str(fx["bvh"]), "-o", "r.png", "--size", "64x48"], ["r.png"], setup=_mkdir("r.png")))
-    add(Case("render", "read-only target", ["render", str(fx["bvh"]), "-o", "/proc/r.png", "--size", "64x48"]))
+        add(
+            Case(
+                "render",
+                "wrong kind",
+                ["render", ident, "--db", db, "-o", "r.png", "--size", "64x48"],
+                ["r.png"],
+                image_ok("r.png"),
+                note=f"id {ident}",
+            )
+        )
+    add(
+        Case(
+            "render",
+            "wrong kind",
+            ["render", str(fx["bvh"]), "-o", "r.txt"],
+            ["r.txt"],
+            allow_success=False,
+        )
+    )
+    add(
+        Case(
+            "render",
+            "wrong kind",
+            ["render", str(fx["model"]), "-o", "r.png", "--size", "64x48", "--animation", "nope"],
+            ["r.png"],
+            image_ok("r.png"),
+        )
+    )
+    add(
+        Case(
+            "render",
+            "folder for file",
+            ["render", str(fx["bvh"]), "-o", "r.png", "--size", "64x48"],
+            ["r.png"],
+            setup=_mkdir("r.png"),
+        )
+    )
+    add(
+        Case(
+            "render",
+            "read-only target",
+            ["render", str(fx["bvh"]), "-o", "/proc/r.png", "--size", "64x48"],
+        )
+    )
     for sig, after in ((signal.SIGTERM, 2.0), (signal.SIGINT, 2.0), (signal.SIGTERM, 4.0)):
-        add(Case("render", "signal", ["render", str(fx["bvh"]), "-o", "r.mp4", "--size", "320x240"], ["r.mp4"], frames_ok("r.mp4"), setup=_earlier("r.mp4", fx["video"]), signal_after=after, signum=sig))
+        add(
+            Case(
+                "render",
+                "signal",
+                ["render", str(fx["bvh"]), "-o", "r.mp4", "--size", "320x240"],
+                ["r.mp4"],
+                frames_ok("r.mp4"),
+                setup=_earlier("r.mp4", fx["video"]),
+                signal_after=after,
+                signum=sig,
+            )
+        )
 
     # ------------------------------------------------------------------ eval
     for kind, label, path in bad_bvh[:2] + bad_bvh[11:14] + bad_bvh[-2:]:
-        add(Case("eval occlusion", kind, ["eval", "occlusion", "--motions", path, "--frames", "2", "--triples", "1"], valid=nothing, note=label))
+        add(
+            Case(
+                "eval occlusion",
+                kind,
+                ["eval", "occlusion", "--motions", path, "--frames", "2", "--triples", "1"],
+                valid=nothing,
+                note=label,
+            )
+        )
     for option in ("--frames", "--triples", "--seed"):
         for value in ("0", "-1", "abc", "99999999999999999999"):
-            add(Case("eval occlusion", "numeric extreme", ["eval", "occlusion", "--motions", str(fx["bvh"]), "--frames", "2", "--triples", "1", option, value], valid=nothing))
+            add(
+                Case(
+                    "eval occlusion",
+                    "numeric extreme",
+                    [
+                        "eval",
+                        "occlusion",
+                        "--motions",
+                        str(fx["bvh"]),
+                        "--frames",
+                        "2",
+                        "--triples",
+                        "1",
+                        option,
+                        value,
+                    ],
+                    valid=nothing,
+                )
+            )
     for value in ("a,b", "-1,1", "nan,1", "1,2,3", "inf,0"):
-        add(Case("eval occlusion", "numeric extreme", ["eval", "occlusion", "--motions", str(fx["bvh"]), "--noise", value]))
-    add(Case("eval occlusion", "wrong kind", ["eval", "occlusion", "--motions", str(fx["bvh"]), "--frames", "2", "--plot", "o.txt"], ["o.txt"], allow_success=False))
-    for option, value in (("--frames", "0"), ("--frames", "-1"), ("--frames", "99999999999"), ("--hidden", "a"), ("--hidden", "-1"), ("--hidden", "99"), ("--seed", "-1")):
-        add(Case("eval tracking", "numeric extreme", ["eval", "tracking", str(fx["bvh"]), option, value]))
+        add(
+            Case(
+                "eval occlusion",
+                "numeric extreme",
+                ["eval", "occlusion", "--motions", str(fx["bvh"]), "--noise", value],
+            )
+        )
+    add(
+        Case(
+            "eval occlusion",
+            "wrong kind",
+            ["eval", "occlusion", "--motions", str(fx["bvh"]), "--frames", "2", "--plot", "o.txt"],
+            ["o.txt"],
+            allow_success=False,
+        )
+    )
+    for option, value in (
+        ("--frames", "0"),
+        ("--frames", "-1"),
+        ("--frames", "99999999999"),
+        ("--hidden", "a"),
+        ("--hidden", "-1"),
+        ("--hidden", "99"),
+        ("--seed", "-1"),
+    ):
+        add(
+            Case(
+                "eval tracking",
+                "numeric extreme",
+                ["eval", "tracking", str(fx["bvh"]), option, value],
+            )
+        )
     for kind, label, path in bad_bvh[:1] + bad_bvh[-2:]:
-        add(Case("eval tracking", kind, ["eval", "tracking", path, "--frames", "1", "--hidden", "0"], note=label))
-    for option, value in (("--repeats", "0"), ("--repeats", "-1"), ("--repeats", "99999999999999999999"), ("--max-clips", "0"), ("--max-clips", "-1"), ("--seed", "-1"), ("--classes", "nope"), ("--variant", "nope")):
-        add(Case("eval retrieval", "numeric extreme" if option != "--classes" and option != "--variant" else "wrong kind", ["eval", "retrieval", "--db", db, option, value]))
+        add(
+            Case(
+                "eval tracking",
+                kind,
+                ["eval", "tracking", path, "--frames", "1", "--hidden", "0"],
+                note=label,
+            )
+        )
+    for option, value in (
+        ("--repeats", "0"),
+        ("--repeats", "-1"),
+        ("--repeats", "99999999999999999999"),
+        ("--max-clips", "0"),
+        ("--max-clips", "-1"),
+        ("--seed", "-1"),
+        ("--classes", "nope"),
+        ("--variant", "nope"),
+    ):
+        add(
+            Case(
+                "eval retrieval",
+                "numeric extreme"
+                if option != "--classes" and option != "--variant"
+                else "wrong kind",
+                ["eval", "retrieval", "--db", db, option, value],
+            )
+        )
     for kind_c in corruptions[:3]:
-        add(Case("eval retrieval", "byte mutation", ["eval", "retrieval", "--db", "db"], setup=_corrupt_db(kind_c, fx["db"]), note=kind_c, expect_failure=True))
-    add(Case("eval retrieval", "wrong kind", ["eval", "retrieval", "--db", db, "--plot", "o.txt"], ["o.txt"], allow_success=False))
+        add(
+            Case(
+                "eval retrieval",
+                "byte mutation",
+                ["eval", "retrieval", "--db", "db"],
+                setup=_corrupt_db(kind_c, fx["db"]),
+                note=kind_c,
+                expect_failure=True,
+            )
+        )
+    add(
+        Case(
+            "eval retrieval",
+            "wrong kind",
+            ["eval", "retrieval", "--db", db, "--plot", "o.txt"],
+            ["o.txt"],
+            allow_success=False,
+        )
+    )
 
     # ------------------------------------------------------------------ the listed cases
     nonutf8 = next(p for k, lbl, p in bad_track if lbl == "a stray 0xff byte")
@@ -730,23 +1842,97 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         ("search", ["search", zero_bvh, "--db", db], [], True),
         ("simulate", ["simulate", zero_bvh, "-o", "v.y4m"], ["v.y4m"], True),
         ("render", ["render", zero_bvh, "-o", "r.png"], ["r.png"], True),
-        ("detect", ["detect", str(fx["image"]), "--dict", "4x4_50", "--calib", plain, "--marker-size", "0.03"], [], True),
-        ("detect", ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.xyz"], ["o.xyz"], True),
+        (
+            "detect",
+            [
+                "detect",
+                str(fx["image"]),
+                "--dict",
+                "4x4_50",
+                "--calib",
+                plain,
+                "--marker-size",
+                "0.03",
+            ],
+            [],
+            True,
+        ),
+        (
+            "detect",
+            ["detect", str(fx["image"]), "--dict", "4x4_50", "--overlay", "o.xyz"],
+            ["o.xyz"],
+            True,
+        ),
         ("search", ["search", times, "--db", db, "--mode", "continuous"], [], True),
-        ("convert", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", "1e9"], ["out.bvh"], True),
-        ("convert", ["convert", str(fx["bvh"]), "-o", "out.bvh", "--precision", "100000"], ["out.bvh"], True),
-        ("detect", ["detect", str(fx["image"]), "--dict", "4x4_50", "--upsample", "1000"], [], True),
-        ("render", ["render", str(fx["bvh"]), "-o", "r.png", "--size", "8192x8192"], ["r.png"], False),
-        ("rig calibrate", ["rig", "calibrate", str(fx["track"]), "--rig", "lamp-4", "-o", "cal.yaml"], ["cal.yaml"], True),
+        (
+            "convert",
+            ["convert", str(fx["bvh"]), "-o", "out.bvh", "--fps", "1e9"],
+            ["out.bvh"],
+            True,
+        ),
+        (
+            "convert",
+            ["convert", str(fx["bvh"]), "-o", "out.bvh", "--precision", "100000"],
+            ["out.bvh"],
+            True,
+        ),
+        (
+            "detect",
+            ["detect", str(fx["image"]), "--dict", "4x4_50", "--upsample", "1000"],
+            [],
+            True,
+        ),
+        (
+            "render",
+            ["render", str(fx["bvh"]), "-o", "r.png", "--size", "8192x8192"],
+            ["r.png"],
+            False,
+        ),
+        (
+            "rig calibrate",
+            ["rig", "calibrate", str(fx["track"]), "--rig", "lamp-4", "-o", "cal.yaml"],
+            ["cal.yaml"],
+            True,
+        ),
         ("search", ["search", other_rig, "--db", db], [], True),
-        ("simulate", ["simulate", str(fx["bvh"]), "-o", "out.avi", "--frames", "2", "--size", "96x64"], ["out.avi"], True),
-        ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--keyframes", "10000", "--size", "96x64"], ["v.y4m"], True),
+        (
+            "simulate",
+            ["simulate", str(fx["bvh"]), "-o", "out.avi", "--frames", "2", "--size", "96x64"],
+            ["out.avi"],
+            True,
+        ),
+        (
+            "simulate",
+            ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--keyframes", "10000", "--size", "96x64"],
+            ["v.y4m"],
+            True,
+        ),
         ("info", ["info", str(mut)], [], True),
     ]
     for command, args, outputs, must_fail in listed:
         valid = image_ok(outputs[0]) if outputs and outputs[0].endswith(".png") else None
-        add(Case(command, "listed", args, outputs, valid, allow_success=not must_fail, expect_failure=must_fail))
-    add(Case("simulate", "listed", ["simulate", str(fx["bvh"]), "-o", "frames", "--frames", "2", "--size", "96x64"], ["frames"], _only_frames(2), setup=_mkdir("frames", tuple(f"frame_{k:05d}.png" for k in range(6))), note="stale frames replaced"))
+        add(
+            Case(
+                command,
+                "listed",
+                args,
+                outputs,
+                valid,
+                allow_success=not must_fail,
+                expect_failure=must_fail,
+            )
+        )
+    add(
+        Case(
+            "simulate",
+            "listed",
+            ["simulate", str(fx["bvh"]), "-o", "frames", "--frames", "2", "--size", "96x64"],
+            ["frames"],
+            _only_frames(2),
+            setup=_mkdir("frames", tuple(f"frame_{k:05d}.png" for k in range(6))),
+            note="stale frames replaced",
+        )
+    )
     return cases
 
 
@@ -757,3 +1943,28 @@ def _only_frames(n: int) -> Validator:
         return None if names == expected else f"frames holds {names[:8]}"
 
     return check
+
+
+#: Cases kept per command and kind in ``make test`` (all of ``listed`` and ``signal``; more
+#: of the cheap numeric extremes, which the parser refuses): the whole table takes a few
+#: minutes on 2 cores. ``tests/fuzz_cli/run.py --all`` runs every generated case.
+PER_KIND = 3
+PER_NUMERIC_KIND = 8
+
+
+def select_cases(
+    cases: list[Case], per_kind: int = PER_KIND, per_numeric: int = PER_NUMERIC_KIND
+) -> list[Case]:
+    """At most ``per_kind`` cases of each (command, kind), spread evenly over its list."""
+    groups: dict[tuple[str, str], list[Case]] = {}
+    for case in cases:
+        groups.setdefault((case.command, case.kind), []).append(case)
+    keep: set[int] = set()
+    for (_, kind), members in groups.items():
+        cap = per_numeric if kind == "numeric extreme" else per_kind
+        if kind in ("listed", "signal") or len(members) <= cap:
+            keep.update(id(c) for c in members)
+            continue
+        picks = np.unique(np.round(np.linspace(0, len(members) - 1, cap)).astype(int))
+        keep.update(id(members[k]) for k in picks)
+    return [c for c in cases if id(c) in keep]

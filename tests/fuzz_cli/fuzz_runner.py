@@ -166,7 +166,14 @@ def run_case(case: Case, folder: Path, env: dict[str, str]) -> Outcome:
                 os.wait4(proc.pid, 0)
                 proc.returncode = -9
                 stderr = stderr_path.read_text(errors="replace")
-                return Outcome(case, -9, stderr, elapsed, 0, [f"hang: still running after {CASE_TIMEOUT:.0f} s"])
+                return Outcome(
+                    case,
+                    -9,
+                    stderr,
+                    elapsed,
+                    0,
+                    [f"hang: still running after {CASE_TIMEOUT:.0f} s"],
+                )
             time.sleep(0.02)
         proc.returncode = os.waitstatus_to_exitcode(status)
     seconds = time.monotonic() - start
@@ -199,19 +206,25 @@ def run_case(case: Case, folder: Path, env: dict[str, str]) -> Outcome:
     for name in case.outputs:
         now = _digest(folder / name)
         if code != 0 and now != earlier[name]:
+            # a signal after the output was renamed into place: it must be whole and valid
+            if interrupted and now is not None and case.valid is not None:
+                problem = case.valid(folder)
+                if problem:
+                    problems.append(f"interrupted, and the output is not whole: {problem}")
+                continue
             what = "an earlier output was changed" if earlier[name] else "a partial output was left"
             problems.append(f"{what}: {name}")
     left = _leftovers(folder, before)
     if left:
         problems.append(f"left behind: {', '.join(sorted(left)[:3])}")
     if peak > MEMORY_BOUND:
-        problems.append(f"peak memory {peak / 1024**2:.0f} MiB over {MEMORY_BOUND / 1024**2:.0f} MiB")
+        problems.append(
+            f"peak memory {peak / 1024**2:.0f} MiB over {MEMORY_BOUND / 1024**2:.0f} MiB"
+        )
     return Outcome(case, code, stderr, seconds, peak, problems)
 
 
-def run_cases(
-    cases: Sequence[Case], root: Path, data: Path, workers: int = 2
-) -> list[Outcome]:
+def run_cases(cases: Sequence[Case], root: Path, data: Path, workers: int = 2) -> list[Outcome]:
     """Run every case (``workers`` at a time), each in ``root/NNN``."""
     env = dict(os.environ)
     env["PUPPETCAP_DATA"] = str(data)
@@ -249,7 +262,11 @@ def table(outcomes: Sequence[Outcome]) -> str:
         n_all = sum(total[command, k] for k in kinds)
         lines.append(command.ljust(width) + "".join(cells) + f"{n_all:6d}")
     sums = [sum(total[c, k] for c in commands) for k in kinds]
-    lines.append("all".ljust(width) + "".join(str(s).rjust(c) for s, c in zip(sums, col, strict=True)) + f"{len(outcomes):6d}")
+    lines.append(
+        "all".ljust(width)
+        + "".join(str(s).rjust(c) for s, c in zip(sums, col, strict=True))
+        + f"{len(outcomes):6d}"
+    )
     n_ok = sum(o.ok for o in outcomes)
     lines.append(f"{n_ok} of {len(outcomes)} cases kept the invariant")
     return "\n".join(lines)

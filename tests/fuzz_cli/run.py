@@ -1,7 +1,8 @@
 """Run the CLI fuzz harness on its own and print its table.
 
-``.venv/bin/python tests/fuzz_cli/run.py [--only TEXT] [--workers N] [--keep DIR]``
-(the same cases as ``tests/fuzz_cli/test_fuzz_cli.py`` in ``make test``).
+``.venv/bin/python tests/fuzz_cli/run.py [--all] [--only TEXT] [--workers N] [--keep DIR]``
+(the same cases as ``tests/fuzz_cli/test_fuzz_cli.py`` in ``make test``; ``--all``: every
+generated case, about twice as many).
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from fuzz_cases import build_cases  # noqa: E402
-from fuzz_fixtures import make_fixtures  # noqa: E402
-from fuzz_runner import failures, run_cases, table  # noqa: E402
+from fuzz_cases import build_cases
+from fuzz_fixtures import make_fixtures
+from fuzz_runner import failures, run_cases, table
 
-from puppetcap.paths import resolve_data_dir  # noqa: E402
+from puppetcap.paths import resolve_data_dir
 
 
 def main() -> int:
@@ -26,6 +27,9 @@ def main() -> int:
     parser.add_argument("--only", default=None, help="run cases whose command or kind has this")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--keep", type=Path, default=None, help="work in this folder (kept)")
+    parser.add_argument(
+        "--all", action="store_true", help="every generated case, not the make-test selection"
+    )
     args = parser.parse_args()
     data = resolve_data_dir()
     start = time.monotonic()
@@ -34,8 +38,12 @@ def main() -> int:
         root.mkdir(parents=True, exist_ok=True)
         fx = make_fixtures(data, root / "fx")
         cases = build_cases(fx, root / "inputs")
+        if not args.all:
+            cases = select_cases(cases)
         if args.only:
-            cases = [c for c in cases if args.only in f"{c.command} / {c.kind} / {' '.join(c.args)}"]
+            cases = [
+                c for c in cases if args.only in f"{c.command} / {c.kind} / {' '.join(c.args)}"
+            ]
         made = time.monotonic()
         outcomes = run_cases(cases, root / "cases", data, workers=args.workers)
     done = time.monotonic()

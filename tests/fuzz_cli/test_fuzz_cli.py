@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from fuzz_cases import build_cases
+from fuzz_cases import build_cases, select_cases
 from fuzz_fixtures import make_fixtures
 from fuzz_runner import failures, run_cases, table
 
@@ -24,7 +24,7 @@ MIN_CASES = 300
 def test_every_bad_input_gets_one_line_and_exit_2(data_dir: Path, tmp_path: Path) -> None:
     start = time.monotonic()
     fx = make_fixtures(data_dir, tmp_path / "fx")
-    cases = build_cases(fx, tmp_path / "inputs")
+    cases = select_cases(build_cases(fx, tmp_path / "inputs"))
     assert len(cases) >= MIN_CASES
     commands = {c.command for c in cases}
     for command in (

@@ -169,6 +169,7 @@ def _detect(args: argparse.Namespace) -> int:
     from puppetcap.capture.ippe import marker_pose_candidates
     from puppetcap.capture.overlay import draw_detections
     from puppetcap.io_utils import check_output_suffix, prepare_output
+    from puppetcap.native import native_stderr_silenced
     from puppetcap.options import check_allocation
     from puppetcap.textio import check_input_file
 
@@ -178,7 +179,8 @@ def _detect(args: argparse.Namespace) -> int:
         check_output_suffix(args.overlay, IMAGE_SUFFIXES, "an --overlay image")
         prepare_output(args.overlay)
     try:
-        image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+        with native_stderr_silenced():
+            image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     except cv2.error:
         image = None
     if image is None:

@@ -87,6 +87,8 @@ def _markers(args: argparse.Namespace) -> int:
 def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
     import cv2
 
+    from puppetcap.native import native_stderr_silenced
+
     if directory.is_file():
         raise CaptureError("is a file; expected a folder of board images", path=directory)
     if not directory.is_dir():
@@ -99,7 +101,8 @@ def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
     if not files:
         raise CaptureError("no images (.png, .jpg, ...) in the directory", path=directory)
     for file in files:
-        image = cv2.imread(str(file), cv2.IMREAD_GRAYSCALE)
+        with native_stderr_silenced():
+            image = cv2.imread(str(file), cv2.IMREAD_GRAYSCALE)
         if image is None:
             raise CaptureError("cannot be read as an image", path=file)
         yield image

@@ -15,10 +15,11 @@ from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.overlay import draw_tracked_frame
 from puppetcap.capture.trackfile import track_frame, write_tracked
 from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.io_utils import check_output_suffix, prepare_output
 from puppetcap.pose.track import TrackFrame
 from puppetcap.progress import Progress
 from puppetcap.rig.model import Rig, load_rig
-from puppetcap.sim.video import FrameWriter, read_frames, video_fps
+from puppetcap.sim.video import FrameWriter, check_frame_output, read_frames, video_fps
 
 _err = Console(stderr=True)
 
@@ -32,6 +33,10 @@ def run_track(args: argparse.Namespace) -> int:
     """Run the ``track`` command (arguments already checked for VIDEO xor --camera)."""
     from puppetcap.capture.cli import camera_for
 
+    check_output_suffix(args.output, (".json",), "a track file")
+    prepare_output(args.output)
+    if args.preview is not None:
+        check_frame_output(args.preview)
     rig = load_rig(args.rig)
     if args.camera is not None:
         return _track_live(args, rig)
@@ -41,7 +46,8 @@ def run_track(args: argparse.Namespace) -> int:
     if first is None:
         raise CaptureError("no frames", path=args.video)
     height, width = first.shape[:2]
-    camera = camera_for(args.calib, width, height)
+    # the default-camera notice comes with the summary: bad input stays one line
+    camera = camera_for(args.calib, width, height, quiet=True)
     tracker = MarkerTracker(
         rig, camera, smooth=not args.keyframes, fps=fps, use_prior=not args.keyframes
     )
@@ -70,6 +76,8 @@ def run_track(args: argparse.Namespace) -> int:
             preview.__exit__(None, None, None)
     write_tracked(args.output, rig, camera, fps, results)
     seen = sum(len(r.markers) for r in results)
+    if args.calib is None:
+        camera_for(None, width, height)
     _err.print(
         f"{len(results)} frames, {seen / max(len(results), 1):.1f} markers per frame "
         f"-> {args.output}"

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 
 from puppetcap.data.errors import DataError
+from puppetcap.options import float_option, int_option
 
 if TYPE_CHECKING:
     from puppetcap.cli import CommandGroups
@@ -56,9 +57,17 @@ def _cmu_arguments(cmu: argparse.ArgumentParser) -> None:
         default=None,
         help="trial index text (default: DATA/cmu/cmu-mocap-index-text.txt, else downloaded)",
     )
-    cmu.add_argument("--timeout", type=float, default=30.0, help="seconds per connect/read")
     cmu.add_argument(
-        "--retries", type=int, default=3, help="resumes of a dropped download (default 3)"
+        "--timeout",
+        type=float_option(0.0, 3600.0, low_open=True),
+        default=30.0,
+        help="seconds per connect/read (up to 3600)",
+    )
+    cmu.add_argument(
+        "--retries",
+        type=int_option(0, 100),
+        default=3,
+        help="resumes of a dropped download (default 3, at most 100)",
     )
 
 

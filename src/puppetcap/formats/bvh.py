@@ -105,6 +105,10 @@ COMPILED_AFTER_BYTES = 256 * 1024 * 1024
 #: goes to :func:`numpy.loadtxt` as a whole.
 _MAX_SLOW_NUMBERS = 4096
 
+#: Shortest and longest ``Frame Time`` a file may give (seconds): 1 MHz to one frame an hour.
+MIN_FRAME_TIME = 1e-6
+MAX_FRAME_TIME = 3600.0
+
 
 class _CompiledReader:
     """Whether this process uses the compiled reader yet, and how much it has read."""
@@ -843,8 +847,12 @@ def _parse_motion_header(
     match = _FRAME_TIME.fullmatch(lines[i].strip())
     value = "" if match is None else match["value"]
     frame_time = None if match is None else _finite_number(value)
-    if frame_time is None or not frame_time > 0:
-        expected = "'Frame Time:' and a value" if match is None else "a positive frame time"
+    if frame_time is None or not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        expected = (
+            "'Frame Time:' and a value"
+            if match is None
+            else f"a frame time from {MIN_FRAME_TIME:g} to {MAX_FRAME_TIME:g} s"
+        )
         raise _error(where, i + 1, expected, lines[i].strip() if match is None else value)
     return n_frames, frame_time, i + 1
 

@@ -20,6 +20,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.options import int_option
 from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
@@ -47,7 +48,7 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
 
     remove = db.add_parser("remove", help="remove motions from a database by id")
     remove.add_argument("db", metavar="DB", type=Path)
-    remove.add_argument("ids", nargs="+", type=int, metavar="ID")
+    remove.add_argument("ids", nargs="+", type=int_option(0, 2**63 - 1), metavar="ID")
     remove.set_defaults(handler=run_remove)
 
     info = db.add_parser("info", help="summarise a motion database")

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.errors import PuppetcapError
-from puppetcap.io_utils import install_termination_handler
+from puppetcap.io_utils import hold_signals, install_termination_handler, release_signals
 
 
 def _umask() -> int:
@@ -410,26 +410,37 @@ def _new_generation(path: Path) -> Iterator[Path]:
             raise MotionDbError("exists and is a file; not overwriting it", path=path)
         if path.exists() and any(path.iterdir()):
             raise MotionDbError("exists and is not a motion database; not overwriting", path=path)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-            os.chmod(root, 0o777 & ~_umask())
-        except OSError as exc:
-            raise MotionDbError(f"cannot write: {exc.strerror or exc}", path=path) from None
         number = 1
     else:
-        root = path
         live = _live_generation(path).name
         number = _generation_number(path) + 1
         _remove_stale(path, live)
-    gen = root / f"gen-{number:06d}"
+    created: Path | None = None
+    # signals wait while a temporary folder is made (so none is left unowned) and while
+    # the new generation goes live
+    held = hold_signals()
     try:
         try:
+            if fresh:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                root = Path(
+                    tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+                )
+                created = root
+                os.chmod(root, 0o777 & ~_umask())
+            else:
+                root = path
+            gen = root / f"gen-{number:06d}"
             gen.mkdir()
+            if not fresh:
+                created = gen
         except OSError as exc:
             raise MotionDbError(f"cannot write: {exc.strerror or exc}", path=path) from None
+        release_signals(held)
+        held = False
         yield gen
         _seal(gen)
+        held = hold_signals()
         link_tmp = root / f".{CURRENT_LINK}.{number}.tmp"
         link_tmp.unlink(missing_ok=True)
         os.symlink(gen.name, link_tmp)
@@ -443,8 +454,11 @@ def _new_generation(path: Path) -> Iterator[Path]:
                 if old.name != gen.name:
                     shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(root if fresh else gen, ignore_errors=True)
+        if created is not None:
+            shutil.rmtree(created, ignore_errors=True)
         raise
+    finally:
+        release_signals(held)
 
 
 def _write_meta(

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.table import Table
 
+from puppetcap.options import int_option, seed_option
 from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
@@ -37,16 +38,17 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     p.add_argument("--noise", default="1,1", metavar="MM,DEG",
                    help="marker noise at frontal view: position mm, rotation deg (default 1,1;"
                    " grows as 1/cos of the viewing angle, at most 5x; 0 for none)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="random seed (noise, sampled triples)")
-    p.add_argument("--frames", type=int, default=20, metavar="N",
+    p.add_argument("--seed", type=seed_option, default=0,
+                   help="random seed (noise, sampled triples)")  # fmt: skip
+    p.add_argument("--frames", type=int_option(1, 10000), default=20, metavar="N",
                    help="frames per motion, evenly spaced (default 20)")  # fmt: skip
-    p.add_argument("--triples", type=int, default=20, metavar="N",
+    p.add_argument("--triples", type=int_option(1, 10000), default=20, metavar="N",
                    help="random hidden triples per frame (default 20)")  # fmt: skip
     p.add_argument("--continuous", action="store_true",
                    help="consecutive frames through the tracker (prior from recent frames, "
                    "predicted joints) instead of independent keyframes")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.add_argument("--plot", metavar="PNG", default=None,
+    p.add_argument("--plot", metavar="PNG", default=None, type=Path,
                    help="also draw median / 95th percentile per hidden count")  # fmt: skip
     p.set_defaults(handler=_occlusion)
 
@@ -109,12 +111,17 @@ def _plot(rows: list[OcclusionRow], path: str) -> None:
 
 
 def _occlusion(args: argparse.Namespace) -> int:
-    from puppetcap.formats.io import find_motion_files, load_motion
+    from puppetcap.formats.io import find_motion_files, load_motion, require_frames
     from puppetcap.pose.evaluate import evaluate_occlusion
     from puppetcap.pose.solver import PoseError
     from puppetcap.rig.model import load_rig
 
     noise = parse_noise(args.noise)
+    if args.plot is not None:
+        from puppetcap.io_utils import check_output_suffix, prepare_output
+
+        check_output_suffix(args.plot, (".png",), "a PNG plot")
+        prepare_output(args.plot)
     if args.frames < 1 or args.triples < 1:
         raise PoseError("--frames and --triples: expected positive integers")
     rig = load_rig(args.rig)
@@ -126,7 +133,7 @@ def _occlusion(args: argparse.Namespace) -> int:
         task = progress.add_task("loading motions", total=len(files))
         motions = []
         for f in files:
-            motions.append(load_motion(f))
+            motions.append(require_frames(load_motion(f), f, 1, "to pose the rig"))
             progress.advance(task)
         solve = progress.add_task("solving", total=len(motions))
         rows = evaluate_occlusion(

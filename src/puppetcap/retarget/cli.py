@@ -17,6 +17,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from puppetcap.options import float_option
 from puppetcap.retarget.errors import RetargetError
 
 OUTPUT_SUFFIXES = (".glb", ".gltf", ".bvh")
@@ -67,7 +68,12 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         default=None,
         help="time-warp the motion to the tempo of a puppet track (DTW)",
     )
-    parser.add_argument("--fps", type=float, default=None, help="output frame rate (frames/s)")
+    parser.add_argument(
+        "--fps",
+        type=float_option(0.0, 1000.0, low_open=True),
+        default=None,
+        help="output frame rate (frames/s, up to 1000)",
+    )
     parser.add_argument("--name", default=None, help="animation name in a glTF output")
     parser.add_argument("--no-ik", action="store_true", help="do not plant the feet")
     parser.set_defaults(handler=run_retarget)
@@ -89,8 +95,9 @@ def run_retarget(args: argparse.Namespace) -> int:
             path=args.output,
             token=args.output.suffix,
         )
-    if args.fps is not None and not args.fps > 0:
-        raise RetargetError(f"--fps must be positive, got {args.fps}", token="--fps")
+    from puppetcap.io_utils import prepare_output
+
+    prepare_output(args.output)
     target = load_target(args.to)
     if out_suffix in (".glb", ".gltf") and target.doc is None:
         raise RetargetError(

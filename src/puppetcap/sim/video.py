@@ -26,6 +26,7 @@ from puppetcap.io_utils import (
     check_output_folder,
     prepare_output,
 )
+from puppetcap.native import native_stderr_silenced
 from puppetcap.options import check_allocation
 
 #: Video file suffixes :class:`FrameWriter` writes; any other name is a folder of PNGs.
@@ -217,7 +218,8 @@ def read_frames(path: str | Path) -> Iterator[Frame]:
         if not files:
             raise VideoError("directory holds no .png or .jpg frames", path=path)
         for file in files:
-            image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+            with native_stderr_silenced():
+                image = cv2.imread(str(file), cv2.IMREAD_COLOR)
             if image is None:
                 raise VideoError("cannot be read as an image", path=file)
             yield image
@@ -225,7 +227,8 @@ def read_frames(path: str | Path) -> Iterator[Frame]:
     if path.suffix.lower() == ".y4m":
         yield from _read_y4m(path)
         return
-    capture = cv2.VideoCapture(str(path))
+    with native_stderr_silenced():
+        capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise VideoError("cannot be opened as a video", path=path)
     count = 0
