@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from fuzz_cases import build_cases
+from fuzz_cases import build_cases, select_cases
 from fuzz_fixtures import make_fixtures
 from fuzz_runner import failures, run_cases, table
 
