@@ -183,6 +183,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         PermissionError,
     ) as exc:
         return _error(_os_error(exc))
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        return _error(_os_error(exc))
     except MemoryError:
         return _error(
             "puppetcap: ran out of memory (bound on one allocation: "

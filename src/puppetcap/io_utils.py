@@ -73,7 +73,7 @@ def _reason(exc: OSError) -> str:
 
 
 def check_output_suffix(path: str | Path, suffixes: Iterable[str], what: str = "output") -> Path:
-    """``path``, if its extension (case-insensitive) is one of ``suffixes``.
+    """Return ``path`` if its extension (case-insensitive) is one of ``suffixes``.
 
     Raises
     ------
@@ -92,7 +92,7 @@ def check_output_suffix(path: str | Path, suffixes: Iterable[str], what: str = "
 
 
 def prepare_output(path: str | Path) -> Path:
-    """``path`` checked as a file to write: not a folder, its folder made if missing.
+    """Check ``path`` as a file to write: not a folder, its folder made if missing.
 
     Raises
     ------
@@ -100,6 +100,13 @@ def prepare_output(path: str | Path) -> Path:
         Naming ``path``.
     """
     target = Path(path)
+    try:
+        return _checked_output(target)
+    except OSError as exc:  # a name too long, a loop of links...
+        raise OutputError(f"cannot write: {_reason(exc)}", path=target) from None
+
+
+def _checked_output(target: Path) -> Path:
     if target.name in ("", ".", ".."):
         raise OutputError("expected a file name to write, found a folder", path=target)
     if target.is_dir():
@@ -117,7 +124,7 @@ def prepare_output(path: str | Path) -> Path:
 
 
 def _own_error(exc: BaseException, temporaries: Iterable[Path]) -> bool:
-    """True if ``exc`` is an OSError about writing the temporary output (or about nothing)."""
+    """Tell whether ``exc`` is an OSError about writing the temporary output (or nothing)."""
     if not isinstance(exc, OSError) or isinstance(exc, PuppetcapError):
         return False
     if exc.filename is None:
@@ -144,7 +151,7 @@ _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def hold_signals() -> bool:
-    """Hold SIGINT and SIGTERM back (main thread); True if they were held."""
+    """Hold SIGINT and SIGTERM back (main thread); return True if they were held."""
     if threading.current_thread() is not threading.main_thread():
         return False
     signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
@@ -228,7 +235,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_path(
     path: str | Path, suffixes: Iterable[str] | None = None, *, what: str = "output"
 ) -> Iterator[Path]:
-    """A temporary path beside ``path`` for writers that take a file name (OpenCV, imageio).
+    """Give a temporary path beside ``path`` for writers that take a name (OpenCV, imageio).
 
     The temporary name keeps ``path``'s suffix so format detection works. It is renamed to
     ``path`` when the block exits without an exception and deleted otherwise (also on
@@ -281,7 +288,7 @@ def atomic_path(
 
 
 def _folder_is_replaceable(folder: Path, owned: tuple[str, ...]) -> str | None:
-    """None if every entry of ``folder`` matches ``owned``; else the first that does not."""
+    """Return None if every entry of ``folder`` matches ``owned``, else the first that does not."""
     for entry in sorted(folder.iterdir()):
         if entry.is_dir() or not any(fnmatch.fnmatch(entry.name, p) for p in owned):
             return entry.name
@@ -289,7 +296,7 @@ def _folder_is_replaceable(folder: Path, owned: tuple[str, ...]) -> str | None:
 
 
 def check_output_folder(path: str | Path, owned: Iterable[str]) -> Path:
-    """``path`` checked as a folder :func:`atomic_dir` may write (see there).
+    """Check ``path`` as a folder :func:`atomic_dir` may write (see there).
 
     Raises
     ------
@@ -315,7 +322,7 @@ def check_output_folder(path: str | Path, owned: Iterable[str]) -> Path:
 
 @contextlib.contextmanager
 def atomic_dir(path: str | Path, owned: Iterable[str]) -> Iterator[Path]:
-    """A temporary folder beside ``path``; on success it replaces ``path`` as a whole.
+    """Give a temporary folder beside ``path``; on success it replaces ``path`` as a whole.
 
     Parameters
     ----------

@@ -65,7 +65,7 @@ def _short(text: str) -> str:
 
 
 def check_int(value: object, name: str, low: int | None = None, high: int | None = None) -> int:
-    """``value`` as an int within ``[low, high]``.
+    """Return ``value`` as an int within ``[low, high]``.
 
     Raises
     ------
@@ -90,7 +90,7 @@ def check_float(
     *,
     low_open: bool = False,
 ) -> float:
-    """``value`` as a finite float within the bounds (``low`` excluded if ``low_open``).
+    """Return ``value`` as a finite float within the bounds (``low`` excluded if ``low_open``).
 
     Raises
     ------
@@ -116,7 +116,7 @@ def check_float(
 def int_option(
     low: int | None = None, high: int | None = None, name: str = "value"
 ) -> Callable[[str], int]:
-    """An argparse ``type`` for an integer option within ``[low, high]``."""
+    """Make an argparse ``type`` for an integer option within ``[low, high]``."""
 
     def parse(text: str) -> int:
         try:
@@ -142,7 +142,7 @@ def float_option(
     low_open: bool = False,
     name: str = "value",
 ) -> Callable[[str], float]:
-    """An argparse ``type`` for a finite number option within the bounds."""
+    """Make an argparse ``type`` for a finite number option within the bounds."""
 
     def parse(text: str) -> float:
         try:
@@ -167,7 +167,7 @@ seed_option = int_option(0, MAX_SEED, name="seed")
 def parse_size(
     text: str, name: str = "--size", low: int = 16, high: int = 8192, even: bool = False
 ) -> tuple[int, int]:
-    """``"640x480"`` as ``(640, 480)``, each side within ``[low, high]`` (and even).
+    """Parse ``"640x480"`` as ``(640, 480)``, each side within ``[low, high]`` (and even).
 
     Raises
     ------
@@ -190,7 +190,7 @@ def parse_size(
 
 
 def parse_bytes(text: str) -> int:
-    """``"512M"``, ``"2G"``, ``"1048576"`` as bytes.
+    """Parse ``"512M"``, ``"2G"``, ``"1048576"`` as bytes.
 
     Raises
     ------
@@ -206,7 +206,7 @@ def parse_bytes(text: str) -> int:
 
 
 def format_bytes(n_bytes: float) -> str:
-    """``2147483648`` as ``"2.0 GiB"``."""
+    """Format ``2147483648`` as ``"2.0 GiB"``."""
     value = float(n_bytes)
     for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
         if value < 1024 or unit == "TiB":
@@ -216,7 +216,7 @@ def format_bytes(n_bytes: float) -> str:
 
 
 def memory_limit() -> int:
-    """The bound on one estimated allocation, bytes (see the module docstring)."""
+    """Return the bound on one estimated allocation, bytes (see the module docstring)."""
     text = os.environ.get(MEMORY_LIMIT_ENV)
     limit = parse_bytes(text) if text else DEFAULT_MEMORY_LIMIT
     try:

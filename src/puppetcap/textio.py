@@ -32,7 +32,7 @@ class TextInputError(PuppetcapError, ValueError):
 
 
 def input_error(path: str | Path, exc: OSError, what: str) -> TextInputError:
-    """One line for an ``OSError`` met opening ``path`` as ``what``."""
+    """Make one line of an ``OSError`` met opening ``path`` as ``what``."""
     if isinstance(exc, IsADirectoryError) or Path(path).is_dir():
         return TextInputError(f"is a folder; expected {what}", path=path)
     if isinstance(exc, FileNotFoundError):
@@ -46,7 +46,7 @@ def input_error(path: str | Path, exc: OSError, what: str) -> TextInputError:
 
 
 def check_input_file(path: str | Path, what: str) -> Path:
-    """``path`` as a Path, if it names a readable regular file.
+    """Return ``path`` as a Path, if it names a readable regular file.
 
     Raises
     ------
@@ -68,7 +68,7 @@ def check_input_file(path: str | Path, what: str) -> Path:
 
 
 def read_bytes(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> bytes:
-    """The bytes of a regular file, at most ``max_bytes`` (see :func:`read_text`)."""
+    """Read the bytes of a regular file, at most ``max_bytes`` (see :func:`read_text`)."""
     p = check_input_file(path, what)
     size = p.stat().st_size
     if size > max_bytes:
@@ -85,7 +85,7 @@ def read_bytes(path: str | Path, what: str, max_bytes: int = MAX_TEXT_BYTES) -> 
 
 
 def decode_text(data: bytes, path: str | Path, what: str) -> str:
-    """UTF-8 ``data`` as text (byte-order mark dropped); one line naming the first bad byte.
+    """Decode UTF-8 ``data`` (byte-order mark dropped); one line naming the first bad byte.
 
     Raises
     ------
@@ -113,7 +113,7 @@ def decode_text(data: bytes, path: str | Path, what: str) -> str:
 
 
 def read_text(path: str | Path, what: str = "a UTF-8 text file") -> str:
-    """A whole UTF-8 text file (see the module docstring).
+    """Read a whole UTF-8 text file (see the module docstring).
 
     Parameters
     ----------
@@ -129,7 +129,7 @@ def read_text(path: str | Path, what: str = "a UTF-8 text file") -> str:
 
 
 def parse_json(text: str, path: str | Path, what: str) -> Any:
-    """JSON ``text`` of ``path``; malformed content as one line with its line number."""
+    """Parse the JSON ``text`` of ``path``; malformed content is one line with its line."""
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
@@ -143,12 +143,12 @@ def parse_json(text: str, path: str | Path, what: str) -> Any:
 
 
 def read_json(path: str | Path, what: str = "a JSON file") -> Any:
-    """A JSON file's content (see :func:`read_text` and :func:`parse_json`)."""
+    """Read a JSON file's content (see :func:`read_text` and :func:`parse_json`)."""
     return parse_json(read_text(path, what), path, what)
 
 
 def parse_yaml(text: str, path: str | Path, what: str) -> Any:
-    """YAML ``text`` of ``path`` (safe loader); malformed content as one line."""
+    """Parse the YAML ``text`` of ``path`` (safe loader); malformed content is one line."""
     import yaml
 
     try:
@@ -167,11 +167,11 @@ def parse_yaml(text: str, path: str | Path, what: str) -> Any:
 
 
 def read_yaml(path: str | Path, what: str = "a YAML file") -> Any:
-    """A YAML file's content (see :func:`read_text` and :func:`parse_yaml`)."""
+    """Read a YAML file's content (see :func:`read_text` and :func:`parse_yaml`)."""
     return parse_yaml(read_text(path, what), path, what)
 
 
 def is_readable_file(path: str | Path) -> bool:
-    """True if ``path`` is a regular file this process may read."""
+    """Tell whether ``path`` is a regular file this process may read."""
     p = Path(path)
     return p.is_file() and os.access(p, os.R_OK)

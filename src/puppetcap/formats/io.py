@@ -127,7 +127,7 @@ def load_motion(
 def require_frames(
     motion: Motion, path: str | Path, at_least: int = 1, purpose: str = ""
 ) -> Motion:
-    """``motion`` itself if it has at least ``at_least`` frames and finite values.
+    """Return ``motion`` itself if it has at least ``at_least`` frames and finite values.
 
     Raises
     ------

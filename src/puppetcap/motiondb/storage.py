@@ -312,7 +312,7 @@ class MotionDb:
 
 
 def _file_checksum(path: Path) -> tuple[str, int]:
-    """CRC-32 (8 hex digits) and size of a file, read in chunks."""
+    """Return the CRC-32 (8 hex digits) and size of a file, read in chunks."""
     crc = 0
     size = 0
     with open(path, "rb") as handle:

@@ -51,7 +51,7 @@ RENDER_BYTES_PER_PIXEL = 160
 
 
 def preview_bytes(size: tuple[int, int], n_frames: int, suffix: str, sheet: int = 0) -> float:
-    """Estimated peak bytes of :func:`write_preview` (frame buffers, sheet, GIF frames).
+    """Estimate the peak bytes of :func:`write_preview` (frame buffers, sheet, GIF frames).
 
     Parameters
     ----------

@@ -488,7 +488,7 @@ class SearchEngine:
     def match_path(
         self, query: Query, variant: Variant, match: Match, joints: str | list[str] = "auto"
     ) -> tuple[ReferenceResult, np.ndarray, np.ndarray]:
-        """The warping path of a match :meth:`search` returned, for figures.
+        """Compute the warping path of a match :meth:`search` returned, for figures.
 
         Computed by the reference DTW (:mod:`puppetcap.retrieval.reference`) on exactly the
         features, weights and options :meth:`search` compared, with the path's end fixed

@@ -57,7 +57,7 @@ def _y4m_frame(frame: Frame) -> bytes:
 
 
 def check_frame_output(path: str | Path) -> Path:
-    """``path`` checked as a :class:`FrameWriter` output, before any frame is made.
+    """Check ``path`` as a :class:`FrameWriter` output, before any frame is made.
 
     Raises
     ------
