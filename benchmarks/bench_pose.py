@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from puppetcap.evaluation.occlusion import evaluate_occlusion
+from puppetcap.evaluation.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
 from puppetcap.formats.io import load_motion
 from puppetcap.paths import resolve_data_dir
 from puppetcap.pose import PoseTracker, solve_pose, solve_poses
-from puppetcap.pose.evaluate import evaluate_occlusion
-from puppetcap.pose.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
 from puppetcap.rig import load_rig, rig_pose_from_motion
 
 CLIPS = (

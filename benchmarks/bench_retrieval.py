@@ -33,12 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
+from puppetcap.evaluation.retrieval import synthesise_input
 from puppetcap.motiondb.build import build_database
 from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.paths import resolve_data_dir
 from puppetcap.retrieval.dtw import ENVELOPE_BLOCK, FINE_BLOCK, DtwOptions, prepare_query
 from puppetcap.retrieval.dtw import _dtw_kernel as dtw_kernel
-from puppetcap.retrieval.evaluate import synthesise_input
 from puppetcap.retrieval.search import (
     DEFAULT_VARIANT,
     VARIANTS,

@@ -21,11 +21,11 @@ import numpy as np
 
 from puppetcap.capture.detect import as_gray, detector_parameters
 from puppetcap.capture.dictionaries import get_dictionary
+from puppetcap.evaluation.retrieval import synthesise_input
+from puppetcap.evaluation.studio_input import DEFAULT_SETTINGS, studio_query
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.paths import resolve_data_dir
-from puppetcap.retrieval.evaluate import synthesise_input
-from puppetcap.retrieval.studio_input import DEFAULT_SETTINGS, studio_query
 from puppetcap.rig import load_rig
 from puppetcap.sim.studio import Studio
 

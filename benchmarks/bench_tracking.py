@@ -4,12 +4,12 @@ Frames: the virtual studio rendering CMU 10_04 (walk) and 10_01 (kick) with the
 humanoid-10 puppet at 640x480 and 1280x720 (rendered first, not timed). Timed on the same
 frames in the same run:
 
-- ``track``: :meth:`MarkerTracker.process` per frame (detection in crops around last
+- ``track``: :meth:`PuppetPipeline.process` per frame (detection in crops around last
   frame's markers with periodic full-frame search, both IPPE poses and their resolution,
   the pose stage's joint angles and occlusion handling), once with each corner
   refinement: ``edges`` (the default, line fits to the markers' edges) and ``subpix``
   (``cv2.cornerSubPix``, the tracker's refinement before edges);
-- its detection stage alone (``MarkerTracker.stage_seconds["detect"]``: crops, one
+- its detection stage alone (``PuppetPipeline.stage_seconds["detect"]``: crops, one
   detector call on the tiled crops or a full-frame search, corner refinement), and its
   other stages (``ippe``: both poses of every marker and the joint choice; ``filter``:
   One Euro smoothing; ``pose``: the pose stage), measured inside the same ``track`` run;
@@ -41,10 +41,11 @@ from puppetcap.capture.detect import (
     refine_corners_by_edges_batch,
     tracking_parameters,
 )
-from puppetcap.capture.evaluate import DEFAULT_CLIPS, evaluate_tracking
-from puppetcap.capture.tracking import MarkerTracker, refine_corners_subpix
+from puppetcap.capture.tracking import refine_corners_subpix
+from puppetcap.evaluation.tracking import DEFAULT_CLIPS, evaluate_tracking
 from puppetcap.formats.io import load_motion
 from puppetcap.paths import resolve_data_dir
+from puppetcap.pipeline import PuppetPipeline
 from puppetcap.rig import load_rig
 from puppetcap.sim.studio import Studio, StudioSettings
 
@@ -90,15 +91,15 @@ def _measure(rendered) -> dict[str, dict[str, float]]:
         found_t: dict[str, list[set[int]]] = {}
         for _ in range(REPEATS):
             for refinement in REFINEMENTS:
-                tracker = MarkerTracker(
+                tracker = PuppetPipeline(
                     rig, studio.camera, smooth=True, corner_refinement=refinement
                 )
                 found = []
                 start = time.perf_counter()
                 for g in grays:
                     frame = tracker.process(g)
-                    found.append({o.detection.marker_id for o in frame.observations})
-                    full[refinement].append(frame.full_search)
+                    found.append({o.detection.marker_id for o in frame.markers.observations})
+                    full[refinement].append(frame.markers.full_search)
                 track_times[refinement].append((time.perf_counter() - start) / len(grays))
                 for name, seconds in tracker.stage_seconds.items():
                     stages[refinement].setdefault(name, []).append(seconds / len(grays))

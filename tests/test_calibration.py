@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from puppetcap.cli import main
-from puppetcap.pose.synthetic import MarkerNoise, camera_in_front, observe, random_joint_rotations
-from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
+from puppetcap.evaluation.synthetic import (
+    MarkerNoise,
+    camera_in_front,
+    observe,
+    random_joint_rotations,
+)
+from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.rig import Rig, RigError, forward_kinematics, load_rig
 from puppetcap.rig.calibrate import calibrate_rig
 from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle

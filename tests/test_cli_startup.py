@@ -14,8 +14,9 @@ import sys
 
 import pytest
 
-from puppetcap.cli import CommandParser, build_parser
-from puppetcap.retrieval.evaluate import PROTOCOLS, VIAS
+from puppetcap.cli import build_parser
+from puppetcap.commands import CommandParser
+from puppetcap.evaluation.settings import PROTOCOLS, VIAS
 from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS
 
 #: Modules whose import costs far more than parsing: the numba and DTW kernels, SciPy,
@@ -101,7 +102,7 @@ def test_command_help_adds_no_heavy_module(command: list[str]) -> None:
 
 def test_search_options_are_added_when_the_command_is_used() -> None:
     light = ("puppetcap.retrieval.variants", "puppetcap.retrieval.search")
-    retrieval = (*light, "puppetcap.retrieval.evaluate")
+    retrieval = (*light, "puppetcap.evaluation.retrieval")
     top = probe(["--help"], retrieval)
     assert top["after"] == []
     used = probe(["search", "--help"], (*retrieval, *HEAVY))
@@ -134,13 +135,15 @@ def test_search_options_are_added_when_the_command_is_used() -> None:
 
 
 def test_search_and_evaluate_use_the_constants_the_options_list() -> None:
-    from puppetcap.retrieval import evaluate, search, variants
+    from puppetcap.evaluation import retrieval as evaluate
+    from puppetcap.evaluation import settings
+    from puppetcap.retrieval import errors, search, variants
 
     assert search.VARIANTS is variants.VARIANTS
     assert search.MODES is variants.MODES
     assert search.get_variant(DEFAULT_VARIANT) is variants.DEFAULT
-    assert search.RetrievalError is variants.RetrievalError
-    assert (evaluate.VIAS, evaluate.PROTOCOLS) == (variants.VIAS, variants.PROTOCOLS)
+    assert search.RetrievalError is variants.RetrievalError is errors.RetrievalError
+    assert (evaluate.VIAS, evaluate.PROTOCOLS) == (settings.VIAS, settings.PROTOCOLS)
     with pytest.raises(search.RetrievalError, match="variant must be one of"):
         variants.get_variant("no-such")
 

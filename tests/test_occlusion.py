@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from puppetcap.cli import main
-from puppetcap.pose.evaluate import hidden_sets
+from puppetcap.evaluation.occlusion import hidden_sets
 
 
 def _run(capsys, *args: str) -> tuple[int, str, str]:

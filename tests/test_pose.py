@@ -9,9 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppetcap.formats.io import load_motion
-from puppetcap.pose import JointState, PoseError, PoseTracker, solve_pose, solve_poses
-from puppetcap.pose.synthetic import (
+from puppetcap.evaluation.synthetic import (
     MarkerNoise,
     camera_in_front,
     noisy_marker_poses,
@@ -19,6 +17,8 @@ from puppetcap.pose.synthetic import (
     puppet_in_front,
     random_joint_rotations,
 )
+from puppetcap.formats.io import load_motion
+from puppetcap.pose import JointState, PoseError, PoseTracker, solve_pose, solve_poses
 from puppetcap.rig import (
     Rig,
     forward_kinematics,

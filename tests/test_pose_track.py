@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from puppetcap.pose import JointState
-from puppetcap.pose.track import (
+from puppetcap.pose.trackfile import (
     MarkerObservation,
     Track,
     TrackError,

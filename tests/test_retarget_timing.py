@@ -16,7 +16,7 @@ from puppetcap.cli import main
 from puppetcap.formats.gltf import load_gltf_skeleton, read_animation
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
-from puppetcap.pose.track import Track, TrackFrame, write_track
+from puppetcap.pose.trackfile import Track, TrackFrame, write_track
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.retarget.timewarp import dtw_path, sample_motion, warp_to_track
 from puppetcap.rig import load_rig

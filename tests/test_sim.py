@@ -14,8 +14,9 @@ from puppetcap.capture.detect import MarkerDetector
 from puppetcap.capture.ippe import marker_object_points
 from puppetcap.cli import main
 from puppetcap.rig import load_rig
-from puppetcap.sim.studio import QUIET_ZONE, Studio, StudioSettings
-from puppetcap.sim.video import read_frames
+from puppetcap.rig.geometry import QUIET_ZONE
+from puppetcap.sim.studio import Studio, StudioSettings
+from puppetcap.video import read_frames
 
 
 @pytest.fixture(scope="module")

@@ -7,16 +7,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from puppetcap.evaluation.retrieval import (
+    HumanModel,
+    observe_direct,
+    puppet_query,
+    synthesise_input,
+)
+from puppetcap.evaluation.retrieval import camera_from_world as direct_camera_from_world
+from puppetcap.evaluation.studio_input import observe_studio, occlusion_mask, studio_query
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import JointState, solve_poses
-from puppetcap.retrieval.evaluate import HumanModel, observe_direct, puppet_query, synthesise_input
-from puppetcap.retrieval.evaluate import camera_from_world as direct_camera_from_world
 from puppetcap.retrieval.features import root_angles_in_world
-from puppetcap.retrieval.studio_input import observe_studio, occlusion_mask, studio_query
 from puppetcap.rig import load_rig
 from puppetcap.rig.kinematics import joint_rotations_from_angles
-from puppetcap.sim.cli import SimError
+from puppetcap.sim.errors import SimError
 from puppetcap.sim.studio import Studio, StudioSettings
 
 FPS = 30.0

@@ -16,10 +16,11 @@ from puppetcap.capture.filters import OneEuroFilter, PoseFilter, PoseFilterBank
 from puppetcap.capture.tracking import MarkerTracker, illumination_normalised
 from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
+from puppetcap.pipeline import PuppetPipeline
 from puppetcap.rig import load_rig
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.sim.studio import Studio, StudioSettings
-from puppetcap.sim.video import FrameWriter
+from puppetcap.video import FrameWriter
 
 FPS = 30.0
 
@@ -75,9 +76,10 @@ def walk(data_dir: Path):
 
 def test_tracker_finds_what_full_frame_detection_finds(walk) -> None:
     rig, studio, frames = walk
-    tracker = MarkerTracker(rig, studio.camera, redetect_every=15)
+    pipeline = PuppetPipeline(rig, studio.camera, redetect_every=15)
     full = MarkerDetector(rig.marker_dictionary, refine="none", parameters=tracking_parameters())
-    tracked = [tracker.process(f) for f in frames]
+    results = [pipeline.process(f) for f in frames]
+    tracked = [r.markers for r in results]
     truth = studio.ground_truth
     n_full = sum(len([d for d in full.detect(f) if d.marker_id in rig.marker_ids]) for f in frames)
     n_tracked = sum(len(t.observations) for t in tracked)
@@ -87,8 +89,8 @@ def test_tracker_finds_what_full_frame_detection_finds(walk) -> None:
     assert n_tracked >= 0.95 * visible
     errors = []
     child = np.flatnonzero(rig.parents >= 0)
-    for k, t in enumerate(tracked):
-        est = t.joint_angles
+    for k, r in enumerate(results):
+        est = r.joint_angles
         ok = ~np.isnan(est[child]).any(axis=1)
         a = joint_rotations_from_angles(rig, np.nan_to_num(est))[child][ok]
         b = joint_rotations_from_angles(rig, truth.joint_angles[k])[child][ok]
@@ -150,7 +152,7 @@ def test_track_cli_writes_track_and_preview(walk, tmp_path: Path, capsys) -> Non
     )
     assert "default intrinsics" in capsys.readouterr().err
     data = json.loads(track.read_text())
-    from puppetcap.pose.track import read_track
+    from puppetcap.pose.trackfile import read_track
 
     back = read_track(track)
     assert back.n_frames == 10 and back.rig == "humanoid-10"

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from puppetcap.cli import main
-from puppetcap.motiondb.storage import MotionDb
-from puppetcap.retrieval.evaluate import (
+from puppetcap.evaluation.errors import EvaluationError
+from puppetcap.evaluation.retrieval import (
     HumanModel,
     evaluate,
     marker_visibility,
@@ -18,7 +18,8 @@ from puppetcap.retrieval.evaluate import (
     puppet_query,
     synthesise_input,
 )
-from puppetcap.retrieval.search import VARIANTS, RetrievalError, SearchEngine
+from puppetcap.motiondb.storage import MotionDb
+from puppetcap.retrieval.search import VARIANTS, SearchEngine
 
 
 def _clip(db: MotionDb, trial: str) -> np.ndarray:
@@ -83,8 +84,8 @@ def test_the_person_sees_markers_the_puppet_covers_itself(engine: SearchEngine) 
     hides behind the puppet's own segments."""
     from dataclasses import replace
 
-    from puppetcap.retrieval.evaluate import _covered
-    from puppetcap.retrieval.studio_input import DEFAULT_SETTINGS
+    from puppetcap.evaluation.retrieval import _covered
+    from puppetcap.evaluation.studio_input import DEFAULT_SETTINGS
     from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles
     from puppetcap.sim.studio import Studio
 
@@ -130,7 +131,7 @@ def test_direct_observation_and_occlusion(engine: SearchEngine) -> None:
     exact = HumanModel(marker_rotation_noise_deg=0.0, marker_position_noise_m=0.0)
     clean = puppet_query(rig, angles, 30.0, "keyframe", 0, "direct", rng, exact)
     assert clean.angles.shape == angles.shape
-    with pytest.raises(RetrievalError, match="via must be one of"):
+    with pytest.raises(EvaluationError, match="via must be one of"):
         puppet_query(rig, angles, 30.0, "keyframe", 0, "camera", rng)
 
 
@@ -177,7 +178,7 @@ def test_evaluate_in_database_protocol(engine: SearchEngine) -> None:
     )
     assert rows[0].protocol == "in-database" and rows[0].to_dict()["protocol"] == "in-database"
     assert rows[0].n == 8 and rows[0].top1 == 1.0
-    with pytest.raises(RetrievalError, match="protocol must be one of"):
+    with pytest.raises(EvaluationError, match="protocol must be one of"):
         evaluate(engine, ["kick"], ["keyframe"], [0], [VARIANTS["default"]], protocol="paper")
 
 

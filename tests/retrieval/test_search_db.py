@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from puppetcap.cli import main
+from puppetcap.evaluation.retrieval import HumanModel, observe_direct
 from puppetcap.motiondb.storage import MotionDb
-from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
-from puppetcap.retrieval.evaluate import HumanModel, observe_direct
+from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.retrieval.query import keyframe_indices, load_query
 from puppetcap.retrieval.search import (
     VARIANTS,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -150,3 +151,14 @@ def load_camera(path: str | Path) -> CameraModel:
         sizes[1],
         reprojection_error=error,
     )
+
+
+def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
+    """The JSON form of a camera model (the track file's ``camera`` object)."""
+    return {
+        "camera_matrix": camera.camera_matrix.tolist(),
+        "distortion_coefficients": camera.distortion.tolist(),
+        "image_width": camera.width,
+        "image_height": camera.height,
+        "default": camera.is_default,
+    }

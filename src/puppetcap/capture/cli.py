@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
 
 from puppetcap.capture.errors import CaptureError
@@ -76,55 +75,6 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
     detect.add_argument("--json", action="store_true", help="print a JSON list")
     detect.add_argument("--overlay", type=Path, metavar="OUT.png", help="draw the detections")
     detect.set_defaults(handler=_detect)
-
-    track = commands.add_parser(
-        "track",
-        help="track a rig's markers in a video or live camera",
-        description="Per frame marker observations and joint angles with states.",
-    )
-    track.add_argument(
-        "video",
-        type=Path,
-        nargs="?",
-        metavar="VIDEO",
-        help="a video file (.mp4, .y4m, ...) or a directory of PNG frames",
-    )
-    track.add_argument("--camera", type=int, metavar="N", help="live camera index instead")
-    track.add_argument("--rig", required=True, help="rig name or YAML file")
-    track.add_argument("--calib", type=Path, metavar="camera.yaml")
-    track.add_argument("-o", "--output", type=Path, required=True, metavar="TRACK.json")
-    track.add_argument(
-        "--preview",
-        type=Path,
-        metavar="OUT.mp4",
-        help="video with markers, axes and skeleton drawn",
-    )
-    track.add_argument(
-        "--keyframes",
-        action="store_true",
-        help="treat every frame as a keyframe (no smoothing, no prior)",
-    )
-    track.set_defaults(handler=_track)
-
-    evaluate = groups.group("eval").add_parser(
-        "tracking",
-        help="tracking accuracy on virtual-studio renders",
-        description="Detection rate, false detections and joint angle error against ground "
-        "truth, with 0 and 2 hidden markers.",
-    )
-    evaluate.add_argument(
-        "clips",
-        nargs="*",
-        type=Path,
-        metavar="CLIP",
-        help="BVH/AMC clips (default: walk, kick and throw from the shared data)",
-    )
-    evaluate.add_argument("--rig", default="humanoid-10")
-    evaluate.add_argument("--frames", type=int, default=60, help="frames per clip (default 60)")
-    evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
-    evaluate.add_argument("--seed", type=int, default=0)
-    evaluate.add_argument("--json", action="store_true")
-    evaluate.set_defaults(handler=_eval_tracking)
 
     from puppetcap.capture import cli_print
 
@@ -219,86 +169,4 @@ def _detect(args: argparse.Namespace) -> int:
             ]
         table.add_row(*cells)
     out.print(table)
-    return 0
-
-
-def _track(args: argparse.Namespace) -> int:
-    from puppetcap.capture.tracking_cli import run_track
-
-    if (args.video is None) == (args.camera is None):
-        raise CaptureError("give either a VIDEO or --camera N (one of them)", token="VIDEO")
-    return run_track(args)
-
-
-def _eval_tracking(args: argparse.Namespace) -> int:
-    from puppetcap.capture.evaluate import DEFAULT_CLIPS, evaluate_tracking
-    from puppetcap.paths import resolve_data_dir
-    from puppetcap.rig.model import load_rig
-    from puppetcap.sim.studio import StudioSettings
-
-    try:
-        hidden = tuple(int(h) for h in args.hidden.split(","))
-    except ValueError:
-        raise CaptureError(
-            f"--hidden: expected comma-separated counts, got {args.hidden!r}", token="--hidden"
-        ) from None
-    if args.frames < 1:
-        raise CaptureError("--frames must be at least 1", token="--frames")
-    rig = load_rig(args.rig)
-    if any(h < 0 or h > rig.n_segments for h in hidden):
-        raise CaptureError(
-            f"--hidden counts must be between 0 and {rig.n_segments}", token="--hidden"
-        )
-    clips = list(args.clips)
-    if not clips:
-        data = resolve_data_dir(getattr(args, "data", None))
-        clips = [data / c for c in DEFAULT_CLIPS]
-    for clip in clips:
-        if not clip.is_file():
-            raise FileNotFoundError(2, "No such file", str(clip))
-    settings = StudioSettings(seed=args.seed)
-    total = len(hidden) * len(clips) * args.frames
-    with Progress(console=_err, transient=True) as progress:
-        task = progress.add_task("rendering and tracking", total=total)
-        rows = evaluate_tracking(
-            rig,
-            clips,
-            hidden,
-            settings=settings,
-            max_frames=args.frames,
-            progress=lambda: progress.advance(task),
-        )
-    if args.json:
-        sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
-        return 0
-    table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name})",
-        caption="angle errors in degrees; known = joints with angles; obs = joints whose "
-        "two markers were both seen",
-    )
-    for name in (
-        "hidden",
-        "frames",
-        "det rate",
-        "false",
-        "median",
-        "p95",
-        "known",
-        "obs med",
-        "obs p95",
-    ):
-        table.add_column(name, justify="right")
-    for r in rows:
-        table.add_row(
-            str(r.hidden),
-            str(r.frames),
-            f"{r.detection_rate:.3f}",
-            str(r.false_detections),
-            f"{r.median_deg:.2f}",
-            f"{r.p95_deg:.2f}",
-            f"{r.coverage:.3f}",
-            f"{r.observed_median_deg:.2f}",
-            f"{r.observed_p95_deg:.2f}",
-        )
-    Console().print(table)
     return 0

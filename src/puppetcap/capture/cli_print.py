@@ -102,7 +102,7 @@ def _image_files(directory: Path) -> Iterator[NDArray[Any]]:
 
 
 def _video_frames(path: Path, every: int) -> Iterator[NDArray[Any]]:
-    from puppetcap.sim.video import read_frames
+    from puppetcap.video import read_frames
 
     for k, frame in enumerate(read_frames(path)):
         if k % max(every, 1) == 0:

@@ -48,13 +48,13 @@ axis, which is swamped by the markers' rotation noise.)
 Continuous input may be smoothed with a One Euro filter per marker
 (:class:`puppetcap.capture.filters.PoseFilterBank`).
 
-Joint angles and states come from the pose stage, which also recovers joints whose
-markers are hidden: :class:`puppetcap.pose.tracker.PoseTracker` for continuous input,
-:func:`puppetcap.pose.solve_pose` per frame for keyframes.
+This module stops at the markers: each frame gives a :class:`MarkerFrame` of
+:class:`TrackedMarker` (``camera_from_marker`` per seen marker). Joint angles and states are
+the pose stage's; :class:`puppetcap.pipeline.PuppetPipeline` runs both in turn.
 
 Every call of :meth:`MarkerTracker.process` adds its stage times (seconds) to
 :attr:`MarkerTracker.stage_seconds`: ``detect`` (search and corner refinement), ``ippe``
-(both poses and the choice), ``filter``, ``pose`` (the pose stage).
+(both poses and the choice), ``filter``.
 """
 
 from __future__ import annotations
@@ -85,8 +85,6 @@ from puppetcap.capture.ippe import (
     marker_object_points,
     marker_pose_candidates_batch,
 )
-from puppetcap.pose import PoseFrame, solve_pose
-from puppetcap.pose.tracker import PoseTracker
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
@@ -165,7 +163,7 @@ def refine_corners_subpix(gray: NDArray[Any], corners: FloatArray) -> FloatArray
 
 
 @dataclass(frozen=True, eq=False)
-class MarkerObservation:
+class TrackedMarker:
     """A detected marker with its chosen pose.
 
     Attributes
@@ -186,31 +184,26 @@ class MarkerObservation:
 
 
 @dataclass(eq=False)
-class TrackedFrame:
-    """One frame's tracking result.
+class MarkerFrame:
+    """One frame's tracked markers.
 
     Attributes
     ----------
     index : int
-    observations : list of MarkerObservation
+        Frame number since the tracker was made (or reset).
+    observations : list of TrackedMarker
+        The rig's markers seen in this frame, by marker id.
     full_search : bool
         Whether the whole image was searched this frame.
-    pose : PoseFrame or None
-        The pose stage's result (:func:`puppetcap.pose.solve_pose`): segment poses, joint
-        angles (radians, NaN where unknown) and joint states.
     """
 
     index: int
-    observations: list[MarkerObservation]
+    observations: list[TrackedMarker]
     full_search: bool = False
-    pose: PoseFrame | None = None
 
-    @property
-    def joint_angles(self) -> FloatArray:
-        """Joint angles, shape (n_segments, 3), radians; NaN where unknown."""
-        if self.pose is None:
-            raise ValueError("frame has no pose")
-        return self.pose.angles
+    def camera_from_marker(self) -> dict[int, FloatArray]:
+        """Marker id -> ``camera_from_marker``, shape (4, 4), metres: the pose stage's input."""
+        return {obs.detection.marker_id: obs.pose.camera_from_marker for obs in self.observations}
 
     def camera_from_segment(self, rig: Rig) -> FloatArray:
         """Segment poses, shape (n_segments, 4, 4), NaN where the marker was not seen."""
@@ -278,10 +271,6 @@ class MarkerTracker:
         One Euro filter marker poses (continuous input); False for keyframes.
     fps : float
         Frame rate, for the filter.
-    use_prior : bool
-        Solve poses with the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker`
-        (continuous input: recent frames predict hidden joints); False solves every frame
-        on its own with :func:`~puppetcap.pose.solve_pose` (keyframes).
     corner_refinement : {"edges", "subpix"}
         How detected corners are refined at full resolution:
         :func:`~puppetcap.capture.detect.refine_corners_by_edges_batch` (line fits to the
@@ -291,8 +280,8 @@ class MarkerTracker:
     Attributes
     ----------
     stage_seconds : dict of str to float
-        Time spent per stage over all frames so far (``detect``, ``ippe``, ``filter``,
-        ``pose``), seconds.
+        Time spent per stage over all frames so far (``detect``, ``ippe``, ``filter``),
+        seconds.
     """
 
     def __init__(
@@ -303,7 +292,6 @@ class MarkerTracker:
         redetect_every: int = 15,
         smooth: bool = False,
         fps: float = 30.0,
-        use_prior: bool = True,
         corner_refinement: str = "edges",
     ) -> None:
         refiners = {"edges": refine_corners_by_edges_batch, "subpix": refine_corners_subpix}
@@ -314,9 +302,7 @@ class MarkerTracker:
             )
         self._refine_corners = refiners[corner_refinement]
         self.rig = rig
-        self.use_prior = use_prior
-        self._pose_tracker = PoseTracker(rig)
-        self._last_pose: PoseFrame | None = None
+        self._expected_camera_from_segment: FloatArray | None = None
         self.camera = camera
         self.redetect_every = max(1, int(redetect_every))
         self.smooth = smooth
@@ -345,7 +331,7 @@ class MarkerTracker:
             [invert_transform(seg.segment_from_marker) for seg in rig.segments]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
-        self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0, "pose": 0.0}
+        self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0}
 
     def reset(self) -> None:
         """Forget all history (next frame is searched in full)."""
@@ -355,8 +341,20 @@ class MarkerTracker:
         self._velocity.clear()
         self._filters.reset()
         self._since_full = 0
-        self._pose_tracker.reset()
-        self._last_pose = None
+        self._expected_camera_from_segment = None
+
+    def expect_segments(self, camera_from_segment: FloatArray | None) -> None:
+        """Tell the tracker where the rig's segments are expected in the next frame.
+
+        Parameters
+        ----------
+        camera_from_segment : ndarray, shape (n_segments, 4, 4), metres, or None
+            Segment poses in the camera frame, NaN where unknown: the pose stage's last
+            frame (:class:`puppetcap.pipeline.PuppetPipeline` passes them after every
+            frame). A whole-frame search that misses markers looks again where these put
+            them. None forgets them.
+        """
+        self._expected_camera_from_segment = camera_from_segment
 
     def _detect_near_all(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray] | None:
         """Look for every tracked marker near its predicted place, in one detector call.
@@ -435,19 +433,18 @@ class MarkerTracker:
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
 
-        Uses the last frame's segment poses (seen, inferred or predicted); markers that would
-        be out of view, turned away or smaller than 10 px are left out.
+        Uses the segment poses given to :meth:`expect_segments` (the pose stage's last
+        frame: seen, inferred or predicted); markers that would be out of view, turned
+        away or smaller than 10 px are left out.
         """
-        pose = self._last_pose
+        expected = self._expected_camera_from_segment
         out: dict[int, FloatArray] = {}
-        if pose is None or len(self._previous) == len(self._wanted):
+        if expected is None or len(self._previous) == len(self._wanted):
             return out
         for s, seg in enumerate(self.rig.segments):
-            if seg.marker_id in self._previous or not np.all(
-                np.isfinite(pose.camera_from_segment[s])
-            ):
+            if seg.marker_id in self._previous or not np.all(np.isfinite(expected[s])):
                 continue
-            camera_from_marker = pose.camera_from_segment[s] @ seg.segment_from_marker
+            camera_from_marker = expected[s] @ seg.segment_from_marker
             toward = -camera_from_marker[:3, 3]
             depth = camera_from_marker[2, 3]
             if depth < 0.02 or camera_from_marker[:3, 2] @ toward < 0.2 * np.linalg.norm(toward):
@@ -541,7 +538,7 @@ class MarkerTracker:
             return np.zeros(0, dtype=np.intp)
         return choose_hypotheses(parent_node, unary, pair_cost)
 
-    def process(self, image: NDArray[Any]) -> TrackedFrame:
+    def process(self, image: NDArray[Any]) -> MarkerFrame:
         """Track one frame (BGR or grey)."""
         clock = time.perf_counter()
         gray = as_gray(image)
@@ -577,7 +574,7 @@ class MarkerTracker:
         self._previous = dict(zip(ids.tolist(), corners, strict=True))
         self._previous_centre = dict(zip(ids.tolist(), centres, strict=True))
         observations = [
-            MarkerObservation(
+            TrackedMarker(
                 MarkerDetection(int(ids[k]), corners[k]),
                 int(segments[k]),
                 MarkerPose(reported[k], float(chosen_error[k])),
@@ -585,16 +582,7 @@ class MarkerTracker:
             )
             for k in range(len(ids))
         ]
-        now = time.perf_counter()
-        self.stage_seconds["filter"] += now - clock
-        clock = now
-        frame = TrackedFrame(self._index, observations, full_search=full)
-        markers = {int(ids[k]): reported[k] for k in range(len(ids))}
-        if self.use_prior:
-            frame.pose = self._pose_tracker.update(markers)
-        else:
-            frame.pose = solve_pose(self.rig, markers)
-        self._last_pose = frame.pose
+        frame = MarkerFrame(self._index, observations, full_search=full)
         self._index += 1
-        self.stage_seconds["pose"] += time.perf_counter() - clock
+        self.stage_seconds["filter"] += time.perf_counter() - clock
         return frame

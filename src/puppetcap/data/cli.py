@@ -18,7 +18,7 @@ from rich.console import Console
 from puppetcap.data.errors import DataError
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:

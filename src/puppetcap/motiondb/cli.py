@@ -22,7 +22,7 @@ from rich.table import Table
 from puppetcap.errors import PuppetcapError
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
     from puppetcap.motiondb.build import BuildReport
 
 

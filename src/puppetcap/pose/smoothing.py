@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from puppetcap.pose.solver import PoseError
+from puppetcap.pose.errors import PoseError
 from puppetcap.rig.kinematics import joint_angles_from_rotations, joint_rotations_from_angles
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.rotations import matrix_from_quaternion, quaternion_from_matrix

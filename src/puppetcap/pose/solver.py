@@ -55,8 +55,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.pose import kernel
+from puppetcap.pose.errors import PoseError
 from puppetcap.pose.states import PoseFrame
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
@@ -67,10 +67,6 @@ POSITION_SIGMA = 1e-3
 ROTATION_SIGMA = float(np.radians(1.0))
 
 METHODS = ("general", "paper")
-
-
-class PoseError(PuppetcapError, ValueError):
-    """Bad input to the pose solver (unknown method, malformed marker poses)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -225,7 +225,7 @@ def warp_to_track(motion: Motion, track_path: str | Path) -> WarpResult:
         If the track is empty or cannot be compared with the motion.
     """
     from puppetcap.motiondb.build import motion_angles
-    from puppetcap.pose.track import read_track
+    from puppetcap.pose.trackfile import read_track
     from puppetcap.retrieval.query import query_from_track
     from puppetcap.rig import load_rig
 

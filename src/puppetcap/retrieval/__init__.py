@@ -12,7 +12,7 @@ Public API:
   :func:`~puppetcap.retrieval.search.search_sharded` and
   :func:`~puppetcap.retrieval.search.merge_top`;
 - :mod:`puppetcap.retrieval.query` (queries from track and motion files),
-  :mod:`puppetcap.retrieval.evaluate` (``puppetcap eval retrieval``),
+  :mod:`puppetcap.evaluation.retrieval` (``puppetcap eval retrieval``),
   :mod:`puppetcap.retrieval.plots`.
 
 Conventions: radians, the rig's joint-angle layout; scores are normalised DTW costs (lower

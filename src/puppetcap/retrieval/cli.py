@@ -7,7 +7,7 @@ file (``.json``) or a BVH/AMC file. JSON output:
 
 ``eval retrieval --db DB [--classes walk,kick,throw] [--mode M] [--occlude 0|2]
 [--via direct|studio] [--seed N] [--variant NAMES] [--repeats R] [--json] [--plot OUT.png]``:
-leave-one-out accuracy (:mod:`puppetcap.retrieval.evaluate`); without ``--mode`` or
+leave-one-out accuracy (:mod:`puppetcap.evaluation.retrieval`); without ``--mode`` or
 ``--occlude`` both modes and both 0 and 2 hidden markers are measured.
 """
 
@@ -20,13 +20,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
-    from puppetcap.motiondb.storage import MotionDb
-    from puppetcap.retrieval.evaluate import EvalRow
+    from puppetcap.commands import CommandGroups
     from puppetcap.retrieval.search import Query, SearchEngine, SearchStats, Variant
 
 DEFAULT_CLASSES = "walk,kick,throw"
@@ -47,14 +44,6 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         arguments=_search_arguments,
     )
     search.set_defaults(handler=run_search)
-
-    ev = groups.group("eval").add_parser(
-        "retrieval",
-        help="leave-one-out retrieval accuracy with synthetic puppet input",
-        description="Top-1/top-3 accuracy per class, mode and occlusion beside the paper's.",
-        arguments=_eval_arguments,
-    )
-    ev.set_defaults(handler=run_eval)
 
 
 def _search_arguments(search: argparse.ArgumentParser) -> None:
@@ -90,37 +79,6 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
         metavar="OUT.png",
         help="query vs best match angle curves and the warping path",
     )
-
-
-def _eval_arguments(ev: argparse.ArgumentParser) -> None:
-    from puppetcap.retrieval.variants import DEFAULT_VARIANT, MODES, PROTOCOLS, VARIANTS, VIAS
-
-    ev.add_argument("--db", required=True, type=Path, metavar="DB")
-    ev.add_argument(
-        "--classes",
-        default=DEFAULT_CLASSES,
-        help="comma-separated classes, or 'all5' (every class with >= 5 clips)",
-    )
-    ev.add_argument("--mode", choices=MODES, default=None)
-    ev.add_argument("--occlude", type=int, choices=(0, 2), default=None)
-    ev.add_argument("--via", choices=VIAS, default="direct")
-    ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument(
-        "--protocol",
-        choices=PROTOCOLS,
-        default=PROTOCOLS[0],
-        help="leave-one-out: another clip of the class must come first (default); "
-        "in-database: the paper's, the copied clip stays in the database",
-    )
-    ev.add_argument(
-        "--variant",
-        default=DEFAULT_VARIANT,
-        help=f"comma-separated variants or 'all' ({', '.join(VARIANTS)})",
-    )
-    ev.add_argument("--repeats", type=int, default=1, help="queries per clip and setting")
-    ev.add_argument("--max-clips", type=int, default=None, help="at most N clips per class")
-    ev.add_argument("--json", action="store_true")
-    ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
 
 
 def run_search(args: argparse.Namespace) -> int:
@@ -217,136 +175,3 @@ def _plot_best(
         list(np.flatnonzero(chosen)),
         f"best match {r.trial} ({r.label}), frames {ref.start}-{ref.end}, score {ref.cost:.4f}",
     )
-
-
-def _classes(db: MotionDb, text: str) -> list[str]:
-    from puppetcap.retrieval.search import RetrievalError
-
-    if text == "all5":
-        counts: dict[str, int] = {}
-        for r in db.records:
-            counts[r.label] = counts.get(r.label, 0) + 1
-        return sorted(c for c, n in counts.items() if n >= 5)
-    wanted = [c.strip() for c in text.split(",") if c.strip()]
-    present = {r.label for r in db.records}
-    missing = [c for c in wanted if c not in present]
-    if missing:
-        raise RetrievalError(
-            f"classes in the database are {', '.join(sorted(present))}; "
-            f"not found: {', '.join(missing)}",
-            path=db.path,
-            token="classes",
-        )
-    return wanted
-
-
-def run_eval(args: argparse.Namespace) -> int:
-    """``eval retrieval``."""
-    from puppetcap.motiondb.storage import MotionDb
-    from puppetcap.retrieval.evaluate import evaluate, paper_figure
-    from puppetcap.retrieval.search import (
-        MODES,
-        VARIANTS,
-        RetrievalError,
-        SearchEngine,
-        get_variant,
-    )
-
-    db = MotionDb(args.db)
-    engine = SearchEngine(db)
-    classes = _classes(db, args.classes)
-    names = list(VARIANTS) if args.variant == "all" else args.variant.split(",")
-    variants = [get_variant(n.strip()) for n in names]
-    modes = [args.mode] if args.mode else list(MODES)
-    occlusions = [args.occlude] if args.occlude is not None else [0, 2]
-    if args.repeats < 1:
-        raise RetrievalError(f"repeats must be >= 1, got {args.repeats}", token="repeats")
-    by_class = {c: sum(r.label == c for r in db.records) for c in classes}
-    per_class = {c: min(n, args.max_clips) if args.max_clips else n for c, n in by_class.items()}
-    total = sum(per_class.values()) * len(modes) * len(occlusions) * args.repeats
-    with Progress(
-        TextColumn("evaluating"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    ) as progress:
-        task = progress.add_task("", total=total)
-        rows = evaluate(
-            engine,
-            classes,
-            modes,
-            occlusions,
-            variants,
-            via=args.via,
-            seed=args.seed,
-            repeats=args.repeats,
-            progress=lambda: progress.advance(task),
-            max_clips=args.max_clips,
-            protocol=args.protocol,
-        )
-    if args.plot is not None:
-        from puppetcap.retrieval.plots import plot_accuracy
-
-        plot_accuracy(
-            args.plot,
-            rows,
-            f"retrieval accuracy, {args.protocol}, via {args.via}, seed {args.seed}",
-        )
-    if args.json:
-        sys.stdout.write(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=2) + "\n")
-        return 0
-    table = Table(
-        "variant",
-        "class",
-        "mode",
-        "hidden",
-        "n",
-        "top-1",
-        "top-3",
-        "paper top-1",
-        "paper top-3",
-        title=f"{args.protocol} retrieval, via {args.via}",
-    )
-    for r in rows:
-        paper = paper_figure(r.label, r.mode, r.occlude)
-        table.add_row(
-            r.variant,
-            r.label,
-            r.mode,
-            str(r.occlude),
-            str(r.n),
-            f"{r.top1:.0%}",
-            f"{r.top3:.0%}",
-            f"{paper[0]:.0%}" if paper else "-",
-            f"{paper[1]:.0%}" if paper and paper[1] is not None else "-",
-        )
-    console = Console(highlight=False)
-    console.print(table)
-    if len(classes) > 1:
-        console.print(_summary_table(rows))
-    return 0
-
-
-def _summary_table(rows: list[EvalRow]) -> Table:
-    """Accuracy over all the classes' queries, per variant, mode and occlusion."""
-    totals: dict[tuple[str, str, int], list[float]] = {}
-    for r in rows:
-        t = totals.setdefault((r.variant, r.mode, r.occlude), [0.0, 0.0, 0.0])
-        t[0] += r.n
-        t[1] += r.top1 * r.n
-        t[2] += r.top3 * r.n
-    table = Table(
-        "variant", "mode", "hidden", "n", "top-1", "top-3", title="over all the classes' queries"
-    )
-    for (variant, mode, occlude), (n, t1, t3) in totals.items():
-        table.add_row(
-            variant,
-            mode,
-            str(occlude),
-            str(int(n)),
-            f"{t1 / n:.0%}" if n else "-",
-            f"{t3 / n:.0%}" if n else "-",
-        )
-    return table

@@ -1,6 +1,6 @@
 """Queries from files: a track file (``puppetcap track``) or a BVH/AMC motion.
 
-- Track file (:func:`puppetcap.pose.track.read_track`): each frame's solved angles if the
+- Track file (:func:`puppetcap.pose.trackfile.read_track`): each frame's solved angles if the
   file has them (``null`` rows are unknown joints), else the angles solved here from its
   marker poses (:func:`puppetcap.pose.solve_poses`, occlusion recovery included; joints it
   cannot determine are unknown). The root's orientation, relative to the camera there, is
@@ -26,7 +26,7 @@ from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import solve_poses
 from puppetcap.pose.smoothing import smooth_recorded_angles
-from puppetcap.pose.track import read_track
+from puppetcap.pose.trackfile import read_track
 from puppetcap.retrieval.features import root_angles_in_world
 from puppetcap.retrieval.search import Query, RetrievalError
 from puppetcap.rig.model import Rig

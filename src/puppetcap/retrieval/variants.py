@@ -1,19 +1,14 @@
-"""Named retrieval variants, query modes and evaluation settings: pure data, cheap to import.
+"""Named retrieval variants and query modes: pure data, cheap to import.
 
-What the command line lists in its options (``puppetcap search --variant``, ``eval retrieval
---via``) lives here, apart from :mod:`puppetcap.retrieval.search` and
-:mod:`puppetcap.retrieval.evaluate`, which load the compiled DTW kernels and the virtual
-studio: :mod:`~puppetcap.retrieval.search` re-exports the variants, modes and error,
-:mod:`~puppetcap.retrieval.evaluate` :data:`VIAS` and :data:`PROTOCOLS`. It imports only
+What the command line lists in its options (``puppetcap search --variant``) lives here,
+apart from :mod:`puppetcap.retrieval.search`, which loads the compiled DTW kernels and
+re-exports the variants, modes and error. It imports only
 numpy (through :mod:`puppetcap.motiondb.index`); :class:`Variant`'s methods import the DTW
 options and feature kinds when called. It holds:
 
 - :data:`MODES`, the query modes;
 - :class:`Variant` (one retrieval method), :data:`DEFAULT`, the named :data:`VARIANTS`,
   :data:`DEFAULT_VARIANT` and :func:`get_variant`;
-- :data:`VIAS` and :data:`PROTOCOLS`, how ``puppetcap eval retrieval`` observes the
-  synthetic input and defines the right answer;
-- :class:`RetrievalError`, the stage's error.
 
 Conventions: angles (``Variant.threshold``) in radians; DTW bands in frames.
 """
@@ -23,18 +18,14 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.motiondb.index import AFFECTED_THRESHOLD, MIN_SIMILARITY
+from puppetcap.retrieval.errors import RetrievalError
 
 if TYPE_CHECKING:
     from puppetcap.retrieval.dtw import DtwOptions
 
 #: Query modes: a handful of key poses, or a continuous window of frames.
 MODES = ("keyframe", "continuous")
-
-
-class RetrievalError(PuppetcapError):
-    """A query or search request that cannot be served."""
 
 
 @dataclass(frozen=True)
@@ -268,11 +259,3 @@ def get_variant(name: str) -> Variant:
         raise RetrievalError(
             f"variant must be one of {', '.join(VARIANTS)}, got {name!r}", token="variant"
         ) from None
-
-
-#: How ``puppetcap eval retrieval`` observes the synthetic puppet: marker poses straight
-#: from the rig, or rendered and tracked in the virtual studio
-#: (see :mod:`puppetcap.retrieval.evaluate`).
-VIAS = ("direct", "studio")
-#: How a query's right answer is defined (see :mod:`puppetcap.retrieval.evaluate`).
-PROTOCOLS = ("leave-one-out", "in-database")

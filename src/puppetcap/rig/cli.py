@@ -1,16 +1,18 @@
-"""``puppetcap rig ...`` commands: list and draw rigs, calibrate a rig from a track file."""
+"""``puppetcap rig list`` and ``rig show``: list and draw rigs.
+
+``rig calibrate`` reads a track file, so it lives in :mod:`puppetcap.pipeline.cli`.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
 
 from rich.console import Console
 from rich.table import Table
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
-    """Add ``rig list``, ``rig show`` and ``rig calibrate`` to the shared ``rig`` group."""
+    """Add ``rig list`` and ``rig show`` to the shared ``rig`` group."""
     rig = groups.group("rig")  # type: ignore[attr-defined]
     listing = rig.add_parser("list", help="list the built-in rigs and their segments")
     listing.set_defaults(handler=_list)
@@ -18,26 +20,6 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     show.add_argument("rig", help="built-in rig name or rig YAML path")
     show.add_argument("-o", "--output", required=True, metavar="PNG", help="image to write")
     show.set_defaults(handler=_show)
-    cal = rig.add_parser(
-        "calibrate",
-        help="estimate joint positions, bone lengths and marker placements from a capture",
-        description=(
-            "Calibrate a rig from a track file (written by `puppetcap track`): the first "
-            "frames show the puppet held still in its rest pose (T-pose for humanoids), the "
-            "rest show it moved through other poses. Writes a rig YAML file."
-        ),
-    )
-    cal.add_argument("track", metavar="TRACK.json", help="track file with marker poses")
-    cal.add_argument("--rig", default=None, help="nominal rig: built-in name or YAML path "
-                     "(default: the rig named in the track file)")  # fmt: skip
-    cal.add_argument("-o", "--output", required=True, metavar="RIG.yaml", help="output rig file")
-    group = cal.add_mutually_exclusive_group()
-    group.add_argument("--rest-seconds", type=float, default=None, metavar="S",
-                       help="length of the rest-pose part at the start (default 1 s)")  # fmt: skip
-    group.add_argument("--rest-frames", type=int, default=None, metavar="N",
-                       help="number of rest-pose frames at the start")  # fmt: skip
-    cal.add_argument("--name", default=None, help="name of the calibrated rig")
-    cal.set_defaults(handler=_calibrate)
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -64,58 +46,4 @@ def _show(args: argparse.Namespace) -> int:
     from puppetcap.rig.plot import plot_rig
 
     plot_rig(load_rig(args.rig), args.output)
-    return 0
-
-
-def _calibrate(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from puppetcap.pose.track import read_track
-    from puppetcap.rig.calibrate import calibrate_rig
-    from puppetcap.rig.model import RigError, load_rig, save_rig
-    from puppetcap.skeleton.rotations import matrix_angle
-
-    track = read_track(args.track)
-    rig = load_rig(args.rig if args.rig is not None else track.rig)
-    if args.rest_frames is not None:
-        if args.rest_frames < 1:
-            raise RigError(f"--rest-frames: expected a positive integer, found {args.rest_frames}")
-        n_rest = args.rest_frames
-    else:
-        seconds = 1.0 if args.rest_seconds is None else args.rest_seconds
-        if not seconds > 0:
-            raise RigError(f"--rest-seconds: expected a positive number, found {seconds}")
-        n_rest = max(1, round(seconds * track.fps))
-    if track.n_frames == 0:
-        raise RigError("expected at least one frame with markers, found none", path=args.track)
-    cfm = np.full((track.n_frames, rig.n_segments, 4, 4), np.nan)
-    for f, frame in enumerate(track.frames):
-        for marker in frame.markers:
-            s = rig.segment_of_marker(marker.marker_id)
-            if s is not None:
-                cfm[f, s] = marker.camera_from_marker
-    report = calibrate_rig(rig, cfm, n_rest, name=args.name)
-    save_rig(report.rig, args.output)
-    console = Console(file=sys.stdout)
-    table = Table(
-        title=f"{report.rig.name}: {report.n_rest_frames} rest + {report.n_moved_frames} moved "
-        f"frames -> {args.output}"
-    )
-    for col in ("segment", "joint moved mm", "length mm", "marker moved mm", "marker turned deg",
-                "joint rms mm"):  # fmt: skip
-        table.add_column(col, justify="right")
-    for old, new, res in zip(rig.segments, report.rig.segments, report.joint_residual, strict=True):
-        turned = np.degrees(
-            matrix_angle(old.segment_from_marker[:3, :3], new.segment_from_marker[:3, :3])
-        )
-        marker_moved = new.segment_from_marker[:3, 3] - old.segment_from_marker[:3, 3]
-        table.add_row(
-            new.name,
-            f"{np.linalg.norm(new.position - old.position) * 1e3:.1f}",
-            f"{old.length * 1e3:.1f} -> {new.length * 1e3:.1f}",
-            f"{np.linalg.norm(marker_moved) * 1e3:.1f}",
-            f"{turned:.1f}",
-            "-" if not np.isfinite(res) else f"{res * 1e3:.1f}",
-        )
-    console.print(table)
     return 0

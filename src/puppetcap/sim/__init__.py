@@ -2,5 +2,5 @@
 
 Public API: :class:`StudioSettings`, :class:`Studio`, :func:`save_ground_truth`
 (:mod:`puppetcap.sim.studio`),
-video writers and readers (:mod:`puppetcap.sim.video`).
+video writers and readers (:mod:`puppetcap.video`).
 """

@@ -15,13 +15,9 @@ from typing import Any
 from rich.console import Console
 from rich.progress import Progress
 
-from puppetcap.errors import PuppetcapError
+from puppetcap.sim.errors import SimError
 
 _err = Console(stderr=True)
-
-
-class SimError(PuppetcapError, ValueError):
-    """Bad ``simulate`` option."""
 
 
 def register(commands: argparse._SubParsersAction, groups: Any) -> None:
@@ -94,7 +90,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from puppetcap.formats.io import load_motion
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import Studio, StudioSettings, save_ground_truth
-    from puppetcap.sim.video import FrameWriter
+    from puppetcap.video import FrameWriter
 
     width, height = parse_size(args.size)
     if not args.fps > 0:

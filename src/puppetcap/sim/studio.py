@@ -55,6 +55,7 @@ from puppetcap.render.raster import (
     merge_meshes,
     quad_mesh,
 )
+from puppetcap.rig.geometry import QUIET_ZONE, segment_box, segment_outline
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     joint_angles_from_rotations,
@@ -63,13 +64,11 @@ from puppetcap.rig.kinematics import (
 )
 from puppetcap.rig.mapping import RigPose, rig_pose_from_motion
 from puppetcap.rig.model import Rig
-from puppetcap.sim.cli import SimError
+from puppetcap.sim.errors import SimError
 from puppetcap.skeleton.model import Motion
 
 FloatArray = NDArray[np.float64]
 
-#: White margin around each printed marker, as a fraction of the marker side (each side).
-QUIET_ZONE = 0.2
 _TEXTURE_CELL = 96
 _SKIN = (0.86, 0.66, 0.55)
 
@@ -147,41 +146,6 @@ def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float
         rects[marker_id] = (k * tile - 0.5, -0.5, (k + 1) * tile - 0.5, tile - 0.5)
     rgb = np.repeat(atlas[..., None], 3, axis=2).astype(np.float32) / 255.0
     return rgb, rects
-
-
-def segment_outline(rig: Rig, s: int) -> FloatArray:
-    """What must show of segment ``s``, in its frame: the corners of its marker with the
-    quiet zone, the joint and the bone's end, shape (6, 3), metres."""
-    seg = rig.segments[s]
-    half_marker = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
-    corners = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)]) * [
-        half_marker,
-        half_marker,
-        1,
-        1,
-    ]
-    return np.concatenate([(corners @ seg.segment_from_marker.T)[:, :3], [np.zeros(3), seg.end]])
-
-
-def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
-    """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
-    marker = rig.segments[s].segment_from_marker
-    points = segment_outline(rig, s)
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    normal_axis = int(np.argmax(np.abs(marker[:3, 2])))
-    face = marker[normal_axis, 3]
-    extent = np.maximum(np.abs(lo), np.abs(hi))
-    centre = 0.5 * (lo + hi)
-    half = 0.5 * (hi - lo)
-    for axis in range(3):
-        if axis == normal_axis:
-            depth = max(abs(face) - 0.0005, 0.004)
-            centre[axis] = 0.0
-            half[axis] = depth
-        elif half[axis] < 0.006:
-            centre[axis] = 0.0
-            half[axis] = max(extent[axis], 0.006)
-    return centre, half
 
 
 _COLOURS = ((0.78, 0.62, 0.42), (0.70, 0.52, 0.36))

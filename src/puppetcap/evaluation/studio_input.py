@@ -1,21 +1,21 @@
 """Synthetic puppet input observed through the virtual studio and the real tracker.
 
-``eval retrieval --via studio``: the joint angles :func:`puppetcap.retrieval.evaluate.
+``eval retrieval --via studio``: the joint angles :func:`puppetcap.evaluation.retrieval.
 synthesise_input` makes for a clip pose the rig's puppet in the virtual studio
 (:meth:`puppetcap.sim.studio.Studio.from_joint_angles`, the root at the rig's rest
 position, the camera placed in front of the puppet so it fills the view), every frame is
-rendered in memory (no files) and goes through the real capture stage
-(:class:`puppetcap.capture.tracking.MarkerTracker`: ArUco detection, IPPE, the pose
+rendered in memory (no files) and goes through the real frames-to-angles pipeline
+(:class:`puppetcap.pipeline.PuppetPipeline`: ArUco detection, IPPE, then the pose
 stage with its occlusion recovery):
 
 ``keyframe``
-    each key pose is a still (no motion blur) tracked on its own: the tracker is reset
+    each key pose is a still (no motion blur) tracked on its own: the pipeline is reset
     before every still, no smoothing, every frame solved with
     :func:`puppetcap.pose.solve_pose`;
 ``continuous``
     one frame per input pose (the studio films at the input's rate, with motion blur),
     tracked as a video: One Euro smoothing and the pose stage's
-    :class:`~puppetcap.pose.tracker.PoseTracker`.
+    :class:`~puppetcap.pose.continuous.PoseTracker`.
 
 The continuous query is the recorded track smoothed without lag
 (:func:`puppetcap.pose.smoothing.smooth_recorded_angles`), as ``puppetcap search`` does with
@@ -23,7 +23,7 @@ a recorded track file; key poses are single frames and are not smoothed.
 
 ``occlude`` markers (never the root's) are covered in the render by the studio's
 occluders, chosen at random per key pose or once for a continuous query, as
-:func:`~puppetcap.retrieval.evaluate.observe_direct` hides them. The root's angles are
+:func:`~puppetcap.evaluation.retrieval.observe_direct` hides them. The root's angles are
 turned from the camera frame into the world frame with the studio's camera pose (what a
 levelled, calibrated webcam gives). Joints the tracker cannot determine are unknown (NaN).
 """
@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.pose import JointState
 from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.retrieval.features import root_angles_in_world
@@ -148,7 +148,7 @@ def observe_studio(
     ----------
     rig : Rig
     puppet_angles : ndarray, shape (n_frames, n_segments, 3), radians
-        Key poses or frames at ``fps`` (:func:`~puppetcap.retrieval.evaluate.
+        Key poses or frames at ``fps`` (:func:`~puppetcap.evaluation.retrieval.
         synthesise_input`); the root's relative to the world.
     fps : float
         Rate of continuous input (the studio films at it).
@@ -181,7 +181,7 @@ def observe_studio(
     studio = Studio.from_joint_angles(
         rig, angles, fps, studio_settings, stills=keyframe, hidden=hidden
     )
-    tracker = MarkerTracker(
+    pipeline = PuppetPipeline(
         rig, studio.camera, smooth=not keyframe, fps=float(fps), use_prior=not keyframe
     )
     n, n_seg = studio.n_frames, rig.n_segments
@@ -190,12 +190,11 @@ def observe_studio(
     detected = np.zeros((n, n_seg), dtype=bool)
     for image, k in studio.frames(progress):
         if keyframe:
-            tracker.reset()
-        frame = tracker.process(image)
-        detected[k, [obs.segment for obs in frame.observations]] = True
-        if frame.pose is not None:
-            solved[k] = frame.pose.angles
-            states[k] = frame.pose.states
+            pipeline.reset()
+        frame = pipeline.process(image)
+        detected[k, [obs.segment for obs in frame.markers.observations]] = True
+        solved[k] = frame.pose.angles
+        states[k] = frame.pose.states
     solved[:, 0] = root_angles_in_world(solved[:, 0], studio.camera_from_world[:3, :3])
     unknown = states == JointState.UNKNOWN
     solved[unknown] = np.nan

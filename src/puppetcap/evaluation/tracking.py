@@ -2,7 +2,8 @@
 
 For each clip and each number of hidden markers, the clip is rendered
 (:class:`puppetcap.sim.studio.Studio`, markers covered at random, changed once a second)
-and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true intrinsics.
+and run through the frames-to-angles pipeline (:class:`puppetcap.pipeline.PuppetPipeline`)
+with the true intrinsics.
 
 - detection rate: detected markers that the ground truth marks visible, over all visible;
 - false detections: detections that are not a visible marker of the rig at its true place
@@ -25,8 +26,8 @@ import cv2
 import numpy as np
 
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.formats.io import load_motion
+from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.pose import JointState
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.rig.model import Rig
@@ -100,11 +101,11 @@ def evaluate_clip(
     motion = load_motion(motion_path)
     motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
     studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
-    tracker = MarkerTracker(rig, studio.camera, smooth=False, fps=settings.fps)
+    pipeline = PuppetPipeline(rig, studio.camera, smooth=False, fps=settings.fps)
     cam = studio.camera
     estimated = []
     for frame, _ in studio.frames():
-        estimated.append(tracker.process(frame))
+        estimated.append(pipeline.process(frame))
         if progress is not None:
             progress()
     truth = studio.ground_truth
@@ -115,7 +116,7 @@ def evaluate_clip(
         tally.frames += 1
         visible = truth.visible[k]
         tally.visible += int(visible.sum())
-        for obs in result.observations:
+        for obs in result.markers.observations:
             s = obs.segment
             pose = truth.camera_from_marker[k, s]
             obj = marker_object_points(rig.segments[s].marker_size)
@@ -127,8 +128,6 @@ def evaluate_clip(
                 tally.false += 1
             elif visible[s]:
                 tally.detected += 1
-        if result.pose is None:
-            continue
         est = result.pose.angles
         child = np.flatnonzero(parents >= 0)
         tally.joints += len(child)

@@ -28,7 +28,7 @@ Then the puppet's markers are observed:
     rendered in memory in the virtual studio (key poses as stills, continuous input as a
     30 fps video with motion blur, hidden markers covered by the studio's occluders) and
     tracked by the real detector, tracker and pose stage
-    (:mod:`puppetcap.retrieval.studio_input`); about 0.2 s per key-pose query and 4 s
+    (:mod:`puppetcap.evaluation.studio_input`); about 0.2 s per key-pose query and 4 s
     per continuous one on this machine (``benchmarks/bench_studio.py``; ``--max-clips``
     caps the clips per class).
 
@@ -56,23 +56,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppetcap.evaluation.errors import EvaluationError
+from puppetcap.evaluation.settings import PROTOCOLS, VIAS
+from puppetcap.evaluation.studio_input import studio_query
 from puppetcap.motiondb.storage import MotionDb, MotionRecord
 from puppetcap.pose import solve_poses
 from puppetcap.retrieval.features import root_angles_in_world
-from puppetcap.retrieval.search import Query, RetrievalError, SearchEngine, Variant
-from puppetcap.retrieval.studio_input import studio_query
-
-# How queries are observed and judged (see the module docstring); in the light module the
-# command line imports.
-from puppetcap.retrieval.variants import PROTOCOLS as PROTOCOLS
-from puppetcap.retrieval.variants import VIAS as VIAS
+from puppetcap.retrieval.search import Query, SearchEngine, Variant
+from puppetcap.rig.geometry import segment_box
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     joint_rotations_from_angles,
     transform,
 )
 from puppetcap.rig.model import Rig
-from puppetcap.sim.studio import segment_box
 from puppetcap.skeleton.rotations import matrix_from_axis_angle
 
 #: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
@@ -450,7 +447,7 @@ def puppet_query(
 ) -> Query:
     """Synthesise puppet input for a clip, observe it, solve it: the query it gives."""
     if via not in VIAS:
-        raise RetrievalError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
+        raise EvaluationError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
     puppet = synthesise_input(angles, fps, rig, mode, rng, model)
     if via == "studio":
         return studio_query(rig, puppet, fps, mode, occlude, rng)
@@ -514,7 +511,7 @@ def evaluate(
         One per (class, mode, occlusion, variant), classes in the order given.
     """
     if protocol not in PROTOCOLS:
-        raise RetrievalError(
+        raise EvaluationError(
             f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}", token="protocol"
         )
     db: MotionDb = engine.db

@@ -1,8 +1,8 @@
 """Occlusion recovery measured against ground truth from database motions.
 
 Each motion is posed on the rig (:func:`puppetcap.rig.rig_pose_from_motion`), held in
-front of a virtual camera facing it (:func:`puppetcap.pose.synthetic.puppet_in_front`),
-observed with the stated noise (:class:`puppetcap.pose.synthetic.MarkerNoise`), and solved
+front of a virtual camera facing it (:func:`puppetcap.evaluation.synthetic.puppet_in_front`),
+observed with the stated noise (:class:`puppetcap.evaluation.synthetic.MarkerNoise`), and solved
 with markers hidden: none, every single marker, every pair, and a random sample of
 triples. The error of a joint is the geodesic angle between the solved and the true
 ``parent_from_child`` rotation (the root's: ``camera_from_root``), in degrees, grouped by
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppetcap.evaluation.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
+from puppetcap.pose.continuous import PoseTracker
 from puppetcap.pose.solver import METHODS, solve_poses
 from puppetcap.pose.states import JointState, PoseFrame
-from puppetcap.pose.synthetic import MarkerNoise, noisy_marker_poses, puppet_in_front
-from puppetcap.pose.tracker import PoseTracker
 from puppetcap.rig.kinematics import joint_rotations_from_poses
 from puppetcap.rig.mapping import rig_pose_from_motion
 from puppetcap.rig.model import Rig

@@ -46,18 +46,14 @@ from typing import Any
 
 import numpy as np
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
+from puppetcap.pose.errors import TrackError
 from puppetcap.pose.states import JointState
 from puppetcap.rig.kinematics import transform
 from puppetcap.skeleton.model import FloatArray
 
 TRACK_FORMAT = "puppetcap-track"
 TRACK_VERSION = 1
-
-
-class TrackError(PuppetcapError, ValueError):
-    """A track file is malformed; the message names the field."""
 
 
 @dataclass(frozen=True, eq=False)

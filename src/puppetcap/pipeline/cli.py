@@ -1,0 +1,252 @@
+"""``puppetcap track`` and ``puppetcap rig calibrate``.
+
+``track``: a video file or a live camera in, a track file and a preview video out, through
+:class:`puppetcap.pipeline.PuppetPipeline`. ``rig calibrate``: a rig from a track file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from puppetcap.pipeline.errors import PipelineError
+
+if TYPE_CHECKING:
+    from puppetcap.capture.camera import CameraModel
+    from puppetcap.commands import CommandGroups
+    from puppetcap.pose.trackfile import TrackFrame
+    from puppetcap.rig.model import Rig
+
+_err = Console(stderr=True)
+
+#: Live mode keys: space records one keyframe; holding "c" records continuous frames.
+KEYFRAME_KEY = ord(" ")
+CONTINUOUS_KEY = ord("c")
+QUIT_KEYS = (ord("q"), 27)
+
+
+def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
+    """Add ``track`` and ``rig calibrate``."""
+    track = commands.add_parser(
+        "track",
+        help="track a rig's markers in a video or live camera",
+        description="Per frame marker observations and joint angles with states.",
+    )
+    track.add_argument(
+        "video",
+        type=Path,
+        nargs="?",
+        metavar="VIDEO",
+        help="a video file (.mp4, .y4m, ...) or a directory of PNG frames",
+    )
+    track.add_argument("--camera", type=int, metavar="N", help="live camera index instead")
+    track.add_argument("--rig", required=True, help="rig name or YAML file")
+    track.add_argument("--calib", type=Path, metavar="camera.yaml")
+    track.add_argument("-o", "--output", type=Path, required=True, metavar="TRACK.json")
+    track.add_argument(
+        "--preview",
+        type=Path,
+        metavar="OUT.mp4",
+        help="video with markers, axes and skeleton drawn",
+    )
+    track.add_argument(
+        "--keyframes",
+        action="store_true",
+        help="treat every frame as a keyframe (no smoothing, no prior)",
+    )
+    track.set_defaults(handler=_track)
+
+    rig = groups.group("rig")
+    cal = rig.add_parser(
+        "calibrate",
+        help="estimate joint positions, bone lengths and marker placements from a capture",
+        description=(
+            "Calibrate a rig from a track file (written by `puppetcap track`): the first "
+            "frames show the puppet held still in its rest pose (T-pose for humanoids), the "
+            "rest show it moved through other poses. Writes a rig YAML file."
+        ),
+    )
+    cal.add_argument("track", metavar="TRACK.json", help="track file with marker poses")
+    cal.add_argument("--rig", default=None, help="nominal rig: built-in name or YAML path "
+                     "(default: the rig named in the track file)")  # fmt: skip
+    cal.add_argument("-o", "--output", required=True, metavar="RIG.yaml", help="output rig file")
+    group = cal.add_mutually_exclusive_group()
+    group.add_argument("--rest-seconds", type=float, default=None, metavar="S",
+                       help="length of the rest-pose part at the start (default 1 s)")  # fmt: skip
+    group.add_argument("--rest-frames", type=int, default=None, metavar="N",
+                       help="number of rest-pose frames at the start")  # fmt: skip
+    cal.add_argument("--name", default=None, help="name of the calibrated rig")
+    cal.set_defaults(handler=_calibrate)
+
+
+def _track(args: argparse.Namespace) -> int:
+    if (args.video is None) == (args.camera is None):
+        raise PipelineError("give either a VIDEO or --camera N (one of them)", token="VIDEO")
+    return run_track(args)
+
+
+def run_track(args: argparse.Namespace) -> int:
+    """Run the ``track`` command (arguments already checked for VIDEO xor --camera)."""
+    from puppetcap.capture.cli import camera_for
+    from puppetcap.pipeline.frames import PuppetPipeline, track_file_frame, write_track_file
+    from puppetcap.pipeline.overlay import draw_puppet_frame
+    from puppetcap.rig.model import load_rig
+    from puppetcap.video import FrameWriter, read_frames, video_fps
+
+    rig = load_rig(args.rig)
+    if args.camera is not None:
+        return _track_live(args, rig)
+    fps = video_fps(args.video)
+    frames = read_frames(args.video)
+    first = next(frames, None)
+    if first is None:
+        raise PipelineError("no frames", path=args.video)
+    height, width = first.shape[:2]
+    camera = camera_for(args.calib, width, height)
+    pipeline = PuppetPipeline(
+        rig, camera, smooth=not args.keyframes, fps=fps, use_prior=not args.keyframes
+    )
+    results: list[TrackFrame] = []
+    preview = FrameWriter(args.preview, fps) if args.preview is not None else None
+    with Progress(console=_err, transient=True) as progress:
+        task = progress.add_task("tracking", total=None)
+        if preview is not None:
+            preview.__enter__()
+        try:
+            image: Any = first
+            while image is not None:
+                frame = pipeline.process(image)
+                results.append(track_file_frame(frame, frame.index / fps))
+                if preview is not None:
+                    drawn = image.copy()
+                    draw_puppet_frame(drawn, rig, camera, frame)
+                    preview.write(drawn)
+                progress.advance(task)
+                image = next(frames, None)
+        except BaseException as exc:
+            if preview is not None:
+                preview.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        if preview is not None:
+            preview.__exit__(None, None, None)
+    write_track_file(args.output, rig, camera, fps, results)
+    seen = sum(len(r.markers) for r in results)
+    _err.print(
+        f"{len(results)} frames, {seen / max(len(results), 1):.1f} markers per frame "
+        f"-> {args.output}"
+    )
+    return 0
+
+
+def _track_live(args: argparse.Namespace, rig: Rig) -> int:
+    """Live camera: overlay in a window; space = keyframe, hold c = continuous, q = quit."""
+    import cv2
+
+    from puppetcap.capture.cli import camera_for
+    from puppetcap.pipeline.frames import PuppetPipeline, track_file_frame, write_track_file
+    from puppetcap.pipeline.overlay import draw_puppet_frame
+
+    capture = cv2.VideoCapture(args.camera)
+    if not capture.isOpened():
+        raise PipelineError(f"cannot open camera {args.camera}", token=f"--camera {args.camera}")
+    try:
+        ok, image = capture.read()
+        if not ok:
+            raise PipelineError(
+                f"camera {args.camera} gives no frames", token=f"--camera {args.camera}"
+            )
+        height, width = image.shape[:2]
+        camera: CameraModel = camera_for(args.calib, width, height)
+        fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
+        pipeline = PuppetPipeline(rig, camera, smooth=True, fps=fps)
+        keyframer = PuppetPipeline(rig, camera, smooth=False, use_prior=False)
+        results: list[TrackFrame] = []
+        _err.print("live: space = record keyframe, hold c = record continuous, q = quit")
+        while ok:
+            frame = pipeline.process(image)
+            drawn = image.copy()
+            draw_puppet_frame(drawn, rig, camera, frame)
+            try:
+                cv2.imshow("puppetcap track", drawn)
+                key = cv2.waitKey(1) & 0xFF
+            except cv2.error:
+                raise PipelineError(
+                    "live mode needs a display (this OpenCV build has no GUI); record a video "
+                    "and track the file instead",
+                    token="--camera",
+                ) from None
+            if key in QUIT_KEYS:
+                break
+            if key == KEYFRAME_KEY:
+                results.append(track_file_frame(keyframer.process(image), frame.index / fps))
+            elif key == CONTINUOUS_KEY:
+                results.append(track_file_frame(frame, frame.index / fps))
+            ok, image = capture.read()
+    finally:
+        capture.release()
+        with contextlib.suppress(cv2.error):
+            cv2.destroyAllWindows()
+    write_track_file(args.output, rig, camera, fps, results)
+    _err.print(f"{len(results)} recorded frames -> {args.output}")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from puppetcap.pose.trackfile import read_track
+    from puppetcap.rig.calibrate import calibrate_rig
+    from puppetcap.rig.model import RigError, load_rig, save_rig
+    from puppetcap.skeleton.rotations import matrix_angle
+
+    track = read_track(args.track)
+    rig = load_rig(args.rig if args.rig is not None else track.rig)
+    if args.rest_frames is not None:
+        if args.rest_frames < 1:
+            raise RigError(f"--rest-frames: expected a positive integer, found {args.rest_frames}")
+        n_rest = args.rest_frames
+    else:
+        seconds = 1.0 if args.rest_seconds is None else args.rest_seconds
+        if not seconds > 0:
+            raise RigError(f"--rest-seconds: expected a positive number, found {seconds}")
+        n_rest = max(1, round(seconds * track.fps))
+    if track.n_frames == 0:
+        raise RigError("expected at least one frame with markers, found none", path=args.track)
+    cfm = np.full((track.n_frames, rig.n_segments, 4, 4), np.nan)
+    for f, frame in enumerate(track.frames):
+        for marker in frame.markers:
+            s = rig.segment_of_marker(marker.marker_id)
+            if s is not None:
+                cfm[f, s] = marker.camera_from_marker
+    report = calibrate_rig(rig, cfm, n_rest, name=args.name)
+    save_rig(report.rig, args.output)
+    console = Console(file=sys.stdout)
+    table = Table(
+        title=f"{report.rig.name}: {report.n_rest_frames} rest + {report.n_moved_frames} moved "
+        f"frames -> {args.output}"
+    )
+    for col in ("segment", "joint moved mm", "length mm", "marker moved mm", "marker turned deg",
+                "joint rms mm"):  # fmt: skip
+        table.add_column(col, justify="right")
+    for old, new, res in zip(rig.segments, report.rig.segments, report.joint_residual, strict=True):
+        turned = np.degrees(
+            matrix_angle(old.segment_from_marker[:3, :3], new.segment_from_marker[:3, :3])
+        )
+        marker_moved = new.segment_from_marker[:3, 3] - old.segment_from_marker[:3, 3]
+        table.add_row(
+            new.name,
+            f"{np.linalg.norm(new.position - old.position) * 1e3:.1f}",
+            f"{old.length * 1e3:.1f} -> {new.length * 1e3:.1f}",
+            f"{np.linalg.norm(marker_moved) * 1e3:.1f}",
+            f"{turned:.1f}",
+            "-" if not np.isfinite(res) else f"{res * 1e3:.1f}",
+        )
+    console.print(table)
+    return 0
