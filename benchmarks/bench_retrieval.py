@@ -38,7 +38,7 @@ from puppetcap.motiondb.build import build_database
 from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.paths import resolve_data_dir
 from puppetcap.retrieval.dtw import ENVELOPE_BLOCK, FINE_BLOCK, DtwOptions, prepare_query
-from puppetcap.retrieval.dtw import _dtw_kernel as dtw_kernel
+from puppetcap.retrieval.dtw.recurrence import _dtw_kernel as dtw_kernel
 from puppetcap.retrieval.search import (
     DEFAULT_VARIANT,
     VARIANTS,

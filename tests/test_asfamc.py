@@ -11,14 +11,9 @@ import pytest
 
 from puppetcap.cli import main
 from puppetcap.errors import PuppetcapError
-from puppetcap.formats.asfamc import (
-    AsfAmcParseError,
-    amc_to_motion,
-    asf_to_skeleton,
-    load_amc,
-    read_amc,
-    read_asf,
-)
+from puppetcap.formats.asfamc import read_amc, read_asf
+from puppetcap.formats.asfamc_motion import amc_to_motion, asf_to_skeleton, load_amc
+from puppetcap.formats.errors import AsfAmcParseError
 from puppetcap.skeleton import end_site_positions, forward_kinematics, rest_motion
 
 DEG = math.pi / 180

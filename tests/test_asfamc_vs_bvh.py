@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from puppetcap.formats.asfamc import Amc, Asf, amc_to_motion, read_amc, read_asf
+from puppetcap.formats.asfamc import Amc, Asf, read_amc, read_asf
+from puppetcap.formats.asfamc_motion import amc_to_motion
 from puppetcap.formats.bvh import load_bvh
 from puppetcap.skeleton import Motion, end_site_positions, forward_kinematics
 from puppetcap.skeleton.rotations import (

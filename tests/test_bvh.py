@@ -11,15 +11,13 @@ from puppetcap.formats.bvh import (
     UNIT_CANDIDATES,
     BvhFile,
     BvhJoint,
-    BvhParseError,
-    bvh_from_motion,
-    format_bvh,
     guess_metres_per_unit,
     load_bvh,
     parse_bvh,
     read_bvh,
-    write_bvh,
 )
+from puppetcap.formats.bvh_write import bvh_from_motion, format_bvh, write_bvh
+from puppetcap.formats.errors import BvhParseError
 from puppetcap.skeleton import Motion, Skeleton, forward_kinematics, resample
 from puppetcap.skeleton.kinematics import end_site_positions
 from puppetcap.skeleton.rotations import (
@@ -398,8 +396,7 @@ def test_resampling_real_clip_keeps_poses_at_shared_instants(data_dir: Path) -> 
 
 @pytest.mark.parametrize("order", ["XYZ", "YZX", "ZXY", "XZY", "YXZ", "ZYX"])
 def test_closed_form_euler_matches_the_rotation_module(order: str) -> None:
-    from puppetcap.formats.bvh import quaternions_from_euler_fast
-    from puppetcap.skeleton.rotations import quaternion_from_euler
+    from puppetcap.skeleton.rotations import quaternion_from_euler, quaternions_from_euler_fast
 
     rng = np.random.default_rng(11)
     angles = rng.uniform(-4.0, 4.0, size=(500, 3, 3))

@@ -17,8 +17,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats.bvh import BvhParseError, parse_bvh, read_bvh
+from puppetcap.formats.bvh import parse_bvh, read_bvh
 from puppetcap.formats.bvh_numbers import MALFORMED, NOT_FAST, OK, parse_rows
+from puppetcap.formats.errors import BvhParseError
 
 HARD_TOKENS = [
     "-0.0",

@@ -16,8 +16,9 @@ from puppetcap.evaluation.synthetic import (
     random_joint_rotations,
 )
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
-from puppetcap.rig import Rig, RigError, forward_kinematics, load_rig
+from puppetcap.rig import Rig, forward_kinematics, load_rig
 from puppetcap.rig.calibrate import calibrate_rig
+from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle
 
 N_REST, N_MOVED = 30, 90

@@ -8,12 +8,15 @@ import cv2
 import numpy as np
 import pytest
 
-from puppetcap.capture.calibration import CalibrationRefusedError, calibrate_from_images
+from puppetcap.capture.calibration import calibrate_from_images
 from puppetcap.capture.camera import CameraModel, default_camera, load_camera, save_camera
-from puppetcap.capture.errors import CaptureError
+from puppetcap.capture.errors import CalibrationRefusedError, CaptureError
 from puppetcap.capture.sheets import CHARUCO_SQUARE_M, CHARUCO_SQUARES, charuco_board
 from puppetcap.cli import main
-from puppetcap.render.raster import Lighting, PinholeCamera, distort_image, quad_mesh, render
+from puppetcap.render.lens import distort_image
+from puppetcap.render.primitives import quad_mesh
+from puppetcap.render.raster import Lighting, PinholeCamera
+from puppetcap.render.renderer import render
 
 TRUE_K = np.array([[520.0, 0, 326.0], [0, 520.0, 234.0], [0, 0, 1]])
 TRUE_DIST = np.array([-0.12, 0.03, 0.0, 0.0, 0.0])

@@ -11,15 +11,13 @@ from puppetcap.retrieval.dtw import (
     ClipSet,
     DtwOptions,
     PreparedQuery,
-    _batch_bounds_parallel,
-    _batch_bounds_serial,
-    _batch_dtw_parallel,
-    _batch_dtw_serial,
     clip_envelopes,
     dtw,
     frame_lower_bounds,
     prepare_query,
 )
+from puppetcap.retrieval.dtw.bounds import _batch_bounds_parallel, _batch_bounds_serial
+from puppetcap.retrieval.dtw.clipset import _batch_dtw_parallel, _batch_dtw_serial
 from puppetcap.retrieval.reference import dtw_reference, local_cost_matrix
 from puppetcap.skeleton.rotations import random_quaternions
 

@@ -16,13 +16,8 @@ import pytest
 
 from puppetcap.cli import main
 from puppetcap.formats.bvh import read_bvh
-from puppetcap.formats.io import (
-    FormatError,
-    asf_beside,
-    find_motion_files,
-    load_motion,
-    save_motion,
-)
+from puppetcap.formats.errors import FormatError
+from puppetcap.formats.io import asf_beside, find_motion_files, load_motion, save_motion
 from puppetcap.skeleton import forward_kinematics
 
 

@@ -15,7 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats.asfamc import AsfAmcParseError, amc_to_motion, read_amc, read_asf
+from puppetcap.formats.asfamc import read_amc, read_asf
+from puppetcap.formats.asfamc_motion import amc_to_motion
+from puppetcap.formats.errors import AsfAmcParseError
 from puppetcap.skeleton import forward_kinematics
 
 N_SEED_FRAMES = 6

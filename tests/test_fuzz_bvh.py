@@ -15,7 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from puppetcap.formats.bvh import BvhFile, BvhParseError, format_bvh, parse_bvh
+from puppetcap.formats.bvh import BvhFile, parse_bvh
+from puppetcap.formats.bvh_write import format_bvh
+from puppetcap.formats.errors import BvhParseError
 
 
 def shortened(path: Path, n_frames: int) -> bytes:

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from khronos import khronos_validate
 from puppetcap.cli import main
+from puppetcap.formats.errors import GltfError
 from puppetcap.formats.gltf import (
-    GltfError,
     add_animation,
     animation_names,
     buffer_view_bytes,
-    khronos_validate,
     load_gltf,
     load_gltf_skeleton,
     load_mesh_parts,

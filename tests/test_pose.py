@@ -18,7 +18,8 @@ from puppetcap.evaluation.synthetic import (
     random_joint_rotations,
 )
 from puppetcap.formats.io import load_motion
-from puppetcap.pose import JointState, PoseError, PoseTracker, solve_pose, solve_poses
+from puppetcap.pose import JointState, PoseTracker, solve_pose, solve_poses
+from puppetcap.pose.errors import PoseError
 from puppetcap.rig import (
     Rig,
     forward_kinematics,

@@ -9,7 +9,7 @@ import pytest
 
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import motion_angles
-from puppetcap.pose import PoseError
+from puppetcap.pose.errors import PoseError
 from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.rig.model import load_rig

@@ -9,14 +9,8 @@ import numpy as np
 import pytest
 
 from puppetcap.pose import JointState
-from puppetcap.pose.trackfile import (
-    MarkerObservation,
-    Track,
-    TrackError,
-    TrackFrame,
-    read_track,
-    write_track,
-)
+from puppetcap.pose.errors import TrackError
+from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, read_track, write_track
 from puppetcap.rig.kinematics import transform
 from puppetcap.skeleton.rotations import matrix_from_quaternion, random_quaternions
 

@@ -6,17 +6,10 @@ import cv2
 import numpy as np
 
 from puppetcap.capture.detect import MarkerDetector
-from puppetcap.render.raster import (
-    Lighting,
-    Mesh,
-    PinholeCamera,
-    box_mesh,
-    distort_image,
-    merge_meshes,
-    quad_mesh,
-    rasterize,
-    render,
-)
+from puppetcap.render.lens import distort_image
+from puppetcap.render.primitives import box_mesh, quad_mesh
+from puppetcap.render.raster import Lighting, Mesh, PinholeCamera, merge_meshes, rasterize
+from puppetcap.render.renderer import render
 
 
 def _pose(rvec=(0.0, 0.0, 0.0), t=(0.0, 0.0, 0.0)) -> np.ndarray:

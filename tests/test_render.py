@@ -18,8 +18,8 @@ import pytest
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.formats.io import load_motion
 from puppetcap.render.cli import parse_size
+from puppetcap.render.errors import RenderError
 from puppetcap.render.preview import (
-    RenderError,
     character_subject,
     contact_sheet,
     render_frames,

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from khronos import khronos_validate
 from puppetcap.cli import main
 from puppetcap.formats.gltf import (
     add_animation,
-    khronos_validate,
     load_gltf_skeleton,
     read_animation,
     write_gltf,

@@ -10,7 +10,6 @@ import yaml
 
 from puppetcap.cli import main
 from puppetcap.rig import (
-    RigError,
     builtin_rig_names,
     forward_kinematics,
     joint_angles_from_rotations,
@@ -20,6 +19,7 @@ from puppetcap.rig import (
     rest_pose,
     save_rig,
 )
+from puppetcap.rig.errors import RigError
 from puppetcap.rig.kinematics import constrain_rotations, hinge_angle, segment_points
 from puppetcap.rig.model import rig_to_dict
 from puppetcap.skeleton.rotations import matrix_angle, matrix_from_quaternion, random_quaternions

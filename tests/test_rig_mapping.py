@@ -10,7 +10,6 @@ import pytest
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.formats.io import load_motion
 from puppetcap.rig import (
-    MotionMappingError,
     detect_family,
     joint_angles_from_motion,
     joint_quaternions_from_motion,
@@ -19,6 +18,7 @@ from puppetcap.rig import (
     motion_mapping,
     rig_pose_from_motion,
 )
+from puppetcap.rig.errors import MotionMappingError
 from puppetcap.rig.kinematics import hinge_matrix
 from puppetcap.skeleton.model import rest_motion
 from puppetcap.skeleton.rotations import quaternion_angle

@@ -174,7 +174,7 @@ def _camera(studio):
 
 
 def test_renderer_gives_render_s_pixels_frame_after_frame(staged) -> None:
-    from puppetcap.render.raster import Renderer, render
+    from puppetcap.render.renderer import Renderer, render
     from puppetcap.sim.studio import PuppetGeometry
 
     cam = _camera(staged)
@@ -200,7 +200,7 @@ def test_renderer_gives_render_s_pixels_frame_after_frame(staged) -> None:
 
 
 def test_interleaved_blur_averages_the_instants(staged) -> None:
-    from puppetcap.render.raster import Renderer
+    from puppetcap.render.renderer import Renderer
 
     renderer = Renderer(_camera(staged), supersample=2)
     lighting = staged._lighting(0)
@@ -229,7 +229,8 @@ def test_interleaved_blur_averages_the_instants(staged) -> None:
 
 
 def test_distortion_of_a_window_is_the_full_distortion(staged) -> None:
-    from puppetcap.render.raster import Renderer, distort_image
+    from puppetcap.render.lens import distort_image
+    from puppetcap.render.renderer import Renderer
     from puppetcap.sim.studio import PuppetGeometry
 
     renderer = Renderer(_camera(staged), supersample=1)

@@ -46,7 +46,7 @@ Handler = Callable[[argparse.Namespace], int]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every available stage's commands."""
+    """Return the full argument parser with every available stage's commands."""
     parser = CommandParser(
         prog="puppetcap",
         description="Animate a 3D character by posing a puppet with printed markers.",

@@ -44,12 +44,12 @@ class CommandParser(argparse.ArgumentParser):
         return super().parse_known_args(args, namespace)
 
     def format_usage(self) -> str:
-        """The usage line, with the pending arguments added."""
+        """Return the usage line, with the pending arguments added."""
         self._add_pending_arguments()
         return super().format_usage()
 
     def format_help(self) -> str:
-        """The help text, with the pending arguments added."""
+        """Return the help text, with the pending arguments added."""
         self._add_pending_arguments()
         return super().format_help()
 
@@ -69,7 +69,7 @@ class CommandGroups:
         self._groups: dict[str, argparse._SubParsersAction] = {}
 
     def group(self, name: str) -> argparse._SubParsersAction:
-        """The sub-parser collection of group ``name``, created on first use."""
+        """Return the sub-parser collection of group ``name``, created on first use."""
         if name not in self._groups:
             parser = self._commands.add_parser(name, help=self._HELP.get(name, name))
             self._groups[name] = parser.add_subparsers(

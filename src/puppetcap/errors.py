@@ -39,6 +39,7 @@ class PuppetcapError(Exception):
         super().__init__(self.__str__())
 
     def __str__(self) -> str:
+        """Return ``FILE:LINE: message`` (the parts that are known)."""
         where = ""
         if self.path is not None:
             where = self.path

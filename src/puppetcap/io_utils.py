@@ -72,7 +72,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """A temporary path beside ``path`` for writers that take a file name (OpenCV, imageio).
+    """Return a temporary path beside ``path`` for writers that take a file name (OpenCV, imageio).
 
     The temporary name keeps ``path``'s suffix so format detection works. It is renamed to
     ``path`` when the block exits without an exception and deleted otherwise.

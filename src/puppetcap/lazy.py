@@ -15,7 +15,7 @@ from typing import Any
 
 
 def lazy_attributes(package: str, homes: Mapping[str, str]) -> Callable[[str], Any]:
-    """A module ``__getattr__`` that imports ``homes[name]`` and returns its ``name``.
+    """Return a module ``__getattr__`` that imports ``homes[name]`` and returns its ``name``.
 
     Parameters
     ----------
@@ -32,7 +32,7 @@ def lazy_attributes(package: str, homes: Mapping[str, str]) -> Callable[[str], A
     """
 
     def attribute(name: str) -> Any:
-        """The public name ``name``, imported from its module on first use."""
+        """Return the public name ``name``, imported from its module on first use."""
         home = homes.get(name)
         if home is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")

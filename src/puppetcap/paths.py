@@ -22,7 +22,7 @@ ENV_DATA = "PUPPETCAP_DATA"
 
 
 def repo_root() -> Path:
-    """The checkout this package was imported from (``src/puppetcap`` -> repo root)."""
+    """Return the checkout this package was imported from (``src/puppetcap`` -> repo root)."""
     return Path(__file__).resolve().parents[2]
 
 
@@ -32,7 +32,7 @@ def shared_data_dir() -> Path:
 
 
 def cache_dir() -> Path:
-    """The per-user cache directory for downloads (not created here)."""
+    """Return the per-user cache directory for downloads (not created here)."""
     return Path(platformdirs.user_cache_dir("puppetcap", appauthor=False))
 
 

@@ -62,6 +62,7 @@ class FrameWriter:
         self.kind = {".mp4": "mp4", ".y4m": "y4m"}.get(self.path.suffix.lower(), "png")
 
     def __enter__(self) -> FrameWriter:
+        """Open the output (a directory of PNG files is created)."""
         if self.kind == "png":
             self.path.mkdir(parents=True, exist_ok=True)
         return self
@@ -92,6 +93,7 @@ class FrameWriter:
         self.count += 1
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        """Close the output: renamed into place on success, removed on an exception."""
         if self._mp4 is not None:
             self._mp4.close()
         self._stack.__exit__(exc_type, exc, tb)  # type: ignore[arg-type]
@@ -129,7 +131,7 @@ def _read_y4m(path: Path) -> Iterator[Frame]:
 
 
 def y4m_fps(path: str | Path) -> float:
-    """The frame rate in a Y4M header."""
+    """Return the frame rate in a Y4M header."""
     with Path(path).open("rb") as handle:
         header = handle.readline().decode("ascii", "replace").split()
     for item in header[1:]:

@@ -13,7 +13,8 @@ import pytest
 from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
 from puppetcap.motiondb.build import BuildReport, add_files, build_database, motion_angles
-from puppetcap.motiondb.classes import LabelError, classify, read_labels_csv
+from puppetcap.motiondb.classes import classify, read_labels_csv
+from puppetcap.motiondb.errors import LabelError, MotionDbError
 from puppetcap.motiondb.index import (
     affected_joints,
     candidate_mask,
@@ -21,13 +22,7 @@ from puppetcap.motiondb.index import (
     judged_joints,
     moved_joints,
 )
-from puppetcap.motiondb.storage import (
-    MotionDb,
-    MotionDbError,
-    NewMotion,
-    remove_motions,
-    write_db,
-)
+from puppetcap.motiondb.storage import MotionDb, NewMotion, remove_motions, write_db
 from puppetcap.rig import load_rig
 
 

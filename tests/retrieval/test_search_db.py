@@ -12,12 +12,12 @@ from puppetcap.cli import main
 from puppetcap.evaluation.retrieval import HumanModel, observe_direct
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
+from puppetcap.retrieval.errors import RetrievalError
 from puppetcap.retrieval.query import keyframe_indices, load_query
 from puppetcap.retrieval.search import (
     VARIANTS,
     Match,
     Query,
-    RetrievalError,
     SearchEngine,
     SearchStats,
     merge_top,

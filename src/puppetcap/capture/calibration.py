@@ -19,17 +19,13 @@ from numpy.typing import NDArray
 
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.detect import as_gray
-from puppetcap.capture.errors import CaptureError
+from puppetcap.capture.errors import CalibrationRefusedError, CaptureError
 from puppetcap.capture.sheets import charuco_board
 
 MIN_VIEWS = 8
 MIN_CORNERS_PER_VIEW = 8
 MIN_TILT_DEG = 20.0
 MAX_RMS_PX = 1.0
-
-
-class CalibrationRefusedError(CaptureError):
-    """The views do not give a trustworthy calibration; the message says why."""
 
 
 @dataclass(frozen=True, eq=False)

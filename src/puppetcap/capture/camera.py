@@ -56,7 +56,7 @@ class CameraModel:
         return float(self.camera_matrix[0, 2]), float(self.camera_matrix[1, 2])
 
     def for_size(self, width: int, height: int) -> CameraModel:
-        """These intrinsics rescaled to another image size of the same aspect."""
+        """Return these intrinsics rescaled to another image size of the same aspect."""
         if (width, height) == (self.width, self.height):
             return self
         sx, sy = width / self.width, height / self.height
@@ -69,7 +69,7 @@ class CameraModel:
 
 
 def default_camera(width: int, height: int) -> CameraModel:
-    """The uncalibrated guess: focal length = image width, centred, no distortion."""
+    """Return the uncalibrated guess: focal length = image width, centred, no distortion."""
     f = float(width)
     k = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
     return CameraModel(k, np.zeros(5), int(width), int(height), is_default=True)
@@ -154,7 +154,7 @@ def load_camera(path: str | Path) -> CameraModel:
 
 
 def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
-    """The JSON form of a camera model (the track file's ``camera`` object)."""
+    """Return the JSON form of a camera model (the track file's ``camera`` object)."""
     return {
         "camera_matrix": camera.camera_matrix.tolist(),
         "distortion_coefficients": camera.distortion.tolist(),

@@ -82,7 +82,7 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
 
 
 def camera_for(calib: Path | None, width: int, height: int, *, quiet: bool = False) -> CameraModel:
-    """The calibration from ``calib`` (rescaled to the frame size) or the announced default."""
+    """Return the calibration from ``calib`` (rescaled to the frame size) or the default."""
     from puppetcap.capture.camera import default_camera, load_camera
 
     if calib is not None:

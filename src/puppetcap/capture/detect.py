@@ -76,7 +76,7 @@ class MarkerDetection:
 
 
 def as_gray(image: NDArray[Any]) -> NDArray[Any]:
-    """A single-channel 8-bit view of ``image`` (BGR or grey), shape (height, width)."""
+    """Return a single-channel 8-bit view of ``image`` (BGR or grey), shape (height, width)."""
     if image.ndim == 2:
         return image
     if image.ndim == 3 and image.shape[2] == 3:
@@ -131,8 +131,11 @@ def _median(values: FloatArray, n: int, work: FloatArray) -> float:  # pragma: n
 def _bilinear(
     gray: NDArray[Any], x0: int, y0: int, width: int, height: int, x: float, y: float
 ) -> float:  # pragma: no cover
-    """Bilinear sample at patch coordinates ``(x, y)`` (rounded to float32, as OpenCV's
-    maps are), the patch ``gray[y0 : y0 + height, x0 : x0 + width]`` border-replicated."""
+    """Sample the patch bilinearly at patch coordinates ``(x, y)``.
+
+    Coordinates are rounded to float32, as OpenCV's maps are; the patch is
+    ``gray[y0 : y0 + height, x0 : x0 + width]``, border-replicated.
+    """
     x = float(np.float32(x))
     y = float(np.float32(y))
     ix = int(np.floor(x))

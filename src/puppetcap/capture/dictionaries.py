@@ -23,7 +23,7 @@ def dictionary_names() -> list[str]:
 
 
 def dictionary_constant(name: str) -> int:
-    """The ``cv2.aruco.DICT_*`` constant for ``name``.
+    """Return the ``cv2.aruco.DICT_*`` constant for ``name``.
 
     Raises
     ------
@@ -44,10 +44,10 @@ def dictionary_constant(name: str) -> int:
 
 @functools.cache
 def get_dictionary(name: str) -> cv2.aruco.Dictionary:
-    """The OpenCV dictionary called ``name`` (cached; treat it as read-only)."""
+    """Return the OpenCV dictionary called ``name`` (cached; treat it as read-only)."""
     return cv2.aruco.getPredefinedDictionary(dictionary_constant(name))
 
 
 def dictionary_size(name: str) -> int:
-    """Number of markers in dictionary ``name``."""
+    """Return the number of markers in dictionary ``name``."""
     return int(get_dictionary(name).bytesList.shape[0])

@@ -1,4 +1,4 @@
-"""The capture stage's error class."""
+"""The capture stage's error classes."""
 
 from __future__ import annotations
 
@@ -7,3 +7,7 @@ from puppetcap.errors import PuppetcapError
 
 class CaptureError(PuppetcapError, ValueError):
     """Bad capture input: unknown dictionary, unreadable image or video, bad calibration file."""
+
+
+class CalibrationRefusedError(CaptureError):
+    """The views do not give a trustworthy calibration; the message says why."""

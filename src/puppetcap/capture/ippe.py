@@ -29,7 +29,7 @@ DECISIVE_ERROR_PX = 1.0
 
 
 def marker_object_points(size: float) -> FloatArray:
-    """The marker's corners in its own frame, shape (4, 3), metres, ArUco order."""
+    """Return the marker's corners in its own frame, shape (4, 3), metres, ArUco order."""
     h = size / 2.0
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
@@ -78,7 +78,7 @@ def _square_homography(points: FloatArray, half: float) -> FloatArray:
 
 @_jit
 def _ippe_rotations(h: FloatArray, out: FloatArray) -> None:
-    """The two IPPE rotations (Collins & Bartoli 2014) of a plane seen through ``h``.
+    """Return the two IPPE rotations (Collins & Bartoli 2014) of a plane seen through ``h``.
 
     ``h`` (3x3) maps the plane's model coordinates (origin at the marker centre) to
     normalised image coordinates, ``h[2, 2] == 1``; ``out`` (2, 3, 3) receives the two
@@ -242,7 +242,7 @@ def rotation_angle(a: FloatArray, b: FloatArray) -> float:
 
 
 def is_ambiguous(candidates: list[MarkerPose]) -> bool:
-    """True when the reprojection errors do not clearly prefer one of two hypotheses."""
+    """Return True when the reprojection errors do not clearly prefer one of two hypotheses."""
     if len(candidates) < 2:
         return False
     best, other = candidates[0].reprojection_error, candidates[1].reprojection_error

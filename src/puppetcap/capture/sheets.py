@@ -64,7 +64,7 @@ class Placement:
 
 
 def charuco_board() -> cv2.aruco.CharucoBoard:
-    """The calibration board (see the module constants)."""
+    """Return the calibration board (see the module constants)."""
     return cv2.aruco.CharucoBoard(
         CHARUCO_SQUARES, CHARUCO_SQUARE_M, CHARUCO_MARKER_M, get_dictionary(CHARUCO_DICTIONARY)
     )
@@ -188,7 +188,7 @@ def marker_pages(rig: Rig, paper: str = "a4") -> list[Figure]:
 
 
 def charuco_page(paper: str = "a4") -> tuple[Figure, tuple[float, float, float, float]]:
-    """The ChArUco board page and the board's (x, y, width, height) in mm on it."""
+    """Return the ChArUco board page and the board's (x, y, width, height) in mm on it."""
     board = charuco_board()
     width, height = paper_size(paper)
     board_w = CHARUCO_SQUARES[0] * CHARUCO_SQUARE_M * 1000

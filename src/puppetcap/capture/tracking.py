@@ -221,7 +221,7 @@ def choose_hypotheses(
     unary: FloatArray,
     pair_cost: dict[tuple[int, int], FloatArray],
 ) -> NDArray[np.intp]:
-    """The labelling of two-hypothesis nodes on a forest with the least total cost.
+    """Return the labelling of two-hypothesis nodes on a forest with the least total cost.
 
     Parameters
     ----------
@@ -467,8 +467,10 @@ class MarkerTracker:
         return out
 
     def _add_detections(self, found: dict[int, FloatArray], image: NDArray[Any]) -> None:
-        """Add the rig's markers detected in the whole ``image`` to ``found`` (id -> corners),
-        keeping those already there."""
+        """Add the rig's markers detected in the whole ``image`` to ``found``.
+
+        ``found`` maps marker id -> corners; markers already there are kept.
+        """
         for det in self.detector.detect(image):
             if det.marker_id in self._wanted and det.marker_id not in found:
                 found[det.marker_id] = det.corners

@@ -78,7 +78,7 @@ def _subjects(text: str) -> list[int]:
 
 
 def run_fetch_cmu(args: argparse.Namespace) -> int:
-    """Handler of ``data fetch cmu``; returns the exit code."""
+    """Run ``data fetch cmu``; return the exit code."""
     from puppetcap.data.cmu_index import read_cmu_index
     from puppetcap.data.fetch import (
         check_base_url,

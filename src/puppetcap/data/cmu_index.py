@@ -32,7 +32,7 @@ _SUBJECT_LINE = re.compile(r"Subject #(\d{1,3})\s*(?:\((.*)\))?\s*$", re.ASCII)
 
 
 def normalize_trial_id(text: str) -> str:
-    """The canonical form of a trial id: ``"2_1"`` -> ``"02_01"``.
+    """Return the canonical form of a trial id: ``"2_1"`` -> ``"02_01"``.
 
     Parameters
     ----------
@@ -57,7 +57,7 @@ def normalize_trial_id(text: str) -> str:
 
 
 def subject_of(trial_id: str) -> int:
-    """The subject number of a trial id (``"143_20"`` -> 143)."""
+    """Return the subject number of a trial id (``"143_20"`` -> 143)."""
     return int(normalize_trial_id(trial_id).split("_")[0])
 
 
@@ -143,7 +143,7 @@ def default_index_path(data_dir: str | Path | None = None) -> Path:
 
 
 def trials_of_subjects(index: Mapping[str, str], subjects: Iterable[int]) -> list[str]:
-    """The trial ids of the given subjects, in index order.
+    """Return the trial ids of the given subjects, in index order.
 
     Raises
     ------

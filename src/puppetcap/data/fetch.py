@@ -107,7 +107,7 @@ class Download:
 
 
 def plan_downloads(trials: Sequence[str], dest: str | Path, base_url: str) -> list[Download]:
-    """The files for ``trials``: each subject's ASF once (first), then the AMC files.
+    """Return the files for ``trials``: each subject's ASF once (first), then the AMC files.
 
     Parameters
     ----------
@@ -130,7 +130,7 @@ def plan_downloads(trials: Sequence[str], dest: str | Path, base_url: str) -> li
 
 
 def part_path(path: str | Path) -> Path:
-    """The temporary ``<name>.part`` a download goes to before its rename."""
+    """Return the temporary ``<name>.part`` a download goes to before its rename."""
     path = Path(path)
     return path.with_name(path.name + ".part")
 
@@ -308,7 +308,7 @@ def find_index(
     data_dir: str | Path | None = None,
     timeout: float = 30.0,
 ) -> Path:
-    """The CMU index text to use, downloading it into ``dest`` if there is none.
+    """Return the CMU index text to use, downloading it into ``dest`` if there is none.
 
     Parameters
     ----------
@@ -461,7 +461,7 @@ def select_trials(
     subjects: Sequence[int] | None = None,
     all_trials: bool = False,
 ) -> list[str]:
-    """The trial ids asked for: explicit ones, all of some subjects, or every trial.
+    """Return the trial ids asked for: explicit ones, all of some subjects, or every trial.
 
     Exactly one of ``trials``, ``subjects`` and ``all_trials`` must be given.
 

@@ -42,7 +42,7 @@ WARM_UP = 5
 
 
 def _paper_covers(frame: PoseFrame, hidden: tuple[int, ...]) -> bool:
-    """True if every recovered hidden segment was recovered by the paper's closed forms."""
+    """Return True if every recovered hidden segment was recovered by the paper's closed forms."""
     recovered = [s for s in hidden if frame.segment_states[s] in (JointState.INFERRED,)]
     return all(frame.paper_applied[s] for s in recovered)
 
@@ -72,7 +72,7 @@ class OcclusionRow:
     p95_deg: float | None
 
     def as_dict(self) -> dict[str, object]:
-        """The row as JSON-ready mapping."""
+        """Return the row as JSON-ready mapping."""
         return {
             "hidden": self.hidden,
             "method": self.method,

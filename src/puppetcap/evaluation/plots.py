@@ -19,9 +19,11 @@ from puppetcap.io_utils import atomic_path
 
 
 def plot_accuracy(path: str | Path, rows: Sequence[EvalRow], title: str) -> None:
-    """Bars of top-1 and top-3 accuracy per class: one panel per variant (row) and setting
-    (column: mode and hidden markers); the paper's figures as black ticks (solid top-1,
-    dashed top-3)."""
+    """Draw bars of top-1 and top-3 accuracy per class to a PNG.
+
+    One panel per variant (row) and setting (column: mode and hidden markers); the paper's
+    figures as black ticks (solid top-1, dashed top-3).
+    """
     variants = list(dict.fromkeys(r.variant for r in rows))
     settings = sorted({(r.mode, r.occlude) for r in rows}, key=lambda t: (t[0] != "keyframe", t))
     labels = list(dict.fromkeys(r.label for r in rows))

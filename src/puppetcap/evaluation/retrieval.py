@@ -169,7 +169,7 @@ class EvalRow:
     protocol: str = "leave-one-out"
 
     def to_dict(self) -> dict[str, object]:
-        """The JSON row of ``eval retrieval --json``."""
+        """Return the JSON row of ``eval retrieval --json``."""
         return {
             "class": self.label,
             "mode": self.mode,
@@ -391,7 +391,7 @@ def _covered(rig: Rig, world_from_segment: np.ndarray, world_from_marker: np.nda
 
 
 def camera_from_world(model: HumanModel) -> np.ndarray:
-    """A camera in front of the puppet looking at it, shape (4, 4), metres.
+    """Return a camera in front of the puppet looking at it, shape (4, 4), metres.
 
     World (rig) axes x = the puppet's left, y = up, z = towards the camera; OpenCV camera
     x right, y down, z forward: a half turn about x, the puppet ``camera_distance_m`` away.
@@ -568,7 +568,7 @@ def evaluate(
 
 
 def paper_figure(label: str, mode: str, occlude: int) -> tuple[float, float | None] | None:
-    """The paper's (top-1, top-3) for a cell, if it reports one."""
+    """Return the paper's (top-1, top-3) for a cell, if it reports one."""
     if (label, mode, occlude) in PAPER_FIGURES:
         return PAPER_FIGURES[(label, mode, occlude)]
     if mode == "continuous" and label in ("walk", "kick", "throw"):

@@ -39,8 +39,9 @@ from numpy.typing import NDArray
 from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.pose import JointState
 from puppetcap.pose.smoothing import smooth_recorded_angles
+from puppetcap.retrieval.errors import RetrievalError
 from puppetcap.retrieval.features import root_angles_in_world
-from puppetcap.retrieval.search import MODES, Query, RetrievalError
+from puppetcap.retrieval.search import MODES, Query
 from puppetcap.rig.model import Rig
 from puppetcap.sim.studio import Studio, StudioSettings
 
@@ -86,7 +87,7 @@ class StudioObservation:
         return out
 
     def query(self, mode: str, rig: Rig | None = None) -> Query:
-        """The search query (unknown joints masked out, their angles zero).
+        """Return the search query (unknown joints masked out, their angles zero).
 
         With ``rig``, continuous input is smoothed as a recorded track
         (:func:`~puppetcap.pose.smoothing.smooth_recorded_angles`); key poses never are.
@@ -213,7 +214,7 @@ def studio_query(
     settings: StudioSettings | None = None,
     smooth: bool = True,
 ) -> Query:
-    """The search query of puppet input seen through the studio (:func:`observe_studio`).
+    """Return the search query of puppet input seen through the studio (:func:`observe_studio`).
 
     ``smooth``: continuous input is smoothed as a recorded track (the module docstring).
     """

@@ -55,7 +55,7 @@ class TrackingScore:
     observed_p95_deg: float
 
     def as_dict(self) -> dict[str, float | int]:
-        """The JSON row."""
+        """Return the JSON row."""
         return {
             "hidden": self.hidden,
             "frames": self.frames,

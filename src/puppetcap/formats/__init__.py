@@ -15,28 +15,27 @@ if TYPE_CHECKING:
     from puppetcap.formats.bvh import (
         BvhFile,
         BvhJoint,
-        BvhParseError,
-        bvh_from_motion,
         load_bvh,
         parse_bvh,
         read_bvh,
         use_compiled_reader,
-        write_bvh,
     )
-    from puppetcap.formats.io import FormatError, find_motion_files, load_motion, save_motion
+    from puppetcap.formats.bvh_write import bvh_from_motion, write_bvh
+    from puppetcap.formats.errors import BvhParseError, FormatError
+    from puppetcap.formats.io import find_motion_files, load_motion, save_motion
 
 #: Module of each public name, imported on first use (importing a submodule stays cheap).
 _HOMES = {
     "BvhFile": "puppetcap.formats.bvh",
     "BvhJoint": "puppetcap.formats.bvh",
-    "BvhParseError": "puppetcap.formats.bvh",
-    "bvh_from_motion": "puppetcap.formats.bvh",
+    "BvhParseError": "puppetcap.formats.errors",
+    "bvh_from_motion": "puppetcap.formats.bvh_write",
     "load_bvh": "puppetcap.formats.bvh",
     "parse_bvh": "puppetcap.formats.bvh",
     "read_bvh": "puppetcap.formats.bvh",
     "use_compiled_reader": "puppetcap.formats.bvh",
-    "write_bvh": "puppetcap.formats.bvh",
-    "FormatError": "puppetcap.formats.io",
+    "write_bvh": "puppetcap.formats.bvh_write",
+    "FormatError": "puppetcap.formats.errors",
     "find_motion_files": "puppetcap.formats.io",
     "load_motion": "puppetcap.formats.io",
     "save_motion": "puppetcap.formats.io",

@@ -39,13 +39,9 @@ from typing import BinaryIO
 
 import numpy as np
 
-from puppetcap.errors import PuppetcapError
-from puppetcap.io_utils import atomic_write_text
+from puppetcap.formats.errors import BvhParseError
 from puppetcap.skeleton.model import FloatArray, IntArray, Motion, Skeleton
-from puppetcap.skeleton.rotations import (
-    euler_from_quaternion,
-    quaternion_multiply,
-)
+from puppetcap.skeleton.rotations import quaternions_from_euler_fast
 
 __all__ = [
     "CHANNEL_NAMES",
@@ -58,22 +54,20 @@ __all__ = [
     "BvhFile",
     "BvhJoint",
     "BvhParseError",
-    "bvh_from_motion",
-    "format_bvh",
     "guess_metres_per_unit",
     "load_bvh",
     "parse_bvh",
-    "quaternions_from_euler_fast",
     "read_bvh",
     "skeleton_span",
     "use_compiled_reader",
-    "write_bvh",
 ]
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
-#: The six channel names BVH knows, in their canonical spelling.
+
 CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
+
 _CHANNEL_LOOKUP = {name.lower(): name for name in CHANNEL_NAMES}
 
 #: Length units :func:`guess_metres_per_unit` chooses from: name -> metres per file unit.
@@ -84,9 +78,7 @@ UNIT_CANDIDATES: Mapping[str, float] = {
     "centimetres": 0.01,
     "millimetres": 0.001,
 }
-#: :func:`skeleton_span` of a typical adult skeleton, metres (fingertip to toe or
-#: fingertip to fingertip): the shared CMU skeletons span 2.0 to 2.4 m, the Bandai
-#: Namco ones 2.0 to 2.1 m.
+
 TYPICAL_SPAN_M = 2.1
 
 #: Files of at least this many bytes may go to the compiled reader
@@ -94,15 +86,9 @@ TYPICAL_SPAN_M = 2.1
 #: files); smaller ones always use :func:`numpy.loadtxt`. Both give exactly the values
 #: ``float(token)`` gives.
 COMPILED_PARSE_BYTES = 256 * 1024
-#: Starting the compiled reader costs 1 to 5 s once per process (importing numba, 1 to
-#: 2 s, and loading its cache; more on a busy machine), so it starts by itself only after
-#: the process has read this many bytes of large BVH files; :func:`use_compiled_reader`
-#: starts it at once. It saves about 8.5 ms per MB over :func:`numpy.loadtxt`, so it pays
-#: for its start only after some 250 to 450 MB (measured with ``benchmarks/bench_bvh.py``).
+
 COMPILED_AFTER_BYTES = 256 * 1024 * 1024
-#: Numbers outside the compiled reader's exact fast path (over 18 digits, exponents
-#: beyond 22, subnormals) that it hands to ``float()`` one by one; a file with more
-#: goes to :func:`numpy.loadtxt` as a whole.
+
 _MAX_SLOW_NUMBERS = 4096
 
 
@@ -136,17 +122,12 @@ def use_compiled_reader() -> None:
 
 
 _MOTION_LINE = re.compile(rb"^[ \t]*MOTION[ \t\r]*$", re.MULTILINE)
+
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
 _FRAMES = re.compile(r"frames\s*:?\s*(?P<value>.*)", re.IGNORECASE)
+
 _FRAME_TIME = re.compile(r"frame\s*time\s*:?\s*(?P<value>.*)", re.IGNORECASE)
-
-
-class BvhParseError(PuppetcapError, ValueError):
-    """A BVH file that does not follow the format.
-
-    ``str(error)`` is ``FILE:LINE: expected X, found Y``; the attributes ``path``,
-    ``line`` (1-based) and ``token`` (the offending text, if any) say where.
-    """
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,6 +186,7 @@ class BvhFile:
     _columns: tuple[int, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        """Check the fields' shapes and values (an error naming the field otherwise)."""
         starts = np.cumsum([0] + [len(j.channels) for j in self.joints])
         object.__setattr__(self, "_columns", tuple(int(s) for s in starts))
         if self.values.ndim != 2 or self.values.shape[1] != self.n_channels:
@@ -235,7 +217,7 @@ class BvhFile:
         return tuple(j.name for j in self.joints)
 
     def columns(self, joint: int) -> slice:
-        """The columns of :attr:`values` that hold joint ``joint``'s channels."""
+        """Return the columns of :attr:`values` that hold joint ``joint``'s channels."""
         return slice(self._columns[joint], self._columns[joint + 1])
 
     def channel_values(self, joint: int, channel: str) -> FloatArray:
@@ -281,7 +263,7 @@ class BvhFile:
         return free
 
     def skeleton(self, metres_per_unit: float | None = None) -> Skeleton:
-        """The hierarchy as a :class:`Skeleton` (identity rest rotations).
+        """Return the hierarchy as a :class:`Skeleton` (identity rest rotations).
 
         Parameters
         ----------
@@ -369,49 +351,6 @@ class BvhFile:
         return Motion(skeleton, rotations, translations, self.frame_time, name)
 
 
-def quaternions_from_euler_fast(angles: FloatArray, order: str) -> FloatArray:
-    """Same as :func:`puppetcap.skeleton.rotations.quaternion_from_euler`, in closed form.
-
-    For ``R = R_a(alpha) @ R_b(beta) @ R_c(gamma)`` with ``e_a x e_b = s e_c`` (``s = +1``
-    for the cyclic orders XYZ, YZX, ZXY, else -1) and half-angle cosines/sines
-    ``ca, sa, ...``, the product of the three axis quaternions is::
-
-        w   = ca cb cc - s sa sb sc        a = sa cb cc + s ca sb sc
-        b   = ca sb cc - s sa cb sc        c = ca cb sc + s sa sb cc
-
-    which is several times faster than three general quaternion products.
-
-    Parameters
-    ----------
-    angles : ndarray, shape (..., 3), radians
-        In the order of ``order``.
-    order : str
-        A permutation of ``"XYZ"``.
-
-    Returns
-    -------
-    ndarray, shape (..., 4)
-        Unit quaternions ``(w, x, y, z)`` with ``w >= 0``.
-    """
-    from puppetcap.skeleton.rotations import check_euler_order
-
-    a, b, c = check_euler_order(order)
-    sign = 1.0 if (b - a) % 3 == 1 else -1.0
-    half = 0.5 * angles
-    cos, sin = np.cos(half), np.sin(half)
-    ca, cb, cc = cos[..., 0], cos[..., 1], cos[..., 2]
-    sa, sb, sc = sin[..., 0], sin[..., 1], sin[..., 2]
-    cb_cc, sb_sc, sb_cc, cb_sc = cb * cc, sb * sc, sb * cc, cb * sc
-    out = np.empty(angles.shape[:-1] + (4,))
-    out[..., 0] = ca * cb_cc - sign * sa * sb_sc
-    out[..., 1 + a] = sa * cb_cc + sign * ca * sb_sc
-    out[..., 1 + b] = ca * sb_cc - sign * sa * cb_sc
-    out[..., 1 + c] = ca * cb_sc + sign * sa * sb_cc
-    flip = out[..., 0] < 0
-    out[flip] *= -1.0
-    return out
-
-
 def guess_metres_per_unit(skeleton: Skeleton, free_joints: Sequence[int] = ()) -> float:
     """Guess a skeleton's length unit from its size, assuming it is a person.
 
@@ -447,7 +386,7 @@ def guess_metres_per_unit(skeleton: Skeleton, free_joints: Sequence[int] = ()) -
 
 
 def skeleton_span(skeleton: Skeleton, free_joints: Sequence[int] = ()) -> float:
-    """The longest path between two joints or end sites along the bones, file units.
+    """Return the longest path between two joints or end sites along the bones, file units.
 
     Parameters
     ----------
@@ -479,9 +418,6 @@ def _push(best_two: FloatArray, j: int, length: float) -> None:
         best_two[j, 1] = length
 
 
-# --------------------------------------------------------------------------- reading
-
-
 class _Tokens:
     """Whitespace-separated tokens of the hierarchy, with 1-based line numbers."""
 
@@ -498,7 +434,7 @@ class _Tokens:
                 yield token, number
 
     def next(self, expected: str) -> str:
-        """The next token; a :class:`BvhParseError` naming ``expected`` at end of file."""
+        """Return the next token; a :class:`BvhParseError` naming ``expected`` at end of file."""
         if self._peeked is not None:
             token, self.line = self._peeked
             self._peeked = None
@@ -511,7 +447,7 @@ class _Tokens:
         return token
 
     def peek(self) -> str | None:
-        """The next token without consuming it (``None`` at end of file)."""
+        """Return the next token without consuming it (``None`` at end of file)."""
         if self._peeked is None:
             self._peeked = next(self._iter, None)
         return None if self._peeked is None else self._peeked[0]
@@ -857,7 +793,7 @@ def _parse_frames(
     where: str,
     compiled: bool = False,
 ) -> FloatArray:
-    """The channel values; bulk parse first, line-by-line only to locate an error."""
+    """Return the channel values; bulk parse first, line-by-line only to locate an error."""
     body = lines[start:]
     if n_frames > 0:
         try_loadtxt = True
@@ -942,189 +878,3 @@ def load_bvh(path: str | Path, metres_per_unit: float | None = None) -> Motion:
     Motion
     """
     return read_bvh(path).to_motion(metres_per_unit)
-
-
-# --------------------------------------------------------------------------- writing
-
-
-def bvh_from_motion(
-    motion: Motion,
-    rotation_orders: str | Sequence[str] | Mapping[str, str] = "ZYX",
-    position_channels: str = "auto",
-    tolerance: float = 1e-9,
-) -> BvhFile:
-    """Express a :class:`Motion` as BVH channels.
-
-    Rest rotations (ASF axes) are folded into the BVH joint rotations, so world positions
-    and orientations of the joints are unchanged. Euler angles of each channel are
-    unwrapped over frames (no 360 degree jumps), which does not change the rotations.
-
-    Parameters
-    ----------
-    motion : Motion
-    rotation_orders : str, sequence of str or mapping of str to str
-        Euler order per joint: one order for all joints (``"ZYX"``, the CMU BVH order),
-        one per joint, or a mapping from joint name to order (joints not in it: ``"ZYX"``).
-    position_channels : {"auto", "root", "all"}
-        Which joints get ``Xposition Yposition Zposition`` channels: the root only,
-        every joint, or (``"auto"``) the root and every joint whose translation departs
-        from its offset by more than ``tolerance`` file units in some frame.
-    tolerance : float, file units
-
-    Returns
-    -------
-    BvhFile
-        ``OFFSET`` values are the skeleton's offsets; channel values in degrees and the
-        motion's file units.
-
-    Raises
-    ------
-    ValueError
-        If an order is not a permutation of ``XYZ`` or ``position_channels`` is unknown.
-    """
-    skeleton = motion.skeleton
-    n_j = skeleton.n_joints
-    orders = _orders_per_joint(skeleton, rotation_orders)
-    if position_channels not in ("auto", "root", "all"):
-        raise ValueError(f"position_channels must be auto, root or all, got {position_channels!r}")
-    bvh_rotations = quaternion_multiply(skeleton.rest_rotations[None], motion.local_rotations)
-    joints: list[BvhJoint] = []
-    blocks: list[FloatArray] = []
-    for j in range(n_j):
-        translation = motion.local_translations[:, j]
-        has_position = (
-            j == 0
-            or position_channels == "all"
-            or (
-                position_channels == "auto"
-                and bool(np.any(np.abs(translation - skeleton.offsets[j]) > tolerance))
-            )
-        )
-        channels: tuple[str, ...] = tuple(f"{axis}rotation" for axis in orders[j])
-        angles_deg = np.rad2deg(euler_from_quaternion(bvh_rotations[:, j], orders[j]))
-        angles_deg = np.unwrap(angles_deg, period=360.0, axis=0) if len(angles_deg) else angles_deg
-        block = angles_deg
-        if has_position:
-            channels = POSITION_CHANNELS + channels
-            block = np.concatenate([translation, angles_deg], axis=1)
-        end_site = skeleton.end_sites.get(j)
-        joints.append(
-            BvhJoint(
-                skeleton.names[j],
-                int(skeleton.parents[j]),
-                skeleton.offsets[j].copy(),
-                channels,
-                None if end_site is None else np.asarray(end_site, dtype=np.float64).copy(),
-            )
-        )
-        blocks.append(block)
-    values = np.concatenate(blocks, axis=1) if blocks else np.zeros((motion.n_frames, 0))
-    return BvhFile(tuple(joints), motion.frame_time, values)
-
-
-def _orders_per_joint(
-    skeleton: Skeleton, rotation_orders: str | Sequence[str] | Mapping[str, str]
-) -> list[str]:
-    from puppetcap.skeleton.rotations import check_euler_order
-
-    n = skeleton.n_joints
-    if isinstance(rotation_orders, str):
-        orders = [rotation_orders] * n
-    elif isinstance(rotation_orders, Mapping):
-        unknown = set(rotation_orders) - set(skeleton.names)
-        if unknown:
-            raise ValueError(f"rotation_orders names unknown joints: {sorted(unknown)}")
-        orders = [rotation_orders.get(name, "ZYX") for name in skeleton.names]
-    else:
-        orders = list(rotation_orders)
-        if len(orders) != n:
-            raise ValueError(f"rotation_orders needs {n} orders, got {len(orders)}")
-    for order in orders:
-        check_euler_order(order)
-    return [order.upper() for order in orders]
-
-
-def _format_number(value: float) -> str:
-    text = repr(value)
-    return text[:-2] if text.endswith(".0") else text
-
-
-def format_bvh(bvh: BvhFile, precision: int | None = None) -> str:
-    """The BVH text of ``bvh`` (see :func:`write_bvh`)."""
-    out: list[str] = ["HIERARCHY"]
-    children: dict[int, list[int]] = {}
-    for i, joint in enumerate(bvh.joints):
-        children.setdefault(joint.parent, []).append(i)
-
-    def offset_text(offset: FloatArray) -> str:
-        return " ".join(_format_number(float(v)) for v in offset)
-
-    # Iterative depth-first walk: ("open", joint) writes the header, ("close", joint)
-    # writes the End Site and the closing brace. The MOTION columns follow the order in
-    # which the walk opens the joints, which is the order a reader assigns them.
-    work: list[tuple[str, int]] = [("open", i) for i in reversed(children.get(-1, []))]
-    depth: dict[int, int] = {}
-    written: list[int] = []
-    while work:
-        action, i = work.pop()
-        joint = bvh.joints[i]
-        level = 0 if joint.parent < 0 else depth[joint.parent] + 1
-        pad = "\t" * level
-        if action == "open":
-            depth[i] = level
-            written.append(i)
-            keyword = "ROOT" if joint.parent < 0 else "JOINT"
-            out.append(f"{pad}{keyword} {joint.name}")
-            out.append(f"{pad}{{")
-            out.append(f"{pad}\tOFFSET {offset_text(joint.offset)}")
-            out.append(f"{pad}\tCHANNELS {len(joint.channels)} {' '.join(joint.channels)}".rstrip())
-            work.append(("close", i))
-            work.extend(("open", c) for c in reversed(children.get(i, [])))
-        else:
-            if joint.end_site is not None:
-                out.append(f"{pad}\tEnd Site")
-                out.append(f"{pad}\t{{")
-                out.append(f"{pad}\t\tOFFSET {offset_text(joint.end_site)}")
-                out.append(f"{pad}\t}}")
-            out.append(f"{pad}}}")
-    out.append("MOTION")
-    out.append(f"Frames: {bvh.n_frames}")
-    out.append(f"Frame Time: {_format_number(float(bvh.frame_time))}")
-    values = bvh.values
-    if written != sorted(written):
-        columns = [np.arange(bvh.columns(j).start, bvh.columns(j).stop) for j in written]
-        values = values[:, np.concatenate(columns)] if columns else values
-    rows = values.tolist()
-    if precision is None:
-        # Python's float repr is the shortest text that reads back as the same float64;
-        # the list repr applies it in C, far faster than a call per value.
-        if rows and bvh.n_channels:
-            body = repr(rows)[2:-2].replace("], [", "\n").replace(", ", " ")
-            out.append(body)
-        else:
-            out.extend("" for _ in rows)
-    else:
-        if precision < 0:
-            raise ValueError(f"precision must be >= 0, got {precision}")
-        template = " ".join([f"%.{precision}f"] * bvh.n_channels)
-        out.extend(template % tuple(row) for row in rows)
-    return "\n".join(out) + "\n"
-
-
-def write_bvh(path: str | Path, data: BvhFile | Motion, precision: int | None = None) -> None:
-    """Write a BVH file atomically (temporary name, then rename).
-
-    Parameters
-    ----------
-    path : str or Path
-    data : BvhFile or Motion
-        A Motion is converted with :func:`bvh_from_motion` defaults.
-    precision : int, optional
-        Decimal places for channel values. ``None`` (default) writes each value in the
-        shortest form that reads back as the same float64, so ``read_bvh`` of the
-        written file gives bit-identical values. With ``precision=n`` values read back
-        as ``float(f"{v:.{n}f}")`` exactly, and writing those again changes nothing.
-        ``OFFSET`` and ``Frame Time`` always use the exact shortest form.
-    """
-    bvh = bvh_from_motion(data) if isinstance(data, Motion) else data
-    atomic_write_text(path, format_bvh(bvh, precision))

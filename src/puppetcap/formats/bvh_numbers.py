@@ -95,7 +95,7 @@ def _parse(
     pow10: FloatArray,
     slow: npt.NDArray[np.int64],
 ) -> tuple[int, int]:  # pragma: no cover
-    """Fill ``out`` from ``buf[start:]``, whose last byte is ``\\n``.
+    r"""Fill ``out`` from ``buf[start:]``, whose last byte is ``\\n``.
 
     Returns ``(status, n_slow)``: numbers outside the fast path are left in ``out`` as
     0 and listed in ``slow[:n_slow]`` as rows ``(flat index, first byte, end byte)``;
@@ -211,7 +211,7 @@ def parse_rows(
     start: int = 0,
     max_slow: int = 0,
 ) -> tuple[int, FloatArray]:
-    """Parse ``n_rows`` lines of ``n_cols`` decimal numbers each.
+    r"""Parse ``n_rows`` lines of ``n_cols`` decimal numbers each.
 
     Parameters
     ----------

@@ -109,7 +109,7 @@ def summarise(
     motion: Motion,
     bvh: BvhFile | None,
 ) -> dict[str, Any]:
-    """The facts ``puppetcap info`` shows, as a JSON-ready dict.
+    """Return the facts ``puppetcap info`` shows, as a JSON-ready dict.
 
     Parameters
     ----------
@@ -223,7 +223,7 @@ def _load(
 
 
 def run_info(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap info``."""
+    """Run ``puppetcap info``."""
     motion, bvh = _load(args.file, args.asf, args.metres_per_unit)
     summary = summarise(args.file, motion, bvh)
     if args.plot is not None:
@@ -241,9 +241,10 @@ def run_info(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap convert``."""
-    from puppetcap.formats.bvh import bvh_from_motion, write_bvh
-    from puppetcap.formats.io import WRITE_EXTENSIONS, FormatError
+    """Run ``puppetcap convert``."""
+    from puppetcap.formats.bvh_write import bvh_from_motion, write_bvh
+    from puppetcap.formats.errors import FormatError
+    from puppetcap.formats.io import WRITE_EXTENSIONS
     from puppetcap.skeleton.kinematics import resample
 
     output: Path = args.output
@@ -292,5 +293,5 @@ def run_convert(args: argparse.Namespace) -> int:
 
 
 def _full_order(order: str) -> str:
-    """A joint's rotation channel order completed to three axes (``""`` -> ``"XYZ"``)."""
+    """Return a joint's rotation channel order completed to three axes (``""`` -> ``"XYZ"``)."""
     return order + "".join(axis for axis in "XYZ" if axis not in order)

@@ -12,8 +12,9 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from puppetcap.errors import PuppetcapError
-from puppetcap.formats.bvh import load_bvh, write_bvh
+from puppetcap.formats.bvh import load_bvh
+from puppetcap.formats.bvh_write import write_bvh
+from puppetcap.formats.errors import FormatError
 from puppetcap.skeleton.model import Motion
 
 __all__ = [
@@ -31,16 +32,12 @@ MOTION_EXTENSIONS = (".bvh", ".amc")
 WRITE_EXTENSIONS = (".bvh",)
 
 
-class FormatError(PuppetcapError):
-    """A motion file whose format is unknown or whose companion file is missing."""
-
-
 def _missing(path: Path) -> FileNotFoundError:
     return FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
 
 
 def asf_beside(amc_path: str | Path) -> Path:
-    """The ASF skeleton of a CMU AMC trial: ``NN.asf`` beside ``NN_MM.amc``.
+    """Return the ASF skeleton of a CMU AMC trial: ``NN.asf`` beside ``NN_MM.amc``.
 
     Parameters
     ----------
@@ -115,7 +112,7 @@ def load_motion(
     asf_path = asf_beside(path) if asf is None else Path(asf)
     if not asf_path.is_file():
         raise _missing(asf_path)
-    from puppetcap.formats.asfamc import load_amc
+    from puppetcap.formats.asfamc_motion import load_amc
 
     motion: Motion = load_amc(path, asf_path)
     return motion
@@ -130,7 +127,7 @@ def save_motion(path: str | Path, motion: Motion, precision: int | None = 6) -> 
         A ``.bvh`` file.
     motion : Motion
     precision : int, optional
-        Decimal places of the channel values (see :func:`puppetcap.formats.bvh.write_bvh`).
+        Decimal places of the channel values (see :func:`puppetcap.formats.bvh_write.write_bvh`).
 
     Raises
     ------

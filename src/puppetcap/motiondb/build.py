@@ -61,13 +61,13 @@ class BuildReport:
 
 
 def default_cmu_index() -> dict[str, str]:
-    """The CMU index text of the data directory, or empty if it is absent."""
+    """Return the CMU index text of the data directory, or empty if it is absent."""
     path = default_index_path()
     return read_cmu_index(path) if path.is_file() else {}
 
 
 def drop_reference_pose(rig: Rig, motion: Motion) -> Motion:
-    """The motion without a leading reference pose (see the module docstring)."""
+    """Return the motion without a leading reference pose (see the module docstring)."""
     if motion.n_frames < 3:
         return motion
     first_two = joint_angles_from_motion(rig, motion.slice_frames(0, 2))

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from puppetcap.errors import PuppetcapError
+from puppetcap.motiondb.errors import LabelError
 
 #: (class, keywords) in priority order. A keyword matches at the start of a word.
 CLASS_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -44,12 +44,8 @@ _CMU_TRIAL = re.compile(r"^(\d+)_(\d+)$")
 _BANDAI = re.compile(r"^dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)$")
 
 
-class LabelError(PuppetcapError, ValueError):
-    """A labels CSV that cannot be read."""
-
-
 def classify(description: str) -> str:
-    """The coarse class of a description (see :data:`CLASS_RULES`)."""
+    """Return the coarse class of a description (see :data:`CLASS_RULES`)."""
     text = description.lower()
     for label, keywords in CLASS_RULES:
         for word in keywords:

@@ -38,7 +38,7 @@ from typing import IO
 import numpy as np
 from numpy.typing import NDArray
 
-from puppetcap.errors import PuppetcapError
+from puppetcap.motiondb.errors import MotionDbError
 
 FORMAT_VERSION = 1
 FRAMES_FILE = "frames.f32"
@@ -69,10 +69,6 @@ CREATE TABLE joint_ranges (
     PRIMARY KEY (motion_id, joint, axis)
 );
 """
-
-
-class MotionDbError(PuppetcapError):
-    """A motion database that is missing, damaged, or used inconsistently."""
 
 
 @dataclass(frozen=True)
@@ -235,7 +231,7 @@ class MotionDb:
         return int(sum(r.n_frames for r in self.records))
 
     def record(self, motion_id: int) -> MotionRecord:
-        """The record with id ``motion_id``."""
+        """Return the record with id ``motion_id``."""
         try:
             return self.records[self._row_of[motion_id]]
         except KeyError:
@@ -247,7 +243,7 @@ class MotionDb:
         return self.frames[r.frame_offset : r.frame_offset + r.n_frames]
 
     def summary(self) -> dict[str, object]:
-        """Counts per class, sizes and settings, for ``db info``."""
+        """Return the counts per class, sizes and settings, for ``db info``."""
         classes: dict[str, int] = {}
         for r in self.records:
             classes[r.label] = classes.get(r.label, 0) + 1

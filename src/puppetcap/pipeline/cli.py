@@ -203,7 +203,8 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from puppetcap.pose.trackfile import read_track
     from puppetcap.rig.calibrate import calibrate_rig
-    from puppetcap.rig.model import RigError, load_rig, save_rig
+    from puppetcap.rig.errors import RigError
+    from puppetcap.rig.model import load_rig, save_rig
     from puppetcap.skeleton.rotations import matrix_angle
 
     track = read_track(args.track)

@@ -138,7 +138,7 @@ class PuppetPipeline:
 
 
 def track_file_frame(frame: PuppetFrame, t: float) -> TrackFrame:
-    """The track-file frame of one pipeline frame at time ``t`` (seconds).
+    """Return the track-file frame of one pipeline frame at time ``t`` (seconds).
 
     Per marker the file holds ``id``, ``rotation``, ``translation`` (metres) and
     ``reprojection_error`` (pixels); per frame ``t``, ``angles_deg`` and ``states``.

@@ -81,7 +81,7 @@ class PoseTracker:
         self._root_velocity[:] = 0.0
 
     def predict(self) -> PoseFrame | None:
-        """The prior for the next frame, or None before the first determined frame.
+        """Return the prior for the next frame, or None before the first determined frame.
 
         Joints not determined for more than ``max_predicted_frames`` frames are NaN.
         """

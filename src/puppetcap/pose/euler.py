@@ -77,7 +77,7 @@ def matrix_from_euler_yxz(angles: ArrayLike) -> FloatArray:
 
 
 def paper_matrix(theta_x: ArrayLike, theta_y: ArrayLike, theta_z: ArrayLike) -> FloatArray:
-    """The row-vector matrix ``X`` for which the paper's Eq. 2-4 hold exactly.
+    """Return the row-vector matrix ``X`` for which the paper's Eq. 2-4 hold exactly.
 
     ``X = Ry(-theta_y) @ Rz(theta_z) @ Rx(-theta_x)`` (so the column-vector rotation is
     ``X^T = Rx(theta_x) @ Rz(-theta_z) @ Ry(theta_y)``).
@@ -98,7 +98,7 @@ def paper_matrix(theta_x: ArrayLike, theta_y: ArrayLike, theta_z: ArrayLike) -> 
 
 
 def paper_euler_from_matrix(x_matrix: ArrayLike, corrected: bool = False) -> FloatArray:
-    """The paper's Eq. 2-6 on a row-vector matrix ``X`` (1-based ``(X)_rc`` indices).
+    """Return the paper's Eq. 2-6 on a row-vector matrix ``X`` (1-based ``(X)_rc`` indices).
 
     Parameters
     ----------

@@ -512,7 +512,7 @@ def _init_from_children(members, anchors, parent, dof, offset, joint, rot, pos, 
 def _paper(
     members, anchors, parent, dof, axis, offset, limits, joint, rot, pos, obs_rot, obs_pos, wahba
 ):
-    """The paper's closed forms for one-segment components; False where none applies.
+    """Return the paper's closed forms for one-segment components; False where none applies.
 
     With ``wahba``, also a 3-DOF segment whose seen children are all ball joints (two or
     more): the rotation best mapping their rig offsets onto the seen joint directions (used

@@ -85,7 +85,7 @@ def smooth_recorded_angles(
     median_s: float = MEDIAN_S,
     sigma_s: float = SIGMA_S,
 ) -> FloatArray:
-    """A recorded track's joint angles, smoothed without lag (see the module docstring).
+    """Return a recorded track's joint angles, smoothed without lag (see the module docstring).
 
     Parameters
     ----------

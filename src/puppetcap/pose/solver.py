@@ -97,7 +97,7 @@ class RigArrays:
 
 @functools.lru_cache(maxsize=64)
 def rig_arrays(rig: Rig) -> RigArrays:
-    """The kernel's arrays for ``rig`` (cached per rig object)."""
+    """Return the kernel's arrays for ``rig`` (cached per rig object)."""
     limits = np.tile([-np.inf, np.inf], (rig.n_segments, 3, 1))
     for s, seg in enumerate(rig.segments):
         if seg.limits is not None:

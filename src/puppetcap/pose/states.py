@@ -34,8 +34,10 @@ class JointState(IntEnum):
 
 @dataclass(frozen=True, eq=False)
 class PoseFrame:
-    """The rig's pose in one camera frame (or in many: every field then has a leading
-    ``n_frames`` axis, as :func:`puppetcap.pose.solve_poses` returns it).
+    """The rig's pose in one camera frame, or in many.
+
+    For many frames every field has a leading ``n_frames`` axis, as
+    :func:`puppetcap.pose.solve_poses` returns it.
 
     Attributes
     ----------

@@ -74,7 +74,7 @@ def parse_size(text: str) -> tuple[int, int]:
     RenderError
         If the text is not WxH with both between 16 and 8192.
     """
-    from puppetcap.render.preview import RenderError
+    from puppetcap.render.errors import RenderError
 
     match = _SIZE.match(text.strip())
     if not match:
@@ -88,7 +88,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
-    """What to draw for the INPUT argument."""
+    """Return what to draw for the INPUT argument."""
     from puppetcap.formats.gltf import load_gltf_skeleton, read_animation
     from puppetcap.render.preview import character_subject, skeleton_subject
     from puppetcap.retarget.sources import MODEL_SUFFIXES, load_source_motion
@@ -102,8 +102,9 @@ def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
 
 
 def run_render(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap render``."""
-    from puppetcap.render.preview import OUTPUT_SUFFIXES, RenderError, write_preview
+    """Run ``puppetcap render``."""
+    from puppetcap.render.errors import RenderError
+    from puppetcap.render.preview import OUTPUT_SUFFIXES, write_preview
 
     size = parse_size(args.size)
     if args.output.suffix.lower() not in OUTPUT_SUFFIXES:

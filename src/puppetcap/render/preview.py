@@ -2,7 +2,7 @@
 
 A :class:`Subject` is what gets drawn: a skinned glTF character posed by a motion on its
 rig (:func:`character_subject`), or a motion drawn as shaded bones
-(:func:`skeleton_subject`). Each frame is drawn by :func:`puppetcap.render.raster.render`
+(:func:`skeleton_subject`). Each frame is drawn by :func:`puppetcap.render.renderer.render`
 with a checker ground under the subject, a shadow, and a camera that follows the subject
 (its look-at point is the body's centre smoothed over one second; its distance fits the
 largest extent of the body about that centre over the whole clip).
@@ -21,10 +21,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
 from puppetcap.io_utils import atomic_path
-from puppetcap.render.raster import Mesh, merge_meshes, render
+from puppetcap.render.errors import RenderError
+from puppetcap.render.raster import Mesh, merge_meshes
+from puppetcap.render.renderer import render
 from puppetcap.render.scene import (
     CENTRE_COLOUR,
     LEFT_COLOUR,
@@ -44,10 +45,6 @@ from puppetcap.skeleton.rotations import quaternion_apply
 
 Image = NDArray[np.uint8]
 OUTPUT_SUFFIXES = (".png", ".gif", ".mp4")
-
-
-class RenderError(PuppetcapError, ValueError):
-    """A preview that cannot be made from the given input or options."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +90,7 @@ def _facing(positions: FloatArray, skeleton: Skeleton) -> FloatArray:
 
 
 def character_subject(doc: GltfDocument, rig: GltfSkeleton, motion: Motion) -> Subject:
-    """A skinned glTF character posed by ``motion`` (on ``rig.skeleton``).
+    """Return a skinned glTF character posed by ``motion`` (on ``rig.skeleton``).
 
     Raises
     ------
@@ -129,7 +126,7 @@ def character_subject(doc: GltfDocument, rig: GltfSkeleton, motion: Motion) -> S
 
 
 def skeleton_subject(motion: Motion) -> Subject:
-    """A motion drawn as shaded boxes along its bones (left blue, right red).
+    """Return a motion drawn as shaded boxes along its bones (left blue, right red).
 
     Bones to joints whose translation is animated, and bones from joints above the hips
     (a root joint on the floor), are not drawn and do not count for framing.
@@ -379,5 +376,5 @@ def write_preview(
 
 
 def subject_fps(subject: Subject) -> float:
-    """The subject's frame rate, frames per second."""
+    """Return the subject's frame rate, frames per second."""
     return 1.0 / subject.frame_time

@@ -22,7 +22,7 @@ CENTRE_COLOUR = np.array([0.8, 0.75, 0.6])
 
 
 def ground_mesh(centre: FloatArray, half_extent: float, height: float) -> Mesh:
-    """A checkerboard floor of :data:`TILE` tiles.
+    """Return a checkerboard floor of :data:`TILE` tiles.
 
     Parameters
     ----------
@@ -206,7 +206,7 @@ def default_lighting(shadow_map_size: int = 1024) -> Lighting:
 
 
 def smooth_track(points: FloatArray, window: int) -> FloatArray:
-    """Moving average over ``window`` frames (edges padded), shape like ``points``."""
+    """Return moving average over ``window`` frames (edges padded), shape like ``points``."""
     if window <= 1 or len(points) < 2:
         return points.copy()
     pad = window // 2

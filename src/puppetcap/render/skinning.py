@@ -101,7 +101,7 @@ def node_world_for_motion(character: Character, motion: Motion, frames: np.ndarr
 
 
 def pose_mesh(character: Character, node_world: FloatArray) -> Mesh:
-    """The character's triangles in world space for one frame.
+    """Return the character's triangles in world space for one frame.
 
     Parameters
     ----------

@@ -85,7 +85,7 @@ _NOISE = re.compile(r"^(mixamorig\d*|bip\d*|def|jnt|b)[_\-.\s]", re.I)
 
 
 def split_name(name: str) -> tuple[str | None, str]:
-    """The side and body-part word of a bone name.
+    """Return the side and body-part word of a bone name.
 
     Parameters
     ----------
@@ -152,7 +152,7 @@ def _path_down(skeleton: Skeleton, top: int, bottom: int) -> list[int]:
 
 
 def automatic_bone_map(skeleton: Skeleton) -> dict[str, str]:
-    """The canonical joints found in ``skeleton`` (canonical name -> bone name).
+    """Return the canonical joints found in ``skeleton`` (canonical name -> bone name).
 
     Joints that cannot be found are left out; see :func:`bone_map` for the checked version.
     """

@@ -74,7 +74,7 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 
 def run_retarget(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap retarget``."""
+    """Run ``puppetcap retarget``."""
     from puppetcap.formats.gltf import add_animation, write_gltf
     from puppetcap.formats.io import save_motion
     from puppetcap.retarget.bone_map import load_map_file

@@ -70,7 +70,7 @@ class FootContacts:
     right: BoolArray
 
     def side(self, side: str) -> BoolArray:
-        """The flags of ``"left"`` or ``"right"``."""
+        """Return the flags of ``"left"`` or ``"right"``."""
         flags: BoolArray = self.left if side == "left" else self.right
         return flags
 
@@ -183,7 +183,7 @@ def plant_feet(
     source_map: Mapping[str, int],
     frame_time: float,
 ) -> tuple[WorldMotion, dict[str, FloatArray]]:
-    """The target's world motion with its feet held where the source's feet are planted.
+    """Return the target's world motion with its feet held where the source's feet are planted.
 
     Parameters
     ----------

@@ -45,7 +45,7 @@ def parse_motion_id(text: str) -> tuple[int, int | None, int | None]:
 
 
 def load_db_motion(db_path: str | Path, motion_id: str) -> Motion:
-    """A database motion (optionally a frame range of it) from its original file.
+    """Return a database motion (optionally a frame range of it) from its original file.
 
     Raises
     ------
@@ -83,7 +83,7 @@ def load_db_motion(db_path: str | Path, motion_id: str) -> Motion:
 def load_source_motion(
     motion: str, db: str | Path | None = None, asf: str | Path | None = None
 ) -> Motion:
-    """The motion named on the command line: a file, or a database id when ``db`` is given."""
+    """Return the motion named on the command line: a file, or a database id with ``db``."""
     if db is not None:
         return load_db_motion(db, motion)
     if _ID.match(motion) and not Path(motion).exists():
@@ -100,7 +100,7 @@ REFERENCE_JUMP = 0.5
 
 
 def drop_reference_frame(motion: Motion) -> Motion:
-    """The motion without a leading reference pose frame, if it has one."""
+    """Return the motion without a leading reference pose frame, if it has one."""
     if motion.n_frames < 3:
         return motion
     jump = quaternion_angle(motion.local_rotations[0], motion.local_rotations[1])
@@ -150,7 +150,7 @@ def load_target(path: str | Path, skin: int = 0) -> Target:
 
 
 def frame_range_ok(motion: Motion) -> Motion:
-    """The motion, checked to hold at least two frames of finite values.
+    """Return the motion, checked to hold at least two frames of finite values.
 
     Raises
     ------

@@ -122,7 +122,7 @@ def matched_frames(path: IntArray, n_query: int, fps: float) -> FloatArray:
 
 
 def sample_motion(motion: Motion, frames: FloatArray, frame_time: float) -> Motion:
-    """The motion at fractional frame positions (slerp / linear), one output frame each.
+    """Return the motion at fractional frame positions (slerp / linear), one output frame each.
 
     Parameters
     ----------

@@ -93,7 +93,7 @@ def is_upright(world: WorldMotion, mapping: Mapping[str, int], frame: int = 0) -
 def reference_world(
     motion: Motion, mapping: Mapping[str, int], world: WorldMotion | None = None
 ) -> WorldMotion:
-    """The pose rotations are measured from: the rest pose, or frame 0 if that is not upright.
+    """Return the pose rotations are measured from: the rest pose, or frame 0 if not upright.
 
     Some files (the Bandai Namco BVH files) have a rest pose with every bone along +X; the
     change from such a pose says nothing useful about twist, so their first frame (a
@@ -112,7 +112,7 @@ def reference_world(
 
 
 def swing_between(a: FloatArray, b: FloatArray) -> FloatArray:
-    """The smallest rotation turning direction ``a`` onto direction ``b``.
+    """Return the smallest rotation turning direction ``a`` onto direction ``b``.
 
     Parameters
     ----------
@@ -170,7 +170,7 @@ def bone_end(
 
 
 def body_frame(world: WorldMotion, mapping: Mapping[str, int]) -> FloatArray:
-    """The pelvis frame of the first frame: y from the hips up the spine, x to the left hip.
+    """Return the pelvis frame of the first frame: y from the hips up the spine, x to the left hip.
 
     Returns
     -------
@@ -288,7 +288,7 @@ def _lowest_foot_point(skeleton: Skeleton, world: WorldMotion, mapping: Mapping[
 
 
 def ground_height(skeleton: Skeleton, world: WorldMotion, mapping: Mapping[str, int]) -> float:
-    """The floor height of a motion: the 2nd percentile of its lowest foot point, metres."""
+    """Return the floor height of a motion: the 2nd percentile of its lowest foot point, metres."""
     lows = np.minimum(
         foot_points(skeleton, world, mapping, "left")[..., 1].min(axis=1),
         foot_points(skeleton, world, mapping, "right")[..., 1].min(axis=1),
@@ -488,7 +488,7 @@ def _below(skeleton: Skeleton, joint: int, ancestor: int) -> bool:
 def _detached_joints(
     skeleton: Skeleton, mapping: Mapping[str, int]
 ) -> dict[int, tuple[int, FloatArray]]:
-    """Mapped joints not below their canonical parent's joint (IK-rig feet).
+    """Return mapped joints not below their canonical parent's joint (IK-rig feet).
 
     Returns
     -------
@@ -515,7 +515,7 @@ def _detached_joints(
 def motion_from_world(
     skeleton: Skeleton, world: WorldMotion, frame_time: float, name: str = ""
 ) -> Motion:
-    """The local joint transforms that produce given world transforms.
+    """Return the local joint transforms that produce given world transforms.
 
     Translations are the skeleton's offsets except for the root and joints whose world
     position is not where their parent puts them (IK-rig feet), which get animated

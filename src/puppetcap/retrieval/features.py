@@ -172,7 +172,7 @@ def compute_features(
 
 
 def _centered(values: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
-    """Wrapped deviation of each angle from its circular mean over the ``known`` frames."""
+    """Return wrapped deviation of each angle from its circular mean over the ``known`` frames."""
     w = np.ones(values.shape[:2]) if known is None else known.astype(np.float64)
     w = w[..., None]
     mean = np.arctan2((np.sin(values) * w).sum(axis=0), (np.cos(values) * w).sum(axis=0))
@@ -180,8 +180,11 @@ def _centered(values: np.ndarray, known: np.ndarray | None = None) -> np.ndarray
 
 
 def _moving_centered(values: np.ndarray, window: int) -> np.ndarray:
-    """Wrapped deviation from the circular mean of the ``window`` frames around each frame
-    (shifted inside the clip at its ends)."""
+    """Return each frame's wrapped deviation from the circular mean around it.
+
+    The mean is over the ``window`` frames around each frame (shifted inside the clip at
+    its ends).
+    """
     n = values.shape[0]
     if window <= 0 or window >= n:
         return _centered(values)

@@ -27,8 +27,9 @@ from puppetcap.motiondb.build import motion_angles
 from puppetcap.pose import solve_poses
 from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.pose.trackfile import read_track
+from puppetcap.retrieval.errors import RetrievalError
 from puppetcap.retrieval.features import root_angles_in_world
-from puppetcap.retrieval.search import Query, RetrievalError
+from puppetcap.retrieval.search import Query
 from puppetcap.rig.model import Rig
 
 #: Default number of key poses taken from a file.
@@ -65,7 +66,7 @@ def query_from_motion_file(
     keyframes: int | None = None,
     frames: tuple[int, int] | None = None,
 ) -> Query:
-    """A query from a BVH/AMC file (see the module docstring)."""
+    """Return a query from a BVH/AMC file (see the module docstring)."""
     angles = motion_angles(rig, load_motion(path), fps)
     if frames is not None:
         start, stop = frames
@@ -91,7 +92,7 @@ def query_from_track(
     keyframes: int | None = None,
     smooth: bool = True,
 ) -> Query:
-    """A query from a track file (see the module docstring)."""
+    """Return a query from a track file (see the module docstring)."""
     track = read_track(path)
     if not track.frames:
         raise RetrievalError("track file has no frames", path=path)
@@ -143,7 +144,7 @@ def load_query(
     frames: tuple[int, int] | None = None,
     smooth: bool = True,
 ) -> Query:
-    """A query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``).
+    """Return a query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``).
 
     ``smooth``: a continuous track file is smoothed as a recorded track (motion files are
     motion capture, never smoothed).

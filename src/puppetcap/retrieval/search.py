@@ -39,6 +39,7 @@ from puppetcap.motiondb.index import (
 )
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
+from puppetcap.retrieval.errors import RetrievalError
 from puppetcap.retrieval.features import CENTER_WINDOW_S, EULER_PARTS, compute_features
 
 # The variants, modes and the stage's error live in the light module the command line
@@ -47,7 +48,6 @@ from puppetcap.retrieval.variants import DEFAULT as DEFAULT
 from puppetcap.retrieval.variants import DEFAULT_VARIANT as DEFAULT_VARIANT
 from puppetcap.retrieval.variants import MODES as MODES
 from puppetcap.retrieval.variants import VARIANTS as VARIANTS
-from puppetcap.retrieval.variants import RetrievalError as RetrievalError
 from puppetcap.retrieval.variants import Variant as Variant
 from puppetcap.retrieval.variants import get_variant as get_variant
 from puppetcap.rig.model import Rig, load_rig
@@ -82,6 +82,7 @@ class Query:
     mode: str
 
     def __post_init__(self) -> None:
+        """Check the fields' shapes and values (an error naming the field otherwise)."""
         if self.mode not in MODES:
             raise RetrievalError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         if self.angles.ndim != 3 or self.angles.shape[2] != 3 or self.angles.shape[0] == 0:
@@ -240,7 +241,7 @@ class SearchEngine:
         root_tilt: bool = False,
         part_weights: tuple[float, ...] = (),
     ) -> PreparedQuery:
-        """The query in the kernels' layout, comparing only the ``chosen`` joints.
+        """Return the query in the kernels' layout, comparing only the ``chosen`` joints.
 
         Frames with none of the chosen joints known are dropped. With ``root_tilt`` (``euler``
         features only) the root's pitch and roll (its 2nd and 3rd Euler YXZ angles, which do
@@ -279,7 +280,7 @@ class SearchEngine:
     def part_weighted(
         self, prepared: PreparedQuery, part_weights: tuple[float, ...]
     ) -> PreparedQuery:
-        """The query with each feature part's groups weighted (see ``Variant.part_weights``).
+        """Return the query with each feature part's groups weighted (see ``Variant.part_weights``).
 
         A frame's local cost stays a weighted mean over its known groups: the weights of a
         frame still sum to 1.
@@ -305,8 +306,11 @@ class SearchEngine:
 
     @staticmethod
     def moved(query: Query, variant: Variant) -> np.ndarray:
-        """Joints the query moves, shape (n_joints,), bool (the variant's threshold and
-        spread percentile; :func:`~puppetcap.motiondb.index.moved_joints`)."""
+        """Return the joints the query moves, shape (n_joints,), bool.
+
+        By the variant's threshold and spread percentile
+        (:func:`~puppetcap.motiondb.index.moved_joints`).
+        """
         return moved_joints(
             query.angles, query.known, variant.threshold, variant.moved_percentile(query.mode)
         )
@@ -343,7 +347,7 @@ class SearchEngine:
     def candidate_rows(
         self, query: Query, variant: Variant, chosen: np.ndarray, rows: np.ndarray
     ) -> np.ndarray:
-        """The database rows the affected-joints index keeps for a query.
+        """Return the database rows the affected-joints index keeps for a query.
 
         Parameters
         ----------
@@ -390,7 +394,7 @@ class SearchEngine:
         shard: tuple[int, int] = (0, 1),
         stats: SearchStats | None = None,
     ) -> list[Match]:
-        """The ``top`` best motions for a query.
+        """Return the ``top`` best motions for a query.
 
         Parameters
         ----------

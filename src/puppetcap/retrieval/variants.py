@@ -110,11 +110,11 @@ class Variant:
     continuous_moved_percentile: float = 0.0
 
     def moved_percentile(self, mode: str) -> float:
-        """The spread percentile of :func:`~puppetcap.motiondb.index.moved_joints`."""
+        """Return the spread percentile of :func:`~puppetcap.motiondb.index.moved_joints`."""
         return self.continuous_moved_percentile if mode == "continuous" else 0.0
 
     def feature_kind(self, mode: str) -> str:
-        """The feature kind compared for a query mode."""
+        """Return the feature kind compared for a query mode."""
         from puppetcap.retrieval.features import COST_FEATURE
 
         if mode == "continuous" and self.continuous_feature:
@@ -252,7 +252,7 @@ DEFAULT_VARIANT = "default"
 
 
 def get_variant(name: str) -> Variant:
-    """The named variant, or a :class:`RetrievalError` listing the names."""
+    """Return the named variant, or a :class:`RetrievalError` listing the names."""
     try:
         return VARIANTS[name]
     except KeyError:

@@ -3,7 +3,8 @@
 Public API:
 
 - :class:`Rig`, :class:`Segment`, :func:`load_rig`, :func:`save_rig`,
-  :func:`builtin_rig_names`, :class:`RigError` (:mod:`puppetcap.rig.model`);
+  :func:`builtin_rig_names` (:mod:`puppetcap.rig.model`); :class:`RigError`,
+  :class:`MotionMappingError` (:mod:`puppetcap.rig.errors`);
 - :func:`forward_kinematics`, :func:`rest_pose`, joint-angle conversions
   (:mod:`puppetcap.rig.kinematics`);
 - :func:`rig_pose_from_motion`, :func:`joint_angles_from_motion`, :class:`RigPose`
@@ -22,6 +23,7 @@ from puppetcap.lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from puppetcap.rig.calibrate import CalibrationReport, calibrate_rig
+    from puppetcap.rig.errors import MotionMappingError, RigError
     from puppetcap.rig.kinematics import (
         forward_kinematics,
         hinge_angle,
@@ -35,7 +37,6 @@ if TYPE_CHECKING:
     )
     from puppetcap.rig.mapping import (
         HUMANOID_SEGMENTS,
-        MotionMappingError,
         RigPose,
         detect_family,
         joint_angles_from_motion,
@@ -46,7 +47,6 @@ if TYPE_CHECKING:
     from puppetcap.rig.model import (
         MARKER_DICTIONARIES,
         Rig,
-        RigError,
         Segment,
         builtin_rig_names,
         load_rig,
@@ -67,7 +67,7 @@ _HOMES = {
     "rest_pose": "puppetcap.rig.kinematics",
     "transform": "puppetcap.rig.kinematics",
     "HUMANOID_SEGMENTS": "puppetcap.rig.mapping",
-    "MotionMappingError": "puppetcap.rig.mapping",
+    "MotionMappingError": "puppetcap.rig.errors",
     "RigPose": "puppetcap.rig.mapping",
     "detect_family": "puppetcap.rig.mapping",
     "joint_angles_from_motion": "puppetcap.rig.mapping",
@@ -76,7 +76,7 @@ _HOMES = {
     "rig_pose_from_motion": "puppetcap.rig.mapping",
     "MARKER_DICTIONARIES": "puppetcap.rig.model",
     "Rig": "puppetcap.rig.model",
-    "RigError": "puppetcap.rig.model",
+    "RigError": "puppetcap.rig.errors",
     "Segment": "puppetcap.rig.model",
     "builtin_rig_names": "puppetcap.rig.model",
     "load_rig": "puppetcap.rig.model",

@@ -38,8 +38,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from puppetcap.rig.errors import RigError
 from puppetcap.rig.kinematics import invert_transform, rest_pose
-from puppetcap.rig.model import Rig, RigError, Segment
+from puppetcap.rig.model import Rig, Segment
 from puppetcap.skeleton.model import FloatArray
 from puppetcap.skeleton.rotations import (
     axis_angle_from_quaternion,

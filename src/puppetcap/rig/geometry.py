@@ -19,8 +19,10 @@ QUIET_ZONE = 0.2
 
 
 def segment_outline(rig: Rig, s: int) -> FloatArray:
-    """What must show of segment ``s``, in its frame: the corners of its marker with the
-    quiet zone, the joint and the bone's end, shape (6, 3), metres."""
+    """Return what must show of segment ``s``, in its frame, shape (6, 3), metres.
+
+    The corners of its marker with the quiet zone, the joint and the bone's end.
+    """
     seg = rig.segments[s]
     half_marker = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
     corners = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)]) * [

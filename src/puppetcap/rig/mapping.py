@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppetcap.rig.errors import MotionMappingError
 from puppetcap.rig.kinematics import (
     constrain_rotations,
     forward_kinematics,
@@ -60,7 +61,7 @@ from puppetcap.rig.kinematics import (
     joint_quaternions,
     joint_rotations_from_poses,
 )
-from puppetcap.rig.model import Rig, RigError
+from puppetcap.rig.model import Rig
 from puppetcap.skeleton.kinematics import WorldPose
 from puppetcap.skeleton.kinematics import forward_kinematics as motion_forward_kinematics
 from puppetcap.skeleton.model import FloatArray, Motion, Skeleton, rest_motion
@@ -188,10 +189,6 @@ FAMILIES: tuple[SkeletonFamily, ...] = (
         "RightUpLeg",
     ),
 )
-
-
-class MotionMappingError(RigError):
-    """A motion's skeleton cannot be mapped onto the rig."""
 
 
 def _strip_prefix(name: str) -> str:

@@ -50,8 +50,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
+from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.model import FloatArray, IntArray
 
 #: Marker dictionaries a rig may name (OpenCV's predefined dictionaries, without ``DICT_``).
@@ -78,10 +78,6 @@ MARKER_DICTIONARIES = (
     "apriltag_36h10",
     "apriltag_36h11",
 )
-
-
-class RigError(PuppetcapError, ValueError):
-    """A rig file or rig argument is invalid; the message names the field."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,6 +149,7 @@ class Rig:
     _by_marker: dict[int, int] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
+        """Index the segments by marker id."""
         self._by_marker.clear()
         self._by_marker.update({s.marker_id: i for i, s in enumerate(self.segments)})
 
@@ -193,11 +190,11 @@ class Rig:
         return self._by_marker.get(int(marker_id))
 
     def children(self, segment: int) -> list[int]:
-        """Indices of the direct children of ``segment``."""
+        """Return the indices of the direct children of ``segment``."""
         return [i for i, s in enumerate(self.segments) if s.parent == segment]
 
     def with_segments(self, segments: tuple[Segment, ...], name: str | None = None) -> Rig:
-        """A copy with other segments (e.g. calibrated ones); validated."""
+        """Return a copy with other segments (e.g. calibrated ones); validated."""
         rig = Rig(name or self.name, segments, self.marker_dictionary, self.source)
         validate_rig(rig)
         return rig
@@ -379,7 +376,7 @@ def validate_rig(rig: Rig) -> None:
 
 
 def rig_to_dict(rig: Rig) -> dict[str, Any]:
-    """The YAML-ready mapping of a rig (inverse of :func:`rig_from_dict`)."""
+    """Return the YAML-ready mapping of a rig (inverse of :func:`rig_from_dict`)."""
 
     def vec(v: FloatArray) -> list[float]:
         return [round(float(x), 9) for x in v]

@@ -13,11 +13,11 @@ Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mappin
 - a directional light that drifts and changes strength, shadows, motion blur (sub-frame
   instants averaged; with as many instants as the supersampling factor each is drawn at
   its share of every pixel's samples,
-  :meth:`~puppetcap.render.raster.Renderer.render_interleaved`) and sensor noise
+  :meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) and sensor noise
   (Gaussian, independent for every pixel, channel and frame, drawn through a table of
   :data:`NOISE_LEVELS` quantiles).
 
-Frames are rendered in memory by one :class:`~puppetcap.render.raster.Renderer` per pass
+Frames are rendered in memory by one :class:`~puppetcap.render.renderer.Renderer` per pass
 over the clip (buffers kept from frame to frame, back faces culled: the puppet's boxes are
 closed and its marker squares never seen from behind); the puppet's mesh is built once in
 the segments' frames (:class:`PuppetGeometry`) and posed per frame.
@@ -45,16 +45,10 @@ from scipy.special import ndtri
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.io_utils import atomic_write_text
-from puppetcap.render.raster import (
-    Lighting,
-    Mesh,
-    PinholeCamera,
-    Renderer,
-    box_mesh,
-    distort_image,
-    merge_meshes,
-    quad_mesh,
-)
+from puppetcap.render.lens import distort_image
+from puppetcap.render.primitives import box_mesh, quad_mesh
+from puppetcap.render.raster import Lighting, Mesh, PinholeCamera, merge_meshes
+from puppetcap.render.renderer import Renderer
 from puppetcap.rig.geometry import QUIET_ZONE, segment_box, segment_outline
 from puppetcap.rig.kinematics import (
     forward_kinematics,
@@ -99,7 +93,7 @@ class StudioSettings:
     interleaved_blur : bool
         With as many blur samples as the supersampling factor, draw each sub-frame
         instant at its share of every pixel's samples
-        (:meth:`~puppetcap.render.raster.Renderer.render_interleaved`) instead of
+        (:meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) instead of
         rendering each in full and averaging.
     seed : int
     """
@@ -118,14 +112,14 @@ class StudioSettings:
     seed: int = 0
 
     def camera_model(self) -> CameraModel:
-        """The simulated camera's intrinsics (what a perfect calibration would give)."""
+        """Return the simulated camera's intrinsics (what a perfect calibration would give)."""
         f = 0.5 * self.width / np.tan(np.radians(self.horizontal_fov_deg) / 2)
         k = np.array([[f, 0, (self.width - 1) / 2], [0, f, (self.height - 1) / 2], [0, 0, 1.0]])
         return CameraModel(k, np.asarray(self.distortion, float), self.width, self.height)
 
 
 def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float, float, float]]]:
-    """A texture atlas of the rig's markers (each with its white quiet zone).
+    """Return a texture atlas of the rig's markers (each with its white quiet zone).
 
     Returns
     -------
@@ -185,7 +179,7 @@ class PuppetGeometry:
         self._local: dict[frozenset[int], tuple[Mesh, NDArray[np.int64]]] = {}
 
     def _segment_frame_mesh(self, hidden: frozenset[int]) -> tuple[Mesh, NDArray[np.int64]]:
-        """The mesh in segment frames and each vertex's segment (cached per hidden set)."""
+        """Return the mesh in segment frames and each vertex's segment (cached per hidden set)."""
         if hidden not in self._local:
             chosen = [(s, m) for s, cover, m in self._parts if not cover or s in hidden]
             owner = np.concatenate([np.full(m.positions.shape[0], s) for s, m in chosen])
@@ -193,7 +187,7 @@ class PuppetGeometry:
         return self._local[hidden]
 
     def mesh(self, world_from_segment: FloatArray, hidden: set[int] | frozenset[int]) -> Mesh:
-        """The puppet in world coordinates.
+        """Return the puppet in world coordinates.
 
         Parameters
         ----------
@@ -593,7 +587,7 @@ class Studio:
         return Lighting(direction, intensity=0.75 * gain, ambient=0.4, shadow_map_size=768)
 
     def _expose(self, image: NDArray[Any]) -> NDArray[np.uint8]:
-        """The sensor's 8-bit BGR frame of a linear RGB image, with fresh Gaussian noise."""
+        """Return the sensor's 8-bit BGR frame of a linear RGB image, with fresh Gaussian noise."""
         table = _noise_quantiles(self.settings.noise_sigma)
         count = image.size
         codes = self._rng.bit_generator.random_raw(-(-count // 4)).view(np.uint16)[:count]
@@ -675,7 +669,7 @@ class Studio:
 
 
 def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
-    """The JSON form of a clip's ground truth."""
+    """Return the JSON form of a clip's ground truth."""
     cam = truth.camera
     frames = []
     for k in range(truth.camera_from_marker.shape[0]):

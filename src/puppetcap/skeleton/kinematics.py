@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from puppetcap.skeleton.errors import SkeletonError
 from puppetcap.skeleton.model import FloatArray, Motion
 from puppetcap.skeleton.rotations import (
     quaternion_apply,
@@ -96,7 +97,7 @@ def resample(motion: Motion, fps: float) -> Motion:
     Motion
     """
     if not fps > 0:
-        raise ValueError(f"fps must be positive, got {fps}")
+        raise SkeletonError(f"fps must be positive, got {fps}")
     n = motion.n_frames
     span = (n - 1) * motion.frame_time
     n_new = int(np.floor(span * fps + 1e-9)) + 1

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from puppetcap.skeleton.errors import SkeletonError
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -56,19 +58,20 @@ class Skeleton:
     metres_per_unit: float = 1.0
 
     def __post_init__(self) -> None:
+        """Check the fields' shapes and values (an error naming the field otherwise)."""
         n = len(self.names)
         if len(set(self.names)) != n:
-            raise ValueError("joint names must be unique")
+            raise SkeletonError("joint names must be unique")
         if self.parents.shape != (n,) or self.offsets.shape != (n, 3):
-            raise ValueError("parents must have shape (n,) and offsets (n, 3)")
+            raise SkeletonError("parents must have shape (n,) and offsets (n, 3)")
         if self.rest_rotations.shape != (n, 4):
-            raise ValueError("rest_rotations must have shape (n, 4)")
+            raise SkeletonError("rest_rotations must have shape (n, 4)")
         if n and self.parents[0] != -1:
-            raise ValueError("joint 0 must be the root (parent -1)")
+            raise SkeletonError("joint 0 must be the root (parent -1)")
         if n > 1 and np.any(self.parents[1:] >= np.arange(1, n)):
-            raise ValueError("joints must be topologically sorted (parents[j] < j)")
+            raise SkeletonError("joints must be topologically sorted (parents[j] < j)")
         if n > 1 and np.any(self.parents[1:] < 0):
-            raise ValueError("only joint 0 may be a root")
+            raise SkeletonError("only joint 0 may be a root")
 
     @property
     def n_joints(self) -> int:
@@ -89,7 +92,7 @@ class Skeleton:
             raise KeyError(f"no joint named {name!r}") from None
 
     def children(self, joint: int) -> list[int]:
-        """Indices of the direct children of ``joint``."""
+        """Return the indices of the direct children of ``joint``."""
         return [int(c) for c in np.flatnonzero(self.parents == joint)]
 
     def chain_to_root(self, joint: int) -> list[int]:
@@ -123,19 +126,20 @@ class Motion:
     name: str = ""
 
     def __post_init__(self) -> None:
+        """Check the fields' shapes and values (an error naming the field otherwise)."""
         n_j = self.skeleton.n_joints
         if self.local_rotations.ndim != 3 or self.local_rotations.shape[1:] != (n_j, 4):
-            raise ValueError(
+            raise SkeletonError(
                 f"local_rotations must have shape (n_frames, {n_j}, 4), "
                 f"got {self.local_rotations.shape}"
             )
         if self.local_translations.shape != self.local_rotations.shape[:2] + (3,):
-            raise ValueError(
+            raise SkeletonError(
                 "local_translations must have shape (n_frames, n_joints, 3), "
                 f"got {self.local_translations.shape}"
             )
         if not self.frame_time > 0:
-            raise ValueError(f"frame_time must be positive, got {self.frame_time}")
+            raise SkeletonError(f"frame_time must be positive, got {self.frame_time}")
 
     @property
     def n_frames(self) -> int:
@@ -158,7 +162,7 @@ class Motion:
         return self.local_translations[:, 0, :]
 
     def slice_frames(self, start: int, stop: int | None = None) -> Motion:
-        """A copy holding frames ``start:stop``."""
+        """Return a copy holding frames ``start:stop``."""
         return Motion(
             self.skeleton,
             self.local_rotations[start:stop].copy(),
@@ -169,7 +173,7 @@ class Motion:
 
 
 def rest_motion(skeleton: Skeleton, n_frames: int = 1, frame_time: float = 1 / 30) -> Motion:
-    """A motion holding the skeleton's rest pose for ``n_frames`` frames."""
+    """Return a motion holding the skeleton's rest pose for ``n_frames`` frames."""
     rot = np.zeros((n_frames, skeleton.n_joints, 4))
     rot[..., 0] = 1.0
     trans = np.broadcast_to(skeleton.offsets, (n_frames, skeleton.n_joints, 3)).copy()

@@ -17,6 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from puppetcap.io_utils import atomic_path
+from puppetcap.skeleton.errors import SkeletonError
 from puppetcap.skeleton.kinematics import forward_kinematics
 from puppetcap.skeleton.model import Motion, Skeleton
 
@@ -28,7 +29,7 @@ _AXES = "XYZ"
 
 
 def default_plot_joints(skeleton: Skeleton) -> list[int]:
-    """The root plus the head, hands and feet, found by name.
+    """Return the root plus the head, hands and feet, found by name.
 
     Names containing ``head``, ``hand`` or ``foot`` (any case) count, unless they also
     contain ``index``, ``finger``, ``thumb``, ``end``, ``site`` or ``top`` (CMU's
@@ -77,12 +78,12 @@ def plot_trajectories(
         ``path``.
     """
     if up_axis not in (0, 1, 2):
-        raise ValueError(f"up_axis must be 0, 1 or 2, got {up_axis}")
+        raise SkeletonError(f"up_axis must be 0, 1 or 2, got {up_axis}")
     skeleton = motion.skeleton
     chosen = list(default_plot_joints(skeleton) if joints is None else joints)
     for j in chosen:
         if not 0 <= j < skeleton.n_joints:
-            raise ValueError(f"joint index {j} out of range 0..{skeleton.n_joints - 1}")
+            raise SkeletonError(f"joint index {j} out of range 0..{skeleton.n_joints - 1}")
     world_positions_m = forward_kinematics(motion).positions * skeleton.metres_per_unit
     time_s = np.arange(motion.n_frames) * motion.frame_time
     # Ground-plane axes, right-handed seen from above: for Y up, X to the right and Z down

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from puppetcap.skeleton.errors import SkeletonError
+
 FloatArray = NDArray[np.float64]
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
@@ -51,7 +53,7 @@ def check_euler_order(order: str) -> tuple[int, int, int]:
     """
     up = order.upper()
     if len(up) != 3 or sorted(up) != ["X", "Y", "Z"]:
-        raise ValueError(f"Euler order must be a permutation of XYZ, got {order!r}")
+        raise SkeletonError(f"Euler order must be a permutation of XYZ, got {order!r}")
     return _AXIS_INDEX[up[0]], _AXIS_INDEX[up[1]], _AXIS_INDEX[up[2]]
 
 
@@ -153,7 +155,7 @@ def euler_from_matrix(matrix: ArrayLike, order: str) -> FloatArray:
 
 
 def quaternion_from_matrix(matrix: ArrayLike) -> FloatArray:
-    """Unit quaternions ``(w, x, y, z)`` with ``w >= 0`` from rotation matrices.
+    """Return unit quaternions ``(w, x, y, z)`` with ``w >= 0`` from rotation matrices.
 
     Uses the numerically stable branch choice of Shepperd's method.
 
@@ -285,7 +287,7 @@ def quaternion_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
 
 
 def quaternion_conjugate(quaternion: ArrayLike) -> FloatArray:
-    """The inverse rotation of unit quaternions, shape (..., 4)."""
+    """Return the inverse rotation of unit quaternions, shape (..., 4)."""
     q = _as_float(quaternion).copy()
     q[..., 1:] *= -1.0
     return q
@@ -313,7 +315,7 @@ def quaternion_apply(quaternion: ArrayLike, vector: ArrayLike) -> FloatArray:
 
 
 def quaternion_from_axis_angle(axis: ArrayLike, angle: ArrayLike) -> FloatArray:
-    """Unit quaternions from axes (normalised here) and angles in radians, shape (..., 4)."""
+    """Return unit quaternions from axes (normalised here) and angles in radians, shape (..., 4)."""
     ax = _as_float(axis)
     a = _as_float(angle)
     norm = np.linalg.norm(ax, axis=-1, keepdims=True)
@@ -413,3 +415,44 @@ def random_quaternions(n: int, rng: np.random.Generator) -> FloatArray:
     """Uniformly distributed random unit quaternions, shape (n, 4)."""
     q = rng.normal(size=(n, 4))
     return quaternion_normalize(q)
+
+
+def quaternions_from_euler_fast(angles: FloatArray, order: str) -> FloatArray:
+    """Compute :func:`quaternion_from_euler` in closed form (for many angles at once).
+
+    For ``R = R_a(alpha) @ R_b(beta) @ R_c(gamma)`` with ``e_a x e_b = s e_c`` (``s = +1``
+    for the cyclic orders XYZ, YZX, ZXY, else -1) and half-angle cosines/sines
+    ``ca, sa, ...``, the product of the three axis quaternions is::
+
+        w   = ca cb cc - s sa sb sc        a = sa cb cc + s ca sb sc
+        b   = ca sb cc - s sa cb sc        c = ca cb sc + s sa sb cc
+
+    which is several times faster than three general quaternion products.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (..., 3), radians
+        In the order of ``order``.
+    order : str
+        A permutation of ``"XYZ"``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Unit quaternions ``(w, x, y, z)`` with ``w >= 0``.
+    """
+    a, b, c = check_euler_order(order)
+    sign = 1.0 if (b - a) % 3 == 1 else -1.0
+    half = 0.5 * angles
+    cos, sin = np.cos(half), np.sin(half)
+    ca, cb, cc = cos[..., 0], cos[..., 1], cos[..., 2]
+    sa, sb, sc = sin[..., 0], sin[..., 1], sin[..., 2]
+    cb_cc, sb_sc, sb_cc, cb_sc = cb * cc, sb * sc, sb * cc, cb * sc
+    out = np.empty(angles.shape[:-1] + (4,))
+    out[..., 0] = ca * cb_cc - sign * sa * sb_sc
+    out[..., 1 + a] = sa * cb_cc + sign * ca * sb_sc
+    out[..., 1 + b] = ca * sb_cc - sign * sa * cb_sc
+    out[..., 1 + c] = ca * cb_sc + sign * sa * sb_cc
+    flip = out[..., 0] < 0
+    out[flip] *= -1.0
+    return out
