@@ -72,7 +72,7 @@ def image_ok(name: str) -> Validator:
 
 def frames_ok(name: str) -> Validator:
     def check(folder: Path) -> str | None:
-        from puppetcap.sim.video import read_frames
+        from puppetcap.video import read_frames
 
         try:
             n = sum(1 for _ in read_frames(folder / name))
@@ -96,7 +96,7 @@ def json_ok(name: str) -> Validator:
 
 def track_ok(name: str) -> Validator:
     def check(folder: Path) -> str | None:
-        from puppetcap.pose.track import read_track
+        from puppetcap.pose.trackfile import read_track
 
         try:
             read_track(folder / name)

@@ -41,9 +41,9 @@ def cut_amc(source: Path, target: Path, n_frames: int) -> None:
 def write_synthetic_track(motion_path: Path, target: Path, n_frames: int = 20) -> None:
     """A track file of ``n_frames`` frames at 30 fps: the rig posed like a shared clip,
     held in front of the pose stage's virtual camera, every marker observed."""
+    from puppetcap.evaluation.synthetic import puppet_in_front
     from puppetcap.formats.io import load_motion
-    from puppetcap.pose.synthetic import puppet_in_front
-    from puppetcap.pose.track import MarkerObservation, Track, TrackFrame, write_track
+    from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
     from puppetcap.rig.mapping import rig_pose_from_motion
     from puppetcap.rig.model import load_rig
 

@@ -19,7 +19,7 @@ from puppetcap.data.errors import DataError
 from puppetcap.options import float_option, int_option
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
@@ -87,7 +87,7 @@ def _subjects(text: str) -> list[int]:
 
 
 def run_fetch_cmu(args: argparse.Namespace) -> int:
-    """Handler of ``data fetch cmu``; returns the exit code."""
+    """Run ``data fetch cmu``; return the exit code."""
     from puppetcap.data.cmu_index import read_cmu_index
     from puppetcap.data.fetch import (
         check_base_url,

@@ -24,7 +24,7 @@ from puppetcap.options import int_option
 from puppetcap.progress import Progress
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
     from puppetcap.motiondb.build import BuildReport
 
 

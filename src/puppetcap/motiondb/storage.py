@@ -44,8 +44,8 @@ from typing import IO
 import numpy as np
 from numpy.typing import NDArray
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import hold_signals, install_termination_handler, release_signals
+from puppetcap.motiondb.errors import EmptyDatabaseError, MotionDbError
 
 
 def _umask() -> int:
@@ -86,14 +86,6 @@ CREATE TABLE joint_ranges (
     PRIMARY KEY (motion_id, joint, axis)
 );
 """
-
-
-class MotionDbError(PuppetcapError):
-    """A motion database that is missing, damaged, or used inconsistently."""
-
-
-class EmptyDatabaseError(MotionDbError):
-    """A build or add that would store no motion (every source failed)."""
 
 
 @dataclass(frozen=True)
@@ -281,7 +273,7 @@ class MotionDb:
         return int(sum(r.n_frames for r in self.records))
 
     def record(self, motion_id: int) -> MotionRecord:
-        """The record with id ``motion_id``."""
+        """Return the record with id ``motion_id``."""
         try:
             return self.records[self._row_of[motion_id]]
         except KeyError:
@@ -293,7 +285,7 @@ class MotionDb:
         return self.frames[r.frame_offset : r.frame_offset + r.n_frames]
 
     def summary(self) -> dict[str, object]:
-        """Counts per class, sizes and settings, for ``db info``."""
+        """Return the counts per class, sizes and settings, for ``db info``."""
         classes: dict[str, int] = {}
         for r in self.records:
             classes[r.label] = classes.get(r.label, 0) + 1

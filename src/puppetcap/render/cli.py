@@ -87,7 +87,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
-    """What to draw for the INPUT argument."""
+    """Return what to draw for the INPUT argument."""
     from puppetcap.formats.gltf import load_gltf_skeleton, read_animation
     from puppetcap.render.preview import character_subject, skeleton_subject
     from puppetcap.retarget.sources import MODEL_SUFFIXES, load_source_motion
@@ -101,9 +101,10 @@ def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
 
 
 def run_render(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap render``."""
+    """Run ``puppetcap render``."""
     from puppetcap.io_utils import prepare_output
-    from puppetcap.render.preview import OUTPUT_SUFFIXES, RenderError, write_preview
+    from puppetcap.render.errors import RenderError
+    from puppetcap.render.preview import OUTPUT_SUFFIXES, write_preview
 
     size = parse_size(args.size)
     if args.output.suffix.lower() not in OUTPUT_SUFFIXES:

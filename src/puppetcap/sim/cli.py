@@ -13,7 +13,6 @@ from typing import Any
 
 from rich.console import Console
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.options import (
     check_allocation,
     float_option,
@@ -22,6 +21,7 @@ from puppetcap.options import (
 )
 from puppetcap.options import parse_size as parse_checked_size
 from puppetcap.progress import Progress
+from puppetcap.sim.errors import SimError
 
 #: Highest ``--fps`` (frames per second).
 MAX_FPS = 240.0
@@ -32,10 +32,6 @@ MAX_SIDE = 4096
 STUDIO_BYTES_PER_PIXEL = 96
 
 _err = Console(stderr=True)
-
-
-class SimError(PuppetcapError, ValueError):
-    """Bad ``simulate`` option."""
 
 
 def register(commands: argparse._SubParsersAction, groups: Any) -> None:
@@ -102,7 +98,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import Studio, StudioSettings, save_ground_truth
-    from puppetcap.sim.video import FrameWriter, check_frame_output
+    from puppetcap.video import FrameWriter, check_frame_output
 
     width, height = parse_size(args.size)
     check_allocation(

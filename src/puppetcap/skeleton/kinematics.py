@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from puppetcap.options import check_allocation
+from puppetcap.skeleton.errors import SkeletonError
 from puppetcap.skeleton.model import FloatArray, Motion
 from puppetcap.skeleton.rotations import (
     quaternion_apply,
@@ -101,7 +102,7 @@ def resample(motion: Motion, fps: float) -> Motion:
     Motion
     """
     if not fps > 0 or not np.isfinite(fps):
-        raise ValueError(f"fps must be positive and finite, got {fps}")
+        raise SkeletonError(f"fps must be positive and finite, got {fps}")
     n = motion.n_frames
     span = (n - 1) * motion.frame_time
     estimate = span * fps + 1.0

@@ -105,6 +105,7 @@ class FrameWriter:
         self.kind = {".mp4": "mp4", ".y4m": "y4m"}.get(self.path.suffix.lower(), "png")
 
     def __enter__(self) -> FrameWriter:
+        """Open the output (checked first; a folder of PNG files is written beside it)."""
         check_frame_output(self.path)
         if self.kind == "png":
             self._folder = self._stack.enter_context(atomic_dir(self.path, (FRAME_PATTERN,)))
@@ -137,6 +138,7 @@ class FrameWriter:
         self.count += 1
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        """Close the output: renamed into place on success, removed on an exception."""
         try:
             if self._mp4 is not None:
                 self._mp4.close()
@@ -190,7 +192,7 @@ def _read_y4m(path: Path) -> Iterator[Frame]:
 
 
 def y4m_fps(path: str | Path) -> float:
-    """The frame rate in a Y4M header."""
+    """Return the frame rate in a Y4M header."""
     with Path(path).open("rb") as handle:
         header = handle.readline().decode("ascii", "replace").split()
     for item in header[1:]:

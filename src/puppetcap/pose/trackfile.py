@@ -48,6 +48,7 @@ import numpy as np
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
+from puppetcap.pose.errors import TrackError
 from puppetcap.pose.states import JointState
 from puppetcap.rig.kinematics import transform
 from puppetcap.rig.model import Rig, load_rig
@@ -60,10 +61,6 @@ TRACK_VERSION = 1
 MAX_TRACK_FPS = 10000.0
 #: Frame times must lie within this many seconds of 0 (about 11 days).
 MAX_TRACK_SECONDS = 1e6
-
-
-class TrackError(PuppetcapError, ValueError):
-    """A track file is malformed; the message names the field."""
 
 
 @dataclass(frozen=True, eq=False)
