@@ -17,6 +17,7 @@ import pytest
 
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.formats.io import load_motion
+from puppetcap.options import OptionError
 from puppetcap.render.cli import parse_size
 from puppetcap.render.errors import RenderError
 from puppetcap.render.preview import (
@@ -145,7 +146,7 @@ def test_preview_files(data_dir: Path, tmp_path: Path) -> None:
 def test_size_option() -> None:
     assert parse_size("640x480") == (640, 480)
     for bad in ("640", "0x10", "10x99999", "axb"):
-        with pytest.raises(RenderError, match="--size"):
+        with pytest.raises(OptionError, match="--size"):
             parse_size(bad)
 
 

@@ -107,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         handler: Handler = args.handler
         return handler(args)
+    except SystemExit as exc:  # argparse: --help, --version, or a bad option (one line)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     except PuppetcapError as exc:
         return _error(str(exc))
     except (

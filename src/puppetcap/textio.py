@@ -31,12 +31,20 @@ class TextInputError(PuppetcapError, ValueError):
     """A text input that cannot be read: missing, a folder, wrong encoding, malformed."""
 
 
+class MissingInputError(TextInputError, FileNotFoundError):
+    """An input file that does not exist (a :class:`FileNotFoundError` too)."""
+
+
+class FolderInputError(TextInputError, IsADirectoryError):
+    """A folder where an input file is expected (an :class:`IsADirectoryError` too)."""
+
+
 def input_error(path: str | Path, exc: OSError, what: str) -> TextInputError:
     """Make one line of an ``OSError`` met opening ``path`` as ``what``."""
     if isinstance(exc, IsADirectoryError) or Path(path).is_dir():
-        return TextInputError(f"is a folder; expected {what}", path=path)
+        return FolderInputError(f"is a folder; expected {what}", path=path)
     if isinstance(exc, FileNotFoundError):
-        return TextInputError(f"no such file (expected {what})", path=path)
+        return MissingInputError(f"no such file (expected {what})", path=path)
     if isinstance(exc, NotADirectoryError):
         return TextInputError(f"a part of the path is not a folder (expected {what})", path=path)
     if isinstance(exc, PermissionError):
@@ -59,7 +67,7 @@ def check_input_file(path: str | Path, what: str) -> Path:
     except OSError as exc:
         raise input_error(p, exc, what) from None
     if p.is_dir():
-        raise TextInputError(f"is a folder; expected {what}", path=p)
+        raise FolderInputError(f"is a folder; expected {what}", path=p)
     import stat
 
     if not stat.S_ISREG(st.st_mode):
