@@ -57,7 +57,7 @@ def test_round_trip(tmp_path: Path) -> None:
     ("edit", "message"),
     [
         (lambda d: d.__setitem__("format", "other"), "format: expected 'puppetcap-track'"),
-        (lambda d: d.__setitem__("fps", 0), "fps: expected a positive number, found 0"),
+        (lambda d: d.__setitem__("fps", 0), "fps: expected a positive number up to 10000, found 0"),
         (
             lambda d: d["frames"][1]["markers"][0].__setitem__("rotation", [[1, 0, 0], [0, 1, 0]]),
             "frames[1].markers[0].rotation: expected 3x3",

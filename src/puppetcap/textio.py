@@ -13,9 +13,11 @@ and :mod:`puppetcap.options`).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,21 @@ class MissingInputError(TextInputError, FileNotFoundError):
 
 class FolderInputError(TextInputError, IsADirectoryError):
     """A folder where an input file is expected (an :class:`IsADirectoryError` too)."""
+
+
+@contextlib.contextmanager
+def stage_errors(error_class: type[PuppetcapError]) -> Iterator[None]:
+    """Re-raise a wrong encoding or malformed content as the stage's own error class.
+
+    A missing file or a folder stays :class:`MissingInputError` / :class:`FolderInputError`
+    (also a ``FileNotFoundError`` / ``IsADirectoryError``); the message is unchanged.
+    """
+    try:
+        yield
+    except (MissingInputError, FolderInputError):
+        raise
+    except TextInputError as exc:
+        raise error_class(exc.message, path=exc.path, line=exc.line, token=exc.token) from None
 
 
 def input_error(path: str | Path, exc: OSError, what: str) -> TextInputError:

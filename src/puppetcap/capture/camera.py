@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from puppetcap.capture.errors import CaptureError
 from puppetcap.io_utils import atomic_path
-from puppetcap.textio import read_text
+from puppetcap.textio import read_text, stage_errors
 
 #: Suffixes OpenCV FileStorage writes.
 CALIBRATION_SUFFIXES = (".yaml", ".yml", ".xml", ".json")
@@ -111,7 +111,8 @@ def load_camera(path: str | Path) -> CameraModel:
         "an OpenCV FileStorage calibration (%YAML:1.0 with camera_matrix, "
         "distortion_coefficients, image_width, image_height)"
     )
-    text = read_text(path, expected)
+    with stage_errors(CaptureError):
+        text = read_text(path, expected)
     if not text.lstrip().startswith(("%YAML", "<?xml", "{")):
         raise CaptureError(
             f"no %YAML:1.0 (or XML) header; expected {expected} (plain YAML is not read)",

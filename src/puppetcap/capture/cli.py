@@ -35,8 +35,6 @@ MAX_UPSAMPLE = 8
 DETECT_BYTES_PER_PIXEL = 24
 #: Image suffixes OpenCV writes (``--overlay``).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-#: Live camera indices ``--camera`` takes.
-MAX_CAMERA = 63
 
 
 def register(commands: argparse._SubParsersAction, groups: Any) -> None:

@@ -40,7 +40,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "writes OpenCV FileStorage YAML.",
     )
     source = calib.add_mutually_exclusive_group(required=True)
-    source.add_argument("--camera", type=int_option(0, 63), metavar="N", help="live camera index")
+    source.add_argument("--camera", type=int_option(0, 999), metavar="N", help="live camera index")
     source.add_argument("--images", type=Path, metavar="DIR", help="directory of images")
     source.add_argument("--video", type=Path, metavar="FILE", help="video file")
     calib.add_argument("-o", "--output", type=Path, required=True, metavar="camera.yaml")

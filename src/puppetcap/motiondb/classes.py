@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from puppetcap.motiondb.errors import LabelError
-from puppetcap.textio import read_text
+from puppetcap.textio import read_text, stage_errors
 
 #: (class, keywords) in priority order. A keyword matches at the start of a word.
 CLASS_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -78,7 +78,8 @@ def read_labels_csv(path: str | Path) -> dict[str, Label]:
         On a missing column or an empty trial, naming the file and line.
     """
     p = Path(path)
-    text = read_text(p, "a labels CSV (trial, description[, class])")
+    with stage_errors(LabelError):
+        text = read_text(p, "a labels CSV (trial, description[, class])")
     try:
         return _labels_from_csv(p, text)
     except csv.Error as exc:

@@ -48,7 +48,7 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         help="a video file (.mp4, .y4m, ...) or a directory of PNG frames",
     )
     track.add_argument(
-        "--camera", type=int_option(0, 63), metavar="N", help="live camera index instead"
+        "--camera", type=int_option(0, 999), metavar="N", help="live camera index instead"
     )
     track.add_argument("--rig", required=True, help="rig name or YAML file")
     track.add_argument("--calib", type=Path, metavar="camera.yaml")

@@ -53,7 +53,7 @@ from puppetcap.pose.states import JointState
 from puppetcap.rig.kinematics import transform
 from puppetcap.rig.model import Rig, load_rig
 from puppetcap.skeleton.model import FloatArray
-from puppetcap.textio import read_json
+from puppetcap.textio import read_json, stage_errors
 
 TRACK_FORMAT = "puppetcap-track"
 TRACK_VERSION = 1
@@ -241,7 +241,8 @@ def read_track(path: str | Path) -> Track:
         If the file is missing, a folder, not UTF-8 or not JSON.
     """
     path = Path(path)
-    data = read_json(path, "a track file (JSON written by `puppetcap track`)")
+    with stage_errors(TrackError):
+        data = read_json(path, "a track file (JSON written by `puppetcap track`)")
     if not isinstance(data, dict) or data.get("format") != TRACK_FORMAT:
         found = data.get("format") if isinstance(data, dict) else data
         raise _fail(path, "format", f"{TRACK_FORMAT!r}", found)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.skeleton.model import Skeleton
-from puppetcap.textio import parse_yaml, read_text
+from puppetcap.textio import parse_yaml, read_text, stage_errors
 
 SIDES = ("left", "right")
 LIMB_PARTS = (
@@ -232,8 +232,9 @@ def load_map_file(path: str | Path) -> dict[str, dict[str, str]]:
         If the file is not such a mapping or names an unknown canonical joint.
     """
     path = Path(path)
-    text = read_text(path, "a bone map (YAML)")
-    data = parse_yaml(text, path, "a bone map (YAML)")
+    with stage_errors(RetargetError):
+        text = read_text(path, "a bone map (YAML)")
+        data = parse_yaml(text, path, "a bone map (YAML)")
     if not isinstance(data, dict):
         raise RetargetError(
             "expected a mapping 'canonical_joint: bone name' (e.g. 'left_hand: Hand_L')",

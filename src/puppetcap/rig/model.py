@@ -53,7 +53,7 @@ import yaml
 from puppetcap.io_utils import atomic_write_text
 from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.model import FloatArray, IntArray
-from puppetcap.textio import parse_yaml, read_text
+from puppetcap.textio import parse_yaml, read_text, stage_errors
 
 #: Marker dictionaries a rig may name (OpenCV's predefined dictionaries, without ``DICT_``).
 MARKER_DICTIONARIES = (
@@ -452,9 +452,12 @@ def load_rig(name_or_path: str | Path) -> Rig:
                 f"unknown rig {name!r}: expected one of {', '.join(builtin_rig_names())} "
                 "or a path to a rig .yaml file"
             )
-        text = read_text(path, "a rig file (YAML)")
+        with stage_errors(RigError):
+            text = read_text(path, "a rig file (YAML)")
         where = str(path)
-    return rig_from_dict(parse_yaml(text, where, "a rig file (YAML)"), where)
+    with stage_errors(RigError):
+        data = parse_yaml(text, where, "a rig file (YAML)")
+    return rig_from_dict(data, where)
 
 
 def save_rig(rig: Rig, path: str | Path) -> None:
