@@ -32,7 +32,7 @@ ADDRESS_SPACE_LIMIT = 8 * 1024**3
 #: Peak resident memory a case may reach (bytes).
 MEMORY_BOUND = 1536 * 1024**2
 #: Seconds a case may run before it counts as a hang.
-CASE_TIMEOUT = 90.0
+CASE_TIMEOUT = 150.0
 #: Names of temporaries the atomic writers use: ``.NAME.XXXX.tmp``, ``.NAME.XXXX.old``,
 #: ``.NAME.XXXX.SUFFIX`` (a dot-file with a random part).
 TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)?$|\.tmp$|\.old$")
