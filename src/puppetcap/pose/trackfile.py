@@ -51,6 +51,7 @@ from puppetcap.pose.errors import TrackError
 from puppetcap.pose.states import JointState
 from puppetcap.rig.kinematics import transform
 from puppetcap.skeleton.model import FloatArray
+from puppetcap.skeleton.rotations import check_rotation_matrix
 
 TRACK_FORMAT = "puppetcap-track"
 TRACK_VERSION = 1
@@ -156,15 +157,15 @@ def _marker(path: Path | str, where: str, data: Any) -> MarkerObservation:
     if isinstance(marker_id, bool) or not isinstance(marker_id, int) or marker_id < 0:
         raise _fail(path, f"{where}.id", "a non-negative integer", marker_id)
     rot = _matrix(path, f"{where}.rotation", data.get("rotation"), 3, 3)
-    if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-4) or np.linalg.det(rot) <= 0:
+    rotation = check_rotation_matrix(rot)
+    if rotation is None:
         raise _fail(
             path, f"{where}.rotation", "a rotation matrix (orthonormal, det +1)", rot.tolist()
         )
-    u, _, vt = np.linalg.svd(rot)
     trans = _matrix(path, f"{where}.translation", data.get("translation"), 1, 3)[0]
     err = data.get("reprojection_error")
     error = None if err is None else _num(path, f"{where}.reprojection_error", err)
-    return MarkerObservation(marker_id, transform(u @ vt, trans), error)
+    return MarkerObservation(marker_id, transform(rotation, trans), error)
 
 
 def _frame(path: Path | str, index: int, data: Any, fps: float, radians: bool) -> TrackFrame:

@@ -53,6 +53,7 @@ import yaml
 from puppetcap.io_utils import atomic_write_text
 from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.model import FloatArray, IntArray
+from puppetcap.skeleton.rotations import check_rotation_matrix
 
 #: Marker dictionaries a rig may name (OpenCV's predefined dictionaries, without ``DICT_``).
 MARKER_DICTIONARIES = (
@@ -229,11 +230,10 @@ def _rotation(where: str, name: str, value: Any) -> FloatArray:
     if rows is None or len(rows) != 3:
         raise _fail(where, name, "a 3x3 rotation matrix (3 rows of 3 numbers)", value)
     mat = np.stack([_vector(where, f"{name}[{r}]", row) for r, row in enumerate(rows)])
-    if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-4) or np.linalg.det(mat) < 0:
+    rotation = check_rotation_matrix(mat)
+    if rotation is None:
         raise _fail(where, name, "an orthonormal rotation matrix with determinant +1", value)
-    u, _, vt = np.linalg.svd(mat)
-    out: FloatArray = u @ vt
-    return out
+    return rotation
 
 
 def _limits(where: str, name: str, value: Any, dof: int) -> FloatArray | None:

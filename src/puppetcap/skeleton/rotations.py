@@ -28,6 +28,10 @@ _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 #: Below this value of ``cos(middle angle)`` an Euler decomposition is treated as gimbal lock.
 GIMBAL_EPS = 1e-9
 
+#: How far from orthonormal (``R R^T`` from the identity, per entry) a matrix read from a
+#: file may be and still count as a rotation (files keep 6 or 7 digits).
+ROTATION_ATOL = 1e-4
+
 
 def _as_float(a: ArrayLike) -> FloatArray:
     return np.asarray(a, dtype=np.float64)
@@ -456,3 +460,33 @@ def quaternions_from_euler_fast(angles: FloatArray, order: str) -> FloatArray:
     flip = out[..., 0] < 0
     out[flip] *= -1.0
     return out
+
+
+def check_rotation_matrix(matrix: ArrayLike, atol: float = ROTATION_ATOL) -> FloatArray | None:
+    """Return the rotation nearest ``matrix`` if it is one, else None.
+
+    A rotation here is a finite 3x3 matrix with ``R R^T`` within ``atol`` of the identity
+    (per entry) and a positive determinant (so not a reflection). The one check for every
+    rotation read from a file (rig files, track files); each caller raises its own error
+    naming the field.
+
+    Parameters
+    ----------
+    matrix : array_like, shape (3, 3)
+    atol : float
+        Tolerance on ``R R^T - I``.
+
+    Returns
+    -------
+    ndarray, shape (3, 3), or None
+        The nearest rotation (SVD projection ``U V^T``), or None if ``matrix`` is not
+        one.
+    """
+    mat = np.asarray(matrix, dtype=np.float64)
+    if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
+        return None
+    if not np.allclose(mat @ mat.T, np.eye(3), atol=atol) or np.linalg.det(mat) <= 0:
+        return None
+    u, _, vt = np.linalg.svd(mat)
+    nearest: FloatArray = u @ vt
+    return nearest
