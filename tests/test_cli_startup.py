@@ -32,8 +32,7 @@ from puppetcap.cli import STAGES, main
 argv, heavy, packages_first = json.loads(sys.argv[1])
 if packages_first:
     for stage in STAGES:
-        if importlib.util.find_spec(f"puppetcap.{stage}") is not None:
-            importlib.import_module(f"puppetcap.{stage}")
+        importlib.import_module(f"puppetcap.{stage}")
 before = [m for m in heavy if m in sys.modules]
 out = io.StringIO()
 with contextlib.redirect_stdout(out):
@@ -185,3 +184,21 @@ def test_stage_packages_import_their_names_on_first_use() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "module 'puppetcap.pose' has no attribute 'no_such_name'"
+
+
+def test_every_listed_stage_has_commands_and_a_missing_one_fails_loudly(monkeypatch) -> None:
+    """Each stage in ``STAGES`` contributes a ``cli`` module; a listed stage without one is
+    an error naming it, not a silently shorter command list."""
+    import importlib.util
+
+    import puppetcap.cli as cli
+    from puppetcap.cli import STAGES
+
+    for stage in STAGES:
+        assert importlib.util.find_spec(f"puppetcap.{stage}.cli") is not None, stage
+    monkeypatch.setattr(cli, "STAGES", (*STAGES, "no_such_stage"))
+    with pytest.raises(cli.MissingStageError, match="'no_such_stage' is listed"):
+        cli.build_parser()
+    monkeypatch.setattr(cli, "STAGES", ("formats", "skeleton"))  # a package without a cli
+    with pytest.raises(cli.MissingStageError, match=r"puppetcap\.skeleton\.cli is missing"):
+        cli.build_parser()

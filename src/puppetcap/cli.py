@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import sys
 from collections.abc import Callable, Sequence
 
@@ -24,14 +23,14 @@ from puppetcap import __version__
 from puppetcap.commands import CommandGroups, CommandParser
 from puppetcap.errors import PuppetcapError
 
-#: Stage packages in data-flow order; those with a ``cli`` module contribute commands.
+#: Stage packages with commands, in data-flow order (each has a ``cli`` module with
+#: ``register``). A listed stage whose ``cli`` module is missing stops the command line with
+#: an error naming it (:func:`build_parser`); add a stage here when its ``cli`` exists.
 STAGES = (
     "formats",
     "data",
-    "skeleton",
     "rig",
     "capture",
-    "pose",
     "pipeline",
     "motiondb",
     "retrieval",
@@ -39,8 +38,12 @@ STAGES = (
     "render",
     "sim",
     "evaluation",
-    "studio",
 )
+
+
+class MissingStageError(RuntimeError):
+    """A stage listed in :data:`STAGES` has no ``cli`` module (a broken installation)."""
+
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -62,11 +65,16 @@ def build_parser() -> argparse.ArgumentParser:
     groups = CommandGroups(commands)
     for stage in STAGES:
         name = f"puppetcap.{stage}.cli"
-        if importlib.util.find_spec(f"puppetcap.{stage}") is None:
-            continue
-        if importlib.util.find_spec(name) is None:
-            continue
-        importlib.import_module(name).register(commands, groups)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name not in (f"puppetcap.{stage}", name):
+                raise
+            raise MissingStageError(
+                f"puppetcap: stage {stage!r} is listed in puppetcap.cli.STAGES but {name} "
+                "is missing (a broken installation?)"
+            ) from None
+        module.register(commands, groups)
     return parser
 
 
