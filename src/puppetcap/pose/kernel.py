@@ -12,16 +12,100 @@ is described there). Everything here works on plain arrays:
   and ``prior_root (3,)`` (root joint position, used when ``prior_valid[0]``).
 
 Outputs: ``rot (n, 3, 3)``, ``pos (n, 3)`` (camera frame), segment states (0 observed, 1
-inferred, 2 predicted, 3 unknown) and the paper flag. Every function also runs
+inferred, 2 predicted, 3 unknown) and the paper flag. The entry points take these grouped
+in named tuples (:class:`KernelRig`, :class:`Observed`, :class:`Prior`, :class:`Settings`,
+:class:`Solution`). Every function also runs
 uninterpreted through its ``py_func`` attribute (the benchmark's plain baseline).
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
 OBSERVED, INFERRED, PREDICTED, UNKNOWN = 0, 1, 2, 3
+
+
+class KernelRig(NamedTuple):
+    """A rig's arrays: ``parent``, ``dof``, ``axis``, ``offset``, ``limits``.
+
+    Shapes and units in the module docstring.
+    """
+
+    parent: np.ndarray
+    dof: np.ndarray
+    axis: np.ndarray
+    offset: np.ndarray
+    limits: np.ndarray
+
+
+class Observed(NamedTuple):
+    """The seen segments of a frame (or of frames, with a leading axis).
+
+    ``seen (n,) bool``; ``rot (n, 3, 3)`` and ``pos (n, 3)``, metres: ``camera_from_segment``
+    of the seen segments (anything elsewhere).
+    """
+
+    seen: np.ndarray
+    rot: np.ndarray
+    pos: np.ndarray
+
+
+class Prior(NamedTuple):
+    """The prior a frame starts from.
+
+    ``joint (n, 3, 3)`` (``parent_from_child``; root: ``camera_from_root``), ``valid (n,)
+    bool`` and ``root (3,)`` (the root joint's position, metres; used if ``valid[0]``).
+    """
+
+    joint: np.ndarray
+    valid: np.ndarray
+    root: np.ndarray
+
+
+class Settings(NamedTuple):
+    """How to solve: the method and the observation noise.
+
+    ``use_paper`` (the paper's closed forms first), ``sigma_p`` (metres) and ``sigma_r``
+    (radians) weighting the residuals.
+    """
+
+    use_paper: bool
+    sigma_p: float
+    sigma_r: float
+
+
+class Solution(NamedTuple):
+    """A frame's outputs, written in place.
+
+    ``rot (n, 3, 3)``, ``pos (n, 3)`` (camera frame, metres), ``state (n,)`` (0 observed,
+    1 inferred, 2 predicted, 3 unknown), ``paper (n,) bool``.
+    """
+
+    rot: np.ndarray
+    pos: np.ndarray
+    state: np.ndarray
+    paper: np.ndarray
+
+
+class Layout(NamedTuple):
+    """One hidden component's parameter layout for the least-squares solver.
+
+    Its ``members`` and ``anchors`` (seen children), the number of hinge anchors, each
+    anchor's and member's first parameter column, which members move which anchors, and
+    the number of parameters.
+    """
+
+    members: np.ndarray
+    anchors: np.ndarray
+    n_hinge_anchors: int
+    anchor_col: np.ndarray
+    col_start: np.ndarray
+    affects: np.ndarray
+    n_params: int
+
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -175,26 +259,11 @@ def _forward(members, parent, offset, joint, rot, pos):
 
 
 @_jit
-def _residuals(
-    members,
-    anchors,
-    n_hinge_anchors,
-    anchor_col,
-    col_start,
-    affects,
-    parent,
-    dof,
-    axis,
-    offset,
-    rot,
-    pos,
-    obs_rot,
-    obs_pos,
-    theta,
-    sigma_p,
-    sigma_r,
-    n_params,
-):
+def _residuals(layout, rig, rot, pos, observed, theta, settings):
+    members, anchors, n_hinge_anchors, anchor_col, col_start, affects, n_params = layout
+    parent, dof, axis, offset, _limits = rig
+    _seen, obs_rot, obs_pos = observed
+    _use_paper, sigma_p, sigma_r = settings
     n_a = anchors.shape[0]
     rows = 3 * n_a + 3 * n_hinge_anchors
     r = np.empty(rows)
@@ -235,22 +304,9 @@ def _residuals(
 
 
 @_jit
-def _apply(
-    members,
-    col_start,
-    anchors,
-    anchor_col,
-    parent,
-    dof,
-    axis,
-    offset,
-    limits,
-    joint,
-    rot,
-    pos,
-    theta,
-    step,
-):
+def _apply(layout, rig, joint, rot, pos, theta, step):
+    members, anchors, _n_hinge, anchor_col, col_start, _affects, _n_params = layout
+    parent, dof, axis, offset, limits = rig
     for k in range(members.shape[0]):
         m = members[k]
         s = col_start[k]
@@ -279,49 +335,10 @@ def _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot):
 
 
 @_jit
-def _lm(
-    members,
-    anchors,
-    n_hinge_anchors,
-    anchor_col,
-    col_start,
-    affects,
-    n_params,
-    parent,
-    dof,
-    axis,
-    offset,
-    limits,
-    joint,
-    rot,
-    pos,
-    obs_rot,
-    obs_pos,
-    sigma_p,
-    sigma_r,
-    max_iterations,
-):
-    theta = _anchor_thetas(anchors, parent, dof, axis, rot, obs_rot)
-    r, jac = _residuals(
-        members,
-        anchors,
-        n_hinge_anchors,
-        anchor_col,
-        col_start,
-        affects,
-        parent,
-        dof,
-        axis,
-        offset,
-        rot,
-        pos,
-        obs_rot,
-        obs_pos,
-        theta,
-        sigma_p,
-        sigma_r,
-        n_params,
-    )
+def _lm(layout, rig, joint, rot, pos, observed, settings, max_iterations):
+    anchors, n_params = layout.anchors, layout.n_params
+    theta = _anchor_thetas(anchors, rig.parent, rig.dof, rig.axis, rot, observed.rot)
+    r, jac = _residuals(layout, rig, rot, pos, observed, theta, settings)
     cost = r @ r
     lam = 1e-3
     for _ in range(max_iterations):
@@ -335,42 +352,8 @@ def _lm(
         saved_rot = rot.copy()
         saved_pos = pos.copy()
         saved_theta = theta.copy()
-        _apply(
-            members,
-            col_start,
-            anchors,
-            anchor_col,
-            parent,
-            dof,
-            axis,
-            offset,
-            limits,
-            joint,
-            rot,
-            pos,
-            theta,
-            step,
-        )
-        r_new, jac_new = _residuals(
-            members,
-            anchors,
-            n_hinge_anchors,
-            anchor_col,
-            col_start,
-            affects,
-            parent,
-            dof,
-            axis,
-            offset,
-            rot,
-            pos,
-            obs_rot,
-            obs_pos,
-            theta,
-            sigma_p,
-            sigma_r,
-            n_params,
-        )
+        _apply(layout, rig, joint, rot, pos, theta, step)
+        r_new, jac_new = _residuals(layout, rig, rot, pos, observed, theta, settings)
         cost_new = r_new @ r_new
         if cost_new <= cost:
             small = np.max(np.abs(step)) < STEP_TOL or cost - cost_new <= COST_TOL * cost
@@ -595,27 +578,17 @@ def _paper(
 
 
 @_jit
-def solve_frame(
-    parent,
-    dof,
-    axis,
-    offset,
-    limits,
-    seen,
-    obs_rot,
-    obs_pos,
-    prior_joint,
-    prior_valid,
-    prior_root,
-    use_paper,
-    sigma_p,
-    sigma_r,
-    rot,
-    pos,
-    state,
-    paper,
-):
-    """Solve one frame in place (``rot``, ``pos``, ``state``, ``paper``); see the module."""
+def solve_frame(rig, observed, prior, settings, out):
+    """Solve one frame in place (``out``); see the module and the argument tuples.
+
+    ``rig`` a :class:`KernelRig`, ``observed`` an :class:`Observed`, ``prior`` a
+    :class:`Prior`, ``settings`` :class:`Settings`, ``out`` a :class:`Solution`.
+    """
+    parent, dof, axis, offset, limits = rig
+    seen, obs_rot, obs_pos = observed
+    prior_joint, prior_valid, prior_root = prior
+    use_paper = settings.use_paper
+    rot, pos, state, paper = out
     n = parent.shape[0]
     joint = prior_joint.copy()
     comp = -np.ones(n, dtype=np.int64)
@@ -741,28 +714,8 @@ def solve_frame(
                 turn[0] = START_TILT if start % 2 == 0 else -START_TILT
                 joint_s[0] = joint_s[0] @ _exp(turn)
                 _forward(members, parent, offset, joint_s, rot_s, pos_s)
-            cost, jac = _lm(
-                members,
-                anchors,
-                n_hinge,
-                anchor_col,
-                col_start,
-                affects,
-                n_params,
-                parent,
-                dof,
-                axis,
-                offset,
-                limits,
-                joint_s,
-                rot_s,
-                pos_s,
-                obs_rot,
-                obs_pos,
-                sigma_p,
-                sigma_r,
-                MAX_ITERATIONS,
-            )
+            layout = Layout(members, anchors, n_hinge, anchor_col, col_start, affects, n_params)
+            cost, jac = _lm(layout, rig, joint_s, rot_s, pos_s, observed, settings, MAX_ITERATIONS)
             # among starts, joint limits of ball joints break ties (soft, 0.05 rad scale)
             cost = cost + _limit_excess(members, dof, limits, joint_s)
             if cost < best_cost:
@@ -789,14 +742,14 @@ def solve_frame(
 
 
 @_jit
-def solve_frames(
-    parent, dof, axis, offset, limits, seen, obs_rot, obs_pos, use_paper, sigma_p, sigma_r
-):
+def solve_frames(rig, observed, settings):
     """Solve frames independently (keyframe mode, no prior).
 
-    ``seen (F, n)``, ``obs_rot (F, n, 3, 3)``, ``obs_pos (F, n, 3)``; returns ``rot (F, n, 3,
-    3)``, ``pos (F, n, 3)``, ``state (F, n)``, ``paper (F, n)``.
+    ``observed`` an :class:`Observed` with a leading frame axis: ``seen (F, n)``, ``rot
+    (F, n, 3, 3)``, ``pos (F, n, 3)``; returns ``rot (F, n, 3, 3)``, ``pos (F, n, 3)``,
+    ``state (F, n)``, ``paper (F, n)``.
     """
+    seen, obs_rot, obs_pos = observed
     n_frames, n = seen.shape
     rot = np.empty((n_frames, n, 3, 3))
     pos = np.empty((n_frames, n, 3))
@@ -809,24 +762,11 @@ def solve_frames(
     prior_root = np.zeros(3)
     for f in range(n_frames):
         solve_frame(
-            parent,
-            dof,
-            axis,
-            offset,
-            limits,
-            seen[f],
-            obs_rot[f],
-            obs_pos[f],
-            prior_joint,
-            prior_valid,
-            prior_root,
-            use_paper,
-            sigma_p,
-            sigma_r,
-            rot[f],
-            pos[f],
-            state[f],
-            paper[f],
+            rig,
+            Observed(seen[f], obs_rot[f], obs_pos[f]),
+            Prior(prior_joint, prior_valid, prior_root),
+            settings,
+            Solution(rot[f], pos[f], state[f], paper[f]),
         )
     return rot, pos, state, paper
 

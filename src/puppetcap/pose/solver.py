@@ -94,6 +94,11 @@ class RigArrays:
     segment_from_marker: FloatArray
     marker_from_segment: FloatArray
 
+    @property
+    def kernel_rig(self) -> kernel.KernelRig:
+        """Return the arrays the kernel's functions take, as one :class:`~kernel.KernelRig`."""
+        return kernel.KernelRig(self.parent, self.dof, self.axis, self.offset, self.limits)
+
 
 @functools.lru_cache(maxsize=64)
 def rig_arrays(rig: Rig) -> RigArrays:
@@ -234,24 +239,11 @@ def _solve_one(
     state = np.empty(n, dtype=np.int64)
     paper = np.empty(n, dtype=bool)
     kernel.solve_frame(
-        a.parent,
-        a.dof,
-        a.axis,
-        a.offset,
-        a.limits,
-        seen,
-        obs_rot,
-        obs_pos,
-        prior_joint,
-        prior_valid,
-        prior_root,
-        use_paper,
-        position_sigma,
-        rotation_sigma,
-        rot,
-        pos,
-        state,
-        paper,
+        a.kernel_rig,
+        kernel.Observed(seen, obs_rot, obs_pos),
+        kernel.Prior(prior_joint, prior_valid, prior_root),
+        kernel.Settings(use_paper, position_sigma, rotation_sigma),
+        kernel.Solution(rot, pos, state, paper),
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 
@@ -290,17 +282,9 @@ def solve_poses(
     obs_rot = np.where(seen[..., None, None], cfs[..., :3, :3], 0.0)
     obs_pos = np.where(seen[..., None], cfs[..., :3, 3], 0.0)
     rot, pos, state, paper = kernel.solve_frames(
-        a.parent,
-        a.dof,
-        a.axis,
-        a.offset,
-        a.limits,
-        seen,
-        obs_rot,
-        obs_pos,
-        use_paper,
-        position_sigma,
-        rotation_sigma,
+        a.kernel_rig,
+        kernel.Observed(seen, obs_rot, obs_pos),
+        kernel.Settings(use_paper, position_sigma, rotation_sigma),
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 
