@@ -29,7 +29,14 @@ from puppetcap.render.raster import (
     _triangle_setup,
     _vertex_attributes,
 )
-from puppetcap.render.shading import _shade_kernel, _shading_arguments, _texture_arguments
+from puppetcap.render.shading import (
+    Texture,
+    Triangles,
+    Window,
+    _shade_kernel,
+    _shading_arguments,
+    _texture_arguments,
+)
 from puppetcap.render.shadows import ShadowMap, _facing_triangles, _shadow_depth
 
 
@@ -86,7 +93,7 @@ class Renderer:
         self._background = _background_image(camera.height, camera.width, background)
         self._dirty = (0, 0, 0, 0)
         self._shadow: tuple[FloatArray, IntArray] | None = None
-        self._texture_cache: tuple[Any, tuple[NDArray[Any], bool, bool]] | None = None
+        self._texture_cache: tuple[Any, Texture] | None = None
 
     def _window(self, projected: FloatArray, z: FloatArray) -> tuple[int, int, int, int]:
         """(y0, y1, x0, x1), end-exclusive, holding every drawable triangle, block-aligned."""
@@ -230,15 +237,15 @@ class Renderer:
                     self._ids[y0:y1, x0:x1],
                     True,
                     np.zeros((0, 0, N_ATTRIBUTES), dtype=np.float32),
-                    triangles,
-                    projected,
-                    _triangle_setup(triangles, projected, z, True),
-                    _vertex_attributes(mesh),
-                    y0,
-                    x0,
-                    stride,
-                    phase + 1,
-                    *_shading_arguments(cfw, lighting, self._texture(texture), shadows),
+                    Triangles(
+                        triangles,
+                        projected,
+                        _triangle_setup(triangles, projected, z, True),
+                        _vertex_attributes(mesh),
+                    ),
+                    Window(y0, x0, stride, phase + 1),
+                    self._texture(texture),
+                    *_shading_arguments(cfw, lighting, shadows),
                     shaded,
                 )
             if f > 1:
@@ -250,8 +257,8 @@ class Renderer:
         depth = np.ascontiguousarray(self._depth[f // 2 :: f, f // 2 :: f])
         return image, depth
 
-    def _texture(self, texture: NDArray[Any] | None) -> tuple[NDArray[Any], bool, bool]:
-        """:func:`_texture_arguments`, kept while the same texture array comes back."""
+    def _texture(self, texture: NDArray[Any] | None) -> Texture:
+        """Return :func:`_texture_arguments`, kept while the same texture array comes back."""
         if self._texture_cache is None or self._texture_cache[0] is not texture:
             self._texture_cache = (texture, _texture_arguments(texture))
         return self._texture_cache[1]

@@ -8,7 +8,7 @@ z forward), metres, linear RGB floats in [0, 1].
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -24,6 +24,73 @@ from puppetcap.render.raster import (
     _pixel_attributes,
 )
 from puppetcap.render.shadows import ShadowMap, shadow_map
+
+
+class Triangles(NamedTuple):
+    """The triangles a pixel's attributes are interpolated from (when not from a G-buffer).
+
+    ``triangles (t, 3)`` vertex indices, ``projected (v, 2)`` pixel positions, ``setup
+    (t, 4)`` (:func:`~puppetcap.render.raster._triangle_setup`) and ``attributes (v,
+    N_ATTRIBUTES)`` (:func:`~puppetcap.render.raster._vertex_attributes`).
+    """
+
+    triangles: NDArray[Any]
+    projected: NDArray[Any]
+    setup: NDArray[Any]
+    attributes: NDArray[Any]
+
+
+class Window(NamedTuple):
+    """Where the shaded pixels are: the window's top-left pixel and the sample pattern.
+
+    ``y_lo``, ``x_lo`` (pixels); only the pixels :func:`~puppetcap.render.raster.
+    _scan_kernel` draws with ``stride`` and ``phase`` are shaded.
+    """
+
+    y_lo: int
+    x_lo: int
+    stride: int
+    phase: int
+
+
+class Texture(NamedTuple):
+    """The surface texture.
+
+    ``texture (h, w, 3)`` float32 RGB, ``use_texture``, ``grey_texture`` (all channels
+    equal: one is sampled).
+    """
+
+    texture: NDArray[Any]
+    use_texture: bool
+    grey_texture: bool
+
+
+class Light(NamedTuple):
+    """The light and the viewer.
+
+    Unit ``light`` direction and the ``eye`` (world, metres), ``intensity``, ``ambient``,
+    ``specular`` and ``shininess``.
+    """
+
+    light: FloatArray
+    eye: FloatArray
+    intensity: float
+    ambient: float
+    specular: float
+    shininess: float
+
+
+class Shadow(NamedTuple):
+    """The shadow map.
+
+    ``depth (s, s)``, ``light_from_world (4, 4)``, ``scale`` (pixels per metre) and
+    ``use_shadow`` (False: no shadows, the rest are placeholders).
+    """
+
+    depth: FloatArray
+    light_from_world: FloatArray
+    scale: float
+    use_shadow: bool
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -43,37 +110,26 @@ def _shade_kernel(
     triangle_id: np.ndarray,
     interpolate: bool,
     gbuffer: np.ndarray,
-    triangles: np.ndarray,
-    projected: np.ndarray,
-    setup: np.ndarray,
-    attributes: np.ndarray,
-    y_lo: int,
-    x_lo: int,
-    stride: int,
-    phase: int,
-    texture: np.ndarray,
-    use_texture: bool,
-    grey_texture: bool,
-    light: np.ndarray,
-    eye: np.ndarray,
-    intensity: float,
-    ambient: float,
-    specular: float,
-    shininess: float,
-    shadow_depth: np.ndarray,
-    light_from_world: np.ndarray,
-    shadow_scale: float,
-    use_shadow: bool,
+    mesh: Triangles,
+    window: Window,
+    tex: Texture,
+    lights: Light,
+    shadow: Shadow,
     image: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Shade the covered pixels of ``image``, a window whose top-left pixel is (x_lo, y_lo).
 
     A pixel's attributes are read from ``gbuffer`` (same window), or with ``interpolate``
-    computed from its triangle (``triangles``, ``projected``, ``setup``, ``attributes``;
-    perspective projection) as :func:`_interpolate_kernel` would store them. With
-    ``grey_texture`` (all three channels of ``texture`` equal) one channel is sampled.
-    Only the pixels :func:`_scan_kernel` draws with ``stride`` and ``phase`` are shaded.
+    computed from its triangle (``mesh``; perspective projection) as
+    :func:`_interpolate_kernel` would store them. With ``grey_texture`` (all three channels
+    of ``texture`` equal) one channel is sampled. Only the pixels :func:`_scan_kernel`
+    draws with ``stride`` and ``phase`` are shaded.
     """
+    triangles, projected, setup, attributes = mesh
+    y_lo, x_lo, stride, phase = window
+    texture, use_texture, grey_texture = tex
+    light, eye, intensity, ambient, specular, shininess = lights
+    shadow_depth, light_from_world, shadow_scale, use_shadow = shadow
     height, width = triangle_id.shape
     th, tw = texture.shape[0], texture.shape[1]
     size = shadow_depth.shape[0]
@@ -168,43 +224,21 @@ def _shade_kernel(
             image[y, x, 2] = min(max(b * diffuse + highlight, 0.0), 1.0)
 
 
-#: ``texture`` to ``use_shadow`` of :func:`_shade_kernel`.
-_ShadingArguments = tuple[
-    NDArray[Any],
-    bool,
-    bool,
-    FloatArray,
-    FloatArray,
-    float,
-    float,
-    float,
-    float,
-    FloatArray,
-    FloatArray,
-    float,
-    bool,
-]
-
-
-def _texture_arguments(texture: NDArray[Any] | None) -> tuple[NDArray[Any], bool, bool]:
-    """``texture``, ``use_texture`` and ``grey_texture`` of :func:`_shade_kernel`."""
+def _texture_arguments(texture: NDArray[Any] | None) -> Texture:
+    """Return the :class:`Texture` argument of :func:`_shade_kernel`."""
     if texture is None:
-        return np.zeros((1, 1, 3), dtype=np.float32), False, False
+        return Texture(np.zeros((1, 1, 3), dtype=np.float32), False, False)
     tex = np.ascontiguousarray(texture, dtype=np.float32)
     grey = np.array_equal(tex[..., 0], tex[..., 1]) and np.array_equal(tex[..., 0], tex[..., 2])
-    return tex, True, bool(grey)
+    return Texture(tex, True, bool(grey))
 
 
 def _shading_arguments(
     camera_from_world: FloatArray,
     lighting: Lighting,
-    texture: tuple[NDArray[Any], bool, bool],
     shadows: ShadowMap | None,
-) -> _ShadingArguments:
-    """Return the shading arguments of :func:`_shade_kernel`, from ``texture`` to ``use_shadow``.
-
-    ``texture`` is what :func:`_texture_arguments` gives.
-    """
+) -> tuple[Light, Shadow]:
+    """Return the :class:`Light` and :class:`Shadow` arguments of :func:`_shade_kernel`."""
     light = np.asarray(lighting.direction, float) / np.linalg.norm(lighting.direction)
     eye = -camera_from_world[:3, :3].T @ camera_from_world[:3, 3]
     if shadows is not None:
@@ -212,17 +246,15 @@ def _shading_arguments(
     else:
         depth, light_from_world, scale = np.zeros((1, 1)), np.eye(4), 1.0
     return (
-        *texture,
-        light,
-        eye,
-        float(lighting.intensity),
-        float(lighting.ambient),
-        float(lighting.specular),
-        float(lighting.shininess),
-        depth,
-        light_from_world,
-        float(scale),
-        shadows is not None,
+        Light(
+            light,
+            eye,
+            float(lighting.intensity),
+            float(lighting.ambient),
+            float(lighting.specular),
+            float(lighting.shininess),
+        ),
+        Shadow(depth, light_from_world, float(scale), shadows is not None),
     )
 
 
@@ -261,15 +293,15 @@ def shade(
         gbuffer.triangle_id,
         False,
         gbuffer.attributes,
-        np.zeros((0, 3), dtype=np.int64),
-        np.zeros((0, 2)),
-        np.zeros((0, 4)),
-        np.zeros((0, N_ATTRIBUTES)),
-        0,
-        0,
-        1,
-        0,
-        *_shading_arguments(camera_from_world, lighting, _texture_arguments(texture), shadows),
+        Triangles(
+            np.zeros((0, 3), dtype=np.int64),
+            np.zeros((0, 2)),
+            np.zeros((0, 4)),
+            np.zeros((0, N_ATTRIBUTES)),
+        ),
+        Window(0, 0, 1, 0),
+        _texture_arguments(texture),
+        *_shading_arguments(camera_from_world, lighting, shadows),
         image,
     )
     return image
