@@ -13,6 +13,7 @@ import pytest
 from puppetcap.capture.detect import MarkerDetector, code_distance
 from puppetcap.capture.dictionaries import dictionary_constant, dictionary_names
 from puppetcap.capture.errors import CaptureError
+from puppetcap.capture.single import detect_markers
 from puppetcap.cli import main
 
 #: The detector's stated limit: markers whose shorter side is below this are not promised.
@@ -54,13 +55,20 @@ def _line_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(abs(r[0] * d[1] - r[1] * d[0]))
 
 
-@pytest.fixture(scope="module")
-def swarmathon(data_dir: Path):
+@pytest.fixture(scope="module", params=["opencv", "detect-default"])
+def swarmathon(data_dir: Path, request):
+    """Each photo with its detections: by :class:`MarkerDetector` (OpenCV contours, the
+    tracker's detector) and by what ``puppetcap detect`` does by default (both finders,
+    corners aligned to the marker pattern)."""
     detector = MarkerDetector("apriltag_36h11", upsample=2)
     out = []
     for jpg in sorted((data_dir / "photos" / "apriltag-swarmathon").glob("*.jpg")):
         gray = cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE)
-        out.append((jpg, gray, detector.detect(gray), _reference(jpg.with_suffix(".txt"))))
+        if request.param == "opencv":
+            found = detector.detect(gray)
+        else:
+            found = detect_markers(gray, "apriltag_36h11")
+        out.append((jpg, gray, found, _reference(jpg.with_suffix(".txt"))))
     assert len(out) == 3
     return out
 
@@ -182,13 +190,30 @@ def test_detect_cli_json_and_errors(data_dir: Path, tmp_path: Path, capsys) -> N
     assert len(rows) == 5 and all(len(r["corners"]) == 4 for r in rows)
     assert "rotation" not in rows[0]
     args = ["detect", str(image), "--dict", "5x5_100", "--calib", str(calib)]
-    assert main([*args, "--marker-size", "0.05", "--json"]) == 0
+    # the detector's own corners (the edge fit): exact on this crisp synthetic image
+    assert main([*args, "--marker-size", "0.05", "--json", "--no-template"]) == 0
     rows = json.loads(capsys.readouterr().out)
     rot = np.array(rows[0]["rotation"])
     assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-5) and rows[0]["translation"][2] > 0
     errors = {r["id"]: r["reprojection_error"] for r in rows}
     # marker 70 in this image is 85 x 84 px, not square: the square model cannot fit it
     assert all(e < 0.05 for i, e in errors.items() if i != 70) and errors[70] > 0.1
+    # both pose solutions with their errors, the chosen one first
+    for row in rows:
+        first, second = row["candidates"]
+        assert first["reprojection_error"] == row["reprojection_error"]
+        assert second["reprojection_error"] >= first["reprojection_error"]
+        assert isinstance(row["ambiguous"], bool)
+    # by default the corners are aligned to the marker pattern: within 0.5 px here too (the
+    # image's cells are whole pixels, up to 0.5 px off the true grid, which the
+    # alignment sees and the edge fit does not)
+    assert main([*args, "--marker-size", "0.05", "--json"]) == 0
+    aligned = {r["id"]: np.array(r["corners"]) for r in json.loads(capsys.readouterr().out)}
+    for row in rows:
+        if row["id"] != 70:
+            assert np.abs(aligned[row["id"]] - np.array(row["corners"])).max() < 0.5
+    assert main(["detect", str(image), "--dict", "5x5_100", "--detector", "apriltag3"]) == 2
+    assert "reads only AprilTag dictionaries" in capsys.readouterr().err
     assert main(["detect", str(image), "--dict", "9x9_1"]) == 2
     assert "unknown marker dictionary" in capsys.readouterr().err
     bad = tmp_path / "bad.png"

@@ -1,8 +1,10 @@
 """Commands ``markers``, ``calibrate-camera``, ``detect``, ``track`` and ``eval tracking``.
 
-``detect IMAGE --dict NAME [--calib camera.yaml --marker-size METRES] [--json]`` lists the
-markers in one image (id, corners; with a calibration and size also pose and reprojection
-error) and with ``--overlay OUT.png`` draws them. ``track (VIDEO | --camera N) --rig RIG
+``detect IMAGE --dict NAME [--calib camera.yaml --marker-size METRES] [--detector NAME]
+[--json]`` lists the markers in one image (id, corners; with a calibration and size also
+pose, reprojection error, and whether the two pose solutions are ``ambiguous`` with both
+candidates' errors: :mod:`puppetcap.capture.single`) and with ``--overlay OUT.png`` draws
+them. ``track (VIDEO | --camera N) --rig RIG
 [--calib camera.yaml] -o TRACK.json [--preview OUT.mp4]`` tracks the rig's markers and
 solves joint angles per frame. ``eval tracking`` scores tracking on virtual-studio renders.
 ``markers`` prints true-scale marker sheets and the ChArUco board; ``calibrate-camera``
@@ -73,6 +75,20 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         metavar="N",
         help="detect on the image enlarged N times (default: 2 below 1000 px wide)",
     )
+    detect.add_argument(
+        "--detector",
+        default="auto",
+        choices=("auto", "opencv", "apriltag3", "apriltag3-raw", "both"),
+        help="marker finder: the AprilTag 3 library (apriltag3), OpenCV's contours "
+        "(opencv), the library's corners unrefined (apriltag3-raw), or the library plus "
+        "what only OpenCV finds (both); auto (default): both for AprilTag dictionaries, "
+        "opencv for the others",
+    )
+    detect.add_argument(
+        "--no-template",
+        action="store_true",
+        help="keep the detector's corners (default: align each marker's pattern to the image)",
+    )
     detect.add_argument("--json", action="store_true", help="print a JSON list")
     detect.add_argument("--overlay", type=Path, metavar="OUT.png", help="draw the detections")
     detect.set_defaults(handler=_detect)
@@ -123,6 +139,12 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
     evaluate.add_argument("--frames", type=int, default=60, help="frames per clip (default 60)")
     evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
     evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument(
+        "--webcam",
+        action="store_true",
+        help="film through the virtual webcam (blur, light-dependent noise, JPEG, "
+        "vignetting, auto-exposure, white balance, rolling shutter, calibration error)",
+    )
     evaluate.add_argument("--json", action="store_true")
     evaluate.set_defaults(handler=_eval_tracking)
 
@@ -158,12 +180,13 @@ def _detect(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from puppetcap.capture.detect import MarkerDetector
     from puppetcap.capture.dictionaries import dictionary_constant
-    from puppetcap.capture.ippe import marker_pose_candidates
+    from puppetcap.capture.marker_pose import estimate_marker_pose
     from puppetcap.capture.overlay import draw_detections
+    from puppetcap.capture.single import detect_markers, resolve_detector_name
 
     dictionary_constant(args.dictionary)
+    resolve_detector_name(args.detector, args.dictionary)
     if not args.image.is_file():
         raise FileNotFoundError(2, "No such file", str(args.image))
     image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
@@ -173,9 +196,16 @@ def _detect(args: argparse.Namespace) -> int:
         raise CaptureError(
             "--calib needs --marker-size METRES to compute poses", token="--marker-size"
         )
+    if args.upsample is not None and args.upsample < 1:
+        raise CaptureError(f"--upsample must be at least 1, got {args.upsample}", token="--upsample")
     height, width = image.shape[:2]
-    upsample = args.upsample if args.upsample is not None else (2 if width < 1000 else 1)
-    detections = MarkerDetector(args.dictionary, upsample=upsample).detect(image)
+    detections = detect_markers(
+        image,
+        args.dictionary,
+        detector=args.detector,
+        upsample=args.upsample,
+        template=not args.no_template,
+    )
     camera = None
     if args.marker_size is not None:
         camera = camera_for(args.calib, width, height, quiet=args.json)
@@ -183,10 +213,20 @@ def _detect(args: argparse.Namespace) -> int:
     for det in detections:
         row: dict[str, Any] = {"id": det.marker_id, "corners": np.round(det.corners, 3).tolist()}
         if camera is not None:
-            pose = marker_pose_candidates(det.corners, camera, args.marker_size)[0]
+            estimate = estimate_marker_pose(det.corners, camera, args.marker_size)
+            pose = estimate.pose
             row["rotation"] = np.round(pose.camera_from_marker[:3, :3], 7).tolist()
             row["translation"] = np.round(pose.camera_from_marker[:3, 3], 6).tolist()
             row["reprojection_error"] = round(pose.reprojection_error, 4)
+            row["ambiguous"] = estimate.ambiguous
+            row["candidates"] = [
+                {
+                    "rotation": np.round(c.camera_from_marker[:3, :3], 7).tolist(),
+                    "translation": np.round(c.camera_from_marker[:3, 3], 6).tolist(),
+                    "reprojection_error": round(c.reprojection_error, 4),
+                }
+                for c in estimate.candidates
+            ]
         rows.append(row)
     if args.overlay is not None:
         from puppetcap.io_utils import atomic_path
@@ -206,6 +246,7 @@ def _detect(args: argparse.Namespace) -> int:
     if camera is not None:
         table.add_column("distance (m)", justify="right")
         table.add_column("reproj (px)", justify="right")
+        table.add_column("other solution (px)", justify="right")
     for det, row in zip(detections, rows, strict=True):
         cells = [
             str(det.marker_id),
@@ -216,6 +257,8 @@ def _detect(args: argparse.Namespace) -> int:
             cells += [
                 f"{np.linalg.norm(row['translation']):.3f}",
                 f"{row['reprojection_error']:.2f}",
+                f"{row['candidates'][1]['reprojection_error']:.2f}"
+                + (" ambiguous" if row["ambiguous"] else ""),
             ]
         table.add_row(*cells)
     out.print(table)
@@ -235,6 +278,7 @@ def _eval_tracking(args: argparse.Namespace) -> int:
     from puppetcap.paths import resolve_data_dir
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import StudioSettings
+    from puppetcap.sim.webcam import WebcamSettings
 
     try:
         hidden = tuple(int(h) for h in args.hidden.split(","))
@@ -267,14 +311,17 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             settings=settings,
             max_frames=args.frames,
             progress=lambda: progress.advance(task),
+            webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
         )
     if args.json:
         sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
         return 0
     table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name})",
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name}"
+        + (", virtual webcam)" if args.webcam else ")"),
         caption="angle errors in degrees; known = joints with angles; obs = joints whose "
-        "two markers were both seen",
+        "two markers were both seen; corner = detected corners' distance from the true "
+        "ones, pixels",
     )
     for name in (
         "hidden",
@@ -286,6 +333,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         "known",
         "obs med",
         "obs p95",
+        "corner med",
+        "corner p95",
     ):
         table.add_column(name, justify="right")
     for r in rows:
@@ -299,6 +348,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             f"{r.coverage:.3f}",
             f"{r.observed_median_deg:.2f}",
             f"{r.observed_p95_deg:.2f}",
+            f"{r.corner_median_px:.3f}",
+            f"{r.corner_p95_px:.3f}",
         )
     Console().print(table)
     return 0

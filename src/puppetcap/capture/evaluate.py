@@ -2,12 +2,17 @@
 
 For each clip and each number of hidden markers, the clip is rendered
 (:class:`puppetcap.sim.studio.Studio`, markers covered at random, changed once a second)
-and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true intrinsics.
+and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true intrinsics;
+with a virtual webcam (:class:`puppetcap.sim.webcam.Webcam`) the frames go through it and
+the tracker gets the intrinsics of a calibration with residual error
+(:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
 
 - detection rate: detected markers that the ground truth marks visible, over all visible;
 - false detections: detections that are not a visible marker of the rig at its true place
   (wrong id, a covered marker, or corners more than :data:`FALSE_DETECTION_PX` from the
   true projection);
+- corner error: for every detection that is not false, the mean distance of its corners
+  from the true projection of the marker's corners (pixels; median and 95th percentile);
 - joint angle error: for every non-root joint the tracker reports, the angle of the
   rotation between its ``parent_from_child`` and the true one (degrees); median and 95th
   percentile over frames and joints; ``coverage`` is the fraction of those joints known;
@@ -31,6 +36,7 @@ from puppetcap.pose import JointState
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.rig.model import Rig
 from puppetcap.sim.studio import Studio, StudioSettings
+from puppetcap.sim.webcam import Webcam, WebcamSettings
 
 #: A detection farther than this (mean corner distance, pixels) from the truth is false.
 FALSE_DETECTION_PX = 5.0
@@ -52,6 +58,8 @@ class TrackingScore:
     coverage: float
     observed_median_deg: float
     observed_p95_deg: float
+    corner_median_px: float = float("nan")
+    corner_p95_px: float = float("nan")
 
     def as_dict(self) -> dict[str, float | int]:
         """The JSON row."""
@@ -65,6 +73,8 @@ class TrackingScore:
             "coverage": round(self.coverage, 4),
             "observed_median_deg": round(self.observed_median_deg, 3),
             "observed_p95_deg": round(self.observed_p95_deg, 3),
+            "corner_median_px": round(self.corner_median_px, 4),
+            "corner_p95_px": round(self.corner_p95_px, 4),
         }
 
 
@@ -85,6 +95,7 @@ class _Tally:
     def __post_init__(self) -> None:
         self.errors: list[float] = []
         self.observed_errors: list[float] = []
+        self.corner_errors: list[float] = []
 
 
 def evaluate_clip(
@@ -95,15 +106,21 @@ def evaluate_clip(
     max_frames: int,
     tally: _Tally,
     progress: Callable[[], None] | None = None,
+    webcam: WebcamSettings | None = None,
 ) -> None:
-    """Render and track one clip, adding its counts to ``tally``."""
+    """Render and track one clip, adding its counts to ``tally`` (through ``webcam``)."""
     motion = load_motion(motion_path)
     motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
     studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
-    tracker = MarkerTracker(rig, studio.camera, smooth=False, fps=settings.fps)
+    camera = studio.camera
+    capture = None
+    if webcam is not None:
+        capture = Webcam(webcam)
+        camera = capture.calibrated_camera(studio.camera)
+    tracker = MarkerTracker(rig, camera, smooth=False, fps=settings.fps)
     cam = studio.camera
     estimated = []
-    for frame, _ in studio.frames():
+    for frame, _ in studio.frames(webcam=capture):
         estimated.append(tracker.process(frame))
         if progress is not None:
             progress()
@@ -127,6 +144,7 @@ def evaluate_clip(
                 tally.false += 1
             elif visible[s]:
                 tally.detected += 1
+                tally.corner_errors.append(float(distance))
         if result.pose is None:
             continue
         est = result.pose.angles
@@ -151,6 +169,7 @@ def evaluate_tracking(
     settings: StudioSettings | None = None,
     max_frames: int = 60,
     progress: Callable[[], None] | None = None,
+    webcam: WebcamSettings | None = None,
 ) -> list[TrackingScore]:
     """Scores per number of hidden markers, pooled over ``motion_paths``.
 
@@ -166,6 +185,8 @@ def evaluate_tracking(
         Frames rendered per clip (from the clip's start, after the reference frame).
     progress : callable, optional
         Called once per tracked frame.
+    webcam : WebcamSettings, optional
+        Film through this virtual webcam (a new one per clip, seeded by the settings).
 
     Returns
     -------
@@ -176,9 +197,10 @@ def evaluate_tracking(
     for hidden in hidden_counts:
         tally = _Tally()
         for path in motion_paths:
-            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress)
+            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam)
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
         seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
+        corners = np.asarray(tally.corner_errors) if tally.corner_errors else np.full(1, np.nan)
         rows.append(
             TrackingScore(
                 hidden,
@@ -190,6 +212,8 @@ def evaluate_tracking(
                 tally.known / max(tally.joints, 1),
                 float(np.median(seen)),
                 float(np.percentile(seen, 95)),
+                float(np.median(corners)),
+                float(np.percentile(corners, 95)),
             )
         )
     return rows

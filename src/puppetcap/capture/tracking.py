@@ -38,7 +38,11 @@ squared, noise-scaled terms:
   joint placed by the parent's marker and by the child's marker, at
   :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres);
 - temporal consistency: the rotation from the marker's own chosen pose in the previous
-  frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`.
+  frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`;
+- joint limits: for every joint whose two markers are seen and which has limits, how far
+  the ``parent_from_child`` rotation of each pair of hypotheses lies outside them (hinge
+  angle, or the Euler YXZ angles of a 3-DOF joint), at :data:`LIMIT_SIGMA_RAD` (a flipped
+  solution often bends an elbow backwards; :func:`joint_limit_excess`).
 
 (Two other terms were tried on ``puppetcap eval tracking`` and made the choice worse:
 the rotation from the pose stage's previous segment pose, which also covers inferred and
@@ -87,7 +91,7 @@ from puppetcap.capture.ippe import (
 )
 from puppetcap.pose import PoseFrame, solve_pose
 from puppetcap.pose.tracker import PoseTracker
-from puppetcap.rig.kinematics import invert_transform
+from puppetcap.rig.kinematics import hinge_angle, invert_transform
 from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
@@ -98,6 +102,8 @@ CORNER_SIGMA_PX = 0.2
 JOINT_GAP_SIGMA_M = 0.006
 #: Rotation of a marker from its own chosen pose in the previous frame (radians, 1 sigma).
 TEMPORAL_SIGMA_RAD = 0.35
+#: Excess of a joint's angles over its limits (radians, 1 sigma).
+LIMIT_SIGMA_RAD = 0.15
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -223,6 +229,43 @@ class TrackedFrame:
         return out
 
 
+def joint_limit_excess(rig: Rig, segment: int, parent_from_child: FloatArray) -> FloatArray:
+    """How far joint rotations lie outside the segment's joint limits.
+
+    Parameters
+    ----------
+    rig : Rig
+    segment : int
+        The child segment (its joint's limits: hinge range, or Euler YXZ ranges).
+    parent_from_child : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (...), radians
+        Root-sum-square of the excess over each limited angle; 0 inside the limits or
+        without limits.
+    """
+    seg = rig.segments[segment]
+    rotation = np.asarray(parent_from_child, np.float64)
+    if seg.limits is None or seg.dof not in (1, 3):
+        return np.zeros(rotation.shape[:-2])
+    if seg.dof == 1:
+        angles = hinge_angle(rig, segment, rotation)[..., None]
+    else:
+        angles = np.stack(
+            [
+                np.arctan2(rotation[..., 0, 2], rotation[..., 2, 2]),
+                np.arcsin(np.clip(-rotation[..., 1, 2], -1.0, 1.0)),
+                np.arctan2(rotation[..., 1, 0], rotation[..., 1, 1]),
+            ],
+            axis=-1,
+        )
+    limits = seg.limits[: angles.shape[-1]]
+    excess = np.maximum(np.maximum(limits[:, 0] - angles, angles - limits[:, 1]), 0.0)
+    out: FloatArray = np.sqrt((excess**2).sum(axis=-1))
+    return out
+
+
 def choose_hypotheses(
     parents: NDArray[np.int64],
     unary: FloatArray,
@@ -345,6 +388,7 @@ class MarkerTracker:
             [invert_transform(seg.segment_from_marker) for seg in rig.segments]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
+        self._limited = [seg.limits is not None and seg.dof in (1, 3) for seg in rig.segments]
         self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0, "pose": 0.0}
 
     def reset(self) -> None:
@@ -535,7 +579,14 @@ class MarkerTracker:
                 joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
             )
             cost = (gap / JOINT_GAP_SIGMA_M) ** 2
+            parent_rotation = parent_pose[..., :3, :3]
+            child_rotation = camera_from_segment[children][..., :3, :3]
+            relative = np.einsum("ehji,ekjl->ehkil", parent_rotation, child_rotation)
             for e, child in enumerate(children):
+                segment = int(segments[child])
+                if self._limited[segment]:
+                    excess = joint_limit_excess(self.rig, segment, relative[e])
+                    cost[e] += (excess / LIMIT_SIGMA_RAD) ** 2
                 pair_cost[(int(parent_node[child]), int(child))] = cost[e]
         if m == 0:
             return np.zeros(0, dtype=np.intp)

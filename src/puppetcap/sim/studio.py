@@ -64,10 +64,14 @@ from puppetcap.rig.kinematics import (
 from puppetcap.rig.mapping import RigPose, rig_pose_from_motion
 from puppetcap.rig.model import Rig
 from puppetcap.sim.cli import SimError
+from puppetcap.sim.webcam import Webcam, rolling_shutter
 from puppetcap.skeleton.model import Motion
 
 FloatArray = NDArray[np.float64]
 
+#: Row bands of the virtual webcam's rolling shutter in :meth:`Studio.frames` (each one
+#: render of the whole frame).
+WEBCAM_SHUTTER_BANDS = 4
 #: White margin around each printed marker, as a fraction of the marker side (each side).
 QUIET_ZONE = 0.2
 _TEXTURE_CELL = 96
@@ -638,9 +642,17 @@ class Studio:
         return frame
 
     def frames(
-        self, progress: Callable[[int, int], None] | None = None
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        *,
+        webcam: Webcam | None = None,
     ) -> Iterator[tuple[NDArray[Any], int]]:
         """Render every frame; yields (BGR uint8 image, frame index).
+
+        With ``webcam`` (:class:`puppetcap.sim.webcam.Webcam`) each frame goes through the
+        virtual webcam instead of the studio's Gaussian sensor noise: a rolling shutter
+        (:data:`WEBCAM_SHUTTER_BANDS` row bands rendered at their read-out times, the
+        ground truth at the last row's), then its optics, sensor and compression.
 
         The ground truth is complete in :attr:`ground_truth` once the iteration ends.
         """
@@ -659,32 +671,54 @@ class Studio:
         geometry = PuppetGeometry(rig, self.rects)
         camera_from_marker = np.empty((n, rig.n_segments, 4, 4))
         visible = np.zeros((n, rig.n_segments), dtype=bool)
+        offsets = (
+            np.linspace(-s.shutter * step, 0.0, self.blur_samples)
+            if self.blur_samples > 1
+            else np.zeros(1)
+        )
         for k, t in enumerate(self.times):
             hidden = set(np.flatnonzero(self.hidden[k]).tolist())
-            offsets = (
-                np.linspace(-s.shutter * step, 0.0, self.blur_samples)
-                if self.blur_samples > 1
-                else np.zeros(1)
-            )
-            poses = _interpolate_poses(self.world_from_segment, t + offsets)
             lighting = self._lighting(k)
-            meshes = [geometry.mesh(pose, hidden) for pose in poses]
-            if interleave:
-                image, depth = renderer.render_interleaved(meshes, lighting, texture=self.texture)
-            else:
-                accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
-                for mesh in meshes:
-                    image, depth = renderer.render(mesh, lighting, texture=self.texture)
-                    accum += image
-                image = accum / len(meshes)
+
+            def render_at(
+                seconds: float, t: float = t
+            ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
+                poses = _interpolate_poses(
+                    self.world_from_segment, t + seconds * self.motion_fps + offsets
+                )
+                meshes = [geometry.mesh(pose, hidden) for pose in poses]
+                if interleave:
+                    image, depth = renderer.render_interleaved(
+                        meshes, lighting, texture=self.texture
+                    )
+                else:
+                    accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
+                    for mesh in meshes:
+                        image, depth = renderer.render(mesh, lighting, texture=self.texture)
+                        accum += image
+                    image = accum / len(meshes)
+                return image, depth, poses
+
+            image, depth, poses = render_at(0.0)
+            window: tuple[int, int, int, int] | None = renderer.window
+            if webcam is not None and webcam.settings.readout > 0:
+                # the band renders reuse the renderer's buffers: keep this instant's depth
+                depth = depth.copy()
+                window = None
+                image = rolling_shutter(
+                    lambda seconds, start, stop: render_at(seconds)[0],
+                    s.height,
+                    webcam.settings.readout / s.fps,
+                    bands=WEBCAM_SHUTTER_BANDS,
+                )
             image = distort_image(
                 image,
                 self.camera.camera_matrix,
                 self.camera.distortion,
-                window=renderer.window,
+                window=window,
                 background=renderer.background,
             )
-            frame = self._expose(image)
+            frame = self._expose(image) if webcam is None else webcam.capture(image)
             final = poses[-1]
             camera_from_marker[k] = self.camera_from_world @ final @ rig.segment_from_marker
             visible[k] = _marker_visibility(rig, camera_from_marker[k], depth, self.camera, hidden)
