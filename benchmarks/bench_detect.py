@@ -4,8 +4,9 @@ All detectors see the same images:
 
 - rendered: one 65 mm AprilTag 36h11 (id 3) on a printed sheet, 640x480, 60 deg horizontal
   field of view, a lens with distortion (k1 -0.1, k2 0.03), turned about its vertical (y)
-  and horizontal (x) axis from -80 to +80 deg in 5 deg steps, at two placements (0.40 m
-  near the centre, 0.55 m off-centre and rolled), :func:`puppetcap.sim.marker_scene.render_marker`;
+  and horizontal (x) axis from -80 to +80 deg (from face-on, i.e. from the line of sight)
+  in 5 deg steps, at three placements (0.25 m, 0.35 m, 0.45 m: 145, 100 and 80 px a side
+  face-on; off-centre and rolled), :func:`puppetcap.sim.marker_scene.render_marker`;
   ``clean``: stored as they are (8 bits), the true intrinsics given; ``webcam``: through
   :class:`puppetcap.sim.webcam.Webcam` (defocus, camera shake, vignetting, auto-exposure,
   white balance, light-dependent noise, JPEG 75, rolling shutter with the marker turning at
@@ -61,7 +62,11 @@ SIZE = 0.065
 MARKER_ID = 3
 DICTIONARY = "apriltag_36h11"
 ANGLES_DEG = np.arange(-80, 81, 5)
-PLACEMENTS = ((0.35, 0.0, (0.01, -0.005)), (0.45, 0.35, (0.06, 0.035)))
+PLACEMENTS = (
+    (0.25, -0.3, (-0.03, 0.02)),
+    (0.35, 0.0, (0.01, -0.005)),
+    (0.45, 0.35, (0.06, 0.035)),
+)
 FPS = 30.0
 EXPOSURE_S = 0.010
 MAX_SPEED = np.radians(40.0)
@@ -87,58 +92,75 @@ class View:
     sweep: tuple[str, int]
 
 
+@dataclass(frozen=True)
+class _Placement:
+    axis: str
+    distance: float
+    roll: float
+    offset: tuple[float, float]
+
+    def pose(self, angle: float) -> np.ndarray:
+        return view_pose(self.axis, angle, self.distance, roll=self.roll, offset=self.offset)
+
+
+def _render_view(
+    camera: CameraModel,
+    webcam: Webcam,
+    place: _Placement,
+    angle: float,
+    speed: float,
+    light: float,
+    moving: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One frame (BGR) and the true ``camera_from_marker`` it shows."""
+    sheet = marker_sheet(DICTIONARY, MARKER_ID)
+    if not moving:
+        pose = place.pose(angle)
+        return webcam.capture(render_marker(camera, pose, SIZE, sheet, light=light)), pose
+    readout = webcam.settings.readout / FPS
+
+    def render_at(t: float, start: int, stop: int) -> np.ndarray:
+        instants = t + np.linspace(-EXPOSURE_S, 0.0, 3)
+        images = [
+            render_marker(
+                camera,
+                place.pose(angle + speed * float(u)),
+                SIZE,
+                sheet,
+                light=light,
+                distort=False,
+                rows=(start, stop),
+            )
+            for u in instants
+        ]
+        return np.mean(images, axis=0)
+
+    linear = distort_image(
+        rolling_shutter(render_at, camera.height, readout),
+        camera.camera_matrix,
+        camera.distortion,
+    )
+    # the truth at the read-out time of the marker's middle row
+    centre_y = true_corners(camera, place.pose(angle), SIZE)[:, 1].mean()
+    t_row = (centre_y / (camera.height - 1) - 1.0) * readout
+    return webcam.capture(linear), place.pose(angle + speed * t_row)
+
+
 def _views(webcam: bool) -> tuple[list[View], CameraModel]:
     camera = _camera()
-    sheet = marker_sheet(DICTIONARY, MARKER_ID)
     cam = Webcam(WebcamSettings(seed=1) if webcam else WebcamSettings().without_effects())
     told = cam.calibrated_camera(camera) if webcam else camera
     rng = np.random.default_rng(7)
     out = []
     for axis in ("y", "x"):
         for p, (distance, roll, offset) in enumerate(PLACEMENTS):
+            place = _Placement(axis, distance, roll, offset)
             for angle_deg in ANGLES_DEG:
-                angle = np.radians(float(angle_deg))
                 speed = rng.uniform(-MAX_SPEED, MAX_SPEED) if webcam else 0.0
                 light = rng.uniform(0.6, 1.4)
-
-                def pose_at(t: float, angle: float = angle, speed: float = speed) -> np.ndarray:
-                    return view_pose(
-                        axis, angle + speed * t, distance, roll=roll, offset=offset
-                    )
-
-                if webcam:
-                    readout = cam.settings.readout / FPS
-
-                    def render_at(
-                        t: float, start: int, stop: int, light: float = light, pose_at=pose_at
-                    ) -> np.ndarray:
-                        instants = t + np.linspace(-EXPOSURE_S, 0.0, 3)
-                        return sum(
-                            render_marker(
-                                camera,
-                                pose_at(float(u)),
-                                SIZE,
-                                sheet,
-                                light=light,
-                                distort=False,
-                                rows=(start, stop),
-                            )
-                            for u in instants
-                        ) / len(instants)
-
-                    linear = distort_image(
-                        rolling_shutter(render_at, camera.height, readout),
-                        camera.camera_matrix,
-                        camera.distortion,
-                    )
-                    image = cam.capture(linear)
-                    # the truth at the read-out time of the marker's middle row
-                    centre_y = true_corners(camera, pose_at(0.0), SIZE)[:, 1].mean()
-                    t_row = (centre_y / (camera.height - 1) - 1.0) * readout
-                    pose = pose_at(t_row)
-                else:
-                    image = cam.capture(render_marker(camera, pose_at(0.0), SIZE, sheet, light=light))
-                    pose = pose_at(0.0)
+                image, pose = _render_view(
+                    camera, cam, place, np.radians(float(angle_deg)), speed, light, webcam
+                )
                 out.append(
                     View(
                         image,
@@ -158,7 +180,10 @@ def _puppetcap(
         found = detect_with_poses(
             image, DICTIONARY, camera, SIZE, detector=detector, template=template
         )
-        return [(f.detection.marker_id, f.detection.corners, f.pose.pose.camera_from_marker[:3, :3]) for f in found]
+        return [
+            (f.detection.marker_id, f.detection.corners, f.pose.pose.camera_from_marker[:3, :3])
+            for f in found
+        ]
 
     return run
 
@@ -176,7 +201,11 @@ def _apriltag3_library() -> Callable[[np.ndarray, CameraModel], list[Detection]]
             gray, estimate_tag_pose=True, camera_params=(fx, fy, cx + 0.5, cy + 0.5), tag_size=SIZE
         )
         return [
-            (int(d.tag_id), corners_from_library(d.corners), np.asarray(d.pose_R) @ APRILTAG_TO_MARKER)
+            (
+                int(d.tag_id),
+                corners_from_library(d.corners),
+                np.asarray(d.pose_R) @ APRILTAG_TO_MARKER,
+            )
             for d in found
         ]
 
@@ -199,7 +228,10 @@ def _plain_opencv() -> Callable[[np.ndarray, CameraModel], list[Detection]]:
         for quad, marker_id in zip(quads, ids.ravel(), strict=True):
             corners = quad.reshape(4, 2).astype(np.float64)
             ok, rvec, _ = cv2.solvePnP(
-                marker_object_points(SIZE), corners, camera.camera_matrix, camera.distortion,
+                marker_object_points(SIZE),
+                corners,
+                camera.camera_matrix,
+                camera.distortion,
                 flags=cv2.SOLVEPNP_IPPE_SQUARE,
             )
             out.append((int(marker_id), corners, cv2.Rodrigues(rvec)[0] if ok else None))
@@ -271,7 +303,9 @@ def _reference(txt: Path) -> list[tuple[int, np.ndarray]]:
     for line in txt.read_text().splitlines():
         numbers = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", line)]
         if len(numbers) == 9:
-            rows.append((int(numbers[0]), corners_from_library(np.array(numbers[1:]).reshape(4, 2))))
+            rows.append(
+                (int(numbers[0]), corners_from_library(np.array(numbers[1:]).reshape(4, 2)))
+            )
     return rows
 
 
@@ -282,7 +316,10 @@ def _photos(detectors: dict[str, Callable]) -> None:
         image = cv2.imread(str(jpg))
         photos.append((image, _reference(jpg.with_suffix(".txt"))))
     print("\nreal photos (NASA Swarmathon, 47 reference tags = the AprilTag 3 library's corners)")
-    print(f"{'detector':<20} {'found':>6} {'corner med px':>14} {'p95':>6} {'wrong id':>9} {'ms/img':>7}")
+    print(
+        f"{'detector':<20} {'found':>6} {'corner med px':>14} {'p95':>6} "
+        f"{'wrong id':>9} {'ms/img':>7}"
+    )
     for name, run in detectors.items():
         found = wrong = total = 0
         errors: list[float] = []
@@ -311,7 +348,8 @@ def _photos(detectors: dict[str, Callable]) -> None:
                     found += 1
                     errors.append(float(np.linalg.norm(near[0] - ref, axis=1).mean()))
         print(
-            f"{name:<20} {found:>3}/{total:<2} {np.median(errors):14.2f} {np.percentile(errors, 95):6.2f} "
+            f"{name:<20} {found:>3}/{total:<2} {np.median(errors):14.2f} "
+            f"{np.percentile(errors, 95):6.2f} "
             f"{wrong:>9} {1000 * seconds / len(photos):7.1f}"
         )
 
@@ -331,7 +369,8 @@ def main() -> None:
     for condition in ("clean", "webcam"):
         views, camera = _views(condition == "webcam")
         print(
-            f"\nrendered, {condition}: {len(views)} views (-80..80 deg about y and x, 2 placements)"
+            f"\nrendered, {condition}: {len(views)} views (-80..80 deg about y and x, "
+            f"{len(PLACEMENTS)} placements)"
         )
         print(
             f"{'detector':<20} {'found':>7} {'<=75':>7} {'false':>5} {'corner px':>9} "
@@ -343,7 +382,8 @@ def main() -> None:
             results[condition][name] = s
             corner = f"{np.median(s.corner_px):9.3f}" if s.corner_px else "        -"
             print(
-                f"{name:<20} {s.found:>3}/{s.total:<3} {s.found_75:>3}/{s.total_75:<3} {s.false:>5} "
+                f"{name:<20} {s.found:>3}/{s.total:<3} {s.found_75:>3}/{s.total_75:<3} "
+                f"{s.false:>5} "
                 f"{corner} {_stats(s.absolute_deg)} {_stats(s.pairwise_deg)} "
                 f"{1000 * s.seconds / max(s.total, 1):7.1f}"
             )

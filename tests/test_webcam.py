@@ -62,9 +62,7 @@ def test_vignetting_defocus_and_jpeg() -> None:
     sharp = Webcam(WebcamSettings().without_effects())
     jpeg = Webcam(replace(WebcamSettings().without_effects(), jpeg_quality=30))
     noise = np.random.default_rng(1).uniform(0, 1, (64, 64, 3)).astype(np.float32)
-    assert np.abs(
-        sharp.sensor(noise).astype(float) - jpeg.sensor(noise).astype(float)
-    ).mean() > 5
+    assert np.abs(sharp.sensor(noise).astype(float) - jpeg.sensor(noise).astype(float)).mean() > 5
 
 
 def test_rolling_shutter_takes_each_band_at_its_time() -> None:

@@ -104,7 +104,9 @@ class AprilTag3Detector:
         max_hamming: int = 1,
     ) -> None:
         if refine not in ("edges", "none"):
-            raise CaptureError(f"corner refinement must be edges or none, got {refine!r}", token=refine)
+            raise CaptureError(
+                f"corner refinement must be edges or none, got {refine!r}", token=refine
+            )
         if upsample < 1:
             raise CaptureError(f"upsample must be >= 1, got {upsample}", token=str(upsample))
         self.dictionary_name = dictionary_name

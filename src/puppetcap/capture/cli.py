@@ -197,7 +197,9 @@ def _detect(args: argparse.Namespace) -> int:
             "--calib needs --marker-size METRES to compute poses", token="--marker-size"
         )
     if args.upsample is not None and args.upsample < 1:
-        raise CaptureError(f"--upsample must be at least 1, got {args.upsample}", token="--upsample")
+        raise CaptureError(
+            f"--upsample must be at least 1, got {args.upsample}", token="--upsample"
+        )
     height, width = image.shape[:2]
     detections = detect_markers(
         image,

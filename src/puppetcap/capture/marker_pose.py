@@ -25,6 +25,7 @@ integers); metres; radians.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -74,7 +75,7 @@ class MarkerPoseEstimate:
 
 
 def _rms_error(
-    corners: FloatArray, camera: CameraModel, size: float, rvec: FloatArray, tvec: FloatArray
+    corners: FloatArray, camera: CameraModel, size: float, rvec: NDArray[Any], tvec: NDArray[Any]
 ) -> float:
     pixels, _ = cv2.projectPoints(
         marker_object_points(size), rvec, tvec, camera.camera_matrix, camera.distortion
@@ -154,9 +155,12 @@ def estimate_marker_pose(
             refine_marker_pose(corners, camera, size, c.camera_from_marker) for c in candidates
         ]
         # both may descend into the same minimum: then the other IPPE solution stays
-        same = rotation_angle(
-            refined[0].camera_from_marker[:3, :3], refined[1].camera_from_marker[:3, :3]
-        ) < _SAME_RAD
+        same = (
+            rotation_angle(
+                refined[0].camera_from_marker[:3, :3], refined[1].camera_from_marker[:3, :3]
+            )
+            < _SAME_RAD
+        )
         candidates = [refined[0], candidates[1]] if same else refined
     candidates.sort(key=lambda c: c.reprojection_error)
     best, other = candidates[0].reprojection_error, candidates[1].reprojection_error

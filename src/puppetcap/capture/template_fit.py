@@ -108,11 +108,14 @@ def refine_corners_by_template(
     if cell_px < MIN_CELL_PX:
         return start, None
     low, high = CELL_PX_RANGE
-    template, square = _template(dictionary_name, marker_id, int(np.clip(round(cell_px), low, high)))
+    template, square = _template(
+        dictionary_name, marker_id, int(np.clip(round(cell_px), low, high))
+    )
     gray = np.asarray(as_gray(image), np.float32)
     warp = cv2.getPerspectiveTransform(square.astype(np.float32), start.astype(np.float32))
     try:
-        correlation, warp = cv2.findTransformECC(
+        # OpenCV's type stubs lack the form with no mask (None) and a Gaussian window
+        correlation, warp = cv2.findTransformECC(  # type: ignore[call-overload]
             template,
             gray,
             warp.astype(np.float32),

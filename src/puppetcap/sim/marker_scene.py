@@ -75,7 +75,12 @@ def marker_sheet(dictionary_name: str, marker_id: int) -> MarkerSheet:
 
 
 def view_pose(
-    axis: str, angle: float, distance: float, *, roll: float = 0.0, offset: tuple[float, float] = (0.0, 0.0)
+    axis: str,
+    angle: float,
+    distance: float,
+    *,
+    roll: float = 0.0,
+    offset: tuple[float, float] = (0.0, 0.0),
 ) -> FloatArray:
     """``camera_from_marker`` of a marker facing the camera, turned about one of its axes.
 
@@ -178,9 +183,11 @@ def render_marker(
     plane = np.column_stack([rotation[:, 0], rotation[:, 1], translation])
     homography = up @ camera.camera_matrix @ plane @ marker_from_texture
     n = sheet.texture.shape[0]
-    sheet_corners = np.array([[-0.5, -0.5, 1], [n - 0.5, -0.5, 1], [n - 0.5, n - 0.5, 1], [-0.5, n - 0.5, 1]])
+    sheet_corners = np.array(
+        [[-0.5, -0.5, 1], [n - 0.5, -0.5, 1], [n - 0.5, n - 0.5, 1], [-0.5, n - 0.5, 1]]
+    )
     projected = (homography @ sheet_corners.T).T
-    out = np.empty((height, width, 3), np.float32)
+    out: NDArray[np.float32] = np.empty((height, width, 3), np.float32)
     out[:] = np.array(TABLE, np.float32) * light
     if (projected[:, 2] <= 0).any():
         return out
@@ -203,11 +210,15 @@ def render_marker(
         borderValue=-1.0,
     )
     on_sheet = fine >= 0
-    coarse = cv2.resize(np.where(on_sheet, fine, 0.0), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-    cover = cv2.resize(on_sheet.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    coarse = cv2.resize(
+        np.where(on_sheet, fine, 0.0), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA
+    )
+    cover = cv2.resize(
+        on_sheet.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA
+    )
     paper = np.array(PAPER, np.float32) * light
     table = np.array(TABLE, np.float32) * light
     out[y0:y1, x0:x1] = coarse[..., None] * paper + (1.0 - cover[..., None]) * table
     if distort and np.any(camera.distortion):
-        out = distort_image(out, camera.camera_matrix, camera.distortion)
+        out = np.asarray(distort_image(out, camera.camera_matrix, camera.distortion), np.float32)
     return out

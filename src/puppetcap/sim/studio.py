@@ -641,6 +641,29 @@ class Studio:
         _expose_kernel(np.ascontiguousarray(image, dtype=np.float32), codes, table, frame)
         return frame
 
+    def _render_instants(
+        self,
+        renderer: Renderer,
+        geometry: PuppetGeometry,
+        times: FloatArray,
+        hidden: set[int],
+        lighting: Lighting,
+        *,
+        interleave: bool,
+    ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
+        """The mean image of the puppet at ``times`` (motion frames), the last depth, poses."""
+        poses = _interpolate_poses(self.world_from_segment, times)
+        meshes = [geometry.mesh(pose, hidden) for pose in poses]
+        if interleave:
+            image, depth = renderer.render_interleaved(meshes, lighting, texture=self.texture)
+            return image, depth, poses
+        s = self.settings
+        accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
+        for mesh in meshes:
+            image, depth = renderer.render(mesh, lighting, texture=self.texture)
+            accum += image
+        return accum / len(meshes), depth, poses
+
     def frames(
         self,
         progress: Callable[[int, int], None] | None = None,
@@ -681,23 +704,19 @@ class Studio:
             lighting = self._lighting(k)
 
             def render_at(
-                seconds: float, t: float = t
+                seconds: float,
+                t: float = t,
+                hidden: set[int] = hidden,
+                lighting: Lighting = lighting,
             ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
-                poses = _interpolate_poses(
-                    self.world_from_segment, t + seconds * self.motion_fps + offsets
+                return self._render_instants(
+                    renderer,
+                    geometry,
+                    np.asarray(t + seconds * self.motion_fps + offsets, np.float64),
+                    hidden,
+                    lighting,
+                    interleave=interleave,
                 )
-                meshes = [geometry.mesh(pose, hidden) for pose in poses]
-                if interleave:
-                    image, depth = renderer.render_interleaved(
-                        meshes, lighting, texture=self.texture
-                    )
-                else:
-                    accum = np.zeros((s.height, s.width, 3), dtype=np.float32)
-                    for mesh in meshes:
-                        image, depth = renderer.render(mesh, lighting, texture=self.texture)
-                        accum += image
-                    image = accum / len(meshes)
-                return image, depth, poses
 
             image, depth, poses = render_at(0.0)
             window: tuple[int, int, int, int] | None = renderer.window

@@ -30,6 +30,7 @@ Times are seconds, relative to the frame's reference instant (its last row's rea
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -183,7 +184,7 @@ def rolling_shutter(
     times = row_times(height, readout_s)
     edges = np.linspace(0, height, bands + 1).round().astype(int)
     out: NDArray[Any] | None = None
-    for start, stop in zip(edges[:-1], edges[1:], strict=True):
+    for start, stop in itertools.pairwise(edges):
         if stop <= start:
             continue
         image = render_at(float(times[(start + stop - 1) // 2]), int(start), int(stop))
@@ -199,7 +200,7 @@ def _line_kernel(length: float, angle: float) -> NDArray[np.float32]:
     """A normalised line kernel ``length`` pixels long at ``angle`` radians."""
     half = max(int(np.ceil(length / 2)) + 1, 1)
     size = 2 * half + 1
-    kernel = np.zeros((size * 4, size * 4), np.float32)
+    kernel: NDArray[np.float32] = np.zeros((size * 4, size * 4), np.float32)
     dx, dy = np.cos(angle) * length * 2, np.sin(angle) * length * 2
     centre = size * 2 - 0.5
     cv2.line(
@@ -210,7 +211,7 @@ def _line_kernel(length: float, angle: float) -> NDArray[np.float32]:
         thickness=1,
         lineType=cv2.LINE_AA,
     )
-    kernel = cv2.resize(kernel, (size, size), interpolation=cv2.INTER_AREA)
+    kernel = np.asarray(cv2.resize(kernel, (size, size), interpolation=cv2.INTER_AREA), np.float32)
     return kernel / max(float(kernel.sum()), 1e-12)
 
 
@@ -269,7 +270,7 @@ class Webcam:
     def optics(self, linear: NDArray[Any]) -> NDArray[np.float32]:
         """Defocus, camera shake and vignetting of a linear RGB image (float32 out)."""
         s = self.settings
-        image = np.asarray(linear, np.float32)
+        image: NDArray[Any] = np.asarray(linear, np.float32)
         if s.defocus_sigma_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), s.defocus_sigma_px)
         if s.shake_px > 0:
@@ -321,7 +322,10 @@ class Webcam:
             ok, encoded = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, s.jpeg_quality])
             if not ok:
                 raise SimError("webcam: JPEG encoding failed")
-            bgr = cv2.imdecode(encoded, cv2.IMREAD_COLOR)
+            decoded = cv2.imdecode(encoded, cv2.IMREAD_COLOR)
+            if decoded is None:
+                raise SimError("webcam: JPEG decoding failed")
+            bgr = np.asarray(decoded, np.uint8)
         return bgr
 
     def capture(self, linear: NDArray[Any]) -> NDArray[np.uint8]:
