@@ -73,7 +73,7 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="detect on the image enlarged N times (default: 2 below 1000 px wide)",
+        help="detect on the image enlarged N times (default: by width and detector, up to 3)",
     )
     detect.add_argument(
         "--detector",

@@ -104,23 +104,37 @@ def make_detector(
 ) -> Detector:
     """The detector called ``name`` for images ``width`` pixels wide.
 
-    ``upsample`` (None: 2 below 1000 px wide, else 1) enlarges the image before the
-    search, for small markers and steep views (below about 20 px across).
+    ``upsample`` enlarges the image before the search, for small markers and steep views
+    (below about 20 px across). None: :func:`default_upsample`.
     """
     concrete = resolve_detector_name(name, dictionary_name)
-    factor = upsample if upsample is not None else (2 if width < 1000 else 1)
+    opencv = upsample if upsample is not None else default_upsample("opencv", width)
+    library = upsample if upsample is not None else default_upsample("apriltag3", width)
     if concrete == "opencv":
-        return MarkerDetector(dictionary_name, upsample=factor)
+        return MarkerDetector(dictionary_name, upsample=opencv)
     if concrete == "both":
         return CombinedDetector(
-            AprilTag3Detector(dictionary_name, upsample=factor),
-            MarkerDetector(dictionary_name, upsample=factor),
+            AprilTag3Detector(dictionary_name, upsample=library),
+            MarkerDetector(dictionary_name, upsample=opencv),
         )
     return AprilTag3Detector(
         dictionary_name,
         refine="none" if concrete == "apriltag3-raw" else "edges",
-        upsample=factor,
+        upsample=library,
     )
+
+
+def default_upsample(finder: str, width: int) -> int:
+    """How many times an image ``width`` pixels wide is enlarged before ``finder`` searches it.
+
+    OpenCV's contours (``"opencv"``): 2 below 1000 px, else 1. The AprilTag 3 library
+    (``"apriltag3"``): 3 below 800 px, 2 below 1600 px, else 1; on the virtual webcam's
+    640x480 views this finds the 80 px marker turned 75 deg (21 px across, blurred), which
+    2 times misses (``benchmarks/bench_detect.py``).
+    """
+    if finder == "opencv":
+        return 2 if width < 1000 else 1
+    return 3 if width < 800 else 2 if width < 1600 else 1
 
 
 def detect_markers(
