@@ -50,7 +50,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from puppetcap.capture.apriltag3 import corners_from_library
+from puppetcap.capture.apriltag3 import corners_from_library, library_detector
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.single import detect_with_poses
 from puppetcap.paths import resolve_data_dir
@@ -189,9 +189,7 @@ def _puppetcap(
 
 
 def _apriltag3_library() -> Callable[[np.ndarray, CameraModel], list[Detection]]:
-    from pupil_apriltags import Detector
-
-    library = Detector(families="tag36h11")
+    library = library_detector("tag36h11")  # the library's defaults (a safe destructor)
 
     def run(image: np.ndarray, camera: CameraModel) -> list[Detection]:
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from puppetcap.capture.apriltag3 import AprilTag3Detector, corners_from_library
+from puppetcap.capture.apriltag3 import AprilTag3Detector, corners_from_library, library_detector
 from puppetcap.capture.camera import CameraModel, save_camera
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_pose_candidates, rotation_angle
@@ -57,6 +57,20 @@ def test_apriltag3_backend_finds_the_marker_with_accurate_corners(camera, angle)
         found = AprilTag3Detector("apriltag_36h11", refine=refine, upsample=2).detect(image)
         assert [d.marker_id for d in found] == [3]
         assert np.linalg.norm(found[0].corners - truth, axis=1).max() < 0.4
+
+
+def test_library_detectors_can_be_deleted(camera) -> None:
+    """The binding's own destructor frees the family first and corrupts the heap; ours not."""
+    import gc
+
+    image, _, _ = _view(camera, 30.0)
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    for _ in range(10):
+        detector = library_detector.__wrapped__("tag36h11", 2.0)
+        assert [d.tag_id for d in detector.detect(gray)] == [3]
+        del detector
+        gc.collect()
+    assert [d.tag_id for d in library_detector("tag36h11").detect(gray)] == [3]
 
 
 def test_apriltag3_backend_rejects_other_dictionaries() -> None:
@@ -115,9 +129,7 @@ def test_refined_pose_and_ambiguity(camera) -> None:
 def test_default_detect_is_at_least_as_good_as_the_library_on_webcam_views(camera) -> None:
     """A small version of benchmarks/bench_detect.py: puppetcap's default path against the
     AprilTag 3 library's own detection and pose, on the same webcam images."""
-    from pupil_apriltags import Detector
-
-    library = Detector(families="tag36h11")
+    library = library_detector("tag36h11")  # the library's default settings
     told = Webcam(WebcamSettings(seed=1)).calibrated_camera(camera)
     ours, theirs = [], []
     for k, angle in enumerate((-60.0, -25.0, 10.0, 45.0, 75.0)):

@@ -4,9 +4,10 @@ The library finds quads by segmenting the thresholded image into black/white bou
 clusters and fitting lines to whole edges (gradient-weighted), decodes them with its own
 error correction, and refines each edge along its normal in the full-resolution image
 (``refine_edges``). :class:`AprilTag3Detector` wraps it for the AprilTag dictionaries
-(``apriltag_16h5``, ``apriltag_25h9``, ``apriltag_36h10``, ``apriltag_36h11``: the same
-codes and ids as OpenCV's), returns :class:`~puppetcap.capture.detect.MarkerDetection`
-in puppetcap's conventions and can refine the library's corners with puppetcap's edge fit
+(``apriltag_16h5``, ``apriltag_25h9``, ``apriltag_36h11``: the same codes and ids as
+OpenCV's; the library binding has no 36h10), returns
+:class:`~puppetcap.capture.detect.MarkerDetection` in puppetcap's conventions and can
+refine the library's corners with puppetcap's edge fit
 (:func:`~puppetcap.capture.detect.refine_corners_by_edges_batch`).
 
 Conventions: the library numbers corners counter-clockwise from the tag's bottom-left and
@@ -33,7 +34,6 @@ FloatArray = NDArray[np.float64]
 FAMILIES = {
     "apriltag_16h5": "tag16h5",
     "apriltag_25h9": "tag25h9",
-    "apriltag_36h10": "tag36h10",
     "apriltag_36h11": "tag36h11",
 }
 
@@ -62,15 +62,38 @@ def corners_from_library(corners: NDArray[Any]) -> FloatArray:
 
 
 @functools.cache
-def _library_detector(family: str, quad_decimate: float, refine_edges: bool) -> Any:
+def library_detector(family: str, quad_decimate: float = 2.0) -> Any:
+    """The library's detector for ``family`` (one per setting, kept for the process).
+
+    Its other settings are the library's defaults (one thread, ``refine_edges``,
+    ``decode_sharpening`` 0.25). ``pupil_apriltags.Detector`` frees its tag family before
+    its detector, which then reads the freed family: deleting a detector corrupts the heap
+    (pupil-labs/apriltags pull request 65). The one returned here frees them in the right
+    order, and is cached, so it is not deleted before the process ends.
+
+    Parameters
+    ----------
+    family : str
+        Library family name, e.g. ``"tag36h11"``.
+    quad_decimate : float
+        2.0 is the library's default.
+    """
     from pupil_apriltags import Detector
 
-    return Detector(
-        families=family,
-        nthreads=1,
-        quad_decimate=quad_decimate,
-        refine_edges=int(refine_edges),
-    )
+    class _Detector(Detector):
+        def __del__(self) -> None:
+            detector: Any = getattr(self, "tag_detector_ptr", None)
+            if detector is None:
+                return
+            self.libc.apriltag_detector_destroy.restype = None
+            self.libc.apriltag_detector_destroy(detector)
+            self.tag_detector_ptr = None
+            for name, pointer in self.tag_families.items():
+                destroy = getattr(self.libc, f"{name}_destroy")
+                destroy.restype = None
+                destroy(pointer)
+
+    return _Detector(families=family, nthreads=1, quad_decimate=quad_decimate)
 
 
 class AprilTag3Detector:
@@ -129,7 +152,7 @@ class AprilTag3Detector:
             search = cv2.resize(
                 gray, None, fx=self.upsample, fy=self.upsample, interpolation=cv2.INTER_CUBIC
             )
-        library = _library_detector(self.family, self.quad_decimate, True)
+        library = library_detector(self.family, self.quad_decimate)
         found = [d for d in library.detect(search) if int(d.hamming) <= self.max_hamming]
         if not found:
             return []
