@@ -17,12 +17,13 @@ from puppetcap.capture.ippe import marker_pose_candidates, rotation_angle
 from puppetcap.capture.marker_pose import estimate_marker_pose
 from puppetcap.capture.single import detect_markers, resolve_detector_name
 from puppetcap.capture.template_fit import refine_corners_by_template
-from puppetcap.capture.tracking import joint_limit_excess
+from puppetcap.capture.tracking import joint_limit_bounds, joint_limit_excess
 from puppetcap.cli import main
-from puppetcap.rig.kinematics import hinge_matrix
+from puppetcap.rig.kinematics import hinge_angle, hinge_matrix
 from puppetcap.rig.model import load_rig
 from puppetcap.sim.marker_scene import marker_sheet, render_marker, true_corners, view_pose
 from puppetcap.sim.webcam import Webcam, WebcamSettings
+from puppetcap.skeleton.rotations import matrix_about_axis
 
 SIZE = 0.065
 
@@ -60,7 +61,8 @@ def test_apriltag3_backend_finds_the_marker_with_accurate_corners(camera, angle)
 
 
 def test_library_detectors_can_be_deleted(camera) -> None:
-    """The binding's own destructor frees the family first and corrupts the heap; ours not."""
+    """Detectors made and deleted again and again keep working (ours frees the detector
+    before its family, the C library's order; the binding's own frees the family first)."""
     import gc
 
     image, _, _ = _view(camera, 30.0)
@@ -174,11 +176,22 @@ def test_detect_command_reports_ambiguity(camera, tmp_path: Path, capsys) -> Non
 
 def test_joint_limits_cost_a_backwards_elbow() -> None:
     rig = load_rig("humanoid-10")
-    hinge = next(s for s, seg in enumerate(rig.segments) if seg.dof == 1 and seg.limits is not None)
+    axes, is_hinge, bounds = joint_limit_bounds(rig)
+    hinge = int(np.flatnonzero(is_hinge & np.isfinite(bounds[:, 0, 0]))[0])
     low, high = rig.segments[hinge].limits[0]
-    inside = hinge_matrix(rig, hinge, 0.5 * (low + high))
-    beyond = hinge_matrix(rig, hinge, low - 0.4)
-    excess = joint_limit_excess(rig, hinge, np.stack([inside, beyond]))
+    rotations = np.stack(
+        [hinge_matrix(rig, hinge, 0.5 * (low + high)), hinge_matrix(rig, hinge, low - 0.4)]
+    )
+    excess = joint_limit_excess(
+        rotations, axes[[hinge, hinge]], is_hinge[[hinge, hinge]], bounds[[hinge, hinge]]
+    )
     assert excess[0] == 0.0 and excess[1] == pytest.approx(0.4, abs=1e-9)
-    ball = next(s for s, seg in enumerate(rig.segments) if seg.dof == 3 and seg.limits is not None)
-    assert joint_limit_excess(rig, ball, np.eye(3)) == 0.0
+    # the same hinge angle as the rig's own (swing-twist) for a rotation about the axis
+    angle = hinge_angle(rig, hinge, rotations[1])
+    assert angle == pytest.approx(low - 0.4, abs=1e-9)
+    ball = int(np.flatnonzero(~is_hinge & np.isfinite(bounds[:, 0, 0]))[0])
+    hi_y = bounds[ball, 0, 1]
+    inside = joint_limit_excess(np.eye(3), axes[ball], is_hinge[ball], bounds[ball])
+    twisted = matrix_about_axis(1, hi_y + 0.3)
+    beyond = joint_limit_excess(twisted, axes[ball], is_hinge[ball], bounds[ball])
+    assert inside == 0.0 and beyond == pytest.approx(0.3, abs=1e-9)

@@ -42,7 +42,8 @@ squared, noise-scaled terms:
 - joint limits: for every joint whose two markers are seen and which has limits, how far
   the ``parent_from_child`` rotation of each pair of hypotheses lies outside them (hinge
   angle, or the Euler YXZ angles of a 3-DOF joint), at :data:`LIMIT_SIGMA_RAD` (a flipped
-  solution often bends an elbow backwards; :func:`joint_limit_excess`).
+  solution often bends an elbow backwards; :func:`joint_limit_excess`, all joints of the
+  frame in one vectorised call).
 
 (Two other terms were tried on ``puppetcap eval tracking`` and made the choice worse:
 the rotation from the pose stage's previous segment pose, which also covers inferred and
@@ -91,7 +92,7 @@ from puppetcap.capture.ippe import (
 )
 from puppetcap.pose import PoseFrame, solve_pose
 from puppetcap.pose.tracker import PoseTracker
-from puppetcap.rig.kinematics import hinge_angle, invert_transform
+from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
@@ -229,39 +230,81 @@ class TrackedFrame:
         return out
 
 
-def joint_limit_excess(rig: Rig, segment: int, parent_from_child: FloatArray) -> FloatArray:
-    """How far joint rotations lie outside the segment's joint limits.
+def joint_limit_bounds(rig: Rig) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """Every segment's joint limits in the form :func:`joint_limit_excess` takes.
+
+    Returns
+    -------
+    axes : ndarray, shape (n_segments, 3)
+        Hinge axes (zeros for other joints).
+    is_hinge : ndarray, shape (n_segments,), bool
+    bounds : ndarray, shape (n_segments, 3, 2), radians
+        Lower and upper limit of the hinge angle (row 0) or of the Euler YXZ angles of a
+        3-DOF joint; infinite where there is no limit.
+    """
+    n = rig.n_segments
+    axes = np.zeros((n, 3))
+    is_hinge = np.zeros(n, dtype=bool)
+    bounds = np.tile(np.array([-np.inf, np.inf]), (n, 3, 1))
+    for s, seg in enumerate(rig.segments):
+        if seg.limits is None or seg.dof not in (1, 3):
+            continue
+        limits = np.asarray(seg.limits, np.float64)
+        if seg.dof == 1:
+            axes[s] = seg.axis
+            is_hinge[s] = True
+            bounds[s, 0] = limits[0]
+        else:
+            bounds[s] = limits[:3]
+    return axes, is_hinge, bounds
+
+
+def joint_limit_excess(
+    parent_from_child: FloatArray,
+    axes: FloatArray,
+    is_hinge: NDArray[np.bool_],
+    bounds: FloatArray,
+) -> FloatArray:
+    """How far joint rotations lie outside their joints' limits (vectorised).
+
+    A hinge's angle is the rotation's turn about its axis (``atan2`` of the axis component
+    of the rotation's skew part and the cosine in the plane normal to the axis; exact for a
+    rotation about the axis); a 3-DOF joint's angles are its Euler YXZ angles.
 
     Parameters
     ----------
-    rig : Rig
-    segment : int
-        The child segment (its joint's limits: hinge range, or Euler YXZ ranges).
     parent_from_child : ndarray, shape (..., 3, 3)
+    axes : ndarray, shape (..., 3)
+        Hinge axes (ignored for 3-DOF joints).
+    is_hinge : ndarray, shape (...), bool
+    bounds : ndarray, shape (..., 3, 2), radians
+        As :func:`joint_limit_bounds` gives them.
 
     Returns
     -------
     ndarray, shape (...), radians
-        Root-sum-square of the excess over each limited angle; 0 inside the limits or
-        without limits.
+        Root-sum-square of the excess over each limited angle; 0 inside the limits.
     """
-    seg = rig.segments[segment]
-    rotation = np.asarray(parent_from_child, np.float64)
-    if seg.limits is None or seg.dof not in (1, 3):
-        return np.zeros(rotation.shape[:-2])
-    if seg.dof == 1:
-        angles = hinge_angle(rig, segment, rotation)[..., None]
-    else:
-        angles = np.stack(
-            [
-                np.arctan2(rotation[..., 0, 2], rotation[..., 2, 2]),
-                np.arcsin(np.clip(-rotation[..., 1, 2], -1.0, 1.0)),
-                np.arctan2(rotation[..., 1, 0], rotation[..., 1, 1]),
-            ],
-            axis=-1,
-        )
-    limits = seg.limits[: angles.shape[-1]]
-    excess = np.maximum(np.maximum(limits[:, 0] - angles, angles - limits[:, 1]), 0.0)
+    r = np.asarray(parent_from_child, np.float64)
+    skew = np.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
+        axis=-1,
+    )
+    sin = 0.5 * np.einsum("...i,...i->...", axes, skew)
+    along = np.einsum("...i,...ij,...j->...", axes, r, axes)
+    cos = 0.5 * (np.trace(r, axis1=-2, axis2=-1) - along)
+    hinge = np.arctan2(sin, cos)
+    yxz = np.stack(
+        [
+            np.arctan2(r[..., 0, 2], r[..., 2, 2]),
+            np.arcsin(np.clip(-r[..., 1, 2], -1.0, 1.0)),
+            np.arctan2(r[..., 1, 0], r[..., 1, 1]),
+        ],
+        axis=-1,
+    )
+    zero = np.zeros_like(hinge)
+    angles = np.where(is_hinge[..., None], np.stack([hinge, zero, zero], axis=-1), yxz)
+    excess = np.maximum(np.maximum(bounds[..., 0] - angles, angles - bounds[..., 1]), 0.0)
     out: FloatArray = np.sqrt((excess**2).sum(axis=-1))
     return out
 
@@ -388,7 +431,10 @@ class MarkerTracker:
             [invert_transform(seg.segment_from_marker) for seg in rig.segments]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
-        self._limited = [seg.limits is not None and seg.dof in (1, 3) for seg in rig.segments]
+        self._limits = joint_limit_bounds(rig)
+        self._limited: NDArray[np.bool_] = np.asarray(
+            np.isfinite(self._limits[2]).any(axis=(1, 2)), dtype=bool
+        )
         self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0, "pose": 0.0}
 
     def reset(self) -> None:
@@ -579,14 +625,23 @@ class MarkerTracker:
                 joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
             )
             cost = (gap / JOINT_GAP_SIGMA_M) ** 2
-            parent_rotation = parent_pose[..., :3, :3]
-            child_rotation = camera_from_segment[children][..., :3, :3]
-            relative = np.einsum("ehji,ekjl->ehkil", parent_rotation, child_rotation)
+            limited = segments[children][self._limited[segments[children]]]
+            if len(limited):
+                rows = np.flatnonzero(self._limited[segments[children]])
+                relative = np.einsum(
+                    "ehji,ekjl->ehkil",
+                    parent_pose[rows][..., :3, :3],
+                    camera_from_segment[children[rows]][..., :3, :3],
+                )
+                axes, is_hinge, bounds = self._limits
+                excess = joint_limit_excess(
+                    relative,
+                    axes[limited][:, None, None],
+                    is_hinge[limited][:, None, None],
+                    bounds[limited][:, None, None],
+                )
+                cost[rows] += (excess / LIMIT_SIGMA_RAD) ** 2
             for e, child in enumerate(children):
-                segment = int(segments[child])
-                if self._limited[segment]:
-                    excess = joint_limit_excess(self.rig, segment, relative[e])
-                    cost[e] += (excess / LIMIT_SIGMA_RAD) ** 2
                 pair_cost[(int(parent_node[child]), int(child))] = cost[e]
         if m == 0:
             return np.zeros(0, dtype=np.intp)
