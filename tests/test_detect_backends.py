@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from puppetcap.capture.apriltag3 import AprilTag3Detector, corners_from_library, library_detector
-from puppetcap.capture.camera import CameraModel, save_camera
+from puppetcap.capture.camera import CameraModel, default_camera, save_camera
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_pose_candidates, rotation_angle
 from puppetcap.capture.marker_pose import estimate_marker_pose
 from puppetcap.capture.single import detect_markers, resolve_detector_name
 from puppetcap.capture.template_fit import refine_corners_by_template
-from puppetcap.capture.tracking import joint_limit_bounds, joint_limit_excess
+from puppetcap.capture.tracking import MarkerTracker, joint_limit_bounds, joint_limit_excess
 from puppetcap.cli import main
 from puppetcap.rig.kinematics import hinge_angle, hinge_matrix
 from puppetcap.rig.model import load_rig
@@ -195,3 +195,31 @@ def test_joint_limits_cost_a_backwards_elbow() -> None:
     twisted = matrix_about_axis(1, hi_y + 0.3)
     beyond = joint_limit_excess(twisted, axes[ball], is_hinge[ball], bounds[ball])
     assert inside == 0.0 and beyond == pytest.approx(0.3, abs=1e-9)
+
+
+def test_tracker_resolves_an_ambiguous_elbow_by_its_limits() -> None:
+    """Two hypotheses for a forearm's marker that fit the image and the elbow's position
+    equally well; one bends the elbow backwards past its limit: the tracker takes the other."""
+    rig = load_rig("humanoid-10")
+    _, is_hinge, bounds = joint_limit_bounds(rig)
+    child = int(np.flatnonzero(is_hinge & np.isfinite(bounds[:, 0, 0]) & (rig.parents >= 0))[0])
+    parent = int(rig.parents[child])
+    low, high = bounds[child, 0]
+    camera_from_parent = np.eye(4)
+    camera_from_parent[:3, 3] = [0.0, 0.0, 0.5]
+    joint = np.eye(4)
+    joint[:3, 3] = rig.segments[child].position
+    poses = np.zeros((2, 2, 4, 4))
+    for h, angle in enumerate((low - 0.8, 0.5 * (low + high))):
+        bend = np.eye(4)
+        bend[:3, :3] = hinge_matrix(rig, child, angle)
+        camera_from_child = camera_from_parent @ joint @ bend
+        poses[1, h] = camera_from_child @ rig.segments[child].segment_from_marker
+        poses[0, h] = camera_from_parent @ rig.segments[parent].segment_from_marker
+    tracker = MarkerTracker(rig, default_camera(640, 480))
+    errors = np.full((2, 2), 0.1)
+    segments = np.array([parent, child])
+    assert tracker._choose(segments, poses, errors)[1] == 1
+    # without the limit term the two are a tie (the first wins)
+    tracker._limited[:] = False
+    assert tracker._choose(segments, poses, errors)[1] == 0
