@@ -54,7 +54,7 @@ from puppetcap.capture.apriltag3 import corners_from_library, library_detector
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.single import detect_with_poses
 from puppetcap.paths import resolve_data_dir
-from puppetcap.render.raster import distort_image
+from puppetcap.render.lens import distort_image
 from puppetcap.sim.marker_scene import marker_sheet, render_marker, true_corners, view_pose
 from puppetcap.sim.webcam import Webcam, WebcamSettings, rolling_shutter
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from puppetcap.capture.camera import CameraModel
-from puppetcap.sim.cli import SimError
+from puppetcap.sim.errors import SimError
 from puppetcap.sim.marker_scene import marker_sheet, render_marker, true_corners, view_pose
 from puppetcap.sim.webcam import Webcam, WebcamSettings, rolling_shutter, row_times
 

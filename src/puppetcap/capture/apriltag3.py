@@ -39,7 +39,7 @@ FAMILIES = {
 
 
 def library_family(dictionary_name: str) -> str:
-    """The AprilTag 3 family of an OpenCV dictionary name.
+    """Return the AprilTag 3 family of an OpenCV dictionary name.
 
     Raises
     ------
@@ -63,7 +63,7 @@ def corners_from_library(corners: NDArray[Any]) -> FloatArray:
 
 @functools.cache
 def library_detector(family: str, quad_decimate: float = 2.0) -> Any:
-    """The library's detector for ``family`` (one per setting, kept for the process).
+    """Return the library's detector for ``family`` (one per setting, kept for the process).
 
     Its other settings are the library's defaults (one thread, ``refine_edges``,
     ``decode_sharpening`` 0.25). ``pupil_apriltags.Detector`` frees its tag family before

@@ -86,7 +86,7 @@ def _rms_error(
 def refine_marker_pose(
     corners: FloatArray, camera: CameraModel, size: float, camera_from_marker: FloatArray
 ) -> MarkerPose:
-    """The least-squares reprojection pose near ``camera_from_marker`` (Levenberg-Marquardt).
+    """Refine ``camera_from_marker`` to the least-squares reprojection pose (Levenberg-Marquardt).
 
     Parameters
     ----------

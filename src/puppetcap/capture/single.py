@@ -50,11 +50,13 @@ DEFAULT_APRILTAG_DETECTOR = "both"
 class Detector(Protocol):
     """Anything with ``detect(image) -> list[MarkerDetection]``."""
 
-    def detect(self, image: NDArray[Any]) -> list[MarkerDetection]: ...
+    def detect(self, image: NDArray[Any]) -> list[MarkerDetection]:
+        """Markers found in ``image``."""
+        ...
 
 
 def resolve_detector_name(name: str | None, dictionary_name: str) -> str:
-    """The concrete detector ``auto`` (or None) stands for with ``dictionary_name``."""
+    """Return the concrete detector ``name`` (``auto``, None) means for ``dictionary_name``."""
     name = name or "auto"
     if name not in DETECTORS:
         raise CaptureError(
@@ -102,7 +104,7 @@ class CombinedDetector:
 def make_detector(
     name: str | None, dictionary_name: str, *, width: int, upsample: int | None = None
 ) -> Detector:
-    """The detector called ``name`` for images ``width`` pixels wide.
+    """Build the detector called ``name`` for images ``width`` pixels wide.
 
     ``upsample`` enlarges the image before the search, for small markers and steep views
     (below about 20 px across). None: :func:`default_upsample`.

@@ -63,7 +63,7 @@ _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-6)
 def _template(
     dictionary_name: str, marker_id: int, cell_px: int
 ) -> tuple[NDArray[np.float32], FloatArray]:
-    """The marker's template image and its black square's corners in it (ArUco order)."""
+    """Draw the marker's template image; also its black square's corners in it (ArUco order)."""
     dictionary = get_dictionary(dictionary_name)
     cells = dictionary.markerSize + 2
     square = cells * cell_px

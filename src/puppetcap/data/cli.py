@@ -18,7 +18,7 @@ from rich.console import Console
 from puppetcap.data.errors import DataError
 
 if TYPE_CHECKING:
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
@@ -78,7 +78,7 @@ def _subjects(text: str) -> list[int]:
 
 
 def run_fetch_cmu(args: argparse.Namespace) -> int:
-    """Handler of ``data fetch cmu``; returns the exit code."""
+    """Run ``data fetch cmu``; return the exit code."""
     from puppetcap.data.cmu_index import read_cmu_index
     from puppetcap.data.fetch import (
         check_base_url,

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.render.raster import distort_image
+from puppetcap.render.lens import distort_image
 from puppetcap.skeleton.rotations import matrix_about_axis
 
 FloatArray = NDArray[np.float64]
@@ -62,7 +62,7 @@ class MarkerSheet:
 
 @functools.cache
 def marker_sheet(dictionary_name: str, marker_id: int) -> MarkerSheet:
-    """The sheet of marker ``marker_id`` of ``dictionary_name`` (cached)."""
+    """Print marker ``marker_id`` of ``dictionary_name`` on a sheet (cached)."""
     dictionary = get_dictionary(dictionary_name)
     cells = dictionary.markerSize + 2
     square = cells * CELL_PX

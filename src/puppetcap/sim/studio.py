@@ -13,11 +13,11 @@ Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mappin
 - a directional light that drifts and changes strength, shadows, motion blur (sub-frame
   instants averaged; with as many instants as the supersampling factor each is drawn at
   its share of every pixel's samples,
-  :meth:`~puppetcap.render.raster.Renderer.render_interleaved`) and sensor noise
+  :meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) and sensor noise
   (Gaussian, independent for every pixel, channel and frame, drawn through a table of
   :data:`NOISE_LEVELS` quantiles).
 
-Frames are rendered in memory by one :class:`~puppetcap.render.raster.Renderer` per pass
+Frames are rendered in memory by one :class:`~puppetcap.render.renderer.Renderer` per pass
 over the clip (buffers kept from frame to frame, back faces culled: the puppet's boxes are
 closed and its marker squares never seen from behind); the puppet's mesh is built once in
 the segments' frames (:class:`PuppetGeometry`) and posed per frame.
@@ -45,16 +45,11 @@ from scipy.special import ndtri
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.dictionaries import get_dictionary
 from puppetcap.io_utils import atomic_write_text
-from puppetcap.render.raster import (
-    Lighting,
-    Mesh,
-    PinholeCamera,
-    Renderer,
-    box_mesh,
-    distort_image,
-    merge_meshes,
-    quad_mesh,
-)
+from puppetcap.render.lens import distort_image
+from puppetcap.render.primitives import box_mesh, quad_mesh
+from puppetcap.render.raster import Lighting, Mesh, PinholeCamera, merge_meshes
+from puppetcap.render.renderer import Renderer
+from puppetcap.rig.geometry import QUIET_ZONE, segment_box, segment_outline
 from puppetcap.rig.kinematics import (
     forward_kinematics,
     joint_angles_from_rotations,
@@ -63,7 +58,7 @@ from puppetcap.rig.kinematics import (
 )
 from puppetcap.rig.mapping import RigPose, rig_pose_from_motion
 from puppetcap.rig.model import Rig
-from puppetcap.sim.cli import SimError
+from puppetcap.sim.errors import SimError
 from puppetcap.sim.webcam import Webcam, rolling_shutter
 from puppetcap.skeleton.model import Motion
 
@@ -72,8 +67,6 @@ FloatArray = NDArray[np.float64]
 #: Row bands of the virtual webcam's rolling shutter in :meth:`Studio.frames` (each one
 #: render of the whole frame).
 WEBCAM_SHUTTER_BANDS = 4
-#: White margin around each printed marker, as a fraction of the marker side (each side).
-QUIET_ZONE = 0.2
 _TEXTURE_CELL = 96
 _SKIN = (0.86, 0.66, 0.55)
 
@@ -104,7 +97,7 @@ class StudioSettings:
     interleaved_blur : bool
         With as many blur samples as the supersampling factor, draw each sub-frame
         instant at its share of every pixel's samples
-        (:meth:`~puppetcap.render.raster.Renderer.render_interleaved`) instead of
+        (:meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) instead of
         rendering each in full and averaging.
     seed : int
     """
@@ -123,14 +116,14 @@ class StudioSettings:
     seed: int = 0
 
     def camera_model(self) -> CameraModel:
-        """The simulated camera's intrinsics (what a perfect calibration would give)."""
+        """Return the simulated camera's intrinsics (what a perfect calibration would give)."""
         f = 0.5 * self.width / np.tan(np.radians(self.horizontal_fov_deg) / 2)
         k = np.array([[f, 0, (self.width - 1) / 2], [0, f, (self.height - 1) / 2], [0, 0, 1.0]])
         return CameraModel(k, np.asarray(self.distortion, float), self.width, self.height)
 
 
 def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float, float, float]]]:
-    """A texture atlas of the rig's markers (each with its white quiet zone).
+    """Return a texture atlas of the rig's markers (each with its white quiet zone).
 
     Returns
     -------
@@ -151,41 +144,6 @@ def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float
         rects[marker_id] = (k * tile - 0.5, -0.5, (k + 1) * tile - 0.5, tile - 0.5)
     rgb = np.repeat(atlas[..., None], 3, axis=2).astype(np.float32) / 255.0
     return rgb, rects
-
-
-def segment_outline(rig: Rig, s: int) -> FloatArray:
-    """What must show of segment ``s``, in its frame: the corners of its marker with the
-    quiet zone, the joint and the bone's end, shape (6, 3), metres."""
-    seg = rig.segments[s]
-    half_marker = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
-    corners = np.array([[a, b, 0.0, 1.0] for a in (-1, 1) for b in (-1, 1)]) * [
-        half_marker,
-        half_marker,
-        1,
-        1,
-    ]
-    return np.concatenate([(corners @ seg.segment_from_marker.T)[:, :3], [np.zeros(3), seg.end]])
-
-
-def segment_box(rig: Rig, s: int) -> tuple[FloatArray, FloatArray]:
-    """Box centre and half extents in segment ``s``'s frame, the marker face under it."""
-    marker = rig.segments[s].segment_from_marker
-    points = segment_outline(rig, s)
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    normal_axis = int(np.argmax(np.abs(marker[:3, 2])))
-    face = marker[normal_axis, 3]
-    extent = np.maximum(np.abs(lo), np.abs(hi))
-    centre = 0.5 * (lo + hi)
-    half = 0.5 * (hi - lo)
-    for axis in range(3):
-        if axis == normal_axis:
-            depth = max(abs(face) - 0.0005, 0.004)
-            centre[axis] = 0.0
-            half[axis] = depth
-        elif half[axis] < 0.006:
-            centre[axis] = 0.0
-            half[axis] = max(extent[axis], 0.006)
-    return centre, half
 
 
 _COLOURS = ((0.78, 0.62, 0.42), (0.70, 0.52, 0.36))
@@ -225,7 +183,7 @@ class PuppetGeometry:
         self._local: dict[frozenset[int], tuple[Mesh, NDArray[np.int64]]] = {}
 
     def _segment_frame_mesh(self, hidden: frozenset[int]) -> tuple[Mesh, NDArray[np.int64]]:
-        """The mesh in segment frames and each vertex's segment (cached per hidden set)."""
+        """Return the mesh in segment frames and each vertex's segment (cached per hidden set)."""
         if hidden not in self._local:
             chosen = [(s, m) for s, cover, m in self._parts if not cover or s in hidden]
             owner = np.concatenate([np.full(m.positions.shape[0], s) for s, m in chosen])
@@ -233,7 +191,7 @@ class PuppetGeometry:
         return self._local[hidden]
 
     def mesh(self, world_from_segment: FloatArray, hidden: set[int] | frozenset[int]) -> Mesh:
-        """The puppet in world coordinates.
+        """Return the puppet in world coordinates.
 
         Parameters
         ----------
@@ -633,7 +591,7 @@ class Studio:
         return Lighting(direction, intensity=0.75 * gain, ambient=0.4, shadow_map_size=768)
 
     def _expose(self, image: NDArray[Any]) -> NDArray[np.uint8]:
-        """The sensor's 8-bit BGR frame of a linear RGB image, with fresh Gaussian noise."""
+        """Return the sensor's 8-bit BGR frame of a linear RGB image, with fresh Gaussian noise."""
         table = _noise_quantiles(self.settings.noise_sigma)
         count = image.size
         codes = self._rng.bit_generator.random_raw(-(-count // 4)).view(np.uint16)[:count]
@@ -651,7 +609,7 @@ class Studio:
         *,
         interleave: bool,
     ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
-        """The mean image of the puppet at ``times`` (motion frames), the last depth, poses."""
+        """Render the puppet at ``times`` (motion frames): mean image, last depth, poses."""
         poses = _interpolate_poses(self.world_from_segment, times)
         meshes = [geometry.mesh(pose, hidden) for pose in poses]
         if interleave:
@@ -764,7 +722,7 @@ class Studio:
 
 
 def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
-    """The JSON form of a clip's ground truth."""
+    """Return the JSON form of a clip's ground truth."""
     cam = truth.camera
     frames = []
     for k in range(truth.camera_from_marker.shape[0]):

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.capture.camera import CameraModel
-from puppetcap.sim.cli import SimError
+from puppetcap.sim.errors import SimError
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +103,7 @@ class WebcamSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        """Check every setting's range."""
         checks = {
             "defocus_sigma_px": self.defocus_sigma_px >= 0,
             "shake_px": self.shake_px >= 0,
@@ -120,7 +121,7 @@ class WebcamSettings:
                 raise SimError(f"webcam setting {name}: out of range ({getattr(self, name)!r})")
 
     def without_effects(self) -> WebcamSettings:
-        """Settings that leave a render as it is, up to 8-bit quantisation (no gamma)."""
+        """Return settings that leave a render as it is, up to 8-bit quantisation (no gamma)."""
         return replace(
             self,
             defocus_sigma_px=0.0,
@@ -160,7 +161,7 @@ def rolling_shutter(
     readout_s: float,
     bands: int = 8,
 ) -> NDArray[Any]:
-    """A frame whose rows are read out one after another, composed from renders.
+    """Compose a frame whose rows are read out one after another from renders.
 
     The rows are split into ``bands`` equal bands; each band is taken from a render at the
     read-out time of its middle row (:func:`row_times`).
@@ -197,7 +198,7 @@ def rolling_shutter(
 
 
 def _line_kernel(length: float, angle: float) -> NDArray[np.float32]:
-    """A normalised line kernel ``length`` pixels long at ``angle`` radians."""
+    """Draw a normalised line kernel ``length`` pixels long at ``angle`` radians."""
     half = max(int(np.ceil(length / 2)) + 1, 1)
     size = 2 * half + 1
     kernel: NDArray[np.float32] = np.zeros((size * 4, size * 4), np.float32)
@@ -238,8 +239,10 @@ class Webcam:
         self._frame = 0
 
     def calibrated_camera(self, true_camera: CameraModel) -> CameraModel:
-        """What the user's calibration says about ``true_camera``: the same model with a
-        residual error (focal length, principal point, k1; drawn once per call).
+        """Return what the user's calibration says about ``true_camera``.
+
+        The same model with a residual error (focal length, principal point, k1; drawn once
+        per call).
 
         Parameters
         ----------

@@ -2,10 +2,10 @@
 
 For each clip and each number of hidden markers, the clip is rendered
 (:class:`puppetcap.sim.studio.Studio`, markers covered at random, changed once a second)
-and tracked (:class:`puppetcap.capture.tracking.MarkerTracker`) with the true intrinsics;
-with a virtual webcam (:class:`puppetcap.sim.webcam.Webcam`) the frames go through it and
-the tracker gets the intrinsics of a calibration with residual error
-(:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
+and run through the frames-to-angles pipeline (:class:`puppetcap.pipeline.PuppetPipeline`)
+with the true intrinsics; with a virtual webcam (:class:`puppetcap.sim.webcam.Webcam`) the
+frames go through it and the pipeline gets the intrinsics of a calibration with residual
+error (:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
 
 - detection rate: detected markers that the ground truth marks visible, over all visible;
 - false detections: detections that are not a visible marker of the rig at its true place
@@ -30,8 +30,8 @@ import cv2
 import numpy as np
 
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.formats.io import load_motion
+from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.pose import JointState
 from puppetcap.rig.kinematics import joint_rotations_from_angles
 from puppetcap.rig.model import Rig
@@ -62,7 +62,7 @@ class TrackingScore:
     corner_p95_px: float = float("nan")
 
     def as_dict(self) -> dict[str, float | int]:
-        """The JSON row."""
+        """Return the JSON row."""
         return {
             "hidden": self.hidden,
             "frames": self.frames,
@@ -117,11 +117,11 @@ def evaluate_clip(
     if webcam is not None:
         capture = Webcam(webcam)
         camera = capture.calibrated_camera(studio.camera)
-    tracker = MarkerTracker(rig, camera, smooth=False, fps=settings.fps)
+    pipeline = PuppetPipeline(rig, camera, smooth=False, fps=settings.fps)
     cam = studio.camera
     estimated = []
     for frame, _ in studio.frames(webcam=capture):
-        estimated.append(tracker.process(frame))
+        estimated.append(pipeline.process(frame))
         if progress is not None:
             progress()
     truth = studio.ground_truth
@@ -132,7 +132,7 @@ def evaluate_clip(
         tally.frames += 1
         visible = truth.visible[k]
         tally.visible += int(visible.sum())
-        for obs in result.observations:
+        for obs in result.markers.observations:
             s = obs.segment
             pose = truth.camera_from_marker[k, s]
             obj = marker_object_points(rig.segments[s].marker_size)
@@ -145,8 +145,6 @@ def evaluate_clip(
             elif visible[s]:
                 tally.detected += 1
                 tally.corner_errors.append(float(distance))
-        if result.pose is None:
-            continue
         est = result.pose.angles
         child = np.flatnonzero(parents >= 0)
         tally.joints += len(child)
