@@ -1,8 +1,10 @@
 """Commands ``markers``, ``calibrate-camera``, ``detect``, ``track`` and ``eval tracking``.
 
-``detect IMAGE --dict NAME [--calib camera.yaml --marker-size METRES] [--json]`` lists the
-markers in one image (id, corners; with a calibration and size also pose and reprojection
-error) and with ``--overlay OUT.png`` draws them. ``track (VIDEO | --camera N) --rig RIG
+``detect IMAGE --dict NAME [--calib camera.yaml --marker-size METRES] [--detector NAME]
+[--json]`` lists the markers in one image (id, corners; with a calibration and size also
+pose, reprojection error, and whether the two pose solutions are ``ambiguous`` with both
+candidates' errors: :mod:`puppetcap.capture.single`) and with ``--overlay OUT.png`` draws
+them. ``track (VIDEO | --camera N) --rig RIG
 [--calib camera.yaml] -o TRACK.json [--preview OUT.mp4]`` tracks the rig's markers and
 solves joint angles per frame. ``eval tracking`` scores tracking on virtual-studio renders.
 ``markers`` prints true-scale marker sheets and the ChArUco board; ``calibrate-camera``
@@ -70,7 +72,21 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         default=None,
         metavar="N",
         help=f"detect on the image enlarged N times, 1 to {MAX_UPSAMPLE} "
-        "(default: 2 below 1000 px wide)",
+        "(default: by width and detector, up to 3)",
+    )
+    detect.add_argument(
+        "--detector",
+        default="auto",
+        choices=("auto", "opencv", "apriltag3", "apriltag3-raw", "both"),
+        help="marker finder: the AprilTag 3 library (apriltag3), OpenCV's contours "
+        "(opencv), the library's corners unrefined (apriltag3-raw), or the library plus "
+        "what only OpenCV finds (both); auto (default): both for AprilTag dictionaries, "
+        "opencv for the others",
+    )
+    detect.add_argument(
+        "--no-template",
+        action="store_true",
+        help="keep the detector's corners (default: align each marker's pattern to the image)",
     )
     detect.add_argument("--json", action="store_true", help="print a JSON list")
     detect.add_argument("--overlay", type=Path, metavar="OUT.png", help="draw the detections")
@@ -108,16 +124,18 @@ def _detect(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from puppetcap.capture.detect import MarkerDetector
     from puppetcap.capture.dictionaries import dictionary_constant
-    from puppetcap.capture.ippe import marker_pose_candidates
+    from puppetcap.capture.marker_pose import estimate_marker_pose
     from puppetcap.capture.overlay import draw_detections
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.native import native_stderr_silenced
     from puppetcap.options import check_allocation
     from puppetcap.textio import check_input_file
 
+    from puppetcap.capture.single import detect_markers, resolve_detector_name
+
     dictionary_constant(args.dictionary)
+    resolve_detector_name(args.detector, args.dictionary)
     check_input_file(args.image, "an image (PNG, JPEG, ...)")
     if args.overlay is not None:
         check_output_suffix(args.overlay, IMAGE_SUFFIXES, "an --overlay image")
@@ -134,13 +152,18 @@ def _detect(args: argparse.Namespace) -> int:
             "--calib needs --marker-size METRES to compute poses", token="--marker-size"
         )
     height, width = image.shape[:2]
-    upsample = args.upsample if args.upsample is not None else (2 if width < 1000 else 1)
     check_allocation(
-        width * height * upsample**2 * DETECT_BYTES_PER_PIXEL,
-        f"--upsample {upsample} of a {width}x{height} image",
+        width * height * (args.upsample or 3) ** 2 * DETECT_BYTES_PER_PIXEL,
+        f"--upsample {args.upsample or 3} of a {width}x{height} image",
         token="--upsample",
     )
-    detections = MarkerDetector(args.dictionary, upsample=upsample).detect(image)
+    detections = detect_markers(
+        image,
+        args.dictionary,
+        detector=args.detector,
+        upsample=args.upsample,
+        template=not args.no_template,
+    )
     camera = None
     if args.marker_size is not None:
         camera = camera_for(args.calib, width, height, quiet=args.json)
@@ -148,10 +171,20 @@ def _detect(args: argparse.Namespace) -> int:
     for det in detections:
         row: dict[str, Any] = {"id": det.marker_id, "corners": np.round(det.corners, 3).tolist()}
         if camera is not None:
-            pose = marker_pose_candidates(det.corners, camera, args.marker_size)[0]
+            estimate = estimate_marker_pose(det.corners, camera, args.marker_size)
+            pose = estimate.pose
             row["rotation"] = np.round(pose.camera_from_marker[:3, :3], 7).tolist()
             row["translation"] = np.round(pose.camera_from_marker[:3, 3], 6).tolist()
             row["reprojection_error"] = round(pose.reprojection_error, 4)
+            row["ambiguous"] = estimate.ambiguous
+            row["candidates"] = [
+                {
+                    "rotation": np.round(c.camera_from_marker[:3, :3], 7).tolist(),
+                    "translation": np.round(c.camera_from_marker[:3, 3], 6).tolist(),
+                    "reprojection_error": round(c.reprojection_error, 4),
+                }
+                for c in estimate.candidates
+            ]
         rows.append(row)
     if args.overlay is not None:
         from puppetcap.io_utils import atomic_path
@@ -172,6 +205,7 @@ def _detect(args: argparse.Namespace) -> int:
     if camera is not None:
         table.add_column("distance (m)", justify="right")
         table.add_column("reproj (px)", justify="right")
+        table.add_column("other solution (px)", justify="right")
     for det, row in zip(detections, rows, strict=True):
         cells = [
             str(det.marker_id),
@@ -182,6 +216,8 @@ def _detect(args: argparse.Namespace) -> int:
             cells += [
                 f"{np.linalg.norm(row['translation']):.3f}",
                 f"{row['reprojection_error']:.2f}",
+                f"{row['candidates'][1]['reprojection_error']:.2f}"
+                + (" ambiguous" if row["ambiguous"] else ""),
             ]
         table.add_row(*cells)
     out.print(table)

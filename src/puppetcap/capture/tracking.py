@@ -38,7 +38,12 @@ squared, noise-scaled terms:
   joint placed by the parent's marker and by the child's marker, at
   :data:`JOINT_GAP_SIGMA_M` (a flipped solution misses it by centimetres);
 - temporal consistency: the rotation from the marker's own chosen pose in the previous
-  frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`.
+  frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`;
+- joint limits: for every joint whose two markers are seen and which has limits, how far
+  the ``parent_from_child`` rotation of each pair of hypotheses lies outside them (hinge
+  angle, or the Euler YXZ angles of a 3-DOF joint), at :data:`LIMIT_SIGMA_RAD` (a flipped
+  solution often bends an elbow backwards; :func:`joint_limit_excess`, all joints of the
+  frame in one vectorised call).
 
 (Two other terms were tried on ``puppetcap eval tracking`` and made the choice worse:
 the rotation from the pose stage's previous segment pose, which also covers inferred and
@@ -96,6 +101,8 @@ CORNER_SIGMA_PX = 0.2
 JOINT_GAP_SIGMA_M = 0.006
 #: Rotation of a marker from its own chosen pose in the previous frame (radians, 1 sigma).
 TEMPORAL_SIGMA_RAD = 0.35
+#: Excess of a joint's angles over its limits (radians, 1 sigma).
+LIMIT_SIGMA_RAD = 0.15
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -216,6 +223,85 @@ class MarkerFrame:
         return out
 
 
+def joint_limit_bounds(rig: Rig) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """Every segment's joint limits in the form :func:`joint_limit_excess` takes.
+
+    Returns
+    -------
+    axes : ndarray, shape (n_segments, 3)
+        Hinge axes (zeros for other joints).
+    is_hinge : ndarray, shape (n_segments,), bool
+    bounds : ndarray, shape (n_segments, 3, 2), radians
+        Lower and upper limit of the hinge angle (row 0) or of the Euler YXZ angles of a
+        3-DOF joint; infinite where there is no limit.
+    """
+    n = rig.n_segments
+    axes = np.zeros((n, 3))
+    is_hinge = np.zeros(n, dtype=bool)
+    bounds = np.tile(np.array([-np.inf, np.inf]), (n, 3, 1))
+    for s, seg in enumerate(rig.segments):
+        if seg.limits is None or seg.dof not in (1, 3):
+            continue
+        limits = np.asarray(seg.limits, np.float64)
+        if seg.dof == 1:
+            axes[s] = seg.axis
+            is_hinge[s] = True
+            bounds[s, 0] = limits[0]
+        else:
+            bounds[s] = limits[:3]
+    return axes, is_hinge, bounds
+
+
+def joint_limit_excess(
+    parent_from_child: FloatArray,
+    axes: FloatArray,
+    is_hinge: NDArray[np.bool_],
+    bounds: FloatArray,
+) -> FloatArray:
+    """How far joint rotations lie outside their joints' limits (vectorised).
+
+    A hinge's angle is the rotation's turn about its axis (``atan2`` of the axis component
+    of the rotation's skew part and the cosine in the plane normal to the axis; exact for a
+    rotation about the axis); a 3-DOF joint's angles are its Euler YXZ angles.
+
+    Parameters
+    ----------
+    parent_from_child : ndarray, shape (..., 3, 3)
+    axes : ndarray, shape (..., 3)
+        Hinge axes (ignored for 3-DOF joints).
+    is_hinge : ndarray, shape (...), bool
+    bounds : ndarray, shape (..., 3, 2), radians
+        As :func:`joint_limit_bounds` gives them.
+
+    Returns
+    -------
+    ndarray, shape (...), radians
+        Root-sum-square of the excess over each limited angle; 0 inside the limits.
+    """
+    r = np.asarray(parent_from_child, np.float64)
+    skew = np.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
+        axis=-1,
+    )
+    sin = 0.5 * np.einsum("...i,...i->...", axes, skew)
+    along = np.einsum("...i,...ij,...j->...", axes, r, axes)
+    cos = 0.5 * (np.trace(r, axis1=-2, axis2=-1) - along)
+    hinge = np.arctan2(sin, cos)
+    yxz = np.stack(
+        [
+            np.arctan2(r[..., 0, 2], r[..., 2, 2]),
+            np.arcsin(np.clip(-r[..., 1, 2], -1.0, 1.0)),
+            np.arctan2(r[..., 1, 0], r[..., 1, 1]),
+        ],
+        axis=-1,
+    )
+    zero = np.zeros_like(hinge)
+    angles = np.where(is_hinge[..., None], np.stack([hinge, zero, zero], axis=-1), yxz)
+    excess = np.maximum(np.maximum(bounds[..., 0] - angles, angles - bounds[..., 1]), 0.0)
+    out: FloatArray = np.sqrt((excess**2).sum(axis=-1))
+    return out
+
+
 def choose_hypotheses(
     parents: NDArray[np.int64],
     unary: FloatArray,
@@ -331,6 +417,10 @@ class MarkerTracker:
             [invert_transform(seg.segment_from_marker) for seg in rig.segments]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
+        self._limits = joint_limit_bounds(rig)
+        self._limited: NDArray[np.bool_] = np.asarray(
+            np.isfinite(self._limits[2]).any(axis=(1, 2)), dtype=bool
+        )
         self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0}
 
     def reset(self) -> None:
@@ -534,6 +624,22 @@ class MarkerTracker:
                 joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
             )
             cost = (gap / JOINT_GAP_SIGMA_M) ** 2
+            limited = segments[children][self._limited[segments[children]]]
+            if len(limited):
+                rows = np.flatnonzero(self._limited[segments[children]])
+                relative = np.einsum(
+                    "ehji,ekjl->ehkil",
+                    parent_pose[rows][..., :3, :3],
+                    camera_from_segment[children[rows]][..., :3, :3],
+                )
+                axes, is_hinge, bounds = self._limits
+                excess = joint_limit_excess(
+                    relative,
+                    axes[limited][:, None, None],
+                    is_hinge[limited][:, None, None],
+                    bounds[limited][:, None, None],
+                )
+                cost[rows] += (excess / LIMIT_SIGMA_RAD) ** 2
             for e, child in enumerate(children):
                 pair_cost[(int(parent_node[child]), int(child))] = cost[e]
         if m == 0:

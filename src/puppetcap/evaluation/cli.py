@@ -91,6 +91,12 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     )
     evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
     evaluate.add_argument("--seed", type=seed_option, default=0)
+    evaluate.add_argument(
+        "--webcam",
+        action="store_true",
+        help="film through the virtual webcam (blur, light-dependent noise, JPEG, "
+        "vignetting, auto-exposure, white balance, rolling shutter, calibration error)",
+    )
     evaluate.add_argument("--json", action="store_true")
     evaluate.set_defaults(handler=_eval_tracking)
 
@@ -258,6 +264,7 @@ def _eval_tracking(args: argparse.Namespace) -> int:
     from puppetcap.paths import resolve_data_dir
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import StudioSettings
+    from puppetcap.sim.webcam import WebcamSettings
 
     try:
         hidden = tuple(int(h) for h in args.hidden.split(","))
@@ -290,14 +297,17 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             settings=settings,
             max_frames=args.frames,
             progress=lambda: progress.advance(task),
+            webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
         )
     if args.json:
         sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
         return 0
     table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name})",
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name}"
+        + (", virtual webcam)" if args.webcam else ")"),
         caption="angle errors in degrees; known = joints with angles; obs = joints whose "
-        "two markers were both seen",
+        "two markers were both seen; corner = detected corners' distance from the true "
+        "ones, pixels",
     )
     for name in (
         "hidden",
@@ -309,6 +319,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         "known",
         "obs med",
         "obs p95",
+        "corner med",
+        "corner p95",
     ):
         table.add_column(name, justify="right")
     for r in rows:
@@ -322,6 +334,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             f"{r.coverage:.3f}",
             f"{r.observed_median_deg:.2f}",
             f"{r.observed_p95_deg:.2f}",
+            f"{r.corner_median_px:.3f}",
+            f"{r.corner_p95_px:.3f}",
         )
     Console().print(table)
     return 0
