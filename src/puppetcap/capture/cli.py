@@ -127,12 +127,11 @@ def _detect(args: argparse.Namespace) -> int:
     from puppetcap.capture.dictionaries import dictionary_constant
     from puppetcap.capture.marker_pose import estimate_marker_pose
     from puppetcap.capture.overlay import draw_detections
+    from puppetcap.capture.single import detect_markers, resolve_detector_name
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.native import native_stderr_silenced
     from puppetcap.options import check_allocation
     from puppetcap.textio import check_input_file
-
-    from puppetcap.capture.single import detect_markers, resolve_detector_name
 
     dictionary_constant(args.dictionary)
     resolve_detector_name(args.detector, args.dictionary)
