@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export PYTHONHASHSEED := 0
 
-.PHONY: install demo test fmt lint typecheck pytest bench lock clean
+.PHONY: install demo test fmt lint typecheck pytest bench lock clean interop
 
 $(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.json
 	$(PYTHON) -m venv $(VENV)
@@ -16,9 +16,31 @@ $(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.jso
 	npm ci --prefix tools/gltf-validator --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
-install: $(STAMP)
+# --- Debian's chromium (browser tests drive /usr/bin/chromium through Playwright) ---
+CHROMIUM := /usr/bin/chromium
+$(CHROMIUM):
+	apt-get update && apt-get install -y chromium
 
-demo: $(STAMP)
+# --- Interop clients (issue 18): Blender for FBX export and the Blender/three.js tests ---
+# Blender as a Python module (bpy, the `fbx` extra) gets its own environment, .venv/bpy: the bpy
+# wheel (~370 MB, kept in pip's cache) is built against NumPy 1.x, the project's lock holds 2.x.
+# three.js is bundled locally for tests/interop (npm ci + esbuild; no CDN).
+BPY_STAMP := $(VENV)/bpy/.installed
+THREEJS := tests/interop/threejs
+THREEJS_STAMP := $(THREEJS)/dist/probe.js
+$(BPY_STAMP): tools/blender/requirements.lock
+	$(PYTHON) -m venv $(VENV)/bpy
+	$(VENV)/bpy/bin/python -m pip install -q --upgrade pip
+	$(VENV)/bpy/bin/python -m pip install -q --require-hashes -r tools/blender/requirements.lock
+	touch $(BPY_STAMP)
+$(THREEJS_STAMP): $(THREEJS)/package-lock.json $(THREEJS)/probe.js
+	npm ci --prefix $(THREEJS) --no-audit --no-fund --loglevel=error
+	npm run --prefix $(THREEJS) --silent build
+interop: $(BPY_STAMP) $(THREEJS_STAMP) | $(CHROMIUM)
+
+install: $(STAMP) interop
+
+demo: $(STAMP) $(BPY_STAMP)
 	bash scripts/demo.sh $(OUT)/demo
 
 lint: $(STAMP)
@@ -32,7 +54,7 @@ fmt: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-pytest: $(STAMP)
+pytest: $(STAMP) interop
 	$(BIN)/pytest -n 2 --dist loadfile
 
 test: lint typecheck pytest
@@ -43,6 +65,8 @@ bench: $(STAMP)
 # Re-resolve the pinned dependency set (needs the package registries).
 lock:
 	$(BIN)/uv pip compile pyproject.toml --extra dev --generate-hashes -o requirements.lock
+	$(BIN)/uv pip compile tools/blender/requirements.in --python-version 3.11 --generate-hashes \
+		-o tools/blender/requirements.lock
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

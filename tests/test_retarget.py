@@ -265,7 +265,7 @@ def test_cli_errors(data_dir: Path, tmp_path: Path, capsys) -> None:
     walk = str(data_dir / "cmu/bvh/35_05.bvh")
     model = str(data_dir / "models/Xbot.glb")
     cases = [
-        ([walk, "--to", model, "-o", str(tmp_path / "x.fbx")], "output must end in"),
+        ([walk, "--to", model, "-o", str(tmp_path / "x.obj")], "output must end in"),
         ([walk, "--to", walk, "-o", str(tmp_path / "x.glb")], "needs a glTF target"),
         (["12", "--to", model, "-o", str(tmp_path / "x.glb")], "give the database with --db"),
         ([walk, "--to", model, "-o", str(tmp_path / "x.glb"), "--fps", "0"], "--fps"),

@@ -4,7 +4,7 @@
 [--animation NAME] [--sheet N] [--fps N]``
 
 A glTF input is drawn as its skinned character playing one of its animations (default the
-last one, which is the one ``puppetcap retarget`` adds); a BVH/AMC file or a database
+first one, which is the motion in a ``puppetcap retarget`` export); a BVH/AMC file or a database
 motion is drawn as shaded bones. A ``.png`` gets the middle frame, or with ``--sheet N`` a
 contact sheet of N frames.
 """
@@ -52,7 +52,8 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     parser.add_argument(
         "--animation",
         default=None,
-        help="animation name or index in a glTF input (default: the last)",
+        help="animation name or index in a glTF input (default: the first, which is the motion "
+        "in a puppetcap export)",
     )
     parser.add_argument(
         "--sheet", type=int, default=0, help="for .png: a contact sheet of this many frames"
@@ -96,7 +97,7 @@ def load_subject(input_: str, db: str | None, animation: str | None) -> Subject:
     path = Path(input_)
     if db is None and path.suffix.lower() in MODEL_SUFFIXES:
         doc, rig = load_gltf_skeleton(path)
-        motion = read_animation(doc, rig, animation)
+        motion = read_animation(doc, rig, 0 if animation is None else animation)
         return character_subject(doc, rig, motion)
     return skeleton_subject(load_source_motion(input_, db))
 

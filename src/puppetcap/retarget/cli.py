@@ -1,11 +1,15 @@
 """Command ``puppetcap retarget``: put a motion on a character model.
 
-``retarget MOTION [--db DB] --to MODEL (.glb|.gltf|.bvh) -o OUT (.glb|.gltf|.bvh)
-[--map MAP.yaml] [--timing TRACK.json] [--fps N] [--name NAME] [--no-ik]``
+``retarget MOTION [--db DB] --to MODEL (.glb|.gltf|.bvh) -o OUT (.glb|.gltf|.bvh|.fbx)
+[--map MAP.yaml] [--timing TRACK.json] [--fps N] [--name NAME] [--no-ik]
+[--keep-animations]``
 
 MOTION is a BVH/AMC file, or with ``--db`` a database motion id ``ID[:START-END]``.
-A glTF output is the model with the motion added as a new animation (everything else in
-the file kept); a BVH output holds the target's skeleton and the retargeted motion.
+A glTF output is the model with the motion as its first and only animation (named after
+the source and frames; ``--keep-animations`` keeps the model's own clips after it),
+posed at the motion's first frame; an FBX output is that file written by Blender's own
+exporter (the ``fbx`` extra); a BVH output holds the target's skeleton and the motion.
+See :mod:`puppetcap.retarget.export`.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from rich.table import Table
 
 from puppetcap.retarget.errors import RetargetError
 
-OUTPUT_SUFFIXES = (".glb", ".gltf", ".bvh")
+OUTPUT_SUFFIXES = (".glb", ".gltf", ".bvh", ".fbx")
 
 
 def register(commands: argparse._SubParsersAction, groups: object) -> None:
@@ -51,7 +55,8 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         metavar="OUT",
         type=Path,
         required=True,
-        help="output file (.glb/.gltf: model with the animation added; .bvh)",
+        help="output file (.glb/.gltf: the model with the motion as its animation; "
+        ".fbx: the same through Blender, needs puppetcap[fbx]; .bvh)",
     )
     parser.add_argument(
         "--map",
@@ -68,17 +73,25 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         help="time-warp the motion to the tempo of a puppet track (DTW)",
     )
     parser.add_argument("--fps", type=float, default=None, help="output frame rate (frames/s)")
-    parser.add_argument("--name", default=None, help="animation name in a glTF output")
+    parser.add_argument(
+        "--name",
+        default=None,
+        help="animation name in a glTF/FBX output (default: source and frames, e.g. 10_01:0-300)",
+    )
+    parser.add_argument(
+        "--keep-animations",
+        action="store_true",
+        help="keep the model's own animations after the motion (glTF/FBX output)",
+    )
     parser.add_argument("--no-ik", action="store_true", help="do not plant the feet")
     parser.set_defaults(handler=run_retarget)
 
 
 def run_retarget(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap retarget``."""
-    from puppetcap.formats.gltf import add_animation, write_gltf
-    from puppetcap.formats.io import save_motion
     from puppetcap.retarget.bone_map import load_map_file
     from puppetcap.retarget.core import retarget
+    from puppetcap.retarget.export import write_export
     from puppetcap.retarget.sources import frame_range_ok, load_source_motion, load_target
     from puppetcap.skeleton.kinematics import resample
 
@@ -89,12 +102,17 @@ def run_retarget(args: argparse.Namespace) -> int:
             path=args.output,
             token=args.output.suffix,
         )
+    if out_suffix == ".fbx":
+        from puppetcap.retarget.fbx import INSTALL_HINT, find_bpy_python
+
+        if find_bpy_python() is None:
+            raise RetargetError(INSTALL_HINT, path=args.output, token=".fbx")
     if args.fps is not None and not args.fps > 0:
         raise RetargetError(f"--fps must be positive, got {args.fps}", token="--fps")
     target = load_target(args.to)
-    if out_suffix in (".glb", ".gltf") and target.doc is None:
+    if out_suffix != ".bvh" and target.doc is None:
         raise RetargetError(
-            "a glTF output needs a glTF target model (--to MODEL.glb)", path=args.to
+            f"a {out_suffix} output needs a glTF target model (--to MODEL.glb)", path=args.to
         )
     source = frame_range_ok(load_source_motion(args.motion, args.db, args.asf))
     overrides = load_map_file(args.map) if args.map is not None else {"source": {}, "target": {}}
@@ -119,14 +137,9 @@ def run_retarget(args: argparse.Namespace) -> int:
     )
     name = args.name or result.motion.name or "puppetcap"
     result.motion.name = name
-    if out_suffix == ".bvh":
-        save_motion(args.output, result.motion)
-    else:
-        model_doc = target.doc
-        rig = target.rig
-        if model_doc is None or rig is None:
-            raise RetargetError("a glTF output needs a glTF target model", path=args.to)
-        write_gltf(add_animation(model_doc, rig, result.motion, name), args.output)
+    write_export(
+        args.output, target, result.motion, name=name, keep_animations=args.keep_animations
+    )
     console = Console(file=sys.stdout)
     table = Table(title=f"retargeted {name} -> {args.output}", show_header=False)
     motion = result.motion
@@ -143,5 +156,9 @@ def run_retarget(args: argparse.Namespace) -> int:
     )
     if timing_note:
         table.add_row("timing", timing_note)
+    if out_suffix != ".bvh" and target.doc is not None:
+        old = len(target.doc.gltf.get("animations", []))
+        kept = f", then the model's {old} own" if args.keep_animations and old else ""
+        table.add_row("animation", f"{name}: the first{kept or ' and only'}")
     console.print(table)
     return 0

@@ -5,6 +5,10 @@ optional frame range ``ID[:START-END]`` (database frames, end exclusive, at the 
 rate). A database motion is read from its original file (full skeleton, original rate),
 so the range is converted to that file's frames; the reference pose that the database
 build drops (CMU's first frame) is skipped here too.
+
+A loaded motion is named after its source and frames, ``TRIAL:START-END`` (end
+exclusive; database frames for a database id, the file's own frames for a file), the
+name its export's animation gets.
 """
 
 from __future__ import annotations
@@ -44,6 +48,19 @@ def parse_motion_id(text: str) -> tuple[int, int | None, int | None]:
     return int(match.group(1)), start, stop
 
 
+def motion_label(source: str, start: int, stop: int) -> str:
+    """The name of a motion cut from ``source``: ``SOURCE:START-END`` (end exclusive).
+
+    Parameters
+    ----------
+    source : str
+        The trial (database motion) or file stem.
+    start, stop : int
+        The frames used, in the source's own frames (``stop`` exclusive).
+    """
+    return f"{source}:{start}-{stop}"
+
+
 def load_db_motion(db_path: str | Path, motion_id: str) -> Motion:
     """A database motion (optionally a frame range of it) from its original file.
 
@@ -74,9 +91,7 @@ def load_db_motion(db_path: str | Path, motion_id: str) -> Motion:
     a = skip + round(first * ratio)
     b = min(motion.n_frames, skip + round(last * ratio))
     out = motion.slice_frames(a, b)
-    out.name = (
-        f"{record.trial}" if start is None and stop is None else f"{record.trial}:{first}-{last}"
-    )
+    out.name = motion_label(record.trial, first, last)
     return out
 
 
@@ -91,7 +106,10 @@ def load_source_motion(
             f"{motion!r} looks like a database motion id; give the database with --db DB",
             token=motion,
         )
-    return drop_reference_frame(load_motion(motion, asf))
+    whole = load_motion(motion, asf)
+    out = drop_reference_frame(whole)
+    out.name = motion_label(Path(motion).stem, whole.n_frames - out.n_frames, whole.n_frames)
+    return out
 
 
 #: A first frame whose joints turn more than this (radians) by the second frame is a
