@@ -23,15 +23,19 @@ $(CHROMIUM):
 
 # --- Interop clients (issue 18): Blender for FBX export and the Blender/three.js tests ---
 # Blender as a Python module (bpy, the `fbx` extra) gets its own environment, .venv/bpy: the bpy
-# wheel (~370 MB, kept in pip's cache) is built against NumPy 1.x, the project's lock holds 2.x.
+# wheel is built against NumPy 1.x, the project's lock holds 2.x. The wheels (bpy is ~370 MB) are
+# kept in WHEEL_CACHE (pip's own HTTP cache does not keep them here) and checked against the lock.
 # three.js is bundled locally for tests/interop (npm ci + esbuild; no CDN).
+WHEEL_CACHE ?= $(HOME)/.cache/puppetcap/wheels
 BPY_STAMP := $(VENV)/bpy/.installed
 THREEJS := tests/interop/threejs
 THREEJS_STAMP := $(THREEJS)/dist/probe.js
 $(BPY_STAMP): tools/blender/requirements.lock
 	$(PYTHON) -m venv $(VENV)/bpy
-	$(VENV)/bpy/bin/python -m pip install -q --upgrade pip
-	$(VENV)/bpy/bin/python -m pip install -q --require-hashes -r tools/blender/requirements.lock
+	$(VENV)/bpy/bin/python -m pip download -q --require-hashes -r tools/blender/requirements.lock \
+		-d $(WHEEL_CACHE)
+	$(VENV)/bpy/bin/python -m pip install -q --require-hashes --no-index --find-links $(WHEEL_CACHE) \
+		-r tools/blender/requirements.lock
 	touch $(BPY_STAMP)
 $(THREEJS_STAMP): $(THREEJS)/package-lock.json $(THREEJS)/probe.js
 	npm ci --prefix $(THREEJS) --no-audit --no-fund --loglevel=error

@@ -51,6 +51,10 @@ step "7. Retarget the chosen motion onto Xbot at the puppet's tempo, and preview
 "$PC" render "$OUT/xbot-best.glb" -o "$OUT/xbot-best.mp4" --size 640x480
 "$PC" render "$OUT/xbot-best.glb" -o "$OUT/xbot-best-sheet.png" --sheet 8 --size 240x240
 
+step "7b. The same motion as FBX for Unity, Unreal or Maya (Blender's own exporter, the fbx extra)"
+"$PC" retarget "$BEST" --db "$OUT/db" --to "$DATA/models/Xbot.glb" -o "$OUT/xbot-best.fbx" \
+    --timing "$OUT/kick-track.json"
+
 step "8. The same kick on each shared character"
 for model in RobotExpressive Michelle; do
     "$PC" retarget "$DATA/cmu/bvh/10_01.bvh" --to "$DATA/models/$model.glb" -o "$OUT/$model-kick.glb" --fps 30
