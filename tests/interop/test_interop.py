@@ -301,14 +301,15 @@ def test_fbx_declares_what_unity_unreal_and_maya_read(exports, model: str) -> No
 def test_summary(exports) -> None:
     """Print the table of the issue, redone (run with ``-s``); every row was measured."""
     assert len(MEASURED) == len(MODELS) * 6, sorted(MEASURED)
-    print("\n| file | Blender's active action on import | three.js: the retargeted clip is |")
+    print("\n| file | Blender's active action on import | where the retargeted clip is (three.js) |")
     print("|---|---|---|")
     for model in MODELS:
-        for kind, suffix in (("glb", ".glb"), ("keep", " --keep-animations")):
+        for kind, label in (("glb", ".glb"), ("keep", ".glb --keep-animations")):
             b = MEASURED[(model, f"blender-{kind}")]
             t = MEASURED[(model, f"threejs-{kind}")]
-            place = "1st of 1" if t["clips"] == 1 else f"1st of {t['clips']}"
-            print(f"| {model}{suffix} | `{b['active']}` | {place} |")
+            print(f"| {model}{label} | `{b['active']}` | 1st of {t['clips']} |")
+        for kind in ("bvh", "fbx"):
+            print(f"| {model}.{kind} | `{MEASURED[(model, f'blender-{kind}')]['active']}` | |")
     print("\nlargest bone distance to puppetcap's kinematics (mm), 5 bones:")
     for model in MODELS:
         row = [f"{model}:"]
