@@ -17,6 +17,7 @@ from puppetcap.formats.gltf import (
     GltfDocument,
     GltfError,
     animation_names,
+    buffer_view_bytes,
     khronos_validate,
     load_gltf,
     load_gltf_skeleton,
@@ -74,7 +75,7 @@ def test_the_motion_is_the_first_and_only_animation(
     assert animation_names(only) == ["swing:0-12"]
     assert animation_names(kept) == ["swing:0-12", *animation_names(doc)]
     # The dropped clips' data went with them: every accessor and view is used, the file
-    # is smaller than the model, and the mesh data is the model's, byte for byte.
+    # is smaller than with them, and the meshes and images are the model's, byte for byte.
     assert referenced_accessors(only.gltf) == set(range(len(only.gltf["accessors"])))
     if doc.gltf.get("animations"):
         assert len(only.buffers[0]) < len(kept.buffers[0])
@@ -84,6 +85,12 @@ def test_the_motion_is_the_first_and_only_animation(
                 np.testing.assert_array_equal(
                     read_accessor(only, prim_new["attributes"][key]), read_accessor(doc, acc)
                 )
+
+    images = zip(doc.gltf.get("images", []), only.gltf.get("images", []), strict=True)
+    for old_image, new_image in images:
+        assert buffer_view_bytes(only, new_image["bufferView"]) == buffer_view_bytes(
+            doc, old_image["bufferView"]
+        )
 
     def unused(path: Path) -> tuple[int, set[str]]:
         report = khronos_validate(path)["issues"]

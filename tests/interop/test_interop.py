@@ -301,7 +301,9 @@ def test_fbx_declares_what_unity_unreal_and_maya_read(exports, model: str) -> No
 def test_summary(exports) -> None:
     """Print the table of the issue, redone (run with ``-s``); every row was measured."""
     assert len(MEASURED) == len(MODELS) * 6, sorted(MEASURED)
-    print("\n| file | Blender's active action on import | where the retargeted clip is (three.js) |")
+    print(
+        "\n| file | Blender's active action on import | where the retargeted clip is (three.js) |"
+    )
     print("|---|---|---|")
     for model in MODELS:
         for kind, label in (("glb", ".glb"), ("keep", ".glb --keep-animations")):
