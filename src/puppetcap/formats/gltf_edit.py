@@ -115,7 +115,7 @@ def _prune(gltf: dict[str, Any], blob: bytes) -> bytes:
 
 
 def select_animations(doc: GltfDocument, order: Sequence[int]) -> GltfDocument:
-    """A copy of ``doc`` holding only ``animations[i]`` for ``i`` in ``order``, in that order.
+    """Return a copy of ``doc`` with only ``animations[i]`` for ``i`` in ``order``, in order.
 
     Parameters
     ----------
@@ -152,7 +152,7 @@ def select_animations(doc: GltfDocument, order: Sequence[int]) -> GltfDocument:
 
 
 def _first_key(doc: GltfDocument, sampler: dict[str, Any]) -> np.ndarray:
-    """The value of a sampler at its first key time (a cubic spline's value, not tangent)."""
+    """Return a sampler's value at its first key time (a cubic spline's value, not tangent)."""
     cubic = sampler.get("interpolation") == "CUBICSPLINE"
     n_keys = len(read_accessor(doc, int(sampler["input"])).reshape(-1))
     if n_keys == 0:
@@ -162,7 +162,7 @@ def _first_key(doc: GltfDocument, sampler: dict[str, Any]) -> np.ndarray:
 
 
 def pose_at_animation_start(doc: GltfDocument, animation: int = 0) -> GltfDocument:
-    """A copy of ``doc`` whose nodes rest where ``animations[animation]`` starts.
+    """Return a copy of ``doc`` whose nodes rest where ``animations[animation]`` starts.
 
     Parameters
     ----------

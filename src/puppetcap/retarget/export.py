@@ -36,7 +36,7 @@ def retargeted_document(
     *,
     keep_animations: bool = False,
 ) -> GltfDocument:
-    """The model ``doc`` with ``motion`` as its first animation, posed at its first frame.
+    """Return the model ``doc`` with ``motion`` as its first animation, posed at its start.
 
     Parameters
     ----------

@@ -68,12 +68,12 @@ class FbxReport:
 
 
 def blender_script() -> Path:
-    """The script that runs inside Blender's Python (:mod:`puppetcap.retarget.blender_fbx`)."""
+    """Return the script that runs inside Blender's Python (:mod:`~.blender_fbx`)."""
     return Path(__file__).resolve().with_name("blender_fbx.py")
 
 
 def find_bpy_python(prefix: str | Path | None = None) -> Path | None:
-    """The Python executable that can import ``bpy`` (see the module docstring), or None.
+    """Find the Python executable that can import ``bpy`` (see the module docstring).
 
     Parameters
     ----------

@@ -49,7 +49,7 @@ def parse_motion_id(text: str) -> tuple[int, int | None, int | None]:
 
 
 def motion_label(source: str, start: int, stop: int) -> str:
-    """The name of a motion cut from ``source``: ``SOURCE:START-END`` (end exclusive).
+    """Return the name of a motion cut from ``source``: ``SOURCE:START-END`` (end exclusive).
 
     Parameters
     ----------
