@@ -68,6 +68,11 @@ class Export:
         return [0, n // 3, (2 * n) // 3, n - 1]
 
 
+def target_argument(data_dir: Path, model: str) -> Path:
+    """What ``retarget --to`` gets for a model: a shared character's file."""
+    return data_dir / "models" / f"{model}.glb"
+
+
 def yup_from_blender(p: list[float]) -> np.ndarray:
     """A Blender world point (Z up) in glTF/BVH axes (Y up): the importers' default axes."""
     x, y, z = p
@@ -80,7 +85,7 @@ def exports(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[st
     source_path = data_dir / CLIP
     built = {}
     for model in MODELS:
-        model_path = data_dir / "models" / f"{model}.glb"
+        model_path = target_argument(data_dir, model)
         files = {
             "glb": out / f"{model}-kick.glb",
             "bvh": out / f"{model}-kick.bvh",
