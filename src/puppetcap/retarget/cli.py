@@ -137,9 +137,12 @@ def run_retarget(args: argparse.Namespace) -> int:
     )
     name = args.name or result.motion.name or "puppetcap"
     result.motion.name = name
-    write_export(
-        args.output, target, result.motion, name=name, keep_animations=args.keep_animations
-    )
+    with Console(file=sys.stderr).status(
+        "Blender is writing the FBX" if out_suffix == ".fbx" else f"writing {args.output.name}"
+    ):
+        write_export(
+            args.output, target, result.motion, name=name, keep_animations=args.keep_animations
+        )
     console = Console(file=sys.stdout)
     table = Table(title=f"retargeted {name} -> {args.output}", show_header=False)
     motion = result.motion
