@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from khronos import khronos_validate
 from puppetcap.cli import main
 from puppetcap.formats.gltf import (
     GltfDocument,
     GltfError,
     animation_names,
     buffer_view_bytes,
-    khronos_validate,
     load_gltf,
     load_gltf_skeleton,
     node_local_matrix,
@@ -26,7 +26,7 @@ from puppetcap.formats.gltf import (
     read_accessor,
     write_gltf,
 )
-from puppetcap.formats.gltf_edit import pose_at_animation_start, select_animations
+from puppetcap.formats.gltf.edit import pose_at_animation_start, select_animations
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.retarget.export import retargeted_document, write_export
 from puppetcap.retarget.fbx import ENV_BPY_PYTHON, INSTALL_HINT, find_bpy_python

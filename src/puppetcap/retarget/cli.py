@@ -88,7 +88,7 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 
 def run_retarget(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap retarget``."""
+    """Run ``puppetcap retarget``."""
     from puppetcap.retarget.bone_map import load_map_file
     from puppetcap.retarget.core import retarget
     from puppetcap.retarget.export import write_export

@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton, add_animation, write_gltf
-from puppetcap.formats.gltf_edit import pose_at_animation_start, select_animations
+from puppetcap.formats.gltf.edit import pose_at_animation_start, select_animations
 from puppetcap.formats.io import save_motion
 from puppetcap.retarget.errors import RetargetError
 from puppetcap.retarget.sources import Target

@@ -122,7 +122,7 @@ def matched_frames(path: IntArray, n_query: int, fps: float) -> FloatArray:
 
 
 def sample_motion(motion: Motion, frames: FloatArray, frame_time: float) -> Motion:
-    """The motion at fractional frame positions (slerp / linear), one output frame each.
+    """Return the motion at fractional frame positions (slerp / linear), one output frame each.
 
     Parameters
     ----------
@@ -225,7 +225,7 @@ def warp_to_track(motion: Motion, track_path: str | Path) -> WarpResult:
         If the track is empty or cannot be compared with the motion.
     """
     from puppetcap.motiondb.build import motion_angles
-    from puppetcap.pose.track import read_track
+    from puppetcap.pose.trackfile import read_track
     from puppetcap.retrieval.query import query_from_track
     from puppetcap.rig import load_rig
 

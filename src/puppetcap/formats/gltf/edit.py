@@ -1,7 +1,7 @@
 """Edits of a whole glTF document: choose and order its animations, pose it at a frame.
 
 What this module relies on and guarantees (conventions of :mod:`puppetcap.formats.gltf`:
-quaternions stored ``(x, y, z, w)`` in the JSON):
+quaternions stored ``(x, y, z, w)`` in the JSON; it sits above ``container``, ``scene``):
 
 - :func:`select_animations` keeps some animations in a given order; the accessors only
   the dropped ones used, and buffer views nothing uses any more, are removed and the
@@ -13,7 +13,7 @@ quaternions stored ``(x, y, z, w)`` in the JSON):
   moves to the animation's first key, which is what a viewer shows before it plays
   anything (and what an importer takes as the scene's pose).
 
-Both return a new :class:`~puppetcap.formats.gltf.GltfDocument`; the input is unchanged.
+Both return a new :class:`~puppetcap.formats.gltf.container.GltfDocument`; the input is unchanged.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from puppetcap.formats.gltf import GltfDocument, GltfError, node_local_matrix, read_accessor
+from puppetcap.formats.errors import GltfError
+from puppetcap.formats.gltf.container import GltfDocument, read_accessor
+from puppetcap.formats.gltf.scene import node_local_matrix
 from puppetcap.skeleton.rotations import quaternion_from_matrix
 
 #: Extensions that refer to no accessor other than through the places
