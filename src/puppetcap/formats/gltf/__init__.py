@@ -4,7 +4,8 @@ The package's modules, bottom up (errors: :class:`~puppetcap.formats.errors.Gltf
 :mod:`~puppetcap.formats.gltf.container` (GLB chunks, buffers, accessors, writing),
 :mod:`~puppetcap.formats.gltf.scene` (node transforms), :mod:`~puppetcap.formats.gltf.skin`
 (skins as skeletons), :mod:`~puppetcap.formats.gltf.animation` (reading and appending
-animations) and :mod:`~puppetcap.formats.gltf.mesh` (meshes and textures for the preview).
+animations), :mod:`~puppetcap.formats.gltf.mesh` (meshes and textures for the preview) and
+:mod:`~puppetcap.formats.gltf.edit` (choosing, ordering and pruning animations; posing a file).
 Their public names are importable from this package.
 
 What the package relies on and guarantees:
@@ -34,6 +35,7 @@ from puppetcap.formats.gltf.container import (
     read_accessor,
     write_gltf,
 )
+from puppetcap.formats.gltf.edit import pose_at_animation_start, select_animations
 from puppetcap.formats.gltf.mesh import MeshPart, load_mesh_parts, texture_image
 from puppetcap.formats.gltf.scene import (
     node_local_matrix,
@@ -67,8 +69,10 @@ __all__ = [
     "node_order",
     "node_parents",
     "node_world_matrices",
+    "pose_at_animation_start",
     "read_accessor",
     "read_animation",
+    "select_animations",
     "skin_skeleton",
     "texture_image",
     "write_gltf",
