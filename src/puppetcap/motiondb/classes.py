@@ -12,6 +12,10 @@ Sources of a description, highest first:
 The coarse class is the first rule of :data:`CLASS_RULES` whose keyword occurs in the
 description (whole words or word prefixes, case-insensitive), else ``"other"``. The order
 matters: "soccer - kick ball" is a kick, "catch and throw" a throw.
+
+A Bandai content that names a side keeps it (:func:`sided_class`): ``raise-up-left-hand``
+is ``raise-left``, ``wave-both-hands`` is ``wave-both``, ``walk-turn-right`` is
+``turn-right``; these left/right pairs test whether a query tells the arms apart.
 """
 
 from __future__ import annotations
@@ -42,6 +46,19 @@ CLASS_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
 
 _CMU_TRIAL = re.compile(r"^(\d+)_(\d+)$")
 _BANDAI = re.compile(r"^dataset-\d+_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<number>\d+)$")
+
+
+_SIDED_HANDS = re.compile(r"^(?P<verb>[a-z]+)(?:-[a-z]+)*?-(?P<side>left|right|both)-hands?$")
+_SIDED_TURN = re.compile(r"^walk-turn-(?P<side>left|right)$")
+
+
+def sided_class(content: str) -> str | None:
+    """The class of a Bandai content that names a side (module docstring), else None."""
+    hands = _SIDED_HANDS.match(content)
+    if hands:
+        return f"{hands['verb']}-{hands['side']}"
+    turn = _SIDED_TURN.match(content)
+    return f"turn-{turn['side']}" if turn else None
 
 
 class LabelError(PuppetcapError, ValueError):
@@ -127,7 +144,8 @@ def label_for(
     bandai = _BANDAI.match(stem)
     if bandai:
         description = f"{bandai['content']} ({bandai['style']})"
-        return stem, Label(description, classify(bandai["content"]))
+        label = sided_class(bandai["content"]) or classify(bandai["content"])
+        return stem, Label(description, label)
     cmu = _CMU_TRIAL.match(stem)
     if cmu:
         trial = f"{int(cmu[1]):02d}_{int(cmu[2]):02d}"

@@ -4,6 +4,11 @@
 ASF/AMC files and folders; ``db add DB SOURCE...`` appends without a rebuild;
 ``db remove DB ID...`` drops motions by id; ``db info DB [--json]`` summarises. Files that
 fail are listed (file: reason) on stderr and skipped, with their count.
+
+Sharded databases (:mod:`puppetcap.motiondb.shards`): ``db build ... --shards N`` and
+``db shard DB -n N -o DIR`` make them; ``db add``, ``db remove`` and ``db info`` take them
+as well (add and remove keep the shards balanced; info lists the shards and, with
+``--verify``, checks their checksums).
 """
 
 from __future__ import annotations
@@ -53,7 +58,34 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     info.add_argument("db", metavar="DB", type=Path)
     info.add_argument("--json", action="store_true", help="print JSON")
     info.add_argument("--motions", action="store_true", help="also list every motion")
+    info.add_argument(
+        "--verify", action="store_true", help="sharded: check every shard's checksums"
+    )
     info.set_defaults(handler=run_info)
+
+    shard = db.add_parser(
+        "shard",
+        help="split a database into N balanced shards (a sharded database)",
+        description="Each shard is a normal database; a manifest names the shards and their "
+        "checksums. Motion ids are kept.",
+    )
+    shard.add_argument("db", metavar="DB", type=Path)
+    shard.add_argument("-n", "--shards", type=int, required=True, metavar="N")
+    shard.add_argument("-o", "--output", required=True, type=Path, metavar="DIR")
+    shard.set_defaults(handler=run_shard)
+
+    grow = db.add_parser(
+        "grow",
+        help="grow a larger database from a database's real clips (for measuring scale)",
+        description="Copies of the clips mirrored left/right, re-timed and time-warped "
+        "(seeded) until the database holds about --frames frames.",
+    )
+    grow.add_argument("db", metavar="DB", type=Path)
+    grow.add_argument("--frames", type=int, required=True, metavar="N")
+    grow.add_argument("-o", "--output", required=True, type=Path, metavar="OUT")
+    grow.add_argument("--seed", type=int, default=0)
+    grow.add_argument("--shards", type=int, default=None, metavar="N", help="write N shards")
+    grow.set_defaults(handler=run_grow)
 
 
 def _build_arguments(build: argparse.ArgumentParser) -> None:
@@ -69,6 +101,13 @@ def _build_arguments(build: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="CSV with columns trial, description[, class]",
+    )
+    build.add_argument(
+        "--shards",
+        type=int,
+        default=None,
+        metavar="N",
+        help="write a sharded database of N balanced shards (see `db shard`)",
     )
 
 
@@ -110,20 +149,37 @@ def _report(report: BuildReport, verb: str) -> int:
 def run_build(args: argparse.Namespace) -> int:
     """``db build``."""
     from puppetcap.motiondb.build import build_database
+    from puppetcap.motiondb.shards import build_sharded_database
 
-    report = _progress_files(
-        args.sources,
-        "indexing",
-        lambda files, step: build_database(
+    if args.shards is not None:
+        report = _progress_files(
             args.sources,
-            args.output,
-            rig_name=args.rig,
-            fps=args.fps,
-            labels=args.labels,
-            progress=step,
-            files=files,
-        ),
-    )
+            "indexing",
+            lambda files, step: build_sharded_database(
+                args.sources,
+                args.output,
+                args.shards,
+                rig_name=args.rig,
+                fps=args.fps,
+                labels=args.labels,
+                progress=step,
+                files=files,
+            ),
+        )
+    else:
+        report = _progress_files(
+            args.sources,
+            "indexing",
+            lambda files, step: build_database(
+                args.sources,
+                args.output,
+                rig_name=args.rig,
+                fps=args.fps,
+                labels=args.labels,
+                progress=step,
+                files=files,
+            ),
+        )
     if report.added == 0:
         raise PuppetcapError(
             f"no motion could be read ({len(report.skipped)} skipped)", path=args.output
@@ -134,11 +190,13 @@ def run_build(args: argparse.Namespace) -> int:
 def run_add(args: argparse.Namespace) -> int:
     """``db add``."""
     from puppetcap.motiondb.build import add_files
+    from puppetcap.motiondb.shards import add_files_to_shards, is_sharded
 
+    add = add_files_to_shards if is_sharded(args.db) else add_files
     report = _progress_files(
         args.sources,
         "adding",
-        lambda files, step: add_files(
+        lambda files, step: add(
             args.db, args.sources, labels=args.labels, progress=step, files=files
         ),
     )
@@ -147,9 +205,11 @@ def run_add(args: argparse.Namespace) -> int:
 
 def run_remove(args: argparse.Namespace) -> int:
     """``db remove``."""
+    from puppetcap.motiondb.shards import is_sharded, remove_from_shards
     from puppetcap.motiondb.storage import remove_motions
 
-    removed = remove_motions(args.db, args.ids)
+    remove = remove_from_shards if is_sharded(args.db) else remove_motions
+    removed = remove(args.db, args.ids)
     for r in removed:
         sys.stdout.write(f"removed {r.id} {r.trial} ({r.label})\n")
     return 0
@@ -157,8 +217,13 @@ def run_remove(args: argparse.Namespace) -> int:
 
 def run_info(args: argparse.Namespace) -> int:
     """``db info``."""
+    from puppetcap.motiondb.shards import is_sharded
     from puppetcap.motiondb.storage import MotionDb
 
+    if is_sharded(args.db):
+        from puppetcap.motiondb.shards_cli import run_sharded_info
+
+        return run_sharded_info(args)
     db = MotionDb(args.db)
     summary = db.summary()
     motions = [
@@ -202,3 +267,17 @@ def run_info(args: argparse.Namespace) -> int:
             )
         console.print(listing)
     return 0
+
+
+def run_shard(args: argparse.Namespace) -> int:
+    """``db shard``."""
+    from puppetcap.motiondb.shards_cli import run_shard as run
+
+    return run(args)
+
+
+def run_grow(args: argparse.Namespace) -> int:
+    """``db grow``."""
+    from puppetcap.motiondb.shards_cli import run_grow as run
+
+    return run(args)

@@ -1,8 +1,10 @@
 """Commands ``puppetcap search`` and ``puppetcap eval retrieval``.
 
 ``search QUERY --db DB [--top K] [--mode keyframe|continuous] [--joints auto|LIST]
-[--variant NAME] [--keyframes N | --frames A:B] [--json] [--plot OUT.png]``: QUERY is a track
-file (``.json``) or a BVH/AMC file. JSON output:
+[--variant NAME] [--keyframes N | --frames A:B] [--cluster tcp://HOST:8786] [--timeout S]
+[--json] [--plot OUT.png]``: QUERY is a track file (``.json``) or a BVH/AMC file; a sharded
+DB is searched shard by shard, here or (``--cluster``) on a Dask cluster
+(:mod:`puppetcap.retrieval.distributed`), with the same ranking. JSON output:
 ``[{"rank", "motion_id", "description", "class", "score", "frames": [start, end]}]``.
 
 ``eval retrieval --db DB [--classes walk,kick,throw] [--mode M] [--occlude 0|2]
@@ -56,6 +58,10 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     )
     ev.set_defaults(handler=run_eval)
 
+    from puppetcap.retrieval import cluster_cli
+
+    cluster_cli.register(commands, groups)
+
 
 def _search_arguments(search: argparse.ArgumentParser) -> None:
     from puppetcap.retrieval.variants import DEFAULT_VARIANT, MODES, VARIANTS
@@ -81,6 +87,15 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
         dest="smooth",
         action="store_false",
         help="continuous track files: search the raw track (default: smoothed without lag)",
+    )
+    search.add_argument(
+        "--cluster",
+        default=None,
+        metavar="tcp://HOST:8786",
+        help="search a sharded DB on this Dask scheduler (`puppetcap cluster local`)",
+    )
+    search.add_argument(
+        "--timeout", type=float, default=60.0, metavar="S", help="sharded search: give up after S s"
     )
     search.add_argument("--json", action="store_true")
     search.add_argument(
@@ -121,23 +136,61 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     ev.add_argument("--max-clips", type=int, default=None, help="at most N clips per class")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
+    ev.add_argument(
+        "--confusion",
+        action="store_true",
+        help="also show which classes came first, left/right swaps counted apart",
+    )
 
 
 def run_search(args: argparse.Namespace) -> int:
     """``search``."""
+    from puppetcap.motiondb.shards import is_sharded
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.retrieval.query import load_query, parse_frames
-    from puppetcap.retrieval.search import SearchEngine, SearchStats, get_variant
+    from puppetcap.retrieval.search import RetrievalError, SearchEngine, SearchStats, get_variant
 
     variant = get_variant(args.variant)
-    db = MotionDb(args.db)
-    engine = SearchEngine(db)
+    sharded = is_sharded(args.db)
+    if args.cluster is not None and not sharded:
+        raise RetrievalError(
+            "--cluster needs a sharded database (`puppetcap db shard DB -n N -o DIR`)",
+            path=args.db,
+            token="cluster",
+        )
+    if sharded:
+        from puppetcap.retrieval.distributed import QueryReport, ShardedSearch
+
+        client = None
+        if args.cluster is not None:
+            from puppetcap.retrieval.cluster_cli import connect
+
+            client = connect(args.cluster, args.timeout)
+        distributed = ShardedSearch(args.db, client, timeout=args.timeout)
+        engine = distributed.engine
+        db: MotionDb = distributed.catalog
+    else:
+        db = MotionDb(args.db)
+        engine = SearchEngine(db)
     frames = parse_frames(args.frames) if args.frames is not None else None
     query = load_query(
         args.query, engine.rig, db.fps, args.mode, args.keyframes, frames, smooth=args.smooth
     )
     stats = SearchStats()
-    matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
+    if sharded:
+        report = QueryReport()
+        try:
+            matches = distributed.search(
+                query, variant, args.top, joints=args.joints, report=report
+            )
+        finally:
+            if client is not None:
+                client.close()
+        chosen = engine.joint_selection(query, variant, args.joints)
+        stats.compared_joints = [db.joint_names[j] for j in chosen.nonzero()[0]]
+        stats.candidates, stats.completed = report.candidates, report.completed
+    else:
+        matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
     results = []
     for rank, m in enumerate(matches, start=1):
         r = db.record(m.motion_id)
@@ -326,7 +379,58 @@ def run_eval(args: argparse.Namespace) -> int:
     console.print(table)
     if len(classes) > 1:
         console.print(_summary_table(rows))
+    if args.confusion:
+        for t in _confusion_tables(rows):
+            console.print(t)
     return 0
+
+
+def _confusion_tables(rows: list[EvalRow]) -> list[Table]:
+    """Top-1 classes per query class, and the sided classes' swaps apart."""
+    from puppetcap.retrieval.confusion import side_confusions
+
+    confusion = Table(
+        "variant", "class", "mode", "hidden", "n", "top-1 classes (count)", title="top-1 confusion"
+    )
+    for r in rows:
+        firsts = sorted(r.top1_classes.items(), key=lambda kv: (-kv[1], kv[0]))
+        confusion.add_row(
+            r.variant,
+            r.label,
+            r.mode,
+            str(r.occlude),
+            str(r.n),
+            ", ".join(f"{c} {n}" for c, n in firsts),
+        )
+    tables = [confusion]
+    sided = side_confusions(rows)
+    if sided:
+        sides = Table(
+            "variant",
+            "class",
+            "mode",
+            "hidden",
+            "n",
+            "right class",
+            "left/right swapped",
+            "one/both arms",
+            "other",
+            title="sided classes: top-1 outcomes (left/right confusions apart)",
+        )
+        for c in sided:
+            sides.add_row(
+                c.variant,
+                c.label,
+                c.mode,
+                str(c.occlude),
+                str(c.n),
+                f"{c.correct / c.n:.0%}",
+                f"{c.side_swap / c.n:.0%}",
+                f"{c.one_both / c.n:.0%}",
+                f"{c.other / c.n:.0%}",
+            )
+        tables.append(sides)
+    return tables
 
 
 def _summary_table(rows: list[EvalRow]) -> Table:

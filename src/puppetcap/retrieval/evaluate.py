@@ -52,7 +52,7 @@ clip of the class must be like the one copied.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -170,6 +170,8 @@ class EvalRow:
     top1: float
     top3: float
     protocol: str = "leave-one-out"
+    #: How often each class came first (the confusion row of this cell; ``-`` for none).
+    top1_classes: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, object]:
         """The JSON row of ``eval retrieval --json``."""
@@ -183,6 +185,7 @@ class EvalRow:
             "top1": self.top1,
             "top3": self.top3,
             "protocol": self.protocol,
+            "top1_classes": dict(self.top1_classes),
         }
 
 
@@ -535,6 +538,7 @@ def evaluate(
         for mode in modes:
             for occlude in occlusions:
                 hits = {v.name: [0, 0, 0] for v in variants}
+                firsts: dict[str, dict[str, int]] = {v.name: {} for v in variants}
                 for clip in clips:
                     angles = np.asarray(db.angles(clip.id), dtype=np.float64)
                     for rep in range(repeats):
@@ -550,6 +554,8 @@ def evaluate(
                             h[0] += 1
                             h[1] += rank == 1
                             h[2] += rank is not None and rank <= 3
+                            first = labels[found[0].motion_id] if found else "-"
+                            firsts[v.name][first] = firsts[v.name].get(first, 0) + 1
                         if progress is not None:
                             progress()
                 for v in variants:
@@ -565,6 +571,7 @@ def evaluate(
                             t1 / n if n else 0.0,
                             t3 / n if n else 0.0,
                             protocol,
+                            dict(sorted(firsts[v.name].items())),
                         )
                     )
     return rows

@@ -379,6 +379,55 @@ class SearchEngine:
             )
         ]
 
+    def begin(
+        self,
+        query: Query,
+        variant: Variant,
+        top: int = 5,
+        *,
+        joints: str | list[str] = "auto",
+        exclude: frozenset[int] | set[int] = frozenset(),
+        shard: tuple[int, int] = (0, 1),
+        stats: SearchStats | None = None,
+        candidates: np.ndarray | None = None,
+        direct_below: int | None = None,
+    ) -> BoundedSearch:
+        """A search for the ``top`` best motions, ready to run (:meth:`search` runs it).
+
+        Parameters are those of :meth:`search`; ``candidates`` (motion ids, optional) are
+        the motions an index over a larger database chose (a sharded database's client
+        applies the index over all shards, whose candidate floor is global): this engine's
+        index is then not applied again. ``direct_below`` overrides the engine's (a shard
+        follows the whole database's candidate count).
+
+        Returns
+        -------
+        BoundedSearch
+        """
+        if top < 1:
+            raise RetrievalError(f"top must be >= 1, got {top}", token="top")
+        shard_index, shard_count = shard
+        if not 0 <= shard_index < shard_count:
+            raise RetrievalError(f"shard index in [0, {shard_count}) expected, got {shard_index}")
+        stats = stats if stats is not None else SearchStats()
+        chosen = self.joint_selection(query, variant, joints)
+        stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
+        options = variant.dtw_options(query.mode)
+        kind = variant.feature_kind(query.mode)
+        prepared = self.prepared_query(
+            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        )
+        rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
+        if exclude:
+            rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
+        if candidates is None:
+            rows = self.candidate_rows(query, variant, chosen, rows)
+        else:
+            rows = rows[np.isin(self.ids[rows], np.asarray(candidates, dtype=np.int64))]
+        stats.candidates = int(rows.size)
+        direct = self.direct_below if direct_below is None else direct_below
+        return BoundedSearch(self, prepared, options, kind, rows, top, stats, direct)
+
     def search(
         self,
         query: Query,
@@ -412,74 +461,138 @@ class SearchEngine:
         list of Match
             Best first, at most ``top``.
         """
-        if top < 1:
-            raise RetrievalError(f"top must be >= 1, got {top}", token="top")
-        shard_index, shard_count = shard
-        if not 0 <= shard_index < shard_count:
-            raise RetrievalError(f"shard index in [0, {shard_count}) expected, got {shard_index}")
-        stats = stats if stats is not None else SearchStats()
-        chosen = self.joint_selection(query, variant, joints)
-        stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
-        options = variant.dtw_options(query.mode)
-        kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(
-            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        run = self.begin(
+            query, variant, top, joints=joints, exclude=exclude, shard=shard, stats=stats
         )
-        rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
-        if exclude:
-            rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
-        rows = self.candidate_rows(query, variant, chosen, rows)
-        stats.candidates = int(rows.size)
-        if rows.size == 0:
-            return []
-        clips = self.clip_set(kind)
-        if rows.size <= self.direct_below:
-            costs, starts, ends = clips.dtw_many(prepared, rows, options)
-            stats.completed = int(rows.size)
-            found = [
-                Match(int(self.ids[r]), float(c), int(s), int(e), self.trials[r])
-                for r, c, s, e in zip(rows, costs, starts, ends, strict=True)
-                if np.isfinite(c)
-            ]
-            return merge_top([found], top)
-        bounds = clips.frame_bounds(prepared, rows, options)
-        n = prepared.n_frames
-        if options.norm == "query":
-            scale = np.full(rows.size, float(n))
-        elif options.norm == "sum":
-            scale = n + self.lengths[rows].astype(np.float64)
-        else:
-            scale = np.ones(rows.size)
-        lower = bounds.sum(axis=1) / scale
-        order = np.argsort(lower, kind="stable")
-        best: list[Match] = []
-        pos = 0
-        chunk = 4
-        while pos < order.size:
-            threshold = best[top - 1].score if len(best) >= top else np.inf
-            if lower[order[pos]] > threshold:
-                stats.pruned_by_bound += int(order.size - pos)
+        return run.advance()
+
+
+class BoundedSearch:
+    """A search in progress over its candidate rows (pipeline step 3), resumable.
+
+    :meth:`advance` visits candidates in increasing lower-bound order until none can beat
+    the k-th best; it can stop early (``until_full``: once it holds ``top`` matches) and
+    resume with a tighter ``threshold`` learnt elsewhere (the k-th best over other shards),
+    which prunes as a single search over all of them would.
+
+    Parameters
+    ----------
+    engine : SearchEngine
+    prepared : PreparedQuery
+    options : DtwOptions
+    kind : str
+        Feature kind of the clips.
+    rows : ndarray, shape (n_candidates,), int
+        Candidate database rows.
+    top : int
+    stats : SearchStats
+    direct_below : int
+        With at most this many candidates, every one is compared in full (no bounds).
+    """
+
+    def __init__(
+        self,
+        engine: SearchEngine,
+        prepared: PreparedQuery,
+        options: DtwOptions,
+        kind: str,
+        rows: np.ndarray,
+        top: int,
+        stats: SearchStats,
+        direct_below: int,
+    ) -> None:
+        self.engine = engine
+        self.prepared = prepared
+        self.options = options
+        self.rows = rows
+        self.top = top
+        self.stats = stats
+        #: Best matches so far, ranked (at most ``top``).
+        self.best: list[Match] = []
+        self._direct = rows.size <= direct_below
+        self._pos = 0
+        self._chunk = 4
+        self._clips = engine.clip_set(kind) if rows.size else None
+        self._bounds: np.ndarray = np.zeros((0, prepared.n_frames))
+        self._lower: np.ndarray = np.zeros(0)
+        self._order: np.ndarray = np.zeros(0, dtype=np.int64)
+        if rows.size and not self._direct and self._clips is not None:
+            self._bounds = self._clips.frame_bounds(prepared, rows, options)
+            n = prepared.n_frames
+            if options.norm == "query":
+                scale = np.full(rows.size, float(n))
+            elif options.norm == "sum":
+                scale = n + engine.lengths[rows].astype(np.float64)
+            else:
+                scale = np.ones(rows.size)
+            self._lower = self._bounds.sum(axis=1) / scale
+            self._order = np.argsort(self._lower, kind="stable")
+        self.done = rows.size == 0
+
+    def _threshold(self, threshold: float) -> float:
+        if len(self.best) >= self.top:
+            return min(threshold, self.best[self.top - 1].score)
+        return threshold
+
+    def _keep(
+        self, costs: np.ndarray, starts: np.ndarray, ends: np.ndarray, rows: np.ndarray
+    ) -> None:
+        e = self.engine
+        for c, s, end, row in zip(costs, starts, ends, rows, strict=True):
+            if np.isfinite(c):
+                self.stats.completed += 1
+                self.best.append(Match(int(e.ids[row]), float(c), int(s), int(end), e.trials[row]))
+            else:
+                self.stats.abandoned += 1
+        self.best = merge_top([self.best], self.top)
+
+    def advance(self, threshold: float = np.inf, until_full: bool = False) -> list[Match]:
+        """Visit candidates and return the best matches found.
+
+        Parameters
+        ----------
+        threshold : float
+            A score that ``top`` matches elsewhere already reach: candidates that cannot
+            reach it are pruned (matches scoring above it may be missing from the result).
+        until_full : bool
+            Stop as soon as ``top`` matches are held (or every candidate is visited).
+
+        Returns
+        -------
+        list of Match
+            Best first, at most ``top``; exact (equal to comparing every candidate in full)
+            for every match scoring at most ``threshold`` once :attr:`done`.
+        """
+        clips = self._clips
+        if self.done or clips is None:
+            return list(self.best)
+        if self._direct:
+            costs, starts, ends = clips.dtw_many(self.prepared, self.rows, self.options, threshold)
+            self._keep(costs, starts, ends, self.rows)
+            self.done = True
+            return list(self.best)
+        order, lower = self._order, self._lower
+        while self._pos < order.size:
+            if until_full and len(self.best) >= self.top:
+                return list(self.best)
+            limit = self._threshold(threshold)
+            if lower[order[self._pos]] > limit:
+                self.stats.pruned_by_bound += int(order.size - self._pos)
+                self._pos = int(order.size)
                 break
-            take = order[pos : pos + chunk]
-            within = lower[take] <= threshold
-            stats.pruned_by_bound += int(take.size - within.sum())
+            take = order[self._pos : self._pos + self._chunk]
+            within = lower[take] <= limit
+            self.stats.pruned_by_bound += int(take.size - within.sum())
             # in database order: the batch's clips are read forward through memory
             take = np.sort(take[within])
-            pos += chunk
-            chunk = min(chunk * 2, MAX_CHUNK)
+            self._pos += self._chunk
+            self._chunk = min(self._chunk * 2, MAX_CHUNK)
             costs, starts, ends = clips.dtw_many(
-                prepared, rows[take], options, threshold, bounds[take]
+                self.prepared, self.rows[take], self.options, limit, self._bounds[take]
             )
-            for c, s, e, row in zip(costs, starts, ends, rows[take], strict=True):
-                if np.isfinite(c):
-                    stats.completed += 1
-                    best.append(
-                        Match(int(self.ids[row]), float(c), int(s), int(e), self.trials[row])
-                    )
-                else:
-                    stats.abandoned += 1
-            best = merge_top([best], top)
-        return best
+            self._keep(costs, starts, ends, self.rows[take])
+        self.done = True
+        return list(self.best)
 
 
 def search_sharded(
