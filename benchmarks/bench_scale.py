@@ -102,6 +102,9 @@ def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
     """The size's whole and sharded databases; a line on what building them cost."""
     data = resolve_data_dir()
     whole, sharded = root / f"{size}.db", root / f"{size}.shards"
+    if whole.exists() and sharded.exists():  # --keep of an earlier run
+        db = MotionDb(whole)
+        return whole, sharded, f"{size}: {db.total_frames:,} frames, kept from an earlier run"
     if size == "real":
         sources = [
             data / "cmu" / "bvh",
@@ -274,13 +277,22 @@ def on_cluster(
                     m.merge[mode].append(report.index_seconds + report.merge_seconds)
                     m.shard[mode].append(sum(report.shard_seconds.values()) / n_shards)
                     m.rounds[mode].append(report.rounds)
-                    if n_workers == 1:
-                        busy = sum(report.shard_seconds.values())
-                        client_side = report.index_seconds + report.merge_seconds
-                        overheads.append((report.seconds - busy - client_side) / report.rounds)
+            # the bare Dask round trip: a no-op task to each worker, gathered
+            workers = sorted(client.scheduler_info()["workers"])
+            for _ in range(20):
+                start = time.perf_counter()
+                futures = [
+                    client.submit(_noop, k, workers=[w], pure=False) for k, w in enumerate(workers)
+                ]
+                client.gather(futures)
+                overheads.append(time.perf_counter() - start)
     finally:
         cluster.close()
-    return m, statistics.median(overheads) if overheads else 0.0
+    return m, statistics.median(overheads)
+
+
+def _noop(value: int) -> int:
+    return value
 
 
 def merge_cost(n_lists: int, repeats: int = 200) -> float:
@@ -305,16 +317,20 @@ def merge_cost(n_lists: int, repeats: int = 200) -> float:
 def model(size: str, frames: int, one: Measured, two: Measured, rt: float) -> None:
     """Latency for 8, 32 and 128 workers from the measured per-shard time and merge cost."""
     print(
-        f"  model for {size} ({frames:,} frames), from the measured per-shard times of the "
-        f"2-worker run, a Dask round trip of {rt * 1e3:.1f} ms per round (measured with 1 "
-        "worker: latency minus shard and client time) and merge_top timed on W lists:"
+        f"  model for {size} ({frames:,} frames), from the measured per-shard times and client "
+        f"time of the 2-worker run, its bare Dask round trip ({rt * 1e3:.1f} ms, no-op tasks) "
+        "and merge_top timed on W lists:"
     )
     print(
         "    assumes: one shard per worker, frames split evenly; a query's total shard work "
         "stays what it was measured (the shared threshold keeps pruning as on one machine, "
-        "so work is divided, not repeated); two rounds; a worker per core (no sharing); the "
-        "client's index over all motions stays as measured (it grows with motions, not "
+        "so work is divided, not repeated); as many rounds as measured; a worker per core "
+        "(no sharing); the client's index over all motions stays as measured (it grows "
+        "with motions, not "
         "workers); the network moves the measured bytes per shard in well under a round trip."
+    )
+    print(
+        f"    2 workers measured: client {statistics.median(two.merge['continuous']) * 1e3:.1f} ms"
     )
     print(
         f"    {'workers':>7s} {'frames/worker':>14s} "
@@ -328,7 +344,8 @@ def model(size: str, frames: int, one: Measured, two: Measured, rt: float) -> No
         for mode in MODES:
             total_work = statistics.median(two.shard[mode]) * n_shards
             client = statistics.median(two.merge[mode])
-            latency = client + merge + 2 * rt + total_work / workers
+            rounds = statistics.mean(two.rounds[mode])
+            latency = client + merge + rounds * rt + total_work / workers
             cells.append(f"{latency * 1e3:16.1f}")
         per_shard_bytes = statistics.mean(two.bytes["continuous"]) / n_shards
         print(
@@ -369,9 +386,9 @@ def main(argv: list[str] | None = None) -> None:
             del db
             one, expected = one_process(whole, sharded, qs, size)
             cfg = [one]
-            w1, rt = on_cluster(sharded, 1, qs, expected)
+            w1, _ = on_cluster(sharded, 1, qs, expected)
             cfg.append(w1)
-            w2, _ = on_cluster(sharded, 2, qs, expected)
+            w2, rt = on_cluster(sharded, 2, qs, expected)
             cfg.append(w2)
             n_shards = len(ShardedDb(sharded).shards)
             print(
