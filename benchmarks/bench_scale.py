@@ -95,7 +95,7 @@ def _run_measured(args: list[str]) -> tuple[float, float]:
 
 
 def _puppetcap(*args: str) -> list[str]:
-    return ["nice", sys.executable, "-m", "puppetcap", *args]
+    return [sys.executable, "-m", "puppetcap", *args]
 
 
 def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
