@@ -239,3 +239,33 @@ def test_shards_stay_balanced_and_checked(
 def test_balanced_assignment_known_answer() -> None:
     groups = balanced_assignment([10, 9, 8, 1, 1, 1], 2)
     assert groups == [[0, 3, 4, 5], [1, 2]]
+
+
+def test_cluster_local_command_serves_a_search(
+    sharded_path: Path, data_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "puppetcap", "cluster", "local", "-n", "1", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert "Dask cluster at tcp://" in line, line
+        address = line.split(" at ")[1].split()[0]
+        motion = data_dir / "cmu" / "bvh" / "10_04.bvh"
+        args = ["search", str(motion), "--db", str(sharded_path), "--mode", "continuous"]
+        args += ["--frames", "0:120", "--json"]
+        assert main([*args, "--cluster", address, "--timeout", "120"]) == 0
+        on_cluster = json.loads(capsys.readouterr().out)
+        assert main(args) == 0
+        assert json.loads(capsys.readouterr().out) == on_cluster
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(60)
+    assert proc.returncode == 130
