@@ -52,12 +52,12 @@ from pathlib import Path
 import numpy as np
 import psutil
 
+from puppetcap.evaluation.retrieval import synthesise_input
 from puppetcap.motiondb.shards import ShardedDb
 from puppetcap.motiondb.storage import MotionDb
 from puppetcap.paths import resolve_data_dir
 from puppetcap.retrieval import distributed
 from puppetcap.retrieval.distributed import QueryReport, ShardedSearch
-from puppetcap.retrieval.evaluate import synthesise_input
 from puppetcap.retrieval.search import (
     DEFAULT_VARIANT,
     VARIANTS,

@@ -23,9 +23,9 @@ from distributed import Client, LocalCluster
 
 from puppetcap.cli import main
 from puppetcap.motiondb.build import BuildReport
+from puppetcap.motiondb.errors import ShardError
 from puppetcap.motiondb.shards import (
     ShardedDb,
-    ShardError,
     balanced_assignment,
     rebalance,
     remove_from_shards,
@@ -33,7 +33,8 @@ from puppetcap.motiondb.shards import (
     verify_shard,
 )
 from puppetcap.motiondb.storage import MotionDb
-from puppetcap.retrieval.distributed import QueryReport, ShardedSearch, ShardedSearchError
+from puppetcap.retrieval.distributed import QueryReport, ShardedSearch
+from puppetcap.retrieval.errors import ShardedSearchError
 from puppetcap.retrieval.query import keyframe_indices
 from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS, Query, SearchEngine
 

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from puppetcap.errors import PuppetcapError
+from puppetcap.motiondb.errors import LabelError
 
 #: (class, keywords) in priority order. A keyword matches at the start of a word.
 CLASS_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -53,7 +53,7 @@ _SIDED_TURN = re.compile(r"^walk-turn-(?P<side>left|right)$")
 
 
 def sided_class(content: str) -> str | None:
-    """The class of a Bandai content that names a side (module docstring), else None."""
+    """Return the class of a Bandai content that names a side (module docstring), or None."""
     hands = _SIDED_HANDS.match(content)
     if hands:
         return f"{hands['verb']}-{hands['side']}"
@@ -61,12 +61,8 @@ def sided_class(content: str) -> str | None:
     return f"turn-{turn['side']}" if turn else None
 
 
-class LabelError(PuppetcapError, ValueError):
-    """A labels CSV that cannot be read."""
-
-
 def classify(description: str) -> str:
-    """The coarse class of a description (see :data:`CLASS_RULES`)."""
+    """Return the coarse class of a description (see :data:`CLASS_RULES`)."""
     text = description.lower()
     for label, keywords in CLASS_RULES:
         for word in keywords:

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from puppetcap.motiondb.storage import MotionDb, MotionDbError, NewMotion, write_db
+from puppetcap.motiondb.errors import MotionDbError
+from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.rig import load_rig
 from puppetcap.rig.model import Rig
 
@@ -95,7 +96,7 @@ def mirror_angles(rig: Rig, angles: np.ndarray) -> np.ndarray:
 
 
 def retime(angles: np.ndarray, speed: float, warp: float) -> np.ndarray:
-    """The motion re-timed by ``speed`` and time-warped by ``warp`` (module docstring).
+    """Re-time a motion by ``speed`` and time-warp it by ``warp`` (module docstring).
 
     Parameters
     ----------
@@ -127,7 +128,7 @@ def _swap_sides(text: str) -> str:
 
 
 def draw_transform(rng: np.random.Generator, copy: int) -> Transform:
-    """The transformation of copy number ``copy`` (mirrored every other copy)."""
+    """Draw the transformation of copy number ``copy`` (mirrored every other copy)."""
     while True:
         speed = float(np.exp(rng.uniform(np.log(SPEED_RANGE[0]), np.log(SPEED_RANGE[1]))))
         if abs(speed - 1.0) >= MIN_SPEED_CHANGE:
@@ -138,8 +139,11 @@ def draw_transform(rng: np.random.Generator, copy: int) -> Transform:
 def grown_motions(
     db: MotionDb, target_frames: int, seed: int = 0, progress: Callable[[int], None] | None = None
 ) -> Iterator[NewMotion]:
-    """Motions of a grown database: the source's own, then transformed copies, in rounds
-    over the source clips, until ``target_frames`` frames (the last copy may pass it)."""
+    """Yield the motions of a grown database until it holds ``target_frames`` frames.
+
+    The source's own motions come first, then transformed copies in rounds over the source
+    clips (the last copy may pass ``target_frames``).
+    """
     rig = load_rig(db.rig)
     rng = np.random.default_rng(seed)
     total = 0

@@ -60,13 +60,13 @@ from puppetcap.motiondb.build import (
     default_cmu_index,
 )
 from puppetcap.motiondb.classes import read_labels_csv
+from puppetcap.motiondb.errors import MotionDbError, ShardError
 from puppetcap.motiondb.storage import (
     CURRENT_LINK,
     FORMAT_VERSION,
     FRAMES_FILE,
     META_FILE,
     MotionDb,
-    MotionDbError,
     MotionRecord,
     NewMotion,
     _new_generation,
@@ -81,10 +81,6 @@ MANIFEST_FORMAT = "puppetcap-sharded-motion-db"
 MANIFEST_VERSION = 1
 #: Files of a shard's generation covered by the manifest's checksums.
 CHECKED_FILES = (META_FILE, FRAMES_FILE)
-
-
-class ShardError(MotionDbError):
-    """A sharded database whose manifest or one of whose shards is missing or damaged."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +117,7 @@ class Manifest:
     shards: tuple[ShardInfo, ...]
 
     def to_dict(self) -> dict[str, object]:
-        """The JSON form."""
+        """Return the JSON form."""
         return {
             "format": MANIFEST_FORMAT,
             "version": MANIFEST_VERSION,
@@ -207,7 +203,7 @@ def write_manifest(path: str | Path, manifest: Manifest) -> None:
 
 
 def shard_info(root: Path, name: str) -> ShardInfo:
-    """The manifest entry of a shard as it is on disk now (sizes, generation, checksums)."""
+    """Return a shard's manifest entry as it is on disk now (sizes, generation, checksums)."""
     db = MotionDb(root / name)
     gen = (root / name / CURRENT_LINK).resolve()
     return ShardInfo(
@@ -280,7 +276,7 @@ def len_joint_columns(gen: Path) -> int:
 
 
 def open_shard(root: str | Path, info: ShardInfo, verify: bool = True) -> MotionDb:
-    """A shard as a :class:`MotionDb` (memory-mapped), checked against the manifest first."""
+    """Open a shard as a :class:`MotionDb` (memory-mapped), checked against the manifest."""
     verify_shard(root, info, checksums=verify)
     try:
         return MotionDb(Path(root) / info.name)
@@ -324,7 +320,7 @@ class ShardedDb:
         return sum(s.frames for s in self.shards)
 
     def summary(self) -> dict[str, object]:
-        """Counts per class and per shard, for ``db info``."""
+        """Return counts per class and per shard, for ``db info``."""
         catalog = self.catalog()
         classes: dict[str, int] = {}
         for r in catalog.records:
@@ -477,7 +473,7 @@ def _write_shard(path: Path, entries: Iterable[_Entry], manifest_base: Manifest)
 
 
 def balanced_assignment(lengths: Sequence[int], n_shards: int) -> list[list[int]]:
-    """Indices of ``lengths`` per shard: longest first, each to the lightest shard.
+    """Assign indices of ``lengths`` to shards: longest first, each to the lightest shard.
 
     Within a shard the indices are in increasing order. The heaviest and the lightest
     shard then differ by at most the longest length.
@@ -640,8 +636,11 @@ def remove_from_shards(path: str | Path, motion_ids: Iterable[int]) -> list[Moti
 
 
 def rebalance(path: str | Path) -> int:
-    """Move motions from the heaviest shard to the lightest while they differ by more
-    than the longest motion; returns the number of motions moved."""
+    """Move motions from the heaviest shard to the lightest while needed; return how many.
+
+    Motions move while the heaviest and the lightest shard differ by more than the longest
+    motion (each move narrows the gap).
+    """
     root = Path(path)
     sharded = ShardedDb(root)
     catalog = sharded.catalog()

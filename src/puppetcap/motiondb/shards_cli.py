@@ -1,5 +1,7 @@
-"""Handlers of ``db shard``, ``db grow`` and of ``db info`` on a sharded database
-(registered in :mod:`puppetcap.motiondb.cli`)."""
+"""Handlers of ``db shard``, ``db grow`` and ``db info`` of a sharded database.
+
+They are registered in :mod:`puppetcap.motiondb.cli`.
+"""
 
 from __future__ import annotations
 
@@ -13,8 +15,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from puppetcap.motiondb.errors import ShardError
 from puppetcap.motiondb.grow import grow_database
-from puppetcap.motiondb.shards import ShardedDb, ShardError, shard_database, verify_shard
+from puppetcap.motiondb.shards import ShardedDb, shard_database, verify_shard
 
 
 def run_shard(args: argparse.Namespace) -> int:

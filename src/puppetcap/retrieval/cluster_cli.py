@@ -15,12 +15,12 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from puppetcap.retrieval.variants import RetrievalError
+from puppetcap.retrieval.errors import RetrievalError
 
 if TYPE_CHECKING:
     from distributed import Client
 
-    from puppetcap.cli import CommandGroups
+    from puppetcap.commands import CommandGroups
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
@@ -80,7 +80,7 @@ def run_local(args: argparse.Namespace) -> int:
 
 
 def connect(address: str, timeout: float) -> Client:
-    """A client of the scheduler at ``address``, or a one-line error naming it."""
+    """Connect to the scheduler at ``address``, or fail with one line naming it."""
     from distributed import Client
 
     try:

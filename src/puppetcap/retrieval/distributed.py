@@ -50,12 +50,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from puppetcap.motiondb.shards import ShardedDb, ShardError, ShardInfo, open_shard
+from puppetcap.motiondb.errors import ShardError
+from puppetcap.motiondb.shards import ShardedDb, ShardInfo, open_shard
+from puppetcap.retrieval.errors import RetrievalError, ShardedSearchError
 from puppetcap.retrieval.search import (
     BoundedSearch,
     Match,
     Query,
-    RetrievalError,
     SearchEngine,
     SearchStats,
     Variant,
@@ -71,10 +72,6 @@ DEFAULT_TIMEOUT = 60.0
 THRESHOLD_SLACK = 1e-9
 #: Searches in progress kept per worker process between the two rounds.
 MAX_PENDING = 256
-
-
-class ShardedSearchError(RetrievalError):
-    """A sharded search that could not complete: a shard missing, corrupt, lost or late."""
 
 
 @dataclass(frozen=True)
@@ -195,7 +192,7 @@ def _worker_name() -> str:
 
 
 def shard_engine(root: str, shard: ShardInfo) -> tuple[SearchEngine, float]:
-    """The shard's engine in this process (opened, verified and kept on first use).
+    """Return the shard's engine in this process (opened, verified and kept on first use).
 
     Returns
     -------
@@ -331,7 +328,7 @@ class ShardedSearch:
         return self.sharded
 
     def _placement(self) -> list[str | None]:
-        """The worker each shard prefers (round-robin over the sorted worker addresses)."""
+        """Return the worker each shard prefers (round-robin over sorted worker addresses)."""
         if self.client is None:
             return [None] * len(self.sharded.shards)
         workers = sorted(self.client.scheduler_info()["workers"])
@@ -365,7 +362,7 @@ class ShardedSearch:
         exclude: frozenset[int] | set[int] = frozenset(),
         report: QueryReport | None = None,
     ) -> list[Match]:
-        """The ``top`` best motions over all shards: the single-machine ranking.
+        """Return the ``top`` best motions over all shards: the single-machine ranking.
 
         Parameters are those of :meth:`SearchEngine.search`; ``report`` is filled with what
         the query cost.

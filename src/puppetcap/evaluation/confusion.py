@@ -1,5 +1,4 @@
-"""Which classes retrieval confuses, with left/right swaps counted apart (``eval retrieval
---confusion``).
+"""Which classes retrieval confuses, left/right swaps apart (``eval retrieval --confusion``).
 
 A class names a side when it ends in ``-left``, ``-right`` or ``-both`` (the Bandai
 dataset-2 classes ``raise-left``, ``wave-right``, ``turn-left``, ...:
@@ -15,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from puppetcap.retrieval.evaluate import EvalRow
+from puppetcap.evaluation.retrieval import EvalRow
 
 SIDES = ("left", "right", "both")
 
@@ -53,7 +52,7 @@ class SideConfusion:
 
 
 def side_confusions(rows: Iterable[EvalRow]) -> list[SideConfusion]:
-    """The sided classes' top-1 outcomes, from ``evaluate``'s rows (their ``top1_classes``)."""
+    """Return the sided classes' top-1 outcomes from ``evaluate``'s rows (``top1_classes``)."""
     out = []
     for r in rows:
         base, side = split_side(r.label)
