@@ -314,11 +314,11 @@ def merge_cost(n_lists: int, repeats: int = 200) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def model(size: str, frames: int, one: Measured, two: Measured, rt: float) -> None:
+def model(size: str, frames: int, two: Measured, rt: float) -> None:
     """Latency for 8, 32 and 128 workers from the measured per-shard time and merge cost."""
     print(
         f"  model for {size} ({frames:,} frames), from the measured per-shard times and client "
-        f"time of the 2-worker run, its bare Dask round trip ({rt * 1e3:.1f} ms, no-op tasks) "
+        f"time of the {two.name} run, its bare Dask round trip ({rt * 1e3:.1f} ms, no-op tasks) "
         "and merge_top timed on W lists:"
     )
     print(
@@ -362,18 +362,23 @@ def main(argv: list[str] | None = None) -> None:
         "--queries", type=int, default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES", "8"))
     )
     parser.add_argument("--keep", type=Path, default=None, help="keep the databases here")
+    parser.add_argument(
+        "--workers", default="1,2", help="cluster sizes to measure beside one process"
+    )
     args = parser.parse_args([] if argv is None else argv)
     sizes = [s.strip() for s in args.sizes.split(",") if s.strip()]
     unknown = [s for s in sizes if s not in SIZES]
     if unknown:
         raise SystemExit(f"--sizes: one of {', '.join(SIZES)} expected, got {unknown}")
-    if any(s != "real" for s in sizes) and "real" not in sizes:
-        sizes.insert(0, "real")
     root = args.keep if args.keep is not None else Path(tempfile.mkdtemp(prefix="bench-scale-"))
     root.mkdir(parents=True, exist_ok=True)
+    grown_missing = [s for s in sizes if s != "real" and not (root / f"{s}.shards").exists()]
+    if grown_missing and "real" not in sizes:
+        sizes.insert(0, "real")
+    worker_counts = [int(w) for w in args.workers.split(",") if w.strip()]
     memory = psutil.virtual_memory().total / 2**30
     print(f"machine: {psutil.cpu_count()} cores, {memory:.0f} GiB; load {os.getloadavg()[0]:.1f}")
-    real_whole: Path | None = None
+    real_whole: Path | None = root / "real.db" if (root / "real.db").exists() else None
     try:
         for size in sizes:
             whole, sharded, line = build(size, root, real_whole)
@@ -386,10 +391,11 @@ def main(argv: list[str] | None = None) -> None:
             del db
             one, expected = one_process(whole, sharded, qs, size)
             cfg = [one]
-            w1, _ = on_cluster(sharded, 1, qs, expected)
-            cfg.append(w1)
-            w2, rt = on_cluster(sharded, 2, qs, expected)
-            cfg.append(w2)
+            rt = 0.0
+            for n_workers in worker_counts:
+                measured, rt = on_cluster(sharded, n_workers, qs, expected)
+                cfg.append(measured)
+            w2 = cfg[-1]
             n_shards = len(ShardedDb(sharded).shards)
             print(
                 f"  {n_shards} shards; prepared (open, features) in "
@@ -406,7 +412,7 @@ def main(argv: list[str] | None = None) -> None:
                 for mode in MODES
             ]
             print(
-                "    ratios: 2 workers / one process median "
+                f"    ratios: {w2.name} / one process median "
                 + ", ".join(f"{mode} {r:.2f}x" for mode, r in zip(MODES, ratios, strict=True))
                 + "; every ranked list identical to one process"
             )
@@ -416,7 +422,7 @@ def main(argv: list[str] | None = None) -> None:
                     "process (ShardedSearch without a cluster; the whole database's features "
                     "would need about 20 GB while they are computed)"
                 )
-            model(size, frames, w1, w2, rt)
+            model(size, frames, w2, rt)
             if size != "real" and args.keep is None:
                 shutil.rmtree(whole, ignore_errors=True)
                 shutil.rmtree(sharded, ignore_errors=True)

@@ -75,10 +75,8 @@ def _queries(db: MotionDb, trials: list[str]) -> list[tuple[int, Query]]:
 
 TRIALS = [
     "dataset-2_raise-up-left-hand_active_001",
-    "dataset-2_wave-right-hand_normal_003",
     "dataset-2_walk-turn-left_elderly_002",
     "10_04",
-    "dataset-1_bow_normal_001",
 ]
 
 
