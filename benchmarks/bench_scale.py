@@ -71,6 +71,9 @@ SIZES = {"real": 0, "cmu": 1_000_000, "10m": 10_000_000}
 MODES = ("keyframe", "continuous")
 VARIANT = VARIANTS[DEFAULT_VARIANT]
 TOP = 5
+#: Seconds a cluster may take to open its shards and compute their features (10M frames
+#: on a loaded machine take many minutes).
+WARM_TIMEOUT = 4 * 3600.0
 
 
 def _run_measured(args: list[str]) -> tuple[float, float]:
@@ -258,7 +261,7 @@ def on_cluster(
     overheads = []
     try:
         with Client(cluster, set_as_default=False) as client:
-            search = ShardedSearch(sharded, client, timeout=600)
+            search = ShardedSearch(sharded, client, timeout=WARM_TIMEOUT)
             start = time.perf_counter()
             search.warm()
             m.prepare_s = time.perf_counter() - start
@@ -391,10 +394,14 @@ def main(argv: list[str] | None = None) -> None:
             del db
             one, expected = one_process(whole, sharded, qs, size)
             cfg = [one]
+            for mode in MODES:  # each configuration is printed as soon as it is measured
+                print(one.line(mode), flush=True)
             rt = 0.0
             for n_workers in worker_counts:
                 measured, rt = on_cluster(sharded, n_workers, qs, expected)
                 cfg.append(measured)
+                for mode in MODES:
+                    print(measured.line(mode), flush=True)
             w2 = cfg[-1]
             n_shards = len(ShardedDb(sharded).shards)
             print(
@@ -404,6 +411,7 @@ def main(argv: list[str] | None = None) -> None:
                 + ", ".join(f"{c.name} {c.memory_mb:.0f} MB" for c in cfg)
                 + f" ({one.memory_mb * 1e6 / frames:.0f} bytes per frame in one process)"
             )
+            print("  by mode:")
             for mode in MODES:
                 for c in cfg:
                     print(c.line(mode))
