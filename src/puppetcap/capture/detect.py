@@ -11,10 +11,9 @@ The edge fit is one numba-compiled kernel for all markers of an image (bilinear 
 profile smoothing and peak search, robust line fits and intersections, no per-edge
 Python). It gives the corners of the NumPy formulation it replaced (one ``cv2.remap``,
 SciPy smoothing and ``np.linalg`` per edge, kept in ``tests/test_corner_refine.py`` as the
-reference) within 1e-6 px on the shared photos, at 0.02-0.1 ms per marker instead of
-3-12 ms (``benchmarks/bench_tracking.py``: 0.05-0.06 ms per marker on 640x480 studio
-frames, 0.08-0.09 ms at 1280x720). The kernel is compiled on first use and cached on disk
-(``cache=True``; about 10 s once, then about 0.5 s to load per process).
+reference) within 1e-6 px on the shared photos, many times faster (figures in
+``docs/measurements.md``). The kernel is compiled on first use and cached on disk
+(``cache=True``).
 
 Image coordinates: OpenCV's (pixel centres at integers). Corner order: ArUco's, the
 marker image's top-left, top-right, bottom-right, bottom-left. See :mod:`puppetcap.capture`.

@@ -10,22 +10,15 @@ not found in its crop, so markers that appear are picked up within ``redetect_ev
 frames and lost ones are searched for immediately. When a whole-frame search misses some
 of the rig's markers, it is repeated once on the frame with its lighting divided out
 (:func:`illumination_normalised`): a hard shadow edge across a marker makes OpenCV misread
-its bits, and on the virtual studio's key poses of walk, kick and throw this second look
-finds 97.4 % of the visible markers instead of 93.0 %.
+its bits (measured in ``docs/measurements.md``).
 
 Corners found either way are refined at full resolution by line fits to each marker's
 four outer edges, all markers of the frame in one compiled call
 (:func:`puppetcap.capture.detect.refine_corners_by_edges_batch`, two passes). This
 replaced ``cv2.cornerSubPix`` (still available as ``corner_refinement="subpix"``), whose
 windows pick up neighbouring structure on markers seen nearly face-on (the pelvis of a
-puppet facing the camera) and turned them 10-17 degrees. Measured on ``puppetcap eval
-tracking`` (walk, kick, throw; 60 frames each), joint-angle error median / p95, degrees:
-1.27 / 8.5 with edges vs 2.41 / 17.3 with ``cornerSubPix`` (observed joints 1.21 / 6.3 vs
-2.21 / 11.1); with 2 hidden markers 1.29 / 10.1 vs 2.59 / 20.5; detection rates unchanged.
-Edges alone also beat ``cornerSubPix`` followed by edges (1.30 / 8.5). The cost is
-0.05-0.06 ms per marker at 640x480 (0.08-0.09 ms at 1280x720) against 0.02 ms for
-``cornerSubPix``: the detection stage takes 0.4-0.7 ms more per frame at 640x480, about
-1 ms more at 1280x720 (``benchmarks/bench_tracking.py``).
+puppet facing the camera) and turned them 10-17 degrees; the comparison and its cost are in
+``docs/measurements.md``.
 
 Each detected marker gets both IPPE poses, all markers of a frame in one vectorised call
 (:func:`puppetcap.capture.ippe.marker_pose_candidates_batch`). The choice between them is
@@ -40,10 +33,7 @@ squared, noise-scaled terms:
 - temporal consistency: the rotation from the marker's own chosen pose in the previous
   frame (if it was seen there), at :data:`TEMPORAL_SIGMA_RAD`.
 
-(Two other terms were tried on ``puppetcap eval tracking`` and made the choice worse:
-the rotation from the pose stage's previous segment pose, which also covers inferred and
-predicted segments and locks in wrong choices, and hinge joints turning about their
-axis, which is swamped by the markers' rotation noise.)
+(Two other terms were tried and made the choice worse: ``docs/measurements.md``.)
 
 Continuous input may be smoothed with a One Euro filter per marker
 (:class:`puppetcap.capture.filters.PoseFilterBank`).

@@ -13,9 +13,8 @@ frames where the joint is known; each run of consecutive known frames is smoothe
 own, and unknown joints stay unknown (nothing is filled in). The result is turned back into
 the rig's angle layout (:func:`puppetcap.rig.kinematics.joint_angles_from_rotations`).
 
-Measured on continuous puppet input through the virtual studio (``docs/retrieval.md``):
-walk retrieval top-1 rose from 70 to 81-84 %; key poses are single frames and are not
-smoothed.
+Key poses are single frames and are not smoothed. What it changed on retrieval through
+the virtual studio is in ``docs/retrieval.md``.
 
 Conventions: angles (n_frames, n_segments, 3), radians, the rig's layout (Euler YXZ,
 hinges ``(angle, 0, 0)``), NaN where unknown; times in seconds.

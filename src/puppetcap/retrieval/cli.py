@@ -1,14 +1,9 @@
-"""Commands ``puppetcap search`` and ``puppetcap eval retrieval``.
+"""Command ``puppetcap search`` (``eval retrieval`` is in :mod:`puppetcap.evaluation.cli`).
 
 ``search QUERY --db DB [--top K] [--mode keyframe|continuous] [--joints auto|LIST]
 [--variant NAME] [--keyframes N | --frames A:B] [--json] [--plot OUT.png]``: QUERY is a track
 file (``.json``) or a BVH/AMC file. JSON output:
 ``[{"rank", "motion_id", "description", "class", "score", "frames": [start, end]}]``.
-
-``eval retrieval --db DB [--classes walk,kick,throw] [--mode M] [--occlude 0|2]
-[--via direct|studio] [--seed N] [--variant NAMES] [--repeats R] [--json] [--plot OUT.png]``:
-leave-one-out accuracy (:mod:`puppetcap.evaluation.retrieval`); without ``--mode`` or
-``--occlude`` both modes and both 0 and 2 hidden markers are measured.
 """
 
 from __future__ import annotations
