@@ -143,6 +143,11 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     )
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
+    ev.add_argument(
+        "--confusion",
+        action="store_true",
+        help="also show which classes came first, left/right swaps counted apart",
+    )
 
 
 def _check_plot(path: Path | None) -> None:
@@ -446,7 +451,58 @@ def run_eval(args: argparse.Namespace) -> int:
     console.print(table)
     if len(classes) > 1:
         console.print(_summary_table(rows))
+    if args.confusion:
+        for t in _confusion_tables(rows):
+            console.print(t)
     return 0
+
+
+def _confusion_tables(rows: list[EvalRow]) -> list[Table]:
+    """Return the top-1 classes per query class, and the sided classes' swaps apart."""
+    from puppetcap.evaluation.confusion import side_confusions
+
+    confusion = Table(
+        "variant", "class", "mode", "hidden", "n", "top-1 classes (count)", title="top-1 confusion"
+    )
+    for r in rows:
+        firsts = sorted(r.top1_classes.items(), key=lambda kv: (-kv[1], kv[0]))
+        confusion.add_row(
+            r.variant,
+            r.label,
+            r.mode,
+            str(r.occlude),
+            str(r.n),
+            ", ".join(f"{c} {n}" for c, n in firsts),
+        )
+    tables = [confusion]
+    sided = side_confusions(rows)
+    if sided:
+        sides = Table(
+            "variant",
+            "class",
+            "mode",
+            "hidden",
+            "n",
+            "right class",
+            "left/right swapped",
+            "one/both arms",
+            "other",
+            title="sided classes: top-1 outcomes (left/right confusions apart)",
+        )
+        for c in sided:
+            sides.add_row(
+                c.variant,
+                c.label,
+                c.mode,
+                str(c.occlude),
+                str(c.n),
+                f"{c.correct / c.n:.0%}",
+                f"{c.side_swap / c.n:.0%}",
+                f"{c.one_both / c.n:.0%}",
+                f"{c.other / c.n:.0%}",
+            )
+        tables.append(sides)
+    return tables
 
 
 def _summary_table(rows: list[EvalRow]) -> Table:

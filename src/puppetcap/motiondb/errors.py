@@ -15,3 +15,7 @@ class EmptyDatabaseError(MotionDbError):
 
 class LabelError(PuppetcapError, ValueError):
     """A labels CSV that cannot be read."""
+
+
+class ShardError(MotionDbError):
+    """A sharded database whose manifest or one of whose shards is missing or damaged."""

@@ -1,14 +1,11 @@
-"""Commands ``puppetcap search`` and ``puppetcap eval retrieval``.
+"""Command ``puppetcap search`` (``eval retrieval`` is in :mod:`puppetcap.evaluation.cli`).
 
 ``search QUERY --db DB [--top K] [--mode keyframe|continuous] [--joints auto|LIST]
-[--variant NAME] [--keyframes N | --frames A:B] [--json] [--plot OUT.png]``: QUERY is a track
-file (``.json``) or a BVH/AMC file. JSON output:
+[--variant NAME] [--keyframes N | --frames A:B] [--cluster tcp://HOST:8786] [--timeout S]
+[--json] [--plot OUT.png]``: QUERY is a track file (``.json``) or a BVH/AMC file; a sharded
+DB is searched shard by shard, here or (``--cluster``) on a Dask cluster
+(:mod:`puppetcap.retrieval.distributed`), with the same ranking. JSON output:
 ``[{"rank", "motion_id", "description", "class", "score", "frames": [start, end]}]``.
-
-``eval retrieval --db DB [--classes walk,kick,throw] [--mode M] [--occlude 0|2]
-[--via direct|studio] [--seed N] [--variant NAMES] [--repeats R] [--json] [--plot OUT.png]``:
-leave-one-out accuracy (:mod:`puppetcap.evaluation.retrieval`); without ``--mode`` or
-``--occlude`` both modes and both 0 and 2 hidden markers are measured.
 """
 
 from __future__ import annotations
@@ -47,6 +44,10 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     )
     search.set_defaults(handler=run_search)
 
+    from puppetcap.retrieval import cluster_cli
+
+    cluster_cli.register(commands, groups)
+
 
 def _search_arguments(search: argparse.ArgumentParser) -> None:
     from puppetcap.retrieval.variants import DEFAULT_VARIANT, MODES, VARIANTS
@@ -73,6 +74,15 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
         action="store_false",
         help="continuous track files: search the raw track (default: smoothed without lag)",
     )
+    search.add_argument(
+        "--cluster",
+        default=None,
+        metavar="tcp://HOST:8786",
+        help="search a sharded DB on this Dask scheduler (`puppetcap cluster local`)",
+    )
+    search.add_argument(
+        "--timeout", type=float, default=60.0, metavar="S", help="sharded search: give up after S s"
+    )
     search.add_argument("--json", action="store_true")
     search.add_argument(
         "--plot",
@@ -86,7 +96,9 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
 def run_search(args: argparse.Namespace) -> int:
     """``search``."""
     from puppetcap.io_utils import check_output_suffix, prepare_output
+    from puppetcap.motiondb.shards import is_sharded
     from puppetcap.motiondb.storage import MotionDb
+    from puppetcap.retrieval.errors import RetrievalError
     from puppetcap.retrieval.query import load_query, parse_frames
     from puppetcap.retrieval.search import SearchEngine, SearchStats, get_variant
 
@@ -94,14 +106,46 @@ def run_search(args: argparse.Namespace) -> int:
         check_output_suffix(args.plot, (".png",), "a PNG plot")
         prepare_output(args.plot)
     variant = get_variant(args.variant)
-    db = MotionDb(args.db)
-    engine = SearchEngine(db)
+    sharded = is_sharded(args.db)
+    if args.cluster is not None and not sharded:
+        raise RetrievalError(
+            "--cluster needs a sharded database (`puppetcap db shard DB -n N -o DIR`)",
+            path=args.db,
+            token="cluster",
+        )
+    if sharded:
+        from puppetcap.retrieval.distributed import QueryReport, ShardedSearch
+
+        client = None
+        if args.cluster is not None:
+            from puppetcap.retrieval.cluster_cli import connect
+
+            client = connect(args.cluster, args.timeout)
+        distributed = ShardedSearch(args.db, client, timeout=args.timeout)
+        engine = distributed.engine
+        db: MotionDb = distributed.catalog
+    else:
+        db = MotionDb(args.db)
+        engine = SearchEngine(db)
     frames = parse_frames(args.frames) if args.frames is not None else None
     query = load_query(
         args.query, engine.rig, db.fps, args.mode, args.keyframes, frames, smooth=args.smooth
     )
     stats = SearchStats()
-    matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
+    if sharded:
+        report = QueryReport()
+        try:
+            matches = distributed.search(
+                query, variant, args.top, joints=args.joints, report=report
+            )
+        finally:
+            if client is not None:
+                client.close()
+        chosen = engine.joint_selection(query, variant, args.joints)
+        stats.compared_joints = [db.joint_names[j] for j in chosen.nonzero()[0]]
+        stats.candidates, stats.completed = report.candidates, report.completed
+    else:
+        matches = engine.search(query, variant, args.top, joints=args.joints, stats=stats)
     results = []
     for rank, m in enumerate(matches, start=1):
         r = db.record(m.motion_id)

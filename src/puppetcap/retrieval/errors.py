@@ -7,3 +7,7 @@ from puppetcap.errors import PuppetcapError
 
 class RetrievalError(PuppetcapError):
     """A query or search request that cannot be served."""
+
+
+class ShardedSearchError(RetrievalError):
+    """A sharded search that could not complete: a shard missing, corrupt, lost or late."""
