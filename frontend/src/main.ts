@@ -1,0 +1,374 @@
+// The puppetcap studio page: camera -> server (markers, joints, bone rotations) -> character;
+// capture takes, find motions, use them (play, follow timing, export).
+import "./style.css";
+import { api, type SearchResult, type Status, type Take } from "./api";
+import { Capture } from "./capture";
+import { JointsPanel } from "./joints";
+import { LiveLink, type PoseMessage } from "./live";
+import { MarkerOverlay } from "./overlay";
+import { clipFromAnimation, clipFromTake, Player } from "./player";
+import { ResultList, TakeList } from "./library";
+import { CharacterView } from "./viewer";
+
+function byId<T extends HTMLElement>(id: string): T {
+  const node = document.getElementById(id);
+  if (node === null) throw new Error(`page element #${id} missing`);
+  return node as T;
+}
+
+const video = byId<HTMLVideoElement>("camera-video");
+const cameraSelect = byId<HTMLSelectElement>("camera-select");
+const resolutionSelect = byId<HTMLSelectElement>("resolution-select");
+const videoMessage = byId<HTMLElement>("video-message");
+const viewMessage = byId<HTMLElement>("view-message");
+const viewMode = byId<HTMLElement>("view-mode");
+const backLive = byId<HTMLButtonElement>("back-live");
+const followTiming = byId<HTMLInputElement>("follow-timing");
+const ghostToggle = byId<HTMLInputElement>("ghost-toggle");
+const nowPlaying = byId<HTMLElement>("now-playing");
+const exportGlb = byId<HTMLAnchorElement>("export-glb");
+const exportBvh = byId<HTMLAnchorElement>("export-bvh");
+const findButton = byId<HTMLButtonElement>("find-motion");
+const toastEl = byId<HTMLElement>("toast");
+
+let toastTimer = 0;
+function toast(message: string, kind: "info" | "error" = "info"): void {
+  toastEl.textContent = message;
+  toastEl.className = `toast ${kind}`;
+  toastEl.hidden = false;
+  window.clearTimeout(toastTimer);
+  toastTimer = window.setTimeout(() => (toastEl.hidden = true), kind === "error" ? 6000 : 3000);
+}
+
+// ---- state shared with the tests and the benchmark (read-only for them) ----
+interface StudioProbe {
+  status: Status | null;
+  answered: () => number;
+  fps: () => number;
+  latencies: number[];
+  serverTimings: Record<string, number>[];
+  markerCount: number;
+  lastFind: { clickToShownMs: number; serverMs: number } | null;
+  renders: () => number;
+  mode: () => string;
+}
+declare global {
+  interface Window {
+    __studio: StudioProbe;
+  }
+}
+
+const overlay = new MarkerOverlay(byId<HTMLCanvasElement>("overlay"));
+const joints = new JointsPanel(
+  byId<HTMLUListElement>("joint-list"),
+  document.getElementById("puppet-schematic") as unknown as SVGSVGElement,
+);
+const view = new CharacterView(byId<HTMLCanvasElement>("view3d"));
+const player = new Player(
+  view,
+  byId<HTMLInputElement>("timeline"),
+  byId<HTMLButtonElement>("play"),
+  byId<HTMLElement>("frame-label"),
+  byId<HTMLCanvasElement>("contacts"),
+);
+const link = new LiveLink(video);
+const takes = new TakeList(byId<HTMLUListElement>("take-list"));
+const results = new ResultList(byId<HTMLUListElement>("result-list"), byId<HTMLElement>("find-info"));
+const capture = new Capture(link, {
+  keyframe: byId("record-keyframe"),
+  record: byId("record-continuous"),
+  recordLabel: byId("record-label"),
+  done: byId("keyframes-done"),
+  clear: byId("keyframes-clear"),
+  count: byId("keyframe-count"),
+  countdown: byId("countdown"),
+  light: byId("rec-light"),
+  lightTime: byId("rec-time"),
+  name: byId("take-name"),
+  videoWrap: byId("video-wrap"),
+});
+
+let mode: "live" | "take" | "result" = "live";
+let pickedResult: SearchResult | null = null;
+let lastPose: PoseMessage | null = null;
+
+window.__studio = {
+  status: null,
+  answered: () => link.stats.answered,
+  fps: () => link.stats.fps(performance.now()),
+  latencies: link.stats.history,
+  serverTimings: [],
+  markerCount: 0,
+  lastFind: null,
+  renders: () => view.renders,
+  mode: () => mode,
+};
+
+function setMode(next: typeof mode, label?: string): void {
+  mode = next;
+  viewMode.textContent = next === "live" ? "LIVE" : next === "take" ? "TAKE" : "RESULT";
+  viewMode.dataset.mode = next;
+  viewMode.title = label ?? "";
+  backLive.hidden = next === "live";
+  if (next === "live") {
+    player.unload();
+    view.resetPose();
+    if (lastPose) view.applyBones(lastPose.bones);
+    nowPlaying.textContent = pickedResult
+      ? `Picked ${pickedResult.class} ${pickedResult.motion_id}: press play to see it again.`
+      : "Pick a result to play it on the character.";
+  }
+}
+
+// ---- camera ----
+let stream: MediaStream | null = null;
+
+async function startCamera(deviceId?: string): Promise<void> {
+  const [width, height] = resolutionSelect.value.split("x").map(Number);
+  stream?.getTracks().forEach((track) => track.stop());
+  const constraints: MediaStreamConstraints = {
+    audio: false,
+    video: {
+      width: { ideal: width },
+      height: { ideal: height },
+      frameRate: { ideal: 30 },
+      ...(deviceId ? { deviceId: { exact: deviceId } } : {}),
+    },
+  };
+  try {
+    stream = await navigator.mediaDevices.getUserMedia(constraints);
+  } catch (error) {
+    videoMessage.hidden = false;
+    videoMessage.textContent = `No camera: ${error instanceof Error ? error.message : String(error)}`;
+    return;
+  }
+  video.srcObject = stream;
+  await video.play().catch(() => undefined);
+  videoMessage.hidden = true;
+  const settings = stream.getVideoTracks()[0]?.getSettings();
+  const devices = (await navigator.mediaDevices.enumerateDevices()).filter(
+    (d) => d.kind === "videoinput",
+  );
+  cameraSelect.replaceChildren(
+    ...devices.map((device, i) => {
+      const option = document.createElement("option");
+      option.value = device.deviceId;
+      option.textContent = device.label || `camera ${i + 1}`;
+      option.selected = device.deviceId === settings?.deviceId;
+      return option;
+    }),
+  );
+}
+
+cameraSelect.addEventListener("change", () => void startCamera(cameraSelect.value));
+resolutionSelect.addEventListener("change", () => void startCamera(cameraSelect.value || undefined));
+
+// ---- live answers ----
+const markerCountEl = byId<HTMLElement>("marker-count");
+const fpsEl = byId<HTMLElement>("fps");
+const latencyEl = byId<HTMLElement>("latency");
+const trackEl = byId<HTMLElement>("track-ms");
+const linkDot = byId<HTMLElement>("link-dot");
+
+link.onState = (open) => {
+  linkDot.classList.toggle("on", open);
+  linkDot.title = open ? "connected" : "disconnected";
+};
+
+link.onPose = (pose) => {
+  lastPose = pose;
+  window.__studio.markerCount = pose.markers.length;
+  const timings = window.__studio.serverTimings;
+  timings.push(pose.timings_ms);
+  if (timings.length > 100000) timings.splice(0, timings.length - 100000);
+  markerCountEl.textContent = String(pose.markers.length);
+  joints.update(pose.joints);
+  overlay.draw(pose.markers, pose.size, (segment) => joints.stateOf(segment) ?? "observed");
+  if (mode === "live") view.applyBones(pose.bones);
+  capture.serverRecording(pose.recording);
+};
+
+link.onMessage = (message) => {
+  switch (message.type) {
+    case "keyframe_added":
+      capture.keyframeAdded(Number(message.count));
+      break;
+    case "take_saved": {
+      const take = message.take as Take;
+      capture.takeSaved(take.mode);
+      toast(`Saved take “${take.name}”`);
+      takes.refresh(take.id).catch((error: unknown) => toast(String(error), "error"));
+      break;
+    }
+    case "error":
+      toast(String(message.message), "error");
+      break;
+    default:
+      break;
+  }
+};
+
+window.setInterval(() => {
+  const fps = link.stats.fps(performance.now());
+  fpsEl.textContent = fps > 0 ? fps.toFixed(1) : "–";
+  const rtt = link.stats.medianRtt();
+  latencyEl.textContent = rtt === null ? "–" : `${Math.round(rtt)} ms`;
+  const timing = lastPose?.timings_ms;
+  trackEl.textContent = timing?.total !== undefined ? `${timing.total.toFixed(1)} ms` : "–";
+}, 300);
+
+capture.onBeforeCapture = () => {
+  if (mode !== "live") setMode("live");
+};
+capture.onError = (message) => toast(message, "error");
+
+// ---- takes ----
+takes.onError = (message) => toast(message, "error");
+takes.onSelect = (take) => {
+  findButton.disabled = take === null;
+  findButton.title = take ? `search the database with “${take.name}” (F)` : "record a take first";
+};
+takes.onReplay = (take) => {
+  api
+    .take(take.id)
+    .then((detail) => {
+      player.load(clipFromTake(take.name, detail.frames, take.mode === "keyframe"));
+      setMode("take", take.name);
+      nowPlaying.textContent = `Replaying take “${take.name}”`;
+    })
+    .catch((error: unknown) => toast(String(error), "error"));
+};
+
+// ---- find ----
+async function find(): Promise<void> {
+  const take = takes.current();
+  if (take === null) return;
+  const started = performance.now();
+  findButton.disabled = true;
+  results.searching(take);
+  try {
+    const answer = await api.search(take.id, window.__studio.status?.top_k ?? 5);
+    results.show(answer, performance.now() - started);
+    await new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve)));
+    window.__studio.lastFind = {
+      clickToShownMs: performance.now() - started,
+      serverMs: answer.elapsed_ms,
+    };
+  } catch (error) {
+    results.clear(error instanceof Error ? error.message : String(error));
+  } finally {
+    findButton.disabled = takes.current() === null;
+  }
+}
+findButton.addEventListener("click", () => void find());
+
+// ---- use ----
+async function useResult(result: SearchResult, keepPhase = false): Promise<void> {
+  pickedResult = result;
+  const follow = followTiming.checked;
+  nowPlaying.textContent = `Loading ${result.class} ${result.motion_id}…`;
+  try {
+    const animation = await api.animation(result.id, follow);
+    player.load(clipFromAnimation(`${result.class} ${result.motion_id}`, animation), keepPhase);
+    setMode("result", result.motion_id);
+    nowPlaying.textContent = `${result.class} · ${result.motion_id} · frames ${result.frames[0]}–${result.frames[1]}${follow ? " · your timing" : ""}`;
+    nowPlaying.title = result.description;
+  } catch (error) {
+    toast(error instanceof Error ? error.message : String(error), "error");
+    nowPlaying.textContent = "Could not load the motion.";
+    return;
+  }
+  followTiming.disabled = false;
+  for (const [anchor, kind] of [
+    [exportGlb, "glb"],
+    [exportBvh, "bvh"],
+  ] as const) {
+    anchor.href = api.exportUrl(result.id, kind, follow);
+    anchor.download = `${result.motion_id.replace(/[^A-Za-z0-9_.-]+/g, "_")}${follow ? "-timed" : ""}.${kind}`;
+    anchor.classList.remove("disabled");
+    anchor.removeAttribute("aria-disabled");
+  }
+}
+results.onPick = (result) => void useResult(result);
+followTiming.addEventListener("change", () => {
+  if (pickedResult) void useResult(pickedResult, true);
+});
+ghostToggle.addEventListener("change", () => player.setGhost(ghostToggle.checked));
+backLive.addEventListener("click", () => setMode("live"));
+byId<HTMLButtonElement>("play").addEventListener("click", () => {
+  // Play after going back to live replays the picked result.
+  if (!player.active && pickedResult) void useResult(pickedResult);
+});
+for (const anchor of [exportGlb, exportBvh]) {
+  anchor.addEventListener("click", (event) => {
+    if (anchor.classList.contains("disabled")) event.preventDefault();
+  });
+}
+
+// ---- keyboard ----
+function typing(target: EventTarget | null): boolean {
+  const node = target as HTMLElement | null;
+  return !!node && (node.tagName === "INPUT" || node.tagName === "TEXTAREA" || node.isContentEditable);
+}
+document.addEventListener("keydown", (event) => {
+  if (typing(event.target) || event.ctrlKey || event.metaKey || event.altKey) return;
+  if (event.code === "Space") {
+    event.preventDefault();
+    if (!event.repeat) capture.keyframe();
+  } else if (event.key === "r" || event.key === "R") {
+    event.preventDefault();
+    capture.toggleRecord();
+  } else if (event.key === "f" || event.key === "F") {
+    event.preventDefault();
+    void find();
+  } else if (event.key === "Enter" && capture.keyframes > 0) {
+    event.preventDefault();
+    capture.saveKeyframes();
+  } else if (event.key === "p" || event.key === "P") {
+    player.toggle();
+  } else if (event.key === "Escape" && mode !== "live") {
+    setMode("live");
+  }
+});
+document.addEventListener("keyup", (event) => {
+  // a focused button must not also take the Space as a click
+  if (event.code === "Space" && !typing(event.target)) event.preventDefault();
+});
+
+// ---- start ----
+async function start(): Promise<void> {
+  let status: Status;
+  try {
+    status = await api.status();
+  } catch (error) {
+    toast(`Studio server not reachable: ${String(error)}`, "error");
+    window.setTimeout(() => void start(), 2000);
+    return;
+  }
+  window.__studio.status = status;
+  byId("chip-rig").textContent = `rig ${status.rig.name}`;
+  byId("chip-db").textContent = status.db
+    ? `database ${status.db.n_motions} motions · ${(status.db.n_frames / 1000).toFixed(0)}k frames`
+    : "no database";
+  byId("chip-db").title = status.db?.path ?? "no motion database: Find is off";
+  byId("chip-model").textContent = `character ${status.model.name}`;
+  byId("chip-calib").textContent = status.camera_calibrated ? "calibrated camera" : "default camera";
+  joints.build(status.rig.joints, status.rig.segments);
+  results.clear(status.db ? "Record a take, then Find." : "No motion database loaded.");
+  link.connect();
+  const loading = view
+    .load(api.modelUrl)
+    .then(() => {
+      viewMessage.hidden = true;
+    })
+    .catch((error: unknown) => {
+      viewMessage.textContent = `Could not load the character: ${String(error)}`;
+    });
+  await Promise.all([
+    startCamera(),
+    loading,
+    takes.refresh().catch((error: unknown) => toast(String(error), "error")),
+  ]);
+}
+
+void start();
