@@ -29,7 +29,8 @@ by retrieval. JSON, UTF-8, written atomically. Schema (version 1)::
 Also read (as ``puppetcap track`` writes them): a frame index ``"frame"`` instead of
 ``"t"`` (``t = frame / fps``), and ``"joint_angles"`` in the unit named by a top-level
 ``"angle_units"`` (default ``"radians"``) instead of ``"angles_deg"``; other fields
-(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored. Each frame's time must
+(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored, and so are top-level
+fields of other names (the studio keeps a take's name there). Each frame's time must
 come after the one before it.
 
 Camera frame: OpenCV (x right, y down, z forward from the lens). Marker frame: OpenCV
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -289,14 +291,22 @@ def _frame_to_dict(frame: TrackFrame) -> dict[str, Any]:
     return out
 
 
-def write_track(path: str | Path, track: Track) -> None:
-    """Write ``track`` as JSON (atomically); :func:`read_track` reads it back."""
+def write_track(path: str | Path, track: Track, extra: Mapping[str, Any] | None = None) -> None:
+    """Write ``track`` as JSON (atomically); :func:`read_track` reads it back.
+
+    ``extra``: further top-level fields (e.g. the studio's take name), written before
+    ``frames``; :func:`read_track` ignores them. They may not replace the track's own.
+    """
     data: dict[str, Any] = {
         "format": TRACK_FORMAT,
         "version": TRACK_VERSION,
         "rig": track.rig,
         "fps": track.fps,
     }
+    for key, value in (extra or {}).items():
+        if key in data or key in ("camera", "frames", "angle_units"):
+            raise TrackError(f"extra field {key!r} would replace a track field", token=key)
+        data[key] = value
     if track.camera is not None:
         data["camera"] = track.camera
     data["frames"] = [_frame_to_dict(f) for f in track.frames]

@@ -43,7 +43,7 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         metavar="MODEL",
         type=Path,
         required=True,
-        help="target character (.glb, .gltf or .bvh)",
+        help="target character (.glb, .gltf or .bvh), or 'mannequin' (built in)",
     )
     parser.add_argument(
         "-o",
@@ -71,6 +71,39 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
     parser.add_argument("--name", default=None, help="animation name in a glTF output")
     parser.add_argument("--no-ik", action="store_true", help="do not plant the feet")
     parser.set_defaults(handler=run_retarget)
+
+    model = commands.add_parser("model", help="built-in characters")
+    models = model.add_subparsers(dest="model_command", metavar="COMMAND", required=True)
+    mannequin = models.add_parser(
+        "mannequin",
+        help="write the built-in mannequin character (.glb/.gltf)",
+        description="A skinned, shaded humanoid made by puppetcap (T-pose, +Y up, facing "
+        "+Z, metres), with segments sized from its skeleton; bone names any retarget maps.",
+    )
+    mannequin.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.glb")
+    mannequin.add_argument(
+        "--height", type=float, default=1.75, help="standing height, metres (default 1.75)"
+    )
+    mannequin.set_defaults(handler=run_model_mannequin)
+
+
+def run_model_mannequin(args: argparse.Namespace) -> int:
+    """Handler of ``puppetcap model mannequin``."""
+    from puppetcap.formats.gltf import write_gltf
+    from puppetcap.retarget.mannequin import mannequin_document, mannequin_skeleton
+
+    if args.output.suffix.lower() not in (".glb", ".gltf"):
+        raise RetargetError(
+            f"output must end in .glb or .gltf, got {args.output.name!r}",
+            path=args.output,
+            token=args.output.suffix,
+        )
+    man = mannequin_skeleton(args.height)
+    write_gltf(mannequin_document(man, args.output), args.output)
+    Console(file=sys.stdout).print(
+        f"mannequin: {man.skeleton.n_joints} bones, {args.height:g} m -> {args.output}"
+    )
+    return 0
 
 
 def run_retarget(args: argparse.Namespace) -> int:

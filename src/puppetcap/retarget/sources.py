@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from puppetcap.formats.gltf import GltfDocument, GltfSkeleton, load_gltf_skeleton
+from puppetcap.formats.gltf import GltfDocument, GltfSkeleton, load_gltf_skeleton, skin_skeleton
 from puppetcap.formats.io import load_motion
 from puppetcap.retarget.errors import RetargetError
+from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
 from puppetcap.skeleton.model import Motion, Skeleton
 from puppetcap.skeleton.rotations import quaternion_angle
 
@@ -130,12 +131,19 @@ class Target:
 def load_target(path: str | Path, skin: int = 0) -> Target:
     """Read a target character: a ``.glb``/``.gltf`` model or a ``.bvh`` skeleton.
 
+    ``"mannequin"`` (when no file of that name exists) is the built-in character
+    (:mod:`puppetcap.retarget.mannequin`), made in memory.
+
     Raises
     ------
     RetargetError
         For another file type.
     """
     path = Path(path)
+    if str(path) == MANNEQUIN and not path.exists():
+        doc = mannequin_document()
+        gltf_rig = skin_skeleton(doc)
+        return Target(path, gltf_rig.skeleton, doc, gltf_rig)
     suffix = path.suffix.lower()
     if suffix in MODEL_SUFFIXES:
         doc, rig = load_gltf_skeleton(path, skin)

@@ -1,0 +1,145 @@
+"""Command ``puppetcap studio``: the live studio, a local web app.
+
+``studio [--db DB] [--rig RIG] [--calib camera.yaml] [--model MODEL] [--project DIR]
+[--host 127.0.0.1] [--port 8765] [--no-browser] [--no-build-db]``
+
+Prints ``puppetcap studio: http://HOST:PORT/`` on stdout once the server accepts
+connections, then opens the browser unless ``--no-browser``. Ctrl-C stops it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+#: Largest WebSocket message the server reads, bytes: frames above the studio's own limit
+#: (8 MB) still get an error message rather than a closed socket.
+WS_MAX_BYTES = 24 * 1024 * 1024
+
+
+def register(commands: argparse._SubParsersAction, groups: object) -> None:
+    """Add ``studio`` to the ``puppetcap`` command line."""
+    parser = commands.add_parser(
+        "studio",
+        help="the live studio: pose the puppet at a webcam, animate a character (web app)",
+        description="A local web app: camera, live tracking and character, takes, search, "
+        "playback and export. Binds 127.0.0.1 unless --host says otherwise.",
+    )
+    parser.add_argument(
+        "--db",
+        type=Path,
+        default=None,
+        metavar="DB",
+        help="motion database (default: found "
+        "or built in the project folder from the data directory)",
+    )
+    parser.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
+    parser.add_argument("--calib", type=Path, default=None, metavar="camera.yaml")
+    parser.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        metavar="MODEL",
+        help="character .glb (default: the built-in mannequin)",
+    )
+    parser.add_argument(
+        "--project",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="project folder for takes, calibrations and exports (default: the user data dir)",
+    )
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=8765)
+    parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    parser.add_argument(
+        "--no-build-db",
+        action="store_true",
+        help="do not build a motion database from the data when none is found",
+    )
+    parser.set_defaults(handler=run_studio)
+
+
+def default_project() -> Path:
+    """The default project folder: the user data directory's ``studio``."""
+    import platformdirs
+
+    return Path(platformdirs.user_data_dir("puppetcap", appauthor=False)) / "studio"
+
+
+def run_studio(args: argparse.Namespace) -> int:
+    """Handler of ``puppetcap studio``."""
+    import asyncio
+    import webbrowser
+
+    import uvicorn
+    from rich.console import Console
+
+    from puppetcap.studio.errors import StudioError
+    from puppetcap.studio.server import create_app
+    from puppetcap.studio.state import Studio, StudioConfig
+
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
+    if not 0 <= args.port <= 65535:
+        raise StudioError(f"--port: expected 0 to 65535, got {args.port}", token="--port")
+    config = StudioConfig(
+        rig=args.rig,
+        project=args.project if args.project is not None else default_project(),
+        db=args.db,
+        data=Path(args.data) if getattr(args, "data", None) else None,
+        calib=args.calib,
+        model=args.model,
+        host=args.host,
+        port=args.port,
+        build_db=not args.no_build_db,
+    )
+    studio = Studio(config)
+    last_shown = [0.0]
+
+    def progress(done: int, total: int, name: str) -> None:
+        import time
+
+        now = time.monotonic()
+        if done == total or now - last_shown[0] > 2.0:
+            last_shown[0] = now
+            err.print(f"building the motion database: {done}/{total} files ({name})")
+
+    studio.start_database(progress)
+    if studio.db.message and not studio.db.building:
+        err.print(f"[yellow]{studio.db.message}[/yellow]")
+    elif studio.db.building:
+        err.print(studio.db.message)
+    server = uvicorn.Server(
+        uvicorn.Config(
+            create_app(studio),
+            host=args.host,
+            port=args.port,
+            ws_max_size=WS_MAX_BYTES,
+            log_level="warning",
+            lifespan="off",
+        )
+    )
+
+    async def serve() -> None:
+        task = asyncio.create_task(server.serve())
+        while not server.started and not task.done():
+            await asyncio.sleep(0.05)
+        if server.started:
+            port = args.port
+            for s in server.servers:
+                for sock in s.sockets:
+                    port = sock.getsockname()[1]
+            studio.port = port
+            url = f"http://{args.host}:{port}/"
+            sys.stdout.write(f"puppetcap studio: {url}\n")
+            sys.stdout.flush()
+            err.print(f"project {studio.project}; Ctrl-C stops the studio")
+            if not args.no_browser:
+                webbrowser.open(url)
+        await task
+
+    asyncio.run(serve())
+    if not server.started:
+        raise StudioError(f"could not listen on {args.host}:{args.port} (in use?)", token="--port")
+    return 0

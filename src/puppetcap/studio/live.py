@@ -1,0 +1,270 @@
+"""One live connection: JPEG frames in, pose messages out; key poses and continuous takes.
+
+Each frame goes through the capture stage (:class:`puppetcap.capture.tracking.
+MarkerTracker`: detection, IPPE, the pose stage with occlusion recovery, One Euro
+smoothing, the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker` prior) and the
+retarget stage (:class:`puppetcap.retarget.live.LiveRetargeter`), which gives the
+character's local bone rotations. :meth:`LiveSession.process` is plain blocking work; the
+server runs it in a worker thread, one frame at a time per connection.
+
+A key pose (``keyframe``) averages the marker poses of the next :data:`KEYFRAME_FRAMES`
+frames (markers seen in at least half of them; rotations by the normalised quaternion
+mean, translations by the mean) and solves the pose of that average on its own
+(:func:`puppetcap.pose.solve_pose`, no prior), as ``puppetcap track --keyframes`` does.
+A continuous take keeps every processed frame between ``record_start`` and
+``record_stop``, timed by when the frame arrived.
+
+Joint quaternions in messages are ``(w, x, y, z)`` (``null`` when unknown); bone
+rotations ``[x, y, z, w]`` (three.js order). A joint that is not known in a frame keeps
+the character's bone where it last was (the rest pose before the first sighting).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from puppetcap.capture.camera import CameraModel, default_camera
+from puppetcap.capture.trackfile import camera_to_dict, track_frame
+from puppetcap.capture.tracking import MarkerTracker, TrackedFrame
+from puppetcap.pose import JointState, solve_pose
+from puppetcap.pose.track import MarkerObservation, TrackFrame
+from puppetcap.retarget.live import LiveRetargeter
+from puppetcap.rig.model import Rig
+from puppetcap.skeleton.rotations import (
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    quaternion_normalize,
+)
+from puppetcap.studio.frames import decode_frame
+
+#: Frames averaged into one key pose.
+KEYFRAME_FRAMES = 5
+#: Longest continuous take, frames (about 5 minutes at 30 fps); recording stops there.
+MAX_TAKE_FRAMES = 9000
+#: Frame rate assumed for the tracker's filter before frames have been timed.
+NOMINAL_FPS = 30.0
+
+STATE_NAMES = tuple(s.name.lower() for s in JointState)
+
+
+@dataclass
+class Recording:
+    """A continuous take being recorded."""
+
+    started: float
+    frames: list[TrackFrame] = field(default_factory=list)
+
+
+@dataclass(frozen=True, eq=False)
+class FinishedTake:
+    """Frames of a take ready to be saved.
+
+    Attributes
+    ----------
+    mode : {"keyframe", "continuous"}
+    frames : list of TrackFrame
+    fps : float
+        Frames per second (measured for continuous takes, nominal for key poses).
+    camera : dict
+        The camera model of the frames, as the track file holds it.
+    """
+
+    mode: str
+    frames: list[TrackFrame]
+    fps: float
+    camera: dict[str, Any]
+
+
+class LiveSession:
+    """The tracking state of one browser connection.
+
+    Parameters
+    ----------
+    rig : Rig
+    retargeter : LiveRetargeter
+    camera_for : callable
+        ``camera_for(width, height) -> CameraModel``: the calibration for a frame size
+        (default: :func:`puppetcap.capture.camera.default_camera`).
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        retargeter: LiveRetargeter,
+        camera_for: Any = default_camera,
+    ) -> None:
+        self.rig = rig
+        self.retargeter = retargeter
+        self._camera_for = camera_for
+        self._size: tuple[int, int] | None = None
+        self.camera: CameraModel | None = None
+        self._tracker: MarkerTracker | None = None
+        self.frames = 0
+        self.started = time.monotonic()
+        self._last_quaternions = np.tile([np.nan, np.nan, np.nan, np.nan], (rig.n_segments, 1))
+        self.recording: Recording | None = None
+        self.keyframes: list[TrackFrame] = []
+        self._keyframe_wanted = 0
+        self._keyframe_frames: list[TrackedFrame] = []
+        self.keyframe_camera: CameraModel | None = None
+
+    def _ensure_tracker(self, width: int, height: int) -> MarkerTracker:
+        if self._tracker is None or self._size != (width, height):
+            self._size = (width, height)
+            self.camera = self._camera_for(width, height)
+            self._tracker = MarkerTracker(
+                self.rig, self.camera, smooth=True, fps=NOMINAL_FPS, use_prior=True
+            )
+            self._keyframe_frames.clear()
+        return self._tracker
+
+    def request_keyframe(self) -> None:
+        """Average the next :data:`KEYFRAME_FRAMES` frames into a key pose."""
+        self._keyframe_wanted = KEYFRAME_FRAMES
+        self._keyframe_frames = []
+
+    def start_recording(self) -> None:
+        """Start a continuous take (frames from the next one on)."""
+        self.recording = Recording(time.monotonic())
+
+    def stop_recording(self) -> FinishedTake | None:
+        """End the continuous take; None when nothing was recorded (or no take running)."""
+        recording, self.recording = self.recording, None
+        if recording is None or not recording.frames or self.camera is None:
+            return None
+        frames = recording.frames
+        span = frames[-1].t - frames[0].t
+        fps = (len(frames) - 1) / span if len(frames) > 1 and span > 0 else NOMINAL_FPS
+        return FinishedTake("continuous", frames, float(fps), camera_to_dict(self.camera))
+
+    def finish_keyframes(self) -> FinishedTake | None:
+        """The key poses so far as a take (and start a new set); None when there are none."""
+        frames, self.keyframes = self.keyframes, []
+        camera = self.keyframe_camera or self.camera
+        if not frames or camera is None:
+            return None
+        return FinishedTake("keyframe", frames, NOMINAL_FPS, camera_to_dict(camera))
+
+    def process(self, data: bytes) -> dict[str, Any]:
+        """Decode, track, solve and retarget one JPEG frame.
+
+        Parameters
+        ----------
+        data : bytes
+            The JPEG.
+
+        Returns
+        -------
+        dict
+            The ``pose`` message (see ``docs/studio.md``); ``"keyframe_added"`` holds the
+            number of key poses when this frame completed one.
+
+        Raises
+        ------
+        StudioError
+            For a frame that is refused (:func:`puppetcap.studio.frames.decode_frame`).
+        """
+        clock = time.perf_counter()
+        image = decode_frame(data)
+        height, width = image.shape[:2]
+        tracker = self._ensure_tracker(width, height)
+        decoded = time.perf_counter()
+        before = dict(tracker.stage_seconds)
+        frame = tracker.process(image)
+        stages = {k: tracker.stage_seconds[k] - before[k] for k in before}
+        now = time.monotonic()
+        pose = frame.pose
+        quaternions = (
+            np.asarray(pose.quaternions, dtype=np.float64)
+            if pose is not None
+            else np.full((self.rig.n_segments, 4), np.nan)
+        )
+        known = np.all(np.isfinite(quaternions), axis=1)
+        self._last_quaternions[known] = quaternions[known]
+        retarget_start = time.perf_counter()
+        bones = self.retargeter.bone_rotations(self._last_quaternions)
+        retargeted = time.perf_counter()
+        states = (
+            pose.states
+            if pose is not None
+            else np.full(self.rig.n_segments, int(JointState.UNKNOWN))
+        )
+        joints = [
+            {
+                "name": seg.name,
+                "state": STATE_NAMES[int(states[s])],
+                "quaternion": ([round(float(v), 5) for v in quaternions[s]] if known[s] else None),
+            }
+            for s, seg in enumerate(self.rig.segments)
+        ]
+        markers = [
+            {
+                "id": obs.detection.marker_id,
+                "segment": self.rig.segments[obs.segment].name,
+                "corners": np.round(obs.detection.corners, 2).tolist(),
+            }
+            for obs in frame.observations
+        ]
+        self.frames += 1
+        message: dict[str, Any] = {
+            "type": "pose",
+            "frame": self.frames,
+            "t": round(now - self.started, 4),
+            "size": [width, height],
+            "markers": markers,
+            "joints": joints,
+            "bones": bones,
+            "recording": self.recording is not None,
+        }
+        if self.recording is not None:
+            self.recording.frames.append(track_frame(frame, now - self.recording.started))
+            if len(self.recording.frames) >= MAX_TAKE_FRAMES:
+                message["recording_full"] = True
+        if self._keyframe_wanted > 0:
+            self._keyframe_frames.append(frame)
+            self._keyframe_wanted -= 1
+            if self._keyframe_wanted == 0:
+                key = self._average_keyframe(len(self.keyframes))
+                if key is not None:
+                    self.keyframes.append(key)
+                    self.keyframe_camera = self.camera
+                    message["keyframe_added"] = len(self.keyframes)
+                else:
+                    message["keyframe_failed"] = "no markers seen during the key pose"
+        done = time.perf_counter()
+        message["timings_ms"] = {
+            "decode": round(1e3 * (decoded - clock), 2),
+            "track": round(1e3 * (stages["detect"] + stages["ippe"] + stages["filter"]), 2),
+            "pose": round(1e3 * stages["pose"], 2),
+            "retarget": round(1e3 * (retargeted - retarget_start), 2),
+            "total": round(1e3 * (done - clock), 2),
+        }
+        return message
+
+    def _average_keyframe(self, index: int) -> TrackFrame | None:
+        """The key pose of the frames gathered for it (see the module docstring)."""
+        frames, self._keyframe_frames = self._keyframe_frames, []
+        poses: dict[int, list[np.ndarray]] = {}
+        for frame in frames:
+            for obs in frame.observations:
+                poses.setdefault(obs.detection.marker_id, []).append(obs.pose.camera_from_marker)
+        markers: dict[int, np.ndarray] = {}
+        for marker_id, seen in poses.items():
+            if 2 * len(seen) < len(frames):
+                continue
+            stack = np.stack(seen)
+            q = quaternion_from_matrix(stack[:, :3, :3])
+            q = np.where((q @ q[0])[:, None] < 0, -q, q)
+            mean = np.eye(4)
+            mean[:3, :3] = matrix_from_quaternion(quaternion_normalize(q.mean(axis=0)))
+            mean[:3, 3] = stack[:, :3, 3].mean(axis=0)
+            markers[marker_id] = mean
+        if not markers:
+            return None
+        pose = solve_pose(self.rig, markers)
+        observed = tuple(MarkerObservation(i, m) for i, m in sorted(markers.items()))
+        return TrackFrame(float(index), observed, pose.angles, pose.states)

@@ -1,0 +1,324 @@
+"""The studio's web server: HTTP API, the live WebSocket and the built front end.
+
+Routes (all documented in ``docs/studio.md``, which the front end codes against):
+``GET /api/status``, ``GET /api/model.glb``, the takes (``GET /api/takes``, ``GET``,
+``PATCH``, ``DELETE /api/takes/{id}``), search and results (``POST
+/api/takes/{id}/search``, ``GET /api/results/{id}/thumbnail.gif``, ``/animation``,
+``/export.glb``, ``/export.bvh``), ``WS /ws/live``, and the front end's files at ``/``.
+
+Security: the server binds 127.0.0.1 unless told otherwise. A WebSocket upgrade or a
+``POST``/``PATCH``/``DELETE`` carrying an ``Origin`` header that is not the server's own
+(``http://HOST:PORT``, ``http://localhost:PORT``, ``http://127.0.0.1:PORT``) is refused
+(HTTP 403; the WebSocket handshake is rejected), so another web site open in the same
+browser cannot drive the studio (cross-site WebSocket hijacking, CSRF). Errors are JSON
+``{"error": "one line"}`` with a 4xx status; the server goes on serving.
+
+Live frames: at most one frame waits while another is processed; a newer frame replaces
+the waiting one (latest wins; the replaced one is answered with a ``dropped`` message), so
+nothing queues without bound whatever the client sends. The CPU work runs in a worker
+thread so the event loop keeps reading the socket.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from puppetcap.errors import PuppetcapError
+from puppetcap.studio.errors import StudioError
+from puppetcap.studio.live import LiveSession
+from puppetcap.studio.state import Studio
+
+#: Methods that change something: refused with a foreign Origin.
+UNSAFE_METHODS = ("POST", "PUT", "PATCH", "DELETE")
+#: Largest JSON request body accepted, bytes.
+MAX_BODY_BYTES = 64 * 1024
+#: Largest WebSocket text (control) message, characters.
+MAX_CONTROL_CHARS = 4096
+
+
+def error(status: int, message: str) -> JSONResponse:
+    """A JSON error response ``{"error": message}``."""
+    return JSONResponse({"error": message}, status_code=status)
+
+
+class OriginGuard:
+    """ASGI middleware: refuse unsafe HTTP requests and WebSockets from foreign origins."""
+
+    def __init__(self, app: ASGIApp, allowed: Callable[[], set[str]]) -> None:
+        self.app = app
+        self.allowed = allowed
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] in ("http", "websocket"):
+            origin = None
+            for key, value in scope.get("headers", []):
+                if key == b"origin":
+                    origin = value.decode("latin-1")
+            unsafe = scope["type"] == "websocket" or scope.get("method") in UNSAFE_METHODS
+            if unsafe and origin is not None and origin not in self.allowed():
+                if scope["type"] == "websocket":
+                    await send({"type": "websocket.close", "code": 1008})
+                    return
+                response = error(403, f"origin {origin!r} is not allowed")
+                await response(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+async def _json_body(request: Request) -> Any:
+    body = await request.body()
+    if len(body) > MAX_BODY_BYTES:
+        raise StudioError(f"request body over {MAX_BODY_BYTES} bytes")
+    if not body:
+        return {}
+    try:
+        return json.loads(body)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise StudioError(f"request body: not valid JSON ({exc})") from None
+
+
+Handler = Callable[[Request], Awaitable[Response]]
+
+
+def _guarded(handler: Handler) -> Handler:
+    """Turn user errors into 4xx JSON answers (unknown ids: 404, bad input: 400)."""
+
+    async def wrapped(request: Request) -> Response:
+        try:
+            return await handler(request)
+        except KeyError as exc:
+            what = exc.args[0] if exc.args else "item"
+            return error(404, f"no such {request.scope.get('kind', 'item')}: {what}")
+        except PuppetcapError as exc:
+            return error(400, str(exc))
+
+    return wrapped
+
+
+def create_app(studio: Studio) -> ASGIApp:
+    """The studio's ASGI application.
+
+    Parameters
+    ----------
+    studio : Studio
+        Configuration and shared state (rig, character, takes, database).
+    """
+
+    async def status(request: Request) -> Response:
+        return JSONResponse(studio.status())
+
+    async def model(request: Request) -> Response:
+        data = await asyncio.to_thread(studio.model_glb)
+        return Response(data, media_type="model/gltf-binary")
+
+    async def takes(request: Request) -> Response:
+        return JSONResponse({"takes": [t.to_json() for t in studio.takes.infos()]})
+
+    def take_id(request: Request) -> str:
+        request.scope["kind"] = "take"
+        return str(request.path_params["take_id"])
+
+    async def take(request: Request) -> Response:
+        ident = take_id(request)
+        if request.method == "GET":
+            return JSONResponse(await asyncio.to_thread(studio.take_replay, ident))
+        if request.method == "DELETE":
+            await asyncio.to_thread(studio.takes.delete, ident)
+            return Response(status_code=204)
+        body = await _json_body(request)
+        if not isinstance(body, dict) or "name" not in body:
+            raise StudioError('request body: expected {"name": "..."}', token="name")
+        info = await asyncio.to_thread(studio.takes.rename, ident, body["name"])
+        return JSONResponse(info.to_json())
+
+    async def search(request: Request) -> Response:
+        ident = take_id(request)
+        body = await _json_body(request)
+        top = body.get("top", studio.top_k) if isinstance(body, dict) else None
+        if isinstance(top, bool) or not isinstance(top, int) or not 1 <= top <= 50:
+            raise StudioError("top: expected an integer from 1 to 50", token="top")
+        ready = studio.database_ready()
+        if ready is not None:
+            return error(503, ready)
+        return JSONResponse(await asyncio.to_thread(studio.search, ident, top))
+
+    def result_id(request: Request) -> str:
+        request.scope["kind"] = "result"
+        return str(request.path_params["result_id"])
+
+    def follow(request: Request) -> bool:
+        value = request.query_params.get("follow_timing", "0")
+        if value not in ("0", "1"):
+            raise StudioError("follow_timing: expected 0 or 1", token="follow_timing")
+        return value == "1"
+
+    async def thumbnail(request: Request) -> Response:
+        ident = result_id(request)
+        data = await asyncio.to_thread(studio.thumbnail, ident)
+        return Response(data, media_type="image/gif", headers={"Cache-Control": "max-age=3600"})
+
+    async def animation(request: Request) -> Response:
+        ident = result_id(request)
+        timing = follow(request)
+        return JSONResponse(await asyncio.to_thread(studio.animation, ident, timing))
+
+    async def export(request: Request) -> Response:
+        ident = result_id(request)
+        timing = follow(request)
+        kind = str(request.path_params["kind"])
+        path = await asyncio.to_thread(studio.export, ident, kind, timing)
+        media = "model/gltf-binary" if kind == "glb" else "text/plain"
+        return FileResponse(path, media_type=media, filename=path.name)
+
+    async def live(websocket: WebSocket) -> None:
+        await websocket.accept()
+        session = studio.new_session()
+        await LiveConnection(websocket, session, studio).run()
+
+    routes: list[Any] = [
+        Route("/api/status", status),
+        Route("/api/model.glb", model),
+        Route("/api/takes", takes),
+        Route("/api/takes/{take_id}", _guarded(take), methods=["GET", "PATCH", "DELETE"]),
+        Route("/api/takes/{take_id}/search", _guarded(search), methods=["POST"]),
+        Route("/api/results/{result_id}/thumbnail.gif", _guarded(thumbnail)),
+        Route("/api/results/{result_id}/animation", _guarded(animation)),
+        Route("/api/results/{result_id}/export.{kind:str}", _guarded(export)),
+        WebSocketRoute("/ws/live", live),
+    ]
+    static = studio.static_dir()
+    if static is not None:
+        routes.append(Mount("/", StaticFiles(directory=static, html=True), name="static"))
+    else:
+
+        async def no_front_end(request: Request) -> Response:
+            return PlainTextResponse(
+                "the studio's front end is not built: run `make install`", status_code=404
+            )
+
+        routes.append(Route("/", no_front_end))
+
+    async def not_found(request: Request, exc: Exception) -> Response:
+        return error(404, f"no such resource: {request.url.path}")
+
+    async def method_not_allowed(request: Request, exc: Exception) -> Response:
+        return error(405, f"{request.method} is not allowed on {request.url.path}")
+
+    app = Starlette(routes=routes, exception_handlers={404: not_found, 405: method_not_allowed})
+    return OriginGuard(app, studio.allowed_origins)
+
+
+class LiveConnection:
+    """The two halves of one live socket: a reader that keeps only the newest frame, and a
+    worker that processes frames one at a time in a thread and answers each.
+    """
+
+    def __init__(self, websocket: WebSocket, session: LiveSession, studio: Studio) -> None:
+        self.ws = websocket
+        self.session = session
+        self.studio = studio
+        self.pending: tuple[bytes, Any] | None = None
+        self.next_id: Any = None
+        self.dropped = 0
+        self.wake = asyncio.Event()
+        self.closed = False
+        self.send_lock = asyncio.Lock()
+        self.work_lock = asyncio.Lock()
+
+    async def send(self, message: dict[str, Any]) -> None:
+        """Send one JSON message (nothing once the socket is closed)."""
+        if self.closed:
+            return
+        async with self.send_lock:
+            try:
+                await self.ws.send_text(json.dumps(message, separators=(",", ":")))
+            except (WebSocketDisconnect, RuntimeError, OSError):
+                self.closed = True
+
+    async def run(self) -> None:
+        """Serve the socket until the client goes away."""
+        worker = asyncio.create_task(self.work())
+        try:
+            await self.read()
+        finally:
+            self.closed = True
+            self.wake.set()
+            worker.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await worker
+
+    async def read(self) -> None:
+        """Read messages: frames go to the one-frame slot, control messages are handled."""
+        while True:
+            try:
+                message = await self.ws.receive()
+            except (WebSocketDisconnect, RuntimeError, OSError):
+                return
+            if message["type"] == "websocket.disconnect":
+                return
+            data = message.get("bytes")
+            if data is not None:
+                if self.pending is not None:
+                    self.dropped += 1
+                    await self.send({"type": "dropped", "client_frame": self.pending[1]})
+                self.pending = (data, self.next_id)
+                self.next_id = None
+                self.wake.set()
+                continue
+            text = message.get("text")
+            if text is not None:
+                await self.control(text)
+
+    async def control(self, text: str) -> None:
+        """Handle one JSON control message (see ``docs/studio.md``)."""
+        try:
+            if len(text) > MAX_CONTROL_CHARS:
+                raise StudioError(f"control message over {MAX_CONTROL_CHARS} characters")
+            try:
+                message = json.loads(text)
+            except json.JSONDecodeError:
+                raise StudioError("control message: not valid JSON") from None
+            if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+                raise StudioError('control message: expected {"type": ...}', token="type")
+            kind = message["type"]
+            if kind == "frame_id":
+                self.next_id = message.get("id")
+                return
+            async with self.work_lock:
+                answer = await asyncio.to_thread(self.studio.control, self.session, message)
+            if answer is not None:
+                await self.send(answer)
+        except PuppetcapError as exc:
+            await self.send({"type": "error", "message": str(exc)})
+
+    async def work(self) -> None:
+        """Process the newest waiting frame, answer, repeat."""
+        while not self.closed:
+            await self.wake.wait()
+            self.wake.clear()
+            item, self.pending = self.pending, None
+            if item is None:
+                continue
+            data, client_frame = item
+            try:
+                async with self.work_lock:
+                    messages = await asyncio.to_thread(self.studio.process, self.session, data)
+            except PuppetcapError as exc:
+                messages = [{"type": "error", "message": str(exc)}]
+            for m in messages:
+                if m.get("type") in ("pose", "error"):
+                    m["client_frame"] = client_frame
+                    m["dropped"] = self.dropped
+                await self.send(m)

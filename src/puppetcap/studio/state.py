@@ -1,0 +1,601 @@
+"""What one running studio holds: its settings, the character, the takes, the database.
+
+:class:`Studio` is everything the server's routes call; it is plain Python (blocking), the
+server runs the slow parts in worker threads. Heavy objects are made once and kept: the
+character (the built-in mannequin unless ``--model``), the live retargeter, the search
+engine over the motion database.
+
+The database (:func:`resolve_database`): ``--db DB`` if given; else a database the studio
+built before in the project folder (``PROJECT/motion.db``); else, when the data directory
+(the usual resolution, :func:`puppetcap.paths.resolve_data_dir`) holds motion files, one
+is built from them into ``PROJECT/motion.db`` in the background with a progress bar on
+stderr (searches answer 503 with the progress until it is ready); else the studio runs
+without one and says in one line how to get one.
+
+Results: a search result's id names the take, the database motion and the matched frames
+(``<take id>.m<motion id>.<start>-<end>``, checked against :data:`RESULT_ID`), so result
+URLs stay valid across server restarts and need no table. Thumbnails and exports are
+cached in the project folder (``PROJECT/cache``, ``PROJECT/exports``).
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from puppetcap import __version__
+from puppetcap.errors import PuppetcapError
+from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
+from puppetcap.rig.model import Rig
+from puppetcap.studio.errors import StudioError
+from puppetcap.studio.live import LiveSession
+from puppetcap.studio.takes import TakeStore, check_name
+
+#: A search result's id: take id, motion id, matched database frames (inclusive).
+RESULT_ID = re.compile(r"^(take-\d{8}-\d{6}-[0-9a-f]{4})\.m(\d{1,9})\.(\d{1,9})-(\d{1,9})$")
+#: Frame rate of result animations sent to the browser and of exports, frames per second.
+ANIMATION_FPS = 30.0
+#: Thumbnails: size (pixels), frame rate and most frames.
+THUMBNAIL_SIZE = (160, 160)
+THUMBNAIL_FPS = 10.0
+THUMBNAIL_MAX_FRAMES = 30
+#: Result animations kept in memory (retargeting one takes ~0.1-0.5 s).
+ANIMATION_CACHE = 24
+#: File name of the database the studio builds in the project folder.
+BUILT_DB = "motion.db"
+#: Where the motion files are looked for in the data directory, for a database build.
+DB_SOURCES = ("cmu/bvh", "cmu/asfamc", "bandai")
+
+
+@dataclass
+class DatabaseState:
+    """The motion database: ready, being built, or missing (with the reason)."""
+
+    path: Path | None = None
+    building: bool = False
+    done_files: int = 0
+    total_files: int = 0
+    message: str | None = None
+    engine: Any = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+@dataclass(frozen=True)
+class StudioConfig:
+    """The settings of ``puppetcap studio``.
+
+    Attributes
+    ----------
+    rig : str
+        Rig name or YAML path.
+    project : Path
+        The project folder (takes, calibrations, exports, a built database).
+    db : Path or None
+        ``--db``; None: resolved (see the module docstring).
+    data : Path or None
+        ``--data``; None: the usual data resolution.
+    calib : Path or None
+        Camera calibration (YAML from ``puppetcap calibrate-camera``).
+    model : Path or None
+        A character (``.glb``); None: the built-in mannequin.
+    host : str
+    port : int
+    top_k : int
+        Results per search (default of ``POST .../search``).
+    build_db : bool
+        Build a database from the data found when there is none.
+    """
+
+    rig: str = "humanoid-10"
+    project: Path = Path()
+    db: Path | None = None
+    data: Path | None = None
+    calib: Path | None = None
+    model: Path | None = None
+    host: str = "127.0.0.1"
+    port: int = 8765
+    top_k: int = 5
+    build_db: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class ResultRef:
+    """A parsed result id."""
+
+    result_id: str
+    take_id: str
+    motion_id: int
+    start: int
+    end: int
+
+
+def parse_result_id(result_id: str) -> ResultRef:
+    """The parts of a result id; KeyError for an id of another form."""
+    match = RESULT_ID.match(result_id) if isinstance(result_id, str) else None
+    if match is None:
+        raise KeyError(result_id)
+    take, motion, start, end = match.groups()
+    if int(start) > int(end):
+        raise KeyError(result_id)
+    return ResultRef(result_id, take, int(motion), int(start), int(end))
+
+
+class Studio:
+    """One studio: configuration and shared state of the server.
+
+    Parameters
+    ----------
+    config : StudioConfig
+
+    Raises
+    ------
+    PuppetcapError
+        For a bad rig, calibration, model or database given on the command line.
+    """
+
+    def __init__(self, config: StudioConfig) -> None:
+        from puppetcap.rig.model import load_rig
+
+        self.config = config
+        self.rig: Rig = load_rig(config.rig)
+        self.project = config.project.expanduser().resolve()
+        self.project.mkdir(parents=True, exist_ok=True)
+        self.takes = TakeStore(self.project, self.rig.name)
+        self.top_k = config.top_k
+        self.port = config.port
+        self._camera = None
+        if config.calib is not None:
+            from puppetcap.capture.camera import load_camera
+
+            self._camera = load_camera(config.calib)
+        self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
+        self._glb: bytes | None = None
+        from puppetcap.retarget.live import LiveRetargeter
+
+        self.retargeter = LiveRetargeter(self.rig, self._gltf_rig.skeleton, self._gltf_rig)
+        self.db = DatabaseState()
+        self._animations: OrderedDict[tuple[str, bool], dict[str, Any]] = OrderedDict()
+        self._animation_lock = threading.Lock()
+        self._render_lock = threading.Lock()
+
+    # --- set-up -------------------------------------------------------------------------
+
+    @staticmethod
+    def _load_character(model: Path | None) -> tuple[GltfDocument, GltfSkeleton, str]:
+        from puppetcap.formats.gltf import load_gltf_skeleton, skin_skeleton
+        from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
+
+        if model is None or str(model) == MANNEQUIN:
+            doc = mannequin_document()
+            return doc, skin_skeleton(doc), MANNEQUIN
+        if model.suffix.lower() not in (".glb", ".gltf"):
+            raise StudioError(
+                f"--model: expected a .glb or .gltf character, got {model.name!r}", path=model
+            )
+        doc, rig = load_gltf_skeleton(model)
+        return doc, rig, model.stem
+
+    def camera_for(self, width: int, height: int) -> Any:
+        """The camera model for frames of a size (the calibration, rescaled, or a default)."""
+        from puppetcap.capture.camera import default_camera
+
+        if self._camera is None:
+            return default_camera(width, height)
+        camera = self._camera
+        if camera.width * height != camera.height * width:
+            raise StudioError(
+                f"frame: {width}x{height} does not have the calibration's aspect ratio "
+                f"({camera.width}x{camera.height})",
+                path=self.config.calib,
+                token="frame",
+            )
+        return camera.for_size(width, height)
+
+    def start_database(self, progress: Any = None) -> None:
+        """Resolve the database (see the module docstring); may start a background build.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            ``progress(done, total, name)`` after each file of a build.
+        """
+        explicit = self.config.db
+        if explicit is not None:
+            self._open_database(explicit)
+            return
+        built = self.project / BUILT_DB
+        if built.is_dir():
+            try:
+                self._open_database(built)
+                return
+            except PuppetcapError:
+                pass  # a stale or foreign database: build a new one below
+        from puppetcap.formats.io import find_motion_files
+        from puppetcap.paths import resolve_data_dir
+
+        data = resolve_data_dir(self.config.data)
+        sources = [data / s for s in DB_SOURCES if (data / s).is_dir()]
+        files = find_motion_files(sources) if sources and self.config.build_db else []
+        if not files:
+            self.db.message = (
+                f"no motion database: give --db DB, or get motions with `puppetcap data fetch "
+                f"cmu` and build one with `puppetcap db build DIR -o DB` (looked in {data})"
+            )
+            return
+        self.db.building = True
+        self.db.total_files = len(files)
+        self.db.message = f"building the motion database from {len(files)} files in {data}"
+
+        def build() -> None:
+            from puppetcap.motiondb.build import build_database
+
+            def step(path: Path) -> None:
+                self.db.done_files += 1
+                if progress is not None:
+                    progress(self.db.done_files, self.db.total_files, path.name)
+
+            try:
+                build_database(sources, built, rig_name=self.rig.name, progress=step, files=files)
+                self._open_database(built)
+            except PuppetcapError as exc:
+                self.db.message = f"the motion database could not be built: {exc}"
+            finally:
+                self.db.building = False
+
+        threading.Thread(target=build, name="studio-db-build", daemon=True).start()
+
+    def _open_database(self, path: Path) -> None:
+        from puppetcap.motiondb.storage import MotionDb
+        from puppetcap.retrieval.search import SearchEngine
+
+        db = MotionDb(path)
+        if db.rig != self.rig.name:
+            raise StudioError(
+                f"the database is for rig {db.rig!r}, the studio uses {self.rig.name!r}",
+                path=path,
+                token="rig",
+            )
+        with self.db.lock:
+            self.db.engine = SearchEngine(db)
+            self.db.path = Path(path)
+            self.db.message = None
+
+    def database_ready(self) -> str | None:
+        """None when searches can run; else why not (one line)."""
+        if self.db.engine is not None:
+            return None
+        if self.db.building:
+            return (
+                f"the motion database is being built ({self.db.done_files} of "
+                f"{self.db.total_files} files); try again shortly"
+            )
+        return self.db.message or "no motion database"
+
+    def allowed_origins(self) -> set[str]:
+        """Origins allowed to open the live socket and change things."""
+        hosts = {self.config.host, "localhost", "127.0.0.1", "[::1]"}
+        return {f"http://{h}:{self.port}" for h in hosts}
+
+    def static_dir(self) -> Path | None:
+        """The built front end (``studio/static``), or None if it was not built."""
+        folder = Path(__file__).resolve().parent / "static"
+        return folder if (folder / "index.html").is_file() else None
+
+    # --- status and character -----------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """``GET /api/status``."""
+        engine = self.db.engine
+        db: dict[str, Any] | None = None
+        if engine is not None:
+            db = {
+                "path": str(self.db.path),
+                "n_motions": len(engine.db.records),
+                "n_frames": engine.db.total_frames,
+                "fps": engine.db.fps,
+            }
+        segments = []
+        for seg in self.rig.segments:
+            segments.append(
+                {
+                    "name": seg.name,
+                    "parent": self.rig.segments[seg.parent].name if seg.parent >= 0 else None,
+                    "joint": {6: "free", 3: "ball", 1: "hinge"}.get(seg.dof, str(seg.dof)),
+                    "position": [round(float(v), 5) for v in seg.position],
+                    "direction": [round(float(v), 5) for v in seg.direction],
+                    "length": round(float(seg.length), 5),
+                    "marker_id": seg.marker_id,
+                }
+            )
+        return {
+            "version": __version__,
+            "rig": {"name": self.rig.name, "segments": segments, "joints": list(self.rig.names)},
+            "db": db,
+            "db_message": self.database_ready(),
+            "model": {"name": self.model_name, "bones": list(self._gltf_rig.skeleton.names)},
+            "project": str(self.project),
+            "camera_calibrated": self._camera is not None,
+            "top_k": self.top_k,
+        }
+
+    def model_glb(self) -> bytes:
+        """``GET /api/model.glb``: the character as GLB bytes (made once)."""
+        if self._glb is None:
+            from puppetcap.formats.gltf import write_gltf
+
+            path = self.project / "cache" / f"{self.model_name}.glb"
+            write_gltf(self._doc, path)
+            self._glb = path.read_bytes()
+        return self._glb
+
+    # --- live ---------------------------------------------------------------------------
+
+    def new_session(self) -> LiveSession:
+        """The state of a new live connection."""
+        return LiveSession(self.rig, self.retargeter, self.camera_for)
+
+    def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
+        """One frame: the pose message, and a saved take when recording hit its limit."""
+        message = session.process(data)
+        out = [message]
+        if "keyframe_added" in message:
+            out.append({"type": "keyframe_added", "count": message["keyframe_added"]})
+        if "keyframe_failed" in message:
+            out.append({"type": "error", "message": f"key pose: {message['keyframe_failed']}"})
+        if message.pop("recording_full", False):
+            out.append(self._save(session.stop_recording(), None))
+        return out
+
+    def control(self, session: LiveSession, message: dict[str, Any]) -> dict[str, Any] | None:
+        """A control message of the live socket (see ``docs/studio.md``); the answer."""
+        kind = message["type"]
+        name = message.get("name")
+        if name is not None:
+            name = check_name(name)
+        if kind == "keyframe":
+            session.request_keyframe()
+            return {"type": "keyframe_pending", "frames": 5}
+        if kind == "keyframes_done":
+            return self._save(session.finish_keyframes(), name)
+        if kind == "record_start":
+            session.start_recording()
+            return {"type": "recording", "recording": True}
+        if kind == "record_stop":
+            return self._save(session.stop_recording(), name)
+        raise StudioError(
+            f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
+            "keyframes_done, record_start or record_stop)",
+            token="type",
+        )
+
+    def _save(self, finished: Any, name: str | None) -> dict[str, Any]:
+        if finished is None:
+            return {"type": "error", "message": "nothing recorded: no frames with a pose"}
+        info = self.takes.save(finished.mode, finished.frames, finished.fps, finished.camera, name)
+        return {"type": "take_saved", "take": info.to_json()}
+
+    # --- takes --------------------------------------------------------------------------
+
+    def _take_quaternions(self, take_id: str) -> tuple[Any, np.ndarray, np.ndarray]:
+        """A take's track, joint quaternions (n, n_segments, 4) (NaN unknown) and times."""
+        from puppetcap.rig.kinematics import joint_quaternions, joint_rotations_from_angles
+
+        track = self.takes.track(take_id)
+        n_seg = self.rig.n_segments
+        angles = np.full((track.n_frames, n_seg, 3), np.nan)
+        for k, frame in enumerate(track.frames):
+            if frame.angles is not None and frame.angles.shape == (n_seg, 3):
+                angles[k] = frame.angles
+        known = np.all(np.isfinite(angles), axis=2)
+        quats = joint_quaternions(joint_rotations_from_angles(self.rig, np.nan_to_num(angles)))
+        quats[~known] = np.nan
+        times = np.array([f.t for f in track.frames])
+        return track, quats, times
+
+    def _bones_over(self, quats: np.ndarray) -> list[list[list[float]]]:
+        """Character node rotations ``[x, y, z, w]`` per frame, holding unknown joints."""
+        held = np.full(quats.shape[1:], np.nan)
+        out = []
+        for q in quats:
+            known = np.all(np.isfinite(q), axis=1)
+            held[known] = q[known]
+            rot = self.retargeter.node_rotations(held)
+            out.append(np.round(rot[:, [1, 2, 3, 0]], 5).tolist())
+        return out
+
+    def take_replay(self, take_id: str) -> dict[str, Any]:
+        """``GET /api/takes/{id}``: the take's frames with joints and bone rotations."""
+        info = self.takes.info(take_id)
+        track, quats, times = self._take_quaternions(take_id)
+        bones = self._bones_over(quats)
+        names = self.retargeter.bone_names
+        frames = []
+        for k, frame in enumerate(track.frames):
+            states = frame.states if frame.states is not None else np.full(len(quats[k]), 3)
+            frames.append(
+                {
+                    "t": round(float(times[k]), 4),
+                    "joints": [
+                        {
+                            "name": seg.name,
+                            "state": ("observed", "inferred", "predicted", "unknown")[
+                                int(states[s])
+                            ],
+                            "quaternion": (
+                                [round(float(v), 5) for v in quats[k, s]]
+                                if np.all(np.isfinite(quats[k, s]))
+                                else None
+                            ),
+                        }
+                        for s, seg in enumerate(self.rig.segments)
+                    ],
+                    "bones": dict(zip(names, bones[k], strict=True)),
+                }
+            )
+        return {"take": info.to_json(), "fps": track.fps, "frames": frames}
+
+    # --- search and results -------------------------------------------------------------
+
+    def search(self, take_id: str, top: int) -> dict[str, Any]:
+        """``POST /api/takes/{id}/search``: the take against the database, top ``top``."""
+        from puppetcap.retrieval.query import query_from_track
+        from puppetcap.retrieval.search import DEFAULT_VARIANT, get_variant
+
+        info = self.takes.info(take_id)
+        engine = self.db.engine
+        if engine is None:
+            raise StudioError(self.database_ready() or "no motion database")
+        start = time.perf_counter()
+        query = query_from_track(self.takes.path(take_id), engine.rig, engine.db.fps, info.mode)
+        matches = engine.search(query, get_variant(DEFAULT_VARIANT), top)
+        results = []
+        for rank, m in enumerate(matches, start=1):
+            record = engine.db.record(m.motion_id)
+            results.append(
+                {
+                    "id": f"{take_id}.m{m.motion_id}.{m.start}-{m.end}",
+                    "rank": rank,
+                    "motion_id": m.motion_id,
+                    "trial": record.trial,
+                    "class": record.label,
+                    "description": record.description,
+                    "score": round(float(m.score), 6),
+                    "frames": [m.start, m.end],
+                    "fps": engine.db.fps,
+                }
+            )
+        elapsed = 1e3 * (time.perf_counter() - start)
+        return {
+            "take_id": take_id,
+            "mode": info.mode,
+            "elapsed_ms": round(elapsed, 1),
+            "results": results,
+        }
+
+    def _result(self, result_id: str) -> tuple[ResultRef, Any]:
+        """A result id checked against the takes and the database; KeyError if unknown."""
+        ref = parse_result_id(result_id)
+        self.takes.info(ref.take_id)
+        engine = self.db.engine
+        if engine is None:
+            raise StudioError(self.database_ready() or "no motion database")
+        try:
+            record = engine.db.record(ref.motion_id)
+        except PuppetcapError:
+            raise KeyError(result_id) from None
+        if ref.end >= record.n_frames:
+            raise KeyError(result_id)
+        return ref, engine
+
+    def _retargeted(self, result_id: str, follow_timing: bool) -> tuple[Any, Any, bool]:
+        """The result's motion on the character (and the retarget result), cached."""
+        from puppetcap.retarget.core import retarget
+        from puppetcap.retarget.sources import load_db_motion
+        from puppetcap.skeleton.kinematics import resample
+
+        ref, engine = self._result(result_id)
+        mode = self.takes.info(ref.take_id).mode
+        follow = follow_timing and mode == "continuous"
+        source = load_db_motion(engine.db.path, f"{ref.motion_id}:{ref.start}-{ref.end + 1}")
+        if source.n_frames < 2:
+            raise StudioError(f"result {result_id}: fewer than two frames to play")
+        if follow:
+            from puppetcap.retarget.timewarp import warp_to_track
+
+            source = warp_to_track(source, self.takes.path(ref.take_id)).motion
+        source = resample(source, ANIMATION_FPS)
+        result = retarget(source, self._gltf_rig.skeleton, plant=True)
+        return ref, result, follow
+
+    def animation(self, result_id: str, follow_timing: bool) -> dict[str, Any]:
+        """``GET /api/results/{id}/animation``: bone rotations per frame, contacts, ghost."""
+        from puppetcap.formats.gltf import joint_node_locals
+
+        key = (result_id, follow_timing)
+        with self._animation_lock:
+            cached = self._animations.get(key)
+            if cached is not None:
+                self._animations.move_to_end(key)
+                return cached
+        ref, result, follow = self._retargeted(result_id, follow_timing)
+        motion = result.motion
+        rotations, translations = joint_node_locals(
+            self._gltf_rig, motion.local_rotations, motion.local_translations
+        )
+        rotations = np.where(rotations[..., :1] < 0, -rotations, rotations)
+        _, quats, times = self._take_quaternions(ref.take_id)
+        track_fps = self.takes.track(ref.take_id).fps
+        answer = {
+            "result_id": result_id,
+            "fps": motion.fps,
+            "n_frames": motion.n_frames,
+            "follow_timing": follow,
+            "bones": list(self._gltf_rig.skeleton.names),
+            "rotations": np.round(rotations[..., [1, 2, 3, 0]], 5).tolist(),
+            "root_positions": np.round(translations[:, 0], 5).tolist(),
+            "contacts": {
+                "left_foot": [bool(v) for v in result.contacts.left],
+                "right_foot": [bool(v) for v in result.contacts.right],
+            },
+            "ghost": {
+                "fps": track_fps,
+                "times": np.round(times - times[0], 4).tolist() if len(times) else [],
+                "bones": list(self._gltf_rig.skeleton.names),
+                "rotations": self._bones_over(quats),
+            },
+        }
+        with self._animation_lock:
+            self._animations[key] = answer
+            while len(self._animations) > ANIMATION_CACHE:
+                self._animations.popitem(last=False)
+        return answer
+
+    def _motion_for_export(self, result_id: str, follow_timing: bool) -> Any:
+        _, result, _ = self._retargeted(result_id, follow_timing)
+        return result.motion
+
+    def thumbnail(self, result_id: str) -> bytes:
+        """``GET /api/results/{id}/thumbnail.gif``: the matched segment on the character."""
+        from puppetcap.render.preview import character_subject, write_preview
+
+        ref, _ = self._result(result_id)
+        path = self.project / "cache" / "thumbnails" / f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
+        if not path.is_file():
+            motion = self._motion_for_export(result_id, False)
+            span = motion.n_frames * motion.frame_time
+            fps = min(THUMBNAIL_FPS, THUMBNAIL_MAX_FRAMES / max(span, 1e-6))
+            with self._render_lock:
+                write_preview(
+                    path,
+                    character_subject(self._doc, self._gltf_rig, motion),
+                    THUMBNAIL_SIZE,
+                    fps=fps,
+                )
+        return path.read_bytes()
+
+    def export(self, result_id: str, kind: str, follow_timing: bool) -> Path:
+        """``GET /api/results/{id}/export.(glb|bvh)``: the file, saved in ``PROJECT/exports``."""
+        from puppetcap.formats.gltf import add_animation, write_gltf
+        from puppetcap.formats.io import save_motion
+
+        if kind not in ("glb", "bvh"):
+            raise StudioError(f"export: expected .glb or .bvh, got .{kind}", token=kind)
+        ref, engine = self._result(result_id)
+        record = engine.db.record(ref.motion_id)
+        stem = re.sub(r"[^A-Za-z0-9_-]+", "_", f"{record.trial}_{ref.start}-{ref.end}")
+        timing = "_timed" if follow_timing else ""
+        path = self.project / "exports" / f"{self.model_name}_{stem}{timing}.{kind}"
+        motion = self._motion_for_export(result_id, follow_timing)
+        motion.name = f"{record.trial}:{ref.start}-{ref.end}"
+        if kind == "glb":
+            write_gltf(add_animation(self._doc, self._gltf_rig, motion, motion.name), path)
+        else:
+            save_motion(path, motion)
+        return path
