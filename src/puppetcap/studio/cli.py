@@ -71,6 +71,9 @@ def default_project() -> Path:
 def run_studio(args: argparse.Namespace) -> int:
     """Handler of ``puppetcap studio``."""
     import asyncio
+    import os
+    import socket
+    import threading
     import webbrowser
 
     import uvicorn
@@ -110,11 +113,19 @@ def run_studio(args: argparse.Namespace) -> int:
         err.print(f"[yellow]{studio.db.message}[/yellow]")
     elif studio.db.building:
         err.print(studio.db.message)
+    threading.Thread(target=studio.warm_up, name="studio-warm-up", daemon=True).start()
+    try:
+        sock = socket.create_server((args.host, args.port))
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)
+        raise StudioError(
+            f"cannot listen on {args.host}:{args.port}: {reason}",
+            token="--port",
+        ) from None
+    studio.port = sock.getsockname()[1]
     server = uvicorn.Server(
         uvicorn.Config(
             create_app(studio),
-            host=args.host,
-            port=args.port,
             ws_max_size=WS_MAX_BYTES,
             log_level="warning",
             lifespan="off",
@@ -122,16 +133,11 @@ def run_studio(args: argparse.Namespace) -> int:
     )
 
     async def serve() -> None:
-        task = asyncio.create_task(server.serve())
+        task = asyncio.create_task(server.serve(sockets=[sock]))
         while not server.started and not task.done():
             await asyncio.sleep(0.05)
         if server.started:
-            port = args.port
-            for s in server.servers:
-                for sock in s.sockets:
-                    port = sock.getsockname()[1]
-            studio.port = port
-            url = f"http://{args.host}:{port}/"
+            url = f"http://{args.host}:{studio.port}/"
             sys.stdout.write(f"puppetcap studio: {url}\n")
             sys.stdout.flush()
             err.print(f"project {studio.project}; Ctrl-C stops the studio")
@@ -139,7 +145,8 @@ def run_studio(args: argparse.Namespace) -> int:
                 webbrowser.open(url)
         await task
 
-    asyncio.run(serve())
-    if not server.started:
-        raise StudioError(f"could not listen on {args.host}:{args.port} (in use?)", token="--port")
+    try:
+        asyncio.run(serve())
+    finally:
+        sock.close()
     return 0

@@ -164,6 +164,7 @@ class Studio:
         self._animations: OrderedDict[tuple[str, bool], dict[str, Any]] = OrderedDict()
         self._animation_lock = threading.Lock()
         self._render_lock = threading.Lock()
+        self.warm = False
 
     # --- set-up -------------------------------------------------------------------------
 
@@ -267,6 +268,63 @@ class Studio:
             self.db.path = Path(path)
             self.db.message = None
 
+    def warm_up(self) -> None:
+        """Track a rendered frame of the puppet at rest, so the compiled kernels (numba,
+        cached on disk after the first run) are ready before the first camera frame."""
+        import cv2
+
+        from puppetcap.sim.studio import Studio as VirtualStudio
+        from puppetcap.sim.studio import StudioSettings
+
+        try:
+            stage = VirtualStudio.from_joint_angles(
+                self.rig,
+                np.zeros((1, self.rig.n_segments, 3)),
+                30.0,
+                StudioSettings(width=640, height=480),
+                stills=True,
+            )
+            image = next(stage.frames())[0]
+            _, jpeg = cv2.imencode(".jpg", image)
+            session = LiveSession(self.rig, self.retargeter)
+            for _ in range(3):
+                session.process(jpeg.tobytes())
+        except PuppetcapError:
+            pass  # a rig the virtual studio cannot film: the first real frame compiles
+        self.warm = True
+        while self.db.building:
+            time.sleep(0.5)
+        self._warm_search()
+        self._warm_results()
+
+    def _warm_search(self) -> None:
+        """Compute the search arrays and compile the DTW kernels with one query per mode."""
+        from puppetcap.retrieval.search import DEFAULT_VARIANT, Query, get_variant
+
+        engine = self.db.engine
+        if engine is None or not engine.db.records:
+            return
+        record = max(engine.db.records, key=lambda r: r.n_frames)
+        angles = np.asarray(engine.db.angles(record.id), dtype=np.float64)
+        for mode, frames in (
+            ("keyframe", angles[:: max(1, len(angles) // 5)][:5]),
+            ("continuous", angles[: int(4 * engine.db.fps)]),
+        ):
+            query = Query(frames, np.ones(frames.shape[:2], dtype=bool), mode)
+            engine.search(query, get_variant(DEFAULT_VARIANT), self.top_k)
+
+    def _warm_results(self) -> None:
+        """Compile the time warp's DTW and the renderer (thumbnails) on tiny inputs."""
+        from puppetcap.render.preview import character_subject, render_frames
+        from puppetcap.retarget.timewarp import dtw_path
+        from puppetcap.skeleton.model import rest_motion
+
+        dtw_path(np.random.default_rng(0).random((4, 6)))
+        motion = rest_motion(self._gltf_rig.skeleton)
+        with self._render_lock:
+            subject = character_subject(self._doc, self._gltf_rig, motion)
+            next(render_frames(subject, (32, 32)))
+
     def database_ready(self) -> str | None:
         """None when searches can run; else why not (one line)."""
         if self.db.engine is not None:
@@ -323,6 +381,7 @@ class Studio:
             "project": str(self.project),
             "camera_calibrated": self._camera is not None,
             "top_k": self.top_k,
+            "warm": self.warm,
         }
 
     def model_glb(self) -> bytes:
@@ -362,6 +421,9 @@ class Studio:
         if kind == "keyframe":
             session.request_keyframe()
             return {"type": "keyframe_pending", "frames": 5}
+        if kind == "keyframes_clear":
+            session.keyframes.clear()
+            return {"type": "keyframe_added", "count": 0}
         if kind == "keyframes_done":
             return self._save(session.finish_keyframes(), name)
         if kind == "record_start":
@@ -371,7 +433,7 @@ class Studio:
             return self._save(session.stop_recording(), name)
         raise StudioError(
             f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
-            "keyframes_done, record_start or record_stop)",
+            "keyframes_clear, keyframes_done, record_start or record_stop)",
             token="type",
         )
 
