@@ -138,33 +138,53 @@ class StudioProcess:
         raise AssertionError("the studio did not warm up")
 
 
+def launch_studio(project: Path, *extra: str, timeout: float = 300.0) -> StudioProcess:
+    """Start ``puppetcap studio --no-browser --port 0 --project PROJECT EXTRA...``."""
+    command = [sys.executable, "-m", "puppetcap", "studio", "--no-browser", "--port", "0"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    process = subprocess.Popen(
+        [*command, "--project", str(project), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
+    deadline = time.monotonic() + timeout
+    assert process.stdout is not None
+    line = ""
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        if line.startswith("puppetcap studio: ") or not line:
+            break
+    if not line.startswith("puppetcap studio: "):
+        process.kill()
+        raise AssertionError(f"studio did not start: {line!r}")
+    return StudioProcess(process, line.split(": ", 1)[1].strip(), project)
+
+
 @pytest.fixture
 def start_studio() -> Iterator[Callable[..., StudioProcess]]:
     """``start_studio(project, *extra_args)`` -> a running studio; all killed afterwards."""
     started: list[StudioProcess] = []
 
-    def start(project: Path, *extra: str, timeout: float = 300.0) -> StudioProcess:
-        command = [sys.executable, "-m", "puppetcap", "studio", "--no-browser", "--port", "0"]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        process = subprocess.Popen(
-            [*command, "--project", str(project), *extra],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            env=env,
-        )
-        deadline = time.monotonic() + timeout
-        assert process.stdout is not None
-        line = ""
-        while time.monotonic() < deadline:
-            line = process.stdout.readline()
-            if line.startswith("puppetcap studio: ") or not line:
-                break
-        assert line.startswith("puppetcap studio: "), f"studio did not start: {line!r}"
-        studio = StudioProcess(process, line.split(": ", 1)[1].strip(), project)
+    def start(project: Path, *extra: str) -> StudioProcess:
+        studio = launch_studio(project, *extra)
         started.append(studio)
         return studio
 
     yield start
     for studio in started:
+        studio.kill()
+
+
+@pytest.fixture(scope="module")
+def module_studio(
+    cmu_db: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[StudioProcess]:
+    """One warmed-up studio (CMU database, a fresh project) shared by a test module."""
+    studio = launch_studio(tmp_path_factory.mktemp("studio-project"), "--db", str(cmu_db))
+    try:
+        studio.wait_warm()
+        yield studio
+    finally:
         studio.kill()

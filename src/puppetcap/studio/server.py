@@ -187,6 +187,9 @@ def create_app(studio: Studio) -> ASGIApp:
         session = studio.new_session()
         await LiveConnection(websocket, session, studio).run()
 
+    async def unknown_api(request: Request) -> Response:
+        return error(404, f"no such resource: {request.url.path}")
+
     routes: list[Any] = [
         Route("/api/status", status),
         Route("/api/model.glb", model),
@@ -197,6 +200,7 @@ def create_app(studio: Studio) -> ASGIApp:
         Route("/api/results/{result_id}/animation", _guarded(animation)),
         Route("/api/results/{result_id}/export.{kind:str}", _guarded(export)),
         WebSocketRoute("/ws/live", live),
+        Route("/api/{rest:path}", unknown_api, methods=["GET", "POST", "PUT", "PATCH", "DELETE"]),
     ]
     static = studio.static_dir()
     if static is not None:
