@@ -43,13 +43,13 @@ demo: install
 	bash scripts/demo.sh $(OUT)/demo
 
 lint: $(STAMP) $(NPM_STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff format --check src tests benchmarks scripts
 	npm run --prefix $(FRONTEND) --silent lint
 
 fmt: $(STAMP)
-	$(BIN)/ruff check --fix src tests benchmarks
-	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks scripts
+	$(BIN)/ruff format src tests benchmarks scripts
 
 typecheck: $(STAMP) $(NPM_STAMP)
 	$(BIN)/mypy

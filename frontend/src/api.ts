@@ -37,7 +37,8 @@ export interface Take {
 export interface JointPose {
   name: string;
   state: JointState;
-  quaternion: [number, number, number, number];
+  /** (w, x, y, z); null while the joint is unknown. */
+  quaternion: [number, number, number, number] | null;
 }
 
 export interface TakeFrame {

@@ -40,6 +40,10 @@ export class LinkStats {
   readonly history: number[] = [];
   answered = 0;
   lost = 0;
+  sent = 0;
+  videoFrames = 0;
+  /** Milliseconds spent grabbing and JPEG-encoding each frame sent (last 200). */
+  readonly encodeMs: number[] = [];
 
   addAnswer(now: number, rttMs: number | null): void {
     this.answered += 1;
@@ -70,7 +74,7 @@ export class LinkStats {
 export class LiveLink {
   private socket: WebSocket | null = null;
   private video: HTMLVideoElement;
-  private canvas: OffscreenCanvas | HTMLCanvasElement | null = null;
+  private canvas: HTMLCanvasElement | null = null;
   private nextId = 1;
   private sentAt = new Map<number, number>();
   private encoding = false;
@@ -84,6 +88,10 @@ export class LiveLink {
   constructor(video: HTMLVideoElement) {
     this.video = video;
     this.watchVideo();
+  }
+
+  get inFlight(): number {
+    return this.sentAt.size;
   }
 
   get open(): boolean {
@@ -131,7 +139,11 @@ export class LiveLink {
 
   private receive(message: ServerMessage): void {
     const now = performance.now();
-    const isAnswer = message.type === "pose" || (message.type === "error" && "client_frame" in message);
+    // A pose or an error answers a frame; "dropped" says the server skipped one (latest wins).
+    const isAnswer =
+      message.type === "pose" ||
+      message.type === "dropped" ||
+      (message.type === "error" && "client_frame" in message);
     let rtt: number | null = null;
     if (isAnswer) {
       const id = typeof message.client_frame === "number" ? message.client_frame : null;
@@ -140,6 +152,8 @@ export class LiveLink {
     if (message.type === "pose") {
       this.stats.addAnswer(now, rtt);
       this.onPose(message as unknown as PoseMessage, rtt);
+    } else if (message.type === "dropped") {
+      this.stats.lost += 1;
     } else {
       this.onMessage(message);
     }
@@ -165,6 +179,7 @@ export class LiveLink {
     if ("requestVideoFrameCallback" in video) {
       const onFrame = (): void => {
         this.freshVideoFrame = true;
+        this.stats.videoFrames += 1;
         this.pump();
         video.requestVideoFrameCallback(onFrame);
       };
@@ -191,14 +206,18 @@ export class LiveLink {
     if (video.readyState < 2 || video.videoWidth === 0) return;
     this.freshVideoFrame = false;
     this.encoding = true;
+    const started = performance.now();
     this.encode(video)
       .then((blob) => {
         this.encoding = false;
+        this.stats.encodeMs.push(performance.now() - started);
+        if (this.stats.encodeMs.length > 200) this.stats.encodeMs.shift();
         if (blob === null || !this.open || this.socket === null) return;
         const id = this.nextId++;
         this.socket.send(JSON.stringify({ type: "frame_id", id }));
         this.socket.send(blob);
         this.sentAt.set(id, performance.now());
+        this.stats.sent += 1;
         this.pump();
       })
       .catch((error: unknown) => {
@@ -207,22 +226,52 @@ export class LiveLink {
       });
   }
 
+  private encoder: Worker | null = null;
+  /** `?encoder=page` encodes on the page's main thread (to compare with the worker). */
+  private encoderFailed = new URLSearchParams(location.search).get("encoder") === "page";
+  private encoded: ((blob: Blob | null) => void) | null = null;
+
   private async encode(video: HTMLVideoElement): Promise<Blob | null> {
+    if (!this.encoderFailed && typeof OffscreenCanvas !== "undefined") {
+      try {
+        return await this.encodeInWorker(video);
+      } catch (error) {
+        console.warn("JPEG worker unavailable, encoding on the page", error);
+        this.encoderFailed = true;
+      }
+    }
+    return this.encodeHere(video);
+  }
+
+  private async encodeInWorker(video: HTMLVideoElement): Promise<Blob | null> {
+    if (this.encoder === null) {
+      this.encoder = new Worker(new URL("./encoder.worker.ts", import.meta.url), {
+        type: "module",
+      });
+      this.encoder.onmessage = (event: MessageEvent<{ blob: Blob | null }>) => {
+        const done = this.encoded;
+        this.encoded = null;
+        done?.(event.data.blob);
+      };
+    }
+    const bitmap = await createImageBitmap(video);
+    const encoder = this.encoder;
+    return new Promise((resolve) => {
+      this.encoded = resolve;
+      encoder.postMessage({ bitmap }, [bitmap]);
+    });
+  }
+
+  private async encodeHere(video: HTMLVideoElement): Promise<Blob | null> {
     const width = video.videoWidth;
     const height = video.videoHeight;
     if (this.canvas === null || this.canvas.width !== width || this.canvas.height !== height) {
-      this.canvas =
-        typeof OffscreenCanvas !== "undefined"
-          ? new OffscreenCanvas(width, height)
-          : Object.assign(document.createElement("canvas"), { width, height });
+      this.canvas = Object.assign(document.createElement("canvas"), { width, height });
     }
     const canvas = this.canvas;
     const context = canvas.getContext("2d");
     if (context === null) return null;
     context.drawImage(video, 0, 0, width, height);
-    if (canvas instanceof HTMLCanvasElement) {
-      return new Promise((resolve) => canvas.toBlob(resolve, "image/jpeg", JPEG_QUALITY));
-    }
-    return canvas.convertToBlob({ type: "image/jpeg", quality: JPEG_QUALITY });
+    return new Promise((resolve) => canvas.toBlob(resolve, "image/jpeg", JPEG_QUALITY));
   }
 }

@@ -44,6 +44,9 @@ function toast(message: string, kind: "info" | "error" = "info"): void {
 interface StudioProbe {
   status: Status | null;
   answered: () => number;
+  counters: () => { sent: number; videoFrames: number; lost: number; inFlight: number };
+  encodeMs: number[];
+  renderMs: number[];
   fps: () => number;
   latencies: number[];
   serverTimings: Record<string, number>[];
@@ -51,6 +54,8 @@ interface StudioProbe {
   lastFind: { clickToShownMs: number; serverMs: number } | null;
   renders: () => number;
   mode: () => string;
+  lastPose: () => PoseMessage | null;
+  keyframes: () => number;
 }
 declare global {
   interface Window {
@@ -95,13 +100,23 @@ let lastPose: PoseMessage | null = null;
 window.__studio = {
   status: null,
   answered: () => link.stats.answered,
+  counters: () => ({
+    sent: link.stats.sent,
+    videoFrames: link.stats.videoFrames,
+    lost: link.stats.lost,
+    inFlight: link.inFlight,
+  }),
   fps: () => link.stats.fps(performance.now()),
   latencies: link.stats.history,
+  encodeMs: link.stats.encodeMs,
+  renderMs: view.renderMs,
   serverTimings: [],
   markerCount: 0,
   lastFind: null,
   renders: () => view.renders,
   mode: () => mode,
+  lastPose: () => lastPose,
+  keyframes: () => capture.keyframes,
 };
 
 function setMode(next: typeof mode, label?: string): void {

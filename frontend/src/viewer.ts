@@ -58,8 +58,11 @@ export class CharacterView {
   private dirty = true;
   private lastRender = 0;
   private height = 1.7;
+  private ground: THREE.Object3D[] = [];
   /** Frames rendered so far (the tests read it to know the view is alive). */
   renders = 0;
+  /** Milliseconds per render of the scene (last 200). */
+  readonly renderMs: number[] = [];
 
   constructor(canvas: HTMLCanvasElement) {
     this.canvas = canvas;
@@ -75,7 +78,7 @@ export class CharacterView {
     this.renderer.toneMappingExposure = 1.05;
 
     this.scene.background = new THREE.Color("#14171c");
-    this.scene.fog = new THREE.Fog("#14171c", 8, 22);
+    this.scene.fog = new THREE.Fog("#14171c", 6, 16);
     const hemisphere = new THREE.HemisphereLight("#dfe8ff", "#2a2620", 1.1);
     this.scene.add(hemisphere);
     const key = new THREE.DirectionalLight("#ffffff", 2.2);
@@ -86,16 +89,18 @@ export class CharacterView {
     this.scene.add(rim);
 
     const floor = new THREE.Mesh(
-      new THREE.CircleGeometry(6, 64),
+      new THREE.CircleGeometry(60, 64),
       new THREE.MeshStandardMaterial({ color: "#1d2128", roughness: 0.95, metalness: 0 }),
     );
     floor.rotation.x = -Math.PI / 2;
     this.scene.add(floor);
-    const grid = new THREE.GridHelper(12, 24, "#3a4250", "#272c35");
+    this.ground.push(floor);
+    const grid = new THREE.GridHelper(24, 48, "#3a4250", "#272c35");
     (grid.material as THREE.Material).transparent = true;
     (grid.material as THREE.Material).opacity = 0.7;
     grid.position.y = 0.001;
     this.scene.add(grid);
+    this.ground.push(grid);
 
     this.camera.position.set(2.6, 1.6, 4.2);
     this.controls = new OrbitControls(this.camera, canvas);
@@ -109,8 +114,11 @@ export class CharacterView {
     const loop = (time: number): void => {
       // Render on change only, at most 30 times a second: the page shares the CPU with the server.
       if (this.dirty && time - this.lastRender >= 32) {
+        const started = performance.now();
         this.updateContacts();
         this.renderer.render(this.scene, this.camera);
+        this.renderMs.push(performance.now() - started);
+        if (this.renderMs.length > 200) this.renderMs.shift();
         this.lastRender = time;
         this.dirty = false;
         this.renders += 1;
@@ -178,6 +186,11 @@ export class CharacterView {
   /** Put the camera where the whole character is in view. */
   frame(): void {
     const h = this.height;
+    // The scene is laid out for a 1.7-unit character; scale it to this one's units.
+    for (const node of this.ground) node.scale.setScalar(h / 1.7);
+    const fog = this.scene.fog as THREE.Fog;
+    fog.near = h * 3.5;
+    fog.far = h * 10;
     this.controls.target.set(0, h * 0.52, 0);
     this.camera.position.set(h * 1.25, h * 0.95, h * 2.6);
     this.camera.near = h / 100;
