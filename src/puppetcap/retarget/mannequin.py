@@ -84,9 +84,9 @@ PROPORTIONS: dict[str, tuple[float, float, float]] = {
     "LeftHandEnd": (0.52, 0.81, 0.0),
     "LeftUpperLeg": (0.055, 0.50, 0.0),
     "LeftLowerLeg": (0.055, 0.28, 0.0),
-    "LeftFoot": (0.055, 0.045, -0.01),
-    "LeftToes": (0.055, 0.012, 0.085),
-    "LeftToesEnd": (0.055, 0.012, 0.125),
+    "LeftFoot": (0.055, 0.045, 0.0),
+    "LeftToes": (0.055, 0.016, 0.085),
+    "LeftToesEnd": (0.055, 0.016, 0.125),
 }
 
 #: Half-thickness of each bone's shape, as a fraction of the height: (x or across, z or
@@ -103,7 +103,7 @@ THICKNESS: dict[str, tuple[float, float]] = {
     "Hand": (0.028, 0.012),
     "UpperLeg": (0.048, 0.048),
     "LowerLeg": (0.036, 0.036),
-    "Foot": (0.028, 0.03),
+    "Foot": (0.028, 0.022),
     "Toes": (0.026, 0.014),
 }
 #: Radius of the ball joints' spheres, as a fraction of the height.
