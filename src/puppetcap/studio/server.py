@@ -149,6 +149,7 @@ def create_app(studio: Studio) -> ASGIApp:
         top = body.get("top", studio.top_k) if isinstance(body, dict) else None
         if isinstance(top, bool) or not isinstance(top, int) or not 1 <= top <= 50:
             raise StudioError("top: expected an integer from 1 to 50", token="top")
+        studio.takes.info(ident)
         ready = studio.database_ready()
         if ready is not None:
             return error(503, ready)
