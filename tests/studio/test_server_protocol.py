@@ -11,6 +11,7 @@ import io
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -218,15 +219,25 @@ def test_takes_survive_a_restart_and_can_be_deleted(
     first = start_studio(project, "--db", str(cmu_db))
     with connect(first.ws_url, max_size=None) as ws:
         ws.send(json.dumps({"type": "record_start"}))
-        stream(ws, kick_jpegs[:10])
+        kept = sum(a["type"] == "pose" for a in stream(ws, kick_jpegs[:10]))
         ws.send(json.dumps({"type": "record_stop", "name": "kept"}))
         saved = recv_type(ws, "take_saved")["take"]
+    # a page that goes away mid-take (a reload) keeps what it recorded
+    with connect(first.ws_url, max_size=None) as ws:
+        ws.send(json.dumps({"type": "record_start"}))
+        cut = sum(a["type"] == "pose" for a in stream(ws, kick_jpegs[10:17]))
+    deadline = time.monotonic() + 30
+    while len(first.json("GET", "/api/takes")[1]["takes"]) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    code, listed = first.json("GET", "/api/takes")
+    assert [t["n_frames"] for t in listed["takes"]] == [cut, kept]
     first.kill()
     second = start_studio(project, "--db", str(cmu_db))
-    code, listed = second.json("GET", "/api/takes")
-    assert code == 200 and listed["takes"] == [saved]
-    code, _ = second.json("DELETE", f"/api/takes/{saved['id']}")
-    assert code == 204
+    code, after = second.json("GET", "/api/takes")
+    assert code == 200 and after == listed and saved in after["takes"]
+    for take in after["takes"]:
+        code, _ = second.json("DELETE", f"/api/takes/{take['id']}")
+        assert code == 204
     code, listed = second.json("GET", "/api/takes")
     assert listed["takes"] == []
     code, body = second.json("GET", f"/api/takes/{saved['id']}")

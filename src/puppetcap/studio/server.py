@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import json
 from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from starlette.applications import Starlette
@@ -44,6 +45,8 @@ from puppetcap.studio.state import Studio
 UNSAFE_METHODS = ("POST", "PUT", "PATCH", "DELETE")
 #: Largest JSON request body accepted, bytes.
 MAX_BODY_BYTES = 64 * 1024
+#: Threads for HTTP work (the live frames use the event loop's default pool).
+HTTP_WORKERS = 2
 #: Largest WebSocket text (control) message, characters.
 MAX_CONTROL_CHARS = 4096
 
@@ -116,11 +119,18 @@ def create_app(studio: Studio) -> ASGIApp:
         Configuration and shared state (rig, character, takes, database).
     """
 
+    # HTTP work (search, rendering, retargeting, files) runs in its own small pool, so a
+    # page asking for five thumbnails at once never holds up the live frames' threads
+    pool = ThreadPoolExecutor(max_workers=HTTP_WORKERS, thread_name_prefix="studio-http")
+
+    async def work(function: Callable[..., Any], *args: Any) -> Any:
+        return await asyncio.get_running_loop().run_in_executor(pool, function, *args)
+
     async def status(request: Request) -> Response:
         return JSONResponse(studio.status())
 
     async def model(request: Request) -> Response:
-        data = await asyncio.to_thread(studio.model_glb)
+        data = await work(studio.model_glb)
         return Response(data, media_type="model/gltf-binary")
 
     async def takes(request: Request) -> Response:
@@ -133,14 +143,14 @@ def create_app(studio: Studio) -> ASGIApp:
     async def take(request: Request) -> Response:
         ident = take_id(request)
         if request.method == "GET":
-            return JSONResponse(await asyncio.to_thread(studio.take_replay, ident))
+            return JSONResponse(await work(studio.take_replay, ident))
         if request.method == "DELETE":
-            await asyncio.to_thread(studio.takes.delete, ident)
+            await work(studio.takes.delete, ident)
             return Response(status_code=204)
         body = await _json_body(request)
         if not isinstance(body, dict) or "name" not in body:
             raise StudioError('request body: expected {"name": "..."}', token="name")
-        info = await asyncio.to_thread(studio.takes.rename, ident, body["name"])
+        info = await work(studio.takes.rename, ident, body["name"])
         return JSONResponse(info.to_json())
 
     async def search(request: Request) -> Response:
@@ -153,7 +163,7 @@ def create_app(studio: Studio) -> ASGIApp:
         ready = studio.database_ready()
         if ready is not None:
             return error(503, ready)
-        return JSONResponse(await asyncio.to_thread(studio.search, ident, top))
+        return JSONResponse(await work(studio.search, ident, top))
 
     def result_id(request: Request) -> str:
         request.scope["kind"] = "result"
@@ -167,19 +177,19 @@ def create_app(studio: Studio) -> ASGIApp:
 
     async def thumbnail(request: Request) -> Response:
         ident = result_id(request)
-        data = await asyncio.to_thread(studio.thumbnail, ident)
+        data = await work(studio.thumbnail, ident)
         return Response(data, media_type="image/gif", headers={"Cache-Control": "max-age=3600"})
 
     async def animation(request: Request) -> Response:
         ident = result_id(request)
         timing = follow(request)
-        return JSONResponse(await asyncio.to_thread(studio.animation, ident, timing))
+        return JSONResponse(await work(studio.animation, ident, timing))
 
     async def export(request: Request) -> Response:
         ident = result_id(request)
         timing = follow(request)
         kind = str(request.path_params["kind"])
-        path = await asyncio.to_thread(studio.export, ident, kind, timing)
+        path = await work(studio.export, ident, kind, timing)
         media = "model/gltf-binary" if kind == "glb" else "text/plain"
         return FileResponse(path, media_type=media, filename=path.name)
 
@@ -263,6 +273,12 @@ class LiveConnection:
             worker.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await worker
+            if self.session.recording is not None:
+                # the page went away mid-take (a reload): keep what was recorded
+                message = {"type": "record_stop", "name": None}
+                async with self.work_lock:
+                    with contextlib.suppress(PuppetcapError, OSError):
+                        await asyncio.to_thread(self.studio.control, self.session, message)
 
     async def read(self) -> None:
         """Read messages: frames go to the one-frame slot, control messages are handled."""
