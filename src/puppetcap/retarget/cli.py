@@ -88,7 +88,7 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 
 def run_model_mannequin(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap model mannequin``."""
+    """Run ``puppetcap model mannequin``."""
     from puppetcap.formats.gltf import write_gltf
     from puppetcap.retarget.mannequin import mannequin_document, mannequin_skeleton
 

@@ -204,7 +204,7 @@ class LiveRetargeter:
             )
 
     def world_rotations(self, joint_quaternions: FloatArray) -> FloatArray:
-        """The character's world joint rotations for one puppet pose.
+        """Return the character's world joint rotations for one puppet pose.
 
         Parameters
         ----------
@@ -258,7 +258,7 @@ class LiveRetargeter:
         return quaternion_normalize(world)
 
     def node_rotations(self, joint_quaternions: FloatArray) -> FloatArray:
-        """The character's node-local rotations (what a glTF node or three.js bone holds).
+        """Return the character's node-local rotations (what a glTF node or three.js bone holds).
 
         Same result as the local rotations of :meth:`world_rotations`, computed only for
         the joints that move (see :meth:`_prepare_fast_path`).

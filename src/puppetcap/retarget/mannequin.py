@@ -182,7 +182,7 @@ def _full_points(fractions: dict[str, tuple[float, float, float]], height: float
 
 
 def mannequin_skeleton(height: float = DEFAULT_HEIGHT_M) -> MannequinSkeleton:
-    """The mannequin's skeleton with the :data:`PROPORTIONS` of a person ``height`` tall.
+    """Return the mannequin's skeleton with the :data:`PROPORTIONS` of a person ``height`` tall.
 
     Parameters
     ----------
@@ -215,7 +215,7 @@ def _frame_along(direction: FloatArray, across: FloatArray) -> FloatArray:
 
 
 def _unit_sphere(rings: int, sectors: int) -> tuple[FloatArray, IntArray]:
-    """A UV sphere of radius 1: vertices (n, 3) and counter-clockwise triangles (m, 3)."""
+    """Make a UV sphere of radius 1: vertices (n, 3), counter-clockwise triangles (m, 3)."""
     theta = np.linspace(0.0, np.pi, rings + 1)
     phi = np.linspace(0.0, 2.0 * np.pi, sectors + 1)
     t, p = np.meshgrid(theta, phi, indexing="ij")
@@ -249,7 +249,7 @@ class _Part:
 def _ellipsoid(
     centre: FloatArray, rotation: FloatArray, radii: FloatArray, joint: int, material: int
 ) -> _Part:
-    """An ellipsoid with semi-axes ``radii`` along ``rotation``'s columns."""
+    """Make an ellipsoid with semi-axes ``radii`` along ``rotation``'s columns."""
     unit, faces = _SPHERE
     positions = centre + (unit * radii) @ rotation.T
     normals = (unit / radii) @ rotation.T
@@ -360,7 +360,7 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 def mannequin_document(
     man: MannequinSkeleton | None = None, path: str | Path = "mannequin.glb"
 ) -> GltfDocument:
-    """The mannequin as a glTF document (one skinned mesh, one skin, no animation).
+    """Build the mannequin as a glTF document (one skinned mesh, one skin, no animation).
 
     Parameters
     ----------

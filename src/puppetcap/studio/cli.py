@@ -62,14 +62,14 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
 
 
 def default_project() -> Path:
-    """The default project folder: the user data directory's ``studio``."""
+    """Return the default project folder: the user data directory's ``studio``."""
     import platformdirs
 
     return Path(platformdirs.user_data_dir("puppetcap", appauthor=False)) / "studio"
 
 
 def run_studio(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap studio``."""
+    """Run ``puppetcap studio``."""
     import asyncio
     import os
     import socket

@@ -74,7 +74,7 @@ def jpeg_size(data: bytes) -> tuple[int, int]:
 
 
 def decode_frame(data: bytes) -> NDArray[Any]:
-    """A checked JPEG frame, decoded to BGR.
+    """Check a JPEG frame and decode it to BGR.
 
     Parameters
     ----------

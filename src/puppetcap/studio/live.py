@@ -142,7 +142,7 @@ class LiveSession:
         return FinishedTake("continuous", frames, float(fps), camera_to_dict(self.camera))
 
     def finish_keyframes(self) -> FinishedTake | None:
-        """The key poses so far as a take (and start a new set); None when there are none."""
+        """Return the key poses so far as a take (and start a new set); None if there are none."""
         frames, self.keyframes = self.keyframes, []
         camera = self.keyframe_camera or self.camera
         if not frames or camera is None:
@@ -246,7 +246,7 @@ class LiveSession:
         return message
 
     def _average_keyframe(self, index: int) -> TrackFrame | None:
-        """The key pose of the frames gathered for it (see the module docstring)."""
+        """Average the frames gathered for a key pose (see the module docstring)."""
         frames, self._keyframe_frames = self._keyframe_frames, []
         poses: dict[int, list[np.ndarray]] = {}
         for frame in frames:

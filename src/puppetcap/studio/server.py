@@ -52,7 +52,7 @@ MAX_CONTROL_CHARS = 4096
 
 
 def error(status: int, message: str) -> JSONResponse:
-    """A JSON error response ``{"error": message}``."""
+    """Return a JSON error response ``{"error": message}``."""
     return JSONResponse({"error": message}, status_code=status)
 
 
@@ -64,6 +64,7 @@ class OriginGuard:
         self.allowed = allowed
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Pass the request on, or refuse it (403) for a foreign ``Origin``."""
         if scope["type"] in ("http", "websocket"):
             origin = None
             for key, value in scope.get("headers", []):
@@ -111,14 +112,13 @@ def _guarded(handler: Handler) -> Handler:
 
 
 def create_app(studio: Studio) -> ASGIApp:
-    """The studio's ASGI application.
+    """Build the studio's ASGI application.
 
     Parameters
     ----------
     studio : Studio
         Configuration and shared state (rig, character, takes, database).
     """
-
     # HTTP work (search, rendering, retargeting, files) runs in its own small pool, so a
     # page asking for five thumbnails at once never holds up the live frames' threads
     pool = ThreadPoolExecutor(max_workers=HTTP_WORKERS, thread_name_prefix="studio-http")
@@ -236,8 +236,9 @@ def create_app(studio: Studio) -> ASGIApp:
 
 
 class LiveConnection:
-    """The two halves of one live socket: a reader that keeps only the newest frame, and a
-    worker that processes frames one at a time in a thread and answers each.
+    """One live socket: a reader that keeps only the newest frame, and a worker.
+
+    The worker processes the waiting frame in a thread, answers it, and repeats.
     """
 
     def __init__(self, websocket: WebSocket, session: LiveSession, studio: Studio) -> None:

@@ -117,7 +117,7 @@ class ResultRef:
 
 
 def parse_result_id(result_id: str) -> ResultRef:
-    """The parts of a result id; KeyError for an id of another form."""
+    """Split a result id into its parts; KeyError for an id of another form."""
     match = RESULT_ID.match(result_id) if isinstance(result_id, str) else None
     if match is None:
         raise KeyError(result_id)
@@ -184,7 +184,7 @@ class Studio:
         return doc, rig, model.stem
 
     def camera_for(self, width: int, height: int) -> Any:
-        """The camera model for frames of a size (the calibration, rescaled, or a default)."""
+        """Return the camera model for a frame size (the calibration rescaled, or a default)."""
         from puppetcap.capture.camera import default_camera
 
         if self._camera is None:
@@ -269,8 +269,12 @@ class Studio:
             self.db.message = None
 
     def warm_up(self) -> None:
-        """Track a rendered frame of the puppet at rest, so the compiled kernels (numba,
-        cached on disk after the first run) are ready before the first camera frame."""
+        """Compile the kernels before the first camera frame and the first search.
+
+        Tracks a rendered frame of the puppet at rest, runs one search per mode and
+        compiles the time warp and the renderer (numba caches them on disk after the
+        first run on a machine).
+        """
         import cv2
 
         from puppetcap.sim.studio import Studio as VirtualStudio
@@ -342,7 +346,7 @@ class Studio:
         return {f"http://{h}:{self.port}" for h in hosts}
 
     def static_dir(self) -> Path | None:
-        """The built front end (``studio/static``), or None if it was not built."""
+        """Return the built front end (``studio/static``), or None if it was not built."""
         folder = Path(__file__).resolve().parent / "static"
         return folder if (folder / "index.html").is_file() else None
 
@@ -397,7 +401,7 @@ class Studio:
     # --- live ---------------------------------------------------------------------------
 
     def new_session(self) -> LiveSession:
-        """The state of a new live connection."""
+        """Make the state of a new live connection."""
         return LiveSession(self.rig, self.retargeter, self.camera_for)
 
     def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
@@ -413,7 +417,7 @@ class Studio:
         return out
 
     def control(self, session: LiveSession, message: dict[str, Any]) -> dict[str, Any] | None:
-        """A control message of the live socket (see ``docs/studio.md``); the answer."""
+        """Handle a control message of the live socket (``docs/studio.md``); the answer."""
         kind = message["type"]
         name = message.get("name")
         if name is not None:
@@ -446,7 +450,7 @@ class Studio:
     # --- takes --------------------------------------------------------------------------
 
     def _take_quaternions(self, take_id: str) -> tuple[Any, np.ndarray, np.ndarray]:
-        """A take's track, joint quaternions (n, n_segments, 4) (NaN unknown) and times."""
+        """Return a take's track, joint quaternions (n, n_segments, 4) (NaN unknown), times."""
         from puppetcap.rig.kinematics import joint_quaternions, joint_rotations_from_angles
 
         track = self.takes.track(take_id)
@@ -542,7 +546,7 @@ class Studio:
         }
 
     def _result(self, result_id: str) -> tuple[ResultRef, Any]:
-        """A result id checked against the takes and the database; KeyError if unknown."""
+        """Check a result id against the takes and the database; KeyError if unknown."""
         ref = parse_result_id(result_id)
         self.takes.info(ref.take_id)
         engine = self.db.engine
@@ -557,7 +561,7 @@ class Studio:
         return ref, engine
 
     def _retargeted(self, result_id: str, follow_timing: bool) -> tuple[Any, Any, bool]:
-        """The result's motion on the character (and the retarget result), cached."""
+        """Retarget the result's motion onto the character (follow timing or not)."""
         from puppetcap.retarget.core import retarget
         from puppetcap.retarget.sources import load_db_motion
         from puppetcap.skeleton.kinematics import resample

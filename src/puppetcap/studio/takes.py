@@ -56,7 +56,7 @@ class TakeInfo:
     created: str
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON form."""
+        """Return the JSON form."""
         return {
             "id": self.id,
             "name": self.name,
@@ -68,7 +68,7 @@ class TakeInfo:
 
 
 def check_name(name: Any) -> str:
-    """A take name, stripped; raises :class:`StudioError` for a bad one."""
+    """Check and strip a take name; raise :class:`StudioError` for a bad one."""
     if not isinstance(name, str):
         raise StudioError(f"name: expected a string, got {type(name).__name__}", token="name")
     name = name.strip()
@@ -105,7 +105,7 @@ class TakeStore:
         return self.folder / f"{take_id}.json"
 
     def _read_info(self, path: Path) -> TakeInfo | None:
-        """The metadata of a take file; None for a file that is not a studio take."""
+        """Read a take file's metadata; None for a file that is not a studio take."""
         try:
             stamp = path.stat().st_mtime
         except FileNotFoundError:
@@ -149,7 +149,7 @@ class TakeStore:
         return info
 
     def track(self, take_id: str) -> Track:
-        """The take's track; KeyError if there is no such take."""
+        """Read the take's track; KeyError if there is no such take."""
         path = self._path(take_id)
         if not path.is_file():
             raise KeyError(take_id)
@@ -159,7 +159,7 @@ class TakeStore:
             raise StudioError(f"take {take_id} is unreadable: {exc}", path=path) from None
 
     def path(self, take_id: str) -> Path:
-        """The take's file; KeyError if there is no such take."""
+        """Return the take's file; KeyError if there is no such take."""
         path = self._path(take_id)
         if not path.is_file():
             raise KeyError(take_id)
