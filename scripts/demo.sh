@@ -3,6 +3,7 @@
 #
 #   motion files -> the puppet -> virtual studio video -> tracking -> motion database
 #   -> search with the puppet's performance -> retarget onto a character -> preview
+#   -> the live studio in a browser (fake camera)
 set -euo pipefail
 OUT=${1:-out/demo}
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -56,6 +57,12 @@ for model in RobotExpressive Michelle; do
     "$PC" retarget "$DATA/cmu/bvh/10_01.bvh" --to "$DATA/models/$model.glb" -o "$OUT/$model-kick.glb" --fps 30
     "$PC" render "$OUT/$model-kick.glb" -o "$OUT/$model-kick-sheet.png" --sheet 8 --size 240x240
 done
+
+step "9. The studio: its page in headless Chromium, the camera fed the virtual studio's kick"
+# A real server and browser: live markers and joints, a 4 s take, Find, the kick played on the
+# mannequin, GLB and BVH exported; screenshots in $OUT/studio (open one: studio-3-use.png).
+"$ROOT/.venv/bin/python" "$ROOT/scripts/studio_browser.py" --db "$OUT/db" --out "$OUT/studio" \
+    --data "$DATA"
 
 step "done: outputs in $OUT"
 ls -1 "$OUT"

@@ -42,7 +42,7 @@ KICK = "cmu/asfamc/11_01.amc"
 FPS = 30
 SIZE = (640, 480)
 #: Seconds each key pose is held in the key-pose video, and the gap before the first.
-HOLD_S = 2.0
+HOLD_S = 2.5
 GAP_S = 1.0
 #: Generous waits: a loaded 2-core machine may compile the tracker's kernels on the first frame.
 FIRST_POSE_TIMEOUT_S = 600.0
@@ -78,6 +78,21 @@ def write_y4m(path: Path, frames: Iterable[np.ndarray], fps: int = FPS) -> Path:
             out.write(cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420).tobytes())
     os.replace(tmp, path)
     return path
+
+
+def read_y4m(path: Path) -> Iterator[np.ndarray]:
+    """The BGR frames of an I420 Y4M written by :func:`write_y4m` or ``puppetcap simulate``."""
+    with path.open("rb") as stream:
+        header = stream.readline().decode("ascii").split()
+        tags = {t[0]: t[1:] for t in header[1:]}
+        width, height = int(tags["W"]), int(tags["H"])
+        size = width * height * 3 // 2
+        while stream.readline().startswith(b"FRAME"):
+            data = stream.read(size)
+            if len(data) < size:
+                return
+            yuv = np.frombuffer(data, np.uint8).reshape(height * 3 // 2, width)
+            yield cv2.cvtColor(yuv, cv2.COLOR_YUV2BGR_I420)
 
 
 def kick_video(data: Path, workdir: Path) -> Path:
@@ -342,7 +357,7 @@ class StudioPage:
             time.sleep(0.05)
         raise TimeoutError("no new pose from the server")
 
-    def _stable_pose(self, still_frames: int = 3, tol_deg: float = 1.0) -> dict[str, Any]:
+    def _stable_pose(self, still_frames: int = 1, tol_deg: float = 1.5) -> dict[str, Any]:
         """Wait until the puppet holds still (``still_frames`` answers within ``tol_deg``)."""
         pose = self._new_pose(-1)
         still = 0
