@@ -10,7 +10,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 from websockets.sync.client import connect
+
+from puppetcap.capture.camera import CameraModel, default_camera, save_camera
 
 HEAVY = ("numba", "scipy", "cv2", "starlette", "uvicorn", "websockets", "puppetcap.studio.server")
 
@@ -128,3 +132,26 @@ def test_no_data_says_how_to_get_a_database(
             pass
     code, answer = studio.json("POST", f"/api/takes/{saved['take']['id']}/search", {})
     assert code == 503 and answer["error"] == message
+
+
+def test_the_project_calibration_is_used(
+    tmp_path: Path, start_studio: Any, kick_jpegs: list[bytes]
+) -> None:
+    project = tmp_path / "project"
+    project.mkdir()
+    guess = default_camera(1280, 960)
+    save_camera(
+        CameraModel(guess.camera_matrix, np.zeros(5), 1280, 960, False, 0.3),
+        project / "camera.yaml",
+    )
+    studio = start_studio(project, "--no-build-db")
+    code, status = studio.json("GET", "/api/status")
+    assert code == 200 and status["camera_calibrated"] is True
+    assert status["calibration"] == str(project / "camera.yaml")
+    wide = cv2.imencode(".jpg", np.full((480, 800, 3), 128, np.uint8))[1].tobytes()
+    with connect(studio.ws_url, max_size=None) as ws:
+        ws.send(kick_jpegs[0])  # 640x480: the 1280x960 calibration, rescaled
+        assert json.loads(ws.recv(timeout=300))["type"] == "pose"
+        ws.send(wide)
+        answer = json.loads(ws.recv(timeout=60))
+        assert answer["type"] == "error" and "aspect ratio" in answer["message"]

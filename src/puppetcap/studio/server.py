@@ -121,7 +121,10 @@ def create_app(studio: Studio) -> ASGIApp:
     """
     # HTTP work (search, rendering, retargeting, files) runs in its own small pool, so a
     # page asking for five thumbnails at once never holds up the live frames' threads
+    # (thumbnails have one thread of their own: a page asks for five at once, and the
+    # result the user picks must not wait behind them)
     pool = ThreadPoolExecutor(max_workers=HTTP_WORKERS, thread_name_prefix="studio-http")
+    render_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="studio-render")
 
     async def work(function: Callable[..., Any], *args: Any) -> Any:
         return await asyncio.get_running_loop().run_in_executor(pool, function, *args)
@@ -177,7 +180,9 @@ def create_app(studio: Studio) -> ASGIApp:
 
     async def thumbnail(request: Request) -> Response:
         ident = result_id(request)
-        data = await work(studio.thumbnail, ident)
+        data = await asyncio.get_running_loop().run_in_executor(
+            render_pool, studio.thumbnail, ident
+        )
         return Response(data, media_type="image/gif", headers={"Cache-Control": "max-age=3600"})
 
     async def animation(request: Request) -> Response:

@@ -5,7 +5,10 @@ server runs the slow parts in worker threads. Heavy objects are made once and ke
 character (the built-in mannequin unless ``--model``), the live retargeter, the search
 engine over the motion database.
 
-The database (:func:`resolve_database`): ``--db DB`` if given; else a database the studio
+The camera: ``--calib``, else ``PROJECT/camera.yaml`` if there is one (``puppetcap
+calibrate-camera ... -o PROJECT/camera.yaml``), else default intrinsics for the frame size.
+
+The database (:meth:`Studio.start_database`): ``--db DB`` if given; else a database the studio
 built before in the project folder (``PROJECT/motion.db``); else, when the data directory
 (the usual resolution, :func:`puppetcap.paths.resolve_data_dir`) holds motion files, one
 is built from them into ``PROJECT/motion.db`` in the background with a progress bar on
@@ -48,6 +51,8 @@ THUMBNAIL_FPS = 10.0
 THUMBNAIL_MAX_FRAMES = 30
 #: Result animations kept in memory (retargeting one takes ~0.1-0.5 s).
 ANIMATION_CACHE = 24
+#: The camera calibration used when ``--calib`` is not given, if the project has one.
+PROJECT_CALIBRATION = "camera.yaml"
 #: File name of the database the studio builds in the project folder.
 BUILT_DB = "motion.db"
 #: Where the motion files are looked for in the data directory, for a database build.
@@ -151,10 +156,13 @@ class Studio:
         self.top_k = config.top_k
         self.port = config.port
         self._camera = None
-        if config.calib is not None:
+        self.calib = config.calib
+        if self.calib is None and (self.project / PROJECT_CALIBRATION).is_file():
+            self.calib = self.project / PROJECT_CALIBRATION
+        if self.calib is not None:
             from puppetcap.capture.camera import load_camera
 
-            self._camera = load_camera(config.calib)
+            self._camera = load_camera(self.calib)
         self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
         self._glb: bytes | None = None
         from puppetcap.retarget.live import LiveRetargeter
@@ -194,7 +202,7 @@ class Studio:
             raise StudioError(
                 f"frame: {width}x{height} does not have the calibration's aspect ratio "
                 f"({camera.width}x{camera.height})",
-                path=self.config.calib,
+                path=self.calib,
                 token="frame",
             )
         return camera.for_size(width, height)
@@ -384,6 +392,7 @@ class Studio:
             "model": {"name": self.model_name, "bones": list(self._gltf_rig.skeleton.names)},
             "project": str(self.project),
             "camera_calibrated": self._camera is not None,
+            "calibration": str(self.calib) if self.calib is not None else None,
             "top_k": self.top_k,
             "warm": self.warm,
         }
