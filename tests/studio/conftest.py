@@ -98,7 +98,7 @@ class StudioProcess:
         path: str,
         body: Any = None,
         headers: dict[str, str] | None = None,
-        timeout: float = 120.0,
+        timeout: float = 300.0,
     ) -> tuple[int, dict[str, str], bytes]:
         """One HTTP request; returns (status, headers, body)."""
         connection = http.client.HTTPConnection("127.0.0.1", self.port, timeout=timeout)
