@@ -247,6 +247,7 @@ def test_unknown_ids_and_dot_dot_get_404(module_studio: Any, good: bytes) -> Non
         ({"name": ["x"]}, "expected a string"),
         ({"title": "x"}, '{"name"'),
         (b"{broken", "not valid JSON"),
+        (b'{"name": "' + b"x" * 1_000_000 + b'"}', "request body over 65536 bytes"),
     ):
         code, answer = studio.json("PATCH", f"/api/takes/{take['id']}", body)
         assert code == 400 and expected in answer["error"], (body, answer)
