@@ -46,6 +46,7 @@ lint: $(STAMP) $(NPM_STAMP)
 	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/ruff format --check src tests benchmarks scripts
 	npm run --prefix $(FRONTEND) --silent lint
+	$(BIN)/lint-imports
 
 fmt: $(STAMP)
 	$(BIN)/ruff check --fix src tests benchmarks scripts

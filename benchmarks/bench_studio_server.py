@@ -4,7 +4,7 @@ A real ``puppetcap studio`` subprocess (uvicorn) is fed JPEGs (quality 85) of th
 studio filming the CMU 11_01 kick at 640x480 by a Python client that keeps at most two
 frames in flight, as the page does. Printed: frames per second end to end, the
 frame-to-pose round trip (median, p95), the server's own per-stage times (median), and,
-measured in the same run on the same frames, the bare tracker (``MarkerTracker.process``
+measured in the same run on the same frames, the bare tracker (``PuppetPipeline.process``
 on decoded images in this process) as the baseline. Resident memory of the server is
 sampled over the run (``--seconds``, default 60; the issue's check is 300).
 
@@ -28,10 +28,10 @@ import numpy as np
 import websockets
 
 from puppetcap.capture.camera import default_camera
-from puppetcap.capture.tracking import MarkerTracker
 from puppetcap.paths import resolve_data_dir
+from puppetcap.pipeline import PuppetPipeline
 from puppetcap.rig import load_rig
-from puppetcap.sim.video import read_frames
+from puppetcap.video import read_frames
 
 FRAMES = 120
 
@@ -53,12 +53,12 @@ def kick_jpegs(tmp: Path) -> list[bytes]:
 
 
 def bare_tracker_ms(jpegs: list[bytes], repeats: int = 3) -> float:
-    """Median time per frame of ``MarkerTracker.process`` (continuous settings), ms."""
+    """Median time per frame of ``PuppetPipeline.process`` (continuous settings), ms."""
     rig = load_rig("humanoid-10")
     images = [cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR) for j in jpegs]
     times = []
     for _ in range(repeats):
-        tracker = MarkerTracker(rig, default_camera(640, 480), smooth=True)
+        tracker = PuppetPipeline(rig, default_camera(640, 480), smooth=True)
         for image in images:
             start = time.perf_counter()
             tracker.process(image)
@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     print("server per frame (median, ms): " + ", ".join(f"{k} {v:.2f}" for k, v in server.items()))
     print(
-        f"bare tracker (MarkerTracker.process, same frames, this process): {bare:.2f} ms/frame; "
+        f"bare tracker (PuppetPipeline.process, same frames, this process): {bare:.2f} ms/frame; "
         f"server total / bare tracker = {server['total'] / bare:.2f}"
     )
     print(

@@ -14,8 +14,9 @@ import sys
 
 import pytest
 
-from puppetcap.cli import CommandParser, build_parser
-from puppetcap.retrieval.evaluate import PROTOCOLS, VIAS
+from puppetcap.cli import build_parser
+from puppetcap.commands import CommandParser
+from puppetcap.evaluation.settings import PROTOCOLS, VIAS
 from puppetcap.retrieval.search import DEFAULT_VARIANT, VARIANTS
 
 #: Modules whose import costs far more than parsing: the numba and DTW kernels, SciPy,
@@ -31,8 +32,7 @@ from puppetcap.cli import STAGES, main
 argv, heavy, packages_first = json.loads(sys.argv[1])
 if packages_first:
     for stage in STAGES:
-        if importlib.util.find_spec(f"puppetcap.{stage}") is not None:
-            importlib.import_module(f"puppetcap.{stage}")
+        importlib.import_module(f"puppetcap.{stage}")
 before = [m for m in heavy if m in sys.modules]
 out = io.StringIO()
 with contextlib.redirect_stdout(out):
@@ -101,7 +101,7 @@ def test_command_help_adds_no_heavy_module(command: list[str]) -> None:
 
 def test_search_options_are_added_when_the_command_is_used() -> None:
     light = ("puppetcap.retrieval.variants", "puppetcap.retrieval.search")
-    retrieval = (*light, "puppetcap.retrieval.evaluate")
+    retrieval = (*light, "puppetcap.evaluation.retrieval")
     top = probe(["--help"], retrieval)
     assert top["after"] == []
     used = probe(["search", "--help"], (*retrieval, *HEAVY))
@@ -134,13 +134,15 @@ def test_search_options_are_added_when_the_command_is_used() -> None:
 
 
 def test_search_and_evaluate_use_the_constants_the_options_list() -> None:
-    from puppetcap.retrieval import evaluate, search, variants
+    from puppetcap.evaluation import retrieval as evaluate
+    from puppetcap.evaluation import settings
+    from puppetcap.retrieval import errors, search, variants
 
     assert search.VARIANTS is variants.VARIANTS
     assert search.MODES is variants.MODES
     assert search.get_variant(DEFAULT_VARIANT) is variants.DEFAULT
-    assert search.RetrievalError is variants.RetrievalError
-    assert (evaluate.VIAS, evaluate.PROTOCOLS) == (variants.VIAS, variants.PROTOCOLS)
+    assert search.RetrievalError is variants.RetrievalError is errors.RetrievalError
+    assert (evaluate.VIAS, evaluate.PROTOCOLS) == (settings.VIAS, settings.PROTOCOLS)
     with pytest.raises(search.RetrievalError, match="variant must be one of"):
         variants.get_variant("no-such")
 
@@ -182,3 +184,21 @@ def test_stage_packages_import_their_names_on_first_use() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "module 'puppetcap.pose' has no attribute 'no_such_name'"
+
+
+def test_every_listed_stage_has_commands_and_a_missing_one_fails_loudly(monkeypatch) -> None:
+    """Each stage in ``STAGES`` contributes a ``cli`` module; a listed stage without one is
+    an error naming it, not a silently shorter command list."""
+    import importlib.util
+
+    import puppetcap.cli as cli
+    from puppetcap.cli import STAGES
+
+    for stage in STAGES:
+        assert importlib.util.find_spec(f"puppetcap.{stage}.cli") is not None, stage
+    monkeypatch.setattr(cli, "STAGES", (*STAGES, "no_such_stage"))
+    with pytest.raises(cli.MissingStageError, match="'no_such_stage' is listed"):
+        cli.build_parser()
+    monkeypatch.setattr(cli, "STAGES", ("formats", "skeleton"))  # a package without a cli
+    with pytest.raises(cli.MissingStageError, match=r"puppetcap\.skeleton\.cli is missing"):
+        cli.build_parser()

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from khronos import khronos_validate
 from puppetcap.cli import main
 from puppetcap.formats.gltf import (
-    khronos_validate,
     load_gltf,
     load_mesh_parts,
     read_accessor,

@@ -28,7 +28,7 @@ import pytest
 
 from puppetcap.cli import main
 from puppetcap.motiondb.build import build_database
-from puppetcap.sim.video import read_frames
+from puppetcap.video import read_frames
 
 #: Frames of the kick take (4 s at 30 fps).
 KICK_FRAMES = 120

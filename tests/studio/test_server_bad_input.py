@@ -27,10 +27,9 @@ import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-from puppetcap.capture.camera import default_camera
-from puppetcap.capture.trackfile import camera_to_dict, track_frame
-from puppetcap.capture.tracking import MarkerTracker
-from puppetcap.pose.track import TrackFrame, read_track
+from puppetcap.capture.camera import camera_to_dict, default_camera
+from puppetcap.pipeline import PuppetPipeline, track_file_frame
+from puppetcap.pose.trackfile import TrackFrame, read_track
 from puppetcap.rig import load_rig
 from puppetcap.studio.takes import TakeStore
 
@@ -294,9 +293,9 @@ def big_take(project: Path, kick_jpegs: list[bytes], n_frames: int) -> str:
     """Write a long continuous take (real tracked frames, repeated) into a project."""
     rig = load_rig("humanoid-10")
     camera = default_camera(640, 480)
-    tracker = MarkerTracker(rig, camera, smooth=True)
+    tracker = PuppetPipeline(rig, camera, smooth=True)
     tracked = [
-        track_frame(tracker.process(cv2.imdecode(np.frombuffer(j, np.uint8), 1)), 0.0)
+        track_file_frame(tracker.process(cv2.imdecode(np.frombuffer(j, np.uint8), 1)), 0.0)
         for j in kick_jpegs[:30]
     ]
     frames = [

@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from puppetcap.formats.gltf import khronos_validate, load_gltf, skin_skeleton
-from puppetcap.pose.track import read_track
+from khronos import khronos_validate
+from puppetcap.formats.gltf import load_gltf, skin_skeleton
+from puppetcap.pose.trackfile import read_track
 
 MANNEQUIN_BONES = {"Hips", "Spine", "Chest", "Head", "LeftUpperArm", "RightLowerLeg"}
 

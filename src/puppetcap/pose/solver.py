@@ -55,8 +55,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.pose import kernel
+from puppetcap.pose.errors import PoseError
 from puppetcap.pose.states import PoseFrame
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
@@ -67,10 +67,6 @@ POSITION_SIGMA = 1e-3
 ROTATION_SIGMA = float(np.radians(1.0))
 
 METHODS = ("general", "paper")
-
-
-class PoseError(PuppetcapError, ValueError):
-    """Bad input to the pose solver (unknown method, malformed marker poses)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,10 +94,15 @@ class RigArrays:
     segment_from_marker: FloatArray
     marker_from_segment: FloatArray
 
+    @property
+    def kernel_rig(self) -> kernel.KernelRig:
+        """Return the arrays the kernel's functions take, as one :class:`~kernel.KernelRig`."""
+        return kernel.KernelRig(self.parent, self.dof, self.axis, self.offset, self.limits)
+
 
 @functools.lru_cache(maxsize=64)
 def rig_arrays(rig: Rig) -> RigArrays:
-    """The kernel's arrays for ``rig`` (cached per rig object)."""
+    """Return the kernel's arrays for ``rig`` (cached per rig object)."""
     limits = np.tile([-np.inf, np.inf], (rig.n_segments, 3, 1))
     for s, seg in enumerate(rig.segments):
         if seg.limits is not None:
@@ -238,24 +239,11 @@ def _solve_one(
     state = np.empty(n, dtype=np.int64)
     paper = np.empty(n, dtype=bool)
     kernel.solve_frame(
-        a.parent,
-        a.dof,
-        a.axis,
-        a.offset,
-        a.limits,
-        seen,
-        obs_rot,
-        obs_pos,
-        prior_joint,
-        prior_valid,
-        prior_root,
-        use_paper,
-        position_sigma,
-        rotation_sigma,
-        rot,
-        pos,
-        state,
-        paper,
+        a.kernel_rig,
+        kernel.Observed(seen, obs_rot, obs_pos),
+        kernel.Prior(prior_joint, prior_valid, prior_root),
+        kernel.Settings(use_paper, position_sigma, rotation_sigma),
+        kernel.Solution(rot, pos, state, paper),
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 
@@ -294,17 +282,9 @@ def solve_poses(
     obs_rot = np.where(seen[..., None, None], cfs[..., :3, :3], 0.0)
     obs_pos = np.where(seen[..., None], cfs[..., :3, 3], 0.0)
     rot, pos, state, paper = kernel.solve_frames(
-        a.parent,
-        a.dof,
-        a.axis,
-        a.offset,
-        a.limits,
-        seen,
-        obs_rot,
-        obs_pos,
-        use_paper,
-        position_sigma,
-        rotation_sigma,
+        a.kernel_rig,
+        kernel.Observed(seen, obs_rot, obs_pos),
+        kernel.Settings(use_paper, position_sigma, rotation_sigma),
     )
     return pose_frame_from_arrays(rig, rot, pos, state, paper)
 

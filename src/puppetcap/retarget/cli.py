@@ -107,7 +107,7 @@ def run_model_mannequin(args: argparse.Namespace) -> int:
 
 
 def run_retarget(args: argparse.Namespace) -> int:
-    """Handler of ``puppetcap retarget``."""
+    """Run ``puppetcap retarget``."""
     from puppetcap.formats.gltf import add_animation, write_gltf
     from puppetcap.formats.io import save_motion
     from puppetcap.retarget.bone_map import load_map_file

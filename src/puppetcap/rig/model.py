@@ -50,9 +50,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from puppetcap.errors import PuppetcapError
 from puppetcap.io_utils import atomic_write_text
+from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.model import FloatArray, IntArray
+from puppetcap.skeleton.rotations import check_rotation_matrix
 
 #: Marker dictionaries a rig may name (OpenCV's predefined dictionaries, without ``DICT_``).
 MARKER_DICTIONARIES = (
@@ -78,10 +79,6 @@ MARKER_DICTIONARIES = (
     "apriltag_36h10",
     "apriltag_36h11",
 )
-
-
-class RigError(PuppetcapError, ValueError):
-    """A rig file or rig argument is invalid; the message names the field."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,6 +150,7 @@ class Rig:
     _by_marker: dict[int, int] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
+        """Index the segments by marker id."""
         self._by_marker.clear()
         self._by_marker.update({s.marker_id: i for i, s in enumerate(self.segments)})
 
@@ -193,11 +191,11 @@ class Rig:
         return self._by_marker.get(int(marker_id))
 
     def children(self, segment: int) -> list[int]:
-        """Indices of the direct children of ``segment``."""
+        """Return the indices of the direct children of ``segment``."""
         return [i for i, s in enumerate(self.segments) if s.parent == segment]
 
     def with_segments(self, segments: tuple[Segment, ...], name: str | None = None) -> Rig:
-        """A copy with other segments (e.g. calibrated ones); validated."""
+        """Return a copy with other segments (e.g. calibrated ones); validated."""
         rig = Rig(name or self.name, segments, self.marker_dictionary, self.source)
         validate_rig(rig)
         return rig
@@ -232,11 +230,10 @@ def _rotation(where: str, name: str, value: Any) -> FloatArray:
     if rows is None or len(rows) != 3:
         raise _fail(where, name, "a 3x3 rotation matrix (3 rows of 3 numbers)", value)
     mat = np.stack([_vector(where, f"{name}[{r}]", row) for r, row in enumerate(rows)])
-    if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-4) or np.linalg.det(mat) < 0:
+    rotation = check_rotation_matrix(mat)
+    if rotation is None:
         raise _fail(where, name, "an orthonormal rotation matrix with determinant +1", value)
-    u, _, vt = np.linalg.svd(mat)
-    out: FloatArray = u @ vt
-    return out
+    return rotation
 
 
 def _limits(where: str, name: str, value: Any, dof: int) -> FloatArray | None:
@@ -379,7 +376,7 @@ def validate_rig(rig: Rig) -> None:
 
 
 def rig_to_dict(rig: Rig) -> dict[str, Any]:
-    """The YAML-ready mapping of a rig (inverse of :func:`rig_from_dict`)."""
+    """Return the YAML-ready mapping of a rig (inverse of :func:`rig_from_dict`)."""
 
     def vec(v: FloatArray) -> list[float]:
         return [round(float(x), 9) for x in v]

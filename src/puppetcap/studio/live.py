@@ -1,9 +1,9 @@
 """One live connection: JPEG frames in, pose messages out; key poses and continuous takes.
 
-Each frame goes through the capture stage (:class:`puppetcap.capture.tracking.
-MarkerTracker`: detection, IPPE, the pose stage with occlusion recovery, One Euro
-smoothing, the pose stage's :class:`~puppetcap.pose.tracker.PoseTracker` prior) and the
-retarget stage (:class:`puppetcap.retarget.live.LiveRetargeter`), which gives the
+Each frame goes through the frames-to-angles pipeline (:class:`puppetcap.pipeline.
+PuppetPipeline`: marker detection, IPPE and One Euro smoothing in the capture stage, then
+the pose stage with occlusion recovery and its :class:`~puppetcap.pose.PoseTracker`
+prior) and the retarget stage (:class:`puppetcap.retarget.live.LiveRetargeter`), which gives the
 character's local bone rotations. :meth:`LiveSession.process` is plain blocking work; the
 server runs it in a worker thread, one frame at a time per connection.
 
@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from puppetcap.capture.camera import CameraModel, default_camera
-from puppetcap.capture.trackfile import camera_to_dict, track_frame
-from puppetcap.capture.tracking import MarkerTracker, TrackedFrame
+from puppetcap.capture.camera import CameraModel, camera_to_dict, default_camera
+from puppetcap.pipeline.frames import PuppetFrame, PuppetPipeline, track_file_frame
 from puppetcap.pose import JointState, solve_pose
-from puppetcap.pose.track import MarkerObservation, TrackFrame
+from puppetcap.pose.trackfile import MarkerObservation, TrackFrame
 from puppetcap.retarget.live import LiveRetargeter
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.rotations import (
@@ -102,21 +101,21 @@ class LiveSession:
         self._camera_for = camera_for
         self._size: tuple[int, int] | None = None
         self.camera: CameraModel | None = None
-        self._tracker: MarkerTracker | None = None
+        self._tracker: PuppetPipeline | None = None
         self.frames = 0
         self.started = time.monotonic()
         self._last_quaternions = np.tile([np.nan, np.nan, np.nan, np.nan], (rig.n_segments, 1))
         self.recording: Recording | None = None
         self.keyframes: list[TrackFrame] = []
         self._keyframe_wanted = 0
-        self._keyframe_frames: list[TrackedFrame] = []
+        self._keyframe_frames: list[PuppetFrame] = []
         self.keyframe_camera: CameraModel | None = None
 
-    def _ensure_tracker(self, width: int, height: int) -> MarkerTracker:
+    def _ensure_tracker(self, width: int, height: int) -> PuppetPipeline:
         if self._tracker is None or self._size != (width, height):
             self._size = (width, height)
             self.camera = self._camera_for(width, height)
-            self._tracker = MarkerTracker(
+            self._tracker = PuppetPipeline(
                 self.rig, self.camera, smooth=True, fps=NOMINAL_FPS, use_prior=True
             )
             self._keyframe_frames.clear()
@@ -178,21 +177,13 @@ class LiveSession:
         stages = {k: tracker.stage_seconds[k] - before[k] for k in before}
         now = time.monotonic()
         pose = frame.pose
-        quaternions = (
-            np.asarray(pose.quaternions, dtype=np.float64)
-            if pose is not None
-            else np.full((self.rig.n_segments, 4), np.nan)
-        )
+        quaternions = np.asarray(pose.quaternions, dtype=np.float64)
         known = np.all(np.isfinite(quaternions), axis=1)
         self._last_quaternions[known] = quaternions[known]
         retarget_start = time.perf_counter()
         bones = self.retargeter.bone_rotations(self._last_quaternions)
         retargeted = time.perf_counter()
-        states = (
-            pose.states
-            if pose is not None
-            else np.full(self.rig.n_segments, int(JointState.UNKNOWN))
-        )
+        states = pose.states
         joints = [
             {
                 "name": seg.name,
@@ -207,7 +198,7 @@ class LiveSession:
                 "segment": self.rig.segments[obs.segment].name,
                 "corners": np.round(obs.detection.corners, 2).tolist(),
             }
-            for obs in frame.observations
+            for obs in frame.markers.observations
         ]
         self.frames += 1
         message: dict[str, Any] = {
@@ -221,7 +212,7 @@ class LiveSession:
             "recording": self.recording is not None,
         }
         if self.recording is not None:
-            self.recording.frames.append(track_frame(frame, now - self.recording.started))
+            self.recording.frames.append(track_file_frame(frame, now - self.recording.started))
             if len(self.recording.frames) >= MAX_TAKE_FRAMES:
                 message["recording_full"] = True
         if self._keyframe_wanted > 0:
@@ -250,7 +241,7 @@ class LiveSession:
         frames, self._keyframe_frames = self._keyframe_frames, []
         poses: dict[int, list[np.ndarray]] = {}
         for frame in frames:
-            for obs in frame.observations:
+            for obs in frame.markers.observations:
                 poses.setdefault(obs.detection.marker_id, []).append(obs.pose.camera_from_marker)
         markers: dict[int, np.ndarray] = {}
         for marker_id, seen in poses.items():

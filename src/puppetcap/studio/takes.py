@@ -1,9 +1,9 @@
 """Takes on disk: one track file per take in the project folder, written atomically.
 
-``PROJECT/takes/<id>.json`` is a track file (:mod:`puppetcap.pose.track`, so
+``PROJECT/takes/<id>.json`` is a track file (:mod:`puppetcap.pose.trackfile`, so
 ``puppetcap search TAKE.json`` reads it) with one more top-level field, ``"studio"``:
 ``{"id", "name", "mode": "keyframe"|"continuous", "created": ISO-8601 UTC}``. Files are
-written to a temporary name and renamed (:func:`puppetcap.pose.track.write_track`), so a
+written to a temporary name and renamed (:func:`puppetcap.pose.trackfile.write_track`), so a
 server killed mid-write leaves the previous file or none, never half of one; leftover
 temporary files (``.<name>.*.tmp``) are ignored and removed when the store opens.
 
@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from puppetcap.io_utils import atomic_write_text
-from puppetcap.pose.track import Track, TrackError, TrackFrame, read_track, write_track
+from puppetcap.pose.errors import TrackError
+from puppetcap.pose.trackfile import Track, TrackFrame, read_track, write_track
 from puppetcap.studio.errors import StudioError
 
 #: What a take id looks like.
