@@ -81,7 +81,7 @@ def write_y4m(path: Path, frames: Iterable[np.ndarray], fps: int = FPS) -> Path:
 
 
 def read_y4m(path: Path) -> Iterator[np.ndarray]:
-    """The BGR frames of an I420 Y4M written by :func:`write_y4m` or ``puppetcap simulate``."""
+    """Yield the BGR frames of an I420 Y4M (:func:`write_y4m`, ``puppetcap simulate``)."""
     with path.open("rb") as stream:
         header = stream.readline().decode("ascii").split()
         tags = {t[0]: t[1:] for t in header[1:]}
@@ -96,7 +96,7 @@ def read_y4m(path: Path) -> Iterator[np.ndarray]:
 
 
 def kick_video(data: Path, workdir: Path) -> Path:
-    """The puppet performing the CMU 11_01 kick, 640x480, 30 fps (about 5 s, looped)."""
+    """Render the puppet performing the CMU 11_01 kick, 640x480, 30 fps (about 5 s)."""
     path = workdir / "kick-11_01.y4m"
     if not path.exists():
         workdir.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,7 @@ def keypose_video(data: Path, workdir: Path, n: int = 5) -> Path:
 
 
 def build_database(data: Path, out: Path) -> Path:
-    """The demo's motion database: the shared CMU BVH and Bandai Namco dataset-1 clips."""
+    """Build the demo's motion database: the shared CMU BVH and Bandai Namco dataset-1."""
     if not out.exists():
         run_cli(
             "db", "build", str(data / "cmu" / "bvh"), str(data / "bandai" / "dataset-1" / "data"),
@@ -192,6 +192,7 @@ class StudioServer:
 
     @property
     def pid(self) -> int:
+        """The server's process id."""
         return self.process.pid
 
     def rss_mb(self) -> float:
@@ -202,9 +203,11 @@ class StudioServer:
         return math.nan
 
     def alive(self) -> bool:
+        """Whether the server still runs."""
         return self.process.poll() is None
 
     def stop(self) -> None:
+        """Terminate the server (kill it if it does not stop within 20 s)."""
         if self.process.poll() is None:
             self.process.terminate()
             try:
@@ -215,9 +218,11 @@ class StudioServer:
         self._log.close()
 
     def __enter__(self) -> StudioServer:
+        """Use the running server."""
         return self
 
     def __exit__(self, *exc: object) -> None:
+        """Stop the server."""
         self.stop()
 
 
@@ -292,6 +297,7 @@ class StudioPage:
         self.page.wait_for_function("() => window.__studio && window.__studio.status !== null")
 
     def testid(self, name: str) -> Any:
+        """The page's element with ``data-testid=name`` (a Playwright locator)."""
         return self.page.get_by_test_id(name)
 
     def probe(self, expression: str) -> Any:
@@ -299,6 +305,7 @@ class StudioPage:
         return self.page.evaluate(f"() => {{ const s = window.__studio; return {expression}; }}")
 
     def wait(self, expression: str, timeout_s: float = STEP_TIMEOUT_S) -> None:
+        """Wait until ``expression`` (``s`` = ``window.__studio``) is true in the page."""
         self.page.wait_for_function(
             f"() => {{ const s = window.__studio; return !!({expression}); }}",
             timeout=timeout_s * 1000,
@@ -306,6 +313,7 @@ class StudioPage:
         )
 
     def screenshot(self, name: str) -> Path | None:
+        """Save a screenshot of the page as ``NAME.png`` in the shots folder (if any)."""
         if self.shots is None:
             return None
         path = self.shots / f"{name}.png"
@@ -313,7 +321,8 @@ class StudioPage:
         return path
 
     def view_png(self) -> bytes:
-        png: bytes = self.testid("view3d").screenshot()
+        """Screenshot the 3D view's canvas (PNG bytes)."""
+        png: bytes = self.testid("view3d").screenshot(timeout=60_000)
         return png
 
     def wait_live(self, min_markers: int = 6, timeout_s: float = FIRST_POSE_TIMEOUT_S) -> None:
@@ -321,10 +330,11 @@ class StudioPage:
         self.wait(f"s.answered() > 3 && s.markerCount >= {min_markers}", timeout_s)
 
     def take_count(self) -> int:
+        """How many takes the page lists."""
         return int(self.testid("take-item").count())
 
     def record_take(self, seconds: float) -> dict[str, Any]:
-        """A continuous take: R, the 3-2-1 countdown, ``seconds`` of recording, R again."""
+        """Record a continuous take: R, the 3-2-1 countdown, ``seconds`` recording, R again."""
         before = self.take_count()
         self.page.keyboard.press("r")
         self.page.wait_for_function(
@@ -341,6 +351,7 @@ class StudioPage:
         return self.selected_take()
 
     def selected_take(self) -> dict[str, Any]:
+        """Describe the selected take in the list: its id, mode and name."""
         item = self.page.locator("[data-testid=take-item].selected")
         return {
             "id": item.get_attribute("data-take-id"),
@@ -434,6 +445,7 @@ class StudioPage:
         )
 
     def set_follow_timing(self, on: bool) -> None:
+        """Set "follow my timing" and wait until the result is reloaded with it."""
         box = self.testid("follow-timing")
         if box.is_checked() != on:
             box.click()
@@ -453,6 +465,7 @@ class StudioPage:
         return dest
 
     def close(self) -> None:
+        """Close the page's browser context."""
         self.context.close()
 
 
@@ -460,7 +473,7 @@ class StudioPage:
 
 
 def demo(db: Path, out: Path, data: Path) -> list[Path]:
-    """A studio session on the kick video: live, a 4 s take, Find, the kick played, exports."""
+    """Run a studio session on the kick video: live, a 4 s take, Find, play, exports."""
     from playwright.sync_api import sync_playwright
 
     shots: list[Path | None] = []
@@ -495,6 +508,7 @@ def demo(db: Path, out: Path, data: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python scripts/studio_browser.py`` (``make demo``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--db", type=Path, required=True, help="motion database")
     parser.add_argument("--out", type=Path, required=True, help="folder for screenshots etc.")

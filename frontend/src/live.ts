@@ -28,6 +28,16 @@ export interface ServerMessage {
   [key: string]: unknown;
 }
 
+interface TrackProcessorClass {
+  new (init: { track: MediaStreamTrack }): { readable: ReadableStream };
+}
+
+type WorkerAnswer =
+  | { type: "frame" }
+  | { type: "ended" }
+  | { type: "jpeg"; blob: Blob | null; width: number; height: number }
+  | { type: "failed"; message: string };
+
 const MAX_IN_FLIGHT = 2;
 const STALE_MS = 3000;
 const JPEG_QUALITY = 0.8;
@@ -178,9 +188,11 @@ export class LiveLink {
     const video = this.video;
     if ("requestVideoFrameCallback" in video) {
       const onFrame = (): void => {
-        this.freshVideoFrame = true;
-        this.stats.videoFrames += 1;
-        this.pump();
+        if (!this.trackFrames) {
+          this.freshVideoFrame = true;
+          this.stats.videoFrames += 1;
+          this.pump();
+        }
         video.requestVideoFrameCallback(onFrame);
       };
       video.requestVideoFrameCallback(onFrame);
@@ -203,19 +215,21 @@ export class LiveLink {
     if (!this.open || this.encoding || !this.freshVideoFrame) return;
     if (this.sentAt.size >= MAX_IN_FLIGHT) return;
     const video = this.video;
-    if (video.readyState < 2 || video.videoWidth === 0) return;
+    if (!this.trackFrames && (video.readyState < 2 || video.videoWidth === 0)) return;
     this.freshVideoFrame = false;
     this.encoding = true;
     const started = performance.now();
+    // The bytes are read before sending: a Blob would be read by the socket later, unseen.
     this.encode(video)
-      .then((blob) => {
+      .then(async (blob) => (blob === null ? null : blob.arrayBuffer()))
+      .then((bytes) => {
         this.encoding = false;
         this.stats.encodeMs.push(performance.now() - started);
         if (this.stats.encodeMs.length > 200) this.stats.encodeMs.shift();
-        if (blob === null || !this.open || this.socket === null) return;
+        if (bytes === null || !this.open || this.socket === null) return;
         const id = this.nextId++;
         this.socket.send(JSON.stringify({ type: "frame_id", id }));
-        this.socket.send(blob);
+        this.socket.send(bytes);
         this.sentAt.set(id, performance.now());
         this.stats.sent += 1;
         this.pump();
@@ -226,40 +240,64 @@ export class LiveLink {
       });
   }
 
-  private encoder: Worker | null = null;
-  /** `?encoder=page` encodes on the page's main thread (to compare with the worker). */
-  private encoderFailed = new URLSearchParams(location.search).get("encoder") === "page";
-  private encoded: ((blob: Blob | null) => void) | null = null;
+  /** `?encoder=page` draws the <video> on the page instead (to compare with the worker). */
+  private readonly pageEncoder = new URLSearchParams(location.search).get("encoder") === "page";
 
-  private async encode(video: HTMLVideoElement): Promise<Blob | null> {
-    if (!this.encoderFailed && typeof OffscreenCanvas !== "undefined") {
-      try {
-        return await this.encodeInWorker(video);
-      } catch (error) {
-        console.warn("JPEG worker unavailable, encoding on the page", error);
-        this.encoderFailed = true;
-      }
-    }
-    return this.encodeHere(video);
-  }
+  // ---- frames from the camera track (MediaStreamTrackProcessor, in a worker) ----
+  private frameWorker: Worker | null = null;
+  private trackFrames = false;
+  private pendingJpeg: ((blob: Blob | null) => void) | null = null;
 
-  private async encodeInWorker(video: HTMLVideoElement): Promise<Blob | null> {
-    if (this.encoder === null) {
-      this.encoder = new Worker(new URL("./encoder.worker.ts", import.meta.url), {
+  /**
+   * Take frames straight from the camera's track when the browser can (Chromium's
+   * MediaStreamTrackProcessor): decoded and encoded in a worker on the CPU. Otherwise the
+   * <video> element is drawn on each new frame.
+   */
+  setTrack(track: MediaStreamTrack | null): void {
+    this.frameWorker?.terminate();
+    this.frameWorker = null;
+    this.trackFrames = false;
+    this.pendingJpeg?.(null);
+    this.pendingJpeg = null;
+    const Processor = (window as unknown as { MediaStreamTrackProcessor?: TrackProcessorClass })
+      .MediaStreamTrackProcessor;
+    if (track === null || Processor === undefined || this.pageEncoder) return;
+    try {
+      const processor = new Processor({ track: track.clone() });
+      const worker = new Worker(new URL("./frames.worker.ts", import.meta.url), {
         type: "module",
       });
-      this.encoder.onmessage = (event: MessageEvent<{ blob: Blob | null }>) => {
-        const done = this.encoded;
-        this.encoded = null;
-        done?.(event.data.blob);
-      };
+      worker.onmessage = (event: MessageEvent<WorkerAnswer>) => this.fromWorker(event.data);
+      worker.postMessage({ type: "stream", stream: processor.readable }, [processor.readable]);
+      this.frameWorker = worker;
+      this.trackFrames = true;
+    } catch (error) {
+      console.warn("camera frames from the track unavailable, drawing the video", error);
     }
-    const bitmap = await createImageBitmap(video);
-    const encoder = this.encoder;
-    return new Promise((resolve) => {
-      this.encoded = resolve;
-      encoder.postMessage({ bitmap }, [bitmap]);
-    });
+  }
+
+  private fromWorker(message: WorkerAnswer): void {
+    if (message.type === "frame") {
+      this.freshVideoFrame = true;
+      this.stats.videoFrames += 1;
+      this.pump();
+    } else if (message.type === "jpeg" || message.type === "failed") {
+      if (message.type === "failed") console.warn("frame worker:", message.message);
+      const done = this.pendingJpeg;
+      this.pendingJpeg = null;
+      done?.(message.type === "jpeg" ? (message.blob ?? null) : null);
+    }
+  }
+
+  private async encode(video: HTMLVideoElement): Promise<Blob | null> {
+    if (this.trackFrames && this.frameWorker !== null) {
+      const worker = this.frameWorker;
+      return new Promise((resolve) => {
+        this.pendingJpeg = resolve;
+        worker.postMessage({ type: "want" });
+      });
+    }
+    return this.encodeHere(video);
   }
 
   private async encodeHere(video: HTMLVideoElement): Promise<Blob | null> {

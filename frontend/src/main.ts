@@ -158,6 +158,7 @@ async function startCamera(deviceId?: string): Promise<void> {
     return;
   }
   video.srcObject = stream;
+  link.setTrack(stream.getVideoTracks()[0] ?? null);
   await video.play().catch(() => undefined);
   videoMessage.hidden = true;
   const settings = stream.getVideoTracks()[0]?.getSettings();

@@ -42,7 +42,11 @@ function findFoot(rig: Rig, side: "left" | "right"): THREE.Object3D | null {
   return null;
 }
 
+
 export class CharacterView {
+  private minFrameMs = 32;
+  /** Whether WebGL runs in software (no GPU). */
+  readonly software: boolean;
   readonly renderer: THREE.WebGLRenderer;
   private scene = new THREE.Scene();
   private camera = new THREE.PerspectiveCamera(35, 1, 0.01, 200);
@@ -72,7 +76,14 @@ export class CharacterView {
       preserveDrawingBuffer: true,
       powerPreference: "low-power",
     });
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 1.5));
+    // Without a GPU (SwiftShader, llvmpipe: a headless browser, a VM) every pixel is shaded
+    // on the CPU the tracker needs too: draw fewer pixels, less often.
+    const gl = this.renderer.getContext();
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const rendererName = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+    this.software = /swiftshader|llvmpipe|software/i.test(rendererName);
+    this.renderer.setPixelRatio(this.software ? 0.5 : Math.min(window.devicePixelRatio || 1, 1.5));
+    if (this.software) this.minFrameMs = 66;
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
     this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
     this.renderer.toneMappingExposure = 1.05;
@@ -90,7 +101,7 @@ export class CharacterView {
 
     const floor = new THREE.Mesh(
       new THREE.CircleGeometry(60, 64),
-      new THREE.MeshStandardMaterial({ color: "#1d2128", roughness: 0.95, metalness: 0 }),
+      new THREE.MeshLambertMaterial({ color: "#1d2128" }),
     );
     floor.rotation.x = -Math.PI / 2;
     this.scene.add(floor);
@@ -113,7 +124,7 @@ export class CharacterView {
     this.resize();
     const loop = (time: number): void => {
       // Render on change only, at most 30 times a second: the page shares the CPU with the server.
-      if (this.dirty && time - this.lastRender >= 32) {
+      if (this.dirty && time - this.lastRender >= this.minFrameMs) {
         const started = performance.now();
         this.updateContacts();
         this.renderer.render(this.scene, this.camera);

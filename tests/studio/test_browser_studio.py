@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import Playwright, sync_playwright
 
-from puppetcap.formats.gltf import khronos_validate
+from khronos import khronos_validate
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -119,7 +119,8 @@ def find_and_use_kick(
     # ... and the motion plays (looped): the timeline moves and so does the picture.
     assert frame_a != frame_b
     assert sb.image_difference(first, second) > 0.05
-    assert orange_pixels(studio.testid("contacts").screenshot()) > 0, "no foot contacts shown"
+    contacts = studio.testid("contacts").screenshot(timeout=60_000)
+    assert orange_pixels(contacts) > 0, "no foot contacts shown"
 
     studio.set_follow_timing(True)
     glb = studio.export("glb", tmp / f"{label}.glb")
