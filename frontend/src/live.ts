@@ -240,8 +240,11 @@ export class LiveLink {
       });
   }
 
-  /** `?encoder=page` draws the <video> on the page instead (to compare with the worker). */
-  private readonly pageEncoder = new URLSearchParams(location.search).get("encoder") === "page";
+  /**
+   * Frames come from drawing the <video> on each new frame; `?frames=track` takes them from
+   * the camera track in a worker instead (experimental: not yet reliable under heavy load).
+   */
+  private readonly pageEncoder = new URLSearchParams(location.search).get("frames") !== "track";
 
   // ---- frames from the camera track (MediaStreamTrackProcessor, in a worker) ----
   private frameWorker: Worker | null = null;
