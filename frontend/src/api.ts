@@ -55,7 +55,8 @@ export interface TakeDetail {
 export interface SearchResult {
   id: string;
   rank: number;
-  motion_id: string;
+  /** The database's motion id (a number for databases built by `puppetcap db build`). */
+  motion_id: string | number;
   class: string;
   description: string;
   score: number;

@@ -225,7 +225,7 @@ export class ResultList {
     const li = el("li", "result");
     li.setAttribute("data-testid", "result-item");
     li.dataset.class = result.class;
-    li.dataset.motionId = result.motion_id;
+    li.dataset.motionId = String(result.motion_id);
     li.dataset.resultId = result.id;
     li.dataset.rank = String(result.rank);
     const thumb = el("img", "thumb");
@@ -235,7 +235,10 @@ export class ResultList {
     thumb.addEventListener("error", () => thumb.classList.add("broken"));
     const rank = el("span", "rank", String(result.rank));
     const head = el("div", "result-head");
-    head.append(el("span", "class-tag", result.class), el("span", "motion-id", result.motion_id));
+    head.append(
+      el("span", "class-tag", result.class),
+      el("span", "motion-id", String(result.motion_id)),
+    );
     const description = el("div", "description", result.description);
     description.title = result.description;
     const [start, end] = result.frames;

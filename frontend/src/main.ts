@@ -300,7 +300,8 @@ async function useResult(result: SearchResult, keepPhase = false): Promise<void>
     [exportBvh, "bvh"],
   ] as const) {
     anchor.href = api.exportUrl(result.id, kind, follow);
-    anchor.download = `${result.motion_id.replace(/[^A-Za-z0-9_.-]+/g, "_")}${follow ? "-timed" : ""}.${kind}`;
+    const stem = String(result.motion_id).replace(/[^A-Za-z0-9_.-]+/g, "_");
+    anchor.download = `${stem}${follow ? "-timed" : ""}.${kind}`;
     anchor.classList.remove("disabled");
     anchor.removeAttribute("aria-disabled");
   }

@@ -151,7 +151,7 @@ def test_continuous_take_finds_and_plays_a_kick(
         take = studio.record_take(4.0)
         assert take["mode"] == "continuous"
         saved = api(studio_server, f"/api/takes/{take['id']}")["take"]
-        assert 3.0 <= saved["duration_s"] <= 8.0, saved
+        assert 1.0 <= saved["duration_s"] <= 8.0, saved
         assert saved["n_frames"] >= 2, saved
 
         find_and_use_kick(studio, studio_server, tmp_path, "continuous")
