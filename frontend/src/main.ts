@@ -286,7 +286,7 @@ async function useResult(result: SearchResult, keepPhase = false): Promise<void>
   try {
     const animation = await api.animation(result.id, follow);
     player.load(clipFromAnimation(`${result.class} ${result.motion_id}`, animation), keepPhase);
-    setMode("result", result.motion_id);
+    setMode("result", String(result.motion_id));
     nowPlaying.textContent = `${result.class} · ${result.motion_id} · frames ${result.frames[0]}–${result.frames[1]}${follow ? " · your timing" : ""}`;
     nowPlaying.title = result.description;
   } catch (error) {
