@@ -4,9 +4,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
+# The studio page (frontend/, TypeScript + three.js) is bundled by vite into the package.
+FRONTEND := frontend
+NPM_STAMP := $(FRONTEND)/node_modules/.installed
+STATIC := src/puppetcap/studio/static
+FRONTEND_SOURCES := $(wildcard $(FRONTEND)/src/*) $(FRONTEND)/index.html $(FRONTEND)/vite.config.ts \
+	$(FRONTEND)/tsconfig.json
 export PYTHONHASHSEED := 0
 
-.PHONY: install demo test fmt lint typecheck pytest bench lock clean interop
+.PHONY: install chromium frontend interop demo test fmt lint typecheck pytest bench lock clean
 
 $(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.json
 	$(PYTHON) -m venv $(VENV)
@@ -16,10 +22,12 @@ $(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.jso
 	npm ci --prefix tools/gltf-validator --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
-# --- Debian's chromium (browser tests drive /usr/bin/chromium through Playwright) ---
+# --- Debian's chromium: the browser tests, the interop suite and the studio demo drive
+# /usr/bin/chromium through Playwright (Playwright cannot download a browser here) ---
 CHROMIUM := /usr/bin/chromium
 $(CHROMIUM):
 	apt-get update && apt-get install -y chromium
+chromium: | $(CHROMIUM)
 
 # --- Interop clients (issue 18): Blender for FBX export and the Blender/three.js tests ---
 # Blender as a Python module (bpy, the `fbx` extra) gets its own environment, .venv/bpy: the bpy
@@ -42,29 +50,40 @@ $(THREEJS_STAMP): $(THREEJS)/package-lock.json $(THREEJS)/probe.js
 	npm run --prefix $(THREEJS) --silent build
 interop: $(BPY_STAMP) $(THREEJS_STAMP) | $(CHROMIUM)
 
-install: $(STAMP) interop
+$(NPM_STAMP): $(FRONTEND)/package.json $(FRONTEND)/package-lock.json
+	npm ci --prefix $(FRONTEND) --no-audit --no-fund --loglevel=error
+	touch $(NPM_STAMP)
 
-demo: $(STAMP) $(BPY_STAMP)
+$(STATIC)/index.html: $(NPM_STAMP) $(FRONTEND_SOURCES)
+	npm run --prefix $(FRONTEND) --silent build -- --logLevel warn
+
+frontend: $(STATIC)/index.html
+
+install: $(STAMP) frontend interop
+
+demo: install
 	bash scripts/demo.sh $(OUT)/demo
 
-lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+lint: $(STAMP) $(NPM_STAMP)
+	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff format --check src tests benchmarks scripts
+	npm run --prefix $(FRONTEND) --silent lint
 	$(BIN)/lint-imports
 
 fmt: $(STAMP)
-	$(BIN)/ruff check --fix src tests benchmarks
-	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks scripts
+	$(BIN)/ruff format src tests benchmarks scripts
 
-typecheck: $(STAMP)
+typecheck: $(STAMP) $(NPM_STAMP)
 	$(BIN)/mypy
+	npm run --prefix $(FRONTEND) --silent typecheck
 
-pytest: $(STAMP) interop
+pytest: install
 	$(BIN)/pytest -n 2 --dist loadfile
 
 test: lint typecheck pytest
 
-bench: $(STAMP)
+bench: install
 	$(BIN)/python benchmarks/run.py
 
 # Re-resolve the pinned dependency set (needs the package registries).
@@ -74,4 +93,4 @@ lock:
 		-o tools/blender/requirements.lock
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache $(FRONTEND)/node_modules $(STATIC)

@@ -41,6 +41,7 @@ STAGES = (
     "render",
     "sim",
     "evaluation",
+    "studio",
 )
 
 
