@@ -35,7 +35,7 @@ from puppetcap.retarget.sources import frame_range_ok, load_source_motion, load_
 from puppetcap.skeleton.kinematics import forward_kinematics, resample
 
 HERE = Path(__file__).resolve().parent
-MODELS = ("RobotExpressive", "Xbot", "Michelle")
+MODELS = ("RobotExpressive", "Xbot", "Michelle", "mannequin")
 CLIP = "cmu/bvh/10_01.bvh"
 FPS = 30.0
 #: Canonical joints whose world positions are compared.
@@ -69,7 +69,9 @@ class Export:
 
 
 def target_argument(data_dir: Path, model: str) -> Path:
-    """What ``retarget --to`` gets for a model: a shared character's file."""
+    """What ``retarget --to`` gets for a model: a shared character's file, or the built-in one."""
+    if model == "mannequin":
+        return Path("mannequin")
     return data_dir / "models" / f"{model}.glb"
 
 

@@ -474,6 +474,43 @@ class SearchEngine:
         )
         return run.advance()
 
+    def match_path(
+        self, query: Query, variant: Variant, match: Match, joints: str | list[str] = "auto"
+    ) -> tuple[ReferenceResult, np.ndarray, np.ndarray]:
+        """Compute the warping path of a match :meth:`search` returned, for figures.
+
+        Computed by the reference DTW (:mod:`puppetcap.retrieval.reference`) on exactly the
+        features, weights and options :meth:`search` compared, with the path's end fixed
+        at the match's last frame: a figure of it shows the listed result.
+
+        Returns
+        -------
+        result : ReferenceResult
+            Its ``path``, shape (path_length, 2), int: (query frame, clip frame) pairs,
+            query frames counting only the kept ones; ``cost``, ``start`` and ``end`` equal
+            the match's (to float32 rounding).
+        keep : ndarray, shape (n_frames,), bool
+            Query frames compared (those with a compared joint known).
+        chosen : ndarray, shape (n_joints,), bool
+            Joints compared.
+        """
+        from puppetcap.retrieval.reference import dtw_from_costs, prepared_cost_matrix
+
+        chosen = self.joint_selection(query, variant, joints)
+        options = variant.dtw_options(query.mode)
+        kind = variant.feature_kind(query.mode)
+        prepared = self.prepared_query(
+            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        )
+        row = int(np.flatnonzero(self.ids == match.motion_id)[0])
+        clips = self.clip_set(kind)
+        first, length = int(clips.offsets[row]), int(clips.lengths[row])
+        clip = np.transpose(clips.frames_t[:, :, first : first + length], (2, 0, 1))
+        costs = prepared_cost_matrix(prepared, clip, options.cost, options.tau)
+        result = dtw_from_costs(costs, options, end=match.end)
+        keep = (query.known & chosen[None, :]).any(axis=1)
+        return result, keep, chosen
+
 
 class BoundedSearch:
     """A search in progress over its candidate rows (pipeline step 3), resumable.
@@ -601,43 +638,6 @@ class BoundedSearch:
             self._keep(costs, starts, ends, self.rows[take])
         self.done = True
         return list(self.best)
-
-    def match_path(
-        self, query: Query, variant: Variant, match: Match, joints: str | list[str] = "auto"
-    ) -> tuple[ReferenceResult, np.ndarray, np.ndarray]:
-        """Compute the warping path of a match :meth:`search` returned, for figures.
-
-        Computed by the reference DTW (:mod:`puppetcap.retrieval.reference`) on exactly the
-        features, weights and options :meth:`search` compared, with the path's end fixed
-        at the match's last frame: a figure of it shows the listed result.
-
-        Returns
-        -------
-        result : ReferenceResult
-            Its ``path``, shape (path_length, 2), int: (query frame, clip frame) pairs,
-            query frames counting only the kept ones; ``cost``, ``start`` and ``end`` equal
-            the match's (to float32 rounding).
-        keep : ndarray, shape (n_frames,), bool
-            Query frames compared (those with a compared joint known).
-        chosen : ndarray, shape (n_joints,), bool
-            Joints compared.
-        """
-        from puppetcap.retrieval.reference import dtw_from_costs, prepared_cost_matrix
-
-        chosen = self.joint_selection(query, variant, joints)
-        options = variant.dtw_options(query.mode)
-        kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(
-            query, chosen, kind, options, variant.root_tilt, variant.part_weights
-        )
-        row = int(np.flatnonzero(self.ids == match.motion_id)[0])
-        clips = self.clip_set(kind)
-        first, length = int(clips.offsets[row]), int(clips.lengths[row])
-        clip = np.transpose(clips.frames_t[:, :, first : first + length], (2, 0, 1))
-        costs = prepared_cost_matrix(prepared, clip, options.cost, options.tau)
-        result = dtw_from_costs(costs, options, end=match.end)
-        keep = (query.known & chosen[None, :]).any(axis=1)
-        return result, keep, chosen
 
 
 def search_sharded(
