@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ def _query(db: MotionDb, trial: str, mode: str, rng: np.random.Generator) -> Que
 
 def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> list[Match]:
     """Every candidate compared in full (no bounds, no abandoning)."""
-    variant = VARIANTS[name]
+    variant = ALL_VARIANTS[name]
     stats = SearchStats()
     engine.search(query, variant, 1, stats=stats)  # for the compared joints
     chosen = np.isin(engine.db.joint_names, stats.compared_joints)
@@ -55,6 +56,23 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     return merge_top([found], top)
 
 
+#: Configurations the engine supports beyond the named variants: every joint with a candidate
+#: floor, no index, and whole-clip DTW in a Sakoe-Chiba band.
+TEST_VARIANTS = {
+    "l1-all-min20": replace(
+        VARIANTS["l1-euler"], name="l1-all-min20", joints="all", continuous_joints="moved",
+        min_candidates=20,
+    ),
+    "canberra-all": replace(VARIANTS["canberra"], name="canberra-all", joints="all"),
+    "canberra-noindex": replace(VARIANTS["canberra"], name="canberra-noindex", use_index=False),
+    "canberra-band": replace(
+        VARIANTS["canberra"], name="canberra-band", subsequence=False, norm="sum", band=30,
+        keyframe_step=False,
+    ),
+}  # fmt: skip
+ALL_VARIANTS = {**VARIANTS, **TEST_VARIANTS}
+
+
 @pytest.mark.parametrize(
     "name", ["default", "l1-euler", "l1-all-min20", "swing", "canberra", "paper", "canberra-band"]
 )
@@ -63,23 +81,23 @@ def test_pruned_search_equals_brute_force_and_shards_merge(engine: SearchEngine,
     for trial, mode in (("10_02", "keyframe"), ("35_05", "continuous"), ("60_02", "keyframe")):
         query = _query(engine.db, trial, mode, rng)
         stats = SearchStats()
-        got = engine.search(query, VARIANTS[name], 5, stats=stats)
+        got = engine.search(query, ALL_VARIANTS[name], 5, stats=stats)
         expected = _brute_force(engine, query, name, 5)
         assert [m.motion_id for m in got] == [m.motion_id for m in expected]
         assert [m.score for m in got] == pytest.approx([m.score for m in expected], rel=1e-6)
         assert [(m.start, m.end) for m in got] == [(m.start, m.end) for m in expected]
         assert stats.completed + stats.abandoned + stats.pruned_by_bound == stats.candidates
-        sharded = search_sharded(engine, query, VARIANTS[name], 5, 3)
+        sharded = search_sharded(engine, query, ALL_VARIANTS[name], 5, 3)
         assert sharded == got
         direct = SearchEngine(engine.db, engine.rig, direct_below=10**6)
-        assert direct.search(query, VARIANTS[name], 5) == got
+        assert direct.search(query, ALL_VARIANTS[name], 5) == got
 
 
 def test_pruning_skips_most_candidates(engine: SearchEngine) -> None:
     rng = np.random.default_rng(1)
     query = _query(engine.db, "10_04", "continuous", rng)
     stats = SearchStats()
-    engine.search(query, VARIANTS["canberra-noindex"], 3, stats=stats)
+    engine.search(query, TEST_VARIANTS["canberra-noindex"], 3, stats=stats)
     assert stats.candidates == len(engine.db.records)
     assert stats.completed < 0.25 * stats.candidates
 
@@ -91,7 +109,7 @@ def test_key_pose_bounds_leave_few_candidates_for_the_kernel(engine: SearchEngin
     for trial in ("10_02", "60_02", "35_05", "01_01"):
         query = _query(engine.db, trial, "keyframe", rng)
         stats = SearchStats()
-        engine.search(query, VARIANTS["canberra-noindex"], 5, stats=stats)
+        engine.search(query, TEST_VARIANTS["canberra-noindex"], 5, stats=stats)
         assert stats.candidates == len(engine.db.records)
         assert stats.completed + stats.abandoned < 0.4 * stats.candidates
 
@@ -148,8 +166,8 @@ def test_unknown_joints_and_bad_queries(engine: SearchEngine) -> None:
     known[:, engine.db.joint_names.index("forearm_r")] = False
     changed = query.angles.copy()
     changed[:, engine.db.joint_names.index("forearm_r")] += 1.0
-    a = engine.search(Query(query.angles, known, "keyframe"), VARIANTS["canberra-all"], 3)
-    b = engine.search(Query(changed, known, "keyframe"), VARIANTS["canberra-all"], 3)
+    a = engine.search(Query(query.angles, known, "keyframe"), TEST_VARIANTS["canberra-all"], 3)
+    b = engine.search(Query(changed, known, "keyframe"), TEST_VARIANTS["canberra-all"], 3)
     assert a == b
     with pytest.raises(RetrievalError, match="mode"):
         Query(query.angles, known, "dance")

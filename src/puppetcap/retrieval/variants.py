@@ -148,8 +148,9 @@ DEFAULT = Variant(
     continuous_moved_percentile=5.0,
 )
 
-#: Named variants. ``paper`` is the paper taken literally: index, DTW over whole clips with
-#: the Canberra distance on raw joint angles, all joints, unnormalised sum.
+#: Named variants: the default, the paper taken literally (``paper``: index, DTW over whole
+#: clips with the Canberra distance on raw joint angles, all joints, unnormalised sum) and
+#: those ``docs/retrieval.md`` reports. Variants tried and retired are recorded there.
 VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
@@ -158,14 +159,6 @@ VARIANTS: dict[str, Variant] = {
             cost="canberra-paper",
             subsequence=False,
             norm="none",
-            keyframe_step=False,
-            joints="all",
-        ),
-        Variant(
-            "paper-normalised",
-            cost="canberra-paper",
-            subsequence=False,
-            norm="sum",
             keyframe_step=False,
             joints="all",
         ),
@@ -192,39 +185,8 @@ VARIANTS: dict[str, Variant] = {
             continuous_feature="euler-velocity",
         ),
         Variant("l1-euler", cost="l1", index_modes=("keyframe",)),
-        Variant("l1-tilt", cost="l1", index_modes=("keyframe",), root_tilt=True),
-        Variant(
-            "l1-velocity",
-            cost="l1",
-            index_modes=("keyframe",),
-            continuous_feature="euler-velocity",
-        ),
-        Variant("l1-min20", cost="l1", index_modes=("keyframe",), min_candidates=20),
-        Variant(
-            "l1-all-min20",
-            cost="l1",
-            index_modes=("keyframe",),
-            joints="all",
-            continuous_joints="moved",
-            min_candidates=20,
-        ),
-        Variant("paper-subsequence", cost="canberra-paper", joints="all"),
         Variant("canberra", cost="canberra"),
-        Variant("canberra-all", cost="canberra", joints="all"),
-        Variant("canberra-noindex", cost="canberra", use_index=False),
-        Variant("canberra-symmetric", cost="canberra", keyframe_step=False),
-        Variant(
-            "canberra-band",
-            cost="canberra",
-            subsequence=False,
-            norm="sum",
-            band=30,
-            keyframe_step=False,
-        ),
-        Variant("l1", cost="l1"),
-        Variant("l1-noindex", cost="l1", use_index=False),
         Variant("geodesic", cost="geodesic"),
-        Variant("geodesic-noindex", cost="geodesic", use_index=False),
         Variant("position", cost="euclidean"),
         Variant("direction", cost="euclidean", feature="direction", index_modes=("keyframe",)),
         Variant("swing", cost="euclidean", feature="swing", index_modes=("keyframe",)),
@@ -232,22 +194,8 @@ VARIANTS: dict[str, Variant] = {
 }
 
 #: The variant used when none is named: the best on ``puppetcap eval retrieval`` (all
-#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct, three seeds; the
-#: tables and commands are in ``docs/retrieval.md``): subsequence DTW with the robust
-#: Canberra distance (the paper's, made safe for angles near 0 and the wrap) on the rig's
-#: Euler angles and their deviation from the local mean posture (``euler-centered``, weighted
-#: 2:1 over the angles), keyframe step for key poses, every joint compared for key poses and
-#: the moved ones for continuous input (which also gets the velocities:
-#: ``euler-centered-velocity``; moved by the 5-95 percentile spread,
-#: ``continuous_moved_percentile``), the root's lean, the index with a floor of 20
-#: candidates, for continuous input judging only the moved joints (``index_moved_only``;
-#: both measured in ``docs/retrieval.md``, "Continuous input through the studio"), for key
-#: poses comparing only the joints the query tells about (``index_judged``;
-#: through the virtual studio, all 7 classes' key poses, seed 0, 0 and 2 hidden markers:
-#: top-1 / top-3 68.0 / 81.2 -> 69.6 / 84.5 %, via direct 76.7 / 91.8 -> 77.1 / 91.8 over
-#: three seeds; ``centered-unjudged`` is the default without it). Over the previous default
-#: (``tilt-velocity``: l1 on angles, velocities), over all 7 classes' 194 clips and 3 seeds
-#: it raised top-1 / top-3 from 73 / 85 % to 78 / 90 %.
+#: classes with >= 5 clips, both modes, 0 and 2 hidden markers, via direct, three seeds;
+#: what it does and the figures against the others are in ``docs/retrieval.md``).
 DEFAULT_VARIANT = "default"
 
 
