@@ -205,7 +205,11 @@ def test_five_key_poses_with_space_find_and_play_a_kick(
         assert api(studio_server, f"/api/takes/{take['id']}")["take"]["name"] == "five kick poses"
         before = studio.take_count()
         delete = item.get_by_test_id("take-delete")
-        delete.click()
+        delete.click()  # arms it ("delete?"), a second click within 3 s deletes
+        studio.page.wait_for_function(
+            f"() => document.querySelector(\"[data-take-id='{take['id']}'] .armed\") !== null",
+            timeout=30_000,
+        )
         delete.click()
         studio.page.wait_for_function(
             f"() => document.querySelectorAll('[data-testid=take-item]').length === {before - 1}",
