@@ -27,9 +27,9 @@ DEFAULT_CLASSES = "walk,kick,throw"
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
-    """Add ``search`` and ``eval retrieval``.
+    """Add ``search`` and ``cluster local`` (:mod:`puppetcap.retrieval.cluster_cli`).
 
-    Their options list the variants, modes and evaluation settings of
+    The search options list the variants and modes of
     :mod:`puppetcap.retrieval.variants`, which is cheap to import (unlike
     :mod:`puppetcap.retrieval.search`, which compiles the DTW kernels); the arguments are
     still added only when the command is used.
