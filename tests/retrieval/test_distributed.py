@@ -158,13 +158,19 @@ def test_corrupt_and_missing_shards_are_named(
         handle.seek(1000)
         handle.write(b"\x7f\x7f\x7f\x7f")
     _, query = _queries(shared_db, ["10_04"])[0]
-    with pytest.raises(ShardedSearchError, match=r"shard shard-001 is corrupt: frames\.f32"):
+    # the client opens every shard (its checksums are checked then) or a worker finds it
+    named = (
+        r"frames\.f32: shard shard-001: damaged database|shard shard-001 is corrupt: frames\.f32"
+    )
+    with pytest.raises((ShardError, ShardedSearchError), match=named):
         ShardedSearch(copy, client, timeout=120).search(query, VARIANT, 5)
-    with pytest.raises(ShardError, match="shard shard-001 is corrupt"):
+    with pytest.raises(ShardError, match=named):
         ShardedSearch(copy).search(query, VARIANT, 5)
-    shutil.rmtree(copy / "shard-002")
+    missing = tmp_path / "missing"
+    shutil.copytree(sharded_path, missing, symlinks=True)
+    shutil.rmtree(missing / "shard-002")
     with pytest.raises(ShardError, match="shard shard-002 is missing"):
-        ShardedSearch(copy, client)
+        ShardedSearch(missing, client)
 
 
 def test_a_query_times_out_naming_its_shards(

@@ -179,7 +179,8 @@ def test_cli_build_reports_skipped_files_and_info(
     shutil.move(src / "broken.bvh", only_bad / "broken.bvh")
     assert main(["db", "build", str(only_bad), "-o", str(tmp_path / "none.db")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].endswith("no motion could be read (1 skipped)")
+    assert len(err) == 1 and "no motion could be read from 1 file(s)" in err[0]
+    assert "broken.bvh: line 4:" in err[0] and not (tmp_path / "none.db").exists()
     assert main(["db", "info", str(tmp_path / "nowhere")]) == 2
     assert "no motion database here" in capsys.readouterr().err
 
