@@ -169,9 +169,8 @@ def test_detect_command_reports_ambiguity(camera, tmp_path: Path, capsys) -> Non
     for detector in ("opencv", "apriltag3", "apriltag3-raw", "both"):
         assert main([*args, "--marker-size", str(SIZE), "--json", "--detector", detector]) == 0
         assert json.loads(capsys.readouterr().out)[0]["id"] == 3
-    with pytest.raises(SystemExit) as stop:
-        main([*args, "--marker-size", str(SIZE), "--detector", "nope"])
-    assert stop.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    assert main([*args, "--marker-size", str(SIZE), "--detector", "nope"]) == 2
+    assert "invalid choice" in capsys.readouterr().err
 
 
 def test_joint_limits_cost_a_backwards_elbow() -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -99,3 +101,34 @@ def test_atomic_dir_replaces_the_whole_folder_or_refuses(tmp_path: Path) -> None
         raise RuntimeError("interrupted")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
     assert (frames / "notes.txt").read_text() == "mine"
+
+
+def test_a_signal_inside_a_finaliser_ends_the_run_with_143_and_no_traceback(
+    tmp_path: Path,
+) -> None:
+    # SIGTERM striking while Python runs a finaliser (a writer's __del__, a generator
+    # being closed) cannot be raised there: Python prints "Exception ignored" and goes on.
+    # The command line must still end as terminated, with one line and no traceback.
+    script = tmp_path / "late.py"
+    script.write_text(
+        "import os, signal, sys\n"
+        "from puppetcap import cli\n"
+        "class Writer:\n"
+        "    def __del__(self):\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "def handler(args):\n"
+        "    Writer()\n"
+        "    return 0\n"
+        "class Args:\n"
+        "    handler = staticmethod(handler)\n"
+        "class Parser:\n"
+        "    def parse_args(self, argv):\n"
+        "        return Args()\n"
+        "cli.build_parser = Parser\n"
+        "sys.exit(cli.main([]))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 143
+    assert done.stderr.strip().splitlines() == ["puppetcap: terminated"]

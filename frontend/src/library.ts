@@ -31,6 +31,9 @@ export class TakeList {
   onSelect: (take: Take | null) => void = () => undefined;
   onReplay: (take: Take) => void = () => undefined;
   onError: (message: string) => void = () => undefined;
+  /** The take whose delete button was pressed once (kept across re-renders of the list). */
+  private armedTake: string | null = null;
+  private armTimer = 0;
 
   constructor(list: HTMLUListElement) {
     this.list = list;
@@ -111,20 +114,30 @@ export class TakeList {
     };
     rename.addEventListener("click", startRename);
     name.addEventListener("dblclick", startRename);
-    let armed = 0;
+    const showArmed = (on: boolean): void => {
+      remove.textContent = on ? "delete?" : "✕";
+      remove.classList.toggle("armed", on);
+    };
+    showArmed(take.id === this.armedTake);
     remove.addEventListener("click", (event) => {
       event.stopPropagation();
-      if (armed === 0) {
-        remove.textContent = "delete?";
-        remove.classList.add("armed");
-        armed = window.setTimeout(() => {
-          armed = 0;
-          remove.textContent = "✕";
-          remove.classList.remove("armed");
+      if (this.armedTake !== take.id) {
+        this.armedTake = take.id;
+        showArmed(true);
+        window.clearTimeout(this.armTimer);
+        this.armTimer = window.setTimeout(() => {
+          this.armedTake = null;
+          this.list
+            .querySelectorAll<HTMLElement>(".armed")
+            .forEach((button) => {
+              button.textContent = "✕";
+              button.classList.remove("armed");
+            });
         }, 3000);
         return;
       }
-      window.clearTimeout(armed);
+      window.clearTimeout(this.armTimer);
+      this.armedTake = null;
       api
         .deleteTake(take.id)
         .then(() => this.refresh())

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from puppetcap import __version__
 from puppetcap.commands import CommandGroups, CommandParser
 from puppetcap.errors import PuppetcapError
-from puppetcap.io_utils import Terminated, install_termination_handler
+from puppetcap.io_utils import Terminated, install_termination_handler, swallowed_interrupt
 from puppetcap.native import quiet_native_logging
 from puppetcap.options import format_bytes, memory_limit
 
@@ -115,7 +115,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         handler: Handler = args.handler
-        return handler(args)
+        code = handler(args)
+        late = swallowed_interrupt()
+        if late is not None:
+            # the work finished (its outputs are whole), but the signal asked to stop
+            raise late
+        return code
     except SystemExit as exc:  # argparse: --help, --version, or a bad option (one line)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     except PuppetcapError as exc:

@@ -25,6 +25,7 @@ import fnmatch
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 from collections.abc import Iterable, Iterator
@@ -42,6 +43,25 @@ class Terminated(KeyboardInterrupt):
     """Raised in the main thread on SIGTERM (see :func:`install_termination_handler`)."""
 
 
+#: Interrupts (SIGINT, SIGTERM) that Python could not raise where they struck: in a
+#: finaliser or a generator being closed, whose exceptions it only reports as "Exception
+#: ignored" and goes on. :func:`swallowed_interrupt` tells the command line about them.
+_swallowed: list[KeyboardInterrupt] = []
+_default_unraisablehook = sys.unraisablehook
+
+
+def _unraisable(unraisable: sys.UnraisableHookArgs) -> None:
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        _swallowed.append(unraisable.exc_value)
+        return
+    _default_unraisablehook(unraisable)
+
+
+def swallowed_interrupt() -> KeyboardInterrupt | None:
+    """Return the first interrupt that struck in a finaliser and could not stop the run."""
+    return _swallowed[0] if _swallowed else None
+
+
 def _raise_terminated(signum: int, frame: object) -> None:
     # a second SIGTERM during the clean-up must not cut it short
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -49,9 +69,14 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 
 def install_termination_handler() -> None:
-    """Make SIGTERM raise :class:`Terminated` in the main thread, if nothing handles it yet."""
+    """Make SIGTERM raise :class:`Terminated` in the main thread, if nothing handles it yet.
+
+    An interrupt that strikes inside a finaliser (where Python prints a traceback and goes
+    on) is recorded instead of printed: see :func:`swallowed_interrupt`.
+    """
     if threading.current_thread() is not threading.main_thread():
         return
+    sys.unraisablehook = _unraisable
     with contextlib.suppress(ValueError, OSError):
         if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
             signal.signal(signal.SIGTERM, _raise_terminated)
