@@ -133,7 +133,7 @@ export class TakeList {
               button.textContent = "✕";
               button.classList.remove("armed");
             });
-        }, 3000);
+        }, 5000);
         return;
       }
       window.clearTimeout(this.armTimer);

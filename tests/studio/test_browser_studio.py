@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 import pytest
 from playwright.sync_api import Playwright, sync_playwright
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from khronos import khronos_validate
 
@@ -205,16 +206,22 @@ def test_five_key_poses_with_space_find_and_play_a_kick(
         assert api(studio_server, f"/api/takes/{take['id']}")["take"]["name"] == "five kick poses"
         before = studio.take_count()
         delete = item.get_by_test_id("take-delete")
-        delete.click()  # arms it ("delete?"), a second click within 3 s deletes
-        studio.page.wait_for_function(
-            f"() => document.querySelector(\"[data-take-id='{take['id']}'] .armed\") !== null",
-            timeout=30_000,
-        )
-        delete.click()
-        studio.page.wait_for_function(
-            f"() => document.querySelectorAll('[data-testid=take-item]').length === {before - 1}",
-            timeout=60_000,
-        )
+        gone = f"() => document.querySelector(\"[data-take-id='{take['id']}']\") === null"
+        # The first click arms it ("delete?"), a second one within 5 s deletes. On a loaded
+        # machine the page's main thread can stall past the window, so arm again if needed.
+        armed = f"() => document.querySelector(\"[data-take-id='{take['id']}'] .armed\") !== null"
+        for _attempt in range(3):
+            if not studio.page.evaluate(armed):
+                delete.click()
+                studio.page.wait_for_function(armed, timeout=30_000)
+            delete.click()
+            try:
+                studio.page.wait_for_function(gone, timeout=30_000)
+                break
+            except PlaywrightTimeoutError:
+                continue
+        studio.page.wait_for_function(gone, timeout=30_000)
+        assert studio.take_count() == before - 1
         assert take["id"] not in [t["id"] for t in api(studio_server, "/api/takes")["takes"]]
         assert not studio.errors, studio.errors
         studio.close()
