@@ -110,15 +110,18 @@ def find_and_use_kick(
     assert studio.testid("view-mode").inner_text() == "RESULT"
     time.sleep(1.0)
     first = studio.view_png()
-    frame_a = int(studio.testid("timeline").input_value())
-    time.sleep(1.5)
+    # Sampled at 0.4 s steps (one fixed wait can land a whole loop later, on the same frame).
+    frames_seen = {int(studio.testid("timeline").input_value())}
+    deadline = time.monotonic() + 30.0
+    while len(frames_seen) < 3 and time.monotonic() < deadline:
+        time.sleep(0.4)
+        frames_seen.add(int(studio.testid("timeline").input_value()))
     second = studio.view_png()
-    frame_b = int(studio.testid("timeline").input_value())
     studio.screenshot(f"{label}-3-use")
     # The 3D canvas is not blank: the light mannequin covers part of the dark scene ...
     assert sb.bright_fraction(second) > 0.004, "the 3D view shows no character"
     # ... and the motion plays (looped): the timeline moves and so does the picture.
-    assert frame_a != frame_b
+    assert len(frames_seen) >= 3, frames_seen
     assert sb.image_difference(first, second) > 0.05
     contacts = studio.testid("contacts").screenshot(timeout=60_000)
     assert orange_pixels(contacts) > 0, "no foot contacts shown"
