@@ -25,3 +25,16 @@ class Progress(rich.progress.Progress):
         kw.setdefault("transient", True)
         kw.setdefault("disable", not console.is_terminal)
         super().__init__(*columns, console=console, **kw)
+
+
+def counted_progress(label: str) -> Progress:
+    """Return a :class:`Progress` of counted steps: ``label``, a bar, ``done/total``, time spent.
+
+    ``label`` is a rich column format (it may show ``{task.description}``).
+    """
+    return Progress(
+        rich.progress.TextColumn(label),
+        rich.progress.BarColumn(),
+        rich.progress.MofNCompleteColumn(),
+        rich.progress.TimeElapsedColumn(),
+    )

@@ -20,12 +20,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from puppetcap.evaluation.errors import EvaluationError
 from puppetcap.options import int_option, seed_option
-from puppetcap.progress import Progress
+from puppetcap.progress import Progress, counted_progress
 
 if TYPE_CHECKING:
     from puppetcap.commands import CommandGroups
@@ -389,14 +388,7 @@ def run_eval(args: argparse.Namespace) -> int:
     by_class = {c: sum(r.label == c for r in db.records) for c in classes}
     per_class = {c: min(n, args.max_clips) if args.max_clips else n for c, n in by_class.items()}
     total = sum(per_class.values()) * len(modes) * len(occlusions) * args.repeats
-    with Progress(
-        TextColumn("evaluating"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    ) as progress:
+    with counted_progress("evaluating") as progress:
         task = progress.add_task("", total=total)
         rows = evaluate(
             engine,

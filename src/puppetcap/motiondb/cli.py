@@ -21,12 +21,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from puppetcap.errors import PuppetcapError
 from puppetcap.options import int_option
-from puppetcap.progress import Progress
+from puppetcap.progress import counted_progress
 
 if TYPE_CHECKING:
     from puppetcap.commands import CommandGroups
@@ -129,14 +128,7 @@ def _progress_files(
     files = find_motion_files(sources)
     if not files:
         raise PuppetcapError(f"no .bvh or .amc files found in {', '.join(sources)}")
-    with Progress(
-        TextColumn(f"{verb} [progress.description]{{task.description}}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    ) as progress:
+    with counted_progress(f"{verb} [progress.description]{{task.description}}") as progress:
         task = progress.add_task("", total=len(files))
 
         def step(path: Path) -> None:

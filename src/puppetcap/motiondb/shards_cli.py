@@ -12,24 +12,17 @@ import sys
 import tempfile
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from puppetcap.motiondb.errors import ShardError
 from puppetcap.motiondb.grow import grow_database
 from puppetcap.motiondb.shards import ShardedDb, shard_database, verify_shard
+from puppetcap.progress import counted_progress
 
 
 def run_shard(args: argparse.Namespace) -> int:
     """``db shard DB -n N -o DIR``."""
-    with Progress(
-        TextColumn("sharding"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    ) as progress:
+    with counted_progress("sharding") as progress:
         task = progress.add_task("", total=args.shards)
         sharded = shard_database(
             args.db,
@@ -94,14 +87,7 @@ def run_grow(args: argparse.Namespace) -> int:
     target = args.output
     if args.shards is not None and (target.exists() and any(target.iterdir())):
         raise ShardError("exists and is not empty; not overwriting", path=target)
-    with Progress(
-        TextColumn("growing"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    ) as progress:
+    with counted_progress("growing") as progress:
         task = progress.add_task("", total=args.frames)
 
         def step(frames: int) -> None:
