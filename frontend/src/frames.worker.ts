@@ -1,26 +1,33 @@
 // Camera frames to JPEG, off the page's main thread and without the GPU process.
 //
 // The page hands over the camera track's frames (a ReadableStream of VideoFrames from
-// MediaStreamTrackProcessor). This worker keeps only the newest frame; when the page asks
-// ("want"), it draws that frame on a CPU-backed canvas and encodes it. Drawing the <video>
-// element instead goes through the GPU process, which in a browser without a GPU also
-// renders the 3D view in software and can hold a frame back by a second.
+// MediaStreamTrackProcessor) and "credits": one credit is one frame the page may send now
+// (at most two frames are in flight on the socket). The worker keeps only the newest frame and
+// encodes it as soon as it has both a new frame and a credit, so no camera frame waits for a
+// message round trip through the page's busy main thread. The JPEG bytes go back to the page
+// as a transferred ArrayBuffer. Drawing the <video> element instead goes through the GPU
+// process, which in a browser without a GPU also renders the 3D view in software.
 const JPEG_QUALITY = 0.8;
 
+type PageMessage =
+  | { type: "stream"; stream: ReadableStream<VideoFrame> }
+  | { type: "credit" }
+  | { type: "reset" };
+
 let latest: VideoFrame | null = null;
-let fresh = false;
-let wanted = false;
+let credits = 0;
 let busy = false;
 let canvas: OffscreenCanvas | null = null;
-const post = (message: unknown): void => (self as unknown as Worker).postMessage(message);
+const post = (message: unknown, transfer: Transferable[] = []): void =>
+  (self as unknown as Worker).postMessage(message, transfer);
 
 async function encode(): Promise<void> {
   const frame = latest;
-  if (frame === null) return;
+  if (frame === null || credits <= 0 || busy) return;
   latest = null;
-  fresh = false;
-  wanted = false;
+  credits -= 1;
   busy = true;
+  const started = performance.now();
   try {
     const width = frame.displayWidth;
     const height = frame.displayHeight;
@@ -32,13 +39,16 @@ async function encode(): Promise<void> {
     context.drawImage(frame, 0, 0, width, height);
     frame.close();
     const blob = await canvas.convertToBlob({ type: "image/jpeg", quality: JPEG_QUALITY });
-    post({ type: "jpeg", blob, width, height });
+    const bytes = await blob.arrayBuffer();
+    post({ type: "jpeg", bytes, width, height, encodeMs: performance.now() - started }, [bytes]);
   } catch (error) {
     frame.close();
-    post({ type: "failed", message: String(error) });
+    post({ type: "failed", message: String(error), consumed: true });
   } finally {
     busy = false;
   }
+  // A newer frame may have come while this one was encoded.
+  if (latest !== null && credits > 0) void encode();
 }
 
 async function read(stream: ReadableStream<VideoFrame>): Promise<void> {
@@ -48,20 +58,21 @@ async function read(stream: ReadableStream<VideoFrame>): Promise<void> {
     if (done) break;
     latest?.close();
     latest = value;
-    fresh = true;
     post({ type: "frame" });
-    if (wanted && !busy) await encode();
+    void encode();
   }
   post({ type: "ended" });
 }
 
-self.onmessage = (event: MessageEvent<{ type: string; stream?: ReadableStream<VideoFrame> }>) => {
+self.onmessage = (event: MessageEvent<PageMessage>) => {
   const message = event.data;
-  if (message.type === "stream" && message.stream) {
+  if (message.type === "stream") {
     read(message.stream).catch((error: unknown) => post({ type: "failed", message: String(error) }));
-  } else if (message.type === "want") {
-    wanted = true;
-    if (fresh && !busy) void encode();
+  } else if (message.type === "credit") {
+    credits += 1;
+    void encode();
+  } else {
+    credits = 0;
   }
 };
 

@@ -35,8 +35,8 @@ interface TrackProcessorClass {
 type WorkerAnswer =
   | { type: "frame" }
   | { type: "ended" }
-  | { type: "jpeg"; blob: Blob | null; width: number; height: number }
-  | { type: "failed"; message: string };
+  | { type: "jpeg"; bytes: ArrayBuffer; width: number; height: number; encodeMs: number }
+  | { type: "failed"; message: string; consumed?: boolean };
 
 const MAX_IN_FLIGHT = 2;
 const STALE_MS = 3000;
@@ -115,12 +115,14 @@ export class LiveLink {
     this.socket = socket;
     socket.onopen = () => {
       this.sentAt.clear();
+      this.resetWorker();
       this.onState(true);
       this.pump();
     };
     socket.onclose = () => {
       this.onState(false);
       this.sentAt.clear();
+      this.resetWorker();
       if (!this.closed) window.setTimeout(() => this.connect(), 1000);
     };
     socket.onmessage = (event: MessageEvent) => {
@@ -212,6 +214,14 @@ export class LiveLink {
         this.stats.lost += 1;
       }
     }
+    if (this.trackFrames && this.frameWorker !== null) {
+      // The worker encodes each new camera frame as soon as it holds a credit.
+      while (this.open && this.granted + this.sentAt.size < MAX_IN_FLIGHT) {
+        this.granted += 1;
+        this.frameWorker.postMessage({ type: "credit" });
+      }
+      return;
+    }
     if (!this.open || this.encoding || !this.freshVideoFrame) return;
     if (this.sentAt.size >= MAX_IN_FLIGHT) return;
     const video = this.video;
@@ -220,18 +230,12 @@ export class LiveLink {
     this.encoding = true;
     const started = performance.now();
     // The bytes are read before sending: a Blob would be read by the socket later, unseen.
-    this.encode(video)
+    this.encodeHere(video)
       .then(async (blob) => (blob === null ? null : blob.arrayBuffer()))
       .then((bytes) => {
         this.encoding = false;
-        this.stats.encodeMs.push(performance.now() - started);
-        if (this.stats.encodeMs.length > 200) this.stats.encodeMs.shift();
-        if (bytes === null || !this.open || this.socket === null) return;
-        const id = this.nextId++;
-        this.socket.send(JSON.stringify({ type: "frame_id", id }));
-        this.socket.send(bytes);
-        this.sentAt.set(id, performance.now());
-        this.stats.sent += 1;
+        this.noteEncode(performance.now() - started);
+        if (bytes !== null) this.send(bytes);
         this.pump();
       })
       .catch((error: unknown) => {
@@ -240,16 +244,32 @@ export class LiveLink {
       });
   }
 
+  private send(bytes: ArrayBuffer): void {
+    if (!this.open || this.socket === null) return;
+    const id = this.nextId++;
+    this.socket.send(JSON.stringify({ type: "frame_id", id }));
+    this.socket.send(bytes);
+    this.sentAt.set(id, performance.now());
+    this.stats.sent += 1;
+  }
+
+  private noteEncode(ms: number): void {
+    this.stats.encodeMs.push(ms);
+    if (this.stats.encodeMs.length > 200) this.stats.encodeMs.shift();
+  }
+
   /**
-   * Frames come from drawing the <video> on each new frame; `?frames=track` takes them from
-   * the camera track in a worker instead (experimental: not yet reliable under heavy load).
+   * Frames come from the camera track in a worker where the browser has
+   * MediaStreamTrackProcessor (Chromium); `?frames=page` (or another browser) draws the
+   * <video> element on each new frame instead.
    */
-  private readonly pageEncoder = new URLSearchParams(location.search).get("frames") !== "track";
+  private readonly pageEncoder = new URLSearchParams(location.search).get("frames") === "page";
 
   // ---- frames from the camera track (MediaStreamTrackProcessor, in a worker) ----
   private frameWorker: Worker | null = null;
   private trackFrames = false;
-  private pendingJpeg: ((blob: Blob | null) => void) | null = null;
+  /** Credits handed to the worker and not yet come back as a JPEG. */
+  private granted = 0;
 
   /**
    * Take frames straight from the camera's track when the browser can (Chromium's
@@ -260,8 +280,7 @@ export class LiveLink {
     this.frameWorker?.terminate();
     this.frameWorker = null;
     this.trackFrames = false;
-    this.pendingJpeg?.(null);
-    this.pendingJpeg = null;
+    this.granted = 0;
     const Processor = (window as unknown as { MediaStreamTrackProcessor?: TrackProcessorClass })
       .MediaStreamTrackProcessor;
     if (track === null || Processor === undefined || this.pageEncoder) return;
@@ -274,33 +293,32 @@ export class LiveLink {
       worker.postMessage({ type: "stream", stream: processor.readable }, [processor.readable]);
       this.frameWorker = worker;
       this.trackFrames = true;
+      this.pump();
     } catch (error) {
       console.warn("camera frames from the track unavailable, drawing the video", error);
     }
   }
 
-  private fromWorker(message: WorkerAnswer): void {
-    if (message.type === "frame") {
-      this.freshVideoFrame = true;
-      this.stats.videoFrames += 1;
-      this.pump();
-    } else if (message.type === "jpeg" || message.type === "failed") {
-      if (message.type === "failed") console.warn("frame worker:", message.message);
-      const done = this.pendingJpeg;
-      this.pendingJpeg = null;
-      done?.(message.type === "jpeg" ? (message.blob ?? null) : null);
-    }
+  private resetWorker(): void {
+    this.granted = 0;
+    this.frameWorker?.postMessage({ type: "reset" });
   }
 
-  private async encode(video: HTMLVideoElement): Promise<Blob | null> {
-    if (this.trackFrames && this.frameWorker !== null) {
-      const worker = this.frameWorker;
-      return new Promise((resolve) => {
-        this.pendingJpeg = resolve;
-        worker.postMessage({ type: "want" });
-      });
+  private fromWorker(message: WorkerAnswer): void {
+    if (message.type === "frame") {
+      this.stats.videoFrames += 1;
+    } else if (message.type === "jpeg") {
+      this.granted = Math.max(0, this.granted - 1);
+      this.noteEncode(message.encodeMs);
+      this.send(message.bytes);
+      this.pump();
+    } else if (message.type === "failed") {
+      console.warn("frame worker:", message.message);
+      if (message.consumed === true) {
+        this.granted = Math.max(0, this.granted - 1);
+        this.pump();
+      }
     }
-    return this.encodeHere(video);
   }
 
   private async encodeHere(video: HTMLVideoElement): Promise<Blob | null> {

@@ -70,18 +70,15 @@ export class CharacterView {
 
   constructor(canvas: HTMLCanvasElement) {
     this.canvas = canvas;
+    // Without a GPU (SwiftShader, llvmpipe: a headless browser, a VM) every pixel is shaded
+    // on the CPU the tracker needs too: draw fewer pixels, less often, without multisampling.
+    this.software = softwareWebGL();
     this.renderer = new THREE.WebGLRenderer({
       canvas,
-      antialias: true,
+      antialias: !this.software,
       preserveDrawingBuffer: true,
       powerPreference: "low-power",
     });
-    // Without a GPU (SwiftShader, llvmpipe: a headless browser, a VM) every pixel is shaded
-    // on the CPU the tracker needs too: draw fewer pixels, less often.
-    const gl = this.renderer.getContext();
-    const info = gl.getExtension("WEBGL_debug_renderer_info");
-    const rendererName = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
-    this.software = /swiftshader|llvmpipe|software/i.test(rendererName);
     this.renderer.setPixelRatio(this.software ? 0.5 : Math.min(window.devicePixelRatio || 1, 1.5));
     if (this.software) this.minFrameMs = 66;
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
@@ -297,4 +294,14 @@ export class CharacterView {
       material.opacity = on ? 0.95 : 0.35;
     }
   }
+}
+
+/** Whether WebGL here is rasterised on the CPU (SwiftShader, llvmpipe), probed on a spare canvas. */
+function softwareWebGL(): boolean {
+  const gl = document.createElement("canvas").getContext("webgl2");
+  if (gl === null) return true;
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : "";
+  gl.getExtension("WEBGL_lose_context")?.loseContext();
+  return /swiftshader|llvmpipe|software/i.test(name);
 }
