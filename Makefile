@@ -87,7 +87,8 @@ bench: install
 	$(BIN)/python benchmarks/run.py
 
 # Re-resolve the pinned dependency set (needs the package registries).
-lock:
+lock: $(STAMP)
+	test -x $(BIN)/uv || $(BIN)/python -m pip install -q uv
 	$(BIN)/uv pip compile pyproject.toml --extra dev --generate-hashes -o requirements.lock
 	$(BIN)/uv pip compile tools/blender/requirements.in --python-version 3.11 --generate-hashes \
 		-o tools/blender/requirements.lock

@@ -108,6 +108,7 @@ def run(duration_s: float) -> dict[str, float]:
             find_ms.append(float(last["clickToShownMs"]))
             search_ms.append(float(last["serverMs"]))
         studio.page.keyboard.press("Escape")
+        rss_after_find = server.rss_mb()
 
         n_rtt = int(studio.probe("s.latencies.length"))
         n_timing = int(studio.probe("s.serverTimings.length"))
@@ -132,6 +133,9 @@ def run(duration_s: float) -> dict[str, float]:
     figures["rss_start_mb"] = rss_start
     figures["rss_end_mb"] = rss_end
     figures["rss_peak_mb"] = rss_peak
+    figures["rss_after_find_mb"] = rss_after_find
+    figures["live_frames"] = float(answered1 - answered0)
+    figures["load_avg"] = os.getloadavg()[0]
     figures["run_s"] = time.monotonic() - started
     for stage in ("decode", "track", "pose", "retarget", "total"):
         values = [t[stage] for t in timings if stage in t]
@@ -152,7 +156,10 @@ def report(f: dict[str, float]) -> None:
         ("server RSS growth", f"{growth:+.1f} MB ({f['rss_start_mb']:.0f} -> "
          f"{f['rss_end_mb']:.0f}, peak {f['rss_peak_mb']:.0f})", "<= 50 MB", growth <= 50),
     ]  # fmt: skip
-    print(f"live run {f['run_s']:.0f} s; headless Chromium, fake camera 640x480 at 30 fps")
+    print(
+        f"live run {f['run_s']:.0f} s; headless Chromium, fake camera 640x480 at 30 fps; "
+        f"{os.cpu_count()} cores, load average {f['load_avg']:.1f} at the end"
+    )
     print(f"{'figure':<34} {'measured':<34} {'target':<10} ok")
     for name, value, target, ok in rows:
         print(f"{name:<34} {value:<34} {target:<10} {'yes' if ok else 'NO'}")
@@ -161,6 +168,11 @@ def report(f: dict[str, float]) -> None:
         f"{f['server_track_ms']:.1f}, pose {f['server_pose_ms']:.1f}, retarget "
         f"{f['server_retarget_ms']:.1f}, total {f['server_total_ms']:.1f} ms; search "
         f"{f['search_ms']:.0f} ms; page JPEG encode {f['encode_ms']:.1f} ms"
+    )
+    print(
+        f"memory: {f['rss_after_find_mb'] - f['rss_start_mb']:+.1f} MB over the three takes and "
+        f"Finds (search, thumbnails), {f['rss_end_mb'] - f['rss_after_find_mb']:+.1f} MB over "
+        f"the {f['live_frames']:.0f} live frames after them"
     )
     print(
         f"baseline, same run: bare tracker {f['bare_tracker_ms']:.2f} ms/frame; round trip / "

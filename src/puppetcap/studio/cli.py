@@ -80,7 +80,7 @@ def run_studio(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from puppetcap.studio.errors import StudioError
-    from puppetcap.studio.server import create_app
+    from puppetcap.studio.server import MALLOC_ARENAS, create_app, limit_malloc_arenas
     from puppetcap.studio.state import Studio, StudioConfig
 
     err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -97,6 +97,7 @@ def run_studio(args: argparse.Namespace) -> int:
         port=args.port,
         build_db=not args.no_build_db,
     )
+    limit_malloc_arenas(MALLOC_ARENAS)
     studio = Studio(config)
     last_shown = [0.0]
 

@@ -51,6 +51,37 @@ HTTP_WORKERS = 2
 MAX_CONTROL_CHARS = 4096
 
 
+#: glibc malloc arenas for the server's threads (event loop, live frames, HTTP and render
+#: pools, warm-up): glibc's default (8 per core) lets each new thread grow its own arena,
+#: tens of MB of resident memory that the process never gives back.
+MALLOC_ARENAS = 1
+
+
+def limit_malloc_arenas(n_arenas: int) -> bool:
+    """Cap glibc's malloc arenas (``mallopt(M_ARENA_MAX)``) for threads started later.
+
+    Parameters
+    ----------
+    n_arenas : int
+        The most arenas malloc may create.
+
+    Returns
+    -------
+    bool
+        Whether the C library took the setting (False where it is not glibc).
+    """
+    import ctypes
+
+    m_arena_max = -8  # glibc's <malloc.h>
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(m_arena_max, n_arenas))
+
+
 def error(status: int, message: str) -> JSONResponse:
     """Return a JSON error response ``{"error": message}``."""
     return JSONResponse({"error": message}, status_code=status)

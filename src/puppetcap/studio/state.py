@@ -24,6 +24,7 @@ cached in the project folder (``PROJECT/cache``, ``PROJECT/exports``).
 from __future__ import annotations
 
 import re
+import tempfile
 import threading
 import time
 from collections import OrderedDict
@@ -326,16 +327,41 @@ class Studio:
             engine.search(query, get_variant(DEFAULT_VARIANT), self.top_k)
 
     def _warm_results(self) -> None:
-        """Compile the time warp's DTW and the renderer (thumbnails) on tiny inputs."""
-        from puppetcap.render.preview import character_subject, render_frames
+        """Run a result's whole path once: time warp, retarget, and a thumbnail GIF.
+
+        The database's longest motion (its first 4 s) is retargeted onto the character and
+        written as a full-size thumbnail to a temporary file, so the first Find neither
+        compiles kernels nor loads the renderer and the GIF writer: a user's first results
+        come as fast as later ones, and the server's memory is at its working size before
+        the first take.
+        """
+        from puppetcap.render.preview import character_subject, write_preview
+        from puppetcap.retarget.core import retarget
+        from puppetcap.retarget.sources import load_db_motion
         from puppetcap.retarget.timewarp import dtw_path
-        from puppetcap.skeleton.model import rest_motion
+        from puppetcap.skeleton.kinematics import resample
 
         dtw_path(np.random.default_rng(0).random((4, 6)))
-        motion = rest_motion(self._gltf_rig.skeleton)
-        with self._render_lock:
-            subject = character_subject(self._doc, self._gltf_rig, motion)
-            next(render_frames(subject, (32, 32)))
+        engine = self.db.engine
+        if engine is None or not engine.db.records:
+            return
+        record = max(engine.db.records, key=lambda r: r.n_frames)
+        end = min(record.n_frames, int(4 * engine.db.fps))
+        source = load_db_motion(engine.db.path, f"{record.id}:0-{end}")
+        if source.n_frames < 2:
+            return
+        source = resample(source, ANIMATION_FPS)
+        motion = retarget(source, self._gltf_rig.skeleton, plant=True).motion
+        span = motion.n_frames * motion.frame_time
+        cache = self.project / "cache"
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=cache) as scratch, self._render_lock:
+            write_preview(
+                Path(scratch) / "warm.gif",
+                character_subject(self._doc, self._gltf_rig, motion),
+                THUMBNAIL_SIZE,
+                fps=min(THUMBNAIL_FPS, THUMBNAIL_MAX_FRAMES / span),
+            )
 
     def database_ready(self) -> str | None:
         """None when searches can run; else why not (one line)."""
