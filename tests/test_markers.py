@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import matplotlib.pyplot as plt
 import numpy as np
+import pytest
 
 from puppetcap.capture.detect import MarkerDetector
 from puppetcap.capture.sheets import (
@@ -65,11 +66,12 @@ def _raster(fig, dpi: int) -> np.ndarray:
     return image
 
 
-def test_marker_pdf_is_true_scale(tmp_path: Path) -> None:
-    rig = load_rig("humanoid-10")
+@pytest.mark.parametrize("rig_name", ["humanoid-10", "wooden-mannequin-30cm"])
+def test_marker_pdf_is_true_scale(tmp_path: Path, rig_name: str) -> None:
+    rig = load_rig(rig_name)
     for paper, size_mm in (("a4", (210.0, 297.0)), ("letter", (215.9, 279.4))):
         out = tmp_path / f"markers-{paper}.pdf"
-        assert main(["markers", "--rig", "humanoid-10", "--paper", paper, "-o", str(out)]) == 0
+        assert main(["markers", "--rig", rig_name, "--paper", paper, "-o", str(out)]) == 0
         box, placed = _pdf_images(out)
         assert np.allclose(box[2:], np.array(size_mm) * POINTS_PER_MM, atol=0.01)
         printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
@@ -91,8 +93,9 @@ def test_marker_pdf_is_true_scale(tmp_path: Path) -> None:
             assert p.y_mm > 5 and p.y_mm + p.size_mm < size_mm[1] - 5
 
 
-def test_printed_page_markers_detect_at_their_size() -> None:
-    rig = load_rig("humanoid-10")
+@pytest.mark.parametrize("rig_name", ["humanoid-10", "wooden-mannequin-30cm"])
+def test_printed_page_markers_detect_at_their_size(rig_name: str) -> None:
+    rig = load_rig(rig_name)
     dpi = 200
     image = _raster(marker_pages(rig, "a4")[0], dpi)
     found = MarkerDetector(rig.marker_dictionary).detect(image)

@@ -84,7 +84,13 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         metavar="CLIP",
         help="BVH/AMC clips (default: walk, kick and throw from the shared data)",
     )
-    evaluate.add_argument("--rig", default="humanoid-10")
+    evaluate.add_argument(
+        "--rig",
+        default="humanoid-10",
+        help="rig name or YAML, or several comma-separated (e.g. "
+        "humanoid-10,wooden-mannequin-30cm): each filmed with the same clips, frames, seed "
+        "and hidden markers, in one table",
+    )
     evaluate.add_argument(
         "--frames", type=int_option(1, 10000), default=60, help="frames per clip (default 60)"
     )
@@ -264,7 +270,7 @@ def _occlusion(args: argparse.Namespace) -> int:
 
 
 def _eval_tracking(args: argparse.Namespace) -> int:
-    from puppetcap.evaluation.tracking import DEFAULT_CLIPS, evaluate_tracking
+    from puppetcap.evaluation.tracking import DEFAULT_CLIPS, TrackingScore, evaluate_tracking
     from puppetcap.paths import resolve_data_dir
     from puppetcap.rig.model import load_rig
     from puppetcap.sim.studio import StudioSettings
@@ -278,10 +284,11 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         ) from None
     if args.frames < 1:
         raise EvaluationError("--frames must be at least 1", token="--frames")
-    rig = load_rig(args.rig)
-    if any(h < 0 or h > rig.n_segments for h in hidden):
+    rigs = [load_rig(name.strip()) for name in args.rig.split(",")]
+    n_segments = min(rig.n_segments for rig in rigs)
+    if any(h < 0 or h > n_segments for h in hidden):
         raise EvaluationError(
-            f"--hidden counts must be between 0 and {rig.n_segments}", token="--hidden"
+            f"--hidden counts must be between 0 and {n_segments}", token="--hidden"
         )
     clips = list(args.clips)
     if not clips:
@@ -291,32 +298,40 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         if not clip.is_file():
             raise FileNotFoundError(2, "No such file", str(clip))
     settings = StudioSettings(seed=args.seed)
-    total = len(hidden) * len(clips) * args.frames
+    total = len(rigs) * len(hidden) * len(clips) * args.frames
+    rows: list[tuple[str, TrackingScore]] = []
     with Progress(console=_err, transient=True) as progress:
         task = progress.add_task("rendering and tracking", total=total)
-        rows = evaluate_tracking(
-            rig,
-            clips,
-            hidden,
-            settings=settings,
-            max_frames=args.frames,
-            progress=lambda: progress.advance(task),
-            webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
-        )
+        for rig in rigs:
+            scores = evaluate_tracking(
+                rig,
+                clips,
+                hidden,
+                settings=settings,
+                max_frames=args.frames,
+                progress=lambda: progress.advance(task),
+                webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
+            )
+            rows.extend((rig.name, score) for score in scores)
     if args.json:
-        sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
+        out = [{"rig": name, **r.as_dict()} for name, r in rows]
+        sys.stdout.write(json.dumps({"rows": out}) + "\n")
         return 0
+    names = ", ".join(rig.name for rig in rigs)
     table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name}"
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {names}"
         + (", virtual webcam)" if args.webcam else ")"),
-        caption="angle errors in degrees; known = joints with angles; obs = joints whose "
-        "two markers were both seen; corner = detected corners' distance from the true "
-        "ones, pixels",
+        caption="det rate = visible markers detected; found = markers not covered on "
+        "purpose detected (self-occlusion counts); angle errors in degrees; known = joints "
+        "with angles; obs = joints whose two markers were both seen; corner = detected "
+        "corners' distance from the true ones, pixels",
     )
     for name in (
+        "rig",
         "hidden",
         "frames",
         "det rate",
+        "found",
         "false",
         "median",
         "p95",
@@ -327,11 +342,13 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         "corner p95",
     ):
         table.add_column(name, justify="right")
-    for r in rows:
+    for name, r in rows:
         table.add_row(
+            name,
             str(r.hidden),
             str(r.frames),
             f"{r.detection_rate:.3f}",
+            f"{r.found_rate:.3f}",
             str(r.false_detections),
             f"{r.median_deg:.2f}",
             f"{r.p95_deg:.2f}",
@@ -341,7 +358,10 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             f"{r.corner_median_px:.3f}",
             f"{r.corner_p95_px:.3f}",
         )
-    Console().print(table)
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=max(console.width, 150))  # a log keeps whole columns
+    console.print(table)
     return 0
 
 

@@ -8,6 +8,10 @@ frames go through it and the pipeline gets the intrinsics of a calibration with 
 error (:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
 
 - detection rate: detected markers that the ground truth marks visible, over all visible;
+- found rate: markers detected at their true place over all markers not covered on purpose
+  (so a marker the puppet's own limbs hide, or one turned away, counts as not found: it
+  compares puppets of different proportions, where the detection rate only compares
+  detectors);
 - false detections: detections that are not a visible marker of the rig at its true place
   (wrong id, a covered marker, or corners more than :data:`FALSE_DETECTION_PX` from the
   true projection);
@@ -60,6 +64,7 @@ class TrackingScore:
     observed_p95_deg: float
     corner_median_px: float = float("nan")
     corner_p95_px: float = float("nan")
+    found_rate: float = float("nan")
 
     def as_dict(self) -> dict[str, float | int]:
         """Return the JSON row."""
@@ -67,6 +72,7 @@ class TrackingScore:
             "hidden": self.hidden,
             "frames": self.frames,
             "detection_rate": round(self.detection_rate, 4),
+            "found_rate": round(self.found_rate, 4),
             "false_detections": self.false_detections,
             "median_deg": round(self.median_deg, 3),
             "p95_deg": round(self.p95_deg, 3),
@@ -87,6 +93,8 @@ def _geodesic_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class _Tally:
     visible: int = 0
     detected: int = 0
+    uncovered: int = 0
+    found: int = 0
     false: int = 0
     frames: int = 0
     known: int = 0
@@ -132,6 +140,7 @@ def evaluate_clip(
         tally.frames += 1
         visible = truth.visible[k]
         tally.visible += int(visible.sum())
+        tally.uncovered += int((~truth.hidden[k]).sum())
         for obs in result.markers.observations:
             s = obs.segment
             pose = truth.camera_from_marker[k, s]
@@ -142,7 +151,9 @@ def evaluate_clip(
             distance = np.linalg.norm(true_px.reshape(4, 2) - obs.detection.corners, axis=1).mean()
             if truth.hidden[k, s] or distance > FALSE_DETECTION_PX:
                 tally.false += 1
-            elif visible[s]:
+                continue
+            tally.found += 1
+            if visible[s]:
                 tally.detected += 1
                 tally.corner_errors.append(float(distance))
         est = result.pose.angles
@@ -212,6 +223,7 @@ def evaluate_tracking(
                 float(np.percentile(seen, 95)),
                 float(np.median(corners)),
                 float(np.percentile(corners, 95)),
+                tally.found / max(tally.uncovered, 1),
             )
         )
     return rows

@@ -99,6 +99,10 @@ class StudioSettings:
         instant at its share of every pixel's samples
         (:meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) instead of
         rendering each in full and averaging.
+    camera_distance : float, metres
+        Distance of the camera from the centre of the puppet's extent over the clip;
+        0 places it automatically (:func:`place_camera`: the nearest that keeps every
+        marker in view).
     seed : int
     """
 
@@ -113,6 +117,7 @@ class StudioSettings:
     lighting_variation: float = 0.25
     supersample: int = 2
     interleaved_blur: bool = True
+    camera_distance: float = 0.0
     seed: int = 0
 
     def camera_model(self) -> CameraModel:
@@ -223,7 +228,8 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     of the puppet's extent over all frames, from the nearest distance at which every
     marker (with its quiet zone) and every bone (:func:`segment_outline`), in every frame,
     lies inside the image with a 15 % margin: a raised arm's or a kicking leg's marker stays
-    in view, as a person filming keeps the puppet's markers in the picture.
+    in view, as a person filming keeps the puppet's markers in the picture. A positive
+    ``settings.camera_distance`` replaces that distance.
 
     Parameters
     ----------
@@ -259,6 +265,8 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     # a point's depth is distance + z: in view when |x| <= (distance + z) * half_w / margin
     reach = np.maximum(margin * np.abs(x) / half_w, margin * np.abs(y) / half_h) - z
     distance = max(float(reach.max()), float((0.05 - z).max()), 0.15)
+    if settings.camera_distance > 0:
+        distance = settings.camera_distance
     eye = centre - distance * view
     camera_from_world = np.eye(4)
     camera_from_world[:3, :3] = rotation
