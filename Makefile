@@ -12,7 +12,7 @@ FRONTEND_SOURCES := $(wildcard $(FRONTEND)/src/*) $(FRONTEND)/index.html $(FRONT
 	$(FRONTEND)/tsconfig.json
 export PYTHONHASHSEED := 0
 
-.PHONY: install chromium frontend interop demo test fmt lint typecheck pytest bench lock clean
+.PHONY: install chromium frontend interop demo test fmt lint typecheck pytest bench docs-images lock clean
 
 $(STAMP): requirements.lock pyproject.toml tools/gltf-validator/package-lock.json
 	$(PYTHON) -m venv $(VENV)
@@ -85,6 +85,10 @@ test: lint typecheck pytest
 
 bench: install
 	$(BIN)/python benchmarks/run.py
+
+# docs/puppet.md's pictures (virtual studio) and its readability table (a few minutes).
+docs-images: install
+	$(BIN)/python scripts/puppet_docs.py --out docs/images
 
 # Re-resolve the pinned dependency set (needs the package registries).
 lock:

@@ -17,8 +17,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from puppetcap.capture.detect import MarkerDetector
 from puppetcap.cli import main
 from puppetcap.formats.io import load_motion
 from puppetcap.rig import joint_angles_from_motion, load_rig
@@ -70,3 +72,27 @@ def test_mannequin_is_tracked_as_well_as_humanoid_10(data_dir: Path, capsys) -> 
         assert ours["found_rate"] >= ref["found_rate"] - 0.08
         assert ours["median_deg"] <= ref["median_deg"] + 0.5
         assert ours["p95_deg"] <= ref["p95_deg"] + 2.5
+
+
+def test_rig_preview_shows_every_marker_where_the_rig_puts_it(tmp_path: Path) -> None:
+    out = tmp_path / "preview.png"
+    assert main(["rig", "preview", MANNEQUIN, "-o", str(out), "--no-labels"]) == 0
+    image = cv2.imread(str(out))
+    assert image.shape == (600, 800, 3)
+    rig = load_rig(MANNEQUIN)
+    found = MarkerDetector(rig.marker_dictionary).detect(image)
+    assert sorted(d.marker_id for d in found) == sorted(rig.marker_ids)
+    by_id = {d.marker_id: d for d in found}
+    # in the T-pose facing the camera every marker reads upright, the puppet's left on the
+    # image's right: left limbs right of the chest, legs below the pelvis, 18 mm < 25 mm
+    chest, pelvis = by_id[1], by_id[0]
+    for left, right in ((2, 4), (3, 5), (6, 8), (7, 9)):
+        assert by_id[left].centre[0] > chest.centre[0] > by_id[right].centre[0]
+    assert by_id[7].centre[1] > by_id[6].centre[1] > pelvis.centre[1] > chest.centre[1]
+    assert by_id[3].side_px < chest.side_px
+    for det in found:
+        top_edge = det.corners[1] - det.corners[0]  # OpenCV's first corner: top left
+        assert abs(np.degrees(np.arctan2(top_edge[1], top_edge[0]))) < 5
+    labelled = tmp_path / "labelled.png"
+    assert main(["rig", "preview", MANNEQUIN, "-o", str(labelled)]) == 0
+    assert np.abs(cv2.imread(str(labelled)).astype(int) - image).sum() > 0

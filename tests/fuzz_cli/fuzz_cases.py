@@ -730,6 +730,36 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         )
     )
     add(Case("rig show", "read-only target", ["rig", "show", "humanoid-10", "-o", "/proc/rig.png"]))
+    for kind, label, path in bad_rig[:3]:
+        add(
+            Case(
+                "rig preview",
+                kind,
+                ["rig", "preview", path, "-o", "preview.png", "--size", "320x240"],
+                ["preview.png"],
+                image_ok("preview.png"),
+                note=label,
+            )
+        )
+    for option, value in (("--size", "0x0"), ("--size", "99999x99999"), ("--yaw", "nan")):
+        add(
+            Case(
+                "rig preview",
+                "numeric extreme",
+                ["rig", "preview", "humanoid-10", "-o", "preview.png", option, value],
+                ["preview.png"],
+                image_ok("preview.png"),
+            )
+        )
+    add(
+        Case(
+            "rig preview",
+            "wrong kind",
+            ["rig", "preview", "humanoid-10", "-o", "preview.txt"],
+            ["preview.txt"],
+            allow_success=False,
+        )
+    )
     add(Case("rig list", "wrong kind", ["rig", "list", "extra"], allow_success=False))
     for kind, label, path in bad_track:
         add(

@@ -106,6 +106,26 @@ class _Tally:
         self.corner_errors: list[float] = []
 
 
+def stage_clip(
+    rig: Rig,
+    motion_path: Path,
+    hidden: int,
+    settings: StudioSettings,
+    max_frames: int,
+    first_frame: int = 0,
+) -> Studio:
+    """Return the studio :func:`evaluate_clip` films: ``max_frames`` frames of the clip.
+
+    The motion's frame 0 (often a T-pose reference) is left out, and then ``first_frame``
+    frames at the studio's rate; ``hidden`` markers are covered at random, changed once a
+    second.
+    """
+    motion = load_motion(motion_path)
+    start = 1 + round(first_frame * motion.fps / settings.fps)
+    motion = motion.slice_frames(start, start + round(max_frames * motion.fps / settings.fps) + 1)
+    return Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
+
+
 def evaluate_clip(
     rig: Rig,
     motion_path: Path,
@@ -115,11 +135,10 @@ def evaluate_clip(
     tally: _Tally,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    first_frame: int = 0,
 ) -> None:
     """Render and track one clip, adding its counts to ``tally`` (through ``webcam``)."""
-    motion = load_motion(motion_path)
-    motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
-    studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
+    studio = stage_clip(rig, motion_path, hidden, settings, max_frames, first_frame)
     camera = studio.camera
     capture = None
     if webcam is not None:
@@ -179,6 +198,7 @@ def evaluate_tracking(
     max_frames: int = 60,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    first_frames: tuple[int, ...] = (),
 ) -> list[TrackingScore]:
     """Scores per number of hidden markers, pooled over ``motion_paths``.
 
@@ -196,6 +216,9 @@ def evaluate_tracking(
         Called once per tracked frame.
     webcam : WebcamSettings, optional
         Film through this virtual webcam (a new one per clip, seeded by the settings).
+    first_frames : tuple of int, optional
+        Per clip, the frames (at the studio's rate) skipped before the filmed ones
+        (default none).
 
     Returns
     -------
@@ -205,8 +228,9 @@ def evaluate_tracking(
     rows = []
     for hidden in hidden_counts:
         tally = _Tally()
-        for path in motion_paths:
-            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam)
+        for k, path in enumerate(motion_paths):
+            first = first_frames[k] if k < len(first_frames) else 0
+            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam, first)
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
         seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
         corners = np.asarray(tally.corner_errors) if tally.corner_errors else np.full(1, np.nan)

@@ -1,8 +1,14 @@
-"""Command ``puppetcap simulate``: render the puppet performing a motion, with ground truth.
+"""Commands ``puppetcap simulate`` and ``rig preview`` (the virtual studio's pictures).
+
+``simulate``: render the puppet performing a motion, with ground truth.
 
 ``simulate MOTION (.bvh|.amc) --rig RIG -o OUT (.mp4|.y4m|DIR of PNG) [--size 640x480]
 [--fps N] [--occlude SEGMENTS | --occlude-random N] [--seed N] [--ground-truth GT.json]
 [--keyframes N] [--frames N]``.
+
+``rig preview RIG -o OUT.png [--size 800x600] [--yaw DEG] [--pitch DEG] [--zoom-out F]
+[--no-labels]``: the rig's puppet in its rest pose, each marker labelled with its id,
+segment and printed size (where each marker goes; ``rig show`` draws the bones instead).
 """
 
 from __future__ import annotations
@@ -35,7 +41,30 @@ _err = Console(stderr=True)
 
 
 def register(commands: argparse._SubParsersAction, groups: Any) -> None:
-    """Add ``simulate``."""
+    """Add ``simulate`` and ``rig preview``."""
+    preview = groups.group("rig").add_parser(
+        "preview",
+        help="render the rig's puppet with each marker labelled (virtual studio, PNG)",
+        description="The rig's puppet in its rest pose, filmed by the virtual studio; each "
+        "marker labelled with its id, segment and printed size.",
+    )
+    preview.add_argument("rig", help="built-in rig name or rig YAML path")
+    preview.add_argument("-o", "--output", type=Path, required=True, metavar="PNG")
+    preview.add_argument("--size", default="800x600", metavar="WxH", help="even sides, 64 to 4096")
+    preview.add_argument(
+        "--yaw", type=float_option(-180.0, 180.0), default=0.0, metavar="DEG",
+        help="turn the camera about the puppet (degrees, 0 = facing its front)",
+    )  # fmt: skip
+    preview.add_argument(
+        "--pitch", type=float_option(-80.0, 80.0), default=0.0, metavar="DEG",
+        help="raise the camera above the puppet (degrees)",
+    )  # fmt: skip
+    preview.add_argument(
+        "--zoom-out", type=float_option(1.0, 10.0), default=1.25, metavar="F",
+        help="camera distance as a multiple of the tightest framing (default 1.25)",
+    )  # fmt: skip
+    preview.add_argument("--no-labels", action="store_true", help="the picture only")
+    preview.set_defaults(handler=_preview)
     sim = commands.add_parser(
         "simulate",
         help="render the marker puppet performing a motion (virtual studio)",
@@ -155,4 +184,33 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.ground_truth is not None and truth is not None:
         save_ground_truth(truth, args.ground_truth)
     _err.print(f"{n} frames {width}x{height} -> {args.output}")
+    return 0
+
+
+def _preview(args: argparse.Namespace) -> int:
+    import cv2
+
+    from puppetcap.io_utils import atomic_path, check_output_suffix, prepare_output
+    from puppetcap.rig.model import load_rig
+    from puppetcap.sim.preview import render_rig_preview
+
+    width, height = parse_size(args.size)
+    check_allocation(
+        width * height * STUDIO_BYTES_PER_PIXEL * 3, f"--size {width}x{height}: a preview"
+    )
+    check_output_suffix(args.output, (".png",), "a PNG")
+    prepare_output(args.output)
+    rig = load_rig(args.rig)
+    image = render_rig_preview(
+        rig,
+        width=width,
+        height=height,
+        yaw_deg=args.yaw,
+        pitch_deg=args.pitch,
+        zoom_out=args.zoom_out,
+        labels=not args.no_labels,
+    )
+    with atomic_path(args.output, (".png",), what="a PNG") as tmp:
+        cv2.imwrite(str(tmp), image)
+    _err.print(f"{rig.name}: {width}x{height} preview -> {args.output}")
     return 0

@@ -589,6 +589,22 @@ class Studio:
         """Number of frames :meth:`frames` yields."""
         return len(self.times)
 
+    def camera_from_marker(self, times: FloatArray) -> FloatArray:
+        """Every marker's pose at motion frame indices ``times`` (fractional), no rendering.
+
+        Parameters
+        ----------
+        times : ndarray, shape (n,)
+            Frame indices in the staged poses (:attr:`times` holds the rendered frames').
+
+        Returns
+        -------
+        ndarray, shape (n, n_segments, 4, 4), metres
+        """
+        poses = _interpolate_poses(self.world_from_segment, np.asarray(times, np.float64))
+        out: FloatArray = self.camera_from_world @ poses @ self.rig.segment_from_marker
+        return out
+
     def _lighting(self, k: int) -> Lighting:
         s = self.settings
         phase = k / max(s.fps, 1.0)
