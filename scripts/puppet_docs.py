@@ -33,7 +33,6 @@ from puppetcap.evaluation.tracking import stage_clip
 from puppetcap.io_utils import atomic_path, atomic_write_text
 from puppetcap.paths import resolve_data_dir
 from puppetcap.pipeline.frames import PuppetPipeline
-from puppetcap.progress import Progress
 from puppetcap.rig.model import load_rig
 from puppetcap.sim.preview import render_rig_preview
 from puppetcap.sim.studio import StudioSettings
@@ -148,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     root = Path(__file__).resolve().parents[1]
     parser.add_argument("--out", type=Path, default=root / "docs" / "images")
-    parser.add_argument("--frames", type=int, default=12, help="frames per clip in the sweep")
+    parser.add_argument("--frames", type=int, default=5, help="frames per clip in the sweep")
     parser.add_argument("--no-sweep", action="store_true", help="the pictures only")
     parser.add_argument("--data", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -166,20 +165,31 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     clips = [data / clip for clip, _ in CLIPS]
     firsts = tuple(first for _, first in CLIPS)
-    resolutions = ((640, 480), (1280, 720))
-    distances = (0.3, 0.35, 0.45, 0.6, 0.8)
-    total = (len(resolutions) * len(distances) + 8) * len(clips) * args.frames
-    with Progress(transient=True) as progress:
-        task = progress.add_task("readability sweep", total=total)
-        rows = readability_sweep(
+    # (resolution, distances, exposures?): the exposure sweep at 640x480 only
+    plan = (((640, 480), (0.3, 0.45, 0.6), True), ((1280, 720), (0.6,), False))
+    shutters, lights = (0.125, 0.5, 1.0), (1.0, 0.25)
+    total = sum(len(d) + (len(shutters) * len(lights) if e else 0) for _, d, e in plan)
+    total *= len(clips) * args.frames
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
+        if done[0] % (len(clips) * args.frames) == 0:
+            sys.stderr.write(f"readability sweep: {done[0]} of {total} frames\n")
+
+    rows: list[ReadabilityRow] = []
+    for (width, height), distances, exposures in plan:
+        rows += readability_sweep(
             rig,
             clips,
             firsts,
-            resolutions=resolutions,
+            resolutions=((width, height),),
             distances=distances,
             exposure_distance=RECOMMENDED_DISTANCE,
+            shutters=shutters if exposures else (),
+            lights=lights,
             max_frames=args.frames,
-            progress=lambda: progress.advance(task),
+            progress=tick,
         )
     plot_readability(rows, args.out / "puppet-readability.png")
     (root / "out").mkdir(exist_ok=True)

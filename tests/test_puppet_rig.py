@@ -22,8 +22,10 @@ import numpy as np
 
 from puppetcap.capture.detect import MarkerDetector
 from puppetcap.cli import main
+from puppetcap.evaluation.readability import marker_image_stats
 from puppetcap.formats.io import load_motion
 from puppetcap.rig import joint_angles_from_motion, load_rig
+from puppetcap.sim.studio import StudioSettings
 
 MANNEQUIN = "wooden-mannequin-30cm"
 
@@ -96,3 +98,20 @@ def test_rig_preview_shows_every_marker_where_the_rig_puts_it(tmp_path: Path) ->
     labelled = tmp_path / "labelled.png"
     assert main(["rig", "preview", MANNEQUIN, "-o", str(labelled)]) == 0
     assert np.abs(cv2.imread(str(labelled)).astype(int) - image).sum() > 0
+
+
+def test_marker_pixels_and_blur_follow_distance_and_exposure(data_dir: Path) -> None:
+    rig = load_rig(MANNEQUIN)
+    clip = [data_dir / "cmu/bvh/10_01.bvh"]
+    stats = {}
+    for distance, shutter in ((0.4, 0.5), (0.8, 0.5), (0.4, 0.25)):
+        settings = StudioSettings(camera_distance=distance, shutter=shutter)
+        stats[distance, shutter] = marker_image_stats(rig, clip, settings, 20, (140,))
+    f = StudioSettings().camera_model().focal_length[0]
+    near, far, short = stats[0.4, 0.5], stats[0.8, 0.5], stats[0.4, 0.25]
+    # the pinhole's f * side / depth for the 18 mm markers, foreshortened a little
+    assert 0.75 < near[1] / (f * 0.018 / near[0]) <= 1.02
+    assert abs(near[1] / far[1] - far[0] / near[0]) < 0.15
+    # a marker's travel in the exposure: half as long at half the exposure or twice the distance
+    assert near[2] > 0.5 and abs(short[2] / near[2] - 0.5) < 0.1
+    assert abs(far[2] / near[2] - near[0] / far[0]) < 0.15

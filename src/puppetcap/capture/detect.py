@@ -105,10 +105,13 @@ def tracking_parameters() -> cv2.aruco.DetectorParameters:
 
     For frames where markers are at least about 20 px a side (the virtual studio, a
     webcam at arm's length); the tracker refines corners itself (by default with
-    :func:`refine_corners_by_edges_batch`).
+    :func:`refine_corners_by_edges_batch`). The bits are read from an 8 px-per-cell
+    unwarp (OpenCV: 4): on webcam frames of a moving puppet (blur, JPEG) it reads about
+    twice as many markers at no extra time (``docs/puppet.md``).
     """
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+    params.perspectiveRemovePixelPerCell = 8
     return params
 
 

@@ -1,9 +1,10 @@
 """Which camera distance, exposure and light keep a puppet's markers readable in motion.
 
 The virtual studio films the rig's puppet through the virtual webcam
-(:class:`puppetcap.sim.webcam.Webcam`: defocus, shake, rolling shutter, light-dependent noise,
-JPEG) and the tracker reads the frames (:func:`puppetcap.evaluation.tracking.evaluate_tracking`,
-no markers covered on purpose). Two sweeps:
+(:class:`puppetcap.sim.webcam.Webcam`: defocus, shake, light-dependent noise, JPEG; a global
+shutter, as the rolling shutter's row bands would render every frame four times over) and
+the tracker reads the frames (:func:`puppetcap.evaluation.tracking.evaluate_tracking`, no
+markers covered on purpose). Two sweeps:
 
 - distance: the camera from the puppet at each of ``distances`` (the default exposure, half
   the frame interval, in bright light): how the markers' size in pixels sets the detection
@@ -196,7 +197,9 @@ def readability_sweep(
             shutter=shutter,
             blur_samples=BLUR_SAMPLES,
         )
-        webcam = WebcamSettings(seed=seed, full_well=3000.0 * light * shutter / DEFAULT_SHUTTER)
+        webcam = WebcamSettings(
+            seed=seed, full_well=3000.0 * light * shutter / DEFAULT_SHUTTER, readout=0.0
+        )
         score = evaluate_tracking(
             rig, clips, (0,), settings=settings, max_frames=max_frames, progress=progress,
             webcam=webcam, first_frames=first_frames,
