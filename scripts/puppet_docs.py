@@ -7,8 +7,8 @@ Every picture is rendered by the virtual studio from the ``wooden-mannequin-30cm
 - ``puppet-mounting.png``: the same from above and to the side, no labels: the marker cards
   on the fronts of the limbs and blocks;
 - ``puppet-in-motion.png``: four frames of a soccer kick (CMU 10_01, its fastest stretch)
-  filmed through the virtual webcam at the recommended distance, at the camera's own
-  pixels, each marker the tracker found outlined in green with its id;
+  filmed through the virtual webcam at the recommended distance and exposure, at the
+  camera's own pixels, each marker the tracker found outlined in green with its id;
 - ``puppet-readability.png``: the measurement of :mod:`puppetcap.evaluation.readability`
   (detection rate against the markers' size in pixels, and against the exposure under two
   lights), whose table is printed too.
@@ -44,6 +44,8 @@ RIG = "wooden-mannequin-30cm"
 CLIPS = (("cmu/bvh/10_01.bvh", 140), ("cmu/bvh/79_91.bvh", 110))
 #: Camera distance recommended in docs/puppet.md at 640x480 (metres, camera to pelvis).
 RECOMMENDED_DISTANCE = 0.35
+#: Exposure recommended there, as a fraction of the frame interval (1/240 s at 30 fps).
+RECOMMENDED_SHUTTER = 0.125
 
 
 def write_png(path: Path, image: np.ndarray, step: int = 1) -> None:
@@ -58,7 +60,9 @@ def in_motion(data: Path, frames: int = 16) -> np.ndarray:
     """Four frames of the kick through the virtual webcam, found markers outlined."""
     rig = load_rig(RIG)
     clip, first = CLIPS[0]
-    settings = StudioSettings(camera_distance=RECOMMENDED_DISTANCE, blur_samples=4, seed=1)
+    settings = StudioSettings(
+        camera_distance=RECOMMENDED_DISTANCE, shutter=RECOMMENDED_SHUTTER, blur_samples=4, seed=1
+    )
     studio = stage_clip(rig, data / clip, 0, settings, frames, first)
     webcam = Webcam(WebcamSettings(seed=1))
     pipeline = PuppetPipeline(rig, webcam.calibrated_camera(studio.camera), fps=settings.fps)
@@ -72,7 +76,7 @@ def in_motion(data: Path, frames: int = 16) -> np.ndarray:
             cv2.putText(
                 shot,
                 f"frame {first + k}: {len(result.markers.observations)} found",
-                (140, 45),
+                (156, 45),
                 cv2.FONT_HERSHEY_SIMPLEX,
                 0.5,
                 (255, 255, 255),
