@@ -27,4 +27,6 @@ def test_eval_tracking_json_rows(data_dir: Path, capsys) -> None:
 def test_eval_tracking_bad_options(tmp_path: Path, capsys) -> None:
     assert main(["eval", "tracking", "--hidden", "two"]) == 2
     assert "--hidden" in capsys.readouterr().err
+    assert main(["eval", "tracking", "--rig", "humanoid-10,"]) == 2
+    assert "--rig: expected comma-separated rig names" in capsys.readouterr().err
     assert main(["eval", "tracking", str(tmp_path / "missing.bvh")]) == 2

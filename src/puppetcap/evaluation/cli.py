@@ -284,7 +284,13 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         ) from None
     if args.frames < 1:
         raise EvaluationError("--frames must be at least 1", token="--frames")
-    rigs = [load_rig(name.strip()) for name in args.rig.split(",")]
+    names = [name.strip() for name in args.rig.split(",")]
+    if not all(names):
+        raise EvaluationError(
+            f"--rig: expected comma-separated rig names or YAML paths, got {args.rig!r}",
+            token="--rig",
+        )
+    rigs = [load_rig(name) for name in names]
     n_segments = min(rig.n_segments for rig in rigs)
     if any(h < 0 or h > n_segments for h in hidden):
         raise EvaluationError(
@@ -317,10 +323,9 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         out = [{"rig": name, **r.as_dict()} for name, r in rows]
         sys.stdout.write(json.dumps({"rows": out}) + "\n")
         return 0
-    names = ", ".join(rig.name for rig in rigs)
     table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {names}"
-        + (", virtual webcam)" if args.webcam else ")"),
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig "
+        f"{', '.join(rig.name for rig in rigs)}" + (", virtual webcam)" if args.webcam else ")"),
         caption="det rate = visible markers detected; found = markers not covered on "
         "purpose detected (self-occlusion counts); angle errors in degrees; known = joints "
         "with angles; obs = joints whose two markers were both seen; corner = detected "
