@@ -8,6 +8,10 @@ frames go through it and the pipeline gets the intrinsics of a calibration with 
 error (:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
 
 - detection rate: detected markers that the ground truth marks visible, over all visible;
+- found rate: markers detected at their true place over all markers not covered on purpose
+  (so a marker the puppet's own limbs hide, or one turned away, counts as not found: it
+  compares puppets of different proportions, where the detection rate only compares
+  detectors);
 - false detections: detections that are not a visible marker of the rig at its true place
   (wrong id, a covered marker, or corners more than :data:`FALSE_DETECTION_PX` from the
   true projection);
@@ -60,6 +64,7 @@ class TrackingScore:
     observed_p95_deg: float
     corner_median_px: float = float("nan")
     corner_p95_px: float = float("nan")
+    found_rate: float = float("nan")
 
     def as_dict(self) -> dict[str, float | int]:
         """Return the JSON row."""
@@ -67,6 +72,7 @@ class TrackingScore:
             "hidden": self.hidden,
             "frames": self.frames,
             "detection_rate": round(self.detection_rate, 4),
+            "found_rate": round(self.found_rate, 4),
             "false_detections": self.false_detections,
             "median_deg": round(self.median_deg, 3),
             "p95_deg": round(self.p95_deg, 3),
@@ -87,6 +93,8 @@ def _geodesic_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class _Tally:
     visible: int = 0
     detected: int = 0
+    uncovered: int = 0
+    found: int = 0
     false: int = 0
     frames: int = 0
     known: int = 0
@@ -98,6 +106,26 @@ class _Tally:
         self.corner_errors: list[float] = []
 
 
+def stage_clip(
+    rig: Rig,
+    motion_path: Path,
+    hidden: int,
+    settings: StudioSettings,
+    max_frames: int,
+    first_frame: int = 0,
+) -> Studio:
+    """Return the studio :func:`evaluate_clip` films: ``max_frames`` frames of the clip.
+
+    The motion's frame 0 (often a T-pose reference) is left out, and then ``first_frame``
+    frames at the studio's rate; ``hidden`` markers are covered at random, changed once a
+    second.
+    """
+    motion = load_motion(motion_path)
+    start = 1 + round(first_frame * motion.fps / settings.fps)
+    motion = motion.slice_frames(start, start + round(max_frames * motion.fps / settings.fps) + 1)
+    return Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
+
+
 def evaluate_clip(
     rig: Rig,
     motion_path: Path,
@@ -107,11 +135,10 @@ def evaluate_clip(
     tally: _Tally,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    first_frame: int = 0,
 ) -> None:
     """Render and track one clip, adding its counts to ``tally`` (through ``webcam``)."""
-    motion = load_motion(motion_path)
-    motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
-    studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
+    studio = stage_clip(rig, motion_path, hidden, settings, max_frames, first_frame)
     camera = studio.camera
     capture = None
     if webcam is not None:
@@ -132,6 +159,7 @@ def evaluate_clip(
         tally.frames += 1
         visible = truth.visible[k]
         tally.visible += int(visible.sum())
+        tally.uncovered += int((~truth.hidden[k]).sum())
         for obs in result.markers.observations:
             s = obs.segment
             pose = truth.camera_from_marker[k, s]
@@ -142,7 +170,9 @@ def evaluate_clip(
             distance = np.linalg.norm(true_px.reshape(4, 2) - obs.detection.corners, axis=1).mean()
             if truth.hidden[k, s] or distance > FALSE_DETECTION_PX:
                 tally.false += 1
-            elif visible[s]:
+                continue
+            tally.found += 1
+            if visible[s]:
                 tally.detected += 1
                 tally.corner_errors.append(float(distance))
         est = result.pose.angles
@@ -168,6 +198,7 @@ def evaluate_tracking(
     max_frames: int = 60,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    first_frames: tuple[int, ...] = (),
 ) -> list[TrackingScore]:
     """Scores per number of hidden markers, pooled over ``motion_paths``.
 
@@ -185,6 +216,9 @@ def evaluate_tracking(
         Called once per tracked frame.
     webcam : WebcamSettings, optional
         Film through this virtual webcam (a new one per clip, seeded by the settings).
+    first_frames : tuple of int, optional
+        Per clip, the frames (at the studio's rate) skipped before the filmed ones
+        (default none).
 
     Returns
     -------
@@ -194,8 +228,9 @@ def evaluate_tracking(
     rows = []
     for hidden in hidden_counts:
         tally = _Tally()
-        for path in motion_paths:
-            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam)
+        for k, path in enumerate(motion_paths):
+            first = first_frames[k] if k < len(first_frames) else 0
+            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam, first)
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
         seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
         corners = np.asarray(tally.corner_errors) if tally.corner_errors else np.full(1, np.nan)
@@ -212,6 +247,7 @@ def evaluate_tracking(
                 float(np.percentile(seen, 95)),
                 float(np.median(corners)),
                 float(np.percentile(corners, 95)),
+                tally.found / max(tally.uncovered, 1),
             )
         )
     return rows
