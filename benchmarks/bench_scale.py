@@ -101,13 +101,48 @@ def _puppetcap(*args: str) -> list[str]:
     return [sys.executable, "-m", "puppetcap", *args]
 
 
-def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
-    """The size's whole and sharded databases; a line on what building them cost."""
+def build(size: str, root: Path, real: Path | None) -> tuple[Path | None, Path, str]:
+    """The size's whole (None for ``10m``) and sharded databases; a line on their cost.
+
+    ``real`` and ``cmu`` are built whole (the one-process baseline searches them whole) and
+    then split by ``db shard``; ``cmu`` is also grown straight into its shards once (``db
+    grow --shards``, one pass) for the ratio of the two ways. ``10m`` is grown straight into
+    one shard per million frames: the whole database is never written.
+    """
     data = resolve_data_dir()
     whole, sharded = root / f"{size}.db", root / f"{size}.shards"
+    if size == "10m" and sharded.exists():
+        return None, sharded, f"{size}: {ShardedDb(sharded).total_frames:,} frames, kept"
     if whole.exists() and sharded.exists():  # --keep of an earlier run
         db = MotionDb(whole)
         return whole, sharded, f"{size}: {db.total_frames:,} frames, kept from an earlier run"
+    if size != "real" and real is None:
+        raise RuntimeError("grown sizes need the real database first")
+    n_shards = max(2, math.ceil(SIZES[size] / 1_000_000))
+    if size == "10m":
+        seconds, peak = _run_measured(
+            _puppetcap(
+                "db",
+                "grow",
+                str(real),
+                "--frames",
+                str(SIZES[size]),
+                "-o",
+                str(sharded),
+                "--shards",
+                str(n_shards),
+            )
+        )
+        db_sharded = ShardedDb(sharded)
+        frames = db_sharded.total_frames
+        return (
+            None,
+            sharded,
+            f"{size}: {sum(s.motions for s in db_sharded.shards)} motions, {frames:,} frames "
+            f"({frames / db_sharded.manifest.fps / 3600:.1f} h), frames files "
+            f"{frames * 120 / 1e6:.0f} MB; db grow --shards {n_shards} (one pass, straight "
+            f"into the shards): {seconds:.1f} s, peak {peak:.0f} MB resident",
+        )
     if size == "real":
         sources = [
             data / "cmu" / "bvh",
@@ -120,13 +155,10 @@ def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
         )
         what = "db build of the shared data's files"
     else:
-        if real is None:
-            raise RuntimeError("grown sizes need the real database first")
         seconds, peak = _run_measured(
             _puppetcap("db", "grow", str(real), "--frames", str(SIZES[size]), "-o", str(whole))
         )
         what = "db grow from the real database's clips"
-    n_shards = max(2, math.ceil(MotionDb(whole).total_frames / 1_000_000))
     shard_s, shard_peak = _run_measured(
         _puppetcap("db", "shard", str(whole), "-n", str(n_shards), "-o", str(sharded))
     )
@@ -137,6 +169,27 @@ def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
         f"{what}: {seconds:.1f} s, peak {peak:.0f} MB resident; db shard -n {n_shards}: "
         f"{shard_s:.1f} s, peak {shard_peak:.0f} MB"
     )
+    if size != "real":
+        streamed = root / f"{size}.streamed"
+        shutil.rmtree(streamed, ignore_errors=True)
+        one_s, one_peak = _run_measured(
+            _puppetcap(
+                "db",
+                "grow",
+                str(real),
+                "--frames",
+                str(SIZES[size]),
+                "-o",
+                str(streamed),
+                "--shards",
+                str(n_shards),
+            )
+        )
+        shutil.rmtree(streamed, ignore_errors=True)
+        line += (
+            f"; db grow --shards {n_shards} (one pass): {one_s:.1f} s, peak {one_peak:.0f} MB "
+            f"({one_s / (seconds + shard_s):.2f}x of grow + shard)"
+        )
     return whole, sharded, line
 
 
@@ -198,14 +251,14 @@ def _self_mb() -> float:
 
 
 def one_process(
-    whole: Path, sharded: Path, qs: dict[str, list[Query]], size: str
+    whole: Path | None, sharded: Path, qs: dict[str, list[Query]], size: str
 ) -> tuple[Measured, dict[str, list[list[Match]]]]:
     """The single-process baseline (whole database, or its shards here for 10m)."""
     gc.collect()
     before = _self_mb()
     start = time.perf_counter()
     ranked: dict[str, list[list[Match]]] = {m: [] for m in MODES}
-    if size == "10m":
+    if whole is None:
         m = Measured("one process")
         search = ShardedSearch(sharded)
         search.warm()
@@ -364,6 +417,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--queries", type=int, default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES", "8"))
     )
+    parser.add_argument(
+        "--queries-10m",
+        type=int,
+        default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES_10M", "5")),
+        help="queries per mode at 10m (each takes seconds there)",
+    )
     parser.add_argument("--keep", type=Path, default=None, help="keep the databases here")
     parser.add_argument(
         "--workers", default="1,2", help="cluster sizes to measure beside one process"
@@ -388,9 +447,9 @@ def main(argv: list[str] | None = None) -> None:
             print(line, flush=True)
             if size == "real":
                 real_whole = whole
-            db = MotionDb(whole)
-            qs = queries(db, args.queries)
-            frames = db.total_frames
+            db = MotionDb(whole) if whole is not None else ShardedDb(sharded).catalog()
+            qs = queries(db, args.queries_10m if size == "10m" else args.queries)
+            frames = db.total_frames if whole is not None else ShardedDb(sharded).total_frames
             del db
             one, expected = one_process(whole, sharded, qs, size)
             cfg = [one]
@@ -432,7 +491,8 @@ def main(argv: list[str] | None = None) -> None:
                 )
             model(size, frames, w2, rt)
             if size != "real" and args.keep is None:
-                shutil.rmtree(whole, ignore_errors=True)
+                if whole is not None:
+                    shutil.rmtree(whole, ignore_errors=True)
                 shutil.rmtree(sharded, ignore_errors=True)
             sys.stdout.flush()
     finally:

@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from puppetcap.motiondb.classes import label_for
-from puppetcap.motiondb.grow import grow_database, mirror_angles, retime
+from puppetcap.motiondb.errors import ShardError
+from puppetcap.motiondb.grow import grow_database, grow_sharded_database, mirror_angles, retime
+from puppetcap.motiondb.shards import verify_shard
 from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.rig import load_rig
 from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles, segment_points
@@ -95,3 +98,44 @@ def test_a_grown_database_reaches_its_size_from_real_clips(
             swapped += r.label == "raise-right"
     assert swapped > 0
     assert label_for("dataset-2_raise-up-right-hand_active_001", {})[1].label == "raise-right"
+
+
+def test_growing_straight_into_shards_equals_growing_whole(
+    shared_db: MotionDb, tmp_path: Path
+) -> None:
+    picked = [r for r in shared_db.records if r.label in ("raise-left", "walk")][:12]
+    source_path = write_db(
+        tmp_path / "source",
+        (
+            NewMotion(
+                r.source, r.trial, r.description, r.label, r.source_fps, shared_db.angles(r.id)
+            )
+            for r in picked
+        ),
+        rig=shared_db.rig,
+        joint_names=shared_db.joint_names,
+        euler_order=shared_db.euler_order,
+        fps=shared_db.fps,
+    )
+    target = MotionDb(source_path).total_frames * 3
+    whole = MotionDb(grow_database(source_path, tmp_path / "whole", target, seed=2))
+    sharded = grow_sharded_database(source_path, tmp_path / "sharded", target, 3, seed=2)
+    catalog = sharded.catalog()
+    by_id = {r.id: r for r in catalog.records}
+    assert sorted(by_id) == [r.id for r in whole.records]
+    for k, r in enumerate(whole.records):
+        got = by_id[r.id]
+        assert (got.trial, got.label, got.n_frames) == (r.trial, r.label, r.n_frames)
+        np.testing.assert_array_equal(catalog.angles(r.id), whole.angles(r.id))
+        np.testing.assert_array_equal(catalog.ranges[catalog._row_of[r.id]], whole.ranges[k])
+    frames = [s.frames for s in sharded.shards]
+    assert sum(frames) == whole.total_frames
+    assert max(frames) - min(frames) <= max(r.n_frames for r in whole.records)
+    assert sharded.manifest.next_id == len(whole.records) + 1
+    for info in sharded.shards:
+        verify_shard(sharded.path, info)
+    # more shards than motions: refused, nothing left behind
+    with pytest.raises(ShardError, match="would be empty"):
+        grow_sharded_database(source_path, tmp_path / "too-many", 10, 5)
+    assert not (tmp_path / "too-many").exists()
+    assert not list(tmp_path.glob(".too-many*"))

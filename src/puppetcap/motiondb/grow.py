@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from puppetcap.motiondb.errors import MotionDbError
+from puppetcap.motiondb.shards import ShardedDb, write_sharded
 from puppetcap.motiondb.storage import MotionDb, NewMotion, write_db
 from puppetcap.rig import load_rig
 from puppetcap.rig.model import Rig
@@ -210,4 +211,39 @@ def grow_database(
         euler_order=db.euler_order,
         fps=db.fps,
         extra_info={"grown_from": str(Path(source).resolve()), "grown_seed": str(seed)},
+    )
+
+
+def grow_sharded_database(
+    source: str | Path,
+    output: str | Path,
+    target_frames: int,
+    n_shards: int,
+    *,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+) -> ShardedDb:
+    """Grow straight into ``n_shards`` shards (``db grow --shards``), in one pass.
+
+    The same motions as :func:`grow_database` (same seed, same order, same ids), each
+    appended to the lightest shard as it is made (:func:`~puppetcap.motiondb.shards.
+    write_sharded`): no whole database is written and split afterwards, and memory holds
+    one motion at a time, so 10M frames take the time of transforming them and writing
+    1.2 GB once.
+
+    Returns
+    -------
+    ShardedDb
+    """
+    if target_frames < 1:
+        raise MotionDbError(f"frames >= 1 expected, got {target_frames}", token="frames")
+    db = MotionDb(source)
+    return write_sharded(
+        output,
+        grown_motions(db, target_frames, seed, progress),
+        n_shards,
+        rig=db.rig,
+        joint_names=db.joint_names,
+        euler_order=db.euler_order,
+        fps=db.fps,
     )

@@ -40,10 +40,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import sqlite3
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -544,6 +546,122 @@ def shard_database(
             if progress is not None:
                 progress(k + 1, n_shards)
         write_manifest(staging, Manifest(**{**asdict(base), "shards": tuple(infos)}))
+        if target.exists():
+            target.rmdir()
+        staging.replace(target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return ShardedDb(target)
+
+
+def write_sharded(
+    output: str | Path,
+    motions: Iterable[NewMotion],
+    n_shards: int,
+    *,
+    rig: str,
+    joint_names: Sequence[str],
+    euler_order: str,
+    fps: float,
+) -> ShardedDb:
+    """Write a new sharded database from a stream of motions, in one pass.
+
+    Each motion goes to the shard with the fewest frames so far (so the heaviest and the
+    lightest differ by at most the longest motion) and is appended to that shard's frames
+    file at once: memory holds one motion, never the database, and no whole database is
+    written first (``db grow --shards``: 10M frames grow straight into their shards). Ids
+    are 1, 2, ... in stream order; angles and per-joint ranges are stored as
+    :func:`~puppetcap.motiondb.storage.write_db` stores them.
+
+    Parameters
+    ----------
+    output : str or Path
+        A new directory (must not exist or be empty).
+    motions : iterable of NewMotion
+        Consumed once, lazily.
+    n_shards : int
+        At least 1; a shard that receives no motion is an error.
+
+    Returns
+    -------
+    ShardedDb
+    """
+    if n_shards < 1:
+        raise ShardError(f"shard count >= 1 expected, got {n_shards}", token="shards")
+    target = Path(output)
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        raise ShardError("exists and is not empty; not overwriting", path=target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    n_joints = len(joint_names)
+    records: list[list[MotionRecord]] = [[] for _ in range(n_shards)]
+    ranges: list[list[np.ndarray]] = [[] for _ in range(n_shards)]
+    totals = [0] * n_shards
+    try:
+        with ExitStack() as stack:
+            gens = [
+                stack.enter_context(_new_generation(staging / shard_name(k)))
+                for k in range(n_shards)
+            ]
+            handles = [stack.enter_context(open(g / FRAMES_FILE, "wb")) for g in gens]
+            motion_id = 0
+            for m in motions:
+                angles = np.asarray(m.angles, dtype=np.float64)
+                if angles.ndim != 3 or angles.shape[1:] != (n_joints, 3) or not angles.shape[0]:
+                    raise MotionDbError(
+                        f"angles of shape (n_frames > 0, {n_joints}, 3) expected, "
+                        f"got {angles.shape}",
+                        path=m.source,
+                    )
+                motion_id += 1
+                k = min(range(n_shards), key=lambda s: (totals[s], s))
+                wrapped = wrap_angles(angles)
+                handles[k].write(np.ascontiguousarray(wrapped, dtype=np.float32).tobytes())
+                n = int(angles.shape[0])
+                records[k].append(
+                    MotionRecord(
+                        motion_id,
+                        m.source,
+                        m.trial,
+                        m.description,
+                        m.label,
+                        totals[k],
+                        n,
+                        float(m.source_fps),
+                    )
+                )
+                ranges[k].append(joint_ranges(wrapped))
+                totals[k] += n
+            empty = [shard_name(k) for k in range(n_shards) if not records[k]]
+            if empty:
+                raise ShardError(
+                    f"{motion_id} motions for {n_shards} shards: {', '.join(empty)} would be empty",
+                    token="shards",
+                )
+            for k, gen in enumerate(gens):
+                handles[k].flush()
+                os.fsync(handles[k].fileno())
+                handles[k].close()
+                info = {
+                    "format_version": str(FORMAT_VERSION),
+                    "rig": rig,
+                    "joint_names": json.dumps(list(joint_names)),
+                    "euler_order": euler_order,
+                    "fps": repr(float(fps)),
+                    "total_frames": str(totals[k]),
+                    "next_id": str(motion_id + 1),
+                }
+                _write_meta(gen, info, records[k], ranges[k])
+        manifest = Manifest(
+            rig,
+            tuple(joint_names),
+            euler_order,
+            float(fps),
+            motion_id + 1,
+            tuple(shard_info(staging, shard_name(k)) for k in range(n_shards)),
+        )
+        write_manifest(staging, manifest)
         if target.exists():
             target.rmdir()
         staging.replace(target)

@@ -7,15 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
-import tempfile
 
 from rich.console import Console
 from rich.table import Table
 
 from puppetcap.motiondb.errors import ShardError
-from puppetcap.motiondb.grow import grow_database
+from puppetcap.motiondb.grow import grow_database, grow_sharded_database
 from puppetcap.motiondb.shards import ShardedDb, shard_database, verify_shard
 from puppetcap.progress import counted_progress
 
@@ -96,17 +94,9 @@ def run_grow(args: argparse.Namespace) -> int:
         if args.shards is None:
             grow_database(args.db, target, args.frames, seed=args.seed, progress=step)
         else:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            staging = tempfile.mkdtemp(
-                prefix=f".{target.name}.", suffix=".whole", dir=target.parent
+            grow_sharded_database(
+                args.db, target, args.frames, args.shards, seed=args.seed, progress=step
             )
-            try:
-                whole = grow_database(
-                    args.db, f"{staging}/db", args.frames, seed=args.seed, progress=step
-                )
-                shard_database(whole, args.shards, target)
-            finally:
-                shutil.rmtree(staging, ignore_errors=True)
     if args.shards is None:
         from puppetcap.motiondb.storage import MotionDb
 
