@@ -224,6 +224,11 @@ class Measured:
         self.rounds: dict[str, list[int]] = {m: [] for m in MODES}
         self.memory_mb = 0.0
         self.prepare_s = 0.0
+        #: The client's index over all shards, seconds: the same work in every sharded
+        #: configuration, so it tells how loaded the machine was while each was measured.
+        self.index: dict[str, list[float]] = {m: [] for m in MODES}
+        #: Load average (1 min) when the configuration's queries began and ended.
+        self.load = (0.0, 0.0)
 
     def line(self, mode: str) -> str:
         lat = self.latency[mode]
@@ -271,6 +276,7 @@ def one_process(
                 ranked[mode].append(search.search(q, VARIANT, TOP, report=report))
                 m.latency[mode].append(report.seconds)
                 m.merge[mode].append(report.index_seconds + report.merge_seconds)
+                m.index[mode].append(report.index_seconds)
                 m.shard[mode].append(statistics.mean(report.shard_seconds.values()))
         m.name = "one process*"
         distributed._ENGINES.clear()
@@ -331,6 +337,7 @@ def on_cluster(
                     m.latency[mode].append(report.seconds)
                     m.bytes[mode].append(report.bytes_sent + report.bytes_received)
                     m.merge[mode].append(report.index_seconds + report.merge_seconds)
+                    m.index[mode].append(report.index_seconds)
                     m.shard[mode].append(sum(report.shard_seconds.values()) / n_shards)
                     m.rounds[mode].append(report.rounds)
             # the bare Dask round trip: a no-op task to each worker, gathered
@@ -451,13 +458,17 @@ def main(argv: list[str] | None = None) -> None:
             qs = queries(db, args.queries_10m if size == "10m" else args.queries)
             frames = db.total_frames if whole is not None else ShardedDb(sharded).total_frames
             del db
+            load0 = os.getloadavg()[0]
             one, expected = one_process(whole, sharded, qs, size)
+            one.load = (load0, os.getloadavg()[0])
             cfg = [one]
             for mode in MODES:  # each configuration is printed as soon as it is measured
                 print(one.line(mode), flush=True)
             rt = 0.0
             for n_workers in worker_counts:
+                load0 = os.getloadavg()[0]
                 measured, rt = on_cluster(sharded, n_workers, qs, expected)
+                measured.load = (load0, os.getloadavg()[0])
                 cfg.append(measured)
                 for mode in MODES:
                     print(measured.line(mode), flush=True)
@@ -470,6 +481,22 @@ def main(argv: list[str] | None = None) -> None:
                 + ", ".join(f"{c.name} {c.memory_mb:.0f} MB" for c in cfg)
                 + f" ({one.memory_mb * 1e6 / frames:.0f} bytes per frame in one process)"
             )
+            print(
+                "  load average (1 min) at the start and end of each configuration: "
+                + ", ".join(f"{c.name} {c.load[0]:.1f}-{c.load[1]:.1f}" for c in cfg)
+            )
+            probes = [c for c in cfg if c.index["continuous"]]
+            if len(probes) > 1:
+                print(
+                    "  load probe, the client's index over all shards (the same work in each "
+                    "configuration; medians, keyframe / continuous): "
+                    + ", ".join(
+                        f"{c.name} "
+                        + " / ".join(f"{statistics.median(c.index[m]) * 1e3:.1f}" for m in MODES)
+                        + " ms"
+                        for c in probes
+                    )
+                )
             print("  by mode:")
             for mode in MODES:
                 for c in cfg:
