@@ -30,9 +30,12 @@ The model (printed with its assumptions) extrapolates to 8, 32 and 128 workers f
 measured per-shard time, the measured Dask round trip and merge cost (``merge_top`` timed
 on 8, 32 and 128 lists here).
 
-Run: ``python benchmarks/run.py scale`` (all three sizes, about 20-30 minutes here), or
-``python benchmarks/bench_scale.py --sizes real,cmu [--queries 8] [--keep DIR]``;
-``PUPPETCAP_SCALE_SIZES=real,cmu`` sets the sizes under ``run.py``.
+Run: ``python benchmarks/run.py scale`` (``make bench``: ``real`` and ``cmu``, a few
+minutes), ``PUPPETCAP_SCALE_SIZES=real,cmu,10m make bench`` or ``python
+benchmarks/bench_scale.py --sizes real,cmu,10m [--queries 8] [--queries-10m 5] [--keep
+DIR]`` for 10M frames too (about 10 minutes on a quiet 2-core machine, an hour at load 20:
+growing 1.2 GB of frames and computing every configuration's features dominate). With
+``--keep DIR`` the databases stay for the next run, which then skips building them.
 """
 
 from __future__ import annotations
@@ -377,7 +380,7 @@ def merge_cost(n_lists: int, repeats: int = 200) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def model(size: str, frames: int, two: Measured, rt: float) -> None:
+def model(size: str, frames: int, n_shards: int, two: Measured, rt: float) -> None:
     """Latency for 8, 32 and 128 workers from the measured per-shard time and merge cost."""
     print(
         f"  model for {size} ({frames:,} frames), from the measured per-shard times and client "
@@ -400,7 +403,6 @@ def model(size: str, frames: int, two: Measured, rt: float) -> None:
         + " ".join(f"{mode + ' ms':>16s}" for mode in MODES)
         + f" {'merge ms':>9s} {'kB/query':>9s}"
     )
-    n_shards = max(2, math.ceil(frames / 1_000_000))
     for workers in (8, 32, 128):
         merge = merge_cost(workers)
         cells = []
@@ -420,7 +422,7 @@ def model(size: str, frames: int, two: Measured, rt: float) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--sizes", default=os.environ.get("PUPPETCAP_SCALE_SIZES", "real,cmu,10m"))
+    parser.add_argument("--sizes", default=os.environ.get("PUPPETCAP_SCALE_SIZES", "real,cmu"))
     parser.add_argument(
         "--queries", type=int, default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES", "8"))
     )
@@ -516,7 +518,7 @@ def main(argv: list[str] | None = None) -> None:
                     "process (ShardedSearch without a cluster; the whole database's features "
                     "would need about 20 GB while they are computed)"
                 )
-            model(size, frames, w2, rt)
+            model(size, frames, n_shards, w2, rt)
             if size != "real" and args.keep is None:
                 if whole is not None:
                     shutil.rmtree(whole, ignore_errors=True)
