@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from puppetcap.cli import main
 from puppetcap.motiondb.classes import label_for
 from puppetcap.motiondb.errors import ShardError
 from puppetcap.motiondb.grow import grow_database, grow_sharded_database, mirror_angles, retime
@@ -139,3 +140,34 @@ def test_growing_straight_into_shards_equals_growing_whole(
         grow_sharded_database(source_path, tmp_path / "too-many", 10, 5)
     assert not (tmp_path / "too-many").exists()
     assert not list(tmp_path.glob(".too-many*"))
+
+
+def test_db_grow_shards_on_the_command_line(
+    shared_db: MotionDb, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    picked = [r for r in shared_db.records if r.label == "wave-left"][:4]
+    source = write_db(
+        tmp_path / "source",
+        (
+            NewMotion(
+                r.source, r.trial, r.description, r.label, r.source_fps, shared_db.angles(r.id)
+            )
+            for r in picked
+        ),
+        rig=shared_db.rig,
+        joint_names=shared_db.joint_names,
+        euler_order=shared_db.euler_order,
+        fps=shared_db.fps,
+    )
+    out = tmp_path / "grown.shards"
+    args = ["db", "grow", str(source), "--frames", "3000", "-o", str(out), "--shards", "2"]
+    assert main(args) == 0
+    assert "grew" in capsys.readouterr().out
+    assert main(["db", "info", str(out), "--verify", "--json"]) == 0
+    assert '"verified": true' in capsys.readouterr().out
+    # into a directory that holds something: refused in one line, nothing overwritten
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not empty" in err and "\n" not in err
+    assert main([*args[:-1], "0", "-o", str(tmp_path / "none")]) == 2
+    assert "shard count >= 1 expected" in capsys.readouterr().err
