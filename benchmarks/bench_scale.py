@@ -30,9 +30,12 @@ The model (printed with its assumptions) extrapolates to 8, 32 and 128 workers f
 measured per-shard time, the measured Dask round trip and merge cost (``merge_top`` timed
 on 8, 32 and 128 lists here).
 
-Run: ``python benchmarks/run.py scale`` (all three sizes, about 20-30 minutes here), or
-``python benchmarks/bench_scale.py --sizes real,cmu [--queries 8] [--keep DIR]``;
-``PUPPETCAP_SCALE_SIZES=real,cmu`` sets the sizes under ``run.py``.
+Run: ``python benchmarks/run.py scale`` (``make bench``: ``real`` and ``cmu``, a few
+minutes), ``PUPPETCAP_SCALE_SIZES=real,cmu,10m make bench`` or ``python
+benchmarks/bench_scale.py --sizes real,cmu,10m [--queries 8] [--queries-10m 5] [--keep
+DIR]`` for 10M frames too (about 10 minutes on a quiet 2-core machine, an hour at load 20:
+growing 1.2 GB of frames and computing every configuration's features dominate). With
+``--keep DIR`` the databases stay for the next run, which then skips building them.
 """
 
 from __future__ import annotations
@@ -101,13 +104,48 @@ def _puppetcap(*args: str) -> list[str]:
     return [sys.executable, "-m", "puppetcap", *args]
 
 
-def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
-    """The size's whole and sharded databases; a line on what building them cost."""
+def build(size: str, root: Path, real: Path | None) -> tuple[Path | None, Path, str]:
+    """The size's whole (None for ``10m``) and sharded databases; a line on their cost.
+
+    ``real`` and ``cmu`` are built whole (the one-process baseline searches them whole) and
+    then split by ``db shard``; ``cmu`` is also grown straight into its shards once (``db
+    grow --shards``, one pass) for the ratio of the two ways. ``10m`` is grown straight into
+    one shard per million frames: the whole database is never written.
+    """
     data = resolve_data_dir()
     whole, sharded = root / f"{size}.db", root / f"{size}.shards"
+    if size == "10m" and sharded.exists():
+        return None, sharded, f"{size}: {ShardedDb(sharded).total_frames:,} frames, kept"
     if whole.exists() and sharded.exists():  # --keep of an earlier run
         db = MotionDb(whole)
         return whole, sharded, f"{size}: {db.total_frames:,} frames, kept from an earlier run"
+    if size != "real" and real is None:
+        raise RuntimeError("grown sizes need the real database first")
+    n_shards = max(2, math.ceil(SIZES[size] / 1_000_000))
+    if size == "10m":
+        seconds, peak = _run_measured(
+            _puppetcap(
+                "db",
+                "grow",
+                str(real),
+                "--frames",
+                str(SIZES[size]),
+                "-o",
+                str(sharded),
+                "--shards",
+                str(n_shards),
+            )
+        )
+        db_sharded = ShardedDb(sharded)
+        frames = db_sharded.total_frames
+        return (
+            None,
+            sharded,
+            f"{size}: {sum(s.motions for s in db_sharded.shards)} motions, {frames:,} frames "
+            f"({frames / db_sharded.manifest.fps / 3600:.1f} h), frames files "
+            f"{frames * 120 / 1e6:.0f} MB; db grow --shards {n_shards} (one pass, straight "
+            f"into the shards): {seconds:.1f} s, peak {peak:.0f} MB resident",
+        )
     if size == "real":
         sources = [
             data / "cmu" / "bvh",
@@ -120,13 +158,10 @@ def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
         )
         what = "db build of the shared data's files"
     else:
-        if real is None:
-            raise RuntimeError("grown sizes need the real database first")
         seconds, peak = _run_measured(
             _puppetcap("db", "grow", str(real), "--frames", str(SIZES[size]), "-o", str(whole))
         )
         what = "db grow from the real database's clips"
-    n_shards = max(2, math.ceil(MotionDb(whole).total_frames / 1_000_000))
     shard_s, shard_peak = _run_measured(
         _puppetcap("db", "shard", str(whole), "-n", str(n_shards), "-o", str(sharded))
     )
@@ -137,6 +172,27 @@ def build(size: str, root: Path, real: Path | None) -> tuple[Path, Path, str]:
         f"{what}: {seconds:.1f} s, peak {peak:.0f} MB resident; db shard -n {n_shards}: "
         f"{shard_s:.1f} s, peak {shard_peak:.0f} MB"
     )
+    if size != "real":
+        streamed = root / f"{size}.streamed"
+        shutil.rmtree(streamed, ignore_errors=True)
+        one_s, one_peak = _run_measured(
+            _puppetcap(
+                "db",
+                "grow",
+                str(real),
+                "--frames",
+                str(SIZES[size]),
+                "-o",
+                str(streamed),
+                "--shards",
+                str(n_shards),
+            )
+        )
+        shutil.rmtree(streamed, ignore_errors=True)
+        line += (
+            f"; db grow --shards {n_shards} (one pass): {one_s:.1f} s, peak {one_peak:.0f} MB "
+            f"({one_s / (seconds + shard_s):.2f}x of grow + shard)"
+        )
     return whole, sharded, line
 
 
@@ -171,6 +227,11 @@ class Measured:
         self.rounds: dict[str, list[int]] = {m: [] for m in MODES}
         self.memory_mb = 0.0
         self.prepare_s = 0.0
+        #: The client's index over all shards, seconds: the same work in every sharded
+        #: configuration, so it tells how loaded the machine was while each was measured.
+        self.index: dict[str, list[float]] = {m: [] for m in MODES}
+        #: Load average (1 min) when the configuration's queries began and ended.
+        self.load = (0.0, 0.0)
 
     def line(self, mode: str) -> str:
         lat = self.latency[mode]
@@ -198,14 +259,14 @@ def _self_mb() -> float:
 
 
 def one_process(
-    whole: Path, sharded: Path, qs: dict[str, list[Query]], size: str
+    whole: Path | None, sharded: Path, qs: dict[str, list[Query]], size: str
 ) -> tuple[Measured, dict[str, list[list[Match]]]]:
     """The single-process baseline (whole database, or its shards here for 10m)."""
     gc.collect()
     before = _self_mb()
     start = time.perf_counter()
     ranked: dict[str, list[list[Match]]] = {m: [] for m in MODES}
-    if size == "10m":
+    if whole is None:
         m = Measured("one process")
         search = ShardedSearch(sharded)
         search.warm()
@@ -218,6 +279,7 @@ def one_process(
                 ranked[mode].append(search.search(q, VARIANT, TOP, report=report))
                 m.latency[mode].append(report.seconds)
                 m.merge[mode].append(report.index_seconds + report.merge_seconds)
+                m.index[mode].append(report.index_seconds)
                 m.shard[mode].append(statistics.mean(report.shard_seconds.values()))
         m.name = "one process*"
         distributed._ENGINES.clear()
@@ -278,6 +340,7 @@ def on_cluster(
                     m.latency[mode].append(report.seconds)
                     m.bytes[mode].append(report.bytes_sent + report.bytes_received)
                     m.merge[mode].append(report.index_seconds + report.merge_seconds)
+                    m.index[mode].append(report.index_seconds)
                     m.shard[mode].append(sum(report.shard_seconds.values()) / n_shards)
                     m.rounds[mode].append(report.rounds)
             # the bare Dask round trip: a no-op task to each worker, gathered
@@ -317,7 +380,7 @@ def merge_cost(n_lists: int, repeats: int = 200) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def model(size: str, frames: int, two: Measured, rt: float) -> None:
+def model(size: str, frames: int, n_shards: int, two: Measured, rt: float) -> None:
     """Latency for 8, 32 and 128 workers from the measured per-shard time and merge cost."""
     print(
         f"  model for {size} ({frames:,} frames), from the measured per-shard times and client "
@@ -340,7 +403,6 @@ def model(size: str, frames: int, two: Measured, rt: float) -> None:
         + " ".join(f"{mode + ' ms':>16s}" for mode in MODES)
         + f" {'merge ms':>9s} {'kB/query':>9s}"
     )
-    n_shards = max(2, math.ceil(frames / 1_000_000))
     for workers in (8, 32, 128):
         merge = merge_cost(workers)
         cells = []
@@ -360,9 +422,15 @@ def model(size: str, frames: int, two: Measured, rt: float) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--sizes", default=os.environ.get("PUPPETCAP_SCALE_SIZES", "real,cmu,10m"))
+    parser.add_argument("--sizes", default=os.environ.get("PUPPETCAP_SCALE_SIZES", "real,cmu"))
     parser.add_argument(
         "--queries", type=int, default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES", "8"))
+    )
+    parser.add_argument(
+        "--queries-10m",
+        type=int,
+        default=int(os.environ.get("PUPPETCAP_SCALE_QUERIES_10M", "5")),
+        help="queries per mode at 10m (each takes seconds there)",
     )
     parser.add_argument("--keep", type=Path, default=None, help="keep the databases here")
     parser.add_argument(
@@ -388,17 +456,21 @@ def main(argv: list[str] | None = None) -> None:
             print(line, flush=True)
             if size == "real":
                 real_whole = whole
-            db = MotionDb(whole)
-            qs = queries(db, args.queries)
-            frames = db.total_frames
+            db = MotionDb(whole) if whole is not None else ShardedDb(sharded).catalog()
+            qs = queries(db, args.queries_10m if size == "10m" else args.queries)
+            frames = db.total_frames if whole is not None else ShardedDb(sharded).total_frames
             del db
+            load0 = os.getloadavg()[0]
             one, expected = one_process(whole, sharded, qs, size)
+            one.load = (load0, os.getloadavg()[0])
             cfg = [one]
             for mode in MODES:  # each configuration is printed as soon as it is measured
                 print(one.line(mode), flush=True)
             rt = 0.0
             for n_workers in worker_counts:
+                load0 = os.getloadavg()[0]
                 measured, rt = on_cluster(sharded, n_workers, qs, expected)
+                measured.load = (load0, os.getloadavg()[0])
                 cfg.append(measured)
                 for mode in MODES:
                     print(measured.line(mode), flush=True)
@@ -411,6 +483,22 @@ def main(argv: list[str] | None = None) -> None:
                 + ", ".join(f"{c.name} {c.memory_mb:.0f} MB" for c in cfg)
                 + f" ({one.memory_mb * 1e6 / frames:.0f} bytes per frame in one process)"
             )
+            print(
+                "  load average (1 min) at the start and end of each configuration: "
+                + ", ".join(f"{c.name} {c.load[0]:.1f}-{c.load[1]:.1f}" for c in cfg)
+            )
+            probes = [c for c in cfg if c.index["continuous"]]
+            if len(probes) > 1:
+                print(
+                    "  load probe, the client's index over all shards (the same work in each "
+                    "configuration; medians, keyframe / continuous): "
+                    + ", ".join(
+                        f"{c.name} "
+                        + " / ".join(f"{statistics.median(c.index[m]) * 1e3:.1f}" for m in MODES)
+                        + " ms"
+                        for c in probes
+                    )
+                )
             print("  by mode:")
             for mode in MODES:
                 for c in cfg:
@@ -430,9 +518,10 @@ def main(argv: list[str] | None = None) -> None:
                     "process (ShardedSearch without a cluster; the whole database's features "
                     "would need about 20 GB while they are computed)"
                 )
-            model(size, frames, w2, rt)
+            model(size, frames, n_shards, w2, rt)
             if size != "real" and args.keep is None:
-                shutil.rmtree(whole, ignore_errors=True)
+                if whole is not None:
+                    shutil.rmtree(whole, ignore_errors=True)
                 shutil.rmtree(sharded, ignore_errors=True)
             sys.stdout.flush()
     finally:
