@@ -29,6 +29,28 @@ MAX_RMS_PX = 1.0
 
 
 @dataclass(frozen=True, eq=False)
+class CharucoView:
+    """The ChArUco corners found in one image.
+
+    Attributes
+    ----------
+    corner_ids : ndarray, shape (n,), int
+        Ids of the board's inner corners found.
+    image_points : ndarray, shape (n, 2), float32, pixels
+        Where they are in the image.
+    object_points : ndarray, shape (n, 3), float32, metres
+        Where they are on the board (z = 0).
+    size : tuple of int
+        (width, height) of the image, pixels.
+    """
+
+    corner_ids: NDArray[np.int32]
+    image_points: NDArray[np.float32]
+    object_points: NDArray[np.float32]
+    size: tuple[int, int]
+
+
+@dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """A calibration and how it was obtained.
 
@@ -41,6 +63,8 @@ class CalibrationResult:
     views_total : int
     max_tilt_deg : float
         Largest angle between the board's normal and the camera's axis over the views.
+    view_errors_px : tuple of float
+        RMS reprojection error of each view used, pixels (in the order given).
     """
 
     camera: CameraModel
@@ -48,6 +72,91 @@ class CalibrationResult:
     views_used: int
     views_total: int
     max_tilt_deg: float
+    view_errors_px: tuple[float, ...] = ()
+
+
+def detect_charuco(image: NDArray[Any]) -> CharucoView | None:
+    """Find the ChArUco board's corners in one image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (height, width[, 3]), uint8
+
+    Returns
+    -------
+    CharucoView or None
+        None when fewer than :data:`MIN_CORNERS_PER_VIEW` corners are found.
+    """
+    board = charuco_board()
+    gray = as_gray(image)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
+    if ids is None or len(ids) < MIN_CORNERS_PER_VIEW:
+        return None
+    obj, img = cast(Any, board).matchImagePoints(corners, ids)
+    return CharucoView(
+        np.asarray(ids, np.int32).ravel(),
+        np.asarray(img, np.float32).reshape(-1, 2),
+        np.asarray(obj, np.float32).reshape(-1, 3),
+        (gray.shape[1], gray.shape[0]),
+    )
+
+
+def calibrate_from_views(views: list[CharucoView], total: int | None = None) -> CalibrationResult:
+    """Calibrate from the corners of several views of the ChArUco board.
+
+    Parameters
+    ----------
+    views : list of CharucoView
+        All from images of the same size.
+    total : int, optional
+        How many images were looked at (for the message; default ``len(views)``).
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationRefusedError
+        Too few views, too little tilt, or a high reprojection error.
+    CaptureError
+        Views of different sizes.
+    """
+    total = len(views) if total is None else total
+    if len(views) < MIN_VIEWS:
+        raise CalibrationRefusedError(
+            f"too few views: {len(views)} of {total} show the ChArUco board with at least "
+            f"{MIN_CORNERS_PER_VIEW} corners; need {MIN_VIEWS} "
+            "(move and tilt the board between views)"
+        )
+    size = views[0].size
+    for view in views:
+        if view.size != size:
+            raise CaptureError(
+                f"all views must have the same size; got {view.size[0]}x{view.size[1]} "
+                f"after {size[0]}x{size[1]}"
+            )
+    object_points = [v.object_points.reshape(-1, 1, 3) for v in views]
+    image_points = [v.image_points.reshape(-1, 1, 2) for v in views]
+    rms, matrix, dist, rvecs, _, _, _, per_view = cast(Any, cv2).calibrateCameraExtended(
+        object_points, image_points, size, None, None
+    )
+    tilts = [float(np.degrees(np.arccos(abs(cv2.Rodrigues(r)[0][2, 2])))) for r in rvecs]
+    max_tilt = max(tilts)
+    if max_tilt < MIN_TILT_DEG:
+        raise CalibrationRefusedError(
+            f"too little tilt: the board faces the camera within {max_tilt:.0f} degrees in "
+            f"every view; tilt it by {MIN_TILT_DEG:.0f}-45 degrees in several views so the "
+            "focal length can be measured"
+        )
+    if rms > MAX_RMS_PX:
+        raise CalibrationRefusedError(
+            f"reprojection error {rms:.2f} px is above {MAX_RMS_PX:.1f} px: blurred or "
+            "bent board, or mixed cameras; retake sharper views of a flat board"
+        )
+    camera = CameraModel(matrix, dist.ravel(), size[0], size[1], reprojection_error=float(rms))
+    errors = tuple(float(e) for e in np.asarray(per_view).ravel())
+    return CalibrationResult(camera, float(rms), len(views), total, max_tilt, errors)
 
 
 def calibrate_from_images(images: Iterable[NDArray[Any]]) -> CalibrationResult:
@@ -67,47 +176,43 @@ def calibrate_from_images(images: Iterable[NDArray[Any]]) -> CalibrationResult:
     CalibrationRefusedError
         Too few usable views, too little tilt, or a high reprojection error.
     """
-    board = charuco_board()
-    detector = cv2.aruco.CharucoDetector(board)
-    object_points, image_points = [], []
+    views: list[CharucoView] = []
     size: tuple[int, int] | None = None
     total = 0
     for image in images:
-        gray = as_gray(image)
         total += 1
+        shape = (image.shape[1], image.shape[0])
         if size is None:
-            size = (gray.shape[1], gray.shape[0])
-        elif size != (gray.shape[1], gray.shape[0]):
+            size = shape
+        elif size != shape:
             raise CaptureError(
-                f"all views must have the same size; got {gray.shape[1]}x{gray.shape[0]} "
+                f"all views must have the same size; got {shape[0]}x{shape[1]} "
                 f"after {size[0]}x{size[1]}"
             )
-        corners, ids, _, _ = detector.detectBoard(gray)
-        if ids is None or len(ids) < MIN_CORNERS_PER_VIEW:
-            continue
-        obj, img = cast(Any, board).matchImagePoints(corners, ids)
-        object_points.append(obj.astype(np.float32))
-        image_points.append(img.astype(np.float32))
-    used = len(object_points)
-    if size is None or used < MIN_VIEWS:
-        raise CalibrationRefusedError(
-            f"too few views: {used} of {total} show the ChArUco board with at least "
-            f"{MIN_CORNERS_PER_VIEW} corners; need {MIN_VIEWS} "
-            "(move and tilt the board between views)"
-        )
-    rms, matrix, dist, rvecs, _ = cv2.calibrateCamera(object_points, image_points, size, None, None)
-    tilts = [float(np.degrees(np.arccos(abs(cv2.Rodrigues(r)[0][2, 2])))) for r in rvecs]
-    max_tilt = max(tilts)
-    if max_tilt < MIN_TILT_DEG:
-        raise CalibrationRefusedError(
-            f"too little tilt: the board faces the camera within {max_tilt:.0f} degrees in "
-            f"every view; tilt it by {MIN_TILT_DEG:.0f}-45 degrees in several views so the "
-            "focal length can be measured"
-        )
-    if rms > MAX_RMS_PX:
-        raise CalibrationRefusedError(
-            f"reprojection error {rms:.2f} px is above {MAX_RMS_PX:.1f} px: blurred or "
-            "bent board, or mixed cameras; retake sharper views of a flat board"
-        )
-    camera = CameraModel(matrix, dist.ravel(), size[0], size[1], reprojection_error=float(rms))
-    return CalibrationResult(camera, float(rms), used, total, max_tilt)
+        view = detect_charuco(image)
+        if view is not None:
+            views.append(view)
+    return calibrate_from_views(views, total)
+
+
+def provisional_view_errors(views: list[CharucoView]) -> tuple[float, ...] | None:
+    """Each view's RMS reprojection error under a calibration from all views, pixels.
+
+    For showing views as they are captured, before :func:`calibrate_from_views` checks the
+    result: no thresholds, None while there are fewer than three views (the focal length
+    and the principal point are not yet determined) or when OpenCV cannot solve.
+
+    Parameters
+    ----------
+    views : list of CharucoView
+        All from images of the same size.
+    """
+    if len(views) < 3 or len({v.size for v in views}) != 1:
+        return None
+    object_points = [v.object_points.reshape(-1, 1, 3) for v in views]
+    image_points = [v.image_points.reshape(-1, 1, 2) for v in views]
+    try:
+        result = cast(Any, cv2).calibrateCameraExtended(object_points, image_points, views[0].size, None, None)
+    except cv2.error:
+        return None
+    return tuple(float(e) for e in np.asarray(result[7]).ravel())

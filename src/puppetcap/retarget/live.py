@@ -30,6 +30,8 @@ joints hang under other nodes, the fixed transform to the node's parent, as
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from puppetcap.formats.gltf import GltfSkeleton
@@ -87,6 +89,8 @@ class LiveRetargeter:
         each joint node's parent node.
     camera_from_world : ndarray, shape (3, 3), optional
         The camera's orientation; default a level camera facing the puppet.
+    target_overrides : mapping of str to str, optional
+        Canonical joint -> character bone entries over the automatic bone map.
 
     Raises
     ------
@@ -100,6 +104,7 @@ class LiveRetargeter:
         character: Skeleton,
         gltf_rig: GltfSkeleton | None = None,
         camera_from_world: FloatArray | None = None,
+        target_overrides: Mapping[str, str] | None = None,
     ) -> None:
         if "pelvis" not in rig.names:
             raise RetargetError(f"rig {rig.name!r} has no pelvis segment", token=rig.name)
@@ -108,7 +113,7 @@ class LiveRetargeter:
         self.bone_names = character.names
         camera = LEVEL_CAMERA_FROM_WORLD if camera_from_world is None else camera_from_world
         self._world_from_camera = quaternion_from_matrix(np.asarray(camera, np.float64).T)
-        target_map = bone_map(character)
+        target_map = bone_map(character, target_overrides)
         tgt_rest = rest_world(character)
         self._rest_world = tgt_rest.rotations[0]
         f_tgt = facing(tgt_rest, target_map)[0]

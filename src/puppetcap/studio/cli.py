@@ -34,7 +34,11 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         help="motion database (default: found "
         "or built in the project folder from the data directory)",
     )
-    parser.add_argument("--rig", default="humanoid-10", help="rig name or YAML file")
+    parser.add_argument(
+        "--rig",
+        default=None,
+        help="rig name or YAML file (default: the project's rig.yaml, else humanoid-10)",
+    )
     parser.add_argument("--calib", type=Path, default=None, metavar="camera.yaml")
     parser.add_argument(
         "--model",

@@ -121,6 +121,10 @@ class LiveSession:
             self._keyframe_frames.clear()
         return self._tracker
 
+    def reset_camera(self) -> None:
+        """Take the camera (a new calibration) again at the next frame; restarts the tracker."""
+        self._size = None
+
     def request_keyframe(self) -> None:
         """Average the next :data:`KEYFRAME_FRAMES` frames into a key pose."""
         self._keyframe_wanted = KEYFRAME_FRAMES
@@ -197,6 +201,7 @@ class LiveSession:
                 "id": obs.detection.marker_id,
                 "segment": self.rig.segments[obs.segment].name,
                 "corners": np.round(obs.detection.corners, 2).tolist(),
+                "position_m": np.round(obs.pose.camera_from_marker[:3, 3], 4).tolist(),
             }
             for obs in frame.markers.observations
         ]
@@ -210,6 +215,7 @@ class LiveSession:
             "joints": joints,
             "bones": bones,
             "recording": self.recording is not None,
+            "metric": self.camera is not None and not self.camera.is_default,
         }
         if self.recording is not None:
             self.recording.frames.append(track_file_frame(frame, now - self.recording.started))

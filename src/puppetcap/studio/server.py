@@ -37,7 +37,10 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from puppetcap.errors import PuppetcapError
+from puppetcap.studio import sheets as studio_sheets
+from puppetcap.studio.characters import MAX_MODEL_BYTES
 from puppetcap.studio.errors import StudioError
+from puppetcap.studio.frames import MAX_FRAME_BYTES
 from puppetcap.studio.live import LiveSession
 from puppetcap.studio.state import Studio
 
@@ -81,15 +84,26 @@ class OriginGuard:
         await self.app(scope, receive, send)
 
 
-async def _json_body(request: Request) -> Any:
+async def _raw_body(request: Request, limit: int, what: str = "request body") -> bytes:
+    """Read a request's body, refusing (413) one over ``limit`` bytes without reading it all."""
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise StudioError(
+            f"{what}: {int(declared) / 2**20:.1f} MB is over the limit of {limit / 2**20:.0f} MB",
+            http_status=413,
+        )
     chunks = []
     size = 0
     async for chunk in request.stream():
         size += len(chunk)
-        if size > MAX_BODY_BYTES:
-            raise StudioError(f"request body over {MAX_BODY_BYTES} bytes")
+        if size > limit:
+            raise StudioError(f"{what}: over the limit of {limit / 2**20:.0f} MB", http_status=413)
         chunks.append(chunk)
-    body = b"".join(chunks)
+    return b"".join(chunks)
+
+
+async def _json_body(request: Request) -> Any:
+    body = await _raw_body(request, MAX_BODY_BYTES)
     if not body:
         return {}
     try:
@@ -111,7 +125,7 @@ def _guarded(handler: Handler) -> Handler:
             what = exc.args[0] if exc.args else "item"
             return error(404, f"no such {request.scope.get('kind', 'item')}: {what}")
         except PuppetcapError as exc:
-            return error(400, str(exc))
+            return error(int(getattr(exc, "http_status", 400)), str(exc))
 
     return wrapped
 
@@ -208,6 +222,112 @@ def create_app(studio: Studio) -> ASGIApp:
         session = studio.new_session()
         await LiveConnection(websocket, session, studio).run()
 
+    # --- set-up: first-run flow, marker sheet, camera calibration, characters ------------
+
+    async def setup_state(request: Request) -> Response:
+        return JSONResponse(studio.setup.to_json())
+
+    async def setup_step(request: Request) -> Response:
+        body = await _json_body(request)
+        state = body.get("state") if isinstance(body, dict) else None
+        if not isinstance(state, str):
+            raise StudioError('request body: expected {"state": "done" | "skipped" | "todo"}')
+        studio.setup.set_step(str(request.path_params["step"]), state)
+        return JSONResponse(studio.setup.to_json())
+
+    async def rigs(request: Request) -> Response:
+        return JSONResponse(studio.rig_choices())
+
+    async def marker_sheet(request: Request) -> Response:
+        rig, paper = studio.sheet_rig(request.query_params), request.query_params.get("paper", "a4")
+        data = await work(studio_sheets.sheet_pdf, rig, paper)
+        return Response(
+            data,
+            media_type="application/pdf",
+            headers={"Content-Disposition": f'attachment; filename="markers-{rig.name}.pdf"'},
+        )
+
+    async def marker_preview(request: Request) -> Response:
+        rig, paper = studio.sheet_rig(request.query_params), request.query_params.get("paper", "a4")
+        data = await work(studio_sheets.sheet_preview_png, rig, paper)
+        return Response(data, media_type="image/png")
+
+    async def marker_placement(request: Request) -> Response:
+        rig = studio.sheet_rig(request.query_params)
+        data = await asyncio.get_running_loop().run_in_executor(
+            render_pool, studio_sheets.placement_png, rig
+        )
+        return Response(data, media_type="image/png")
+
+    async def marker_placements(request: Request) -> Response:
+        rig = studio.sheet_rig(request.query_params)
+        return JSONResponse({"rig": rig.name, "markers": studio_sheets.marker_placements(rig)})
+
+    async def marker_choose(request: Request) -> Response:
+        body = await _json_body(request)
+        if not isinstance(body, dict):
+            raise StudioError('request body: expected {"rig": NAME, "size_mm": N}')
+        query = {k: str(v) for k, v in body.items() if v is not None}
+        rig = studio.sheet_rig(query)
+        await work(studio.choose_sheet_rig, rig)
+        return JSONResponse(studio.setup.to_json())
+
+    async def charuco_sheet(request: Request) -> Response:
+        data = await work(studio_sheets.charuco_pdf, request.query_params.get("paper", "a4"))
+        return Response(
+            data,
+            media_type="application/pdf",
+            headers={"Content-Disposition": 'attachment; filename="charuco-board.pdf"'},
+        )
+
+    async def camera_views(request: Request) -> Response:
+        calibration = studio.camera_calibration
+        if request.method == "GET":
+            return JSONResponse(calibration.state())
+        if request.method == "DELETE":
+            return JSONResponse(calibration.clear())
+        data = await _raw_body(request, MAX_FRAME_BYTES, "view")
+        return JSONResponse(await work(calibration.add, data))
+
+    async def camera_view(request: Request) -> Response:
+        request.scope["kind"] = "view"
+        raw = str(request.path_params["view_id"])
+        if not raw.isdigit():
+            raise KeyError(raw)
+        return JSONResponse(studio.camera_calibration.drop(int(raw)))
+
+    async def camera_solve(request: Request) -> Response:
+        return JSONResponse(await work(studio.save_camera_calibration))
+
+    def character_name(request: Request) -> str:
+        request.scope["kind"] = "character"
+        return str(request.path_params["name"])
+
+    async def characters(request: Request) -> Response:
+        if request.method == "GET":
+            return JSONResponse(studio.list_characters())
+        filename = request.query_params.get("filename", "")
+        data = await _raw_body(request, MAX_MODEL_BYTES, filename or "model")
+        return JSONResponse(await work(studio.upload_character, filename, data))
+
+    async def character(request: Request) -> Response:
+        name = character_name(request)
+        if request.method == "DELETE":
+            if name == studio.model_name:
+                raise StudioError(f"character {name} is in use: use another one first")
+            await work(studio.characters.delete, name)
+            return Response(status_code=204)
+        return JSONResponse(await work(studio.character_info, name))
+
+    async def character_map(request: Request) -> Response:
+        name = character_name(request)
+        body = await _json_body(request)
+        return JSONResponse(await work(studio.save_bone_map, name, body))
+
+    async def character_use(request: Request) -> Response:
+        name = character_name(request)
+        return JSONResponse(await work(studio.use_character, name))
+
     async def unknown_api(request: Request) -> Response:
         return error(404, f"no such resource: {request.url.path}")
 
@@ -220,6 +340,26 @@ def create_app(studio: Studio) -> ASGIApp:
         Route("/api/results/{result_id}/thumbnail.gif", _guarded(thumbnail)),
         Route("/api/results/{result_id}/animation", _guarded(animation)),
         Route("/api/results/{result_id}/export.{kind:str}", _guarded(export)),
+        Route("/api/setup", setup_state),
+        Route("/api/setup/{step}", _guarded(setup_step), methods=["POST"]),
+        Route("/api/rigs", rigs),
+        Route("/api/markers/sheet.pdf", _guarded(marker_sheet)),
+        Route("/api/markers/preview.png", _guarded(marker_preview)),
+        Route("/api/markers/placement.png", _guarded(marker_placement)),
+        Route("/api/markers/placements", _guarded(marker_placements)),
+        Route("/api/markers/choose", _guarded(marker_choose), methods=["POST"]),
+        Route("/api/calibration/charuco.pdf", _guarded(charuco_sheet)),
+        Route(
+            "/api/calibration/camera/views",
+            _guarded(camera_views),
+            methods=["GET", "POST", "DELETE"],
+        ),
+        Route("/api/calibration/camera/views/{view_id}", _guarded(camera_view), methods=["DELETE"]),
+        Route("/api/calibration/camera/solve", _guarded(camera_solve), methods=["POST"]),
+        Route("/api/characters", _guarded(characters), methods=["GET", "POST"]),
+        Route("/api/characters/{name}", _guarded(character), methods=["GET", "DELETE"]),
+        Route("/api/characters/{name}/bone_map", _guarded(character_map), methods=["PUT"]),
+        Route("/api/characters/{name}/use", _guarded(character_use), methods=["POST"]),
         WebSocketRoute("/ws/live", live),
         Route("/api/{rest:path}", unknown_api, methods=["GET", "POST", "PUT", "PATCH", "DELETE"]),
     ]

@@ -53,6 +53,10 @@ THUMBNAIL_MAX_FRAMES = 30
 ANIMATION_CACHE = 24
 #: The camera calibration used when ``--calib`` is not given, if the project has one.
 PROJECT_CALIBRATION = "camera.yaml"
+#: The rig the set-up saves in the project folder (marker sizes, puppet calibration).
+PROJECT_RIG = "rig.yaml"
+#: The rig used when neither ``--rig`` nor the project's rig file says otherwise.
+DEFAULT_RIG = "humanoid-10"
 #: File name of the database the studio builds in the project folder.
 BUILT_DB = "motion.db"
 #: Where the motion files are looked for in the data directory, for a database build.
@@ -78,8 +82,9 @@ class StudioConfig:
 
     Attributes
     ----------
-    rig : str
-        Rig name or YAML path.
+    rig : str or None
+        Rig name or YAML path; None: the project's calibrated or chosen rig
+        (``PROJECT/rig.yaml``, the set-up's result) if there is one, else humanoid-10.
     project : Path
         The project folder (takes, calibrations, exports, a built database).
     db : Path or None
@@ -89,7 +94,8 @@ class StudioConfig:
     calib : Path or None
         Camera calibration (YAML from ``puppetcap calibrate-camera``).
     model : Path or None
-        A character (``.glb``); None: the built-in mannequin.
+        A character (``.glb``); None: the character chosen in the set-up (an uploaded
+        one, ``PROJECT/characters``), else the built-in mannequin.
     host : str
     port : int
     top_k : int
@@ -98,7 +104,7 @@ class StudioConfig:
         Build a database from the data found when there is none.
     """
 
-    rig: str = "humanoid-10"
+    rig: str | None = None
     project: Path = Path()
     db: Path | None = None
     data: Path | None = None
@@ -146,12 +152,30 @@ class Studio:
     """
 
     def __init__(self, config: StudioConfig) -> None:
+        import weakref
+
         from puppetcap.rig.model import load_rig
+        from puppetcap.studio.calibration import CameraCalibration
+        from puppetcap.studio.characters import CharacterStore
+        from puppetcap.studio.setup import SetupState
 
         self.config = config
-        self.rig: Rig = load_rig(config.rig)
         self.project = config.project.expanduser().resolve()
         self.project.mkdir(parents=True, exist_ok=True)
+        self.setup = SetupState(self.project)
+        self.characters = CharacterStore(self.project)
+        self.camera_calibration = CameraCalibration()
+        self._sessions: weakref.WeakSet[LiveSession] = weakref.WeakSet()
+        self._rig_lock = threading.Lock()
+        self.rig_path: Path | None = None
+        project_rig = self.project / PROJECT_RIG
+        if config.rig is not None:
+            self.rig: Rig = load_rig(config.rig)
+        elif project_rig.is_file():
+            self.rig = load_rig(project_rig)
+            self.rig_path = project_rig
+        else:
+            self.rig = load_rig(DEFAULT_RIG)
         self.takes = TakeStore(self.project, self.rig.name)
         self.top_k = config.top_k
         self.port = config.port
@@ -163,11 +187,19 @@ class Studio:
             from puppetcap.capture.camera import load_camera
 
             self._camera = load_camera(self.calib)
-        self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
+        self._overrides: dict[str, str] = {}
+        chosen = self.setup.choices.get("character")
+        if config.model is None and chosen and chosen in self.characters.names():
+            try:
+                loaded = self.characters.load(chosen)
+                self._doc, self._gltf_rig, self.model_name = loaded.doc, loaded.gltf_rig, chosen
+                self._overrides = loaded.overrides
+            except PuppetcapError:
+                self._doc, self._gltf_rig, self.model_name = self._load_character(None)
+        else:
+            self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
         self._glb: bytes | None = None
-        from puppetcap.retarget.live import LiveRetargeter
-
-        self.retargeter = LiveRetargeter(self.rig, self._gltf_rig.skeleton, self._gltf_rig)
+        self.retargeter = self._make_retargeter()
         self.db = DatabaseState()
         self._animations: OrderedDict[tuple[str, bool], dict[str, Any]] = OrderedDict()
         self._animation_lock = threading.Lock()
@@ -190,6 +222,208 @@ class Studio:
             )
         doc, rig = load_gltf_skeleton(model)
         return doc, rig, model.stem
+
+    def _make_retargeter(self) -> Any:
+        from puppetcap.retarget.live import LiveRetargeter
+
+        return LiveRetargeter(
+            self.rig, self._gltf_rig.skeleton, self._gltf_rig, target_overrides=self._overrides
+        )
+
+    def use_character(self, name: str) -> dict[str, Any]:
+        """Drive ``name`` (an uploaded character, or ``mannequin``) from now on.
+
+        Live sessions switch at their next frame; result animations are made again.
+
+        Raises
+        ------
+        KeyError
+            No such character.
+        StudioError
+            Its bone map lacks a required joint (the message names it).
+        """
+        from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
+
+        if name == MANNEQUIN:
+            from puppetcap.formats.gltf import skin_skeleton
+
+            doc = mannequin_document()
+            gltf_rig, overrides, chosen = skin_skeleton(doc), {}, None
+        else:
+            loaded = self.characters.load(name)
+            doc, gltf_rig, overrides, chosen = (
+                loaded.doc,
+                loaded.gltf_rig,
+                loaded.overrides,
+                name,
+            )
+        with self._rig_lock:
+            old = (self._doc, self._gltf_rig, self.model_name, self._overrides)
+            self._doc, self._gltf_rig, self.model_name, self._overrides = (
+                doc,
+                gltf_rig,
+                name,
+                overrides,
+            )
+            try:
+                retargeter = self._make_retargeter()
+            except PuppetcapError as exc:
+                self._doc, self._gltf_rig, self.model_name, self._overrides = old
+                raise StudioError(f"character {name}: {exc}") from None
+            self.retargeter = retargeter
+            self._glb = None
+            with self._animation_lock:
+                self._animations.clear()
+            for session in list(self._sessions):
+                session.retargeter = retargeter
+        self.setup.choose("character", chosen)
+        if chosen is not None:
+            self.setup.set_step("character", "done")
+        return self.character_info(name)
+
+    def character_info(self, name: str) -> dict[str, Any]:
+        """Return a character's bones (name, parent) and its bone map's rows."""
+        from puppetcap.retarget.mannequin import MANNEQUIN
+        from puppetcap.studio.characters import mapping_rows
+
+        if name == self.model_name:
+            gltf_rig, overrides = self._gltf_rig, self._overrides
+        elif name == MANNEQUIN:
+            from puppetcap.formats.gltf import skin_skeleton
+            from puppetcap.retarget.mannequin import mannequin_document
+
+            gltf_rig, overrides = skin_skeleton(mannequin_document()), {}
+        else:
+            loaded = self.characters.load(name)
+            gltf_rig, overrides = loaded.gltf_rig, loaded.overrides
+        skeleton = gltf_rig.skeleton
+        rows = mapping_rows(gltf_rig, overrides)
+        return {
+            "name": name,
+            "in_use": name == self.model_name,
+            "bones": [
+                {"name": n, "parent": skeleton.names[p] if p >= 0 else None}
+                for n, p in zip(skeleton.names, skeleton.parents, strict=True)
+            ],
+            "mapping": rows,
+            "complete": all(r["status"] != "missing" for r in rows),
+        }
+
+    def upload_character(self, filename: str, data: bytes) -> dict[str, Any]:
+        """``POST /api/characters``: check and keep a model; its bones and mapping."""
+        name = self.characters.upload(filename, data, self.project / "cache")
+        return self.character_info(name)
+
+    def save_bone_map(self, name: str, entries: Any) -> dict[str, Any]:
+        """``PUT /api/characters/{name}/bone_map``: correct the mapping, save it, apply it."""
+        loaded = self.characters.load(name)
+        self.characters.save_map(name, loaded.gltf_rig, entries)
+        if name == self.model_name:
+            return self.use_character(name)
+        return self.character_info(name)
+
+    def list_characters(self) -> dict[str, Any]:
+        """``GET /api/characters``: the built-in mannequin and the uploaded ones."""
+        from puppetcap.retarget.mannequin import MANNEQUIN
+
+        return {"characters": [MANNEQUIN, *self.characters.names()], "in_use": self.model_name}
+
+    def save_camera_calibration(self) -> dict[str, Any]:
+        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one."""
+        from puppetcap.capture.camera import save_camera
+
+        answer, result = self.camera_calibration.solve()
+        if result is not None:
+            path = self.project / PROJECT_CALIBRATION
+            save_camera(result.camera, path)
+            with self._rig_lock:
+                self._camera = result.camera
+                self.calib = path
+                for session in list(self._sessions):
+                    session.reset_camera()
+            self.setup.set_step("camera", "done")
+            answer["saved"] = str(path)
+        return answer
+
+    def use_rig(self, rig: Rig, step: str) -> None:
+        """Save ``rig`` as the project's rig (``PROJECT/rig.yaml``) and use it from now on.
+
+        Live connections opened from now on track with it; the page reconnects.
+        """
+        from puppetcap.rig.model import save_rig
+
+        path = self.project / PROJECT_RIG
+        save_rig(rig, path)
+        with self._rig_lock:
+            old = self.rig
+            self.rig = rig
+            try:
+                retargeter = self._make_retargeter()
+            except PuppetcapError:
+                self.rig = old
+                raise
+            self.retargeter = retargeter
+            self.rig_path = path
+            self.takes = TakeStore(self.project, rig.name)
+        self.setup.choose("rig", PROJECT_RIG)
+        self.setup.set_step(step, "done")
+
+    def rig_choices(self) -> dict[str, Any]:
+        """``GET /api/rigs``: the built-in rigs, the one in use and its largest marker."""
+        from puppetcap.rig.model import builtin_rig_names
+        from puppetcap.studio.sheets import MAX_SIZE_MM, MIN_SIZE_MM
+
+        return {
+            "rigs": list(builtin_rig_names()),
+            "in_use": self.rig.name,
+            "rig_file": str(self.rig_path) if self.rig_path is not None else None,
+            "marker_size_mm": round(max(s.marker_size for s in self.rig.segments) * 1000.0, 2),
+            "size_range_mm": [MIN_SIZE_MM, MAX_SIZE_MM],
+        }
+
+    def sheet_rig(self, query: Any) -> Rig:
+        """Return the rig a marker-sheet request names, at its marker size.
+
+        ``rig``: a built-in name, or the one in use; ``size_mm``: the largest marker,
+        millimetres (default: as the rig has it).
+
+        Raises
+        ------
+        StudioError
+            An unknown rig or a size out of range.
+        """
+        from puppetcap.rig.model import builtin_rig_names, load_rig
+        from puppetcap.studio.sheets import rig_at_size
+
+        name = query.get("rig") or self.rig.name
+        if name == self.rig.name:
+            rig = self.rig
+        elif name in builtin_rig_names():
+            rig = load_rig(name)
+        else:
+            raise StudioError(
+                f"rig: expected one of {', '.join(builtin_rig_names())}, got {name!r}",
+                token="rig",
+            )
+        raw = query.get("size_mm")
+        size: float | None = None
+        if raw not in (None, ""):
+            try:
+                size = float(raw)
+            except ValueError:
+                raise StudioError(f"size_mm: expected millimetres, got {raw!r}") from None
+            if not np.isfinite(size):
+                raise StudioError(f"size_mm: expected millimetres, got {raw!r}")
+        return rig_at_size(rig, size)
+
+    def choose_sheet_rig(self, rig: Rig) -> None:
+        """Apply the marker step's choice: use ``rig`` (saved in the project if it changed)."""
+        from puppetcap.rig.model import rig_to_dict
+
+        if rig is not self.rig and rig_to_dict(rig) != rig_to_dict(self.rig):
+            self.use_rig(rig, "markers")
+        else:
+            self.setup.set_step("markers", "done")
 
     def camera_for(self, width: int, height: int) -> Any:
         """Return the camera model for a frame size (the calibration rescaled, or a default)."""
@@ -390,9 +624,22 @@ class Studio:
             "db": db,
             "db_message": self.database_ready(),
             "model": {"name": self.model_name, "bones": list(self._gltf_rig.skeleton.names)},
+            "rig_file": str(self.rig_path) if self.rig_path is not None else None,
+            "setup": self.setup.to_json(),
             "project": str(self.project),
             "camera_calibrated": self._camera is not None,
             "calibration": str(self.calib) if self.calib is not None else None,
+            "camera": (
+                None
+                if self._camera is None
+                else {
+                    "width": self._camera.width,
+                    "height": self._camera.height,
+                    "focal_length": [round(float(f), 3) for f in self._camera.focal_length],
+                    "principal_point": [round(float(c), 3) for c in self._camera.principal_point],
+                    "reprojection_error": self._camera.reprojection_error,
+                }
+            ),
             "top_k": self.top_k,
             "warm": self.warm,
         }
@@ -411,7 +658,9 @@ class Studio:
 
     def new_session(self) -> LiveSession:
         """Make the state of a new live connection."""
-        return LiveSession(self.rig, self.retargeter, self.camera_for)
+        session = LiveSession(self.rig, self.retargeter, self.camera_for)
+        self._sessions.add(session)
+        return session
 
     def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
         """One frame: the pose message, and a saved take when recording hit its limit."""
@@ -586,7 +835,9 @@ class Studio:
 
             source = warp_to_track(source, self.takes.path(ref.take_id)).motion
         source = resample(source, ANIMATION_FPS)
-        result = retarget(source, self._gltf_rig.skeleton, plant=True)
+        result = retarget(
+            source, self._gltf_rig.skeleton, target_overrides=self._overrides, plant=True
+        )
         return ref, result, follow
 
     def animation(self, result_id: str, follow_timing: bool) -> dict[str, Any]:
@@ -641,7 +892,8 @@ class Studio:
         from puppetcap.render.preview import character_subject, write_preview
 
         ref, _ = self._result(result_id)
-        path = self.project / "cache" / "thumbnails" / f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
+        name = f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
+        path = self.project / "cache" / "thumbnails" / self.model_name / name
         if not path.is_file():
             motion = self._motion_for_export(result_id, False)
             span = motion.n_frames * motion.frame_time
