@@ -22,7 +22,86 @@ export interface Status {
   model: { name: string; bones: string[] };
   project: string;
   camera_calibrated: boolean;
+  camera: CameraInfo | null;
+  rig_file: string | null;
+  setup: SetupState;
   top_k: number;
+}
+
+export type StepName = "markers" | "camera" | "puppet" | "character";
+export type StepState = "todo" | "done" | "skipped";
+
+export interface SetupState {
+  steps: { name: StepName; state: StepState }[];
+  next: StepName | null;
+  first_run: boolean;
+  complete: boolean;
+}
+
+export interface CameraInfo {
+  width: number;
+  height: number;
+  focal_length: [number, number];
+  principal_point: [number, number];
+}
+
+export interface RigChoices {
+  rigs: string[];
+  in_use: string;
+  marker_size_mm: number;
+  size_range_mm: [number, number];
+}
+
+export interface CalibrationView {
+  id: number;
+  n_corners: number;
+  corners: [number, number][];
+  error_px: number | null;
+}
+
+export interface CalibrationState {
+  views: CalibrationView[];
+  added: number | null;
+  size: [number, number] | null;
+  coverage: { grid: [number, number]; cells: boolean[][]; fraction: number };
+  min_views: number;
+  ready: boolean;
+}
+
+export interface SolveAnswer {
+  verdict: "good" | "usable" | "redo";
+  reason: string;
+  rms_px: number | null;
+  views_used?: number;
+  coverage?: number;
+  camera?: CameraInfo & { distortion: number[] };
+  saved?: string;
+}
+
+export type MapStatus = "ok" | "doubtful" | "user" | "missing" | "unmapped";
+
+export interface CharacterInfo {
+  name: string;
+  in_use: boolean;
+  bones: { name: string; parent: string | null }[];
+  mapping: {
+    joint: string;
+    bone: string | null;
+    status: MapStatus;
+    required: boolean;
+    automatic: string | null;
+  }[];
+  complete: boolean;
+}
+
+export interface PuppetAnswer {
+  ok: boolean;
+  message: string;
+  rest_frames?: number;
+  moved_frames?: number;
+  segments?: { name: string; length_mm_before: number; length_mm_after: number }[];
+  overlay?: { points: [number, number][]; parents: number[]; size: [number, number] } | null;
+  saved?: string;
 }
 
 export interface Take {
@@ -83,6 +162,20 @@ export interface Animation {
 
 export class ApiError extends Error {}
 
+async function answer<T>(response: Response, what: string): Promise<T> {
+  if (!response.ok) {
+    let message = `${what}: HTTP ${response.status}`;
+    try {
+      const payload = (await response.json()) as { error?: string };
+      if (payload.error) message = payload.error;
+    } catch {
+      // the body was not JSON: keep the status line
+    }
+    throw new ApiError(message);
+  }
+  return (await response.json()) as T;
+}
+
 async function request<T>(method: string, path: string, body?: unknown): Promise<T> {
   const init: RequestInit = { method, headers: {} };
   if (body !== undefined) {
@@ -124,4 +217,38 @@ export const api = {
   exportUrl: (resultId: string, kind: "glb" | "bvh", followTiming: boolean) =>
     `/api/results/${enc(resultId)}/export.${kind}?follow_timing=${followTiming ? 1 : 0}`,
   modelUrl: "/api/model.glb",
+  setup: () => request<SetupState>("GET", "/api/setup"),
+  setStep: (step: StepName, state: StepState) =>
+    request<SetupState>("POST", `/api/setup/${step}`, { state }),
+  rigs: () => request<RigChoices>("GET", "/api/rigs"),
+  sheetQuery: (rig: string, sizeMm: number, paper: string) =>
+    `rig=${enc(rig)}&size_mm=${sizeMm}&paper=${enc(paper)}`,
+  placements: (rig: string, sizeMm?: number) =>
+    request<{
+      rig: string;
+      segments: { name: string; start: Vec3; end: Vec3 }[];
+      markers: { marker_id: number; segment: string; size_mm: number; world_from_marker: number[][] }[];
+    }>("GET", `/api/markers/placements?rig=${enc(rig)}${sizeMm === undefined ? "" : `&size_mm=${sizeMm}`}`),
+  chooseSheet: (rig: string, sizeMm: number) =>
+    request<SetupState>("POST", "/api/markers/choose", { rig, size_mm: sizeMm }),
+  calibrationViews: () => request<CalibrationState>("GET", "/api/calibration/camera/views"),
+  clearViews: () => request<CalibrationState>("DELETE", "/api/calibration/camera/views"),
+  dropView: (id: number) => request<CalibrationState>("DELETE", `/api/calibration/camera/views/${id}`),
+  addView: async (jpeg: Blob): Promise<CalibrationState> => {
+    const response = await fetch("/api/calibration/camera/views", { method: "POST", body: jpeg });
+    return answer<CalibrationState>(response, "POST view");
+  },
+  solveCamera: () => request<SolveAnswer>("POST", "/api/calibration/camera/solve"),
+  characters: () => request<{ characters: string[]; in_use: string }>("GET", "/api/characters"),
+  character: (name: string) => request<CharacterInfo>("GET", `/api/characters/${enc(name)}`),
+  uploadCharacter: async (file: File): Promise<CharacterInfo> => {
+    const response = await fetch(`/api/characters?filename=${enc(file.name)}`, {
+      method: "POST",
+      body: file,
+    });
+    return answer<CharacterInfo>(response, `upload ${file.name}`);
+  },
+  saveBoneMap: (name: string, map: Record<string, string | null>) =>
+    request<CharacterInfo>("PUT", `/api/characters/${enc(name)}/bone_map`, map),
+  useCharacter: (name: string) => request<CharacterInfo>("POST", `/api/characters/${enc(name)}/use`),
 };

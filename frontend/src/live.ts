@@ -7,6 +7,8 @@ export interface MarkerSeen {
   id: number;
   segment?: string | null;
   corners: [number, number][];
+  /** Marker centre in the camera frame, metres (from the calibration, or the default camera). */
+  position_m?: [number, number, number];
 }
 
 export interface PoseMessage {
@@ -19,6 +21,8 @@ export interface PoseMessage {
   joints: JointPose[];
   bones: Record<string, QuatXYZW>;
   recording: boolean;
+  /** True when a calibrated camera gives the markers' positions in metres. */
+  metric?: boolean;
   timings_ms: Record<string, number>;
   dropped: number;
 }
@@ -144,6 +148,11 @@ export class LiveLink {
 
   close(): void {
     this.closed = true;
+    this.socket?.close();
+  }
+
+  /** Close the socket and open a new one (a new server session: a new rig or camera). */
+  reconnect(): void {
     this.socket?.close();
   }
 

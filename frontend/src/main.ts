@@ -8,6 +8,7 @@ import { LiveLink, type PoseMessage } from "./live";
 import { MarkerOverlay } from "./overlay";
 import { clipFromAnimation, clipFromTake, Player } from "./player";
 import { ResultList, TakeList } from "./library";
+import { SetupWizard } from "./setup";
 import { CharacterView } from "./viewer";
 
 function byId<T extends HTMLElement>(id: string): T {
@@ -56,6 +57,9 @@ interface StudioProbe {
   mode: () => string;
   lastPose: () => PoseMessage | null;
   keyframes: () => number;
+  setup: SetupWizard["probe"];
+  character: () => string;
+  modelLoads: () => number;
 }
 declare global {
   interface Window {
@@ -63,6 +67,7 @@ declare global {
   }
 }
 
+let stream: MediaStream | null = null;
 const overlay = new MarkerOverlay(byId<HTMLCanvasElement>("overlay"));
 const joints = new JointsPanel(
   byId<HTMLUListElement>("joint-list"),
@@ -96,6 +101,19 @@ const capture = new Capture(link, {
 let mode: "live" | "take" | "result" = "live";
 let pickedResult: SearchResult | null = null;
 let lastPose: PoseMessage | null = null;
+let modelLoads = 0;
+let characterName = "";
+
+const setup = new SetupWizard({
+  link,
+  stream: () => stream,
+  toast,
+  characterChanged: (name) => void loadCharacter(name),
+  statusChanged: (reconnect) => {
+    void refreshStatus();
+    if (reconnect) link.reconnect();
+  },
+});
 
 window.__studio = {
   status: null,
@@ -117,7 +135,27 @@ window.__studio = {
   mode: () => mode,
   lastPose: () => lastPose,
   keyframes: () => capture.keyframes,
+  setup: setup.probe,
+  character: () => characterName,
+  modelLoads: () => modelLoads,
 };
+
+async function loadCharacter(name: string): Promise<void> {
+  viewMessage.hidden = false;
+  viewMessage.textContent = `Loading ${name}…`;
+  player.unload();
+  try {
+    await view.load(`${api.modelUrl}?character=${encodeURIComponent(name)}&t=${Date.now()}`);
+    viewMessage.hidden = true;
+    characterName = name;
+    modelLoads += 1;
+    byId("chip-model").textContent = `character ${name}`;
+    if (lastPose && mode === "live") view.applyBones(lastPose.bones);
+    if (pickedResult && mode === "result") void useResult(pickedResult);
+  } catch (error) {
+    viewMessage.textContent = `Could not load the character: ${String(error)}`;
+  }
+}
 
 function setMode(next: typeof mode, label?: string): void {
   mode = next;
@@ -136,7 +174,6 @@ function setMode(next: typeof mode, label?: string): void {
 }
 
 // ---- camera ----
-let stream: MediaStream | null = null;
 
 async function startCamera(deviceId?: string): Promise<void> {
   const [width, height] = resolutionSelect.value.split("x").map(Number);
@@ -181,6 +218,7 @@ resolutionSelect.addEventListener("change", () => void startCamera(cameraSelect.
 
 // ---- live answers ----
 const markerCountEl = byId<HTMLElement>("marker-count");
+const markerDepthEl = byId<HTMLElement>("marker-depth");
 const fpsEl = byId<HTMLElement>("fps");
 const latencyEl = byId<HTMLElement>("latency");
 const trackEl = byId<HTMLElement>("track-ms");
@@ -198,6 +236,10 @@ link.onPose = (pose) => {
   timings.push(pose.timings_ms);
   if (timings.length > 100000) timings.splice(0, timings.length - 100000);
   markerCountEl.textContent = String(pose.markers.length);
+  const depths = pose.markers.map((m) => m.position_m?.[2]).filter((z): z is number => z !== undefined);
+  markerDepthEl.textContent = depths.length
+    ? `${Math.min(...depths).toFixed(2)} m${pose.metric ? "" : " (uncalibrated)"}`
+    : "–";
   joints.update(pose.joints);
   overlay.draw(pose.markers, pose.size, (segment) => joints.stateOf(segment) ?? "observed");
   if (mode === "live") view.applyBones(pose.bones);
@@ -205,6 +247,7 @@ link.onPose = (pose) => {
 };
 
 link.onMessage = (message) => {
+  if (setup.handleMessage(message)) return;
   switch (message.type) {
     case "keyframe_added":
       capture.keyframeAdded(Number(message.count));
@@ -328,6 +371,7 @@ function typing(target: EventTarget | null): boolean {
   return !!node && (node.tagName === "INPUT" || node.tagName === "TEXTAREA" || node.isContentEditable);
 }
 document.addEventListener("keydown", (event) => {
+  if (setup.isOpen) return;
   if (typing(event.target) || event.ctrlKey || event.metaKey || event.altKey) return;
   if (event.code === "Space") {
     event.preventDefault();
@@ -362,6 +406,30 @@ async function start(): Promise<void> {
     window.setTimeout(() => void start(), 2000);
     return;
   }
+  showStatus(status);
+  setup.init(status.setup);
+  joints.build(status.rig.joints, status.rig.segments);
+  results.clear(status.db ? "Record a take, then Find." : "No motion database loaded.");
+  link.connect();
+  const loading = loadCharacter(status.model.name);
+  await Promise.all([
+    startCamera(),
+    loading,
+    takes.refresh().catch((error: unknown) => toast(String(error), "error")),
+  ]);
+}
+
+async function refreshStatus(): Promise<void> {
+  try {
+    const status = await api.status();
+    showStatus(status);
+    joints.build(status.rig.joints, status.rig.segments);
+  } catch (error) {
+    toast(String(error), "error");
+  }
+}
+
+function showStatus(status: Status): void {
   window.__studio.status = status;
   byId("chip-rig").textContent = `rig ${status.rig.name}`;
   byId("chip-db").textContent = status.db
@@ -369,23 +437,12 @@ async function start(): Promise<void> {
     : "no database";
   byId("chip-db").title = status.db?.path ?? "no motion database: Find is off";
   byId("chip-model").textContent = `character ${status.model.name}`;
-  byId("chip-calib").textContent = status.camera_calibrated ? "calibrated camera" : "default camera";
-  joints.build(status.rig.joints, status.rig.segments);
-  results.clear(status.db ? "Record a take, then Find." : "No motion database loaded.");
-  link.connect();
-  const loading = view
-    .load(api.modelUrl)
-    .then(() => {
-      viewMessage.hidden = true;
-    })
-    .catch((error: unknown) => {
-      viewMessage.textContent = `Could not load the character: ${String(error)}`;
-    });
-  await Promise.all([
-    startCamera(),
-    loading,
-    takes.refresh().catch((error: unknown) => toast(String(error), "error")),
-  ]);
+  byId("chip-calib").textContent = status.camera
+    ? `calibrated camera · f ${status.camera.focal_length[0].toFixed(0)} px`
+    : "default camera";
+  byId("chip-calib").title = status.camera
+    ? `focal ${status.camera.focal_length.join(" × ")} px, centre ${status.camera.principal_point.join(", ")} px`
+    : "no calibration: Set up, step 2";
 }
 
 void start();

@@ -7,6 +7,12 @@ import { GLTFLoader } from "three/examples/jsm/loaders/GLTFLoader.js";
 import * as SkeletonUtils from "three/examples/jsm/utils/SkeletonUtils.js";
 import type { QuatXYZW, Vec3 } from "./api";
 
+/** The puppet at rest for the marker step (GET /api/markers/placements, the rig's segments). */
+export interface PuppetLayout {
+  segments: { start: Vec3; end: Vec3 }[];
+  markers: { marker_id: number; size_mm: number; world_from_marker: number[][] }[];
+}
+
 interface Rig {
   root: THREE.Object3D;
   bones: Map<string, THREE.Object3D>;
@@ -139,7 +145,90 @@ export class CharacterView {
     requestAnimationFrame(loop);
   }
 
+  /** Remove the character (and its ghost and contact discs) from the scene. */
+  unload(): void {
+    for (const rig of [this.character, this.ghost]) {
+      if (rig) this.scene.remove(rig.root);
+    }
+    if (this.contactDiscs) {
+      this.scene.remove(this.contactDiscs.left);
+      this.scene.remove(this.contactDiscs.right);
+    }
+    this.character = null;
+    this.ghost = null;
+    this.contactDiscs = null;
+    this.feet = { left: null, right: null };
+    this.dirty = true;
+  }
+
+  private puppet: THREE.Group | null = null;
+
+  /**
+   * Show the puppet (its segments as blocks) with each marker where it goes, labelled with its
+   * id, in place of the character; `null` hides it. Rig frame: metres, y up.
+   */
+  showPuppet(puppet: PuppetLayout | null): void {
+    if (this.puppet) {
+      this.scene.remove(this.puppet);
+      this.puppet = null;
+    }
+    const visible = puppet === null;
+    if (this.character) this.character.root.visible = visible;
+    if (puppet === null) {
+      this.dirty = true;
+      return;
+    }
+    const group = new THREE.Group();
+    const wood = new THREE.MeshStandardMaterial({ color: "#b88a5a", roughness: 0.8 });
+    let top = 0;
+    for (const seg of puppet.segments) {
+      const start = new THREE.Vector3(...seg.start);
+      const end = new THREE.Vector3(...seg.end);
+      const length = Math.max(start.distanceTo(end), 1e-3);
+      const block = new THREE.Mesh(new THREE.BoxGeometry(0.03, length, 0.025), wood);
+      block.position.copy(start).add(end).multiplyScalar(0.5);
+      block.quaternion.setFromUnitVectors(
+        new THREE.Vector3(0, 1, 0),
+        end.clone().sub(start).normalize(),
+      );
+      group.add(block);
+      top = Math.max(top, start.y, end.y);
+    }
+    for (const marker of puppet.markers) {
+      const canvas = document.createElement("canvas");
+      canvas.width = canvas.height = 64;
+      const ctx = canvas.getContext("2d");
+      if (ctx === null) continue;
+      ctx.fillStyle = "#ffffff";
+      ctx.fillRect(0, 0, 64, 64);
+      ctx.fillStyle = "#000000";
+      ctx.fillRect(6, 6, 52, 52);
+      ctx.fillStyle = "#ffffff";
+      ctx.font = "bold 30px sans-serif";
+      ctx.textAlign = "center";
+      ctx.textBaseline = "middle";
+      ctx.fillText(String(marker.marker_id), 32, 34);
+      const side = marker.size_mm / 1000;
+      const square = new THREE.Mesh(
+        new THREE.PlaneGeometry(side * 1.25, side * 1.25),
+        new THREE.MeshBasicMaterial({ map: new THREE.CanvasTexture(canvas), side: THREE.DoubleSide }),
+      );
+      // row-major 4x4 from the server; fromArray reads column-major
+      const m = new THREE.Matrix4().fromArray(marker.world_from_marker.flat()).transpose();
+      square.applyMatrix4(m);
+      // a hair in front of its face, so the block does not hide it
+      square.translateZ(0.014);
+      group.add(square);
+    }
+    const scale = (0.9 * this.height) / Math.max(top, 1e-3);
+    group.scale.setScalar(scale);
+    this.scene.add(group);
+    this.puppet = group;
+    this.dirty = true;
+  }
+
   async load(url: string): Promise<string[]> {
+    this.unload();
     const gltf = await new GLTFLoader().loadAsync(url);
     const model = gltf.scene;
     model.traverse((node) => {

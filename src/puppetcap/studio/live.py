@@ -44,6 +44,8 @@ from puppetcap.studio.frames import decode_frame
 KEYFRAME_FRAMES = 5
 #: Longest continuous take, frames (about 5 minutes at 30 fps); recording stops there.
 MAX_TAKE_FRAMES = 9000
+#: Longest puppet calibration recording, frames (a minute at 30 fps).
+MAX_PUPPET_FRAMES = 1800
 #: Frame rate assumed for the tracker's filter before frames have been timed.
 NOMINAL_FPS = 30.0
 
@@ -110,6 +112,20 @@ class LiveSession:
         self._keyframe_wanted = 0
         self._keyframe_frames: list[PuppetFrame] = []
         self.keyframe_camera: CameraModel | None = None
+        #: Puppet calibration being recorded: (seconds since the start, camera_from_marker
+        #: in segment order, shape (n_segments, 4, 4), NaN where not seen) per frame.
+        self.puppet_frames: list[tuple[float, np.ndarray]] | None = None
+        self.puppet_started = 0.0
+
+    def start_puppet(self) -> None:
+        """Record marker poses for a puppet calibration (rest pose first, then moves)."""
+        self.puppet_frames = []
+        self.puppet_started = time.monotonic()
+
+    def stop_puppet(self) -> list[tuple[float, np.ndarray]]:
+        """End the puppet calibration recording; its frames (empty if none)."""
+        frames, self.puppet_frames = self.puppet_frames or [], None
+        return frames
 
     def _ensure_tracker(self, width: int, height: int) -> PuppetPipeline:
         if self._tracker is None or self._size != (width, height):
@@ -205,6 +221,11 @@ class LiveSession:
             }
             for obs in frame.markers.observations
         ]
+        if self.puppet_frames is not None and len(self.puppet_frames) < MAX_PUPPET_FRAMES:
+            camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
+            for obs in frame.markers.observations:
+                camera_from_marker[obs.segment] = obs.pose.camera_from_marker
+            self.puppet_frames.append((now - self.puppet_started, camera_from_marker))
         self.frames += 1
         message: dict[str, Any] = {
             "type": "pose",

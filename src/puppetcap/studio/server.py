@@ -261,7 +261,7 @@ def create_app(studio: Studio) -> ASGIApp:
 
     async def marker_placements(request: Request) -> Response:
         rig = studio.sheet_rig(request.query_params)
-        return JSONResponse({"rig": rig.name, "markers": studio_sheets.marker_placements(rig)})
+        return JSONResponse(studio_sheets.marker_placements(rig))
 
     async def marker_choose(request: Request) -> Response:
         body = await _json_body(request)
@@ -328,6 +328,13 @@ def create_app(studio: Studio) -> ASGIApp:
         name = character_name(request)
         return JSONResponse(await work(studio.use_character, name))
 
+    async def guide(request: Request) -> Response:
+        name = str(request.path_params["name"])
+        path = studio.guide_path(name)
+        if path is None:
+            return error(404, f"no such guide: {name} (the docs folder is not installed)")
+        return PlainTextResponse(path.read_text(encoding="utf-8"), media_type="text/markdown")
+
     async def unknown_api(request: Request) -> Response:
         return error(404, f"no such resource: {request.url.path}")
 
@@ -343,6 +350,7 @@ def create_app(studio: Studio) -> ASGIApp:
         Route("/api/setup", setup_state),
         Route("/api/setup/{step}", _guarded(setup_step), methods=["POST"]),
         Route("/api/rigs", rigs),
+        Route("/api/docs/{name}", guide),
         Route("/api/markers/sheet.pdf", _guarded(marker_sheet)),
         Route("/api/markers/preview.png", _guarded(marker_preview)),
         Route("/api/markers/placement.png", _guarded(marker_placement)),

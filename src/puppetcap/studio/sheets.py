@@ -115,21 +115,31 @@ def placement_png(rig: Rig, size: tuple[int, int] = (480, 480)) -> bytes:
     return png.tobytes()
 
 
-def marker_placements(rig: Rig) -> list[dict[str, Any]]:
-    """Each marker's place on the puppet at rest: id, segment, size, centre and axes.
+def marker_placements(rig: Rig) -> dict[str, Any]:
+    """Return the puppet at rest: each segment's bone and each marker's place on it.
 
     Returns
     -------
-    list of dict
-        ``world_from_marker`` (4x4, metres, the rig's world frame: y up) per marker.
+    dict
+        ``segments``: name, ``start`` and ``end`` (metres, the rig's world frame, y up);
+        ``markers``: id, segment, size (mm) and ``world_from_marker`` (4x4, row-major).
     """
-    from puppetcap.rig.kinematics import rest_pose
+    from puppetcap.rig.kinematics import rest_pose, segment_points
 
     world_from_segment = rest_pose(rig)
-    out = []
+    starts, ends = segment_points(rig, world_from_segment)
+    segments = [
+        {
+            "name": seg.name,
+            "start": np.round(starts[s], 5).tolist(),
+            "end": np.round(ends[s], 5).tolist(),
+        }
+        for s, seg in enumerate(rig.segments)
+    ]
+    markers = []
     for s, seg in enumerate(rig.segments):
         world_from_marker = world_from_segment[s] @ seg.segment_from_marker
-        out.append(
+        markers.append(
             {
                 "marker_id": seg.marker_id,
                 "segment": seg.name,
@@ -137,4 +147,4 @@ def marker_placements(rig: Rig) -> list[dict[str, Any]]:
                 "world_from_marker": np.round(world_from_marker, 5).tolist(),
             }
         )
-    return out
+    return {"rig": rig.name, "segments": segments, "markers": markers}

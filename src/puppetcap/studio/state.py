@@ -57,6 +57,8 @@ PROJECT_CALIBRATION = "camera.yaml"
 PROJECT_RIG = "rig.yaml"
 #: The rig used when neither ``--rig`` nor the project's rig file says otherwise.
 DEFAULT_RIG = "humanoid-10"
+#: Guides in the repository's ``docs`` folder that the set-up links to.
+GUIDES = ("puppet.md", "studio.md")
 #: File name of the database the studio builds in the project folder.
 BUILT_DB = "motion.db"
 #: Where the motion files are looked for in the data directory, for a database build.
@@ -587,6 +589,13 @@ class Studio:
         hosts = {self.config.host, "localhost", "127.0.0.1", "[::1]"}
         return {f"http://{h}:{self.port}" for h in hosts}
 
+    def guide_path(self, name: str) -> Path | None:
+        """Return a guide of the docs folder the set-up links to (``puppet.md``), if installed."""
+        if name not in GUIDES:
+            return None
+        path = Path(__file__).resolve().parents[3] / "docs" / name
+        return path if path.is_file() else None
+
     def static_dir(self) -> Path | None:
         """Return the built front end (``studio/static``), or None if it was not built."""
         folder = Path(__file__).resolve().parent / "static"
@@ -693,11 +702,107 @@ class Studio:
             return {"type": "recording", "recording": True}
         if kind == "record_stop":
             return self._save(session.stop_recording(), name)
+        if kind == "puppet_start":
+            session.start_puppet()
+            return {"type": "puppet_recording", "message": "Recording: hold the rest pose still"}
+        if kind == "puppet_stop":
+            rest = message.get("rest_seconds", 1.0)
+            if (
+                isinstance(rest, bool)
+                or not isinstance(rest, (int, float))
+                or not 0.1 <= rest <= 30
+            ):
+                raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
+            return self.calibrate_puppet(session, float(rest))
         raise StudioError(
             f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
-            "keyframes_clear, keyframes_done, record_start or record_stop)",
+            "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
+            "puppet_stop)",
             token="type",
         )
+
+    def calibrate_puppet(self, session: LiveSession, rest_seconds: float) -> dict[str, Any]:
+        """Solve the puppet calibration recorded by ``session`` (``rig calibrate``'s solver).
+
+        The first ``rest_seconds`` of the recording are the rest pose, the rest the moves.
+        A solved rig is saved as ``PROJECT/rig.yaml`` and used from then on. The answer
+        (``puppet_calibrated``) lists each segment's length before and after and the fitted
+        skeleton projected into the last frame (pixels), to draw over the video.
+        """
+        from puppetcap.rig.calibrate import calibrate_rig
+        from puppetcap.rig.kinematics import invert_transform
+
+        frames = session.stop_puppet()
+        answer: dict[str, Any] = {"type": "puppet_calibrated", "ok": False}
+        if len(frames) < 2:
+            answer["message"] = "nothing recorded: no frames with markers; press Start again"
+            return answer
+        times = np.array([t for t, _ in frames])
+        camera_from_marker = np.stack([m for _, m in frames])
+        n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
+        rig = self.rig
+        try:
+            report = calibrate_rig(rig, camera_from_marker, n_rest)
+        except PuppetcapError as exc:
+            answer["message"] = f"the puppet calibration failed: {exc}"
+            return answer
+        if report.n_moved_frames == 0:
+            answer["message"] = (
+                f"only the rest pose was recorded ({report.n_rest_frames} frames): move each "
+                "limb after the first second, then press Finish"
+            )
+            return answer
+        self.use_rig(report.rig, "puppet")
+        session.reset_camera()
+        segments = [
+            {
+                "name": new.name,
+                "length_mm_before": round(old.length * 1e3, 2),
+                "length_mm_after": round(new.length * 1e3, 2),
+            }
+            for old, new in zip(rig.segments, report.rig.segments, strict=True)
+        ]
+        answer.update(
+            ok=True,
+            message=(
+                f"calibrated from {report.n_rest_frames} rest and {report.n_moved_frames} "
+                "moved frames; the fitted skeleton is drawn over the video"
+            ),
+            rest_frames=report.n_rest_frames,
+            moved_frames=report.n_moved_frames,
+            segments=segments,
+            saved=str(self.rig_path),
+            overlay=None,
+        )
+        camera = session.camera
+        last = camera_from_marker[-1]
+        if camera is not None:
+            import cv2
+
+            points: list[np.ndarray] = []
+            parents: list[int] = []
+            for s, seg in enumerate(report.rig.segments):
+                if not np.all(np.isfinite(last[s])):
+                    continue
+                camera_from_segment = last[s] @ invert_transform(seg.segment_from_marker)
+                start = camera_from_segment[:3, 3]
+                end = camera_from_segment[:3, :3] @ seg.end + start
+                parents += [-1, len(points)]
+                points += [start, end]
+            if points:
+                pixels, _ = cv2.projectPoints(
+                    np.asarray(points, np.float64),
+                    np.zeros(3),
+                    np.zeros(3),
+                    camera.camera_matrix,
+                    camera.distortion,
+                )
+                answer["overlay"] = {
+                    "points": np.round(pixels.reshape(-1, 2), 1).tolist(),
+                    "parents": parents,
+                    "size": [camera.width, camera.height],
+                }
+        return answer
 
     def _save(self, finished: Any, name: str | None) -> dict[str, Any]:
         if finished is None:
