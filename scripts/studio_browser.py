@@ -136,6 +136,38 @@ def keypose_video(data: Path, workdir: Path, n: int = 5) -> Path:
     return path
 
 
+#: The virtual camera of the ChArUco video: focal length, principal point (pixels), distortion.
+CHARUCO_FOCAL_PX = 600.0
+CHARUCO_CENTRE_PX = (318.0, 243.0)
+CHARUCO_DISTORTION = (-0.1, 0.03, 0.0, 0.0, 0.0)
+
+
+def charuco_camera() -> Any:
+    """Return the camera that films the ChArUco video (640x480, :data:`CHARUCO_FOCAL_PX`, ...)."""
+    from puppetcap.capture.camera import CameraModel
+
+    matrix = np.array(
+        [
+            [CHARUCO_FOCAL_PX, 0.0, CHARUCO_CENTRE_PX[0]],
+            [0.0, CHARUCO_FOCAL_PX, CHARUCO_CENTRE_PX[1]],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    return CameraModel(matrix, np.array(CHARUCO_DISTORTION), SIZE[0], SIZE[1])
+
+
+def charuco_video(workdir: Path) -> Path:
+    """Render the ChArUco board moved through 14 poses (held 0.8 s each), 640x480, 30 fps."""
+    from puppetcap.sim.charuco import moving_board_poses, render_board_views
+
+    path = workdir / "charuco-board.y4m"
+    if not path.exists():
+        workdir.mkdir(parents=True, exist_ok=True)
+        poses = moving_board_poses()
+        write_y4m(path, render_board_views(charuco_camera(), poses, seed=3))
+    return path
+
+
 def build_database(data: Path, out: Path) -> Path:
     """Build the demo's motion database: the shared CMU BVH and Bandai Namco dataset-1."""
     if not out.exists():
@@ -281,9 +313,15 @@ def rotation_change_deg(pose_a: dict[str, Any], pose_b: dict[str, Any]) -> float
 
 
 class StudioPage:
-    """The studio page in a browser, driven through its ``data-testid`` hooks."""
+    """The studio page in a browser, driven through its ``data-testid`` hooks.
 
-    def __init__(self, browser: Any, url: str, shots: Path | None = None) -> None:
+    A new project opens the set-up dialog at the first start; it is closed unless
+    ``keep_setup`` (the set-up tests drive it).
+    """
+
+    def __init__(
+        self, browser: Any, url: str, shots: Path | None = None, keep_setup: bool = False
+    ) -> None:
         self.context = browser.new_context(
             viewport={"width": 1600, "height": 900}, accept_downloads=True
         )
@@ -295,6 +333,16 @@ class StudioPage:
             shots.mkdir(parents=True, exist_ok=True)
         self.page.goto(url)
         self.page.wait_for_function("() => window.__studio && window.__studio.status !== null")
+        if not keep_setup:
+            self.close_setup()
+
+    def close_setup(self) -> None:
+        """Close the set-up dialog if it is open (a new project opens it at the first start)."""
+        if self.testid("setup").is_visible():
+            self.testid("setup-close").click()
+            self.page.wait_for_function(
+                "() => document.querySelector('[data-testid=setup]').hidden", timeout=10_000
+            )
 
     def testid(self, name: str) -> Any:
         """The page's element with ``data-testid=name`` (a Playwright locator)."""

@@ -60,6 +60,7 @@ interface StudioProbe {
   setup: SetupWizard["probe"];
   character: () => string;
   modelLoads: () => number;
+  picked: () => string | null;
 }
 declare global {
   interface Window {
@@ -138,6 +139,7 @@ window.__studio = {
   setup: setup.probe,
   character: () => characterName,
   modelLoads: () => modelLoads,
+  picked: () => pickedResult?.id ?? null,
 };
 
 async function loadCharacter(name: string): Promise<void> {

@@ -20,6 +20,7 @@ function byId<T extends HTMLElement>(id: string): T {
 }
 
 const STEP_LABEL: Record<string, string> = { todo: "to do", done: "done", skipped: "skipped" };
+const STATUS_COLOUR: Record<string, string> = { ok: "#3ddc84", doubtful: "#f5b83d", user: "#4da3ff" };
 
 export interface SetupHooks {
   link: LiveLink;
@@ -289,7 +290,9 @@ export class SetupWizard {
     button.disabled = true;
     try {
       const jpeg = await grabJpeg(byId<HTMLVideoElement>("setup-video"));
-      this.showViews(await api.addView(jpeg));
+      const state = await api.addView(jpeg);
+      this.showViews(state);
+      await this.drawSnapshot(jpeg, state);
     } catch (error) {
       this.hooks.toast(error instanceof Error ? error.message : String(error), "error");
     } finally {
@@ -345,14 +348,21 @@ export class SetupWizard {
         ctx.fillRect(c * w + 1, r * h + 1, w - 2, h - 2);
       }
     }
-    const latest = state.views.find((v) => v.id === state.added) ?? state.views[state.views.length - 1];
-    if (latest) {
-      ctx.fillStyle = "#ffd24d";
-      for (const [x, y] of latest.corners) {
-        ctx.beginPath();
-        ctx.arc(x, y, 3.5, 0, 2 * Math.PI);
-        ctx.fill();
-      }
+  }
+
+  /** The captured frame with the corners the server found in it. */
+  private async drawSnapshot(jpeg: Blob, state: CalibrationState): Promise<void> {
+    const view = state.views.find((v) => v.id === state.added);
+    const canvas = byId<HTMLCanvasElement>("view-snapshot");
+    const bitmap = await createImageBitmap(jpeg);
+    const ctx = fitOverlay(canvas, bitmap.width, bitmap.height);
+    if (ctx === null || view === undefined) return;
+    ctx.drawImage(bitmap, 0, 0);
+    ctx.fillStyle = "#ffd24d";
+    for (const [x, y] of view.corners) {
+      ctx.beginPath();
+      ctx.arc(x, y, 4, 0, 2 * Math.PI);
+      ctx.fill();
     }
   }
 
@@ -555,8 +565,26 @@ export class SetupWizard {
     this.showMapping(await api.character(name));
   }
 
+  private mapView: CharacterView | null = null;
+  private mapModel = "";
+
+  /** The character in the mapping's 3D view, its mapped bones coloured by status. */
+  private async showOnModel(info: CharacterInfo, highlight: string | null = null): Promise<void> {
+    if (this.mapView === null) this.mapView = new CharacterView(byId("map-view"));
+    if (this.mapModel !== info.name) {
+      this.mapModel = info.name;
+      await this.mapView.load(`/api/characters/${encodeURIComponent(info.name)}/model.glb`);
+    }
+    const colours: Record<string, string> = {};
+    for (const row of info.mapping) {
+      if (row.bone) colours[row.bone] = STATUS_COLOUR[row.status] ?? "#8b93a3";
+    }
+    this.mapView.markBones(colours, highlight);
+  }
+
   private showMapping(info: CharacterInfo): void {
     this.character = info;
+    this.showOnModel(info).catch((error: unknown) => this.hooks.toast(String(error), "error"));
     const body = byId<HTMLTableSectionElement>("bone-map-body");
     body.replaceChildren(
       ...info.mapping.map((row) => {
@@ -591,6 +619,11 @@ export class SetupWizard {
           unmapped: "not found (optional)",
         }[row.status];
         tr.append(joint, boneCell, status);
+        tr.addEventListener("mouseenter", () => {
+          tr.classList.add("hover");
+          void this.showOnModel(info, row.bone);
+        });
+        tr.addEventListener("mouseleave", () => tr.classList.remove("hover"));
         return tr;
       }),
     );

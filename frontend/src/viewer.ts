@@ -227,7 +227,40 @@ export class CharacterView {
     this.dirty = true;
   }
 
+  private marks: THREE.Group | null = null;
+
+  /**
+   * Mark bones with coloured dots drawn through the mesh ({bone name: CSS colour}); the one
+   * named `highlight` is drawn larger.
+   */
+  markBones(colours: Record<string, string>, highlight: string | null = null): void {
+    if (this.marks) this.scene.remove(this.marks);
+    this.marks = null;
+    if (this.character === null) return;
+    const group = new THREE.Group();
+    const position = new THREE.Vector3();
+    this.character.root.updateMatrixWorld(true);
+    for (const [name, colour] of Object.entries(colours)) {
+      const node = this.character.bones.get(name);
+      if (!node) continue;
+      node.getWorldPosition(position);
+      const radius = this.height * (name === highlight ? 0.035 : 0.018);
+      const dot = new THREE.Mesh(
+        new THREE.SphereGeometry(radius, 12, 8),
+        new THREE.MeshBasicMaterial({ color: colour, depthTest: false, transparent: true }),
+      );
+      dot.renderOrder = 5;
+      dot.position.copy(position);
+      group.add(dot);
+    }
+    this.scene.add(group);
+    this.marks = group;
+    this.dirty = true;
+  }
+
   async load(url: string): Promise<string[]> {
+    if (this.marks) this.scene.remove(this.marks);
+    this.marks = null;
     this.unload();
     const gltf = await new GLTFLoader().loadAsync(url);
     const model = gltf.scene;

@@ -67,7 +67,7 @@ class BoardPose:
         return pose
 
 
-#: Ten placements covering the image, tilted 25-40 degrees about both axes.
+#: Fourteen placements covering the image (corners too), tilted 20-40 degrees about both axes.
 DEFAULT_POSES: tuple[BoardPose, ...] = (
     BoardPose(30, 0, 5, -0.05, -0.03, 0.38),
     BoardPose(-30, 0, -8, 0.05, 0.03, 0.38),
@@ -79,6 +79,10 @@ DEFAULT_POSES: tuple[BoardPose, ...] = (
     BoardPose(-25, -25, 20, -0.06, -0.04, 0.42),
     BoardPose(38, 10, -15, 0.0, 0.0, 0.36),
     BoardPose(10, -38, 8, 0.0, 0.02, 0.36),
+    BoardPose(20, -20, 30, -0.1, -0.06, 0.5),
+    BoardPose(-20, 20, -30, 0.1, 0.06, 0.5),
+    BoardPose(-22, -18, 25, 0.1, -0.06, 0.5),
+    BoardPose(22, 18, -25, -0.1, 0.06, 0.5),
 )
 
 
@@ -137,3 +141,23 @@ def render_board_views(
         grey = lensed[..., 0] * 255.0 + rng.normal(0.0, 1.5, lensed.shape[:2])
         image = np.clip(grey, 0, 255).astype(np.uint8)
         yield np.repeat(image[..., None], 3, axis=2)
+
+
+def moving_board_poses(
+    poses: Sequence[BoardPose] = DEFAULT_POSES, hold_frames: int = 24, move_frames: int = 6
+) -> list[BoardPose]:
+    """Hold the board at each pose for ``hold_frames``, move it over ``move_frames`` frames.
+
+    The move interpolates every pose parameter linearly (a smooth hand-held move); the last
+    pose moves back to the first, so a looped video has no jump.
+    """
+    out: list[BoardPose] = []
+    fields = ("tilt_x_deg", "tilt_y_deg", "roll_deg", "x_m", "y_m", "distance_m")
+    for k, pose in enumerate(poses):
+        out += [pose] * hold_frames
+        following = poses[(k + 1) % len(poses)]
+        for step in range(1, move_frames + 1):
+            w = step / (move_frames + 1)
+            values = [(1 - w) * getattr(pose, f) + w * getattr(following, f) for f in fields]
+            out.append(BoardPose(*values))
+    return out

@@ -58,6 +58,8 @@ def character_name(filename: str) -> str:
     name = re.sub(r"[^A-Za-z0-9_-]+", "_", stem).strip("_")[:64]
     if not name or not NAME.match(name):
         raise StudioError(f"model name {filename!r}: expected letters, digits, _ or -")
+    if name == "mannequin":
+        raise StudioError(f"{filename}: mannequin is the built-in character; rename the file")
     return name
 
 

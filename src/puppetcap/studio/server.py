@@ -319,6 +319,11 @@ def create_app(studio: Studio) -> ASGIApp:
             return Response(status_code=204)
         return JSONResponse(await work(studio.character_info, name))
 
+    async def character_model(request: Request) -> Response:
+        name = character_name(request)
+        data = await work(studio.character_glb, name)
+        return Response(data, media_type="model/gltf-binary")
+
     async def character_map(request: Request) -> Response:
         name = character_name(request)
         body = await _json_body(request)
@@ -367,6 +372,7 @@ def create_app(studio: Studio) -> ASGIApp:
         Route("/api/characters", _guarded(characters), methods=["GET", "POST"]),
         Route("/api/characters/{name}", _guarded(character), methods=["GET", "DELETE"]),
         Route("/api/characters/{name}/bone_map", _guarded(character_map), methods=["PUT"]),
+        Route("/api/characters/{name}/model.glb", _guarded(character_model)),
         Route("/api/characters/{name}/use", _guarded(character_use), methods=["POST"]),
         WebSocketRoute("/ws/live", live),
         Route("/api/{rest:path}", unknown_api, methods=["GET", "POST", "PUT", "PATCH", "DELETE"]),

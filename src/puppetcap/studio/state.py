@@ -311,6 +311,25 @@ class Studio:
             "complete": all(r["status"] != "missing" for r in rows),
         }
 
+    def character_glb(self, name: str) -> bytes:
+        """``GET /api/characters/{name}/model.glb``: a character's model as GLB bytes."""
+        from puppetcap.formats.gltf import write_gltf
+        from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
+
+        if name == self.model_name:
+            return self.model_glb()
+        if name == MANNEQUIN:
+            path = self.project / "cache" / f"{MANNEQUIN}.glb"
+            write_gltf(mannequin_document(), path)
+            return path.read_bytes()
+        path = self.characters.model_path(name)
+        if path.suffix == ".glb":
+            return path.read_bytes()
+        loaded = self.characters.load(name)
+        out = self.project / "cache" / f"{name}.glb"
+        write_gltf(loaded.doc, out)
+        return out.read_bytes()
+
     def upload_character(self, filename: str, data: bytes) -> dict[str, Any]:
         """``POST /api/characters``: check and keep a model; its bones and mapping."""
         name = self.characters.upload(filename, data, self.project / "cache")

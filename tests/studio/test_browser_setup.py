@@ -1,0 +1,341 @@
+"""The studio's set-up in a real browser (issue 19): first-run dialog, marker sheet, camera
+calibration, your own character, bad models.
+
+Debian's headless Chromium (Playwright) opens a real ``puppetcap studio`` on a new project,
+so the set-up dialog opens by itself at its first step. Its fake camera plays:
+
+- the virtual studio's ChArUco board (``sim.charuco``) held in 14 poses and moved between
+  them, filmed by a camera of known intrinsics (:func:`studio_browser.charuco_camera`): the
+  page downloads the marker sheet (true-scale PDF), captures views of the board with the
+  coverage and each view's error shown, drops one, solves, and the solved focal length and
+  principal point are within 2 % and 2 px of the truth; the live pose is then metric;
+- the CMU 11_01 kick: a shared character (Xbot) is uploaded, mapped automatically, one
+  bone corrected by picking it, used; a 4 s take finds a kick that plays on it; a broken
+  model of each kind gets its message in the page and the server keeps serving.
+
+Screenshots of every step are kept in ``out/test-studio-browser/`` (git-ignored).
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+import time
+import urllib.request
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from playwright.sync_api import Playwright, sync_playwright
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import studio_browser as sb  # noqa: E402  (the shared driver in scripts/)
+
+SHOTS = ROOT / "out" / "test-studio-browser"
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("studio-setup")
+
+
+@pytest.fixture
+def server(cmu_db: Path, tmp_path: Path) -> Iterator[sb.StudioServer]:
+    """A studio on a new project of its own (each test starts with a first run)."""
+    with sb.StudioServer(cmu_db, tmp_path / "project", tmp_path / "server.log") as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def playwright() -> Iterator[Playwright]:
+    with sync_playwright() as pw:
+        yield pw
+
+
+def api(server: sb.StudioServer, path: str) -> Any:
+    with urllib.request.urlopen(server.url.rstrip("/") + path, timeout=60) as response:
+        return json.loads(response.read())
+
+
+def step_state(studio: sb.StudioPage, step: str) -> str:
+    return str(studio.testid(f"setup-step-{step}").get_attribute("data-state"))
+
+
+def test_first_run_marker_sheet_and_camera_calibration(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path
+) -> None:
+    video = sb.charuco_video(workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        # a new project: the set-up opens by itself, every step to do, at the marker sheet
+        assert studio.testid("setup").is_visible()
+        assert [step_state(studio, s) for s in ("markers", "camera", "puppet", "character")] == [
+            "todo"
+        ] * 4
+        assert studio.page.locator(".setup-page[data-page=markers]").is_visible()
+        assert studio.testid("puppet-guide").get_attribute("href") == "/api/docs/puppet.md"
+
+        # 1. marker sheet: 40 mm, preview, the puppet's markers in 3D, the true-scale PDF
+        studio.testid("marker-size").fill("40")
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=download-markers]').href"
+            ".includes('size_mm=40')",
+            timeout=30_000,
+        )
+        studio.page.wait_for_function(
+            "() => { const i = document.querySelector('[data-testid=marker-preview]');"
+            " return i.complete && i.naturalWidth > 100; }",
+            timeout=60_000,
+        )
+        time.sleep(1.0)
+        studio.screenshot("setup-1-markers")
+        with studio.page.expect_download(timeout=120_000) as download:
+            studio.testid("download-markers").click()
+        pdf = workdir / "markers.pdf"
+        download.value.save_as(str(pdf))
+        data = pdf.read_bytes()
+        assert data.startswith(b"%PDF")
+        assert b"/MediaBox [ 0 0 595.27559" in data  # A4 (210 mm) at 72 pt per inch: 1:1
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=setup-step-markers]')"
+            ".dataset.state === 'done'",
+            timeout=30_000,
+        )
+        rig = api(server, "/api/rigs")
+        assert rig["marker_size_mm"] == 40.0  # the project's rig now has 40 mm markers
+
+        # 2. camera calibration: capture views of the moving board, drop one, solve
+        studio.testid("setup-step-camera").click()
+        studio.testid("calibrate-camera").click()
+        studio.page.wait_for_function(
+            "() => document.querySelector('#setup-video').videoWidth === 640", timeout=60_000
+        )
+        n_views = 16
+        for k in range(n_views):
+            started = time.monotonic()
+            studio.testid("capture-view").click()
+            studio.page.wait_for_function(
+                f"() => document.querySelectorAll('[data-testid=view-item]').length >= {k + 1}",
+                timeout=120_000,
+            )
+            # the board moves to its next pose every second: a new view each time
+            time.sleep(max(0.0, 1.0 - (time.monotonic() - started)))
+        state = studio.probe("s.setup.calibration()")
+        assert len(state["views"]) == n_views
+        assert all(v["n_corners"] >= 8 for v in state["views"])
+        assert all(v["error_px"] is not None and v["error_px"] < 1.0 for v in state["views"])
+        assert state["coverage"]["fraction"] > 0.5
+        studio.screenshot("setup-2-camera-views")
+        first = state["views"][0]["id"]
+        studio.page.locator(f"[data-testid=drop-view][data-view-id='{first}']").click()
+        studio.page.wait_for_function(
+            f"() => document.querySelectorAll('[data-testid=view-item]').length === {n_views - 1}",
+            timeout=60_000,
+        )
+        studio.testid("solve-camera").click()
+        studio.page.wait_for_function(
+            "() => window.__studio.setup.solve !== null", timeout=sb.STEP_TIMEOUT_S * 1000
+        )
+        solve = studio.probe("s.setup.solve")
+        assert solve["verdict"] in ("good", "usable"), solve
+        fx, fy = solve["camera"]["focal_length"]
+        cx, cy = solve["camera"]["principal_point"]
+        for f in (fx, fy):
+            assert abs(f - sb.CHARUCO_FOCAL_PX) / sb.CHARUCO_FOCAL_PX < 0.02, solve
+        assert abs(cx - sb.CHARUCO_CENTRE_PX[0]) < 2.0, solve
+        assert abs(cy - sb.CHARUCO_CENTRE_PX[1]) < 2.0, solve
+        assert studio.testid("camera-result").get_attribute("data-verdict") == solve["verdict"]
+        assert step_state(studio, "camera") == "done"
+        studio.screenshot("setup-2-camera-solved")
+        # used from then on: the status has it, the live pose is metric
+        status = api(server, "/api/status")
+        assert status["camera"]["focal_length"] == solve["camera"]["focal_length"]
+        assert Path(status["calibration"]).name == "camera.yaml"
+        studio.wait("s.lastPose() !== null && s.lastPose().metric === true", 120)
+        studio.close()
+    finally:
+        browser.close()
+
+
+def _glb(gltf: dict[str, Any], binary: bytes = b"") -> bytes:
+    """A GLB container of a JSON document and a binary chunk."""
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    chunks = struct.pack("<II", len(text), 0x4E4F534A) + text
+    if binary:
+        chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks
+
+
+def _skinned(roots: int, image: bytes | None = None) -> bytes:
+    """A tiny skinned GLB: a chain of joints under ``roots`` root joints, optionally a texture."""
+    nodes: list[dict[str, Any]] = [{"name": "Body", "mesh": 0, "skin": 0}]
+    joints = []
+    for r in range(roots):
+        root = len(nodes)
+        nodes.append({"name": f"Hips{r or ''}", "children": [root + 1]})
+        nodes.append({"name": f"Spine{r or ''}", "translation": [0, 0.2, 0]})
+        joints += [root, root + 1]
+    positions = struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
+    binary = positions
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": len(positions)}]
+    gltf: dict[str, Any] = {
+        "asset": {"version": "2.0"},
+        "scenes": [{"nodes": [0, *[j for j in joints if nodes[j]["name"].startswith("Hips")]]}],
+        "nodes": nodes,
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "skins": [{"joints": joints}],
+        "accessors": [
+            {
+                "bufferView": 0,
+                "componentType": 5126,
+                "count": 3,
+                "type": "VEC3",
+                "min": [0, 0, 0],
+                "max": [1, 1, 0],
+            }
+        ],
+    }
+    if image is not None:
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(image)})
+        binary += image
+        gltf["images"] = [{"name": "skin", "bufferView": 1, "mimeType": "image/png"}]
+        gltf["textures"] = [{"source": 0}]
+    gltf["bufferViews"] = views
+    gltf["buffers"] = [{"byteLength": len(binary)}]
+    return _glb(gltf, binary)
+
+
+def _broken_png() -> bytes:
+    """A PNG signature and header followed by a corrupt image stream."""
+    header = struct.pack(">IIBBBBB", 4, 4, 8, 2, 0, 0, 0)
+    ihdr = (
+        struct.pack(">I", 13) + b"IHDR" + header + struct.pack(">I", zlib.crc32(b"IHDR" + header))
+    )
+    return b"\x89PNG\r\n\x1a\n" + ihdr + b"\0\0\0\x10IDAT" + b"\xde\xad" * 8 + b"\0\0\0\0"
+
+
+def broken_models(folder: Path, data_dir: Path) -> dict[str, tuple[Path, str]]:
+    """One broken model of each kind and the words its message must hold."""
+    folder.mkdir(parents=True, exist_ok=True)
+    robot = (data_dir / "models" / "RobotExpressive.glb").read_bytes()
+    cases = {
+        "not-gltf.glb": (b"PK\x03\x04 this is a zip file, not a model" * 4, "not a glTF 2.0 model"),
+        "no-skin.glb": (
+            _glb(
+                {
+                    "asset": {"version": "2.0"},
+                    "nodes": [{"name": "box"}],
+                    "scenes": [{"nodes": [0]}],
+                }
+            ),
+            "has no skin",
+        ),
+        "two-roots.glb": (_skinned(2), "2 root joints"),
+        "oversize.glb": (robot + b"\0" * (33 * 2**20), "over the limit of 32 MB"),
+        "bad-texture.glb": (_skinned(1, _broken_png()), "does not decode"),
+    }
+    out = {}
+    for name, (data, words) in cases.items():
+        (folder / name).write_bytes(data)
+        out[name] = (folder / name, words)
+    return out
+
+
+def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path, data_dir: Path
+) -> None:
+    video = sb.kick_video(data_dir, workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        if not studio.testid("setup").is_visible():
+            studio.testid("setup-open").click()
+        studio.testid("setup-step-character").click()
+
+        # the broken models first: each one's message, and the server goes on
+        for name, (path, words) in broken_models(workdir / "broken", data_dir).items():
+            before = studio.probe("s.setup.uploads")
+            studio.testid("upload-model").set_input_files(str(path))
+            studio.wait(f"s.setup.uploads > {before}", 120)
+            message = studio.testid("model-message")
+            assert message.get_attribute("data-kind") == "error", name
+            text = message.inner_text()
+            assert name in text and words in text, (name, text)
+            if name == "two-roots.glb":
+                studio.screenshot("setup-4-character-bad-model")
+        assert server.alive()
+        assert api(server, "/api/characters")["characters"] == ["mannequin"]
+
+        # a shared character: uploaded, mapped automatically, one bone corrected, used
+        before = studio.probe("s.setup.uploads")
+        studio.testid("upload-model").set_input_files(str(data_dir / "models" / "Xbot.glb"))
+        studio.wait(f"s.setup.uploads > {before}", 120)
+        assert studio.testid("model-message").get_attribute("data-kind") == "ok"
+        rows = studio.testid("bone-map-row")
+        studio.page.wait_for_function(
+            "() => document.querySelectorAll('[data-testid=bone-map-row]').length >= 20",
+            timeout=30_000,
+        )
+        statuses = {
+            rows.nth(i).get_attribute("data-joint"): rows.nth(i).get_attribute("data-status")
+            for i in range(rows.count())
+        }
+        assert statuses["left_upper_arm"] == "ok" and statuses["hips"] == "ok", statuses
+        assert "missing" not in statuses.values(), statuses
+        # correct the head: pick mixamorig:HeadTop_End from the list
+        head = studio.page.locator("[data-testid=bone-map-row][data-joint=head] select")
+        head.select_option("mixamorig:HeadTop_End")
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=bone-map-row][data-joint=head]')"
+            ".dataset.status === 'user'",
+            timeout=30_000,
+        )
+        saved = json.loads((server_project(server) / "characters/Xbot/bone_map.json").read_text())
+        assert saved == {"head": "mixamorig:HeadTop_End"}
+        head.select_option("")  # back to the automatic choice
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=bone-map-row][data-joint=head]')"
+            ".dataset.status === 'ok'",
+            timeout=30_000,
+        )
+        studio.screenshot("setup-4-character")
+        loads = studio.probe("s.modelLoads()")
+        studio.testid("use-character").click()
+        studio.wait(f"s.modelLoads() > {loads} && s.character() === 'Xbot'", 120)
+        assert api(server, "/api/status")["model"]["name"] == "Xbot"
+        studio.testid("setup-close").click()
+
+        # it follows the puppet and plays a found kick
+        studio.wait_live(min_markers=6)
+        pose = studio.probe("s.lastPose()")
+        assert any(name.startswith("mixamorig:") for name in pose["bones"])
+        studio.record_take(4.0)
+        results = studio.find()
+        classes = [r["class"] for r in results]
+        assert "kick" in classes, results
+        studio.pick(classes.index("kick"))
+        animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
+        assert all(name.startswith("mixamorig:") for name in animation["bones"])
+        time.sleep(1.0)
+        first = studio.view_png()
+        time.sleep(1.2)
+        second = studio.view_png()
+        assert sb.bright_fraction(second) > 0.01  # the character is drawn
+        assert sb.image_difference(first, second) > 0.3  # and it moves
+        studio.screenshot("setup-4-character-kick")
+        studio.close()
+    finally:
+        browser.close()
+
+
+def server_project(server: sb.StudioServer) -> Path:
+    return Path(api(server, "/api/status")["project"])
