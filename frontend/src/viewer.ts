@@ -23,9 +23,13 @@ function collectBones(root: THREE.Object3D): Rig {
   const bones = new Map<string, THREE.Object3D>();
   const rest = new Map<string, { quaternion: THREE.Quaternion; position: THREE.Vector3 }>();
   root.traverse((node) => {
-    if (node.name && !bones.has(node.name)) {
-      bones.set(node.name, node);
-      rest.set(node.name, { quaternion: node.quaternion.clone(), position: node.position.clone() });
+    // the glTF node's own name (three.js strips ":", "." and "/" from node.name: Mixamo's
+    // "mixamorig:Hips" becomes "mixamorigHips"); the server names bones as the file does
+    const stored: unknown = node.userData.name;
+    const name = typeof stored === "string" && stored ? stored : node.name;
+    if (name && !bones.has(name)) {
+      bones.set(name, node);
+      rest.set(name, { quaternion: node.quaternion.clone(), position: node.position.clone() });
     }
   });
   return { root, bones, rest };
