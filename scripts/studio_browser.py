@@ -168,6 +168,90 @@ def charuco_video(workdir: Path) -> Path:
     return path
 
 
+#: Bone-length changes of the puppet in the calibration video (the bones whose length
+#: ``rig calibrate`` measures: a child joint continues them), relative.
+PUPPET_LENGTH_SCALE = {"upper_arm_l": 1.12, "upper_arm_r": 0.9, "thigh_l": 0.88, "thigh_r": 1.1}
+#: Seconds of the calibration video: empty, rest pose, then each move in turn.
+PUPPET_GAP_S, PUPPET_REST_S, PUPPET_MOVE_S = 1.0, 2.0, 2.5
+
+
+def perturbed_puppet() -> Any:
+    """Return humanoid-10 with the bone lengths of :data:`PUPPET_LENGTH_SCALE` (a real puppet)."""
+    from dataclasses import replace
+
+    from puppetcap.rig.model import load_rig
+
+    rig = load_rig("humanoid-10")
+    segments = list(rig.segments)
+    for s, seg in enumerate(rig.segments):
+        scale = PUPPET_LENGTH_SCALE.get(seg.name)
+        if scale is None:
+            continue
+        segments[s] = replace(seg, length=seg.length * scale)
+        for c in rig.children(s):
+            segments[c] = replace(segments[c], position=rig.segments[c].position * scale)
+    return rig.with_segments(tuple(segments), name="humanoid-10")
+
+
+def puppet_calibration_video(workdir: Path) -> Path:
+    """Film the perturbed puppet: a gap, the rest pose held, then each limb moved in turn.
+
+    Moves (both sides together, smooth, markers kept facing the camera): the shoulders
+    swing up/down and forward/back, the elbows bend, the hips swing forward/back and
+    sideways, the knees bend; :data:`PUPPET_MOVE_S` seconds each.
+    """
+    from puppetcap.rig.kinematics import forward_kinematics
+    from puppetcap.sim.studio import Studio as VirtualStudio
+    from puppetcap.sim.studio import StudioSettings
+    from puppetcap.skeleton.rotations import matrix_from_axis_angle
+
+    path = workdir / "puppet-calibration.y4m"
+    if path.exists():
+        return path
+    workdir.mkdir(parents=True, exist_ok=True)
+    rig = perturbed_puppet()
+    names = list(rig.names)
+    n_rest, n_move = round(PUPPET_REST_S * FPS), round(PUPPET_MOVE_S * FPS)
+    # (axis, amplitude in radians, wave): "out" goes 0 -> 1 -> 0, "swing" 0 -> 1 -> -1 -> 0;
+    # in-plane turns first (the markers keep facing the camera), then towards it
+    moves: list[dict[str, list[tuple[tuple[float, float, float], float, str]]]] = [
+        {
+            "upper_arm_l": [((0, 0, 1), 0.6, "out"), ((0, 1, 0), 0.5, "swing")],
+            "upper_arm_r": [((0, 0, 1), -0.6, "out"), ((0, 1, 0), -0.5, "swing")],
+        },
+        {"forearm_l": [((0, -1, 0), 0.6, "swing")], "forearm_r": [((0, 1, 0), 0.6, "swing")]},
+        {
+            "thigh_l": [((0, 0, 1), 0.5, "swing"), ((1, 0, 0), -0.35, "out")],
+            "thigh_r": [((0, 0, 1), -0.5, "swing"), ((1, 0, 0), -0.35, "out")],
+        },
+        {"shin_l": [((1, 0, 0), 0.9, "swing")], "shin_r": [((1, 0, 0), 0.9, "swing")]},
+    ]
+    n = n_rest + n_move * len(moves)
+    joints = np.broadcast_to(np.eye(3), (n, rig.n_segments, 3, 3)).copy()
+    phase = np.linspace(0.0, 2.0 * np.pi, n_move, endpoint=False)
+    for m, move in enumerate(moves):
+        for name, axes in move.items():
+            s = names.index(name)
+            for f in range(n_move):
+                rotation = np.eye(3)
+                for axis, amplitude, wave in axes:
+                    w = np.sin(phase[f] / 2) ** 2 if wave == "out" else np.sin(phase[f])
+                    rotation = rotation @ matrix_from_axis_angle(
+                        np.asarray(axis, float), amplitude * w
+                    )
+                joints[n_rest + m * n_move + f, s] = rotation
+    root = np.broadcast_to(rig.segments[0].position, (n, 3))
+    world = forward_kinematics(rig, joints, root)
+    stage = VirtualStudio.from_world_poses(
+        rig, world, float(FPS), StudioSettings(width=SIZE[0], height=SIZE[1], seed=4)
+    )
+    frames = [frame for frame, *_ in stage.frames()]
+    empty = np.empty_like(frames[0])
+    empty[:] = np.median(frames[0][:8, :8].reshape(-1, 3), axis=0)
+    write_y4m(path, [empty] * round(PUPPET_GAP_S * FPS) + frames)
+    return path
+
+
 def build_database(data: Path, out: Path) -> Path:
     """Build the demo's motion database: the shared CMU BVH and Bandai Namco dataset-1."""
     if not out.exists():
@@ -388,7 +472,7 @@ class StudioPage:
         self.page.wait_for_function(
             "() => document.querySelector('[data-testid=record-continuous]')"
             ".dataset.recording === 'true'",
-            timeout=30_000,
+            timeout=STEP_TIMEOUT_S * 1000,
         )
         time.sleep(seconds)
         self.page.keyboard.press("r")

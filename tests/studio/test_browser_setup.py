@@ -193,15 +193,16 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
         studio.testid("upload-model").set_input_files(str(data_dir / "models" / "Xbot.glb"))
         studio.wait(f"s.setup.uploads > {before}", 120)
         assert studio.testid("model-message").get_attribute("data-kind") == "ok"
-        rows = studio.testid("bone-map-row")
         studio.page.wait_for_function(
-            "() => document.querySelectorAll('[data-testid=bone-map-row]').length >= 20",
+            "() => document.querySelectorAll('[data-testid=bone-map-row]').length >= 20"
+            " && window.__studio.setup.character()?.name === 'Xbot'",
             timeout=30_000,
         )
-        statuses = {
-            rows.nth(i).get_attribute("data-joint"): rows.nth(i).get_attribute("data-status")
-            for i in range(rows.count())
-        }
+        time.sleep(0.5)  # the list is drawn again once the character list comes back
+        statuses = studio.page.evaluate(
+            "() => Object.fromEntries([...document.querySelectorAll('[data-testid=bone-map-row]')]"
+            ".map((r) => [r.dataset.joint, r.dataset.status]))"
+        )
         assert statuses["left_upper_arm"] == "ok" and statuses["hips"] == "ok", statuses
         assert "missing" not in statuses.values(), statuses
         # correct the head: pick mixamorig:HeadTop_End from the list

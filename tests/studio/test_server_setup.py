@@ -9,6 +9,8 @@ known intrinsics, the shared rigged characters and a real CMU database.
 from __future__ import annotations
 
 import json
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,8 @@ from puppetcap.capture.camera import CameraModel, load_camera
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.rig.model import load_rig
 from puppetcap.sim.charuco import render_board_views
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 
 TRUE_K = np.array([[610.0, 0.0, 322.0], [0.0, 610.0, 236.0], [0.0, 0.0, 1.0]])
 MODELS = ("RobotExpressive", "Xbot", "Michelle")
@@ -125,7 +129,7 @@ def test_setup_bad_requests_get_4xx(tmp_path: Path, start_studio: Any) -> None:
         ("POST", "/api/calibration/camera/views", b"\x89PNG not a jpeg", "expected JPEG"),
         ("DELETE", "/api/calibration/camera/views/7", None, "no such view"),
         ("GET", "/api/characters/..%2Fsecret", None, "no such"),
-            ("GET", "/api/characters/nobody", None, "no such character"),
+        ("GET", "/api/characters/nobody", None, "no such character"),
         ("PUT", "/api/characters/nobody/bone_map", {"hips": "x"}, "no such character"),
     ]:
         code, answer = server.json(method, path, body)
@@ -191,3 +195,45 @@ def test_each_shared_character_maps_automatically_and_plays_a_kick(
         assert code == 200 and glb[:4] == b"glTF" and name in headers["content-disposition"]
     code, listed = server.json("GET", "/api/characters")
     assert listed["characters"] == ["mannequin", *sorted(MODELS)]
+
+
+def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: Any) -> None:
+    """The perturbed puppet's video (``studio_browser.puppet_calibration_video``) frame by
+    frame: the rest pose, then each limb moved; ``rig calibrate``'s solver in the studio."""
+    import studio_browser as sb
+
+    video = sb.puppet_calibration_video(tmp_path / "video")
+    frames = []
+    for k, image in enumerate(sb.read_y4m(video)):
+        if k >= round(sb.PUPPET_GAP_S * sb.FPS):  # from the rest pose on
+            frames.append(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
+    project = tmp_path / "project"
+    server = start_studio(project, "--no-build-db")
+    rest = round(sb.PUPPET_REST_S * sb.FPS)
+    with connect(server.ws_url, max_size=None) as ws:
+        ws.send(json.dumps({"type": "puppet_start"}))
+        assert recv_type(ws, "puppet_recording")
+        rest_started = time.monotonic()
+        stream(ws, frames[:rest])
+        rest_seconds = time.monotonic() - rest_started
+        stream(ws, frames[rest:])
+        ws.send(json.dumps({"type": "puppet_stop", "rest_seconds": 0.8 * rest_seconds}))
+        answer = recv_type(ws, "puppet_calibrated")
+    assert answer["ok"], answer
+    assert answer["moved_frames"] > 200 and answer["rest_frames"] > 20
+    assert len(answer["overlay"]["points"]) == 2 * 10 and answer["overlay"]["size"] == [640, 480]
+    saved = load_rig(project / "rig.yaml")
+    truth = sb.perturbed_puppet()
+    nominal = load_rig("humanoid-10")
+    errors = {}
+    for name in sb.PUPPET_LENGTH_SCALE:
+        true = next(s.length for s in truth.segments if s.name == name)
+        got = next(s.length for s in saved.segments if s.name == name)
+        before = next(s.length for s in nominal.segments if s.name == name)
+        assert abs(before - true) / true > 0.08  # the nominal rig is clearly off
+        errors[name] = abs(got - true) / true
+    # the arms (shoulder cone, elbow swing) are recovered within 5 %; the legs are reported
+    assert errors["upper_arm_l"] < 0.05 and errors["upper_arm_r"] < 0.05, errors
+    _, status = server.json("GET", "/api/status")
+    assert Path(status["rig_file"]) == project / "rig.yaml"
+    assert steps(server)["puppet"] == "done"

@@ -172,12 +172,16 @@ class TrackedMarker:
         ``camera_from_marker`` (after smoothing, if any) and reprojection error.
     ambiguous : bool
         True when the two IPPE solutions' reprojection errors did not decide on their own.
+    unsmoothed : ndarray, shape (4, 4), metres, or None
+        ``camera_from_marker`` of this frame alone, before smoothing (None: not smoothed,
+        ``pose`` is it). Calibrations want it: a filter's lag differs between markers.
     """
 
     detection: MarkerDetection
     segment: int
     pose: MarkerPose
     ambiguous: bool
+    unsmoothed: NDArray[np.float64] | None = None
 
 
 @dataclass(eq=False)
@@ -677,6 +681,7 @@ class MarkerTracker:
                 int(segments[k]),
                 MarkerPose(reported[k], float(chosen_error[k])),
                 bool(ambiguous[k]),
+                chosen[k] if reported is not chosen else None,
             )
             for k in range(len(ids))
         ]

@@ -14,8 +14,10 @@ optionally followed by frames where the puppet is moved through other poses.
 2. **Joint centres** (moved frames). The joint between parent ``p`` and child ``s`` is the
    point fixed in both markers' frames: ``camera_from_marker_p @ x_p = camera_from_marker_s
    @ x_s`` in every frame, a linear least-squares problem in ``(x_p, x_s)`` (the
-   "functional joint centre"). A hinge leaves the position along its axis free; a weak
-   pull toward the rig file's value fixes it.
+   "functional joint centre"). A hinge leaves the position along its axis free: it keeps
+   the rig file's value there (a weak pull toward the rig file's value steadies the
+   solve). A joint that turned by less than :data:`MIN_JOINT_TURN` over the moved frames
+   keeps the rig file's position (its centre is not determined).
 3. From these: ``segment_from_marker_s`` translation puts the joint at the segment origin;
    the joint position in the parent's frame is ``segment_from_marker_p @ x_p``; a bone's
    length is the distance along ``direction`` to the child joint that continues it (within
@@ -55,6 +57,8 @@ PRIOR_WEIGHT = 1e-4
 BONE_CHILD_ANGLE = 15.0
 #: Minimum joint rotation (radians) over moved frames to re-estimate a hinge axis.
 MIN_HINGE_TURN = np.radians(10.0)
+#: Minimum joint rotation (radians) over moved frames to measure a joint centre at all.
+MIN_JOINT_TURN = np.radians(10.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +182,15 @@ def calibrate_rig(
                 + (marker_from_segment[p, :3, 3])
             )
             guess_child = marker_from_segment[s, :3, 3]
+            rel = invert_transform(moved[both, p]) @ moved[both, s]
+            if float(np.max(matrix_angle(rel[:1, :3, :3], rel[:, :3, :3]))) < MIN_JOINT_TURN:
+                continue  # the joint never turned: its centre cannot be measured
             x_p, x_s, res = _joint_centre(moved[both, p], moved[both, s], guess_parent, guess_child)
+            if rig.segments[s].dof == 1:
+                # along a hinge's axis no marker pose tells where the joint is: keep the guess
+                for x, guess, frame in ((x_p, guess_parent, p), (x_s, guess_child, s)):
+                    axis = marker_from_segment[frame, :3, :3] @ rig.segments[s].axis
+                    x -= float((x - guess) @ axis) * axis
             joint_residual[s] = res
             # segment origin at the joint: 0 = R x_s + t
             segment_from_marker[s, :3, 3] = -segment_from_marker[s, :3, :3] @ x_s

@@ -224,7 +224,10 @@ class LiveSession:
         if self.puppet_frames is not None and len(self.puppet_frames) < MAX_PUPPET_FRAMES:
             camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
             for obs in frame.markers.observations:
-                camera_from_marker[obs.segment] = obs.pose.camera_from_marker
+                unsmoothed = obs.unsmoothed
+                camera_from_marker[obs.segment] = (
+                    obs.pose.camera_from_marker if unsmoothed is None else unsmoothed
+                )
             self.puppet_frames.append((now - self.puppet_started, camera_from_marker))
         self.frames += 1
         message: dict[str, Any] = {

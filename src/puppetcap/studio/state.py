@@ -743,7 +743,8 @@ class Studio:
     def calibrate_puppet(self, session: LiveSession, rest_seconds: float) -> dict[str, Any]:
         """Solve the puppet calibration recorded by ``session`` (``rig calibrate``'s solver).
 
-        The first ``rest_seconds`` of the recording are the rest pose, the rest the moves.
+        The first ``rest_seconds`` from the first frame showing the root marker are the
+        rest pose, the rest the moves (marker poses before smoothing).
         A solved rig is saved as ``PROJECT/rig.yaml`` and used from then on. The answer
         (``puppet_calibrated``) lists each segment's length before and after and the fitted
         skeleton projected into the last frame (pixels), to draw over the video.
@@ -752,6 +753,9 @@ class Studio:
         from puppetcap.rig.kinematics import invert_transform
 
         frames = session.stop_puppet()
+        # the recording starts where the puppet (its root marker) is first seen
+        while frames and not np.all(np.isfinite(frames[0][1][0])):
+            frames.pop(0)
         answer: dict[str, Any] = {"type": "puppet_calibrated", "ok": False}
         if len(frames) < 2:
             answer["message"] = "nothing recorded: no frames with markers; press Start again"
