@@ -253,3 +253,43 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
 
 def server_project(server: sb.StudioServer) -> Path:
     return Path(api(server, "/api/status")["project"])
+
+
+def test_puppet_calibration_in_the_page(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path
+) -> None:
+    """Start at the rest pose (after the video's empty gap), Finish after the moves: the
+    fitted skeleton is drawn over the video and the project's rig is saved."""
+    video = sb.puppet_calibration_video(workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        studio.testid("setup-step-puppet").click()
+        studio.page.wait_for_function(
+            "() => document.querySelector('#puppet-video').videoWidth === 640", timeout=60_000
+        )
+        studio.wait_live(min_markers=8)
+        deadline = time.monotonic() + sb.STEP_TIMEOUT_S
+        while studio.probe("s.markerCount") != 0:  # the gap: the loop's start
+            assert time.monotonic() < deadline, "the video's empty gap never came"
+            time.sleep(0.05)
+        studio.wait("s.markerCount >= 8", 60)
+        studio.testid("calibrate-puppet").click()
+        moves = len(sb.PUPPET_LENGTH_SCALE) * sb.PUPPET_MOVE_S
+        time.sleep(sb.PUPPET_REST_S + moves - 0.5)  # until the moves end, before the next gap
+        studio.testid("finish-puppet").click()
+        studio.wait("s.setup.puppet !== null", sb.STEP_TIMEOUT_S)
+        answer = studio.probe("s.setup.puppet")
+        assert answer["ok"], answer
+        assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10
+        assert studio.testid("puppet-result").get_attribute("data-ok") == "true"
+        assert step_state(studio, "puppet") == "done"
+        rows = studio.testid("puppet-segment")
+        assert rows.count() == 10
+        time.sleep(0.5)
+        studio.screenshot("setup-3-puppet")
+        status = api(server, "/api/status")
+        assert Path(status["rig_file"]).name == "rig.yaml"
+        studio.close()
+    finally:
+        browser.close()
