@@ -212,7 +212,9 @@ def provisional_view_errors(views: list[CharucoView]) -> tuple[float, ...] | Non
     object_points = [v.object_points.reshape(-1, 1, 3) for v in views]
     image_points = [v.image_points.reshape(-1, 1, 2) for v in views]
     try:
-        result = cast(Any, cv2).calibrateCameraExtended(object_points, image_points, views[0].size, None, None)
+        result = cast(Any, cv2).calibrateCameraExtended(
+            object_points, image_points, views[0].size, None, None
+        )
     except cv2.error:
         return None
     return tuple(float(e) for e in np.asarray(result[7]).ravel())
