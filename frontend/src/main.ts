@@ -239,8 +239,9 @@ link.onPose = (pose) => {
   if (timings.length > 100000) timings.splice(0, timings.length - 100000);
   markerCountEl.textContent = String(pose.markers.length);
   const depths = pose.markers.map((m) => m.position_m?.[2]).filter((z): z is number => z !== undefined);
+  // "~" while the camera is not calibrated (default intrinsics: the depth is a guess)
   markerDepthEl.textContent = depths.length
-    ? `${Math.min(...depths).toFixed(2)} m${pose.metric ? "" : " (uncalibrated)"}`
+    ? `${pose.metric ? "" : "~"}${Math.min(...depths).toFixed(2)} m`
     : "–";
   joints.update(pose.joints);
   overlay.draw(pose.markers, pose.size, (segment) => joints.stateOf(segment) ?? "observed");

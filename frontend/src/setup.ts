@@ -528,10 +528,12 @@ export class SetupWizard {
       const info = await api.uploadCharacter(file);
       this.probe.uploads += 1;
       const missing = info.mapping.filter((r) => r.status === "missing").map((r) => r.joint);
+      const doubtful = info.mapping.filter((r) => r.status === "doubtful").map((r) => r.joint);
       this.message(
         missing.length
           ? `${file.name}: ${info.bones.length} bones; pick the bones for ${missing.join(", ")}`
-          : `${file.name}: ${info.bones.length} bones, mapped automatically; check the doubtful ones`,
+          : `${file.name}: ${info.bones.length} bones, mapped automatically` +
+              (doubtful.length ? `; check ${doubtful.join(", ")}` : ""),
         "ok",
       );
       await this.refreshCharacters(info.name);

@@ -62,6 +62,14 @@ def api(server: sb.StudioServer, path: str) -> Any:
         return json.loads(response.read())
 
 
+def view_png(studio: sb.StudioPage) -> bytes:
+    """The 3D view's pixels (a page screenshot clipped to it: no wait for a still layout)."""
+    box = studio.testid("view3d").bounding_box()
+    assert box is not None
+    png: bytes = studio.page.screenshot(clip=box)
+    return png
+
+
 def step_state(studio: sb.StudioPage, step: str) -> str:
     return str(studio.testid(f"setup-step-{step}").get_attribute("data-state"))
 
@@ -240,9 +248,9 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
         animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
         assert all(name.startswith("mixamorig:") for name in animation["bones"])
         time.sleep(1.0)
-        first = studio.view_png()
+        first = view_png(studio)
         time.sleep(1.2)
-        second = studio.view_png()
+        second = view_png(studio)
         assert sb.bright_fraction(second) > 0.01  # the character is drawn
         assert sb.image_difference(first, second) > 0.3  # and it moves
         studio.screenshot("setup-4-character-kick")
