@@ -165,7 +165,15 @@ export class SetupWizard {
   private attach(videoId: string): void {
     const video = byId<HTMLVideoElement>(videoId);
     const stream = this.hooks.stream();
-    if (stream && video.srcObject !== stream) {
+    if (stream === null) {
+      // the camera is still starting: try again while this step is shown
+      const step = this.current;
+      window.setTimeout(() => {
+        if (!this.root.hidden && this.current === step) this.attach(videoId);
+      }, 500);
+      return;
+    }
+    if (video.srcObject !== stream) {
       video.srcObject = stream;
       void video.play().catch(() => undefined);
     }
