@@ -103,7 +103,14 @@ async def _raw_body(request: Request, limit: int, what: str = "request body") ->
 
 
 async def _json_body(request: Request) -> Any:
-    body = await _raw_body(request, MAX_BODY_BYTES)
+    chunks = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > MAX_BODY_BYTES:
+            raise StudioError(f"request body over {MAX_BODY_BYTES} bytes")
+        chunks.append(chunk)
+    body = b"".join(chunks)
     if not body:
         return {}
     try:
