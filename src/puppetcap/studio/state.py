@@ -54,6 +54,12 @@ THUMBNAIL_MAX_FRAMES = 30
 ANIMATION_CACHE = 24
 #: The camera calibration used when ``--calib`` is not given, if the project has one.
 PROJECT_CALIBRATION = "camera.yaml"
+#: The rig the set-up saves in the project folder (marker sizes, puppet calibration).
+PROJECT_RIG = "rig.yaml"
+#: The rig used when neither ``--rig`` nor the project's rig file says otherwise.
+DEFAULT_RIG = "humanoid-10"
+#: Guides in the repository's ``docs`` folder that the set-up links to.
+GUIDES = ("puppet.md", "studio.md")
 #: File name of the database the studio builds in the project folder.
 BUILT_DB = "motion.db"
 #: Where the motion files are looked for in the data directory, for a database build.
@@ -79,8 +85,9 @@ class StudioConfig:
 
     Attributes
     ----------
-    rig : str
-        Rig name or YAML path.
+    rig : str or None
+        Rig name or YAML path; None: the project's calibrated or chosen rig
+        (``PROJECT/rig.yaml``, the set-up's result) if there is one, else humanoid-10.
     project : Path
         The project folder (takes, calibrations, exports, a built database).
     db : Path or None
@@ -90,7 +97,8 @@ class StudioConfig:
     calib : Path or None
         Camera calibration (YAML from ``puppetcap calibrate-camera``).
     model : Path or None
-        A character (``.glb``); None: the built-in mannequin.
+        A character (``.glb``); None: the character chosen in the set-up (an uploaded
+        one, ``PROJECT/characters``), else the built-in mannequin.
     host : str
     port : int
     top_k : int
@@ -99,7 +107,7 @@ class StudioConfig:
         Build a database from the data found when there is none.
     """
 
-    rig: str = "humanoid-10"
+    rig: str | None = None
     project: Path = Path()
     db: Path | None = None
     data: Path | None = None
@@ -147,12 +155,30 @@ class Studio:
     """
 
     def __init__(self, config: StudioConfig) -> None:
+        import weakref
+
         from puppetcap.rig.model import load_rig
+        from puppetcap.studio.calibration import CameraCalibration
+        from puppetcap.studio.characters import CharacterStore
+        from puppetcap.studio.setup import SetupState
 
         self.config = config
-        self.rig: Rig = load_rig(config.rig)
         self.project = config.project.expanduser().resolve()
         self.project.mkdir(parents=True, exist_ok=True)
+        self.setup = SetupState(self.project)
+        self.characters = CharacterStore(self.project)
+        self.camera_calibration = CameraCalibration()
+        self._sessions: weakref.WeakSet[LiveSession] = weakref.WeakSet()
+        self._rig_lock = threading.Lock()
+        self.rig_path: Path | None = None
+        project_rig = self.project / PROJECT_RIG
+        if config.rig is not None:
+            self.rig: Rig = load_rig(config.rig)
+        elif project_rig.is_file():
+            self.rig = load_rig(project_rig)
+            self.rig_path = project_rig
+        else:
+            self.rig = load_rig(DEFAULT_RIG)
         self.takes = TakeStore(self.project, self.rig.name)
         self.top_k = config.top_k
         self.port = config.port
@@ -164,11 +190,19 @@ class Studio:
             from puppetcap.capture.camera import load_camera
 
             self._camera = load_camera(self.calib)
-        self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
+        self._overrides: dict[str, str] = {}
+        chosen = self.setup.choices.get("character")
+        if config.model is None and chosen and chosen in self.characters.names():
+            try:
+                loaded = self.characters.load(chosen)
+                self._doc, self._gltf_rig, self.model_name = loaded.doc, loaded.gltf_rig, chosen
+                self._overrides = loaded.overrides
+            except PuppetcapError:
+                self._doc, self._gltf_rig, self.model_name = self._load_character(None)
+        else:
+            self._doc, self._gltf_rig, self.model_name = self._load_character(config.model)
         self._glb: bytes | None = None
-        from puppetcap.retarget.live import LiveRetargeter
-
-        self.retargeter = LiveRetargeter(self.rig, self._gltf_rig.skeleton, self._gltf_rig)
+        self.retargeter = self._make_retargeter()
         self.db = DatabaseState()
         self._animations: OrderedDict[tuple[str, bool], dict[str, Any]] = OrderedDict()
         self._animation_lock = threading.Lock()
@@ -191,6 +225,227 @@ class Studio:
             )
         doc, rig = load_gltf_skeleton(model)
         return doc, rig, model.stem
+
+    def _make_retargeter(self) -> Any:
+        from puppetcap.retarget.live import LiveRetargeter
+
+        return LiveRetargeter(
+            self.rig, self._gltf_rig.skeleton, self._gltf_rig, target_overrides=self._overrides
+        )
+
+    def use_character(self, name: str) -> dict[str, Any]:
+        """Drive ``name`` (an uploaded character, or ``mannequin``) from now on.
+
+        Live sessions switch at their next frame; result animations are made again.
+
+        Raises
+        ------
+        KeyError
+            No such character.
+        StudioError
+            Its bone map lacks a required joint (the message names it).
+        """
+        from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
+
+        if name == MANNEQUIN:
+            from puppetcap.formats.gltf import skin_skeleton
+
+            doc = mannequin_document()
+            gltf_rig, overrides, chosen = skin_skeleton(doc), {}, None
+        else:
+            loaded = self.characters.load(name)
+            doc, gltf_rig, overrides, chosen = (
+                loaded.doc,
+                loaded.gltf_rig,
+                loaded.overrides,
+                name,
+            )
+        with self._rig_lock:
+            old = (self._doc, self._gltf_rig, self.model_name, self._overrides)
+            self._doc, self._gltf_rig, self.model_name, self._overrides = (
+                doc,
+                gltf_rig,
+                name,
+                overrides,
+            )
+            try:
+                retargeter = self._make_retargeter()
+            except PuppetcapError as exc:
+                self._doc, self._gltf_rig, self.model_name, self._overrides = old
+                raise StudioError(f"character {name}: {exc}") from None
+            self.retargeter = retargeter
+            self._glb = None
+            with self._animation_lock:
+                self._animations.clear()
+            for session in list(self._sessions):
+                session.retargeter = retargeter
+        self.setup.choose("character", chosen)
+        if chosen is not None:
+            self.setup.set_step("character", "done")
+        return self.character_info(name)
+
+    def character_info(self, name: str) -> dict[str, Any]:
+        """Return a character's bones (name, parent) and its bone map's rows."""
+        from puppetcap.retarget.mannequin import MANNEQUIN
+        from puppetcap.studio.characters import mapping_rows
+
+        if name == self.model_name:
+            gltf_rig, overrides = self._gltf_rig, self._overrides
+        elif name == MANNEQUIN:
+            from puppetcap.formats.gltf import skin_skeleton
+            from puppetcap.retarget.mannequin import mannequin_document
+
+            gltf_rig, overrides = skin_skeleton(mannequin_document()), {}
+        else:
+            loaded = self.characters.load(name)
+            gltf_rig, overrides = loaded.gltf_rig, loaded.overrides
+        skeleton = gltf_rig.skeleton
+        rows = mapping_rows(gltf_rig, overrides)
+        return {
+            "name": name,
+            "in_use": name == self.model_name,
+            "bones": [
+                {"name": n, "parent": skeleton.names[p] if p >= 0 else None}
+                for n, p in zip(skeleton.names, skeleton.parents, strict=True)
+            ],
+            "mapping": rows,
+            "complete": all(r["status"] != "missing" for r in rows),
+        }
+
+    def character_glb(self, name: str) -> bytes:
+        """``GET /api/characters/{name}/model.glb``: a character's model as GLB bytes."""
+        from puppetcap.formats.gltf import write_gltf
+        from puppetcap.retarget.mannequin import MANNEQUIN, mannequin_document
+
+        if name == self.model_name:
+            return self.model_glb()
+        if name == MANNEQUIN:
+            path = self.project / "cache" / f"{MANNEQUIN}.glb"
+            write_gltf(mannequin_document(), path)
+            return path.read_bytes()
+        path = self.characters.model_path(name)
+        if path.suffix == ".glb":
+            return path.read_bytes()
+        loaded = self.characters.load(name)
+        out = self.project / "cache" / f"{name}.glb"
+        write_gltf(loaded.doc, out)
+        return out.read_bytes()
+
+    def upload_character(self, filename: str, data: bytes) -> dict[str, Any]:
+        """``POST /api/characters``: check and keep a model; its bones and mapping."""
+        name = self.characters.upload(filename, data, self.project / "cache")
+        return self.character_info(name)
+
+    def save_bone_map(self, name: str, entries: Any) -> dict[str, Any]:
+        """``PUT /api/characters/{name}/bone_map``: correct the mapping, save it, apply it."""
+        loaded = self.characters.load(name)
+        self.characters.save_map(name, loaded.gltf_rig, entries)
+        if name == self.model_name:
+            return self.use_character(name)
+        return self.character_info(name)
+
+    def list_characters(self) -> dict[str, Any]:
+        """``GET /api/characters``: the built-in mannequin and the uploaded ones."""
+        from puppetcap.retarget.mannequin import MANNEQUIN
+
+        return {"characters": [MANNEQUIN, *self.characters.names()], "in_use": self.model_name}
+
+    def save_camera_calibration(self) -> dict[str, Any]:
+        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one."""
+        from puppetcap.capture.camera import save_camera
+
+        answer, result = self.camera_calibration.solve()
+        if result is not None:
+            path = self.project / PROJECT_CALIBRATION
+            save_camera(result.camera, path)
+            with self._rig_lock:
+                self._camera = result.camera
+                self.calib = path
+                for session in list(self._sessions):
+                    session.reset_camera()
+            self.setup.set_step("camera", "done")
+            answer["saved"] = str(path)
+        return answer
+
+    def use_rig(self, rig: Rig, step: str) -> None:
+        """Save ``rig`` as the project's rig (``PROJECT/rig.yaml``) and use it from now on.
+
+        Live connections opened from now on track with it; the page reconnects.
+        """
+        from puppetcap.rig.model import save_rig
+
+        path = self.project / PROJECT_RIG
+        save_rig(rig, path)
+        with self._rig_lock:
+            old = self.rig
+            self.rig = rig
+            try:
+                retargeter = self._make_retargeter()
+            except PuppetcapError:
+                self.rig = old
+                raise
+            self.retargeter = retargeter
+            self.rig_path = path
+            self.takes = TakeStore(self.project, rig.name)
+        self.setup.choose("rig", PROJECT_RIG)
+        self.setup.set_step(step, "done")
+
+    def rig_choices(self) -> dict[str, Any]:
+        """``GET /api/rigs``: the built-in rigs, the one in use and its largest marker."""
+        from puppetcap.rig.model import builtin_rig_names
+        from puppetcap.studio.sheets import MAX_SIZE_MM, MIN_SIZE_MM
+
+        return {
+            "rigs": list(builtin_rig_names()),
+            "in_use": self.rig.name,
+            "rig_file": str(self.rig_path) if self.rig_path is not None else None,
+            "marker_size_mm": round(max(s.marker_size for s in self.rig.segments) * 1000.0, 2),
+            "size_range_mm": [MIN_SIZE_MM, MAX_SIZE_MM],
+        }
+
+    def sheet_rig(self, query: Any) -> Rig:
+        """Return the rig a marker-sheet request names, at its marker size.
+
+        ``rig``: a built-in name, or the one in use; ``size_mm``: the largest marker,
+        millimetres (default: as the rig has it).
+
+        Raises
+        ------
+        StudioError
+            An unknown rig or a size out of range.
+        """
+        from puppetcap.rig.model import builtin_rig_names, load_rig
+        from puppetcap.studio.sheets import rig_at_size
+
+        name = query.get("rig") or self.rig.name
+        if name == self.rig.name:
+            rig = self.rig
+        elif name in builtin_rig_names():
+            rig = load_rig(name)
+        else:
+            raise StudioError(
+                f"rig: expected one of {', '.join(builtin_rig_names())}, got {name!r}",
+                token="rig",
+            )
+        raw = query.get("size_mm")
+        size: float | None = None
+        if raw not in (None, ""):
+            try:
+                size = float(raw)
+            except ValueError:
+                raise StudioError(f"size_mm: expected millimetres, got {raw!r}") from None
+            if not np.isfinite(size):
+                raise StudioError(f"size_mm: expected millimetres, got {raw!r}")
+        return rig_at_size(rig, size)
+
+    def choose_sheet_rig(self, rig: Rig) -> None:
+        """Apply the marker step's choice: use ``rig`` (saved in the project if it changed)."""
+        from puppetcap.rig.model import rig_to_dict
+
+        if rig is not self.rig and rig_to_dict(rig) != rig_to_dict(self.rig):
+            self.use_rig(rig, "markers")
+        else:
+            self.setup.set_step("markers", "done")
 
     def camera_for(self, width: int, height: int) -> Any:
         """Return the camera model for a frame size (the calibration rescaled, or a default)."""
@@ -379,6 +634,13 @@ class Studio:
         hosts = {self.config.host, "localhost", "127.0.0.1", "[::1]"}
         return {f"http://{h}:{self.port}" for h in hosts}
 
+    def guide_path(self, name: str) -> Path | None:
+        """Return a guide of the docs folder the set-up links to (``puppet.md``), if installed."""
+        if name not in GUIDES:
+            return None
+        path = Path(__file__).resolve().parents[3] / "docs" / name
+        return path if path.is_file() else None
+
     def static_dir(self) -> Path | None:
         """Return the built front end (``studio/static``), or None if it was not built."""
         folder = Path(__file__).resolve().parent / "static"
@@ -416,9 +678,22 @@ class Studio:
             "db": db,
             "db_message": self.database_ready(),
             "model": {"name": self.model_name, "bones": list(self._gltf_rig.skeleton.names)},
+            "rig_file": str(self.rig_path) if self.rig_path is not None else None,
+            "setup": self.setup.to_json(),
             "project": str(self.project),
             "camera_calibrated": self._camera is not None,
             "calibration": str(self.calib) if self.calib is not None else None,
+            "camera": (
+                None
+                if self._camera is None
+                else {
+                    "width": self._camera.width,
+                    "height": self._camera.height,
+                    "focal_length": [round(float(f), 3) for f in self._camera.focal_length],
+                    "principal_point": [round(float(c), 3) for c in self._camera.principal_point],
+                    "reprojection_error": self._camera.reprojection_error,
+                }
+            ),
             "top_k": self.top_k,
             "warm": self.warm,
         }
@@ -437,7 +712,9 @@ class Studio:
 
     def new_session(self) -> LiveSession:
         """Make the state of a new live connection."""
-        return LiveSession(self.rig, self.retargeter, self.camera_for)
+        session = LiveSession(self.rig, self.retargeter, self.camera_for)
+        self._sessions.add(session)
+        return session
 
     def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
         """One frame: the pose message, and a saved take when recording hit its limit."""
@@ -470,11 +747,111 @@ class Studio:
             return {"type": "recording", "recording": True}
         if kind == "record_stop":
             return self._save(session.stop_recording(), name)
+        if kind == "puppet_start":
+            session.start_puppet()
+            return {"type": "puppet_recording", "message": "Recording: hold the rest pose still"}
+        if kind == "puppet_stop":
+            rest = message.get("rest_seconds", 1.0)
+            if (
+                isinstance(rest, bool)
+                or not isinstance(rest, (int, float))
+                or not 0.1 <= rest <= 30
+            ):
+                raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
+            return self.calibrate_puppet(session, float(rest))
         raise StudioError(
             f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
-            "keyframes_clear, keyframes_done, record_start or record_stop)",
+            "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
+            "puppet_stop)",
             token="type",
         )
+
+    def calibrate_puppet(self, session: LiveSession, rest_seconds: float) -> dict[str, Any]:
+        """Solve the puppet calibration recorded by ``session`` (``rig calibrate``'s solver).
+
+        The first ``rest_seconds`` from the first frame showing the root marker are the
+        rest pose, the rest the moves (marker poses before smoothing).
+        A solved rig is saved as ``PROJECT/rig.yaml`` and used from then on. The answer
+        (``puppet_calibrated``) lists each segment's length before and after and the fitted
+        skeleton projected into the last frame (pixels), to draw over the video.
+        """
+        from puppetcap.rig.calibrate import calibrate_rig
+        from puppetcap.rig.kinematics import invert_transform
+
+        frames = session.stop_puppet()
+        # the recording starts where the puppet (its root marker) is first seen
+        while frames and not np.all(np.isfinite(frames[0][1][0])):
+            frames.pop(0)
+        answer: dict[str, Any] = {"type": "puppet_calibrated", "ok": False}
+        if len(frames) < 2:
+            answer["message"] = "nothing recorded: no frames with markers; press Start again"
+            return answer
+        times = np.array([t for t, _ in frames])
+        camera_from_marker = np.stack([m for _, m in frames])
+        n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
+        rig = self.rig
+        try:
+            report = calibrate_rig(rig, camera_from_marker, n_rest)
+        except PuppetcapError as exc:
+            answer["message"] = f"the puppet calibration failed: {exc}"
+            return answer
+        if report.n_moved_frames == 0:
+            answer["message"] = (
+                f"only the rest pose was recorded ({report.n_rest_frames} frames): move each "
+                "limb after the first second, then press Finish"
+            )
+            return answer
+        self.use_rig(report.rig, "puppet")
+        session.reset_camera()
+        segments = [
+            {
+                "name": new.name,
+                "length_mm_before": round(old.length * 1e3, 2),
+                "length_mm_after": round(new.length * 1e3, 2),
+            }
+            for old, new in zip(rig.segments, report.rig.segments, strict=True)
+        ]
+        answer.update(
+            ok=True,
+            message=(
+                f"calibrated from {report.n_rest_frames} rest and {report.n_moved_frames} "
+                "moved frames; the fitted skeleton is drawn over the video"
+            ),
+            rest_frames=report.n_rest_frames,
+            moved_frames=report.n_moved_frames,
+            segments=segments,
+            saved=str(self.rig_path),
+            overlay=None,
+        )
+        camera = session.camera
+        last = camera_from_marker[-1]
+        if camera is not None:
+            import cv2
+
+            points: list[np.ndarray] = []
+            parents: list[int] = []
+            for s, seg in enumerate(report.rig.segments):
+                if not np.all(np.isfinite(last[s])):
+                    continue
+                camera_from_segment = last[s] @ invert_transform(seg.segment_from_marker)
+                start = camera_from_segment[:3, 3]
+                end = camera_from_segment[:3, :3] @ seg.end + start
+                parents += [-1, len(points)]
+                points += [start, end]
+            if points:
+                pixels, _ = cv2.projectPoints(
+                    np.asarray(points, np.float64),
+                    np.zeros(3),
+                    np.zeros(3),
+                    camera.camera_matrix,
+                    camera.distortion,
+                )
+                answer["overlay"] = {
+                    "points": np.round(pixels.reshape(-1, 2), 1).tolist(),
+                    "parents": parents,
+                    "size": [camera.width, camera.height],
+                }
+        return answer
 
     def _save(self, finished: Any, name: str | None) -> dict[str, Any]:
         if finished is None:
@@ -612,7 +989,9 @@ class Studio:
 
             source = warp_to_track(source, self.takes.path(ref.take_id)).motion
         source = resample(source, ANIMATION_FPS)
-        result = retarget(source, self._gltf_rig.skeleton, plant=True)
+        result = retarget(
+            source, self._gltf_rig.skeleton, target_overrides=self._overrides, plant=True
+        )
         return ref, result, follow
 
     def animation(self, result_id: str, follow_timing: bool) -> dict[str, Any]:
@@ -667,7 +1046,8 @@ class Studio:
         from puppetcap.render.preview import character_subject, write_preview
 
         ref, _ = self._result(result_id)
-        path = self.project / "cache" / "thumbnails" / f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
+        name = f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
+        path = self.project / "cache" / "thumbnails" / self.model_name / name
         if not path.is_file():
             motion = self._motion_for_export(result_id, False)
             span = motion.n_frames * motion.frame_time

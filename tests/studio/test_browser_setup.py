@@ -1,0 +1,303 @@
+"""The studio's set-up in a real browser (issue 19): first-run dialog, marker sheet, camera
+calibration, your own character, bad models.
+
+Debian's headless Chromium (Playwright) opens a real ``puppetcap studio`` on a new project,
+so the set-up dialog opens by itself at its first step. Its fake camera plays:
+
+- the virtual studio's ChArUco board (``sim.charuco``) held in 14 poses and moved between
+  them, filmed by a camera of known intrinsics (:func:`studio_browser.charuco_camera`): the
+  page downloads the marker sheet (true-scale PDF), captures views of the board with the
+  coverage and each view's error shown, drops one, solves, and the solved focal length and
+  principal point are within 2 % and 2 px of the truth; the live pose is then metric;
+- the CMU 11_01 kick: a shared character (Xbot) is uploaded, mapped automatically, one
+  bone corrected by picking it, used; a 4 s take finds a kick that plays on it; a broken
+  model of each kind gets its message in the page and the server keeps serving.
+
+Screenshots of every step are kept in ``out/test-studio-browser/`` (git-ignored).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from playwright.sync_api import Playwright, sync_playwright
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import studio_browser as sb  # noqa: E402  (the shared driver in scripts/)
+from broken_models import broken_models  # noqa: E402
+
+SHOTS = ROOT / "out" / "test-studio-browser"
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("studio-setup")
+
+
+@pytest.fixture
+def server(cmu_db: Path, tmp_path: Path) -> Iterator[sb.StudioServer]:
+    """A studio on a new project of its own (each test starts with a first run)."""
+    with sb.StudioServer(cmu_db, tmp_path / "project", tmp_path / "server.log") as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def playwright() -> Iterator[Playwright]:
+    with sync_playwright() as pw:
+        yield pw
+
+
+def api(server: sb.StudioServer, path: str) -> Any:
+    with urllib.request.urlopen(server.url.rstrip("/") + path, timeout=60) as response:
+        return json.loads(response.read())
+
+
+def view_png(studio: sb.StudioPage) -> bytes:
+    """The 3D view's pixels (a page screenshot clipped to it: no wait for a still layout)."""
+    box = studio.testid("view3d").bounding_box()
+    assert box is not None
+    png: bytes = studio.page.screenshot(clip=box)
+    return png
+
+
+def step_state(studio: sb.StudioPage, step: str) -> str:
+    return str(studio.testid(f"setup-step-{step}").get_attribute("data-state"))
+
+
+def test_first_run_marker_sheet_and_camera_calibration(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path
+) -> None:
+    video = sb.charuco_video(workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        # a new project: the set-up opens by itself, every step to do, at the marker sheet
+        assert studio.testid("setup").is_visible()
+        assert [step_state(studio, s) for s in ("markers", "camera", "puppet", "character")] == [
+            "todo"
+        ] * 4
+        assert studio.page.locator(".setup-page[data-page=markers]").is_visible()
+        assert studio.testid("puppet-guide").get_attribute("href") == "/api/docs/puppet.md"
+
+        # 1. marker sheet: 40 mm, preview, the puppet's markers in 3D, the true-scale PDF
+        studio.testid("marker-size").fill("40")
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=download-markers]').href"
+            ".includes('size_mm=40')",
+            timeout=30_000,
+        )
+        studio.page.wait_for_function(
+            "() => { const i = document.querySelector('[data-testid=marker-preview]');"
+            " return i.complete && i.naturalWidth > 100; }",
+            timeout=60_000,
+        )
+        time.sleep(1.0)
+        studio.screenshot("setup-1-markers")
+        with studio.page.expect_download(timeout=120_000) as download:
+            studio.testid("download-markers").click()
+        pdf = workdir / "markers.pdf"
+        download.value.save_as(str(pdf))
+        data = pdf.read_bytes()
+        assert data.startswith(b"%PDF")
+        assert b"/MediaBox [ 0 0 595.27559" in data  # A4 (210 mm) at 72 pt per inch: 1:1
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=setup-step-markers]')"
+            ".dataset.state === 'done'",
+            timeout=30_000,
+        )
+        rig = api(server, "/api/rigs")
+        assert rig["marker_size_mm"] == 40.0  # the project's rig now has 40 mm markers
+
+        # 2. camera calibration: capture views of the moving board, drop one, solve
+        studio.testid("setup-step-camera").click()
+        studio.testid("calibrate-camera").click()
+        studio.page.wait_for_function(
+            "() => document.querySelector('#setup-video').videoWidth === 640", timeout=60_000
+        )
+        n_views = 16
+        for k in range(n_views):
+            started = time.monotonic()
+            studio.testid("capture-view").click()
+            studio.page.wait_for_function(
+                f"() => document.querySelectorAll('[data-testid=view-item]').length >= {k + 1}",
+                timeout=120_000,
+            )
+            # the board moves to its next pose every second: a new view each time
+            time.sleep(max(0.0, 1.0 - (time.monotonic() - started)))
+        state = studio.probe("s.setup.calibration()")
+        assert len(state["views"]) == n_views
+        assert all(v["n_corners"] >= 8 for v in state["views"])
+        assert all(v["error_px"] is not None and v["error_px"] < 1.0 for v in state["views"])
+        assert state["coverage"]["fraction"] > 0.5
+        studio.screenshot("setup-2-camera-views")
+        first = state["views"][0]["id"]
+        studio.page.locator(f"[data-testid=drop-view][data-view-id='{first}']").click()
+        studio.page.wait_for_function(
+            f"() => document.querySelectorAll('[data-testid=view-item]').length === {n_views - 1}",
+            timeout=60_000,
+        )
+        studio.testid("solve-camera").click()
+        studio.page.wait_for_function(
+            "() => window.__studio.setup.solve !== null", timeout=sb.STEP_TIMEOUT_S * 1000
+        )
+        solve = studio.probe("s.setup.solve")
+        assert solve["verdict"] in ("good", "usable"), solve
+        fx, fy = solve["camera"]["focal_length"]
+        cx, cy = solve["camera"]["principal_point"]
+        for f in (fx, fy):
+            assert abs(f - sb.CHARUCO_FOCAL_PX) / sb.CHARUCO_FOCAL_PX < 0.02, solve
+        assert abs(cx - sb.CHARUCO_CENTRE_PX[0]) < 2.0, solve
+        assert abs(cy - sb.CHARUCO_CENTRE_PX[1]) < 2.0, solve
+        assert studio.testid("camera-result").get_attribute("data-verdict") == solve["verdict"]
+        assert step_state(studio, "camera") == "done"
+        studio.screenshot("setup-2-camera-solved")
+        # used from then on: the status has it, the live pose is metric
+        status = api(server, "/api/status")
+        assert status["camera"]["focal_length"] == solve["camera"]["focal_length"]
+        assert Path(status["calibration"]).name == "camera.yaml"
+        studio.wait("s.lastPose() !== null && s.lastPose().metric === true", 120)
+        studio.close()
+    finally:
+        browser.close()
+
+
+def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path, data_dir: Path
+) -> None:
+    video = sb.kick_video(data_dir, workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        if not studio.testid("setup").is_visible():
+            studio.testid("setup-open").click()
+        studio.testid("setup-step-character").click()
+
+        # the broken models first: each one's message, and the server goes on
+        for name, (path, words) in broken_models(workdir / "broken", data_dir).items():
+            before = studio.probe("s.setup.uploads")
+            studio.testid("upload-model").set_input_files(str(path))
+            studio.wait(f"s.setup.uploads > {before}", 120)
+            message = studio.testid("model-message")
+            assert message.get_attribute("data-kind") == "error", name
+            text = message.inner_text()
+            assert name in text and words in text, (name, text)
+            if name == "two-roots.glb":
+                studio.screenshot("setup-4-character-bad-model")
+        assert server.alive()
+        assert api(server, "/api/characters")["characters"] == ["mannequin"]
+
+        # a shared character: uploaded, mapped automatically, one bone corrected, used
+        before = studio.probe("s.setup.uploads")
+        studio.testid("upload-model").set_input_files(str(data_dir / "models" / "Xbot.glb"))
+        studio.wait(f"s.setup.uploads > {before}", 120)
+        assert studio.testid("model-message").get_attribute("data-kind") == "ok"
+        studio.page.wait_for_function(
+            "() => document.querySelectorAll('[data-testid=bone-map-row]').length >= 20"
+            " && window.__studio.setup.character()?.name === 'Xbot'",
+            timeout=30_000,
+        )
+        time.sleep(0.5)  # the list is drawn again once the character list comes back
+        statuses = studio.page.evaluate(
+            "() => Object.fromEntries([...document.querySelectorAll('[data-testid=bone-map-row]')]"
+            ".map((r) => [r.dataset.joint, r.dataset.status]))"
+        )
+        assert statuses["left_upper_arm"] == "ok" and statuses["hips"] == "ok", statuses
+        assert "missing" not in statuses.values(), statuses
+        # correct the head: pick mixamorig:HeadTop_End from the list
+        head = studio.page.locator("[data-testid=bone-map-row][data-joint=head] select")
+        head.select_option("mixamorig:HeadTop_End")
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=bone-map-row][data-joint=head]')"
+            ".dataset.status === 'user'",
+            timeout=30_000,
+        )
+        saved = json.loads((server_project(server) / "characters/Xbot/bone_map.json").read_text())
+        assert saved == {"head": "mixamorig:HeadTop_End"}
+        head.select_option("")  # back to the automatic choice
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=bone-map-row][data-joint=head]')"
+            ".dataset.status === 'ok'",
+            timeout=30_000,
+        )
+        studio.screenshot("setup-4-character")
+        loads = studio.probe("s.modelLoads()")
+        studio.testid("use-character").click()
+        studio.wait(f"s.modelLoads() > {loads} && s.character() === 'Xbot'", 120)
+        assert api(server, "/api/status")["model"]["name"] == "Xbot"
+        studio.testid("setup-close").click()
+
+        # it follows the puppet and plays a found kick
+        studio.wait_live(min_markers=6)
+        pose = studio.probe("s.lastPose()")
+        assert any(name.startswith("mixamorig:") for name in pose["bones"])
+        studio.record_take(4.0)
+        results = studio.find()
+        classes = [r["class"] for r in results]
+        assert "kick" in classes, results
+        studio.pick(classes.index("kick"))
+        animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
+        assert all(name.startswith("mixamorig:") for name in animation["bones"])
+        time.sleep(1.0)
+        first = view_png(studio)
+        time.sleep(1.2)
+        second = view_png(studio)
+        assert sb.bright_fraction(second) > 0.01  # the character is drawn
+        assert sb.image_difference(first, second) > 0.3  # and it moves
+        studio.screenshot("setup-4-character-kick")
+        studio.close()
+    finally:
+        browser.close()
+
+
+def server_project(server: sb.StudioServer) -> Path:
+    return Path(api(server, "/api/status")["project"])
+
+
+def test_puppet_calibration_in_the_page(
+    server: sb.StudioServer, playwright: Playwright, workdir: Path
+) -> None:
+    """Start at the rest pose (after the video's empty gap), Finish after the moves: the
+    fitted skeleton is drawn over the video and the project's rig is saved."""
+    video = sb.puppet_calibration_video(workdir)
+    browser = sb.launch_chromium(playwright, video)
+    try:
+        studio = sb.StudioPage(browser, server.url, SHOTS, keep_setup=True)
+        studio.testid("setup-step-puppet").click()
+        studio.page.wait_for_function(
+            "() => document.querySelector('#puppet-video').videoWidth === 640", timeout=60_000
+        )
+        studio.wait_live(min_markers=8)
+        deadline = time.monotonic() + sb.STEP_TIMEOUT_S
+        while studio.probe("s.markerCount") != 0:  # the gap: the loop's start
+            assert time.monotonic() < deadline, "the video's empty gap never came"
+            time.sleep(0.05)
+        studio.wait("s.markerCount >= 8", 60)
+        studio.testid("calibrate-puppet").click()
+        moves = len(sb.PUPPET_LENGTH_SCALE) * sb.PUPPET_MOVE_S
+        time.sleep(sb.PUPPET_REST_S + moves - 0.5)  # until the moves end, before the next gap
+        studio.testid("finish-puppet").click()
+        studio.wait("s.setup.puppet !== null", sb.STEP_TIMEOUT_S)
+        answer = studio.probe("s.setup.puppet")
+        assert answer["ok"], answer
+        assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10
+        assert studio.testid("puppet-result").get_attribute("data-ok") == "true"
+        assert step_state(studio, "puppet") == "done"
+        rows = studio.testid("puppet-segment")
+        assert rows.count() == 10
+        time.sleep(0.5)
+        studio.screenshot("setup-3-puppet")
+        status = api(server, "/api/status")
+        assert Path(status["rig_file"]).name == "rig.yaml"
+        studio.close()
+    finally:
+        browser.close()
