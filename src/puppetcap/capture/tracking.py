@@ -40,6 +40,12 @@ squared, noise-scaled terms:
 
 (Two other terms were tried and made the choice worse: ``docs/measurements.md``.)
 
+A segment may carry several markers (a multi-face rig): the choice's tree then has one
+node per seen marker; a segment's first seen marker hangs from its parent segment's first
+seen marker as above, its other seen markers hang from that first one by a rigid edge
+(the two markers' estimates of the segment's origin at :data:`JOINT_GAP_SIGMA_M`, of its
+rotation at :data:`RIGID_SIGMA_RAD`).
+
 Continuous input may be smoothed with a One Euro filter per marker
 (:class:`puppetcap.capture.filters.PoseFilterBank`).
 
@@ -93,6 +99,8 @@ JOINT_GAP_SIGMA_M = 0.006
 TEMPORAL_SIGMA_RAD = 0.35
 #: Excess of a joint's angles over its limits (radians, 1 sigma).
 LIMIT_SIGMA_RAD = 0.15
+#: Disagreement of two markers of one segment on the segment's rotation (radians, 1 sigma).
+RIGID_SIGMA_RAD = 0.1
 
 #: While some of the rig's markers are not being tracked, search the whole frame at
 #: least this often (frames); in between, the crops also cover where the pose stage
@@ -203,12 +211,17 @@ class MarkerFrame:
         return {obs.detection.marker_id: obs.pose.camera_from_marker for obs in self.observations}
 
     def camera_from_segment(self, rig: Rig) -> FloatArray:
-        """Segment poses, shape (n_segments, 4, 4), NaN where the marker was not seen."""
+        """Segment poses, shape (n_segments, 4, 4), NaN where no marker was seen.
+
+        From each segment's first observed marker (the pose stage fuses all of them).
+        """
         out = np.full((rig.n_segments, 4, 4), np.nan)
         for obs in self.observations:
-            seg = rig.segments[obs.segment]
+            marker = rig.marker(obs.detection.marker_id)
+            if marker is None or np.isfinite(out[obs.segment, 0, 0]):
+                continue
             out[obs.segment] = obs.pose.camera_from_marker @ invert_transform(
-                seg.segment_from_marker
+                marker.segment_from_marker
             )
         return out
 
@@ -390,21 +403,26 @@ class MarkerTracker:
         self._previous_centre: dict[int, FloatArray] = {}
         self._previous_rotation: dict[int, FloatArray] = {}
         self._velocity: dict[int, FloatArray] = {}
-        self._filters = PoseFilterBank(rig.n_segments)
+        # one slot per marker, segment by segment (a segment's primary first)
+        order = sorted(range(rig.n_markers), key=lambda k: (int(rig.marker_segments[k]), k))
+        markers = [rig.markers[k] for k in order]
+        self._filters = PoseFilterBank(rig.n_markers)
         self._since_full = 0
         self._index = 0
-        self._wanted = set(rig.marker_ids)
+        self._wanted = set(rig.all_marker_ids)
         self._mosaic_parameters = tracking_parameters()
         self._mosaic_parameters.adaptiveThreshWinSizeMin = MOSAIC_THRESHOLD_WINDOW_PX
         self._mosaic_parameters.adaptiveThreshWinSizeMax = MOSAIC_THRESHOLD_WINDOW_PX
         self._mosaic = cv2.aruco.ArucoDetector(
             get_dictionary(rig.marker_dictionary), self._mosaic_parameters
         )
-        self._segment_of = {seg.marker_id: s for s, seg in enumerate(rig.segments)}
+        self._slot_of = {m.marker_id: k for k, (_, m) in enumerate(markers)}
+        self._slot_segment = np.array([s for s, _ in markers], dtype=np.intp)
+        self._slot_markers = [m for _, m in markers]
         self._parents = rig.parents
-        self._sizes = np.array([seg.marker_size for seg in rig.segments])
+        self._sizes = np.array([m.size for _, m in markers])
         self._marker_from_segment = np.stack(
-            [invert_transform(seg.segment_from_marker) for seg in rig.segments]
+            [invert_transform(m.segment_from_marker) for _, m in markers]
         )
         self._joint_position = np.stack([np.asarray(seg.position, float) for seg in rig.segments])
         self._limits = joint_limit_bounds(rig)
@@ -521,7 +539,7 @@ class MarkerTracker:
         out: dict[int, FloatArray] = {}
         if expected is None or len(self._previous) == len(self._wanted):
             return out
-        for s, seg in enumerate(self.rig.segments):
+        for s, seg in zip(self._slot_segment.tolist(), self._slot_markers, strict=True):
             if seg.marker_id in self._previous or not np.all(np.isfinite(expected[s])):
                 continue
             camera_from_marker = expected[s] @ seg.segment_from_marker
@@ -530,7 +548,7 @@ class MarkerTracker:
             if depth < 0.02 or camera_from_marker[:3, 2] @ toward < 0.2 * np.linalg.norm(toward):
                 continue
             pixels, _ = cv2.projectPoints(
-                marker_object_points(seg.marker_size),
+                marker_object_points(seg.size),
                 cv2.Rodrigues(camera_from_marker[:3, :3])[0],
                 camera_from_marker[:3, 3],
                 self.camera.camera_matrix,
@@ -581,46 +599,58 @@ class MarkerTracker:
         return ids[order], corners[order], full
 
     def _choose(
-        self, segments: NDArray[np.intp], poses: FloatArray, errors: FloatArray
+        self, slots: NDArray[np.intp], poses: FloatArray, errors: FloatArray
     ) -> NDArray[np.intp]:
         """Index (0 or 1) of the chosen IPPE hypothesis of each seen marker.
 
-        ``segments`` (m,) ascending; ``poses`` (m, 2, 4, 4) ``camera_from_marker``;
-        ``errors`` (m, 2) RMS reprojection errors, pixels. See the module docstring.
+        ``slots`` (m,) ascending (segment by segment); ``poses`` (m, 2, 4, 4)
+        ``camera_from_marker``; ``errors`` (m, 2) RMS reprojection errors, pixels. See the
+        module docstring.
         """
-        m = len(segments)
-        camera_from_segment = poses @ self._marker_from_segment[segments][:, None]
+        m = len(slots)
+        if m == 0:
+            return np.zeros(0, dtype=np.intp)
+        segments = self._slot_segment[slots]
+        camera_from_segment = poses @ self._marker_from_segment[slots][:, None]
         unary = 8.0 * (errors / CORNER_SIGMA_PX) ** 2
-        for k, segment in enumerate(segments.tolist()):
-            previous = self._previous_rotation.get(segment)
+        for k, slot in enumerate(slots.tolist()):
+            previous = self._previous_rotation.get(slot)
             if previous is not None:
                 cos = 0.5 * (np.einsum("ij,hij->h", previous, poses[k, :, :3, :3]) - 1.0)
                 unary[k] += (np.arccos(np.clip(cos, -1.0, 1.0)) / TEMPORAL_SIGMA_RAD) ** 2
-        index_of = {int(s): k for k, s in enumerate(segments)}
-        parent_node = np.array([index_of.get(int(self._parents[s]), -1) for s in segments])
-        children = np.flatnonzero(parent_node >= 0)
+        first_of: dict[int, int] = {}
+        for k, s in enumerate(segments.tolist()):
+            first_of.setdefault(s, k)
+        rigid = np.array([first_of[s] != k for k, s in enumerate(segments.tolist())])
+        parent_node = np.array(
+            [
+                first_of[s] if rigid[k] else first_of.get(int(self._parents[s]), -1)
+                for k, s in enumerate(segments.tolist())
+            ]
+        )
         pair_cost: dict[tuple[int, int], FloatArray] = {}
-        if len(children):
-            parent_pose = camera_from_segment[parent_node[children]]
+        joints = np.flatnonzero((parent_node >= 0) & ~rigid)
+        if len(joints):
+            parent_pose = camera_from_segment[parent_node[joints]]
             joint = (
                 np.einsum(
                     "ehij,ej->ehi",
                     parent_pose[..., :3, :3],
-                    self._joint_position[segments[children]],
+                    self._joint_position[segments[joints]],
                 )
                 + parent_pose[..., :3, 3]
             )
             gap = np.linalg.norm(
-                joint[:, :, None, :] - camera_from_segment[children][:, None, :, :3, 3], axis=-1
+                joint[:, :, None, :] - camera_from_segment[joints][:, None, :, :3, 3], axis=-1
             )
             cost = (gap / JOINT_GAP_SIGMA_M) ** 2
-            limited = segments[children][self._limited[segments[children]]]
+            limited = segments[joints][self._limited[segments[joints]]]
             if len(limited):
-                rows = np.flatnonzero(self._limited[segments[children]])
+                rows = np.flatnonzero(self._limited[segments[joints]])
                 relative = np.einsum(
                     "ehji,ekjl->ehkil",
                     parent_pose[rows][..., :3, :3],
-                    camera_from_segment[children[rows]][..., :3, :3],
+                    camera_from_segment[joints[rows]][..., :3, :3],
                 )
                 axes, is_hinge, bounds = self._limits
                 excess = joint_limit_excess(
@@ -630,10 +660,17 @@ class MarkerTracker:
                     bounds[limited][:, None, None],
                 )
                 cost[rows] += (excess / LIMIT_SIGMA_RAD) ** 2
-            for e, child in enumerate(children):
+            for e, child in enumerate(joints):
                 pair_cost[(int(parent_node[child]), int(child))] = cost[e]
-        if m == 0:
-            return np.zeros(0, dtype=np.intp)
+        for child in np.flatnonzero(rigid):
+            first = camera_from_segment[parent_node[child]]
+            own = camera_from_segment[child]
+            gap = np.linalg.norm(first[:, None, :3, 3] - own[None, :, :3, 3], axis=-1)
+            cos = 0.5 * (np.einsum("hji,kji->hk", first[:, :3, :3], own[:, :3, :3]) - 1.0)
+            turn = np.arccos(np.clip(cos, -1.0, 1.0))
+            pair_cost[(int(parent_node[child]), int(child))] = (gap / JOINT_GAP_SIGMA_M) ** 2 + (
+                turn / RIGID_SIGMA_RAD
+            ) ** 2
         return choose_hypotheses(parent_node, unary, pair_cost)
 
     def process(self, image: NDArray[Any]) -> MarkerFrame:
@@ -641,28 +678,31 @@ class MarkerTracker:
         clock = time.perf_counter()
         gray = as_gray(image)
         ids, corners, full = self._detect(gray)
-        segments = np.array([self._segment_of[int(i)] for i in ids], dtype=np.intp)
+        slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
+        order = np.argsort(slots, kind="stable")
+        ids, corners, slots = ids[order], corners[order], slots[order]
+        segments = self._slot_segment[slots]
         now = time.perf_counter()
         self.stage_seconds["detect"] += now - clock
         clock = now
-        poses, errors = marker_pose_candidates_batch(corners, self.camera, self._sizes[segments])
+        poses, errors = marker_pose_candidates_batch(corners, self.camera, self._sizes[slots])
         rows = np.arange(len(ids))
         ambiguous = ~(
             (errors[:, 1] > DECISIVE_ERROR_PX)
             & (errors[:, 1] > DECISIVE_RATIO * np.maximum(errors[:, 0], 1e-9))
         )
-        choice = self._choose(segments, poses, errors)
+        choice = self._choose(slots, poses, errors)
         chosen, chosen_error = poses[rows, choice], errors[rows, choice]
-        self._previous_rotation = dict(zip(segments.tolist(), chosen[:, :3, :3], strict=True))
+        self._previous_rotation = dict(zip(slots.tolist(), chosen[:, :3, :3], strict=True))
         now = time.perf_counter()
         self.stage_seconds["ippe"] += now - clock
         clock = now
-        lost = [self._segment_of[i] for i in self._previous.keys() - set(ids.tolist())]
+        lost = [self._slot_of[i] for i in self._previous.keys() - set(ids.tolist())]
         if lost:
             self._filters.reset(np.array(lost, dtype=np.intp))
         reported = chosen
         if self.smooth and len(ids):
-            reported = self._filters(segments, chosen, 1.0 / self.fps)
+            reported = self._filters(slots, chosen, 1.0 / self.fps)
         centres = corners.mean(axis=1)
         self._velocity = {
             i: centre - self._previous_centre[i]

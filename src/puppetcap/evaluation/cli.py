@@ -89,6 +89,13 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         "--frames", type=int_option(1, 10000), default=60, help="frames per clip (default 60)"
     )
     evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
+    evaluate.add_argument(
+        "--cameras",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="film with one camera or two (the second 60 deg round the puppet, 20 deg up)",
+    )
     evaluate.add_argument("--seed", type=seed_option, default=0)
     evaluate.add_argument(
         "--webcam",
@@ -302,12 +309,14 @@ def _eval_tracking(args: argparse.Namespace) -> int:
             max_frames=args.frames,
             progress=lambda: progress.advance(task),
             webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
+            cameras=args.cameras,
         )
     if args.json:
         sys.stdout.write(json.dumps({"rows": [r.as_dict() for r in rows]}) + "\n")
         return 0
     table = Table(
-        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name}"
+        title=f"tracking on virtual-studio renders ({len(clips)} clips, rig {rig.name}, "
+        f"{args.cameras} camera{'s' if args.cameras > 1 else ''}"
         + (", virtual webcam)" if args.webcam else ")"),
         caption="angle errors in degrees; known = joints with angles; obs = joints whose "
         "two markers were both seen; corner = detected corners' distance from the true "

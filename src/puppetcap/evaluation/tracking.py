@@ -18,12 +18,19 @@ error (:meth:`~puppetcap.sim.webcam.Webcam.calibrated_camera`).
   percentile over frames and joints; ``coverage`` is the fraction of those joints known;
   ``observed_*`` restrict the error to joints whose two markers were both seen (the
   others are the pose stage's occlusion recovery).
+
+A multi-face rig (several markers per segment) is rendered with every marker; hidden
+markers are hidden *segments* (all of a segment's markers covered). With ``cameras=2`` the
+studio films with a second camera too (:data:`SECOND_CAMERA_DEG` from the first, about the
+puppet) and the pipeline fuses both cameras' markers in the first camera's frame, with
+the true relative pose (what a stereo calibration gives); the detection and corner counts
+pool both cameras.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -40,6 +47,11 @@ from puppetcap.sim.webcam import Webcam, WebcamSettings
 
 #: A detection farther than this (mean corner distance, pixels) from the truth is false.
 FALSE_DETECTION_PX = 5.0
+
+#: Azimuth (degrees) of the second camera from the first, about the puppet.
+SECOND_CAMERA_DEG = 60.0
+#: Elevation (degrees) of the second camera (looking down on the puppet a little).
+SECOND_CAMERA_ELEVATION_DEG = 20.0
 
 #: Shared clips used by default: walk, soccer kick, football throw.
 DEFAULT_CLIPS = ("cmu/bvh/10_04.bvh", "cmu/bvh/10_01.bvh", "cmu/bvh/79_91.bvh")
@@ -107,44 +119,63 @@ def evaluate_clip(
     tally: _Tally,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    cameras: int = 1,
 ) -> None:
     """Render and track one clip, adding its counts to ``tally`` (through ``webcam``)."""
     motion = load_motion(motion_path)
     motion = motion.slice_frames(1, 1 + round(max_frames * motion.fps / settings.fps) + 1)
+    if cameras == 2:
+        settings = replace(
+            settings,
+            second_camera_deg=SECOND_CAMERA_DEG,
+            second_camera_elevation_deg=SECOND_CAMERA_ELEVATION_DEG,
+        )
     studio = Studio(rig, motion, settings, random_hidden=hidden, max_frames=max_frames)
     camera = studio.camera
-    capture = None
+    captures: list[Webcam | None] = [None] * cameras
     if webcam is not None:
-        capture = Webcam(webcam)
-        camera = capture.calibrated_camera(studio.camera)
-    pipeline = PuppetPipeline(rig, camera, smooth=False, fps=settings.fps)
+        captures = [Webcam(replace(webcam, seed=webcam.seed + c)) for c in range(cameras)]
+        camera = captures[0].calibrated_camera(studio.camera)  # type: ignore[union-attr]
+    more = tuple(
+        (camera, studio.camera_from_world @ np.linalg.inv(camera_from_world))
+        for camera_from_world in studio.cameras_from_world[1:cameras]
+    )
+    pipeline = PuppetPipeline(rig, camera, smooth=False, fps=settings.fps, more_cameras=more)
     cam = studio.camera
     estimated = []
-    for frame, _ in studio.frames(webcam=capture):
-        estimated.append(pipeline.process(frame))
+    for images, _ in studio.multi_frames(webcams=captures):
+        estimated.append(pipeline.process(*images))
         if progress is not None:
             progress()
-    truth = studio.ground_truth
-    if truth is None:
+    if not studio.ground_truths:
         return
+    truth = studio.ground_truths[0]
+    row_of = {marker_id: m for m, marker_id in enumerate(rig.all_marker_ids)}
     parents = rig.parents
     for k, result in enumerate(estimated):
         tally.frames += 1
-        visible = truth.visible[k]
-        tally.visible += int(visible.sum())
-        for obs in result.markers.observations:
-            s = obs.segment
-            pose = truth.camera_from_marker[k, s]
-            obj = marker_object_points(rig.segments[s].marker_size)
-            true_px, _ = cv2.projectPoints(
-                obj, cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3], cam.camera_matrix, cam.distortion
-            )
-            distance = np.linalg.norm(true_px.reshape(4, 2) - obs.detection.corners, axis=1).mean()
-            if truth.hidden[k, s] or distance > FALSE_DETECTION_PX:
-                tally.false += 1
-            elif visible[s]:
-                tally.detected += 1
-                tally.corner_errors.append(float(distance))
+        views = result.views or (result.markers,)
+        for view, view_truth in zip(views, studio.ground_truths, strict=False):
+            visible = view_truth.visible[k]
+            tally.visible += int(visible.sum())
+            for obs in view.observations:
+                m = row_of[obs.detection.marker_id]
+                pose = view_truth.camera_from_marker[k, m]
+                obj = marker_object_points(rig.markers[m][1].size)
+                true_px, _ = cv2.projectPoints(
+                    obj,
+                    cv2.Rodrigues(pose[:3, :3])[0],
+                    pose[:3, 3],
+                    cam.camera_matrix,
+                    cam.distortion,
+                )
+                corners = obs.detection.corners
+                distance = np.linalg.norm(true_px.reshape(4, 2) - corners, axis=1).mean()
+                if view_truth.hidden[k, obs.segment] or distance > FALSE_DETECTION_PX:
+                    tally.false += 1
+                elif visible[m]:
+                    tally.detected += 1
+                    tally.corner_errors.append(float(distance))
         est = result.pose.angles
         child = np.flatnonzero(parents >= 0)
         tally.joints += len(child)
@@ -168,6 +199,7 @@ def evaluate_tracking(
     max_frames: int = 60,
     progress: Callable[[], None] | None = None,
     webcam: WebcamSettings | None = None,
+    cameras: int = 1,
 ) -> list[TrackingScore]:
     """Scores per number of hidden markers, pooled over ``motion_paths``.
 
@@ -185,6 +217,8 @@ def evaluate_tracking(
         Called once per tracked frame.
     webcam : WebcamSettings, optional
         Film through this virtual webcam (a new one per clip, seeded by the settings).
+    cameras : {1, 2}
+        Film with one camera or two (see the module docstring).
 
     Returns
     -------
@@ -195,7 +229,9 @@ def evaluate_tracking(
     for hidden in hidden_counts:
         tally = _Tally()
         for path in motion_paths:
-            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam)
+            evaluate_clip(
+                rig, path, hidden, settings, max_frames, tally, progress, webcam, cameras
+            )
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
         seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
         corners = np.asarray(tally.corner_errors) if tally.corner_errors else np.full(1, np.nan)

@@ -9,6 +9,16 @@ frame for keyframes. :func:`track_file_frame` and :func:`write_track_file` write
 as the track file of :mod:`puppetcap.pose.trackfile`. ``puppetcap track``, the evaluations
 and the virtual studio's queries all go through here.
 
+Every seen marker goes to the pose stage with a weight
+(:func:`~puppetcap.pose.fusion.marker_weight`: its size in pixels, viewing angle and
+reprojection error), so a segment seen through several markers (a multi-face rig) gets
+them fused. With more cameras (``more_cameras``: each with its pose
+``camera0_from_camera``, from a stereo calibration) each camera has its own marker tracker;
+frames taken at the same time (paired by timestamp by the caller, e.g.
+:func:`pair_by_timestamp`) are tracked apart, every camera's markers are turned into the
+first camera's frame and fused per segment there: the pose (and the root's angles) is in
+camera 0's frame.
+
 Conventions: camera frame (OpenCV), metres, radians in arrays; ``t`` in seconds.
 """
 
@@ -24,8 +34,11 @@ from numpy.typing import NDArray
 
 from puppetcap.capture.camera import CameraModel, camera_to_dict
 from puppetcap.capture.tracking import MarkerFrame, MarkerTracker
+from puppetcap.pipeline.errors import PipelineError
 from puppetcap.pose import PoseFrame, PoseTracker, solve_pose
+from puppetcap.pose.fusion import MarkerSet, marker_weight
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
+from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
 FloatArray = NDArray[np.float64]
@@ -38,14 +51,18 @@ class PuppetFrame:
     Attributes
     ----------
     markers : MarkerFrame
-        The capture stage's result: the rig's markers seen, with their poses.
+        The capture stage's result (the first camera): the rig's markers seen, with their
+        poses.
     pose : PoseFrame
         The pose stage's result: segment poses, joint angles (radians, NaN where unknown)
         and joint states.
+    views : tuple of MarkerFrame
+        Every camera's markers, the first camera's first (empty: one camera, ``markers``).
     """
 
     markers: MarkerFrame
     pose: PoseFrame
+    views: tuple[MarkerFrame, ...] = ()
 
     @property
     def index(self) -> int:
@@ -77,6 +94,9 @@ class PuppetPipeline:
         Search the whole frame at least this often (frames).
     corner_refinement : {"edges", "subpix"}
         As :class:`~puppetcap.capture.tracking.MarkerTracker`.
+    more_cameras : tuple of (CameraModel, ndarray of shape (4, 4))
+        Further cameras, each with ``camera0_from_camera`` (metres); :meth:`process` then
+        takes one image per camera.
 
     Attributes
     ----------
@@ -97,6 +117,7 @@ class PuppetPipeline:
         use_prior: bool = True,
         redetect_every: int = 15,
         corner_refinement: str = "edges",
+        more_cameras: tuple[tuple[CameraModel, FloatArray], ...] = (),
     ) -> None:
         self.rig = rig
         self.camera = camera
@@ -110,31 +131,126 @@ class PuppetPipeline:
             fps=fps,
             corner_refinement=corner_refinement,
         )
+        self._more = [
+            (
+                MarkerTracker(
+                    rig,
+                    extra,
+                    redetect_every=redetect_every,
+                    smooth=smooth,
+                    fps=fps,
+                    corner_refinement=corner_refinement,
+                ),
+                np.asarray(camera0_from_camera, dtype=np.float64),
+            )
+            for extra, camera0_from_camera in more_cameras
+        ]
         self._pose_tracker = PoseTracker(rig)
         self._pose_seconds = 0.0
 
     @property
+    def n_cameras(self) -> int:
+        """Number of cameras (images per :meth:`process` call)."""
+        return 1 + len(self._more)
+
+    @property
     def stage_seconds(self) -> dict[str, float]:
-        """Seconds per stage so far (``detect``, ``ippe``, ``filter``, ``pose``)."""
-        return {**self.markers.stage_seconds, "pose": self._pose_seconds}
+        """Seconds per stage so far (``detect``, ``ippe``, ``filter``: all cameras; ``pose``)."""
+        out = dict(self.markers.stage_seconds)
+        for tracker, _ in self._more:
+            for key, value in tracker.stage_seconds.items():
+                out[key] = out.get(key, 0.0) + value
+        return {**out, "pose": self._pose_seconds}
 
     def reset(self) -> None:
         """Forget all history (the next frame is searched in full, no prior)."""
         self.markers.reset()
+        for tracker, _ in self._more:
+            tracker.reset()
         self._pose_tracker.reset()
 
-    def process(self, image: NDArray[Any]) -> PuppetFrame:
-        """Run one camera frame (BGR or grey) through both stages."""
+    def process(self, image: NDArray[Any], *more_images: NDArray[Any]) -> PuppetFrame:
+        """Run one frame per camera (BGR or grey, taken at the same time) through both stages.
+
+        Raises
+        ------
+        PipelineError
+            If the number of images is not the number of cameras.
+        """
+        if len(more_images) != len(self._more):
+            raise PipelineError(
+                f"expected {self.n_cameras} images (one per camera), got {1 + len(more_images)}"
+            )
         markers = self.markers.process(image)
+        views = [markers] + [
+            tracker.process(extra)
+            for (tracker, _), extra in zip(self._more, more_images, strict=True)
+        ]
         clock = time.perf_counter()
-        camera_from_marker = markers.camera_from_marker()
+        sets = [marker_set(markers)]
+        for (_, camera0_from_camera), view in zip(self._more, views[1:], strict=True):
+            sets.append(marker_set(view).transformed(camera0_from_camera))
+        observed = sets[0] if len(sets) == 1 else MarkerSet.concatenate(sets)
         if self.use_prior:
-            pose = self._pose_tracker.update(camera_from_marker)
+            pose = self._pose_tracker.update(observed)
         else:
-            pose = solve_pose(self.rig, camera_from_marker)
+            pose = solve_pose(self.rig, observed)
         self.markers.expect_segments(pose.camera_from_segment)
+        for tracker, camera0_from_camera in self._more:
+            tracker.expect_segments(
+                invert_transform(camera0_from_camera) @ pose.camera_from_segment
+            )
         self._pose_seconds += time.perf_counter() - clock
-        return PuppetFrame(markers, pose)
+        return PuppetFrame(markers, pose, tuple(views) if self._more else ())
+
+
+def marker_set(frame: MarkerFrame) -> MarkerSet:
+    """Return the pose stage's weighted input of one camera's markers (in that camera's frame).
+
+    Weights by :func:`~puppetcap.pose.fusion.marker_weight` (side in pixels, viewing
+    angle, reprojection error).
+    """
+    obs = frame.observations
+    if not obs:
+        return MarkerSet(np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros(0))
+    ids = np.array([o.detection.marker_id for o in obs], dtype=np.int64)
+    poses = np.stack([o.pose.camera_from_marker for o in obs])
+    corners = np.stack([o.detection.corners for o in obs])
+    side = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).mean(axis=1)
+    errors = np.array([o.pose.reprojection_error for o in obs])
+    return MarkerSet(ids, poses, marker_weight(poses, side, errors))
+
+
+def pair_by_timestamp(
+    times_a: FloatArray, times_b: FloatArray, tolerance: float
+) -> list[tuple[int, int]]:
+    """Pair frames of two cameras by timestamp: each frame of ``a`` with the nearest of ``b``.
+
+    Parameters
+    ----------
+    times_a, times_b : ndarray, shape (n,) and (m,), seconds, ascending
+    tolerance : float, seconds
+        Frames farther apart than this are not paired (``a``'s frame is dropped).
+
+    Returns
+    -------
+    list of (int, int)
+        Indices into ``a`` and ``b``, ``a``'s ascending; a ``b`` frame is used at most once.
+    """
+    a = np.asarray(times_a, dtype=np.float64)
+    b = np.asarray(times_b, dtype=np.float64)
+    pairs: list[tuple[int, int]] = []
+    if not len(a) or not len(b):
+        return pairs
+    right = np.clip(np.searchsorted(b, a), 0, len(b) - 1)
+    left = np.clip(right - 1, 0, len(b) - 1)
+    nearest = np.where(np.abs(b[left] - a) <= np.abs(b[right] - a), left, right)
+    used = -1
+    for i, j in enumerate(nearest.tolist()):
+        if abs(b[j] - a[i]) <= tolerance and j > used:
+            pairs.append((i, j))
+            used = j
+    return pairs
 
 
 def track_file_frame(frame: PuppetFrame, t: float) -> TrackFrame:

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike
 
+from puppetcap.pose.fusion import MarkerSet
 from puppetcap.pose.solver import (
     POSITION_SIGMA,
     ROTATION_SIGMA,
@@ -116,12 +117,12 @@ class PoseTracker:
             np.zeros(n, dtype=bool),
         )
 
-    def update(self, camera_from_marker: Mapping[int, ArrayLike]) -> PoseFrame:
+    def update(self, camera_from_marker: Mapping[int, ArrayLike] | MarkerSet) -> PoseFrame:
         """Solve the next frame; see :func:`puppetcap.pose.solve_pose`.
 
         Parameters
         ----------
-        camera_from_marker : dict of int to array_like, shape (4, 4), metres
+        camera_from_marker : dict of int to array_like, shape (4, 4), metres, or MarkerSet
 
         Returns
         -------

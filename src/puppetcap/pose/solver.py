@@ -3,7 +3,9 @@
 Conventions (see :mod:`puppetcap.rig.kinematics`): metres, radians, column vectors,
 ``a_from_b``. Observations and results are in the camera frame. A marker gives a full
 6-DOF pose, so a seen segment is ``camera_from_segment = camera_from_marker @
-inv(segment_from_marker)``.
+inv(segment_from_marker)``. A segment with several seen markers (a multi-face rig, or two
+cameras) gets their estimates fused, weighted by how well each is seen
+(:mod:`puppetcap.pose.fusion`); it is then seen as with one marker.
 
 Segments whose marker is not seen are grouped into connected **components** of the rig
 tree. Each component hangs from a seen parent (or contains the root) and is constrained
@@ -57,6 +59,7 @@ from numpy.typing import ArrayLike
 
 from puppetcap.pose import kernel
 from puppetcap.pose.errors import PoseError
+from puppetcap.pose.fusion import MarkerSet, fuse_segment_poses
 from puppetcap.pose.states import PoseFrame
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
@@ -83,7 +86,13 @@ class RigArrays:
         Hinges: row 0 is the angle range; 3-DOF joints: Euler YXZ ranges (``-inf, inf``
         when unlimited).
     segment_from_marker : ndarray, shape (n, 4, 4)
+        Primary markers.
     marker_from_segment : ndarray, shape (n, 4, 4)
+        Primary markers.
+    marker_row : dict of int to int
+        Row of each marker id in ``all_marker_from_segment`` (every marker of the rig).
+    all_marker_from_segment : ndarray, shape (n_markers, 4, 4)
+    marker_segment : ndarray, shape (n_markers,), int
     """
 
     parent: IntArray
@@ -93,6 +102,9 @@ class RigArrays:
     limits: FloatArray
     segment_from_marker: FloatArray
     marker_from_segment: FloatArray
+    marker_row: dict[int, int]
+    all_marker_from_segment: FloatArray
+    marker_segment: IntArray
 
     @property
     def kernel_rig(self) -> kernel.KernelRig:
@@ -116,6 +128,9 @@ def rig_arrays(rig: Rig) -> RigArrays:
         limits,
         sfm,
         invert_transform(sfm),
+        {marker_id: k for k, marker_id in enumerate(rig.all_marker_ids)},
+        invert_transform(rig.all_segment_from_marker),
+        rig.marker_segments,
     )
 
 
@@ -126,15 +141,16 @@ def _check_method(method: str) -> bool:
 
 
 def segment_poses_from_markers(
-    rig: Rig, camera_from_marker: Mapping[int, ArrayLike]
+    rig: Rig, camera_from_marker: Mapping[int, ArrayLike] | MarkerSet
 ) -> tuple[FloatArray, np.ndarray]:
-    """``camera_from_segment`` of the segments whose marker is seen.
+    """``camera_from_segment`` of the segments with a seen marker (several fused).
 
     Parameters
     ----------
     rig : Rig
-    camera_from_marker : dict of int to array_like, shape (4, 4), metres
-        Marker poses by marker id; ids not on the rig are ignored.
+    camera_from_marker : dict of int to array_like, shape (4, 4), metres, or MarkerSet
+        Marker poses by marker id, or a :class:`~puppetcap.pose.fusion.MarkerSet` (with
+        weights; ids may repeat, as from two cameras); ids not on the rig are ignored.
 
     Returns
     -------
@@ -143,32 +159,22 @@ def segment_poses_from_markers(
     seen : ndarray, shape (n_segments,), bool
     """
     arrays = rig_arrays(rig)
-    out = np.full((rig.n_segments, 4, 4), np.nan)
-    seen = np.zeros(rig.n_segments, dtype=bool)
-    segments: list[int] = []
-    poses: list[ArrayLike] = []
-    for marker_id, pose in camera_from_marker.items():
-        s = rig.segment_of_marker(int(marker_id))
-        if s is not None:
-            segments.append(s)
-            poses.append(pose)
-    if not segments:
-        return out, seen
-    try:
-        stacked = np.asarray(poses, dtype=np.float64)
-    except ValueError:
-        stacked = np.empty(0)
-    if stacked.shape != (len(segments), 4, 4) or not np.isfinite(stacked).all():
-        for marker_id, pose in camera_from_marker.items():
-            if rig.segment_of_marker(int(marker_id)) is None:
-                continue
-            m = np.asarray(pose, dtype=np.float64)
-            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-                raise PoseError(f"camera_from_marker[{marker_id}]: expected a finite 4x4 matrix")
-    index = np.asarray(segments)
-    out[index] = stacked @ arrays.marker_from_segment[index]
-    seen[index] = True
-    return out, seen
+    if not isinstance(camera_from_marker, MarkerSet):
+        on_rig = {int(k): v for k, v in camera_from_marker.items() if int(k) in arrays.marker_row}
+        markers = MarkerSet.from_mapping(on_rig)
+    else:
+        markers = camera_from_marker
+    rows = np.array([arrays.marker_row.get(int(i), -1) for i in markers.marker_ids], np.int64)
+    keep = rows >= 0
+    if not keep.all():
+        rows = rows[keep]
+        markers = MarkerSet(
+            markers.marker_ids[keep], markers.camera_from_marker[keep], markers.weights[keep]
+        )
+    estimates = markers.camera_from_marker @ arrays.all_marker_from_segment[rows]
+    return fuse_segment_poses(
+        rig.n_segments, arrays.marker_segment[rows], estimates, markers.weights
+    )
 
 
 def _prior_arrays(rig: Rig, prior: PoseFrame | None) -> tuple[FloatArray, np.ndarray, FloatArray]:
@@ -186,7 +192,7 @@ def _prior_arrays(rig: Rig, prior: PoseFrame | None) -> tuple[FloatArray, np.nda
 
 def solve_pose(
     rig: Rig,
-    camera_from_marker: Mapping[int, ArrayLike],
+    camera_from_marker: Mapping[int, ArrayLike] | MarkerSet,
     method: str = "general",
     prior: PoseFrame | None = None,
     position_sigma: float = POSITION_SIGMA,
@@ -197,8 +203,9 @@ def solve_pose(
     Parameters
     ----------
     rig : Rig
-    camera_from_marker : dict of int to array_like, shape (4, 4), metres
-        Pose of each seen marker in the camera frame, keyed by marker id.
+    camera_from_marker : dict of int to array_like, shape (4, 4), metres, or MarkerSet
+        Pose of each seen marker in the camera frame, keyed by marker id (or a weighted
+        :class:`~puppetcap.pose.fusion.MarkerSet`; see :func:`segment_poses_from_markers`).
     method : {"general", "paper"}
         Occlusion recovery (see the module docstring).
     prior : PoseFrame, optional

@@ -17,6 +17,12 @@ Conventions (the package-wide ones, see :mod:`puppetcap`, plus these):
 - A marker's frame is OpenCV's (ArUco/AprilTag): origin at the marker centre, ``x`` to the
   right, ``y`` up in the printed image, ``z`` out of the paper. ``segment_from_marker`` places
   it on its segment.
+- A segment carries one marker or several (front and side faces of a limb block, a band
+  round it): ``marker:`` gives one, ``markers:`` a list of them. The first is the segment's
+  **primary** marker (``Segment.marker_id``, ``marker_size``, ``segment_from_marker``: what
+  code that knows one marker per segment uses); ``Segment.markers`` holds them all.
+  :attr:`Rig.markers` lists every marker of the rig, the primaries first in segment order
+  (so index ``s < n_segments`` is segment ``s``'s primary), then the extra ones.
 
 YAML rig files (see the shipped ``humanoid-10.yaml``)::
 
@@ -83,6 +89,25 @@ MARKER_DICTIONARIES = (
 
 
 @dataclass(frozen=True, eq=False)
+class Marker:
+    """One printed marker on a segment.
+
+    Attributes
+    ----------
+    marker_id : int
+        Id in the rig's dictionary.
+    size : float, metres
+        Printed side length of the black square.
+    segment_from_marker : ndarray, shape (4, 4)
+        Rigid transform of the marker frame into its segment's frame (metres).
+    """
+
+    marker_id: int
+    size: float
+    segment_from_marker: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
 class Segment:
     """One rigid part of the puppet, its joint to the parent and its marker.
 
@@ -109,6 +134,8 @@ class Segment:
         Rigid transform of the marker frame into this segment's frame (metres).
     limits : ndarray, shape (3, 2) or (1, 2), radians, or None
         Joint limits: YXZ Euler ranges for a 3-DOF joint, the hinge range for 1 DOF.
+    extra_markers : tuple of Marker
+        Markers on other faces of the segment, after the primary one.
     """
 
     name: str
@@ -122,6 +149,13 @@ class Segment:
     marker_size: float
     segment_from_marker: FloatArray
     limits: FloatArray | None = None
+    extra_markers: tuple[Marker, ...] = ()
+
+    @property
+    def markers(self) -> tuple[Marker, ...]:
+        """Every marker of the segment, the primary first."""
+        primary = Marker(self.marker_id, self.marker_size, self.segment_from_marker)
+        return (primary, *self.extra_markers)
 
     @property
     def end(self) -> FloatArray:
@@ -149,16 +183,59 @@ class Rig:
     marker_dictionary: str
     source: str = ""
     _by_marker: dict[int, int] = field(default_factory=dict, repr=False)
+    _markers: list[tuple[int, Marker]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
-        """Index the segments by marker id."""
+        """Index the segments by marker id (every marker of every segment)."""
+        primaries = [(i, s.markers[0]) for i, s in enumerate(self.segments)]
+        extras = [(i, m) for i, s in enumerate(self.segments) for m in s.extra_markers]
+        self._markers.clear()
+        self._markers.extend(primaries + extras)
         self._by_marker.clear()
-        self._by_marker.update({s.marker_id: i for i, s in enumerate(self.segments)})
+        for i, marker in reversed(self._markers):
+            self._by_marker[marker.marker_id] = i
 
     @property
     def n_segments(self) -> int:
-        """Number of segments (= markers)."""
+        """Number of segments."""
         return len(self.segments)
+
+    @property
+    def markers(self) -> tuple[tuple[int, Marker], ...]:
+        """Every marker as ``(segment index, Marker)``, the primaries first (module docstring)."""
+        return tuple(self._markers)
+
+    @property
+    def n_markers(self) -> int:
+        """Number of markers on the rig (``n_segments`` when every segment has one)."""
+        return len(self._markers)
+
+    @property
+    def multi_face(self) -> bool:
+        """Whether some segment carries more than one marker."""
+        return self.n_markers > self.n_segments
+
+    @property
+    def all_marker_ids(self) -> tuple[int, ...]:
+        """Id of every marker, in :attr:`markers` order."""
+        return tuple(m.marker_id for _, m in self._markers)
+
+    @property
+    def marker_segments(self) -> IntArray:
+        """Segment of every marker, shape (n_markers,), in :attr:`markers` order."""
+        return np.array([s for s, _ in self._markers], dtype=np.int64)
+
+    @property
+    def all_segment_from_marker(self) -> FloatArray:
+        """Placement of every marker, shape (n_markers, 4, 4), in :attr:`markers` order."""
+        return np.stack([m.segment_from_marker for _, m in self._markers])
+
+    def marker(self, marker_id: int) -> Marker | None:
+        """Return the rig's marker with id ``marker_id``, or None."""
+        for _, m in self._markers:
+            if m.marker_id == int(marker_id):
+                return m
+        return None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -172,12 +249,12 @@ class Rig:
 
     @property
     def marker_ids(self) -> tuple[int, ...]:
-        """Marker id per segment, in segment order."""
+        """Primary marker id per segment, in segment order (:attr:`all_marker_ids`: all)."""
         return tuple(s.marker_id for s in self.segments)
 
     @property
     def segment_from_marker(self) -> FloatArray:
-        """All marker placements, shape (n_segments, 4, 4), metres."""
+        """Primary marker placements, shape (n_segments, 4, 4), metres."""
         return np.stack([s.segment_from_marker for s in self.segments])
 
     def index(self, name: str) -> int:
@@ -295,19 +372,8 @@ def _segment_from_dict(where: str, index: int, data: Any, names: list[str]) -> S
     position = _vector(where, f"{key}.position", data.get("position"))
     length = _number(where, f"{key}.length", data.get("length"), positive=True)
     direction = _vector(where, f"{key}.direction", data.get("direction"), unit=True)
-    marker = data.get("marker")
-    if not isinstance(marker, dict):
-        raise _fail(where, f"{key}.marker", "a mapping with id, size, position", marker)
-    marker_id = marker.get("id")
-    if not isinstance(marker_id, int) or isinstance(marker_id, bool) or marker_id < 0:
-        raise _fail(where, f"{key}.marker.id", "a non-negative integer", marker_id)
-    size = _number(where, f"{key}.marker.size", marker.get("size"), positive=True)
-    segment_from_marker = np.eye(4)
-    segment_from_marker[:3, 3] = _vector(where, f"{key}.marker.position", marker.get("position"))
-    if marker.get("rotation") is not None:
-        segment_from_marker[:3, :3] = _rotation(
-            where, f"{key}.marker.rotation", marker.get("rotation")
-        )
+    markers = _markers_from_dict(where, key, data)
+    primary = markers[0]
     return Segment(
         name=name,
         parent=parent,
@@ -316,11 +382,38 @@ def _segment_from_dict(where: str, index: int, data: Any, names: list[str]) -> S
         position=position,
         length=length,
         direction=direction,
-        marker_id=marker_id,
-        marker_size=size,
-        segment_from_marker=segment_from_marker,
+        marker_id=primary.marker_id,
+        marker_size=primary.size,
+        segment_from_marker=primary.segment_from_marker,
         limits=limits,
+        extra_markers=tuple(markers[1:]),
     )
+
+
+def _marker_from_dict(where: str, key: str, marker: Any) -> Marker:
+    if not isinstance(marker, dict):
+        raise _fail(where, key, "a mapping with id, size, position", marker)
+    marker_id = marker.get("id")
+    if not isinstance(marker_id, int) or isinstance(marker_id, bool) or marker_id < 0:
+        raise _fail(where, f"{key}.id", "a non-negative integer", marker_id)
+    size = _number(where, f"{key}.size", marker.get("size"), positive=True)
+    segment_from_marker = np.eye(4)
+    segment_from_marker[:3, 3] = _vector(where, f"{key}.position", marker.get("position"))
+    if marker.get("rotation") is not None:
+        segment_from_marker[:3, :3] = _rotation(where, f"{key}.rotation", marker.get("rotation"))
+    return Marker(marker_id, size, segment_from_marker)
+
+
+def _markers_from_dict(where: str, key: str, data: dict[str, Any]) -> list[Marker]:
+    """Parse the segment's ``marker:`` (one) or ``markers:`` (a list, the primary first)."""
+    if "markers" in data:
+        if "marker" in data:
+            raise _fail(where, f"{key}.markers", "marker or markers, not both", data["markers"])
+        raw = data["markers"]
+        if not isinstance(raw, list) or not raw:
+            raise _fail(where, f"{key}.markers", "a non-empty list of markers", raw)
+        return [_marker_from_dict(where, f"{key}.markers[{k}]", m) for k, m in enumerate(raw)]
+    return [_marker_from_dict(where, f"{key}.marker", data.get("marker"))]
 
 
 def rig_from_dict(data: Any, where: str = "<rig>") -> Rig:
@@ -366,14 +459,20 @@ def validate_rig(rig: Rig) -> None:
     """Check cross-segment rules (unique marker ids); raise :class:`RigError` otherwise."""
     seen: dict[int, int] = {}
     for i, seg in enumerate(rig.segments):
-        if seg.marker_id in seen:
-            raise _fail(
-                rig.source or rig.name,
-                f"segments[{i}].marker.id",
-                f"an id not used by segment {rig.segments[seen[seg.marker_id]].name!r}",
-                seg.marker_id,
-            )
-        seen[seg.marker_id] = i
+        for k, marker in enumerate(seg.markers):
+            if marker.marker_id in seen:
+                field_name = (
+                    f"segments[{i}].markers[{k}].id"
+                    if seg.extra_markers
+                    else f"segments[{i}].marker.id"
+                )
+                raise _fail(
+                    rig.source or rig.name,
+                    field_name,
+                    f"an id not used by segment {rig.segments[seen[marker.marker_id]].name!r}",
+                    marker.marker_id,
+                )
+            seen[marker.marker_id] = i
 
 
 def rig_to_dict(rig: Rig) -> dict[str, Any]:
@@ -390,13 +489,16 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
         if seg.limits is not None:
             deg = np.degrees(seg.limits)
             joint["limits_deg"] = vec(deg[0])[:2] if seg.dof == 1 else [vec(row)[:2] for row in deg]
-        marker: dict[str, Any] = {
-            "id": seg.marker_id,
-            "size": round(seg.marker_size, 9),
-            "position": vec(seg.segment_from_marker[:3, 3]),
-        }
-        if not np.allclose(seg.segment_from_marker[:3, :3], np.eye(3), atol=1e-12):
-            marker["rotation"] = [vec(row) for row in seg.segment_from_marker[:3, :3]]
+        markers: list[dict[str, Any]] = []
+        for m in seg.markers:
+            marker: dict[str, Any] = {
+                "id": m.marker_id,
+                "size": round(m.size, 9),
+                "position": vec(m.segment_from_marker[:3, 3]),
+            }
+            if not np.allclose(m.segment_from_marker[:3, :3], np.eye(3), atol=1e-12):
+                marker["rotation"] = [vec(row) for row in m.segment_from_marker[:3, :3]]
+            markers.append(marker)
         segments.append(
             {
                 "name": seg.name,
@@ -405,7 +507,7 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
                 "position": vec(seg.position),
                 "length": round(seg.length, 9),
                 "direction": vec(seg.direction),
-                "marker": marker,
+                **({"markers": markers} if len(markers) > 1 else {"marker": markers[0]}),
             }
         )
     return {"name": rig.name, "marker_dictionary": rig.marker_dictionary, "segments": segments}

@@ -9,7 +9,12 @@ Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mappin
 - hidden markers are covered by an occluder box (a "hand": skin coloured, slightly larger
   than the marker, hovering a few millimetres above it);
 - a pinhole camera facing the puppet's front, placed automatically so the puppet fills
-  the view over the whole clip, with radial lens distortion;
+  the view over the whole clip, with radial lens distortion; optionally a second camera
+  (``StudioSettings.second_camera_deg``): the first turned about the vertical line through
+  the puppet's mean root position by that azimuth (and tilted by
+  ``second_camera_elevation_deg``), same lens, rendered with :meth:`Studio.multi_frames`;
+- a multi-face rig's every marker is drawn on its face; a hidden segment has all its
+  markers covered;
 - a directional light that drifts and changes strength, shadows, motion blur (sub-frame
   instants averaged; with as many instants as the supersampling factor each is drawn at
   its share of every pixel's samples,
@@ -22,9 +27,10 @@ over the clip (buffers kept from frame to frame, back faces culled: the puppet's
 closed and its marker squares never seen from behind); the puppet's mesh is built once in
 the segments' frames (:class:`PuppetGeometry`) and posed per frame.
 
-Ground truth per frame: ``camera_from_marker`` of every marker (metres), whether each
-marker is visible (in view, facing the camera, not covered), and the rig's joint angles
-(root relative to the camera, as the pose stage reports them).
+Ground truth per frame and camera: ``camera_from_marker`` of every marker (metres, in
+:attr:`puppetcap.rig.model.Rig.markers` order), whether each marker is visible (in view,
+facing the camera, not covered), and the rig's joint angles (root relative to the first
+camera, as the pose stage reports them).
 """
 
 from __future__ import annotations
@@ -100,6 +106,11 @@ class StudioSettings:
         (:meth:`~puppetcap.render.renderer.Renderer.render_interleaved`) instead of
         rendering each in full and averaging.
     seed : int
+    second_camera_deg : float or None, degrees
+        Film with a second camera too: the first one turned by this azimuth about the
+        vertical through the puppet (positive: towards the puppet's left); None: one camera.
+    second_camera_elevation_deg : float, degrees
+        The second camera tilted by this about the puppet (positive: looking down on it).
     """
 
     width: int = 640
@@ -114,6 +125,8 @@ class StudioSettings:
     supersample: int = 2
     interleaved_blur: bool = True
     seed: int = 0
+    second_camera_deg: float | None = None
+    second_camera_elevation_deg: float = 0.0
 
     def camera_model(self) -> CameraModel:
         """Return the simulated camera's intrinsics (what a perfect calibration would give)."""
@@ -135,7 +148,7 @@ def marker_texture(rig: Rig) -> tuple[NDArray[Any], dict[int, tuple[float, float
     cell = _TEXTURE_CELL
     margin = round(QUIET_ZONE * cell)
     tile = cell + 2 * margin
-    ids = list(rig.marker_ids)
+    ids = list(rig.all_marker_ids)
     atlas = np.ones((tile, tile * len(ids)), dtype=np.uint8) * 255
     rects: dict[int, tuple[float, float, float, float]] = {}
     for k, marker_id in enumerate(ids):
@@ -153,9 +166,9 @@ class PuppetGeometry:
     """The posed puppet: boxes, marker squares, and occluders over hidden segments.
 
     The parts are built once in their segments' frames; :meth:`mesh` poses them with one
-    matrix product per vertex. Parts of segment ``s``, in segment order: its box, its
-    marker square (lifted 0.2 mm along the marker's normal) and, if its marker is hidden,
-    the occluder box (a "hand" 6 mm above the marker).
+    matrix product per vertex. Parts of segment ``s``, in segment order: its box, each of
+    its marker squares (lifted 0.2 mm along the marker's normal) and, if the segment is
+    hidden, an occluder box over each of its markers (a "hand" 6 mm above the marker).
 
     Parameters
     ----------
@@ -171,15 +184,18 @@ class PuppetGeometry:
             box_pose = np.eye(4)
             box_pose[:3, 3] = centre
             self._parts.append((s, False, box_mesh(box_pose, half, _COLOURS[s % 2])))
-            marker = seg.segment_from_marker
-            lifted = marker.copy()
-            lifted[:3, 3] += 0.0002 * marker[:3, 2]
-            half_quad = 0.5 * seg.marker_size * (1 + 2 * QUIET_ZONE)
-            self._parts.append((s, False, quad_mesh(lifted, half_quad, rects[seg.marker_id])))
-            cover = marker.copy()
-            cover[:3, 3] += 0.006 * marker[:3, 2]
-            size = 0.5 * seg.marker_size * 1.35
-            self._parts.append((s, True, box_mesh(cover, np.array([size, size, 0.004]), _SKIN)))
+            for printed in seg.markers:
+                marker = printed.segment_from_marker
+                lifted = marker.copy()
+                lifted[:3, 3] += 0.0002 * marker[:3, 2]
+                half_quad = 0.5 * printed.size * (1 + 2 * QUIET_ZONE)
+                quad = quad_mesh(lifted, half_quad, rects[printed.marker_id])
+                self._parts.append((s, False, quad))
+                cover = marker.copy()
+                cover[:3, 3] += 0.006 * marker[:3, 2]
+                size = 0.5 * printed.size * 1.35
+                hand = box_mesh(cover, np.array([size, size, 0.004]), _SKIN)
+                self._parts.append((s, True, hand))
         self._local: dict[frozenset[int], tuple[Mesh, NDArray[np.int64]]] = {}
 
     def _segment_frame_mesh(self, hidden: frozenset[int]) -> tuple[Mesh, NDArray[np.int64]]:
@@ -341,14 +357,15 @@ class ClipGroundTruth:
     camera : CameraModel
     fps : float
     marker_ids : list of int
-        Per segment.
+        Per marker (:attr:`~puppetcap.rig.model.Rig.markers` order: one per segment, in
+        segment order, for a single-marker rig).
     segment_names : list of str
-    camera_from_marker : ndarray, shape (n_frames, n_segments, 4, 4), metres
-    visible : ndarray, shape (n_frames, n_segments), bool
+    camera_from_marker : ndarray, shape (n_frames, n_markers, 4, 4), metres
+    visible : ndarray, shape (n_frames, n_markers), bool
     hidden : ndarray, shape (n_frames, n_segments), bool
-        Covered on purpose (``--occlude``).
+        Segments covered on purpose (``--occlude``; all of a segment's markers).
     joint_angles : ndarray, shape (n_frames, n_segments, 3), radians
-        Rig layout; the root relative to the camera.
+        Rig layout; the root relative to the first camera.
     source_frames : list of float
         Frame index in the motion (at its own rate) of each rendered frame.
     """
@@ -362,6 +379,14 @@ class ClipGroundTruth:
     hidden: NDArray[np.bool_]
     joint_angles: FloatArray
     source_frames: list[float] = field(default_factory=list)
+    marker_segments: list[int] = field(default_factory=list)
+    camera_from_world: FloatArray = field(default_factory=lambda: np.eye(4))
+
+    def marker_hidden(self) -> NDArray[np.bool_]:
+        """Covered markers, shape (n_frames, n_markers), bool (their segment is hidden)."""
+        segments = self.marker_segments or list(range(self.hidden.shape[1]))
+        out: NDArray[np.bool_] = self.hidden[:, segments]
+        return out
 
 
 def _marker_visibility(
@@ -371,7 +396,9 @@ def _marker_visibility(
     camera: CameraModel,
     hidden: set[int],
 ) -> NDArray[np.bool_]:
-    """Which markers a detector could see: in view, facing the camera, not covered.
+    """Which markers (all of the rig's, :attr:`Rig.markers` order) a detector could see.
+
+    In view, facing the camera, not covered (``hidden``: segment indices).
 
     A marker counts as visible if the corners of its central 90 % lie in front of the
     camera and at least 2 pixels inside the (pinhole) image, it faces the camera (cosine
@@ -381,25 +408,63 @@ def _marker_visibility(
     from puppetcap.capture.ippe import marker_object_points
 
     height, width = depth.shape
-    sizes = 0.9 * np.array([seg.marker_size for seg in rig.segments])
+    sizes = 0.9 * np.array([m.size for _, m in rig.markers])
     corners = marker_object_points(1.0)[None] * sizes[:, None, None]
     rotation, centre = camera_from_marker[:, :3, :3], camera_from_marker[:, :3, 3]
     samples = np.concatenate(
         [np.einsum("sij,skj->ski", rotation, corners) + centre[:, None], centre[:, None]], axis=1
     )
     candidate = np.all(samples[:, :4, 2] > 0.01, axis=1)
-    candidate[list(hidden)] = False
+    candidate[np.isin(rig.marker_segments, list(hidden))] = False
     facing = np.einsum("si,si->s", rotation[:, :, 2], -centre) / np.linalg.norm(centre, axis=1)
     candidate &= facing >= 0.2
     z = np.where(samples[..., 2:3] > 0.01, samples[..., 2:3], 1.0)
     pix = samples[..., :2] / z * camera.focal_length + camera.principal_point
     inside = (pix >= 2) & (pix <= np.array([width - 3, height - 3]))
     candidate &= np.all(inside[:, :4], axis=(1, 2))
-    visible = np.zeros(rig.n_segments, dtype=bool)
+    visible = np.zeros(rig.n_markers, dtype=bool)
     uv = np.rint(pix[candidate]).astype(int)
     seen = depth[uv[..., 1], uv[..., 0]] >= samples[candidate][..., 2] - 0.002
     visible[candidate] = seen.all(axis=1)
     return visible
+
+
+def second_camera(
+    camera_from_world: FloatArray, centre: FloatArray, azimuth_deg: float, elevation_deg: float
+) -> FloatArray:
+    """``camera_from_world`` of a camera turned about the puppet from a first one.
+
+    Parameters
+    ----------
+    camera_from_world : ndarray, shape (4, 4)
+        The first camera.
+    centre : ndarray, shape (3,), metres
+        A point on the vertical (world y) axis the camera turns about.
+    azimuth_deg : float, degrees
+        Turn about that vertical axis (right-handed about +y).
+    elevation_deg : float, degrees
+        Then a tilt about the turned camera's horizontal axis through ``centre``
+        (positive: the camera rises and looks down).
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+    """
+    from puppetcap.skeleton.rotations import matrix_from_axis_angle
+
+    world_from_camera = np.linalg.inv(camera_from_world)
+    turn = np.eye(4)
+    turn[:3, :3] = matrix_from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(azimuth_deg))
+    about = np.eye(4)
+    about[:3, 3] = centre
+    back = np.eye(4)
+    back[:3, 3] = -np.asarray(centre, dtype=np.float64)
+    turned = about @ turn @ back @ world_from_camera
+    right = turned[:3, 0]
+    tilt = np.eye(4)
+    tilt[:3, :3] = matrix_from_axis_angle(right, np.radians(elevation_deg))
+    out: FloatArray = np.linalg.inv(about @ tilt @ back @ turned)
+    return out
 
 
 class Studio:
@@ -546,6 +611,18 @@ class Studio:
         self.times: FloatArray = np.asarray(times, dtype=np.float64)
         self.keyframes = len(times) if keyframes < 0 else keyframes
         self.camera_from_world: FloatArray = place_camera(rig, self.world_from_segment, settings)
+        #: Every camera's pose, the first one's first.
+        self.cameras_from_world: list[FloatArray] = [self.camera_from_world]
+        if settings.second_camera_deg is not None:
+            self.cameras_from_world.append(
+                second_camera(
+                    self.camera_from_world,
+                    self.world_from_segment[:, 0, :3, 3].mean(axis=0),
+                    settings.second_camera_deg,
+                    settings.second_camera_elevation_deg,
+                )
+            )
+        self.ground_truths: list[ClipGroundTruth] = []
         self.texture, self.rects = marker_texture(rig)
         self._rng = np.random.default_rng(settings.seed)
         self.ground_truth: ClipGroundTruth | None = None
@@ -628,7 +705,7 @@ class Studio:
         *,
         webcam: Webcam | None = None,
     ) -> Iterator[tuple[NDArray[Any], int]]:
-        """Render every frame; yields (BGR uint8 image, frame index).
+        """Render every frame of the first camera; yields (BGR uint8 image, frame index).
 
         With ``webcam`` (:class:`puppetcap.sim.webcam.Webcam`) each frame goes through the
         virtual webcam instead of the studio's Gaussian sensor noise: a rolling shutter
@@ -637,21 +714,53 @@ class Studio:
 
         The ground truth is complete in :attr:`ground_truth` once the iteration ends.
         """
+        for images, k in self._render(1, progress, [webcam]):
+            yield images[0], k
+
+    def multi_frames(
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        *,
+        webcams: list[Webcam | None] | None = None,
+    ) -> Iterator[tuple[tuple[NDArray[Any], ...], int]]:
+        """Render every frame from every camera; yields (one BGR image per camera, index).
+
+        The frames of one index are taken at the same instant. ``webcams``: one (or None)
+        per camera, as for :meth:`frames`. The ground truth of camera ``c`` is in
+        :attr:`ground_truths` ``[c]`` once the iteration ends.
+        """
+        n = len(self.cameras_from_world)
+        yield from self._render(n, progress, webcams if webcams is not None else [None] * n)
+
+    def _render(
+        self,
+        n_cameras: int,
+        progress: Callable[[int, int], None] | None,
+        webcams: list[Webcam | None],
+    ) -> Iterator[tuple[tuple[NDArray[Any], ...], int]]:
         rig, s = self.rig, self.settings
         n = self.n_frames
         step = self.motion_fps / s.fps
-        cam = PinholeCamera(
-            self.camera_from_world,
-            *self.camera.focal_length,
-            *self.camera.principal_point,
-            s.width,
-            s.height,
-        )
-        renderer = Renderer(cam, supersample=s.supersample, cull_back_faces=True)
-        interleave = s.interleaved_blur and self.blur_samples == renderer.factor > 1
+        renderers = [
+            Renderer(
+                PinholeCamera(
+                    camera_from_world,
+                    *self.camera.focal_length,
+                    *self.camera.principal_point,
+                    s.width,
+                    s.height,
+                ),
+                supersample=s.supersample,
+                cull_back_faces=True,
+            )
+            for camera_from_world in self.cameras_from_world[:n_cameras]
+        ]
+        interleave = s.interleaved_blur and self.blur_samples == renderers[0].factor > 1
         geometry = PuppetGeometry(rig, self.rects)
-        camera_from_marker = np.empty((n, rig.n_segments, 4, 4))
-        visible = np.zeros((n, rig.n_segments), dtype=bool)
+        camera_from_marker = np.empty((n_cameras, n, rig.n_markers, 4, 4))
+        visible = np.zeros((n_cameras, n, rig.n_markers), dtype=bool)
+        segment_from_marker = rig.all_segment_from_marker
+        marker_segments = rig.marker_segments
         offsets = (
             np.linspace(-s.shutter * step, 0.0, self.blur_samples)
             if self.blur_samples > 1
@@ -660,65 +769,79 @@ class Studio:
         for k, t in enumerate(self.times):
             hidden = set(np.flatnonzero(self.hidden[k]).tolist())
             lighting = self._lighting(k)
+            images = []
+            for c, renderer in enumerate(renderers):
 
-            def render_at(
-                seconds: float,
-                t: float = t,
-                hidden: set[int] = hidden,
-                lighting: Lighting = lighting,
-            ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
-                return self._render_instants(
-                    renderer,
-                    geometry,
-                    np.asarray(t + seconds * self.motion_fps + offsets, np.float64),
-                    hidden,
-                    lighting,
-                    interleave=interleave,
-                )
+                def render_at(
+                    seconds: float,
+                    t: float = t,
+                    hidden: set[int] = hidden,
+                    lighting: Lighting = lighting,
+                    renderer: Renderer = renderer,
+                ) -> tuple[NDArray[Any], NDArray[Any], FloatArray]:
+                    return self._render_instants(
+                        renderer,
+                        geometry,
+                        np.asarray(t + seconds * self.motion_fps + offsets, np.float64),
+                        hidden,
+                        lighting,
+                        interleave=interleave,
+                    )
 
-            image, depth, poses = render_at(0.0)
-            window: tuple[int, int, int, int] | None = renderer.window
-            if webcam is not None and webcam.settings.readout > 0:
-                # the band renders reuse the renderer's buffers: keep this instant's depth
-                depth = depth.copy()
-                window = None
-                image = rolling_shutter(
-                    lambda seconds, start, stop: render_at(seconds)[0],
-                    s.height,
-                    webcam.settings.readout / s.fps,
-                    bands=WEBCAM_SHUTTER_BANDS,
+                image, depth, poses = render_at(0.0)
+                window: tuple[int, int, int, int] | None = renderer.window
+                webcam = webcams[c] if c < len(webcams) else None
+                if webcam is not None and webcam.settings.readout > 0:
+                    # the band renders reuse the renderer's buffers: keep this instant's depth
+                    depth = depth.copy()
+                    window = None
+                    image = rolling_shutter(
+                        lambda seconds, start, stop, render_at=render_at: render_at(seconds)[0],
+                        s.height,
+                        webcam.settings.readout / s.fps,
+                        bands=WEBCAM_SHUTTER_BANDS,
+                    )
+                image = distort_image(
+                    image,
+                    self.camera.camera_matrix,
+                    self.camera.distortion,
+                    window=window,
+                    background=renderer.background,
                 )
-            image = distort_image(
-                image,
-                self.camera.camera_matrix,
-                self.camera.distortion,
-                window=window,
-                background=renderer.background,
-            )
-            frame = self._expose(image) if webcam is None else webcam.capture(image)
-            final = poses[-1]
-            camera_from_marker[k] = self.camera_from_world @ final @ rig.segment_from_marker
-            visible[k] = _marker_visibility(rig, camera_from_marker[k], depth, self.camera, hidden)
+                images.append(self._expose(image) if webcam is None else webcam.capture(image))
+                final = poses[-1]
+                camera_from_marker[c, k] = (
+                    self.cameras_from_world[c] @ final[marker_segments] @ segment_from_marker
+                )
+                visible[c, k] = _marker_visibility(
+                    rig, camera_from_marker[c, k], depth, self.camera, hidden
+                )
             if progress is not None:
                 progress(k + 1, n)
-            yield frame, k
-        camera_from_segment = self.camera_from_world @ _interpolate_poses(
-            self.world_from_segment, self.times
-        )
-        angles = joint_angles_from_rotations(
-            rig, joint_rotations_from_poses(rig, camera_from_segment)
-        )
-        self.ground_truth = ClipGroundTruth(
-            self.camera,
-            s.fps,
-            list(rig.marker_ids),
-            list(rig.names),
-            camera_from_marker,
-            visible,
-            self.hidden.copy(),
-            angles,
-            [float(t) for t in self.times],
-        )
+            yield tuple(images), k
+        poses = _interpolate_poses(self.world_from_segment, self.times)
+        self.ground_truths = []
+        for c in range(n_cameras):
+            camera_from_segment = self.cameras_from_world[c] @ poses
+            angles = joint_angles_from_rotations(
+                rig, joint_rotations_from_poses(rig, camera_from_segment)
+            )
+            self.ground_truths.append(
+                ClipGroundTruth(
+                    self.camera,
+                    s.fps,
+                    list(rig.all_marker_ids),
+                    list(rig.names),
+                    camera_from_marker[c],
+                    visible[c],
+                    self.hidden.copy(),
+                    angles,
+                    [float(t) for t in self.times],
+                    marker_segments.tolist(),
+                    self.cameras_from_world[c].copy(),
+                )
+            )
+        self.ground_truth = self.ground_truths[0]
 
 
 def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
@@ -727,15 +850,17 @@ def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
     frames = []
     for k in range(truth.camera_from_marker.shape[0]):
         markers = []
-        for s, marker_id in enumerate(truth.marker_ids):
-            pose = truth.camera_from_marker[k, s]
+        segments = truth.marker_segments or list(range(len(truth.marker_ids)))
+        for m, marker_id in enumerate(truth.marker_ids):
+            pose = truth.camera_from_marker[k, m]
+            s = segments[m]
             markers.append(
                 {
                     "id": int(marker_id),
                     "segment": truth.segment_names[s],
                     "rotation": pose[:3, :3].round(9).tolist(),
                     "translation": pose[:3, 3].round(9).tolist(),
-                    "visible": bool(truth.visible[k, s]),
+                    "visible": bool(truth.visible[k, m]),
                     "hidden": bool(truth.hidden[k, s]),
                 }
             )
@@ -756,6 +881,7 @@ def ground_truth_to_dict(truth: ClipGroundTruth) -> dict[str, Any]:
             "image_height": cam.height,
         },
         "segments": truth.segment_names,
+        "camera_from_world": truth.camera_from_world.round(9).tolist(),
         "angle_units": "radians",
         "frames": frames,
     }
