@@ -147,6 +147,16 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     ev.add_argument(
         "--max-clips", type=int_option(1, 10**6), default=None, help="at most N clips per class"
     )
+    ev.add_argument(
+        "--puppet-rig",
+        default=None,
+        metavar="RIG",
+        help="via studio: the puppet filmed, a multi-face version of the database's rig "
+        "(e.g. humanoid-10x2)",
+    )
+    ev.add_argument(
+        "--cameras", type=int, choices=(1, 2), default=1, help="via studio: one camera or two"
+    )
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
     ev.add_argument(
@@ -385,6 +395,14 @@ def run_eval(args: argparse.Namespace) -> int:
     )
 
     _check_plot(args.plot)
+    puppet_rig = None
+    if args.puppet_rig is not None or args.cameras != 1:
+        if args.via != "studio":
+            raise EvaluationError("--puppet-rig and --cameras need --via studio", token="--via")
+        if args.puppet_rig is not None:
+            from puppetcap.rig.model import load_rig
+
+            puppet_rig = load_rig(args.puppet_rig)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
     classes = _classes(db, args.classes)
@@ -411,6 +429,8 @@ def run_eval(args: argparse.Namespace) -> int:
             progress=lambda: progress.advance(task),
             max_clips=args.max_clips,
             protocol=args.protocol,
+            puppet_rig=puppet_rig,
+            cameras=args.cameras,
         )
     if args.plot is not None:
         from puppetcap.evaluation.plots import plot_accuracy

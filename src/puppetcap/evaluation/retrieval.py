@@ -447,13 +447,20 @@ def puppet_query(
     via: str,
     rng: np.random.Generator,
     model: HumanModel | None = None,
+    puppet_rig: Rig | None = None,
+    cameras: int = 1,
 ) -> Query:
-    """Synthesise puppet input for a clip, observe it, solve it: the query it gives."""
+    """Synthesise puppet input for a clip, observe it, solve it: the query it gives.
+
+    ``puppet_rig`` (via the studio): the puppet filmed, if not ``rig`` (same segments and
+    joints, e.g. a multi-face rig); ``cameras``: the studio's cameras (1 or 2).
+    """
     if via not in VIAS:
         raise EvaluationError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
     puppet = synthesise_input(angles, fps, rig, mode, rng, model)
     if via == "studio":
-        return studio_query(rig, puppet, fps, mode, occlude, rng)
+        filmed = puppet_rig if puppet_rig is not None else rig
+        return studio_query(filmed, puppet, fps, mode, occlude, rng, cameras=cameras)
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
     world = camera_from_world(model if model is not None else HumanModel())
@@ -483,6 +490,8 @@ def evaluate(
     progress: Callable[[], None] | None = None,
     max_clips: int | None = None,
     protocol: str = "leave-one-out",
+    puppet_rig: Rig | None = None,
+    cameras: int = 1,
 ) -> list[EvalRow]:
     """Leave-one-out top-1 / top-3 accuracy (see the module docstring).
 
@@ -507,6 +516,11 @@ def evaluate(
     protocol : {"leave-one-out", "in-database"}
         ``leave-one-out``: the clip's trial is excluded; ``in-database`` (the paper's):
         nothing is; either way the first result of the clip's class counts.
+    puppet_rig : Rig, optional
+        Via the studio: the puppet filmed, if not the database's rig; it must have the
+        same segments and joints (a multi-face version of it).
+    cameras : {1, 2}
+        Via the studio: film with one camera or two.
 
     Returns
     -------
@@ -518,6 +532,15 @@ def evaluate(
             f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}", token="protocol"
         )
     db: MotionDb = engine.db
+    if puppet_rig is not None and (
+        puppet_rig.names != engine.rig.names
+        or [s.dof for s in puppet_rig.segments] != [s.dof for s in engine.rig.segments]
+    ):
+        raise EvaluationError(
+            f"puppet rig {puppet_rig.name!r} must have the segments and joints of the "
+            f"database's rig {engine.rig.name!r}",
+            token="puppet-rig",
+        )
     variants = list(variants)
     in_database = protocol == "in-database"
     by_class: dict[str, list[MotionRecord]] = {}
@@ -541,7 +564,16 @@ def evaluate(
                     for rep in range(repeats):
                         rng = np.random.default_rng([seed, clip.id, rep, occlude, len(mode)])
                         query = puppet_query(
-                            engine.rig, angles, db.fps, mode, occlude, via, rng, model
+                            engine.rig,
+                            angles,
+                            db.fps,
+                            mode,
+                            occlude,
+                            via,
+                            rng,
+                            model,
+                            puppet_rig=puppet_rig,
+                            cameras=cameras,
                         )
                         exclude = set() if in_database else trial_ids[clip.trial]
                         for v in variants:

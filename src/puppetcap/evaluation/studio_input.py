@@ -26,6 +26,13 @@ occluders, chosen at random per key pose or once for a continuous query, as
 :func:`~puppetcap.evaluation.retrieval.observe_direct` hides them. The root's angles are
 turned from the camera frame into the world frame with the studio's camera pose (what a
 levelled, calibrated webcam gives). Joints the tracker cannot determine are unknown (NaN).
+
+The puppet filmed may be a multi-face rig with the same segments and joints (e.g.
+``humanoid-10x2`` for a ``humanoid-10`` database: the angles are the same), and the
+studio may film it with two cameras (``cameras=2``: the second
+:data:`~puppetcap.evaluation.tracking.SECOND_CAMERA_DEG` round the puppet, both tracked
+and fused by the pipeline with their true relative pose). Covered markers are covered
+segments (all their faces).
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from puppetcap.evaluation.tracking import SECOND_CAMERA_DEG, SECOND_CAMERA_ELEVATION_DEG
 from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.pose import JointState
 from puppetcap.pose.smoothing import smooth_recorded_angles
@@ -142,6 +150,7 @@ def observe_studio(
     rng: np.random.Generator,
     settings: StudioSettings | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cameras: int = 1,
 ) -> StudioObservation:
     """Render puppet input in the virtual studio and track it (see the module docstring).
 
@@ -162,6 +171,8 @@ def observe_studio(
         Default :data:`DEFAULT_SETTINGS` (its ``fps`` and ``seed`` are replaced).
     progress : callable, optional
         ``progress(done, total)`` after each rendered frame.
+    cameras : {1, 2}
+        Film with one camera or two (see the module docstring).
 
     Returns
     -------
@@ -179,21 +190,37 @@ def observe_studio(
     hidden = occlusion_mask(len(angles), rig.n_segments, occlude, keyframe, rng)
     base = settings if settings is not None else DEFAULT_SETTINGS
     studio_settings = replace(base, fps=float(fps), seed=int(rng.integers(2**31)))
+    if cameras == 2:
+        studio_settings = replace(
+            studio_settings,
+            second_camera_deg=SECOND_CAMERA_DEG,
+            second_camera_elevation_deg=SECOND_CAMERA_ELEVATION_DEG,
+        )
     studio = Studio.from_joint_angles(
         rig, angles, fps, studio_settings, stills=keyframe, hidden=hidden
     )
+    more = tuple(
+        (studio.camera, studio.camera_from_world @ np.linalg.inv(camera_from_world))
+        for camera_from_world in studio.cameras_from_world[1:cameras]
+    )
     pipeline = PuppetPipeline(
-        rig, studio.camera, smooth=not keyframe, fps=float(fps), use_prior=not keyframe
+        rig,
+        studio.camera,
+        smooth=not keyframe,
+        fps=float(fps),
+        use_prior=not keyframe,
+        more_cameras=more,
     )
     n, n_seg = studio.n_frames, rig.n_segments
     solved = np.full((n, n_seg, 3), np.nan)
     states = np.full((n, n_seg), int(JointState.UNKNOWN), dtype=np.int64)
     detected = np.zeros((n, n_seg), dtype=bool)
-    for image, k in studio.frames(progress):
+    for images, k in studio.multi_frames(progress):
         if keyframe:
             pipeline.reset()
-        frame = pipeline.process(image)
-        detected[k, [obs.segment for obs in frame.markers.observations]] = True
+        frame = pipeline.process(*images)
+        for view in frame.views or (frame.markers,):
+            detected[k, [obs.segment for obs in view.observations]] = True
         solved[k] = frame.pose.angles
         states[k] = frame.pose.states
     solved[:, 0] = root_angles_in_world(solved[:, 0], studio.camera_from_world[:3, :3])
@@ -213,10 +240,13 @@ def studio_query(
     rng: np.random.Generator,
     settings: StudioSettings | None = None,
     smooth: bool = True,
+    cameras: int = 1,
 ) -> Query:
     """Return the search query of puppet input seen through the studio (:func:`observe_studio`).
 
     ``smooth``: continuous input is smoothed as a recorded track (the module docstring).
     """
-    observation = observe_studio(rig, puppet_angles, fps, mode, occlude, rng, settings)
+    observation = observe_studio(
+        rig, puppet_angles, fps, mode, occlude, rng, settings, cameras=cameras
+    )
     return observation.query(mode, rig if smooth else None)

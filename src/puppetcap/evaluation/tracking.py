@@ -229,9 +229,7 @@ def evaluate_tracking(
     for hidden in hidden_counts:
         tally = _Tally()
         for path in motion_paths:
-            evaluate_clip(
-                rig, path, hidden, settings, max_frames, tally, progress, webcam, cameras
-            )
+            evaluate_clip(rig, path, hidden, settings, max_frames, tally, progress, webcam, cameras)
         errors = np.asarray(tally.errors) if tally.errors else np.full(1, np.nan)
         seen = np.asarray(tally.observed_errors) if tally.observed_errors else np.full(1, np.nan)
         corners = np.asarray(tally.corner_errors) if tally.corner_errors else np.full(1, np.nan)

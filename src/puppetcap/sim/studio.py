@@ -11,7 +11,7 @@ Scene (metres, the motion's world axes with y up; see :mod:`puppetcap.rig.mappin
 - a pinhole camera facing the puppet's front, placed automatically so the puppet fills
   the view over the whole clip, with radial lens distortion; optionally a second camera
   (``StudioSettings.second_camera_deg``): the first turned about the vertical line through
-  the puppet's mean root position by that azimuth (and tilted by
+  the centre it aims at by that azimuth (and tilted by
   ``second_camera_elevation_deg``), same lens, rendered with :meth:`Studio.multi_frames`;
 - a multi-face rig's every marker is drawn on its face; a hidden segment has all its
   markers covered;
@@ -232,6 +232,23 @@ class PuppetGeometry:
         )
 
 
+def _outline_points(rig: Rig, world_from_segment: FloatArray) -> FloatArray:
+    """Every segment's outline (:func:`segment_outline`) in every frame, shape (k, 3), metres."""
+    m = np.asarray(world_from_segment, dtype=np.float64)
+    points = []
+    for s in range(rig.n_segments):
+        outline = segment_outline(rig, s)
+        points.append(np.einsum("fij,pj->fpi", m[:, s, :3, :3], outline) + m[:, s, None, :3, 3])
+    return np.concatenate(points, axis=1).reshape(-1, 3)
+
+
+def puppet_centre(rig: Rig, world_from_segment: FloatArray) -> FloatArray:
+    """Centre of the puppet's extent over all frames (what the camera aims at), metres."""
+    points = _outline_points(rig, world_from_segment)
+    out: FloatArray = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    return out
+
+
 def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSettings) -> FloatArray:
     """``camera_from_world`` looking at the puppet's front so it fills the view.
 
@@ -251,10 +268,8 @@ def place_camera(rig: Rig, world_from_segment: FloatArray, settings: StudioSetti
     -------
     ndarray, shape (4, 4)
     """
-    outlines = np.stack([segment_outline(rig, s) for s in range(rig.n_segments)])
+    points = _outline_points(rig, world_from_segment)
     m = np.asarray(world_from_segment, dtype=np.float64)
-    world = np.einsum("fsij,spj->fspi", m[..., :3, :3], outlines) + m[..., None, :3, 3]
-    points = world.reshape(-1, 3)
     forward = m[:, 0, :3, 2].mean(axis=0)
     forward[1] = 0.0
     if np.linalg.norm(forward) < 1e-6:
@@ -617,7 +632,7 @@ class Studio:
             self.cameras_from_world.append(
                 second_camera(
                     self.camera_from_world,
-                    self.world_from_segment[:, 0, :3, 3].mean(axis=0),
+                    puppet_centre(rig, self.world_from_segment),
                     settings.second_camera_deg,
                     settings.second_camera_elevation_deg,
                 )

@@ -1,0 +1,166 @@
+"""Multi-face rigs and a second camera: rig files, pose fusion, renders, the pipeline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from puppetcap.formats.io import load_motion
+from puppetcap.pipeline.frames import PuppetPipeline, pair_by_timestamp
+from puppetcap.pose import JointState, solve_pose
+from puppetcap.pose.fusion import MarkerSet, fuse_poses, marker_weight
+from puppetcap.rig import load_rig, save_rig
+from puppetcap.rig.errors import RigError
+from puppetcap.rig.geometry import segment_box
+from puppetcap.rig.kinematics import forward_kinematics, joint_rotations_from_angles
+from puppetcap.rig.model import rig_to_dict
+from puppetcap.sim.studio import Studio, StudioSettings
+from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle
+
+
+def _pose(axis: np.ndarray, angle: float, t: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = matrix_from_axis_angle(np.asarray(axis, float), angle)
+    out[:3, 3] = t
+    return out
+
+
+def test_humanoid_10x2_keeps_humanoid_10_and_adds_a_marker_on_another_face() -> None:
+    single, double = load_rig("humanoid-10"), load_rig("humanoid-10x2")
+    assert double.names == single.names and double.marker_ids == single.marker_ids
+    assert np.array_equal(double.segment_from_marker, single.segment_from_marker)
+    assert single.n_markers == 10 and not single.multi_face
+    assert double.n_markers == 20 and double.multi_face
+    assert double.all_marker_ids == tuple(range(20))
+    assert list(double.marker_segments) == list(range(10)) * 2
+    for s, seg in enumerate(double.segments):
+        assert len(seg.markers) == 2 and double.segment_of_marker(seg.markers[1].marker_id) == s
+        front, other = (m.segment_from_marker for m in seg.markers)
+        assert abs(front[:3, 2] @ other[:3, 2]) < 1e-9 or front[:3, 2] @ other[:3, 2] < -0.99
+        # the extra marker lies on its face of the segment's box
+        centre, half = segment_box(double, s)
+        axis = int(np.argmax(np.abs(other[:3, 2])))
+        assert abs(abs(other[axis, 3]) - half[axis]) < 0.001
+    # the single-marker rig's boxes did not change with the multi-face geometry
+    assert np.allclose(segment_box(single, 7)[1], [0.014, 0.035, 0.0105])
+
+
+def test_multi_face_rig_round_trips_and_bad_markers_are_named(tmp_path: Path) -> None:
+    rig = load_rig("humanoid-10x2")
+    path = tmp_path / "x2.yaml"
+    save_rig(rig, path)
+    again = load_rig(path)
+    assert again.all_marker_ids == rig.all_marker_ids
+    assert np.allclose(again.all_segment_from_marker, rig.all_segment_from_marker)
+    assert "marker" in rig_to_dict(load_rig("humanoid-10"))["segments"][0]
+    data = rig_to_dict(rig)
+    data["segments"][3]["markers"][1]["id"] = 12
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(RigError, match=r"segments\[3\]\.markers\[1\]\.id: expected an id not used"):
+        load_rig(path)
+    data = rig_to_dict(rig)
+    data["segments"][2]["markers"][1]["size"] = 0
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(RigError, match=r"segments\[2\]\.markers\[1\]\.size: expected a positive"):
+        load_rig(path)
+    data["segments"][2]["marker"] = data["segments"][2]["markers"][0]
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(RigError, match="marker or markers, not both"):
+        load_rig(path)
+
+
+def test_fusion_is_exact_for_one_and_the_weighted_chordal_mean_for_more() -> None:
+    rng = np.random.default_rng(4)
+    one = _pose(rng.normal(size=3), 0.7, rng.normal(size=3))
+    assert np.array_equal(fuse_poses(one[None], np.array([3.0])), one)
+    # rotations about one axis: the chordal mean's angle is atan2 of the weighted sines/cosines
+    axis = np.array([0.2, -1.0, 0.4])
+    a, b, wa, wb = 0.3, 0.6, 1.0, 3.0
+    fused = fuse_poses(
+        np.stack([_pose(axis, a, [0, 0, 1]), _pose(axis, b, [0, 0, 2])]), np.array([wa, wb])
+    )
+    want = np.arctan2(wa * np.sin(a) + wb * np.sin(b), wa * np.cos(a) + wb * np.cos(b))
+    assert np.allclose(fused[:3, :3], matrix_from_axis_angle(axis, want), atol=1e-12)
+    assert np.allclose(fused[:3, 3], [0, 0, (wa * 1 + wb * 2) / (wa + wb)])
+    # a flipped estimate (here 150 degrees off) is dropped, the rest fused
+    good = [_pose(axis, 0.5 + d, [0, 0, 1]) for d in (0.0, 0.01, -0.01)]
+    flipped = _pose(axis, 0.5 + np.radians(150), [0, 0, 1])
+    fused = fuse_poses(np.stack([*good, flipped]), np.array([1.0, 1.0, 1.0, 0.5]))
+    assert matrix_angle(fused[:3, :3], good[0][:3, :3]) < 1e-9
+
+
+def test_marker_weight_prefers_large_face_on_well_fitted_markers() -> None:
+    facing = _pose([1, 0, 0], np.pi, [0, 0, 0.5])  # marker z towards the camera
+    oblique = _pose([1, 0, 0], np.pi - 1.2, [0, 0, 0.5])
+    poses = np.stack([facing, facing, facing, oblique])
+    w = marker_weight(poses, np.array([30.0, 15.0, 30.0, 30.0]), np.array([0.1, 0.1, 1.0, 0.1]))
+    assert w[0] > w[1] and w[0] > w[2] and w[0] > w[3]
+    assert np.isclose(w[0] / w[1], 4.0)
+    assert np.isclose(w[0] / w[3], 1.0 / np.cos(1.2))
+
+
+def test_solve_pose_sees_a_segment_through_any_of_its_markers() -> None:
+    rig = load_rig("humanoid-10x2")
+    rng = np.random.default_rng(1)
+    angles = np.zeros((rig.n_segments, 3))
+    angles[1:, 0] = rng.uniform(0.1, 0.8, rig.n_segments - 1)
+    angles[0] = [0.3, 0.1, 0.0]
+    world = forward_kinematics(rig, joint_rotations_from_angles(rig, angles), np.array([0, 0, 0.6]))
+    cfm = world[rig.marker_segments] @ rig.all_segment_from_marker
+    ids = rig.all_marker_ids
+    # only the extra markers: every segment is still seen, and exactly
+    extras = {ids[k]: cfm[k] for k in range(rig.n_segments, rig.n_markers)}
+    frame = solve_pose(rig, extras)
+    assert np.all(frame.segment_states == JointState.OBSERVED)
+    assert np.allclose(frame.camera_from_segment, world, atol=1e-9)
+    # both markers, with weights (a MarkerSet): still exact
+    both = MarkerSet.from_mapping(dict(zip(ids, cfm, strict=True)), {i: 1.0 + i for i in ids})
+    assert np.allclose(solve_pose(rig, both).camera_from_segment, world, atol=1e-9)
+    # the same marker seen twice (two cameras) fuses too
+    twice = MarkerSet.concatenate([both, both])
+    assert np.allclose(solve_pose(rig, twice).camera_from_segment, world, atol=1e-9)
+
+
+def test_pair_by_timestamp() -> None:
+    a = np.array([0.0, 0.033, 0.066, 0.1, 0.5])
+    b = np.array([0.001, 0.035, 0.07, 0.3])
+    assert pair_by_timestamp(a, b, 0.01) == [(0, 0), (1, 1), (2, 2)]
+    assert pair_by_timestamp(a, np.zeros(0), 0.01) == []
+
+
+def test_two_cameras_render_ground_truth_and_track_a_multi_face_rig(data_dir: Path) -> None:
+    rig = load_rig("humanoid-10x2")
+    motion = load_motion(data_dir / "cmu/bvh/10_01.bvh").slice_frames(1, 40)
+    settings = StudioSettings(second_camera_deg=60.0, second_camera_elevation_deg=20.0)
+    studio = Studio(rig, motion, settings, max_frames=6)
+    assert len(studio.cameras_from_world) == 2
+    camera0_from_camera1 = studio.camera_from_world @ np.linalg.inv(studio.cameras_from_world[1])
+    pipeline = PuppetPipeline(
+        rig, studio.camera, more_cameras=((studio.camera, camera0_from_camera1),)
+    )
+    with pytest.raises(ValueError, match="expected 2 images"):
+        pipeline.process(np.zeros((480, 640, 3), np.uint8))
+    frames = [pipeline.process(*images) for images, _ in studio.multi_frames()]
+    first, second = studio.ground_truths
+    assert first.camera_from_marker.shape == (6, 20, 4, 4)
+    # one world: camera 1's truth is camera 0's seen from camera 1
+    assert np.allclose(
+        second.camera_from_marker, np.linalg.inv(camera0_from_camera1) @ first.camera_from_marker
+    )
+    assert first.visible[:, 10:].any() and second.visible.sum() > 0
+    detected = visible = 0
+    for k, frame in enumerate(frames):
+        for view, truth in zip(frame.views, studio.ground_truths, strict=True):
+            ids = {o.detection.marker_id for o in view.observations}
+            visible += int(truth.visible[k].sum())
+            detected += sum(rig.all_marker_ids[m] in ids for m in np.flatnonzero(truth.visible[k]))
+        err = [
+            matrix_angle(frame.pose.parent_from_child[s, :3, :3], r)
+            for s, r in enumerate(joint_rotations_from_angles(rig, first.joint_angles[k]))
+            if s > 0
+        ]
+        assert np.degrees(np.median(err)) < 3.0
+    assert detected / visible > 0.9
