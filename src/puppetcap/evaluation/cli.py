@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.table import Table
 
+from puppetcap.evaluation.classes import database_classes
+from puppetcap.evaluation.cli_multiview import register as register_multiview
 from puppetcap.evaluation.errors import EvaluationError
 from puppetcap.options import int_option, seed_option
 from puppetcap.progress import Progress, counted_progress
@@ -31,7 +33,6 @@ if TYPE_CHECKING:
     from puppetcap.evaluation.occlusion import OcclusionRow
     from puppetcap.evaluation.retrieval import EvalRow
     from puppetcap.evaluation.synthetic import MarkerNoise
-    from puppetcap.motiondb.storage import MotionDb
 
 _err = Console(stderr=True)
 
@@ -39,7 +40,8 @@ DEFAULT_CLASSES = "walk,kick,throw"
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
-    """Add ``eval occlusion``, ``eval tracking`` and ``eval retrieval`` to the ``eval`` group."""
+    """Add ``eval occlusion``, ``tracking``, ``retrieval``, ``coverage`` and ``multiview``."""
+    register_multiview(commands, groups)
     group = groups.group("eval")
     p = group.add_parser(
         "occlusion",
@@ -364,25 +366,6 @@ def _eval_tracking(args: argparse.Namespace) -> int:
     return 0
 
 
-def _classes(db: MotionDb, text: str) -> list[str]:
-    if text == "all5":
-        counts: dict[str, int] = {}
-        for r in db.records:
-            counts[r.label] = counts.get(r.label, 0) + 1
-        return sorted(c for c, n in counts.items() if n >= 5)
-    wanted = [c.strip() for c in text.split(",") if c.strip()]
-    present = {r.label for r in db.records}
-    missing = [c for c in wanted if c not in present]
-    if missing:
-        raise EvaluationError(
-            f"classes in the database are {', '.join(sorted(present))}; "
-            f"not found: {', '.join(missing)}",
-            path=db.path,
-            token="classes",
-        )
-    return wanted
-
-
 def run_eval(args: argparse.Namespace) -> int:
     """``eval retrieval``."""
     from puppetcap.evaluation.retrieval import evaluate, paper_figure
@@ -405,7 +388,7 @@ def run_eval(args: argparse.Namespace) -> int:
             puppet_rig = load_rig(args.puppet_rig)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
-    classes = _classes(db, args.classes)
+    classes = database_classes(db, args.classes)
     names = list(VARIANTS) if args.variant == "all" else args.variant.split(",")
     variants = [get_variant(n.strip()) for n in names]
     modes = [args.mode] if args.mode else list(MODES)

@@ -1,0 +1,229 @@
+"""``eval coverage`` and ``eval multiview``: more views of each segment, measured.
+
+See :mod:`puppetcap.evaluation.multiview`. Building the parser stays cheap: the harnesses
+are imported inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+from rich.table import Table
+
+from puppetcap.evaluation.errors import EvaluationError
+from puppetcap.options import int_option, seed_option
+from puppetcap.progress import counted_progress
+
+if TYPE_CHECKING:
+    from puppetcap.commands import CommandGroups
+    from puppetcap.evaluation.multiview import Setup, SetupResult
+
+
+def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
+    """Add ``eval coverage`` and ``eval multiview`` to the ``eval`` group."""
+    group = groups.group("eval")
+    cov = group.add_parser(
+        "coverage",
+        help="per segment, the fraction of a motion's frames with no marker seen",
+        description="Render the motion in the virtual studio for each rig and number of "
+        "cameras and report, per segment, the fraction of frames in which none of its "
+        "markers is visible: where a second camera or more markers would help.",
+    )
+    cov.add_argument("motions", nargs="+", type=Path, metavar="MOTION", help="BVH/AMC clips")
+    cov.add_argument(
+        "--rigs", default="humanoid-10,humanoid-10x2", help="comma-separated rigs (names or YAML)"
+    )
+    cov.add_argument("--cameras", default="1,2", help="camera counts, from 1,2 (default both)")
+    cov.add_argument(
+        "--frames",
+        type=int_option(0, 100000),
+        default=0,
+        help="at most N frames per clip at 10 fps (default 0: all)",
+    )
+    cov.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
+    cov.add_argument("--json", action="store_true")
+    cov.set_defaults(handler=_coverage)
+
+    mv = group.add_parser(
+        "multiview",
+        help="the four setups (1-2 cameras, single/multi-face rig): tracking and retrieval",
+        description="Over the same clips and seeds, for humanoid-10 and humanoid-10x2 with "
+        "one and two cameras: tracking error (walk+kick+throw, run, dance; 0 and 2 hidden) "
+        "and retrieval through the studio (continuous, leave-one-out, 0 and 2 hidden).",
+    )
+    mv.add_argument("--db", type=Path, default=None, metavar="DB", help="database (retrieval)")
+    mv.add_argument("--classes", default="all5", help="classes, or all5 (default)")
+    mv.add_argument(
+        "--max-clips", type=int_option(1, 10**6), default=None, help="at most N clips per class"
+    )
+    mv.add_argument(
+        "--frames", type=int_option(1, 10000), default=60, help="frames tracked per clip"
+    )
+    mv.add_argument("--setups", default="0,1,2,3", help="which setups (0-3, default all)")
+    mv.add_argument("--seed", type=seed_option, default=0)
+    mv.add_argument(
+        "--jobs", type=int_option(1, 4), default=1, help="setups run in parallel processes"
+    )
+    mv.add_argument("--json", action="store_true")
+    mv.set_defaults(handler=_multiview)
+
+
+def _int_list(text: str, option: str, allowed: tuple[int, ...]) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values or any(v not in allowed for v in values):
+        raise EvaluationError(
+            f"{option}: expected comma-separated values from {allowed}, got {text!r}",
+            token=option,
+        )
+    return values
+
+
+def _coverage(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from puppetcap.evaluation.multiview import marker_coverage, plot_coverage
+    from puppetcap.formats.io import load_motion
+    from puppetcap.io_utils import check_output_suffix, prepare_output
+    from puppetcap.rig.model import load_rig
+
+    cameras = _int_list(args.cameras, "--cameras", (1, 2))
+    rigs = [load_rig(name.strip()) for name in args.rigs.split(",") if name.strip()]
+    if not rigs:
+        raise EvaluationError("--rigs: expected at least one rig", token="--rigs")
+    names = rigs[0].names
+    for rig in rigs[1:]:
+        if rig.names != names:
+            raise EvaluationError(
+                f"--rigs: {rig.name} has other segments than {rigs[0].name}", token="--rigs"
+            )
+    if args.plot is not None:
+        check_output_suffix(args.plot, (".png",), "--plot")
+        prepare_output(args.plot)
+    motions = [load_motion(path) for path in args.motions]
+    setups = [(rig, c) for rig in rigs for c in cameras]
+    unseen = np.zeros((len(setups), len(names)))
+    with counted_progress("rendering") as progress:
+        task = progress.add_task("", total=None)
+        for k, (rig, c) in enumerate(setups):
+            frames = 0
+            for motion in motions:
+                part, n = marker_coverage(
+                    rig, motion, c, args.frames, lambda done, total: progress.advance(task)
+                )
+                unseen[k] += part * n
+                frames += n
+            unseen[k] /= max(frames, 1)
+    labels = [f"{rig.name}, {c} cam" for rig, c in setups]
+    if args.plot is not None:
+        plot_coverage(
+            args.plot,
+            names,
+            labels,
+            unseen,
+            f"frames with no marker seen ({len(motions)} clip(s))",
+        )
+    if args.json:
+        rows = [
+            {
+                "rig": rig.name,
+                "cameras": c,
+                "unseen": dict(zip(names, unseen[k].round(4), strict=True)),
+            }
+            for k, (rig, c) in enumerate(setups)
+        ]
+        sys.stdout.write(json.dumps({"rows": rows}, default=float) + "\n")
+        return 0
+    table = Table(title="fraction of frames with no marker of the segment seen")
+    table.add_column("segment")
+    for label in labels:
+        table.add_column(label, justify="right")
+    for s, name in enumerate(names):
+        table.add_row(name, *(f"{unseen[k, s]:.1%}" for k in range(len(setups))))
+    table.add_row("mean", *(f"{unseen[k].mean():.1%}" for k in range(len(setups))))
+    Console().print(table)
+    return 0
+
+
+def _run_setup(
+    job: tuple[Setup, Path, Path | None, list[str], int, int, int | None],
+) -> SetupResult:
+    from puppetcap.evaluation.multiview import compare_setup
+
+    setup, data_dir, db, classes, frames, seed, max_clips = job
+    return compare_setup(
+        setup, data_dir, db, classes, frames=frames, seed=seed, max_clips=max_clips
+    )
+
+
+def _multiview(args: argparse.Namespace) -> int:
+    from puppetcap.evaluation.classes import database_classes
+    from puppetcap.evaluation.multiview import SETUPS
+    from puppetcap.motiondb.storage import MotionDb
+    from puppetcap.paths import resolve_data_dir
+
+    chosen = _int_list(args.setups, "--setups", tuple(range(len(SETUPS))))
+    data_dir = resolve_data_dir(getattr(args, "data", None))
+    classes: list[str] = []
+    if args.db is not None:
+        classes = database_classes(MotionDb(args.db), args.classes)
+    jobs = [
+        (SETUPS[k], data_dir, args.db, classes, args.frames, args.seed, args.max_clips)
+        for k in chosen
+    ]
+    results: list[SetupResult] = []
+    with counted_progress("setups") as progress:
+        task = progress.add_task("", total=len(jobs))
+        if args.jobs > 1:
+            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+                for result in pool.map(_run_setup, jobs):
+                    results.append(result)
+                    progress.advance(task)
+        else:
+            for job in jobs:
+                results.append(_run_setup(job))
+                progress.advance(task)
+    if args.json:
+        sys.stdout.write(json.dumps({"setups": [r.as_dict() for r in results]}) + "\n")
+        return 0
+    Console().print(_multiview_table(results, args))
+    return 0
+
+
+def _multiview_table(results: list[SetupResult], args: argparse.Namespace) -> Table:
+    table = Table(
+        title=f"four setups, seed {args.seed}, {args.frames} frames per tracked clip"
+        + (f", retrieval {args.max_clips} clip(s) per class" if args.max_clips else ""),
+        caption="tracking: joint error median / p95, degrees, at 0 and 2 hidden segments; "
+        "retrieval: through the studio, continuous, leave-one-out, top-1 / top-3 %",
+    )
+    table.add_column("setup")
+    groups = list(results[0].tracking) if results else []
+    for group in groups:
+        table.add_column(f"{group} 0h", justify="right")
+        table.add_column(f"{group} 2h", justify="right")
+    table.add_column("retrieval 0h", justify="right")
+    table.add_column("retrieval 2h", justify="right")
+    table.add_column("run 0h top-1", justify="right")
+    for r in results:
+        cells = [r.setup.label]
+        for group in groups:
+            by_hidden = {s.hidden: s for s in r.tracking[group]}
+            for h in (0, 2):
+                s = by_hidden.get(h)
+                cells.append(f"{s.median_deg:.2f} / {s.p95_deg:.1f}" if s else "-")
+        for h in (0, 2):
+            t1, t3, n = r.retrieval_summary(h)
+            cells.append(f"{t1:.1%} / {t3:.1%} (n={n})" if n else "-")
+        t1, _, n = r.retrieval_summary(0, "run")
+        cells.append(f"{t1:.0%} (n={n})" if n else "-")
+        table.add_row(*cells)
+    return table
