@@ -71,6 +71,9 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         "--jobs", type=int_option(1, 4), default=1, help="setups run in parallel processes"
     )
     mv.add_argument("--json", action="store_true")
+    mv.add_argument(
+        "--save", type=Path, default=None, metavar="OUT.json", help="also write the JSON here"
+    )
     mv.set_defaults(handler=_multiview)
 
 
@@ -170,7 +173,12 @@ def _multiview(args: argparse.Namespace) -> int:
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.paths import resolve_data_dir
 
+    from puppetcap.io_utils import atomic_write_text, check_output_suffix, prepare_output
+
     chosen = _int_list(args.setups, "--setups", tuple(range(len(SETUPS))))
+    if args.save is not None:
+        check_output_suffix(args.save, (".json",), "--save")
+        prepare_output(args.save)
     data_dir = resolve_data_dir(getattr(args, "data", None))
     classes: list[str] = []
     if args.db is not None:
@@ -191,10 +199,13 @@ def _multiview(args: argparse.Namespace) -> int:
             for job in jobs:
                 results.append(_run_setup(job))
                 progress.advance(task)
+    text = json.dumps({"setups": [r.as_dict() for r in results]}) + "\n"
+    if args.save is not None:
+        atomic_write_text(args.save, text)
     if args.json:
-        sys.stdout.write(json.dumps({"setups": [r.as_dict() for r in results]}) + "\n")
+        sys.stdout.write(text)
         return 0
-    Console().print(_multiview_table(results, args))
+    Console(width=max(Console().width, 180)).print(_multiview_table(results, args))
     return 0
 
 
