@@ -170,10 +170,9 @@ def _run_setup(
 def _multiview(args: argparse.Namespace) -> int:
     from puppetcap.evaluation.classes import database_classes
     from puppetcap.evaluation.multiview import SETUPS
+    from puppetcap.io_utils import atomic_write_text, check_output_suffix, prepare_output
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.paths import resolve_data_dir
-
-    from puppetcap.io_utils import atomic_write_text, check_output_suffix, prepare_output
 
     chosen = _int_list(args.setups, "--setups", tuple(range(len(SETUPS))))
     if args.save is not None:
