@@ -124,3 +124,37 @@ def test_charuco_board_pdf_and_detection(tmp_path: Path) -> None:
 def test_markers_needs_pdf_name(tmp_path: Path, capsys) -> None:
     assert main(["markers", "-o", str(tmp_path / "m.png")]) == 2
     assert "ending in .pdf" in capsys.readouterr().err
+
+
+def test_multi_face_rig_prints_nets_that_fold_onto_the_segments(tmp_path: Path) -> None:
+    from puppetcap.capture.sheets import layout_nets, segment_net
+    from puppetcap.rig.geometry import segment_box
+
+    rig = load_rig("humanoid-10x2")
+    out = tmp_path / "x2.pdf"
+    assert main(["markers", "--rig", "humanoid-10x2", "-o", str(out)]) == 0
+    _, placed = _pdf_images(out)
+    printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
+    assert np.allclose(printed, sorted(m.size * 1000 for _, m in rig.markers), atol=0.05)
+    assert len(layout_nets(rig)) == 10 and layout_markers(rig) == []
+    # the pelvis: front (+z) then its left side (+x) to the right of the fold; the
+    # distance between the printed centres is the way round the box's edge
+    pelvis = rig.segments[0]
+    net = segment_net(rig, 0)
+    centre, half = segment_box(rig, 0)
+    front, side = (m.segment_from_marker[:3, 3] - centre for m in pelvis.markers)
+    a, b = net.markers
+    round_edge = (half[0] - front[0]) + (half[2] - side[2])
+    assert np.isclose(b.cx_mm - a.cx_mm, 1000 * round_edge)
+    assert np.isclose(b.cy_mm - a.cy_mm, 1000 * (side[1] - front[1]))
+    assert np.isclose(net.face_widths_mm[0], 2000 * half[0])
+    assert np.isclose(net.face_widths_mm[1], 2000 * half[2])
+    # every printed marker of every page is found, at its size
+    dpi = 200
+    found = {}
+    for fig in marker_pages(rig, "a4"):
+        for det in MarkerDetector(rig.marker_dictionary).detect(_raster(fig, dpi)):
+            found[det.marker_id] = det.side_px / dpi * 25.4
+    assert sorted(found) == list(rig.all_marker_ids)
+    for marker_id, side_mm in found.items():
+        assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25

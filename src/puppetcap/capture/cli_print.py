@@ -78,7 +78,7 @@ def _markers(args: argparse.Namespace) -> int:
     pages = marker_pages(rig, args.paper)
     save_pdf(pages, args.output)
     _err.print(
-        f"{rig.n_segments} markers on {len(pages)} page(s) ({args.paper}) -> {args.output}; "
+        f"{rig.n_markers} markers on {len(pages)} page(s) ({args.paper}) -> {args.output}; "
         "print at 100 % scale and check the 100 mm bar"
     )
     return 0
