@@ -5,12 +5,20 @@ fewer than :data:`MIN_CORNERS_PER_VIEW` corners are skipped. The result is refus
 reason, when there are fewer than :data:`MIN_VIEWS` usable views, when no view tilts the
 board by at least :data:`MIN_TILT_DEG` (face-on views cannot separate focal length from
 distance), or when the RMS reprojection error exceeds :data:`MAX_RMS_PX`.
+
+Two cameras (:func:`calibrate_stereo`): each camera is calibrated from its own views as
+above, then their relative pose from the views taken at the same moment (the i-th image
+of each folder) in which both see the board: ``cv2.stereoCalibrate`` on the corners both
+found, starting from each camera's own intrinsics and refining them with the relative
+pose (the common views tie both lenses down better than either camera's views alone). OpenCV's ``R``, ``T`` map camera-0 coordinates into camera 1
+(``camera1_from_camera0``, metres); :func:`puppetcap.capture.camera.save_stereo` writes
+them beside both cameras' intrinsics.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, cast
 
 import cv2
@@ -111,3 +119,118 @@ def calibrate_from_images(images: Iterable[NDArray[Any]]) -> CalibrationResult:
         )
     camera = CameraModel(matrix, dist.ravel(), size[0], size[1], reprojection_error=float(rms))
     return CalibrationResult(camera, float(rms), used, total, max_tilt)
+
+
+#: A stereo calibration is refused above this RMS reprojection error (pixels).
+MAX_STEREO_RMS_PX = 1.5
+#: ... or with fewer views in which both cameras see the board.
+MIN_STEREO_PAIRS = 4
+
+
+@dataclass(frozen=True, eq=False)
+class StereoResult:
+    """Two cameras and their relative pose.
+
+    Attributes
+    ----------
+    first, second : CalibrationResult
+        Each camera's own calibration.
+    camera1_from_camera0 : ndarray, shape (4, 4), metres
+        OpenCV's ``R``, ``T``.
+    rms_px : float
+        RMS reprojection error of the stereo fit, pixels.
+    pairs_used : int
+        Views in which both cameras saw the board.
+    """
+
+    first: CalibrationResult
+    second: CalibrationResult
+    camera1_from_camera0: NDArray[np.float64]
+    rms_px: float
+    pairs_used: int
+
+
+def _board_points(
+    detector: cv2.aruco.CharucoDetector, image: NDArray[Any]
+) -> tuple[NDArray[Any], NDArray[Any]] | None:
+    corners, ids, _, _ = detector.detectBoard(as_gray(image))
+    if ids is None or len(ids) < MIN_CORNERS_PER_VIEW:
+        return None
+    return corners.reshape(-1, 2), ids.ravel()
+
+
+def calibrate_stereo(
+    images_a: Iterable[NDArray[Any]], images_b: Iterable[NDArray[Any]]
+) -> StereoResult:
+    """Calibrate two cameras and their relative pose from views taken at the same moments.
+
+    Parameters
+    ----------
+    images_a, images_b : iterable of ndarray, uint8
+        The i-th image of each was taken at the same moment (same count).
+
+    Returns
+    -------
+    StereoResult
+
+    Raises
+    ------
+    CalibrationRefusedError
+        Either camera's calibration refused, too few common views, or a high error.
+    CaptureError
+        If the two sequences differ in length.
+    """
+    first_images, second_images = list(images_a), list(images_b)
+    if len(first_images) != len(second_images):
+        raise CaptureError(
+            f"the two cameras' views must pair up: {len(first_images)} and "
+            f"{len(second_images)} images"
+        )
+    first = calibrate_from_images(first_images)
+    second = calibrate_from_images(second_images)
+    board = charuco_board()
+    detector = cv2.aruco.CharucoDetector(board)
+    object_points, points_a, points_b = [], [], []
+    for image_a, image_b in zip(first_images, second_images, strict=True):
+        seen_a, seen_b = _board_points(detector, image_a), _board_points(detector, image_b)
+        if seen_a is None or seen_b is None:
+            continue
+        common, rows_a, rows_b = np.intersect1d(seen_a[1], seen_b[1], return_indices=True)
+        if len(common) < MIN_CORNERS_PER_VIEW:
+            continue
+        chessboard = np.asarray(cast(Any, board).getChessboardCorners(), np.float32)
+        object_points.append(chessboard[common].reshape(-1, 1, 3))
+        points_a.append(seen_a[0][rows_a].astype(np.float32).reshape(-1, 1, 2))
+        points_b.append(seen_b[0][rows_b].astype(np.float32).reshape(-1, 1, 2))
+    if len(object_points) < MIN_STEREO_PAIRS:
+        raise CalibrationRefusedError(
+            f"too few common views: both cameras see the board in {len(object_points)} of "
+            f"{len(first_images)} moments; need {MIN_STEREO_PAIRS}"
+        )
+    a, b = first.camera, second.camera
+    rms, matrix_a, dist_a, matrix_b, dist_b, rotation, translation, _, _ = cv2.stereoCalibrate(
+        object_points,
+        points_a,
+        points_b,
+        a.camera_matrix,
+        a.distortion,
+        b.camera_matrix,
+        b.distortion,
+        (a.width, a.height),
+        flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+    )
+    if rms > MAX_STEREO_RMS_PX:
+        raise CalibrationRefusedError(
+            f"stereo reprojection error {rms:.2f} px is above {MAX_STEREO_RMS_PX:.1f} px: "
+            "were the views really taken at the same moments?"
+        )
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = np.asarray(translation, np.float64).ravel()
+    refined = [
+        replace(
+            result, camera=replace(result.camera, camera_matrix=matrix, distortion=dist.ravel())
+        )
+        for result, matrix, dist in ((first, matrix_a, dist_a), (second, matrix_b, dist_b))
+    ]
+    return StereoResult(refined[0], refined[1], pose, float(rms), len(object_points))

@@ -96,6 +96,96 @@ def save_camera(camera: CameraModel, path: str | Path) -> None:
         storage.release()
 
 
+def save_stereo(
+    first: CameraModel,
+    second: CameraModel,
+    camera1_from_camera0: NDArray[np.float64],
+    path: str | Path,
+    rms_px: float | None = None,
+) -> None:
+    """Write a two-camera calibration as OpenCV FileStorage YAML (atomically).
+
+    The first camera's fields are the single-camera ones (so :func:`load_camera` reads it
+    as camera 0); the second camera's carry the suffix ``_1``; ``R`` and ``T`` are OpenCV's
+    stereo extrinsics (``camera1_from_camera0``, metres).
+    """
+    with atomic_path(path, CALIBRATION_SUFFIXES, what="a calibration file") as tmp:
+        storage = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
+        for suffix, camera in (("", first), ("_1", second)):
+            storage.write(f"image_width{suffix}", int(camera.width))
+            storage.write(f"image_height{suffix}", int(camera.height))
+            storage.write(f"camera_matrix{suffix}", np.asarray(camera.camera_matrix, np.float64))
+            storage.write(
+                f"distortion_coefficients{suffix}",
+                np.asarray(camera.distortion, np.float64).reshape(1, -1),
+            )
+            if camera.reprojection_error is not None:
+                storage.write(f"avg_reprojection_error{suffix}", float(camera.reprojection_error))
+        pose = np.asarray(camera1_from_camera0, np.float64)
+        storage.write("R", pose[:3, :3])
+        storage.write("T", pose[:3, 3].reshape(3, 1))
+        if rms_px is not None:
+            storage.write("stereo_rms_error", float(rms_px))
+        storage.release()
+
+
+def load_stereo(path: str | Path) -> tuple[CameraModel, CameraModel, NDArray[np.float64]]:
+    """Read a two-camera calibration (:func:`save_stereo`).
+
+    Returns
+    -------
+    first, second : CameraModel
+    camera0_from_camera1 : ndarray, shape (4, 4), metres
+        The second camera's pose in the first one's frame (the inverse of ``R``, ``T``).
+
+    Raises
+    ------
+    CaptureError
+        If the file is not a calibration or has no second camera (the message names it).
+    """
+    path = Path(path)
+    first = load_camera(path)
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        matrix = storage.getNode("camera_matrix_1").mat()
+        dist = storage.getNode("distortion_coefficients_1").mat()
+        width = storage.getNode("image_width_1").real()
+        height = storage.getNode("image_height_1").real()
+        rotation = storage.getNode("R").mat()
+        translation = storage.getNode("T").mat()
+    finally:
+        storage.release()
+    if matrix is None or rotation is None or translation is None or dist is None:
+        raise CaptureError(
+            "no second camera (camera_matrix_1, R, T): expected a two-camera calibration "
+            "from `puppetcap calibrate-camera --images DIR0 DIR1`",
+            path=path,
+            token="camera_matrix_1",
+        )
+    if (
+        matrix.shape != (3, 3)
+        or rotation.shape != (3, 3)
+        or translation.size != 3
+        or not np.all(np.isfinite(rotation))
+        or not np.all(np.isfinite(translation))
+        or abs(np.linalg.det(rotation) - 1.0) > 1e-3
+        or not 0 < width <= MAX_IMAGE_SIDE
+        or not 0 < height <= MAX_IMAGE_SIDE
+    ):
+        raise CaptureError(
+            "fields camera_matrix_1, R, T: expected a 3x3 matrix, a rotation and 3 numbers",
+            path=path,
+            token="R",
+        )
+    second = CameraModel(
+        matrix.astype(np.float64), dist.astype(np.float64).ravel(), int(width), int(height)
+    )
+    camera1_from_camera0 = np.eye(4)
+    camera1_from_camera0[:3, :3] = rotation
+    camera1_from_camera0[:3, 3] = translation.ravel()
+    return first, second, np.linalg.inv(camera1_from_camera0)
+
+
 def load_camera(path: str | Path) -> CameraModel:
     """Read an OpenCV FileStorage calibration (YAML or XML).
 

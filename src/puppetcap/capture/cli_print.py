@@ -41,7 +41,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     source = calib.add_mutually_exclusive_group(required=True)
     source.add_argument("--camera", type=int_option(0, 999), metavar="N", help="live camera index")
-    source.add_argument("--images", type=Path, metavar="DIR", help="directory of images")
+    source.add_argument(
+        "--images",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="directory of images; two directories (the same moments, sorted by name, from "
+        "two cameras) also calibrate the second camera's pose (stereo) into the same file",
+    )
     source.add_argument("--video", type=Path, metavar="FILE", help="video file")
     calib.add_argument("-o", "--output", type=Path, required=True, metavar="camera.yaml")
     calib.add_argument(
@@ -145,8 +152,15 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     prepare_output(args.output)
 
+    if args.images is not None and len(args.images) > 2:
+        raise CaptureError(
+            f"--images: expected one folder or two (two cameras), got {len(args.images)}",
+            token="--images",
+        )
+    if args.images is not None and len(args.images) == 2:
+        return _calibrate_stereo(args)
     if args.images is not None:
-        frames = _image_files(args.images)
+        frames = _image_files(args.images[0])
     elif args.video is not None:
         frames = _video_frames(args.video, args.every)
     else:
@@ -160,5 +174,33 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"RMS reprojection error {result.rms_px:.3f} px, fx {fx:.1f} fy {fy:.1f} px, "
         f"principal point ({cx:.1f}, {cy:.1f}), max tilt {result.max_tilt_deg:.0f} deg "
         f"-> {args.output}"
+    )
+    return 0
+
+
+def _calibrate_stereo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from puppetcap.capture.calibration import calibrate_stereo
+    from puppetcap.capture.camera import save_stereo
+
+    result = calibrate_stereo(_image_files(args.images[0]), _image_files(args.images[1]))
+    save_stereo(
+        result.first.camera,
+        result.second.camera,
+        result.camera1_from_camera0,
+        args.output,
+        result.rms_px,
+    )
+    baseline = float(np.linalg.norm(result.camera1_from_camera0[:3, 3]))
+    turn = float(
+        np.degrees(
+            np.arccos(np.clip((np.trace(result.camera1_from_camera0[:3, :3]) - 1) / 2, -1, 1))
+        )
+    )
+    Console().print(
+        f"two cameras: RMS {result.first.rms_px:.3f} / {result.second.rms_px:.3f} px each, "
+        f"stereo {result.rms_px:.3f} px from {result.pairs_used} common views; second camera "
+        f"{baseline * 100:.1f} cm away, turned {turn:.0f} deg -> {args.output}"
     )
     return 0
