@@ -10,8 +10,9 @@ Two cameras (:func:`calibrate_stereo`): each camera is calibrated from its own v
 above, then their relative pose from the views taken at the same moment (the i-th image
 of each folder) in which both see the board: ``cv2.stereoCalibrate`` on the corners both
 found, starting from each camera's own intrinsics and refining them with the relative
-pose (the common views tie both lenses down better than either camera's views alone). OpenCV's ``R``, ``T`` map camera-0 coordinates into camera 1
-(``camera1_from_camera0``, metres); :func:`puppetcap.capture.camera.save_stereo` writes
+pose (the common views tie both lenses down better than either camera's views alone).
+OpenCV's ``R``, ``T`` map camera-0 coordinates into camera 1 (``camera1_from_camera0``,
+metres); :func:`puppetcap.capture.camera.save_stereo` writes
 them beside both cameras' intrinsics.
 """
 
