@@ -41,7 +41,7 @@ def test_humanoid_10x2_keeps_humanoid_10_and_adds_a_marker_on_another_face() -> 
         front, other = (m.segment_from_marker for m in seg.markers)
         assert abs(front[:3, 2] @ other[:3, 2]) < 1e-9 or front[:3, 2] @ other[:3, 2] < -0.99
         # the extra marker lies on its face of the segment's box
-        centre, half = segment_box(double, s)
+        _, half = segment_box(double, s)
         axis = int(np.argmax(np.abs(other[:3, 2])))
         assert abs(abs(other[axis, 3]) - half[axis]) < 0.001
     # the single-marker rig's boxes did not change with the multi-face geometry
@@ -164,3 +164,50 @@ def test_two_cameras_render_ground_truth_and_track_a_multi_face_rig(data_dir: Pa
         ]
         assert np.degrees(np.median(err)) < 3.0
     assert detected / visible > 0.9
+
+
+def test_simulate_two_cameras_then_track_both_videos(
+    data_dir: Path, tmp_path: Path, capsys
+) -> None:
+    import json
+
+    from puppetcap.capture.camera import load_stereo
+    from puppetcap.cli import main
+
+    v0, v1, calib = tmp_path / "v0.y4m", tmp_path / "v1.y4m", tmp_path / "stereo.yaml"
+    truth0, track = tmp_path / "gt0.json", tmp_path / "track.json"
+    clip = str(data_dir / "cmu/bvh/10_01.bvh")
+    code = main(
+        ["simulate", clip, "--rig", "humanoid-10x2", "-o", str(v0), "--frames", "6",
+         "--second-camera", "60,20", "--second-output", str(v1), "--stereo-calib", str(calib),
+         "--ground-truth", str(truth0), "--second-ground-truth", str(tmp_path / "gt1.json")]
+    )  # fmt: skip
+    assert code == 0
+    _, _, camera0_from_camera1 = load_stereo(calib)
+    gt0, gt1 = (json.loads((tmp_path / f"gt{c}.json").read_text()) for c in (0, 1))
+    pose0 = np.array(gt0["frames"][0]["markers"][0]["rotation"])
+    pose1 = np.array(gt1["frames"][0]["markers"][0]["rotation"])
+    assert np.allclose(camera0_from_camera1[:3, :3] @ pose1, pose0, atol=1e-6)
+    # two videos without a two-camera calibration: one line, exit 2
+    assert main(["track", str(v0), str(v1), "--rig", "humanoid-10x2", "-o", str(track)]) == 2
+    assert "two-camera calibration" in capsys.readouterr().err
+    args = ["track", str(v0), str(v1), "--rig", "humanoid-10x2", "--calib", str(calib)]
+    assert main([*args, "-o", str(track)]) == 0
+    data = json.loads(track.read_text())
+    assert len(data["frames"]) == 6 and len(data["camera"]["more_cameras"]) == 1
+    rig = load_rig("humanoid-10x2")
+    errors = []
+    for frame, truth in zip(data["frames"], gt0["frames"], strict=True):
+        est = joint_rotations_from_angles(rig, np.radians(np.array(frame["angles_deg"], float)))
+        true = joint_rotations_from_angles(rig, np.array(truth["joint_angles"]))
+        errors += [np.degrees(matrix_angle(est[s], true[s])) for s in range(1, rig.n_segments)]
+    assert np.median(errors) < 2.5
+    # a single-camera calibration for two videos is refused, naming the file
+    single = tmp_path / "one.yaml"
+    from puppetcap.capture.camera import load_camera, save_camera
+
+    save_camera(load_camera(calib), single)
+    assert main(["track", str(v0), str(v1), "--rig", "humanoid-10x2", "--calib", str(single),
+                 "-o", str(track)]) == 2  # fmt: skip
+    assert "no second camera" in capsys.readouterr().err
+    assert main(["track", "--camera", "0,1,2", "--rig", "humanoid-10", "-o", str(track)]) == 2

@@ -230,7 +230,12 @@ def calibrate_stereo(
     pose[:3, 3] = np.asarray(translation, np.float64).ravel()
     refined = [
         replace(
-            result, camera=replace(result.camera, camera_matrix=matrix, distortion=dist.ravel())
+            result,
+            camera=replace(
+                result.camera,
+                camera_matrix=np.asarray(matrix, np.float64),
+                distortion=np.asarray(dist, np.float64).ravel(),
+            ),
         )
         for result, matrix, dist in ((first, matrix_a, dist_a), (second, matrix_b, dist_b))
     ]

@@ -168,7 +168,7 @@ def load_stereo(path: str | Path) -> tuple[CameraModel, CameraModel, NDArray[np.
         or translation.size != 3
         or not np.all(np.isfinite(rotation))
         or not np.all(np.isfinite(translation))
-        or abs(np.linalg.det(rotation) - 1.0) > 1e-3
+        or abs(np.linalg.det(np.asarray(rotation, np.float64)) - 1.0) > 1e-3
         or not 0 < width <= MAX_IMAGE_SIDE
         or not 0 < height <= MAX_IMAGE_SIDE
     ):
@@ -183,7 +183,7 @@ def load_stereo(path: str | Path) -> tuple[CameraModel, CameraModel, NDArray[np.
     camera1_from_camera0 = np.eye(4)
     camera1_from_camera0[:3, :3] = rotation
     camera1_from_camera0[:3, 3] = translation.ravel()
-    return first, second, np.linalg.inv(camera1_from_camera0)
+    return first, second, np.asarray(np.linalg.inv(camera1_from_camera0), dtype=np.float64)
 
 
 def load_camera(path: str | Path) -> CameraModel:

@@ -279,8 +279,13 @@ def _scale_bar(ax: plt.Axes, paper: str, title: str) -> None:
 def _draw_net(ax: plt.Axes, dictionary: cv2.aruco.Dictionary, place: NetPlacement) -> None:
     net, x0, y0 = place.net, place.x_mm, place.y_mm
     right, top = x0 + net.width_mm, y0 + net.height_mm
-    cut = {"color": "0.35", "linewidth": 0.5, "linestyle": (0, (3, 2))}
-    ax.plot([x0, right, right, x0, x0], [y0, y0, top, top, y0], **cut)
+    ax.plot(
+        [x0, right, right, x0, x0],
+        [y0, y0, top, top, y0],
+        color="0.35",
+        linewidth=0.5,
+        linestyle=(0, (3, 2)),
+    )
     edge = x0
     for face_width in net.face_widths_mm[:-1]:
         edge += face_width

@@ -1,13 +1,19 @@
 """``puppetcap track`` and ``puppetcap rig calibrate``.
 
 ``track``: a video file or a live camera in, a track file and a preview video out, through
-:class:`puppetcap.pipeline.PuppetPipeline`. ``rig calibrate``: a rig from a track file.
+:class:`puppetcap.pipeline.PuppetPipeline`. Two videos (or ``--camera 0,1``) with a
+two-camera calibration (``calibrate-camera --images DIR0 DIR1``) are tracked together:
+frames paired by timestamp (:func:`puppetcap.pipeline.frames.pair_streams`), both
+cameras' markers fused per segment in camera 0's frame; the track file holds camera 0's
+markers, the fused angles and states, and both cameras in its ``camera`` object.
+``rig calibrate``: a rig from a track file.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -43,12 +49,16 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     track.add_argument(
         "video",
         type=Path,
-        nargs="?",
+        nargs="*",
         metavar="VIDEO",
-        help="a video file (.mp4, .y4m, ...) or a directory of PNG frames",
+        help="a video file (.mp4, .y4m, ...) or a directory of PNG frames; two for two "
+        "cameras (needs a two-camera --calib)",
     )
     track.add_argument(
-        "--camera", type=int_option(0, 999), metavar="N", help="live camera index instead"
+        "--camera",
+        type=_camera_indices,
+        metavar="N[,M]",
+        help="live camera index instead (two, e.g. 0,1, for two cameras)",
     )
     track.add_argument("--rig", required=True, help="rig name or YAML file")
     track.add_argument("--calib", type=Path, metavar="camera.yaml")
@@ -90,17 +100,61 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     cal.set_defaults(handler=_calibrate)
 
 
+def _camera_indices(text: str) -> tuple[int, ...]:
+    """``--camera N`` or ``N,M``: camera indices 0-999, one or two."""
+    parse = int_option(0, 999)
+    parts = text.split(",")
+    if not 1 <= len(parts) <= 2:
+        raise argparse.ArgumentTypeError(f"expected N or N,M (one or two cameras), got {text!r}")
+    return tuple(parse(part.strip()) for part in parts)
+
+
 def _track(args: argparse.Namespace) -> int:
-    if (args.video is None) == (args.camera is None):
+    videos = list(args.video or [])
+    if bool(videos) == (args.camera is not None):
         raise PipelineError("give either a VIDEO or --camera N (one of them)", token="VIDEO")
+    if len(videos) > 2:
+        raise PipelineError(
+            f"expected one video or two (two cameras), got {len(videos)}", token="VIDEO"
+        )
+    args.video = videos[0] if videos else None
+    args.second_video = videos[1] if len(videos) == 2 else None
+    cameras = len(videos) if videos else len(args.camera)
+    if cameras == 2 and args.calib is None:
+        raise PipelineError(
+            "two cameras need their two-camera calibration: --calib from "
+            "`puppetcap calibrate-camera --images DIR0 DIR1 -o stereo.yaml`",
+            token="--calib",
+        )
     return run_track(args)
+
+
+def _more_cameras(
+    args: argparse.Namespace, width: int, height: int
+) -> tuple[tuple[CameraModel, Any], ...]:
+    """Return the second camera and its pose in camera 0's frame, from the stereo ``--calib``."""
+    from puppetcap.capture.camera import load_stereo
+
+    _, second, camera0_from_camera1 = load_stereo(args.calib)
+    if second.width * height != second.height * width:
+        raise PipelineError(
+            f"the second camera's calibration is for {second.width}x{second.height}, its "
+            f"images are {width}x{height}",
+            path=args.calib,
+        )
+    return ((second.for_size(width, height), camera0_from_camera1),)
 
 
 def run_track(args: argparse.Namespace) -> int:
     """Run the ``track`` command (arguments already checked for VIDEO xor --camera)."""
     from puppetcap.capture.cli import camera_for
     from puppetcap.io_utils import check_output_suffix, prepare_output
-    from puppetcap.pipeline.frames import PuppetPipeline, track_file_frame, write_track_file
+    from puppetcap.pipeline.frames import (
+        PuppetPipeline,
+        pair_streams,
+        track_file_frame,
+        write_track_file,
+    )
     from puppetcap.pipeline.overlay import draw_puppet_frame
     from puppetcap.rig.model import load_rig
     from puppetcap.video import FrameWriter, check_frame_output, read_frames, video_fps
@@ -113,15 +167,35 @@ def run_track(args: argparse.Namespace) -> int:
     if args.camera is not None:
         return _track_live(args, rig)
     fps = video_fps(args.video)
-    frames = read_frames(args.video)
+    frames: Any = read_frames(args.video)
+    second_video = getattr(args, "second_video", None)
+    more: tuple[tuple[CameraModel, Any], ...] = ()
+    if second_video is not None:
+        second_frames = read_frames(second_video)
+        second_first = next(second_frames, None)
+        if second_first is None:
+            raise PipelineError("no frames", path=second_video)
+        more = _more_cameras(args, second_first.shape[1], second_first.shape[0])
+        frames = pair_streams(
+            frames,
+            fps,
+            itertools.chain([second_first], second_frames),
+            video_fps(second_video),
+        )
     first = next(frames, None)
     if first is None:
-        raise PipelineError("no frames", path=args.video)
-    height, width = first.shape[:2]
+        raise PipelineError("no frames" if not more else "no frames to pair", path=args.video)
+    images = first if more else (first,)
+    height, width = images[0].shape[:2]
     # the default-camera notice comes with the summary: bad input stays one line
     camera = camera_for(args.calib, width, height, quiet=True)
     pipeline = PuppetPipeline(
-        rig, camera, smooth=not args.keyframes, fps=fps, use_prior=not args.keyframes
+        rig,
+        camera,
+        smooth=not args.keyframes,
+        fps=fps,
+        use_prior=not args.keyframes,
+        more_cameras=more,
     )
     results: list[TrackFrame] = []
     preview = FrameWriter(args.preview, fps) if args.preview is not None else None
@@ -132,10 +206,11 @@ def run_track(args: argparse.Namespace) -> int:
         try:
             image: Any = first
             while image is not None:
-                frame = pipeline.process(image)
+                group = image if more else (image,)
+                frame = pipeline.process(*group)
                 results.append(track_file_frame(frame, frame.index / fps))
                 if preview is not None:
-                    drawn = image.copy()
+                    drawn = group[0].copy()
                     draw_puppet_frame(drawn, rig, camera, frame)
                     preview.write(drawn)
                 progress.advance(task)
@@ -146,7 +221,7 @@ def run_track(args: argparse.Namespace) -> int:
             raise
         if preview is not None:
             preview.__exit__(None, None, None)
-    write_track_file(args.output, rig, camera, fps, results)
+    write_track_file(args.output, rig, camera, fps, results, more)
     seen = sum(len(r.markers) for r in results)
     if args.calib is None:
         camera_for(None, width, height)
@@ -165,25 +240,32 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
     from puppetcap.pipeline.frames import PuppetPipeline, track_file_frame, write_track_file
     from puppetcap.pipeline.overlay import draw_puppet_frame
 
-    capture = cv2.VideoCapture(args.camera)
-    if not capture.isOpened():
-        raise PipelineError(f"cannot open camera {args.camera}", token=f"--camera {args.camera}")
+    captures = []
     try:
-        ok, image = capture.read()
-        if not ok:
-            raise PipelineError(
-                f"camera {args.camera} gives no frames", token=f"--camera {args.camera}"
-            )
-        height, width = image.shape[:2]
+        for index in args.camera:
+            capture = cv2.VideoCapture(index)
+            captures.append(capture)
+            if not capture.isOpened():
+                raise PipelineError(f"cannot open camera {index}", token=f"--camera {index}")
+        grabbed = [capture.read() for capture in captures]
+        for index, (ok, _) in zip(args.camera, grabbed, strict=True):
+            if not ok:
+                raise PipelineError(f"camera {index} gives no frames", token=f"--camera {index}")
+        images = [image for _, image in grabbed]
+        height, width = images[0].shape[:2]
         camera: CameraModel = camera_for(args.calib, width, height)
-        fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
-        pipeline = PuppetPipeline(rig, camera, smooth=True, fps=fps)
-        keyframer = PuppetPipeline(rig, camera, smooth=False, use_prior=False)
+        more = (
+            _more_cameras(args, images[1].shape[1], images[1].shape[0]) if len(images) == 2 else ()
+        )
+        fps = captures[0].get(cv2.CAP_PROP_FPS) or 30.0
+        pipeline = PuppetPipeline(rig, camera, smooth=True, fps=fps, more_cameras=more)
+        keyframer = PuppetPipeline(rig, camera, smooth=False, use_prior=False, more_cameras=more)
         results: list[TrackFrame] = []
         _err.print("live: space = record keyframe, hold c = record continuous, q = quit")
+        ok = True
         while ok:
-            frame = pipeline.process(image)
-            drawn = image.copy()
+            frame = pipeline.process(*images)
+            drawn = images[0].copy()
             draw_puppet_frame(drawn, rig, camera, frame)
             try:
                 cv2.imshow("puppetcap track", drawn)
@@ -197,15 +279,19 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
             if key in QUIT_KEYS:
                 break
             if key == KEYFRAME_KEY:
-                results.append(track_file_frame(keyframer.process(image), frame.index / fps))
+                results.append(track_file_frame(keyframer.process(*images), frame.index / fps))
             elif key == CONTINUOUS_KEY:
                 results.append(track_file_frame(frame, frame.index / fps))
-            ok, image = capture.read()
+            # the cameras are read one after the other: their frames are the nearest pair
+            grabbed = [capture.read() for capture in captures]
+            ok = all(g[0] for g in grabbed)
+            images = [image for _, image in grabbed]
     finally:
-        capture.release()
+        for capture in captures:
+            capture.release()
         with contextlib.suppress(cv2.error):
             cv2.destroyAllWindows()
-    write_track_file(args.output, rig, camera, fps, results)
+    write_track_file(args.output, rig, camera, fps, results, more)
     _err.print(f"{len(results)} recorded frames -> {args.output}")
     return 0
 

@@ -25,6 +25,7 @@ Conventions: camera frame (OpenCV), metres, radians in arrays; ``t`` in seconds.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -271,11 +272,55 @@ def track_file_frame(frame: PuppetFrame, t: float) -> TrackFrame:
 
 
 def write_track_file(
-    path: str | Path, rig: Rig, camera: CameraModel, fps: float, frames: list[TrackFrame]
+    path: str | Path,
+    rig: Rig,
+    camera: CameraModel,
+    fps: float,
+    frames: list[TrackFrame],
+    more_cameras: tuple[tuple[CameraModel, FloatArray], ...] = (),
 ) -> None:
     """Write ``frames`` (from :func:`track_file_frame`) as a track file, atomically.
 
     The camera (intrinsics, and whether they are the announced default) goes in the
-    file's free-form ``camera`` object (:func:`~puppetcap.capture.camera.camera_to_dict`).
+    file's free-form ``camera`` object (:func:`~puppetcap.capture.camera.camera_to_dict`);
+    further cameras in its ``more_cameras`` list, each with ``camera0_from_camera``.
     """
-    write_track(path, Track(rig.name, fps, tuple(frames), camera_to_dict(camera)))
+    info = camera_to_dict(camera)
+    if more_cameras:
+        info["more_cameras"] = [
+            {**camera_to_dict(extra), "camera0_from_camera": np.round(pose, 9).tolist()}
+            for extra, pose in more_cameras
+        ]
+    write_track(path, Track(rig.name, fps, tuple(frames), info))
+
+
+def pair_streams(
+    frames_a: Iterator[NDArray[Any]],
+    fps_a: float,
+    frames_b: Iterator[NDArray[Any]],
+    fps_b: float,
+) -> Iterator[tuple[NDArray[Any], NDArray[Any]]]:
+    """Pair two cameras' frame streams by timestamp (frame ``k`` at ``k / fps``, seconds).
+
+    Each frame of ``a`` is paired with the frame of ``b`` nearest in time, if that is
+    within half a frame interval of the slower stream (else ``a``'s frame is dropped);
+    ``b``'s frames are used at most once, in order (:func:`pair_by_timestamp` on lists).
+
+    Yields
+    ------
+    (ndarray, ndarray)
+        A frame of ``a`` and its partner in ``b``.
+    """
+    tolerance = 0.5 / min(fps_a, fps_b)
+    current = next(frames_b, None)
+    j = 0
+    upcoming = next(frames_b, None)
+    for i, image in enumerate(frames_a):
+        t = i / fps_a
+        while upcoming is not None and abs((j + 1) / fps_b - t) <= abs(j / fps_b - t):
+            current, upcoming, j = upcoming, next(frames_b, None), j + 1
+        if current is None:
+            return
+        if abs(j / fps_b - t) <= tolerance:
+            yield image, current
+            current, upcoming, j = upcoming, next(frames_b, None), j + 1

@@ -69,7 +69,7 @@ class MarkerSet:
             if m.shape != (4, 4) or not np.all(np.isfinite(m)):
                 raise PoseError(f"camera_from_marker[{marker_id}]: expected a finite 4x4 matrix")
             poses[k] = m
-        w = np.ones(len(ids))
+        w: FloatArray = np.ones(len(ids))
         if weights is not None:
             w = np.array([float(weights.get(int(i), 1.0)) for i in ids])
         return cls(ids, poses, w)

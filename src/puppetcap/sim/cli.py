@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -85,7 +86,39 @@ def register(commands: argparse._SubParsersAction, groups: Any) -> None:
         metavar="N",
         help="render at most N frames (default: the whole motion)",
     )
+    sim.add_argument(
+        "--second-camera",
+        metavar="AZ[,EL]",
+        default=None,
+        help="film with a second camera too: the first turned AZ degrees round the puppet "
+        "(positive: towards its left) and EL degrees up (default 0); needs --second-output",
+    )
+    sim.add_argument("--second-output", type=Path, metavar="OUT2", help="the second camera's video")
+    sim.add_argument(
+        "--second-ground-truth", type=Path, metavar="GT2.json", help="the second camera's truth"
+    )
+    sim.add_argument(
+        "--stereo-calib",
+        type=Path,
+        metavar="stereo.yaml",
+        help="write both cameras' true intrinsics and relative pose (OpenCV YAML, as "
+        "`calibrate-camera --images DIR0 DIR1` does) for `track OUT OUT2 --calib`",
+    )
     sim.set_defaults(handler=_simulate)
+
+
+def _second_camera(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    parts = text.split(",")
+    check = float_option(-180.0, 180.0)
+    if len(parts) > 2:
+        raise SimError(f"--second-camera: expected AZ or AZ,EL in degrees, got {text!r}")
+    try:
+        values = [check(v.strip()) for v in parts]
+    except argparse.ArgumentTypeError as exc:
+        raise SimError(f"--second-camera: {exc}", token=text) from None
+    return values[0], values[1] if len(values) == 2 else 0.0
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -94,6 +127,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from puppetcap.formats.io import load_motion, require_frames
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.rig.model import load_rig
@@ -101,6 +136,23 @@ def _simulate(args: argparse.Namespace) -> int:
     from puppetcap.video import FrameWriter, check_frame_output
 
     width, height = parse_size(args.size)
+    second = _second_camera(args.second_camera)
+    extras = (args.second_output, args.second_ground_truth, args.stereo_calib)
+    if second is None and any(e is not None for e in extras):
+        raise SimError(
+            "--second-output, --second-ground-truth and --stereo-calib need --second-camera",
+            token="--second-camera",
+        )
+    if second is not None and args.second_output is None:
+        raise SimError("--second-camera needs --second-output OUT2", token="--second-output")
+    if second is not None:
+        check_frame_output(args.second_output)
+        if args.second_ground_truth is not None:
+            check_output_suffix(args.second_ground_truth, (".json",), "--second-ground-truth")
+            prepare_output(args.second_ground_truth)
+        if args.stereo_calib is not None:
+            check_output_suffix(args.stereo_calib, (".yaml", ".yml", ".xml"), "--stereo-calib")
+            prepare_output(args.stereo_calib)
     check_allocation(
         width * height * STUDIO_BYTES_PER_PIXEL, f"--size {width}x{height}: a studio frame"
     )
@@ -134,7 +186,14 @@ def _simulate(args: argparse.Namespace) -> int:
         )
     if args.frames:
         motion = motion.slice_frames(0, round(args.frames * motion.fps / args.fps) + 1)
-    settings = StudioSettings(width=width, height=height, fps=args.fps, seed=args.seed)
+    settings = StudioSettings(
+        width=width,
+        height=height,
+        fps=args.fps,
+        seed=args.seed,
+        second_camera_deg=None if second is None else second[0],
+        second_camera_elevation_deg=0.0 if second is None else second[1],
+    )
     studio = Studio(
         rig,
         motion,
@@ -146,13 +205,27 @@ def _simulate(args: argparse.Namespace) -> int:
     )
     n = studio.n_frames
     fps = 1.0 if args.keyframes and args.output.suffix.lower() in (".mp4", ".y4m") else args.fps
-    with Progress(console=_err, transient=True) as progress, FrameWriter(args.output, fps) as out:
+    with contextlib.ExitStack() as stack:
+        progress = stack.enter_context(Progress(console=_err, transient=True))
+        outputs = [stack.enter_context(FrameWriter(args.output, fps))]
+        if second is not None:
+            outputs.append(stack.enter_context(FrameWriter(args.second_output, fps)))
         task = progress.add_task("rendering", total=n)
-        for frame, _ in studio.frames():
-            out.write(frame)
+        for images, _ in studio.multi_frames():
+            for out, frame in zip(outputs, images, strict=True):
+                out.write(frame)
             progress.advance(task)
-    truth = studio.ground_truth
-    if args.ground_truth is not None and truth is not None:
-        save_ground_truth(truth, args.ground_truth)
+    truths = studio.ground_truths
+    if args.ground_truth is not None and truths:
+        save_ground_truth(truths[0], args.ground_truth)
+    if second is not None and args.second_ground_truth is not None and len(truths) > 1:
+        save_ground_truth(truths[1], args.second_ground_truth)
+    if second is not None and args.stereo_calib is not None:
+        from puppetcap.capture.camera import save_stereo
+
+        camera1_from_camera0 = studio.cameras_from_world[1] @ np.linalg.inv(
+            studio.camera_from_world
+        )
+        save_stereo(studio.camera, studio.camera, camera1_from_camera0, args.stereo_calib)
     _err.print(f"{n} frames {width}x{height} -> {args.output}")
     return 0

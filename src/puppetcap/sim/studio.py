@@ -478,7 +478,7 @@ def second_camera(
     right = turned[:3, 0]
     tilt = np.eye(4)
     tilt[:3, :3] = matrix_from_axis_angle(right, np.radians(elevation_deg))
-    out: FloatArray = np.linalg.inv(about @ tilt @ back @ turned)
+    out = np.asarray(np.linalg.inv(about @ tilt @ back @ turned), dtype=np.float64)
     return out
 
 
@@ -810,8 +810,19 @@ class Studio:
                     # the band renders reuse the renderer's buffers: keep this instant's depth
                     depth = depth.copy()
                     window = None
+
+                    def band(
+                        seconds: float,
+                        start: int,
+                        stop: int,
+                        render_at: Callable[..., tuple[NDArray[Any], NDArray[Any], FloatArray]] = (
+                            render_at
+                        ),
+                    ) -> NDArray[Any]:
+                        return render_at(seconds)[0]
+
                     image = rolling_shutter(
-                        lambda seconds, start, stop, render_at=render_at: render_at(seconds)[0],
+                        band,
                         s.height,
                         webcam.settings.readout / s.fps,
                         bands=WEBCAM_SHUTTER_BANDS,
