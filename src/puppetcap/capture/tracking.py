@@ -7,8 +7,13 @@ detector call) instead of the whole image. The whole frame is searched again eve
 ``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some of the
 rig's markers are not tracked), and at once when a marker seen in the previous frame is
 not found in its crop, so markers that appear are picked up within ``redetect_every``
-frames and lost ones are searched for immediately. When a whole-frame search misses some
-of the rig's markers, it is repeated once on the frame with its lighting divided out
+frames and lost ones are searched for immediately. Once the pose stage has told the
+tracker where the segments are (:meth:`MarkerTracker.expect_segments`), "not tracked"
+means expected to show (in view, facing the camera) but not found: a multi-face rig
+always has faces turned away, and searching the whole frame for them every third frame
+cost more than all the rest. When a whole-frame search misses some of the rig's markers
+(with an expectation: some it expects to show), it is repeated once on the frame with
+its lighting divided out
 (:func:`illumination_normalised`): a hard shadow edge across a marker makes OpenCV misread
 its bits (measured in ``docs/measurements.md``).
 
@@ -454,7 +459,9 @@ class MarkerTracker:
         """
         self._expected_camera_from_segment = camera_from_segment
 
-    def _detect_near_all(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray] | None:
+    def _detect_near_all(
+        self, gray: NDArray[Any], expected_missing: dict[int, FloatArray]
+    ) -> tuple[NDArray[np.int64], FloatArray] | None:
         """Look for every tracked marker near its predicted place, in one detector call.
 
         Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
@@ -465,7 +472,7 @@ class MarkerTracker:
         """
         height, width = gray.shape
         places = dict(self._previous)
-        for marker_id, corners in self._expected_missing(width, height).items():
+        for marker_id, corners in expected_missing.items():
             places.setdefault(marker_id, corners)
         ids = np.array(list(places), dtype=np.int64)
         required = np.array([i in self._previous for i in places])
@@ -535,12 +542,21 @@ class MarkerTracker:
         frame: seen, inferred or predicted); markers that would be out of view, turned
         away or smaller than 10 px are left out.
         """
+        if len(self._previous) == len(self._wanted):
+            return {}
+        return self._expected_visible(width, height, set(self._previous))
+
+    def _expected_visible(self, width: int, height: int, skip: set[int]) -> dict[int, FloatArray]:
+        """Projected corners of the markers (ids not in ``skip``) expected to show.
+
+        See :meth:`_expected_missing`; empty without an expectation.
+        """
         expected = self._expected_camera_from_segment
         out: dict[int, FloatArray] = {}
-        if expected is None or len(self._previous) == len(self._wanted):
+        if expected is None:
             return out
         for s, seg in zip(self._slot_segment.tolist(), self._slot_markers, strict=True):
-            if seg.marker_id in self._previous or not np.all(np.isfinite(expected[s])):
+            if seg.marker_id in skip or not np.all(np.isfinite(expected[s])):
                 continue
             camera_from_marker = expected[s] @ seg.segment_from_marker
             toward = -camera_from_marker[:3, 3]
@@ -574,16 +590,26 @@ class MarkerTracker:
                 found[det.marker_id] = det.corners
 
     def _detect(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray, bool]:
+        height, width = gray.shape
         period = self.redetect_every
-        if len(self._previous) < len(self._wanted):
+        expected_missing = self._expected_missing(width, height)
+        # with the pose stage's expectation, only markers it expects to show count as
+        # missing (a multi-face rig always has faces turned away); without it, any
+        unexpected = self._expected_camera_from_segment is None
+        if expected_missing or (unexpected and len(self._previous) < len(self._wanted)):
             period = min(period, REDETECT_WHILE_MISSING)
         full = not self._previous or self._since_full >= period - 1
-        near = None if full else self._detect_near_all(gray)
+        near = None if full else self._detect_near_all(gray, expected_missing)
         if near is None:
             full = True
             found: dict[int, FloatArray] = {}
             self._add_detections(found, gray)
-            if len(found) < len(self._wanted):
+            still_missing = (
+                len(found) < len(self._wanted)
+                if unexpected
+                else bool(self._expected_visible(width, height, set(found)))
+            )
+            if still_missing:
                 # a shadow edge across a marker spoils its bits: look again with the
                 # lighting divided out
                 self._add_detections(found, illumination_normalised(gray))

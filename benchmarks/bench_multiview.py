@@ -1,0 +1,105 @@
+"""Per-frame time of tracking with two 640x480 cameras and with a multi-face rig.
+
+Frames: the virtual studio rendering CMU 10_04 (walk) and 10_01 (kick) at 640x480, filmed
+by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup of
+``puppetcap eval multiview``), once with ``humanoid-10`` and once with ``humanoid-10x2``
+(rendered first, not timed). Timed on the same frames in the same run, one thread
+(``cv2.setNumThreads(1)``; the cameras are tracked one after the other):
+
+- baseline: today's ``track``, :meth:`PuppetPipeline.process` on camera 0's frames with
+  ``humanoid-10``;
+- ``humanoid-10x2``, one camera;
+- ``humanoid-10``, two cameras (both trackers, then both cameras' markers fused per
+  segment by the pose stage);
+- ``humanoid-10x2``, two cameras.
+
+Target: whole tracking with two 640x480 cameras at <= 16 ms per frame pair.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from puppetcap.evaluation.multiview import studio_settings
+from puppetcap.formats.io import load_motion
+from puppetcap.paths import resolve_data_dir
+from puppetcap.pipeline import PuppetPipeline
+from puppetcap.rig import load_rig
+from puppetcap.sim.studio import Studio
+
+CLIPS = ("cmu/bvh/10_04.bvh", "cmu/bvh/10_01.bvh")
+FRAMES_PER_CLIP = 45
+REPEATS = 3
+TARGET_MS = 16.0
+
+
+def _render(rig_name: str) -> list[tuple[Studio, list[tuple[np.ndarray, ...]]]]:
+    rig = load_rig(rig_name)
+    data = resolve_data_dir()
+    out = []
+    for clip in CLIPS:
+        motion = load_motion(data / clip).slice_frames(1)
+        studio = Studio(rig, motion, studio_settings(2), max_frames=FRAMES_PER_CLIP)
+        frames = [
+            tuple(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in images)
+            for images, _ in studio.multi_frames()
+        ]
+        out.append((studio, frames))
+    return out
+
+
+def _time(rig_name: str, clips, cameras: int) -> tuple[float, dict[str, float]]:
+    """Median ms per frame (pair) over clips and repeats, and the stage times."""
+    rig = load_rig(rig_name)
+    times, stages = [], {}
+    for studio, frames in clips:
+        more = tuple(
+            (studio.camera, studio.camera_from_world @ np.linalg.inv(c))
+            for c in studio.cameras_from_world[1:cameras]
+        )
+        for _ in range(REPEATS):
+            pipeline = PuppetPipeline(rig, studio.camera, smooth=True, more_cameras=more)
+            start = time.perf_counter()
+            for images in frames:
+                pipeline.process(*images[:cameras])
+            times.append((time.perf_counter() - start) / len(frames))
+            for name, seconds in pipeline.stage_seconds.items():
+                stages.setdefault(name, []).append(seconds / len(frames))
+    return 1000 * float(np.median(times)), {
+        k: 1000 * float(np.median(v)) for k, v in stages.items()
+    }
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2")}
+    rows = [
+        ("humanoid-10", 1),
+        ("humanoid-10x2", 1),
+        ("humanoid-10", 2),
+        ("humanoid-10x2", 2),
+    ]
+    print(
+        f"{'rig':>14} {'cameras':>7} {'ms/frame':>8} {'/baseline':>9} {'detect':>6} "
+        f"{'ippe':>5} {'filter':>6} {'pose':>5}"
+    )
+    baseline = None
+    for name, cameras in rows:
+        ms, stages = _time(name, rendered[name], cameras)
+        baseline = baseline or ms
+        print(
+            f"{name:>14} {cameras:>7} {ms:8.2f} {ms / baseline:9.2f} {stages['detect']:6.2f} "
+            f"{stages['ippe']:5.2f} {stages['filter']:6.2f} {stages['pose']:5.2f}"
+        )
+    print(
+        "whole tracking per frame (pair), 640x480, one thread, medians over 2 clips x "
+        f"{REPEATS} runs of {FRAMES_PER_CLIP} frames; baseline = humanoid-10 with one camera "
+        f"(today's track), same run. Target: two cameras <= {TARGET_MS:.0f} ms per frame pair."
+    )
+
+
+if __name__ == "__main__":
+    main()
