@@ -134,3 +134,57 @@ def test_marker_never_seen_with_the_root_at_rest() -> None:
     cfm[:, rig.index("shin_r")] = np.nan
     with pytest.raises(RigError, match=r"marker 9 \(shin_r\) is never seen together with the root"):
         calibrate_rig(rig, cfm, N_REST)
+
+
+def test_extra_markers_placed_from_a_few_views() -> None:
+    """A multi-face rig: each extra marker's offset found from 8 views with its primary."""
+    rng = np.random.default_rng(5)
+    nominal = load_rig("humanoid-10x2")
+    # the real puppet: every extra marker glued 3 mm / 4 deg off its nominal place
+    segments = []
+    for seg in nominal.segments:
+        extras = []
+        for m in seg.extra_markers:
+            sfm = m.segment_from_marker.copy()
+            sfm[:3, 3] += rng.normal(size=3) * 0.003
+            sfm[:3, :3] = _turn(rng, np.radians(4)) @ sfm[:3, :3]
+            extras.append(replace(m, segment_from_marker=sfm))
+        segments.append(replace(seg, extra_markers=tuple(extras)))
+    real = nominal.with_segments(tuple(segments), name="real")
+    n_rest, n = 20, 8
+    joints = np.broadcast_to(np.eye(3), (n_rest + n, real.n_segments, 3, 3)).copy()
+    for f in range(n_rest):
+        joints[f, 0] = _turn(rng, 0.15)
+    joints[n_rest:] = random_joint_rotations(real, n, rng, spread=0.4)
+    root = np.array([0.0, 0.15, 0.0]) + rng.normal(size=(n_rest + n, 3)) * 0.01
+    camera = camera_in_front([0.0, 0.15, 0.0], distance=0.6)
+    world = forward_kinematics(real, joints, root)
+    noisy = camera @ world[:, real.marker_segments] @ real.all_segment_from_marker
+    for f in range(n_rest + n):
+        for k in range(real.n_markers):
+            noisy[f, k, :3, :3] = _turn(rng, np.radians(0.3)) @ noisy[f, k, :3, :3]
+            noisy[f, k, :3, 3] += rng.normal(size=3) * 2e-4
+    noisy[:n_rest, 10:] = np.nan  # the extra faces show only in the 8 moved views
+    noisy[n_rest : n_rest + 2, 12] = np.nan  # and marker 12 in 6 of them
+    report = calibrate_rig(nominal, noisy[:, :10], n_rest, extra_camera_from_marker=noisy[:, 10:])
+    assert list(report.extra_views) == [8, 8, 6, 8, 8, 8, 8, 8, 8, 8]
+    # the extra markers sit where they are relative to their segment's primary marker
+    # (the segment frame itself is what steps 1-3 calibrate)
+    for (s, want), (_, got) in zip(real.markers[10:], report.rig.markers[10:], strict=True):
+        true_rel = np.linalg.inv(real.segment_from_marker[s]) @ want.segment_from_marker
+        rel = np.linalg.inv(report.rig.segment_from_marker[s]) @ got.segment_from_marker
+        turn = np.degrees(matrix_angle(true_rel[:3, :3], rel[:3, :3]))
+        moved = np.linalg.norm(true_rel[:3, 3] - rel[:3, 3])
+        assert turn < 0.5 and moved < 0.0005, (got.marker_id, turn, moved)
+        # and they moved from the rig file's place towards the real one
+        nominal_marker = nominal.marker(got.marker_id)
+        assert nominal_marker is not None
+        before = np.linalg.inv(nominal.segment_from_marker[s]) @ nominal_marker.segment_from_marker
+        assert np.linalg.norm(true_rel[:3, 3] - before[:3, 3]) > moved
+    # a marker never seen with its primary keeps its place and is reported
+    noisy[:, 15] = np.nan
+    report = calibrate_rig(nominal, noisy[:, :10], n_rest, extra_camera_from_marker=noisy[:, 10:])
+    assert report.extra_unseen == (15,)
+    assert np.array_equal(
+        report.rig.marker(15).segment_from_marker, nominal.marker(15).segment_from_marker
+    )

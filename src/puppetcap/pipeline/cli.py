@@ -319,13 +319,18 @@ def _calibrate(args: argparse.Namespace) -> int:
         n_rest = max(1, round(seconds * track.fps))
     if track.n_frames == 0:
         raise RigError("expected at least one frame with markers, found none", path=args.track)
-    cfm = np.full((track.n_frames, rig.n_segments, 4, 4), np.nan)
+    # primaries in segment order, then the extra markers (Rig.markers order)
+    row_of = {marker_id: k for k, marker_id in enumerate(rig.all_marker_ids)}
+    every = np.full((track.n_frames, rig.n_markers, 4, 4), np.nan)
     for f, frame in enumerate(track.frames):
         for marker in frame.markers:
-            s = rig.segment_of_marker(marker.marker_id)
-            if s is not None:
-                cfm[f, s] = marker.camera_from_marker
-    report = calibrate_rig(rig, cfm, n_rest, name=args.name)
+            k = row_of.get(marker.marker_id)
+            if k is not None:
+                every[f, k] = marker.camera_from_marker
+    cfm = every[:, : rig.n_segments]
+    report = calibrate_rig(
+        rig, cfm, n_rest, name=args.name, extra_camera_from_marker=every[:, rig.n_segments :]
+    )
     save_rig(report.rig, args.output)
     console = Console(file=sys.stdout)
     table = Table(
@@ -349,4 +354,29 @@ def _calibrate(args: argparse.Namespace) -> int:
             "-" if not np.isfinite(res) else f"{res * 1e3:.1f}",
         )
     console.print(table)
+    if rig.multi_face:
+        extra = Table(title="extra markers: placement on their segments")
+        for col in ("marker", "segment", "views", "moved mm", "turned deg", "spread deg"):
+            extra.add_column(col, justify="right")
+        for k, (s, old_marker) in enumerate(rig.markers[rig.n_segments :]):
+            new_marker = report.rig.marker(old_marker.marker_id)
+            if new_marker is None:
+                continue
+            old_pose, new_pose = old_marker.segment_from_marker, new_marker.segment_from_marker
+            extra.add_row(
+                str(old_marker.marker_id),
+                rig.segments[s].name,
+                str(int(report.extra_views[k])),
+                f"{np.linalg.norm(new_pose[:3, 3] - old_pose[:3, 3]) * 1e3:.1f}",
+                f"{np.degrees(matrix_angle(old_pose[:3, :3], new_pose[:3, :3])):.1f}",
+                "-"
+                if not np.isfinite(report.extra_residual[k])
+                else f"{np.degrees(report.extra_residual[k]):.2f}",
+            )
+        console.print(extra)
+        if report.extra_unseen:
+            _err.print(
+                "[yellow]never seen with their segment's primary marker (placement kept): "
+                f"{', '.join(map(str, report.extra_unseen))}[/yellow]"
+            )
     return 0

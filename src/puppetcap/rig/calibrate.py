@@ -29,11 +29,19 @@ optionally followed by frames where the puppet is moved through other poses.
 Without moved frames only step 1 runs, plus marker translations from the rest pose with
 the rig file's joint positions (a marker's offset and its joint's position cannot be told
 apart from a single pose).
+
+4. **Extra markers** (a multi-face rig): each extra marker's placement on its segment from
+   every frame (rest or moved) in which it and its segment's primary marker are both seen:
+   ``segment_from_extra = segment_from_primary @ inv(camera_from_primary) @
+   camera_from_extra``, averaged (chordal mean of the rotations, mean of the
+   translations). A few views suffice (the two markers are rigidly joined); an extra
+   marker never seen with its primary keeps the rig file's placement
+   (``CalibrationReport.extra_unseen``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -72,6 +80,12 @@ class CalibrationReport:
         moved frames (NaN for the root or without moved frames).
     rest_residual : ndarray, shape (n_segments,), radians
         RMS spread of each marker's rest orientation around the mean.
+    extra_views : ndarray, shape (n_markers - n_segments,), int
+        Frames each extra marker was seen with its primary (``Rig.markers`` order).
+    extra_residual : ndarray, shape (n_markers - n_segments,), radians
+        RMS spread of each extra marker's orientation on its segment (NaN if unseen).
+    extra_unseen : tuple of int
+        Ids of extra markers never seen with their primary (placement kept).
     """
 
     rig: Rig
@@ -79,6 +93,9 @@ class CalibrationReport:
     n_moved_frames: int
     joint_residual: FloatArray
     rest_residual: FloatArray
+    extra_views: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    extra_residual: FloatArray = field(default_factory=lambda: np.zeros(0))
+    extra_unseen: tuple[int, ...] = ()
 
 
 def _mean_rotation(rotations: FloatArray) -> FloatArray:
@@ -108,7 +125,11 @@ def _joint_centre(
 
 
 def calibrate_rig(
-    rig: Rig, camera_from_marker: ArrayLike, n_rest_frames: int, name: str | None = None
+    rig: Rig,
+    camera_from_marker: ArrayLike,
+    n_rest_frames: int,
+    name: str | None = None,
+    extra_camera_from_marker: ArrayLike | None = None,
 ) -> CalibrationReport:
     """Estimate joint positions, bone lengths and marker placements (module docstring).
 
@@ -122,6 +143,9 @@ def calibrate_rig(
         The first ``n_rest_frames`` frames show the rest pose; the others are moved poses.
     name : str, optional
         Name of the calibrated rig (default: the nominal name).
+    extra_camera_from_marker : array_like, shape (n_frames, n_markers - n_segments, 4, 4)
+        The extra markers' poses (``Rig.markers`` order after the primaries); NaN where
+        not seen. Step 4 of the module docstring.
 
     Returns
     -------
@@ -215,6 +239,46 @@ def calibrate_rig(
                 segment_from_marker=segment_from_marker[s],
             )
         )
+    extra = rig.markers[n:]
+    views = np.zeros(len(extra), dtype=np.int64)
+    spread = np.full(len(extra), np.nan)
+    unseen: list[int] = []
+    placed: dict[int, FloatArray] = {}
+    if extra:
+        ecfm = (
+            np.full((cfm.shape[0], len(extra), 4, 4), np.nan)
+            if extra_camera_from_marker is None
+            else np.asarray(extra_camera_from_marker, dtype=np.float64)
+        )
+        if ecfm.shape != (cfm.shape[0], len(extra), 4, 4):
+            raise RigError(
+                f"extra marker poses: expected shape ({cfm.shape[0]}, {len(extra)}, 4, 4), "
+                f"found {ecfm.shape}"
+            )
+        extra_seen = np.all(np.isfinite(ecfm), axis=(2, 3))
+        for k, (s, marker) in enumerate(extra):
+            both = seen[:, s] & extra_seen[:, k]
+            views[k] = int(np.count_nonzero(both))
+            if not views[k]:
+                unseen.append(marker.marker_id)
+                continue
+            rel = segment_from_marker[s] @ invert_transform(cfm[both, s]) @ ecfm[both, k]
+            mean = _mean_rotation(rel[:, :3, :3])
+            spread[k] = float(np.sqrt(np.mean(matrix_angle(mean, rel[:, :3, :3]) ** 2)))
+            pose = np.eye(4)
+            pose[:3, :3] = mean
+            pose[:3, 3] = rel[:, :3, 3].mean(axis=0)
+            placed[marker.marker_id] = pose
+    segments = [
+        replace(
+            seg,
+            extra_markers=tuple(
+                replace(m, segment_from_marker=placed.get(m.marker_id, m.segment_from_marker))
+                for m in seg.extra_markers
+            ),
+        )
+        for seg in segments
+    ]
     calibrated = rig.with_segments(tuple(segments), name=name)
     return CalibrationReport(
         calibrated,
@@ -222,4 +286,7 @@ def calibrate_rig(
         int(moved.shape[0]),
         joint_residual,
         rest_spread,
+        views,
+        spread,
+        tuple(unseen),
     )
