@@ -1780,6 +1780,34 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
                 ["eval", "tracking", str(fx["bvh"]), option, value],
             )
         )
+    for command, args in (
+        ("eval tracking", ["eval", "tracking", str(fx["bvh"]), "--cameras", "3"]),
+        ("eval coverage", ["eval", "coverage", str(fx["bvh"]), "--cameras", "3"]),
+        ("eval coverage", ["eval", "coverage", str(fx["bvh"]), "--cameras", "a,b"]),
+        ("eval coverage", ["eval", "coverage", str(fx["bvh"]), "--frames", "-1"]),
+        ("eval coverage", ["eval", "coverage", str(fx["bvh"]), "--rigs", "nope"]),
+        ("eval coverage", ["eval", "coverage", str(fx["bvh"]), "--rigs", "humanoid-10,lamp-4"]),
+        ("eval multiview", ["eval", "multiview", "--setups", "7"]),
+        ("eval multiview", ["eval", "multiview", "--jobs", "0"]),
+        ("eval multiview", ["eval", "multiview", "--frames", "0"]),
+        ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "x"]),
+        ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "999"]),
+        ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "60"]),
+        ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--stereo-calib", "s.yaml"]),
+        ("track", ["track", str(fx["video"]), str(fx["video"]), "--rig", "humanoid-10",
+                   "-o", "t.json"]),
+        ("track", ["track", "--camera", "0,1,2", "--rig", "humanoid-10", "-o", "t.json"]),
+    ):  # fmt: skip
+        add(Case(command, "numeric extreme", args))
+    add(
+        Case(
+            "eval coverage",
+            "wrong kind",
+            ["eval", "coverage", str(fx["bvh"]), "--frames", "1", "--plot", "o.txt"],
+            ["o.txt"],
+            allow_success=False,
+        )
+    )
     for kind, label, path in bad_bvh[:1] + bad_bvh[-2:]:
         add(
             Case(

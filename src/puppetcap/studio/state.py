@@ -382,6 +382,7 @@ class Studio:
                     "direction": [round(float(v), 5) for v in seg.direction],
                     "length": round(float(seg.length), 5),
                     "marker_id": seg.marker_id,
+                    "marker_ids": [m.marker_id for m in seg.markers],
                 }
             )
         return {
