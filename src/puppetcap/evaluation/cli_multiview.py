@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import signal
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -156,6 +157,12 @@ def _coverage(args: argparse.Namespace) -> int:
     return 0
 
 
+def _worker_signals() -> None:
+    """Workers die quietly on SIGTERM (the parent's terminate) and leave Ctrl-C to it."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_setup(
     job: tuple[Setup, Path, Path | None, list[str], int, int, int | None],
 ) -> SetupResult:
@@ -190,10 +197,18 @@ def _multiview(args: argparse.Namespace) -> int:
     with counted_progress("setups") as progress:
         task = progress.add_task("", total=len(jobs))
         if args.jobs > 1:
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                for result in pool.map(_run_setup, jobs):
+            pool = multiprocessing.get_context("fork").Pool(args.jobs, initializer=_worker_signals)
+            try:
+                for result in pool.imap(_run_setup, jobs):
                     results.append(result)
                     progress.advance(task)
+                pool.close()
+            except BaseException:
+                # Ctrl-C or SIGTERM: stop the workers now, nothing is written
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
         else:
             for job in jobs:
                 results.append(_run_setup(job))
