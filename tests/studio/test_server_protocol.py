@@ -71,6 +71,7 @@ def test_status_and_the_mannequin_model(studio: Any, tmp_path: Path) -> None:
         "direction": [1.0, 0.0, 0.0],
         "length": 0.055,
         "marker_id": 3,
+        "marker_ids": [3],
     }
     assert status["db"]["n_motions"] > 20 and status["db_message"] is None
     assert status["model"]["name"] == "mannequin"
