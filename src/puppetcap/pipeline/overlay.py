@@ -39,7 +39,8 @@ def draw_puppet_frame(
     """
     draw_detections(image, [o.detection for o in frame.markers.observations])
     for obs in frame.markers.observations:
-        axis_length = 0.5 * rig.segments[obs.segment].marker_size
+        printed = rig.marker(obs.detection.marker_id)
+        axis_length = 0.5 * (printed.size if printed else rig.segments[obs.segment].marker_size)
         cv2.drawFrameAxes(
             image,
             camera.camera_matrix,

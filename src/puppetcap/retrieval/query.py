@@ -24,7 +24,7 @@ import numpy as np
 
 from puppetcap.formats.io import load_motion, require_frames
 from puppetcap.motiondb.build import motion_angles
-from puppetcap.pose import solve_poses
+from puppetcap.pose import solve_pose, solve_poses
 from puppetcap.pose.smoothing import smooth_recorded_angles
 from puppetcap.pose.trackfile import check_track_rig, read_track
 from puppetcap.retrieval.errors import RetrievalError
@@ -110,6 +110,9 @@ def query_from_track(
     n_seg = rig.n_segments
     if all(f.angles is not None for f in track.frames):
         angles = np.stack([np.asarray(f.angles, dtype=np.float64) for f in track.frames])
+    elif rig.multi_face:
+        # several markers per segment: every frame's markers fused by the pose stage
+        angles = np.stack([solve_pose(rig, f.camera_from_marker()).angles for f in track.frames])
     else:
         cfm = np.full((track.n_frames, n_seg, 4, 4), np.nan)
         for k, frame in enumerate(track.frames):
