@@ -4,14 +4,16 @@ Frames: the virtual studio rendering CMU 10_04 (walk) and 10_01 (kick) at 640x48
 by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup of
 ``puppetcap eval multiview``), once with ``humanoid-10`` and once with ``humanoid-10x2``
 (rendered first, not timed). Timed on the same frames in the same run, one thread
-(``cv2.setNumThreads(1)``; the cameras are tracked one after the other):
+(``cv2.setNumThreads(1)``; first the cameras one after the other):
 
 - baseline: today's ``track``, :meth:`PuppetPipeline.process` on camera 0's frames with
   ``humanoid-10``;
 - ``humanoid-10x2``, one camera;
 - ``humanoid-10``, two cameras (both trackers, then both cameras' markers fused per
   segment by the pose stage);
-- ``humanoid-10x2``, two cameras.
+- ``humanoid-10x2``, two cameras;
+- both two-camera rows again with the second camera tracked in a thread beside the first
+  (``PuppetPipeline(parallel_cameras=True)``; OpenCV releases the GIL).
 
 Target: whole tracking with two 640x480 cameras at <= 16 ms per frame pair.
 """
@@ -51,7 +53,9 @@ def _render(rig_name: str) -> list[tuple[Studio, list[tuple[np.ndarray, ...]]]]:
     return out
 
 
-def _time(rig_name: str, clips, cameras: int) -> tuple[float, dict[str, float]]:
+def _time(
+    rig_name: str, clips, cameras: int, parallel: bool = False
+) -> tuple[float, dict[str, float]]:
     """Median ms per frame (pair) over clips and repeats, and the stage times."""
     rig = load_rig(rig_name)
     times, stages = [], {}
@@ -61,7 +65,9 @@ def _time(rig_name: str, clips, cameras: int) -> tuple[float, dict[str, float]]:
             for c in studio.cameras_from_world[1:cameras]
         )
         for _ in range(REPEATS):
-            pipeline = PuppetPipeline(rig, studio.camera, smooth=True, more_cameras=more)
+            pipeline = PuppetPipeline(
+                rig, studio.camera, smooth=True, more_cameras=more, parallel_cameras=parallel
+            )
             start = time.perf_counter()
             for images in frames:
                 pipeline.process(*images[:cameras])
@@ -77,25 +83,30 @@ def main() -> None:
     cv2.setNumThreads(1)
     rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2")}
     rows = [
-        ("humanoid-10", 1),
-        ("humanoid-10x2", 1),
-        ("humanoid-10", 2),
-        ("humanoid-10x2", 2),
+        ("humanoid-10", 1, False),
+        ("humanoid-10x2", 1, False),
+        ("humanoid-10", 2, False),
+        ("humanoid-10x2", 2, False),
+        ("humanoid-10", 2, True),
+        ("humanoid-10x2", 2, True),
     ]
     print(
-        f"{'rig':>14} {'cameras':>7} {'ms/frame':>8} {'/baseline':>9} {'detect':>6} "
-        f"{'ippe':>5} {'filter':>6} {'pose':>5}"
+        f"{'rig':>14} {'cameras':>7} {'threads':>7} {'ms/frame':>8} {'/baseline':>9} "
+        f"{'detect':>6} {'ippe':>5} {'filter':>6} {'pose':>5}"
     )
     baseline = None
-    for name, cameras in rows:
-        ms, stages = _time(name, rendered[name], cameras)
+    for name, cameras, parallel in rows:
+        ms, stages = _time(name, rendered[name], cameras, parallel)
         baseline = baseline or ms
         print(
-            f"{name:>14} {cameras:>7} {ms:8.2f} {ms / baseline:9.2f} {stages['detect']:6.2f} "
-            f"{stages['ippe']:5.2f} {stages['filter']:6.2f} {stages['pose']:5.2f}"
+            f"{name:>14} {cameras:>7} {2 if parallel else 1:>7} {ms:8.2f} {ms / baseline:9.2f} "
+            f"{stages['detect']:6.2f} {stages['ippe']:5.2f} {stages['filter']:6.2f} "
+            f"{stages['pose']:5.2f}"
         )
     print(
-        "whole tracking per frame (pair), 640x480, one thread, medians over 2 clips x "
+        "whole tracking per frame (pair), 640x480, OpenCV single-threaded; threads 2 = the "
+        "second camera tracked in a thread beside the first (stage times add both "
+        "cameras'); medians over 2 clips x "
         f"{REPEATS} runs of {FRAMES_PER_CLIP} frames; baseline = humanoid-10 with one camera "
         f"(today's track), same run. Target: two cameras <= {TARGET_MS:.0f} ms per frame pair."
     )

@@ -143,7 +143,19 @@ def test_two_cameras_render_ground_truth_and_track_a_multi_face_rig(data_dir: Pa
     )
     with pytest.raises(ValueError, match="expected 2 images"):
         pipeline.process(np.zeros((480, 640, 3), np.uint8))
-    frames = [pipeline.process(*images) for images, _ in studio.multi_frames()]
+    rendered = [images for images, _ in studio.multi_frames()]
+    frames = [pipeline.process(*images) for images in rendered]
+    # the second camera tracked after the first (the default) or in a thread: the same
+    threaded = PuppetPipeline(
+        rig,
+        studio.camera,
+        more_cameras=((studio.camera, camera0_from_camera1),),
+        parallel_cameras=True,
+    )
+    for images, frame in zip(rendered, frames, strict=True):
+        assert np.array_equal(
+            threaded.process(*images).pose.angles, frame.pose.angles, equal_nan=True
+        )
     first, second = studio.ground_truths
     assert first.camera_from_marker.shape == (6, 20, 4, 4)
     # one world: camera 1's truth is camera 0's seen from camera 1

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,6 +99,10 @@ class PuppetPipeline:
     more_cameras : tuple of (CameraModel, ndarray of shape (4, 4))
         Further cameras, each with ``camera0_from_camera`` (metres); :meth:`process` then
         takes one image per camera.
+    parallel_cameras : bool
+        Track the further cameras' images in threads beside the first camera's; False
+        (default): one after the other (on a loaded 2-core machine the threads were
+        slower, ``benchmarks/bench_multiview.py``).
 
     Attributes
     ----------
@@ -119,6 +124,7 @@ class PuppetPipeline:
         redetect_every: int = 15,
         corner_refinement: str = "edges",
         more_cameras: tuple[tuple[CameraModel, FloatArray], ...] = (),
+        parallel_cameras: bool = False,
     ) -> None:
         self.rig = rig
         self.camera = camera
@@ -146,6 +152,11 @@ class PuppetPipeline:
             )
             for extra, camera0_from_camera in more_cameras
         ]
+        self._threads = (
+            ThreadPoolExecutor(max_workers=len(self._more))
+            if self._more and parallel_cameras
+            else None
+        )
         self._pose_tracker = PoseTracker(rig)
         self._pose_seconds = 0.0
 
@@ -182,11 +193,21 @@ class PuppetPipeline:
             raise PipelineError(
                 f"expected {self.n_cameras} images (one per camera), got {1 + len(more_images)}"
             )
-        markers = self.markers.process(image)
-        views = [markers] + [
-            tracker.process(extra)
-            for (tracker, _), extra in zip(self._more, more_images, strict=True)
-        ]
+        if self._threads is not None:
+            # the other cameras' trackers run beside the first one (OpenCV's detector
+            # releases the GIL): each tracker keeps its own state
+            futures = [
+                self._threads.submit(tracker.process, extra)
+                for (tracker, _), extra in zip(self._more, more_images, strict=True)
+            ]
+            markers = self.markers.process(image)
+            views = [markers] + [f.result() for f in futures]
+        else:
+            markers = self.markers.process(image)
+            views = [markers] + [
+                tracker.process(extra)
+                for (tracker, _), extra in zip(self._more, more_images, strict=True)
+            ]
         clock = time.perf_counter()
         sets = [marker_set(markers)]
         for (_, camera0_from_camera), view in zip(self._more, views[1:], strict=True):
