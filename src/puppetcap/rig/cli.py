@@ -34,8 +34,8 @@ def _list(args: argparse.Namespace) -> int:
         for seg in rig.segments:
             parent = "-" if seg.parent < 0 else rig.segments[seg.parent].name
             table.add_row(
-                seg.name, parent, str(seg.dof), str(seg.marker_id),
-                f"{seg.marker_size * 1e3:.0f}", f"{seg.length * 1e3:.0f}",
+                seg.name, parent, str(seg.dof), ",".join(str(m.marker_id) for m in seg.markers),
+                ",".join(f"{m.size * 1e3:.0f}" for m in seg.markers), f"{seg.length * 1e3:.0f}",
             )  # fmt: skip
         console.print(table)
     return 0

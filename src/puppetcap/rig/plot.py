@@ -33,7 +33,7 @@ def plot_rig(rig: Rig, path: str | Path, world_from_segment: ArrayLike | None = 
 
     poses = rest_pose(rig) if world_from_segment is None else np.asarray(world_from_segment)
     joints, ends = segment_points(rig, poses)
-    markers = poses @ rig.segment_from_marker
+    markers = poses[rig.marker_segments] @ rig.all_segment_from_marker
     fig, axes = plt.subplots(1, 2, figsize=(9, 5), gridspec_kw={"width_ratios": (2, 1)})
     for ax, (h, sign, label) in zip(
         axes, ((0, 1.0, "x (left)"), (2, 1.0, "z (forward)")), strict=True
@@ -42,15 +42,16 @@ def plot_rig(rig: Rig, path: str | Path, world_from_segment: ArrayLike | None = 
             if seg.parent >= 0:
                 ax.plot(*_xy(np.stack([joints[seg.parent], joints[s]]), h, sign), color="0.7", lw=1)
             ax.plot(*_xy(np.stack([joints[s], ends[s]]), h, sign), color="k", lw=2)
+        for k, (_, marker) in enumerate(rig.markers):
             corners = (
                 0.5
-                * seg.marker_size
+                * marker.size
                 * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0], [-1, -1, 0]])
             )
-            world = markers[s, :3, 3] + corners @ markers[s, :3, :3].T
+            world = markers[k, :3, 3] + corners @ markers[k, :3, :3].T
             ax.fill(*_xy(world, h, sign), color="tab:blue", alpha=0.5)
-            centre = (sign * float(markers[s, h, 3]), float(markers[s, 1, 3]))
-            ax.annotate(str(seg.marker_id), centre, fontsize=8, ha="center", va="center")
+            centre = (sign * float(markers[k, h, 3]), float(markers[k, 1, 3]))
+            ax.annotate(str(marker.marker_id), centre, fontsize=8, ha="center", va="center")
         ax.plot(*_xy(joints, h, sign), "o", color="tab:red", ms=4)
         ax.set_aspect("equal")
         ax.set_xlabel(f"{label}, m")
