@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.table import Table
 
+from puppetcap.evaluation.classes import database_classes
+from puppetcap.evaluation.cli_multiview import register as register_multiview
 from puppetcap.evaluation.errors import EvaluationError
 from puppetcap.options import int_option, seed_option
 from puppetcap.progress import Progress, counted_progress
@@ -31,7 +33,6 @@ if TYPE_CHECKING:
     from puppetcap.evaluation.occlusion import OcclusionRow
     from puppetcap.evaluation.retrieval import EvalRow
     from puppetcap.evaluation.synthetic import MarkerNoise
-    from puppetcap.motiondb.storage import MotionDb
 
 _err = Console(stderr=True)
 
@@ -39,7 +40,8 @@ DEFAULT_CLASSES = "walk,kick,throw"
 
 
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
-    """Add ``eval occlusion``, ``eval tracking`` and ``eval retrieval`` to the ``eval`` group."""
+    """Add ``eval occlusion``, ``tracking``, ``retrieval``, ``coverage`` and ``multiview``."""
+    register_multiview(commands, groups)
     group = groups.group("eval")
     p = group.add_parser(
         "occlusion",
@@ -95,6 +97,13 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         "--frames", type=int_option(1, 10000), default=60, help="frames per clip (default 60)"
     )
     evaluate.add_argument("--hidden", default="0,2", help="hidden-marker counts (default 0,2)")
+    evaluate.add_argument(
+        "--cameras",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="film with one camera or two (the second 60 deg round the puppet, 20 deg up)",
+    )
     evaluate.add_argument("--seed", type=seed_option, default=0)
     evaluate.add_argument(
         "--webcam",
@@ -145,6 +154,16 @@ def _eval_arguments(ev: argparse.ArgumentParser) -> None:
     )
     ev.add_argument(
         "--max-clips", type=int_option(1, 10**6), default=None, help="at most N clips per class"
+    )
+    ev.add_argument(
+        "--puppet-rig",
+        default=None,
+        metavar="RIG",
+        help="via studio: the puppet filmed, a multi-face version of the database's rig "
+        "(e.g. humanoid-10x2)",
+    )
+    ev.add_argument(
+        "--cameras", type=int, choices=(1, 2), default=1, help="via studio: one camera or two"
     )
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
@@ -317,6 +336,7 @@ def _eval_tracking(args: argparse.Namespace) -> int:
                 max_frames=args.frames,
                 progress=lambda: progress.advance(task),
                 webcam=WebcamSettings(seed=args.seed) if args.webcam else None,
+                cameras=args.cameras,
             )
             rows.extend((rig.name, score) for score in scores)
     if args.json:
@@ -325,7 +345,8 @@ def _eval_tracking(args: argparse.Namespace) -> int:
         return 0
     table = Table(
         title=f"tracking on virtual-studio renders ({len(clips)} clips, rig "
-        f"{', '.join(rig.name for rig in rigs)}" + (", virtual webcam)" if args.webcam else ")"),
+        f"{', '.join(rig.name for rig in rigs)}, {args.cameras} camera"
+        f"{'s' if args.cameras > 1 else ''}" + (", virtual webcam)" if args.webcam else ")"),
         caption="det rate = visible markers detected; found = markers not covered on "
         "purpose detected (self-occlusion counts); angle errors in degrees; known = joints "
         "with angles; obs = joints whose two markers were both seen; corner = detected "
@@ -370,25 +391,6 @@ def _eval_tracking(args: argparse.Namespace) -> int:
     return 0
 
 
-def _classes(db: MotionDb, text: str) -> list[str]:
-    if text == "all5":
-        counts: dict[str, int] = {}
-        for r in db.records:
-            counts[r.label] = counts.get(r.label, 0) + 1
-        return sorted(c for c, n in counts.items() if n >= 5)
-    wanted = [c.strip() for c in text.split(",") if c.strip()]
-    present = {r.label for r in db.records}
-    missing = [c for c in wanted if c not in present]
-    if missing:
-        raise EvaluationError(
-            f"classes in the database are {', '.join(sorted(present))}; "
-            f"not found: {', '.join(missing)}",
-            path=db.path,
-            token="classes",
-        )
-    return wanted
-
-
 def run_eval(args: argparse.Namespace) -> int:
     """``eval retrieval``."""
     from puppetcap.evaluation.retrieval import evaluate, paper_figure
@@ -401,9 +403,17 @@ def run_eval(args: argparse.Namespace) -> int:
     )
 
     _check_plot(args.plot)
+    puppet_rig = None
+    if args.puppet_rig is not None or args.cameras != 1:
+        if args.via != "studio":
+            raise EvaluationError("--puppet-rig and --cameras need --via studio", token="--via")
+        if args.puppet_rig is not None:
+            from puppetcap.rig.model import load_rig
+
+            puppet_rig = load_rig(args.puppet_rig)
     db = MotionDb(args.db)
     engine = SearchEngine(db)
-    classes = _classes(db, args.classes)
+    classes = database_classes(db, args.classes)
     names = list(VARIANTS) if args.variant == "all" else args.variant.split(",")
     variants = [get_variant(n.strip()) for n in names]
     modes = [args.mode] if args.mode else list(MODES)
@@ -427,6 +437,8 @@ def run_eval(args: argparse.Namespace) -> int:
             progress=lambda: progress.advance(task),
             max_clips=args.max_clips,
             protocol=args.protocol,
+            puppet_rig=puppet_rig,
+            cameras=args.cameras,
         )
     if args.plot is not None:
         from puppetcap.evaluation.plots import plot_accuracy
