@@ -14,10 +14,11 @@ optionally followed by frames where the puppet is moved through other poses.
 2. **Joint centres** (moved frames). The joint between parent ``p`` and child ``s`` is the
    point fixed in both markers' frames: ``camera_from_marker_p @ x_p = camera_from_marker_s
    @ x_s`` in every frame, a linear least-squares problem in ``(x_p, x_s)`` (the
-   "functional joint centre"). A hinge leaves the position along its axis free: it keeps
-   the rig file's value there (a weak pull toward the rig file's value steadies the
-   solve). A joint that turned by less than :data:`MIN_JOINT_TURN` over the moved frames
-   keeps the rig file's position (its centre is not determined).
+   "functional joint centre"), solved robustly (Cauchy-reweighted, so that a flipped or
+   depth-jittered marker pose barely pulls it). A hinge leaves the position along its
+   axis free: it keeps the rig file's value there (a weak pull toward the rig file's value
+   steadies the solve). A joint that turned by less than :data:`MIN_JOINT_TURN` over the
+   moved frames keeps the rig file's position (its centre is not determined).
 3. From these: ``segment_from_marker_s`` translation puts the joint at the segment origin;
    the joint position in the parent's frame is ``segment_from_marker_p @ x_p``; a bone's
    length is the distance along ``direction`` to the child joint that continues it (within
@@ -61,6 +62,8 @@ from puppetcap.skeleton.rotations import (
 
 #: Weight of the pull toward the rig file's joint position (per frame, relative).
 PRIOR_WEIGHT = 1e-4
+#: Reweighting rounds of the robust joint-centre fit.
+JOINT_FIT_ITERATIONS = 15
 #: A child joint within this angle (degrees) of a bone's direction continues the bone.
 BONE_CHILD_ANGLE = 15.0
 #: Minimum joint rotation (radians) over moved frames to re-estimate a hinge axis.
@@ -112,20 +115,33 @@ def _mean_rotation(rotations: FloatArray) -> FloatArray:
 def _joint_centre(
     parent: FloatArray, child: FloatArray, x_parent: FloatArray, x_child: FloatArray
 ) -> tuple[FloatArray, FloatArray, float]:
-    """Least-squares common point of two marker frames over frames (see step 2)."""
+    """Robust least-squares common point of two marker frames over frames (see step 2).
+
+    Iteratively reweighted: each frame's weight is Cauchy's ``1 / (1 + (r / 2s)^2)`` of its
+    residual ``r`` (metres), with ``s`` the residuals' robust spread (1.4826 x their median),
+    for :data:`JOINT_FIT_ITERATIONS` rounds. A marker pose flipped by the planar ambiguity,
+    or one far off in depth, then barely pulls the joint centre.
+    """
     rel = invert_transform(parent) @ child  # parent_marker_from_child_marker
     n = rel.shape[0]
-    a = np.zeros((3 * n + 6, 6))
-    b = np.zeros(3 * n + 6)
-    a[: 3 * n, :3] = np.tile(np.eye(3), (n, 1))
-    a[: 3 * n, 3:] = -rel[:, :3, :3].reshape(3 * n, 3)
-    b[: 3 * n] = rel[:, :3, 3].reshape(3 * n)
-    w = np.sqrt(PRIOR_WEIGHT * n)
-    a[3 * n :, :] = w * np.eye(6)
-    b[3 * n :] = w * np.concatenate([x_parent, x_child])
-    x = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
-    residual = a[: 3 * n] @ x - b[: 3 * n]
-    return x[:3], x[3:], float(np.sqrt(np.mean(np.sum(residual.reshape(n, 3) ** 2, axis=1))))
+    weights = np.ones(n)
+    x = np.concatenate([x_parent, x_child])
+    residual = np.zeros(n)
+    for _ in range(JOINT_FIT_ITERATIONS):
+        row_weight = np.repeat(np.sqrt(weights), 3)
+        a = np.zeros((3 * n + 6, 6))
+        b = np.zeros(3 * n + 6)
+        a[: 3 * n, :3] = np.tile(np.eye(3), (n, 1)) * row_weight[:, None]
+        a[: 3 * n, 3:] = -rel[:, :3, :3].reshape(3 * n, 3) * row_weight[:, None]
+        b[: 3 * n] = rel[:, :3, 3].reshape(3 * n) * row_weight
+        w = np.sqrt(PRIOR_WEIGHT * float(weights.sum()))
+        a[3 * n :, :] = w * np.eye(6)
+        b[3 * n :] = w * np.concatenate([x_parent, x_child])
+        x = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+        residual = np.linalg.norm(x[:3] - rel[:, :3, :3] @ x[3:] - rel[:, :3, 3], axis=1)
+        spread = 1.4826 * float(np.median(residual)) + 1e-9
+        weights = 1.0 / (1.0 + (residual / (2.0 * spread)) ** 2)
+    return x[:3], x[3:], float(np.sqrt(np.mean(residual**2)))
 
 
 def calibrate_rig(
