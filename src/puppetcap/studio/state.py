@@ -590,7 +590,6 @@ class Studio:
         come as fast as later ones, and the server's memory is at its working size before
         the first take.
         """
-        from puppetcap.render.preview import character_subject, write_preview
         from puppetcap.retarget.core import retarget
         from puppetcap.retarget.sources import load_db_motion
         from puppetcap.retarget.timewarp import dtw_path
@@ -607,16 +606,10 @@ class Studio:
             return
         source = resample(source, ANIMATION_FPS)
         motion = retarget(source, self._gltf_rig.skeleton, plant=True).motion
-        span = motion.n_frames * motion.frame_time
         cache = self.project / "cache"
         cache.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=cache) as scratch, self._render_lock:
-            write_preview(
-                Path(scratch) / "warm.gif",
-                character_subject(self._doc, self._gltf_rig, motion),
-                THUMBNAIL_SIZE,
-                fps=min(THUMBNAIL_FPS, THUMBNAIL_MAX_FRAMES / span),
-            )
+        with tempfile.TemporaryDirectory(dir=cache) as scratch:
+            self._write_thumbnail(Path(scratch) / "warm.gif", motion)
 
     def database_ready(self) -> str | None:
         """None when searches can run; else why not (one line)."""
@@ -1044,23 +1037,23 @@ class Studio:
 
     def thumbnail(self, result_id: str) -> bytes:
         """``GET /api/results/{id}/thumbnail.gif``: the matched segment on the character."""
-        from puppetcap.render.preview import character_subject, write_preview
-
         ref, _ = self._result(result_id)
         name = f"m{ref.motion_id}.{ref.start}-{ref.end}.gif"
         path = self.project / "cache" / "thumbnails" / self.model_name / name
         if not path.is_file():
-            motion = self._motion_for_export(result_id, False)
-            span = motion.n_frames * motion.frame_time
-            fps = min(THUMBNAIL_FPS, THUMBNAIL_MAX_FRAMES / max(span, 1e-6))
-            with self._render_lock:
-                write_preview(
-                    path,
-                    character_subject(self._doc, self._gltf_rig, motion),
-                    THUMBNAIL_SIZE,
-                    fps=fps,
-                )
+            self._write_thumbnail(path, self._motion_for_export(result_id, False))
         return path.read_bytes()
+
+    def _write_thumbnail(self, path: Path, motion: Any) -> None:
+        """Render ``motion`` on the character as an animated GIF thumbnail at ``path``."""
+        from puppetcap.render.preview import character_subject, write_preview
+
+        span = motion.n_frames * motion.frame_time
+        fps = min(THUMBNAIL_FPS, THUMBNAIL_MAX_FRAMES / max(span, 1e-6))
+        with self._render_lock:
+            write_preview(
+                path, character_subject(self._doc, self._gltf_rig, motion), THUMBNAIL_SIZE, fps=fps
+            )
 
     def export(self, result_id: str, kind: str, follow_timing: bool) -> Path:
         """``GET /api/results/{id}/export.(glb|bvh)``: the file, saved in ``PROJECT/exports``."""
