@@ -144,6 +144,86 @@ def _joint_centre(
     return x[:3], x[3:], float(np.sqrt(np.mean(residual**2)))
 
 
+def hinge_axes(
+    rig: Rig, parent_from_child: FloatArray, axes: list[FloatArray]
+) -> list[FloatArray]:
+    """Re-estimate each hinge's axis as its mean rotation axis over frames (step 3).
+
+    Parameters
+    ----------
+    rig : Rig
+    parent_from_child : ndarray, shape (n_frames, n_segments, 3, 3)
+        Joint rotations over the moved frames; NaN where not known.
+    axes : list of ndarray, shape (3,)
+        The axes so far (kept for a hinge that turned by less than
+        :data:`MIN_HINGE_TURN` in fewer than two frames).
+
+    Returns
+    -------
+    list of ndarray, shape (3,), unit for the hinges
+    """
+    out = [a.copy() for a in axes]
+    for s, seg in enumerate(rig.segments):
+        if seg.dof != 1:
+            continue
+        rel = parent_from_child[:, s]
+        rel = rel[np.all(np.isfinite(rel), axis=(1, 2))]
+        if not len(rel):
+            continue
+        axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
+        big = angle > MIN_HINGE_TURN
+        if np.count_nonzero(big) >= 2:
+            signed = np.where((axis[big] @ seg.axis)[:, None] < 0, -axis[big], axis[big])
+            mean = signed.mean(axis=0)
+            out[s] = mean / np.linalg.norm(mean)
+    return out
+
+
+def calibrated_rig(
+    rig: Rig,
+    positions: list[FloatArray],
+    axes: list[FloatArray],
+    segment_from_marker: FloatArray,
+    name: str | None = None,
+) -> Rig:
+    """Return ``rig`` with these joint positions, hinge axes and primary marker placements.
+
+    A bone's length becomes the distance along ``direction`` to the child joint that
+    continues it (within :data:`BONE_CHILD_ANGLE` of ``direction``); other segments keep
+    their length. Extra markers keep their placements.
+
+    Parameters
+    ----------
+    rig : Rig
+    positions : list of ndarray, shape (3,), metres
+        Each joint's position in its parent's frame (segment order).
+    axes : list of ndarray, shape (3,)
+        Hinge axes (segment order; ignored unless ``dof == 1``).
+    segment_from_marker : ndarray, shape (n_segments, 4, 4), metres
+        Primary marker placements.
+    name : str, optional
+        Name of the result (default: ``rig``'s).
+    """
+    segments: list[Segment] = []
+    for s, seg in enumerate(rig.segments):
+        length = seg.length
+        for c in rig.children(s):
+            pos = positions[c]
+            along = float(pos @ seg.direction)
+            if along > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(np.linalg.norm(pos)):
+                length = along
+        segments.append(
+            replace(
+                seg,
+                position=np.asarray(positions[s], dtype=np.float64).copy(),
+                axis=np.asarray(axes[s], dtype=np.float64).copy(),
+                length=length,
+                segment_from_marker=np.asarray(segment_from_marker[s], dtype=np.float64).copy(),
+            )
+        )
+    return rig.with_segments(tuple(segments), name=name)
+
+
 def calibrate_rig(
     rig: Rig,
     camera_from_marker: ArrayLike,
@@ -235,38 +315,11 @@ def calibrate_rig(
             # segment origin at the joint: 0 = R x_s + t
             segment_from_marker[s, :3, 3] = -segment_from_marker[s, :3, :3] @ x_s
             positions[s] = segment_from_marker[p, :3, :3] @ x_p + segment_from_marker[p, :3, 3]
-        for s, seg in enumerate(rig.segments):
-            if seg.dof != 1:
-                continue
-            p = seg.parent
-            both = seen[n_rest_frames:, p] & seen[n_rest_frames:, s]
-            if not np.any(both):
-                continue
-            cfs = moved[both] @ invert_transform(segment_from_marker)
-            rel = np.swapaxes(cfs[:, p, :3, :3], -1, -2) @ cfs[:, s, :3, :3]
-            axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
-            big = angle > MIN_HINGE_TURN
-            if np.count_nonzero(big) >= 2:
-                signed = np.where((axis[big] @ seg.axis)[:, None] < 0, -axis[big], axis[big])
-                mean = signed.mean(axis=0)
-                axes[s] = mean / np.linalg.norm(mean)
-    segments: list[Segment] = []
-    for s, seg in enumerate(rig.segments):
-        length = seg.length
-        for c in rig.children(s):
-            pos = positions[c]
-            along = float(pos @ seg.direction)
-            if along > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(np.linalg.norm(pos)):
-                length = along
-        segments.append(
-            replace(
-                seg,
-                position=positions[s],
-                axis=axes[s],
-                length=length,
-                segment_from_marker=segment_from_marker[s],
-            )
-        )
+        cfs = moved @ invert_transform(segment_from_marker)
+        parents = [max(seg.parent, 0) for seg in rig.segments]
+        parent_from_child = np.swapaxes(cfs[:, parents, :3, :3], -1, -2) @ cfs[:, :, :3, :3]
+        axes = hinge_axes(rig, parent_from_child, axes)
+    segments = list(calibrated_rig(rig, positions, axes, segment_from_marker).segments)
     extra = rig.markers[n:]
     views = np.zeros(len(extra), dtype=np.int64)
     spread = np.full(len(extra), np.nan)

@@ -769,6 +769,7 @@ class Studio:
         (``puppet_calibrated``) lists each segment's length before and after and the fitted
         skeleton projected into the last frame (pixels), to draw over the video.
         """
+        from puppetcap.capture.rig_bundle import bundle_calibrate
         from puppetcap.rig.calibrate import calibrate_rig
         from puppetcap.rig.kinematics import invert_transform
 
@@ -780,12 +781,21 @@ class Studio:
         if len(frames) < 2:
             answer["message"] = "nothing recorded: no frames with markers; press Start again"
             return answer
-        times = np.array([t for t, _ in frames])
-        camera_from_marker = np.stack([m for _, m in frames])
+        times = np.array([t for t, _, _ in frames])
+        camera_from_marker = np.stack([m for _, m, _ in frames])
+        corners = np.stack([c for _, _, c in frames])
         n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
         rig = self.rig
+        camera = session.camera
         try:
             report = calibrate_rig(rig, camera_from_marker, n_rest)
+            if camera is not None and report.n_moved_frames > 0:
+                # the pivots are the first guess of a fit on the detected corners
+                fitted = bundle_calibrate(
+                    rig, report, camera, corners, camera_from_marker, n_rest
+                ).rig
+            else:
+                fitted = report.rig
         except PuppetcapError as exc:
             answer["message"] = f"the puppet calibration failed: {exc}"
             return answer
@@ -795,7 +805,7 @@ class Studio:
                 "limb after the first second, then press Finish"
             )
             return answer
-        self.use_rig(report.rig, "puppet")
+        self.use_rig(fitted, "puppet")
         session.reset_camera()
         segments = [
             {
@@ -803,7 +813,7 @@ class Studio:
                 "length_mm_before": round(old.length * 1e3, 2),
                 "length_mm_after": round(new.length * 1e3, 2),
             }
-            for old, new in zip(rig.segments, report.rig.segments, strict=True)
+            for old, new in zip(rig.segments, fitted.segments, strict=True)
         ]
         answer.update(
             ok=True,
@@ -817,14 +827,13 @@ class Studio:
             saved=str(self.rig_path),
             overlay=None,
         )
-        camera = session.camera
         last = camera_from_marker[-1]
         if camera is not None:
             import cv2
 
             points: list[np.ndarray] = []
             parents: list[int] = []
-            for s, seg in enumerate(report.rig.segments):
+            for s, seg in enumerate(fitted.segments):
                 if not np.all(np.isfinite(last[s])):
                     continue
                 camera_from_segment = last[s] @ invert_transform(seg.segment_from_marker)

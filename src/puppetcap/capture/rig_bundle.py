@@ -1,0 +1,447 @@
+"""Puppet calibration on the marker corners: a bundle adjustment of the whole puppet.
+
+Conventions: see :mod:`puppetcap.rig.model` (metres, radians, ``a_from_b``, at the rest
+pose every segment frame is parallel to the root's) and :mod:`puppetcap.capture` (OpenCV
+camera frame; marker corners in ArUco order, :func:`~puppetcap.capture.ippe.marker_object_points`).
+Rotation parameters are rotation vectors (axis times angle, radians).
+
+:func:`puppetcap.rig.calibrate.calibrate_rig` fits joint centres from per-marker poses.
+A marker's pose is least sure along the line of sight (its depth, and its tilt towards the
+camera, the IPPE ambiguity), so a joint that bends towards the camera (a knee, an elbow)
+gets a biased pivot. Here the puppet's kinematic chain is fitted to the detected corners
+themselves, in every frame at once:
+
+- **unknowns shared by all frames**: each joint's position in its parent segment's frame
+  and each marker's placement on its segment (``segment_from_marker``, rotation and
+  translation; the root marker keeps its placement: it defines the root frame);
+- **unknowns per frame**: ``camera_from_root`` (rotation and translation) and each joint's
+  ``parent_from_child`` rotation (3 DOF, a hinge too; in the rest frames every joint
+  rotation is the identity, which fixes the markers' rotations on their segments);
+- **residuals**: each seen corner's reprojection error, in pixels, through the camera's
+  intrinsics (the observed corners are undistorted once with the camera's full OpenCV
+  model, so any distortion model works), under a robust loss (Cauchy, scale
+  :data:`CORNER_SCALE_PX`) so that a mis-detected corner barely pulls the fit; plus a weak
+  pull (:data:`POSITION_PRIOR_M`) of the shared positions toward the first guess, which
+  only decides what the images cannot (a hinge joint's position along its axis).
+
+The first guess is the pivot solution of ``calibrate_rig``. Per frame, the first guesses
+of the rotations come from the marker poses; a frame is first fitted alone (shared
+unknowns held), then everything together (``scipy.optimize.least_squares``, trust-region
+reflective with a sparse Jacobian). Bone lengths, hinge axes and the calibrated rig follow
+from the fitted joint positions as in ``calibrate_rig``
+(:func:`puppetcap.rig.calibrate.calibrated_rig`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from puppetcap.capture.camera import CameraModel
+from puppetcap.capture.errors import CaptureError
+from puppetcap.capture.ippe import marker_object_points
+from puppetcap.rig.calibrate import CalibrationReport, calibrated_rig, hinge_axes
+from puppetcap.rig.kinematics import invert_transform
+from puppetcap.rig.model import Rig
+from puppetcap.skeleton.model import FloatArray
+
+#: Scale of the robust loss on corner residuals (pixels): beyond it a corner counts less.
+CORNER_SCALE_PX = 1.0
+#: Standard deviation of the pull of joint positions and marker offsets toward the first
+#: guess (metres): weak, it only fixes directions the corners leave free.
+POSITION_PRIOR_M = 0.05
+#: Largest number of frames fitted (evenly spread over the rest and the moved frames).
+MAX_FRAMES = 180
+#: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
+#: left out of the joint fit after the per-frame fit (a mis-detection or a lost track).
+OUTLIER_PX = 4.0
+
+
+@dataclass(frozen=True, eq=False)
+class BundleReport:
+    """The corner-level calibration.
+
+    Attributes
+    ----------
+    rig : Rig
+        The calibrated rig.
+    initial : CalibrationReport
+        The pivot solution it started from.
+    n_rest_frames, n_moved_frames : int
+        Frames fitted.
+    rms_px : float, pixels
+        RMS corner reprojection error of the inlier views after the fit.
+    rms_px_initial : float, pixels
+        The same before the joint fit (after the per-frame fit on the first guess).
+    n_views, n_outlier_views : int
+        Marker views fitted, and those left out as outliers.
+    camera_from_segment : ndarray, shape (n_frames, n_segments, 4, 4), metres
+        The fitted puppet pose in every fitted frame.
+    """
+
+    rig: Rig
+    initial: CalibrationReport
+    n_rest_frames: int
+    n_moved_frames: int
+    rms_px: float
+    rms_px_initial: float
+    n_views: int
+    n_outlier_views: int
+    camera_from_segment: FloatArray
+
+
+def _exp(rotvec: FloatArray) -> FloatArray:
+    """Rotation matrices of rotation vectors, shape (..., 3) -> (..., 3, 3) (Rodrigues)."""
+    theta = np.linalg.norm(rotvec, axis=-1)[..., None, None]
+    k = np.zeros(rotvec.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2] = -rotvec[..., 2], rotvec[..., 1]
+    k[..., 1, 0], k[..., 1, 2] = rotvec[..., 2], -rotvec[..., 0]
+    k[..., 2, 0], k[..., 2, 1] = -rotvec[..., 1], rotvec[..., 0]
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+class _Problem:
+    """Parameters, model and residuals of the bundle adjustment.
+
+    Unknowns: ``shared`` (positions, marker rotation vectors, marker translations of
+    segments 1..n-1, shape (9 (n - 1),)) and ``per_frame`` (shape (F, 6 + 3 (n - 1)): root
+    rotation vector and translation, then joint rotation vectors; the joint entries of rest
+    frames stay zero). Rotations are applied on the right of the first guesses.
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        normalised: FloatArray,
+        seen: np.ndarray,
+        moved: np.ndarray,
+        focal: FloatArray,
+        positions0: FloatArray,
+        segment_from_marker0: FloatArray,
+        root0: FloatArray,
+        joints0: FloatArray,
+    ) -> None:
+        self.n = rig.n_segments
+        self.parents = [seg.parent for seg in rig.segments]
+        self.normalised = normalised  # (F, n, 4, 2)
+        self.focal = focal
+        self.moved = moved  # (F,) bool
+        self.positions0 = positions0  # (n, 3)
+        self.sfm0 = segment_from_marker0  # (n, 4, 4)
+        self.root0 = root0  # (F, 4, 4)
+        self.joints0 = joints0  # (F, n, 3, 3)
+        self.corners = np.stack([marker_object_points(seg.marker_size) for seg in rig.segments])
+        self.n_shared = 9 * (self.n - 1)
+        self.n_per_frame = 6 + 3 * (self.n - 1)
+        self.set_views(seen)
+
+    def set_views(self, seen: np.ndarray) -> None:
+        """Fit the views ``seen`` (shape (F, n) bool)."""
+        self.seen = seen
+        self.view_frame, self.view_segment = np.nonzero(seen)
+
+    def start(self) -> tuple[FloatArray, FloatArray]:
+        """The first guess: ``shared``, ``per_frame``."""
+        n = self.n
+        shared = np.concatenate(
+            [
+                self.positions0[1:].reshape(-1),
+                np.zeros(3 * (n - 1)),
+                self.sfm0[1:, :3, 3].reshape(-1),
+            ]
+        )
+        per_frame = np.zeros((len(self.moved), self.n_per_frame))
+        per_frame[:, 3:6] = self.root0[:, :3, 3]
+        return shared, per_frame
+
+    def unpack(
+        self, shared: FloatArray, per_frame: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Return positions (n, 3), segment_from_marker (n, 4, 4), camera_from_segment."""
+        n = self.n
+        positions = self.positions0.copy()
+        positions[1:] = shared[: 3 * (n - 1)].reshape(n - 1, 3)
+        sfm = self.sfm0.copy()
+        sfm[1:, :3, :3] = self.sfm0[1:, :3, :3] @ _exp(
+            shared[3 * (n - 1) : 6 * (n - 1)].reshape(n - 1, 3)
+        )
+        sfm[1:, :3, 3] = shared[6 * (n - 1) :].reshape(n - 1, 3)
+        n_frames = len(self.moved)
+        joints = self.joints0[:, 1:] @ _exp(per_frame[:, 6:].reshape(n_frames, n - 1, 3))
+        rot = np.empty((n_frames, n, 3, 3))
+        pos = np.empty((n_frames, n, 3))
+        rot[:, 0] = self.root0[:, :3, :3] @ _exp(per_frame[:, :3])
+        pos[:, 0] = per_frame[:, 3:6]
+        for s in range(1, n):
+            p = self.parents[s]
+            rot[:, s] = rot[:, p] @ joints[:, s - 1]
+            pos[:, s] = pos[:, p] + rot[:, p] @ positions[s]
+        cfs = np.zeros((n_frames, n, 4, 4))
+        cfs[..., :3, :3], cfs[..., :3, 3], cfs[..., 3, 3] = rot, pos, 1.0
+        return positions, sfm, cfs
+
+    def residuals(self, shared: FloatArray, per_frame: FloatArray) -> FloatArray:
+        """Reprojection errors, shape (n_views, 8), pixels."""
+        _, sfm, cfs = self.unpack(shared, per_frame)
+        f, s = self.view_frame, self.view_segment
+        camera_from_marker = cfs[f, s] @ sfm[s]
+        points = (
+            np.einsum("vij,vkj->vki", camera_from_marker[:, :3, :3], self.corners[s])
+            + camera_from_marker[:, None, :3, 3]
+        )
+        z = np.maximum(points[..., 2:], 1e-6)
+        return ((points[..., :2] / z - self.normalised[f, s]) * self.focal).reshape(-1, 8)
+
+    def prior(self, shared: FloatArray) -> FloatArray:
+        """The pull toward the first guess of positions and marker translations (unitless)."""
+        start, _ = self.start()
+        k = 3 * (self.n - 1)
+        d = shared - start
+        return np.concatenate([d[:k], d[2 * k :]]) / POSITION_PRIOR_M
+
+    def fit(
+        self, shared: FloatArray, per_frame: FloatArray, fit_shared: bool, iterations: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """Levenberg-Marquardt with Cauchy reweighting, the frames eliminated (Schur complement).
+
+        The Jacobian is taken by forward differences: one evaluation per shared unknown and
+        one per per-frame unknown (all frames at once: frames share no residuals).
+        """
+        n_frames, n_p = per_frame.shape
+        frame_of = self.view_frame
+        free = np.ones(n_p, dtype=bool)
+        joint_cols = np.zeros((n_frames, n_p), dtype=bool)
+        joint_cols[~self.moved, 6:] = True  # rest frames: joints held at the identity
+        n_s = self.n_shared if fit_shared else 0
+        prior_rows = np.zeros((0, n_s))
+        if fit_shared:
+            k = 3 * (self.n - 1)
+            prior_rows = np.zeros((2 * k, n_s))
+            prior_rows[:k, :k] = np.eye(k) / POSITION_PRIOR_M
+            prior_rows[k:, 2 * k :] = np.eye(k) / POSITION_PRIOR_M
+
+        def cost_of(r: FloatArray, pr: FloatArray) -> float:
+            c2 = CORNER_SCALE_PX**2
+            return float(0.5 * c2 * np.sum(np.log1p(r**2 / c2)) + 0.5 * np.sum(pr**2))
+
+        lam = 1e-3
+        r = self.residuals(shared, per_frame)
+        pr = self.prior(shared) if fit_shared else np.zeros(0)
+        cost = cost_of(r, pr)
+        for _ in range(iterations):
+            w = 1.0 / (1.0 + (r / CORNER_SCALE_PX) ** 2)  # Cauchy IRLS weights (n_views, 8)
+            h = 1e-6
+            j_frames = np.zeros((len(frame_of), 8, n_p))
+            for k in np.nonzero(free)[0]:
+                step = per_frame.copy()
+                step[:, k] += h
+                j_frames[:, :, k] = (self.residuals(shared, step) - r) / h
+            j_frames *= ~joint_cols[frame_of][:, None, :]
+            j_shared = np.zeros((len(frame_of), 8, n_s))
+            for k in range(n_s):
+                step = shared.copy()
+                step[k] += h
+                j_shared[:, :, k] = (self.residuals(step, per_frame) - r) / h
+            wj_f = j_frames * w[..., None]
+            # per view contributions, summed per frame
+            h_ff = np.zeros((n_frames, n_p, n_p))
+            np.add.at(h_ff, frame_of, np.einsum("vri,vrj->vij", wj_f, j_frames))
+            g_f = np.zeros((n_frames, n_p))
+            np.add.at(g_f, frame_of, np.einsum("vri,vr->vi", wj_f, r))
+            h_fs = np.zeros((n_frames, n_p, n_s))
+            np.add.at(h_fs, frame_of, np.einsum("vri,vrj->vij", wj_f, j_shared))
+            h_ss = np.einsum("vri,vr,vrj->ij", j_shared, w, j_shared) + prior_rows.T @ prior_rows
+            g_s = np.einsum("vri,vr,vr->i", j_shared, w, r) + prior_rows.T @ pr
+            fixed = joint_cols | ~free[None]
+            while True:
+                a_ff = h_ff + (lam * np.einsum("fii->fi", h_ff) + 1e-6)[..., None] * np.eye(n_p)
+                a_ff = (
+                    a_ff * ~fixed[:, :, None] * ~fixed[:, None, :] + np.eye(n_p) * fixed[:, :, None]
+                )
+                inv_ff = np.linalg.inv(a_ff)
+                if n_s:
+                    a_ss = h_ss + np.diag(lam * np.diag(h_ss) + 1e-6)
+                    fs = inv_ff @ h_fs  # (F, P, S)
+                    schur = a_ss - np.einsum("fps,fpt->st", h_fs, fs)
+                    rhs = g_s - np.einsum("fps,fp->s", h_fs, (inv_ff @ g_f[..., None])[..., 0])
+                    d_s = -np.linalg.solve(schur, rhs)
+                    d_f = -(inv_ff @ (g_f + h_fs @ d_s)[..., None])[..., 0]
+                else:
+                    d_s = np.zeros(0)
+                    d_f = -(inv_ff @ g_f[..., None])[..., 0]
+                d_f[fixed] = 0.0
+                new_shared = shared + (d_s if n_s else 0.0)
+                new_frames = per_frame + d_f
+                r_new = self.residuals(new_shared, new_frames)
+                pr_new = self.prior(new_shared) if fit_shared else np.zeros(0)
+                new_cost = cost_of(r_new, pr_new)
+                if new_cost < cost:
+                    break
+                lam *= 10.0
+                if lam > 1e8:
+                    return shared, per_frame
+            converged = cost - new_cost < 1e-7 * cost
+            shared, per_frame, r, pr, cost = new_shared, new_frames, r_new, pr_new, new_cost
+            lam = max(lam / 10.0, 1e-7)
+            if converged:
+                break
+        return shared, per_frame
+
+
+def _first_guess(initial: Rig, cfm: FloatArray, seen: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """``camera_from_root`` (F, 4, 4) and joint rotations (F, n, 3, 3) from marker poses."""
+    n_frames, n = seen.shape
+    msf = invert_transform(initial.segment_from_marker)
+    cfs = np.where(seen[..., None, None], cfm @ msf, np.nan)
+    root = np.tile(np.eye(4), (n_frames, 1, 1))
+    joints = np.tile(np.eye(3), (n_frames, n, 1, 1))
+    last_root: FloatArray | None = None
+    for f in range(n_frames):
+        if seen[f, 0]:
+            root[f] = cfs[f, 0]
+        elif last_root is not None:
+            root[f] = last_root
+        last_root = root[f]
+        for s in range(1, n):
+            p = initial.segments[s].parent
+            if seen[f, s] and seen[f, p]:
+                joints[f, s] = cfs[f, p, :3, :3].T @ cfs[f, s, :3, :3]
+            elif f > 0:
+                joints[f, s] = joints[f - 1, s]
+    return root, joints
+
+
+def bundle_calibrate(
+    rig: Rig,
+    initial: CalibrationReport,
+    camera: CameraModel,
+    corners: ArrayLike,
+    camera_from_marker: ArrayLike,
+    n_rest_frames: int,
+    name: str | None = None,
+) -> BundleReport:
+    """Refine a pivot calibration on the detected marker corners (module docstring).
+
+    Parameters
+    ----------
+    rig : Rig
+        The nominal rig (its extra markers keep the placements of ``initial``).
+    initial : CalibrationReport
+        ``calibrate_rig``'s answer on the same frames (the first guess).
+    camera : CameraModel
+        The intrinsics the corners were detected with (calibrated, for lengths in metres).
+    corners : array_like, shape (n_frames, n_segments, 4, 2), pixels
+        Each primary marker's detected corners (ArUco order); NaN where not seen.
+    camera_from_marker : array_like, shape (n_frames, n_segments, 4, 4), metres
+        The same markers' poses (first guesses of the per-frame rotations); NaN where not seen.
+    n_rest_frames : int
+        The first ``n_rest_frames`` frames show the rest pose.
+    name : str, optional
+        Name of the calibrated rig (default: the nominal name).
+
+    Returns
+    -------
+    BundleReport
+
+    Raises
+    ------
+    CaptureError
+        If the arrays' shapes do not match the rig.
+    """
+    n = rig.n_segments
+    pixels = np.asarray(corners, dtype=np.float64)
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)
+    if pixels.ndim != 4 or pixels.shape[1:] != (n, 4, 2):
+        raise CaptureError(f"corners: expected shape (n_frames, {n}, 4, 2), found {pixels.shape}")
+    if cfm.shape != pixels.shape[:2] + (4, 4):
+        raise CaptureError(
+            f"marker poses: expected shape {pixels.shape[:2] + (4, 4)}, found {cfm.shape}"
+        )
+    seen = np.all(np.isfinite(pixels), axis=(2, 3)) & np.all(np.isfinite(cfm), axis=(2, 3))
+    frames = np.nonzero(seen.sum(axis=1) >= 2)[0]
+    if len(frames) > MAX_FRAMES:
+        frames = frames[np.round(np.linspace(0, len(frames) - 1, MAX_FRAMES)).astype(int)]
+    moved = frames >= n_rest_frames
+    pixels, cfm, seen = pixels[frames], cfm[frames], seen[frames]
+    normalised = np.full(pixels.shape, np.nan)
+    flat = pixels[seen].reshape(-1, 1, 2)
+    normalised[seen] = cv2.undistortPoints(flat, camera.camera_matrix, camera.distortion).reshape(
+        -1, 4, 2
+    )
+    start = initial.rig
+    root0, joints0 = _first_guess(start, cfm, seen)
+    joints0[~moved] = np.eye(3)
+    focal = np.array(camera.focal_length)
+    problem = _Problem(
+        rig,
+        normalised,
+        seen,
+        moved,
+        focal,
+        np.stack([seg.position for seg in start.segments]),
+        start.segment_from_marker,
+        root0,
+        joints0,
+    )
+    shared, per_frame = problem.start()
+    # 1. each frame alone (the shared unknowns held at the first guess)
+    shared, per_frame = problem.fit(shared, per_frame, fit_shared=False, iterations=10)
+    per_view = np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2, axis=1))
+    inlier = per_view < OUTLIER_PX
+    rms_initial = float(np.sqrt(np.mean(per_view[inlier] ** 2)))
+    kept = np.zeros_like(seen)
+    kept[problem.view_frame[inlier], problem.view_segment[inlier]] = True
+    problem.set_views(kept)
+    # 2. everything together
+    shared, per_frame = problem.fit(shared, per_frame, fit_shared=True, iterations=30)
+    rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
+    positions, sfm, cfs = problem.unpack(shared, per_frame)
+    for k, seg in enumerate(rig.segments):
+        if seg.dof != 1:
+            continue
+        # along a hinge's axis the corners cannot tell where the joint is (moving the joint
+        # and the segment's origin along it changes no corner): keep the first guess there
+        axis = start.segments[k].axis
+        along = float((positions[k] - problem.positions0[k]) @ axis)
+        positions[k] -= along * axis
+        sfm[k, :3, 3] += along * axis
+        for c in rig.children(k):
+            positions[c] = positions[c] + along * axis
+    rel = np.swapaxes(cfs[moved, :, :3, :3], -1, -2)
+    parents = [max(seg.parent, 0) for seg in rig.segments]
+    parent_from_child = rel[:, parents] @ cfs[moved][:, :, :3, :3]
+    axes = hinge_axes(rig, parent_from_child, [start.segments[s].axis for s in range(n)])
+    calibrated = calibrated_rig(start, list(positions), axes, sfm, name=name)
+    # an extra marker was placed relative to its primary: it moves with it
+    moved_primary = sfm @ invert_transform(start.segment_from_marker)
+    calibrated = calibrated.with_segments(
+        tuple(
+            replace(
+                seg,
+                extra_markers=tuple(
+                    replace(m, segment_from_marker=moved_primary[s] @ m.segment_from_marker)
+                    for m in seg.extra_markers
+                ),
+            )
+            for s, seg in enumerate(calibrated.segments)
+        ),
+        name=name,
+    )
+    return BundleReport(
+        calibrated,
+        initial,
+        int(np.count_nonzero(~moved)),
+        int(np.count_nonzero(moved)),
+        rms,
+        rms_initial,
+        int(len(inlier)),
+        int(np.count_nonzero(~inlier)),
+        cfs,
+    )
