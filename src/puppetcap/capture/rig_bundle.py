@@ -52,7 +52,7 @@ from puppetcap.skeleton.model import FloatArray
 CORNER_SCALE_PX = 1.0
 #: Standard deviation of the pull of joint positions and marker offsets toward the first
 #: guess (metres): weak, it only fixes directions the corners leave free.
-POSITION_PRIOR_M = 0.05
+POSITION_PRIOR_M = 0.02
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
 MAX_FRAMES = 180
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
