@@ -38,7 +38,9 @@ def real_puppet(rig: Rig) -> Rig:
         if seg.name in SCALE:
             segments[s] = replace(seg, length=seg.length * SCALE[seg.name])
             for c in rig.children(s):
-                segments[c] = replace(segments[c], position=rig.segments[c].position * SCALE[seg.name])
+                segments[c] = replace(
+                    segments[c], position=rig.segments[c].position * SCALE[seg.name]
+                )
     return rig.with_segments(tuple(segments), name="real")
 
 
@@ -89,7 +91,7 @@ def test_bundle_recovers_bone_lengths_from_corners() -> None:
     # start from the nominal rig (as if the pivots had found nothing)
     start = replace(calibrate_rig(nominal, camera_from_marker, N_REST), rig=nominal)
     report = bundle_calibrate(nominal, start, CAMERA, corners, camera_from_marker, N_REST)
-    for name, scale in SCALE.items():
+    for name in SCALE:
         true = length(real, name)
         assert abs(length(nominal, name) - true) / true > 0.08  # the start is clearly off
         assert abs(length(report.rig, name) - true) / true < 0.03, (name, length(report.rig, name))

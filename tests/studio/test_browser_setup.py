@@ -29,6 +29,8 @@ from typing import Any
 import pytest
 from playwright.sync_api import Playwright, sync_playwright
 
+from puppetcap.rig.model import load_rig
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 import studio_browser as sb  # noqa: E402  (the shared driver in scripts/)
@@ -267,7 +269,8 @@ def test_puppet_calibration_in_the_page(
     server: sb.StudioServer, playwright: Playwright, workdir: Path
 ) -> None:
     """Start at the rest pose (after the video's empty gap), Finish after the moves: the
-    fitted skeleton is drawn over the video and the project's rig is saved."""
+    fitted skeleton is drawn over the video, the project's rig is saved, and its bone
+    lengths are within 5 % of the filmed (perturbed) puppet's."""
     video = sb.puppet_calibration_video(workdir)
     browser = sb.launch_chromium(playwright, video)
     try:
@@ -298,6 +301,14 @@ def test_puppet_calibration_in_the_page(
         studio.screenshot("setup-3-puppet")
         status = api(server, "/api/status")
         assert Path(status["rig_file"]).name == "rig.yaml"
+        # issue 19: every calibrated bone within 5 % of the filmed puppet's
+        saved, truth = load_rig(status["rig_file"]), sb.perturbed_puppet()
+        errors = {}
+        for name in sb.PUPPET_LENGTH_SCALE:
+            true = truth.segments[truth.index(name)].length
+            errors[name] = abs(saved.segments[saved.index(name)].length - true) / true
+        print("bone length errors", {k: round(100 * v, 2) for k, v in errors.items()}, "%")
+        assert max(errors.values()) < 0.05, errors
         studio.close()
     finally:
         browser.close()

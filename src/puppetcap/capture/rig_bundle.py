@@ -26,10 +26,13 @@ themselves, in every frame at once:
 
 The first guess is the pivot solution of ``calibrate_rig``. Per frame, the first guesses
 of the rotations come from the marker poses; a frame is first fitted alone (shared
-unknowns held), then everything together (``scipy.optimize.least_squares``, trust-region
-reflective with a sparse Jacobian). Bone lengths, hinge axes and the calibrated rig follow
-from the fitted joint positions as in ``calibrate_rig``
-(:func:`puppetcap.rig.calibrate.calibrated_rig`).
+unknowns held), views still off by :data:`OUTLIER_PX` are left out, then everything is
+fitted together: Levenberg-Marquardt on the Cauchy-reweighted normal equations, the
+per-frame unknowns eliminated frame by frame (Schur complement), so a step costs a small
+dense solve however many frames there are. Along a hinge's axis the corners cannot place
+its joint (that direction changes no corner): there it keeps the first guess. Bone lengths,
+hinge axes and the calibrated rig follow from the fitted joint positions as in
+``calibrate_rig`` (:func:`puppetcap.rig.calibrate.calibrated_rig`).
 """
 
 from __future__ import annotations
@@ -148,7 +151,7 @@ class _Problem:
         self.view_frame, self.view_segment = np.nonzero(seen)
 
     def start(self) -> tuple[FloatArray, FloatArray]:
-        """The first guess: ``shared``, ``per_frame``."""
+        """Return the first guess: ``shared``, ``per_frame``."""
         n = self.n
         shared = np.concatenate(
             [
@@ -200,7 +203,7 @@ class _Problem:
         return ((points[..., :2] / z - self.normalised[f, s]) * self.focal).reshape(-1, 8)
 
     def prior(self, shared: FloatArray) -> FloatArray:
-        """The pull toward the first guess of positions and marker translations (unitless)."""
+        """Return the pull toward the first guess of positions and marker offsets (unitless)."""
         start, _ = self.start()
         k = 3 * (self.n - 1)
         d = shared - start
@@ -216,7 +219,6 @@ class _Problem:
         """
         n_frames, n_p = per_frame.shape
         frame_of = self.view_frame
-        free = np.ones(n_p, dtype=bool)
         joint_cols = np.zeros((n_frames, n_p), dtype=bool)
         joint_cols[~self.moved, 6:] = True  # rest frames: joints held at the identity
         n_s = self.n_shared if fit_shared else 0
@@ -239,7 +241,7 @@ class _Problem:
             w = 1.0 / (1.0 + (r / CORNER_SCALE_PX) ** 2)  # Cauchy IRLS weights (n_views, 8)
             h = 1e-6
             j_frames = np.zeros((len(frame_of), 8, n_p))
-            for k in np.nonzero(free)[0]:
+            for k in range(n_p):
                 step = per_frame.copy()
                 step[:, k] += h
                 j_frames[:, :, k] = (self.residuals(shared, step) - r) / h
@@ -259,7 +261,7 @@ class _Problem:
             np.add.at(h_fs, frame_of, np.einsum("vri,vrj->vij", wj_f, j_shared))
             h_ss = np.einsum("vri,vr,vrj->ij", j_shared, w, j_shared) + prior_rows.T @ prior_rows
             g_s = np.einsum("vri,vr,vr->i", j_shared, w, r) + prior_rows.T @ pr
-            fixed = joint_cols | ~free[None]
+            fixed = joint_cols
             while True:
                 a_ff = h_ff + (lam * np.einsum("fii->fi", h_ff) + 1e-6)[..., None] * np.eye(n_p)
                 a_ff = (
@@ -441,7 +443,7 @@ def bundle_calibrate(
         int(np.count_nonzero(moved)),
         rms,
         rms_initial,
-        int(len(inlier)),
+        len(inlier),
         int(np.count_nonzero(~inlier)),
         cfs,
     )

@@ -144,9 +144,7 @@ def _joint_centre(
     return x[:3], x[3:], float(np.sqrt(np.mean(residual**2)))
 
 
-def hinge_axes(
-    rig: Rig, parent_from_child: FloatArray, axes: list[FloatArray]
-) -> list[FloatArray]:
+def hinge_axes(rig: Rig, parent_from_child: FloatArray, axes: list[FloatArray]) -> list[FloatArray]:
     """Re-estimate each hinge's axis as its mean rotation axis over frames (step 3).
 
     Parameters
