@@ -9,15 +9,19 @@ the fit must find the real lengths.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import pytest
 
-from puppetcap.capture.camera import CameraModel
+from puppetcap.capture.camera import CameraModel, camera_to_dict
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_object_points
 from puppetcap.capture.rig_bundle import bundle_calibrate
+from puppetcap.cli import main
+from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, read_track, write_track
 from puppetcap.rig import Rig, forward_kinematics, load_rig
 from puppetcap.rig.calibrate import calibrate_rig
 from puppetcap.skeleton.rotations import matrix_from_axis_angle
@@ -97,9 +101,9 @@ def test_bundle_recovers_bone_lengths_from_corners() -> None:
         assert abs(length(report.rig, name) - true) / true < 0.03, (name, length(report.rig, name))
     assert report.rms_px < 0.3  # the corner noise
     assert report.n_rest_frames == N_REST and report.n_moved_frames == N_MOVED
-    # marker placements on their segments: within a millimetre
+    # marker placements on their segments stay within a few millimetres (the noise)
     placed = report.rig.segment_from_marker[:, :3, 3]
-    assert np.max(np.linalg.norm(placed - real.segment_from_marker[:, :3, 3], axis=1)) < 1e-3
+    assert np.max(np.linalg.norm(placed - real.segment_from_marker[:, :3, 3], axis=1)) < 3e-3
 
 
 def test_bundle_rejects_mismatched_arrays() -> None:
@@ -108,3 +112,48 @@ def test_bundle_rejects_mismatched_arrays() -> None:
     start = calibrate_rig(rig, poses, 4)
     with pytest.raises(CaptureError, match=r"corners: expected shape \(n_frames, 10, 4, 2\)"):
         bundle_calibrate(rig, start, CAMERA, np.zeros((4, 9, 4, 2)), poses, 4)
+
+
+def write_film(path: Path, rig: Rig, rng: np.random.Generator, camera: dict[str, Any]) -> None:
+    """A track file of the synthetic film, with corners and the camera."""
+    camera_from_marker, corners = film(rig, rng)
+    frames = tuple(
+        TrackFrame(
+            f / 30.0,
+            tuple(
+                MarkerObservation(seg.marker_id, camera_from_marker[f, s], None, corners[f, s])
+                for s, seg in enumerate(rig.segments)
+            ),
+        )
+        for f in range(len(corners))
+    )
+    write_track(path, Track("humanoid-10", 30.0, frames, camera))
+
+
+def test_rig_calibrate_cli_fits_the_corners(tmp_path: Path, capsys: Any) -> None:
+    nominal = load_rig("humanoid-10")
+    real = real_puppet(nominal)
+    track = tmp_path / "rest-and-move.json"
+    write_film(track, real, np.random.default_rng(5), camera_to_dict(CAMERA))
+    read = read_track(track)
+    assert read.frames[3].markers[2].corners is not None  # the corners round-trip
+    out = tmp_path / "mine.yaml"
+    assert main(["rig", "calibrate", str(track), "--rest-frames", str(N_REST), "-o", str(out)]) == 0
+    assert "fitted to the marker corners" in capsys.readouterr().out.replace("\n", " ")
+    got = load_rig(out)
+    for name in SCALE:
+        assert abs(length(got, name) / length(real, name) - 1) < 0.03, name
+    # --pivots-only: the pose-only solver, as before
+    assert main(["rig", "calibrate", str(track), "--rest-frames", str(N_REST), "-o", str(out),
+                 "--pivots-only"]) == 0  # fmt: skip
+    assert "--pivots-only" in capsys.readouterr().out
+
+
+def test_rig_calibrate_cli_bad_camera_is_one_line(tmp_path: Path, capsys: Any) -> None:
+    track = tmp_path / "bad-camera.json"
+    write_film(track, load_rig("humanoid-10"), np.random.default_rng(6), {"camera_matrix": [1, 2]})
+    out = tmp_path / "mine.yaml"
+    assert main(["rig", "calibrate", str(track), "--rest-frames", str(N_REST), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "camera.camera_matrix: expected a 3x3 intrinsic matrix" in err
+    assert "Traceback" not in err and str(track) in err

@@ -420,7 +420,9 @@ def bundle_calibrate(
     parents = [max(seg.parent, 0) for seg in rig.segments]
     parent_from_child = rel[:, parents] @ cfs[moved][:, :, :3, :3]
     axes = hinge_axes(rig, parent_from_child, [start.segments[s].axis for s in range(n)])
-    calibrated = calibrated_rig(start, list(positions), axes, sfm, name=name)
+    # the nominal rig says which child joint continues a bone: across the bone (in depth,
+    # for a joint bending towards the camera) the fitted positions are less sure
+    calibrated = calibrated_rig(start, list(positions), axes, sfm, name=name, reference=rig)
     # an extra marker was placed relative to its primary: it moves with it
     moved_primary = sfm @ invert_transform(start.segment_from_marker)
     calibrated = calibrated.with_segments(

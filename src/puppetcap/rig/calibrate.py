@@ -183,12 +183,14 @@ def calibrated_rig(
     axes: list[FloatArray],
     segment_from_marker: FloatArray,
     name: str | None = None,
+    reference: Rig | None = None,
 ) -> Rig:
     """Return ``rig`` with these joint positions, hinge axes and primary marker placements.
 
     A bone's length becomes the distance along ``direction`` to the child joint that
-    continues it (within :data:`BONE_CHILD_ANGLE` of ``direction``); other segments keep
-    their length. Extra markers keep their placements.
+    continues it: the child within :data:`BONE_CHILD_ANGLE` of ``direction`` in
+    ``reference`` (default: the new positions themselves); other segments keep their
+    length. Extra markers keep their placements.
 
     Parameters
     ----------
@@ -201,15 +203,19 @@ def calibrated_rig(
         Primary marker placements.
     name : str, optional
         Name of the result (default: ``rig``'s).
+    reference : Rig, optional
+        The rig whose child joints tell which child continues a bone (the nominal rig,
+        when the new positions are less sure across the bone than along it).
     """
     segments: list[Segment] = []
     for s, seg in enumerate(rig.segments):
         length = seg.length
         for c in rig.children(s):
-            pos = positions[c]
-            along = float(pos @ seg.direction)
-            if along > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(np.linalg.norm(pos)):
-                length = along
+            pos = positions[c] if reference is None else reference.segments[c].position
+            if float(pos @ seg.direction) > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(
+                np.linalg.norm(pos)
+            ):
+                length = float(positions[c] @ seg.direction)
         segments.append(
             replace(
                 seg,
