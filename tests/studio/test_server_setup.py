@@ -222,6 +222,7 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
         answer = recv_type(ws, "puppet_calibrated")
     assert answer["ok"], answer
     assert answer["moved_frames"] > 200 and answer["rest_frames"] > 20
+    assert 0 < answer["corner_rms_px"] < 1.0  # the fit explains the corners to a pixel
     assert len(answer["overlay"]["points"]) == 2 * 10 and answer["overlay"]["size"] == [640, 480]
     saved = load_rig(project / "rig.yaml")
     truth = sb.perturbed_puppet()

@@ -11,12 +11,14 @@ camera, the IPPE ambiguity), so a joint that bends towards the camera (a knee, a
 gets a biased pivot. Here the puppet's kinematic chain is fitted to the detected corners
 themselves, in every frame at once:
 
-- **unknowns shared by all frames**: each joint's position in its parent segment's frame
-  and each marker's placement on its segment (``segment_from_marker``, rotation and
-  translation; the root marker keeps its placement: it defines the root frame);
+- **unknowns shared by all frames**: each joint's position in its parent segment's frame,
+  each marker's placement on its segment (``segment_from_marker``, rotation and
+  translation; the root marker keeps its placement: it defines the root frame) and each
+  hinge's axis;
 - **unknowns per frame**: ``camera_from_root`` (rotation and translation) and each joint's
-  ``parent_from_child`` rotation (3 DOF, a hinge too; in the rest frames every joint
-  rotation is the identity, which fixes the markers' rotations on their segments);
+  ``parent_from_child`` rotation (3 DOF; a hinge turns about its axis only, 1 DOF, which
+  is what pins an elbow or a knee bending towards the camera; in the rest frames every
+  joint rotation is the identity, which fixes the markers' rotations on their segments);
 - **residuals**: each seen corner's reprojection error, in pixels, through the camera's
   intrinsics (the observed corners are undistorted once with the camera's full OpenCV
   model, so any distortion model works), under a robust loss (Cauchy, scale
@@ -46,16 +48,19 @@ from numpy.typing import ArrayLike
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.rig.calibrate import CalibrationReport, calibrated_rig, hinge_axes
+from puppetcap.rig.calibrate import CalibrationReport, calibrated_rig
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.model import FloatArray
+from puppetcap.skeleton.rotations import quaternion_from_matrix
 
 #: Scale of the robust loss on corner residuals (pixels): beyond it a corner counts less.
 CORNER_SCALE_PX = 1.0
 #: Standard deviation of the pull of joint positions and marker offsets toward the first
 #: guess (metres): weak, it only fixes directions the corners leave free.
 POSITION_PRIOR_M = 0.02
+#: Standard deviation of the pull of a hinge's axis toward the first guess (radians).
+AXIS_PRIOR_RAD = 0.2
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
 MAX_FRAMES = 180
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
@@ -130,6 +135,7 @@ class _Problem:
         segment_from_marker0: FloatArray,
         root0: FloatArray,
         joints0: FloatArray,
+        axes0: FloatArray,
     ) -> None:
         self.n = rig.n_segments
         self.parents = [seg.parent for seg in rig.segments]
@@ -141,9 +147,36 @@ class _Problem:
         self.root0 = root0  # (F, 4, 4)
         self.joints0 = joints0  # (F, n, 3, 3)
         self.corners = np.stack([marker_object_points(seg.marker_size) for seg in rig.segments])
-        self.n_shared = 9 * (self.n - 1)
-        self.n_per_frame = 6 + 3 * (self.n - 1)
+        n = self.n
+        self.hinges = [s for s, seg in enumerate(rig.segments) if seg.dof == 1 and s > 0]
+        self.axes0 = axes0  # (n, 3), the hinges' axes in the parent's (= the child's) frame
+        # a hinge's first-guess angle: the turn of its first-guess rotation about the axis
+        q = quaternion_from_matrix(joints0)
+        self.angles0 = np.zeros(joints0.shape[:2])
+        for h in self.hinges:
+            self.angles0[:, h] = 2.0 * np.arctan2(q[:, h, 1:] @ axes0[h], q[:, h, 0])
+        self.n_shared = 9 * (n - 1) + 3 * len(self.hinges)
+        self.n_per_frame = 6 + 3 * (n - 1)
+        # per-frame unknowns held at zero: every joint in the rest frames, and a hinge's
+        # second and third rotation entries (it turns about its axis only)
+        self.fixed = np.zeros((len(moved), self.n_per_frame), dtype=bool)
+        self.fixed[~moved, 6:] = True
+        for h in self.hinges:
+            self.fixed[:, 6 + 3 * (h - 1) + 1 : 6 + 3 * h] = True
+        weights = np.zeros(self.n_shared)
+        weights[: 3 * (n - 1)] = 1.0 / POSITION_PRIOR_M
+        weights[6 * (n - 1) : 9 * (n - 1)] = 1.0 / POSITION_PRIOR_M
+        weights[9 * (n - 1) :] = 1.0 / AXIS_PRIOR_RAD
+        self.prior_weights = weights
         self.set_views(seen)
+
+    def axes(self, shared: FloatArray) -> FloatArray:
+        """Return the hinge axes (n, 3) of ``shared`` (others: the first guess)."""
+        axes = self.axes0.copy()
+        if self.hinges:
+            turns = _exp(shared[9 * (self.n - 1) :].reshape(-1, 3))
+            axes[self.hinges] = np.einsum("hij,hj->hi", turns, self.axes0[self.hinges])
+        return axes
 
     def set_views(self, seen: np.ndarray) -> None:
         """Fit the views ``seen`` (shape (F, n) bool)."""
@@ -158,6 +191,7 @@ class _Problem:
                 self.positions0[1:].reshape(-1),
                 np.zeros(3 * (n - 1)),
                 self.sfm0[1:, :3, 3].reshape(-1),
+                np.zeros(3 * len(self.hinges)),
             ]
         )
         per_frame = np.zeros((len(self.moved), self.n_per_frame))
@@ -175,9 +209,14 @@ class _Problem:
         sfm[1:, :3, :3] = self.sfm0[1:, :3, :3] @ _exp(
             shared[3 * (n - 1) : 6 * (n - 1)].reshape(n - 1, 3)
         )
-        sfm[1:, :3, 3] = shared[6 * (n - 1) :].reshape(n - 1, 3)
+        sfm[1:, :3, 3] = shared[6 * (n - 1) : 9 * (n - 1)].reshape(n - 1, 3)
         n_frames = len(self.moved)
-        joints = self.joints0[:, 1:] @ _exp(per_frame[:, 6:].reshape(n_frames, n - 1, 3))
+        turns = per_frame[:, 6:].reshape(n_frames, n - 1, 3)
+        joints = self.joints0[:, 1:] @ _exp(turns)
+        axes = self.axes(shared)
+        for h in self.hinges:
+            angle = self.angles0[:, h] + turns[:, h - 1, 0]
+            joints[:, h - 1] = _exp(angle[:, None] * axes[h])
         rot = np.empty((n_frames, n, 3, 3))
         pos = np.empty((n_frames, n, 3))
         rot[:, 0] = self.root0[:, :3, :3] @ _exp(per_frame[:, :3])
@@ -203,11 +242,10 @@ class _Problem:
         return ((points[..., :2] / z - self.normalised[f, s]) * self.focal).reshape(-1, 8)
 
     def prior(self, shared: FloatArray) -> FloatArray:
-        """Return the pull toward the first guess of positions and marker offsets (unitless)."""
+        """Return the pull toward the first guess of the shared unknowns (unitless)."""
         start, _ = self.start()
-        k = 3 * (self.n - 1)
-        d = shared - start
-        return np.concatenate([d[:k], d[2 * k :]]) / POSITION_PRIOR_M
+        out: FloatArray = self.prior_weights * (shared - start)
+        return out
 
     def fit(
         self, shared: FloatArray, per_frame: FloatArray, fit_shared: bool, iterations: int
@@ -219,15 +257,9 @@ class _Problem:
         """
         n_frames, n_p = per_frame.shape
         frame_of = self.view_frame
-        joint_cols = np.zeros((n_frames, n_p), dtype=bool)
-        joint_cols[~self.moved, 6:] = True  # rest frames: joints held at the identity
+        joint_cols = self.fixed
         n_s = self.n_shared if fit_shared else 0
-        prior_rows = np.zeros((0, n_s))
-        if fit_shared:
-            k = 3 * (self.n - 1)
-            prior_rows = np.zeros((2 * k, n_s))
-            prior_rows[:k, :k] = np.eye(k) / POSITION_PRIOR_M
-            prior_rows[k:, 2 * k :] = np.eye(k) / POSITION_PRIOR_M
+        prior_rows = np.diag(self.prior_weights) if fit_shared else np.zeros((0, 0))
 
         def cost_of(r: FloatArray, pr: FloatArray) -> float:
             c2 = CORNER_SCALE_PX**2
@@ -391,6 +423,7 @@ def bundle_calibrate(
         start.segment_from_marker,
         root0,
         joints0,
+        np.stack([seg.axis for seg in start.segments]),
     )
     shared, per_frame = problem.start()
     # 1. each frame alone (the shared unknowns held at the first guess)
@@ -405,21 +438,17 @@ def bundle_calibrate(
     shared, per_frame = problem.fit(shared, per_frame, fit_shared=True, iterations=30)
     rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
     positions, sfm, cfs = problem.unpack(shared, per_frame)
-    for k, seg in enumerate(rig.segments):
-        if seg.dof != 1:
-            continue
+    fitted_axes = problem.axes(shared)
+    for k in problem.hinges:
         # along a hinge's axis the corners cannot tell where the joint is (moving the joint
         # and the segment's origin along it changes no corner): keep the first guess there
-        axis = start.segments[k].axis
+        axis = fitted_axes[k]
         along = float((positions[k] - problem.positions0[k]) @ axis)
         positions[k] -= along * axis
         sfm[k, :3, 3] += along * axis
         for c in rig.children(k):
             positions[c] = positions[c] + along * axis
-    rel = np.swapaxes(cfs[moved, :, :3, :3], -1, -2)
-    parents = [max(seg.parent, 0) for seg in rig.segments]
-    parent_from_child = rel[:, parents] @ cfs[moved][:, :, :3, :3]
-    axes = hinge_axes(rig, parent_from_child, [start.segments[s].axis for s in range(n)])
+    axes = list(fitted_axes)
     # the nominal rig says which child joint continues a bone: across the bone (in depth,
     # for a joint bending towards the camera) the fitted positions are less sure
     calibrated = calibrated_rig(start, list(positions), axes, sfm, name=name, reference=rig)

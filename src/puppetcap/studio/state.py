@@ -789,13 +789,11 @@ class Studio:
         camera = session.camera
         try:
             report = calibrate_rig(rig, camera_from_marker, n_rest)
+            fitted, corner_rms = report.rig, None
             if camera is not None and report.n_moved_frames > 0:
                 # the pivots are the first guess of a fit on the detected corners
-                fitted = bundle_calibrate(
-                    rig, report, camera, corners, camera_from_marker, n_rest
-                ).rig
-            else:
-                fitted = report.rig
+                bundle = bundle_calibrate(rig, report, camera, corners, camera_from_marker, n_rest)
+                fitted, corner_rms = bundle.rig, round(bundle.rms_px, 3)
         except PuppetcapError as exc:
             answer["message"] = f"the puppet calibration failed: {exc}"
             return answer
@@ -819,8 +817,11 @@ class Studio:
             ok=True,
             message=(
                 f"calibrated from {report.n_rest_frames} rest and {report.n_moved_frames} "
-                "moved frames; the fitted skeleton is drawn over the video"
+                "moved frames"
+                + ("" if corner_rms is None else f", fitted to the corners ({corner_rms} px RMS)")
+                + "; the fitted skeleton is drawn over the video"
             ),
+            corner_rms_px=corner_rms,
             rest_frames=report.n_rest_frames,
             moved_frames=report.n_moved_frames,
             segments=segments,
