@@ -242,3 +242,4 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
     _, status = server.json("GET", "/api/status")
     assert Path(status["rig_file"]) == project / "rig.yaml"
     assert steps(server)["puppet"] == "done"
+    assert (project / "puppet-calibration.json").exists()  # the recording, for rig calibrate

@@ -70,6 +70,9 @@ BONE_CHILD_ANGLE = 15.0
 MIN_HINGE_TURN = np.radians(10.0)
 #: Minimum joint rotation (radians) over moved frames to measure a joint centre at all.
 MIN_JOINT_TURN = np.radians(10.0)
+#: A marker turned by more than this (radians) relative to the root marker since the first
+#: frames has left the rest pose (:func:`still_frames`).
+REST_TOLERANCE = np.radians(5.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -226,6 +229,46 @@ def calibrated_rig(
             )
         )
     return rig.with_segments(tuple(segments), name=name)
+
+
+def still_frames(camera_from_marker: ArrayLike, n_frames: int) -> int:
+    """How many of the first ``n_frames`` frames show the puppet still in its first pose.
+
+    The rest pose ends two frames before the first of two frames in a row in which at least
+    two markers have turned by more than :data:`REST_TOLERANCE` relative to the root
+    marker (segment 0) since the first five frames (so one flipped marker pose does not
+    end it, and a limb starting to move is not taken for the rest pose).
+
+    Parameters
+    ----------
+    camera_from_marker : array_like, shape (n, n_segments, 4, 4), metres
+        Marker poses in segment order, NaN where not seen.
+    n_frames : int
+        The most frames that may be rest frames (e.g. from the time the user held still).
+
+    Returns
+    -------
+    int
+        Between 1 and ``n_frames`` (or 0 if ``n_frames`` is 0).
+    """
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
+    if len(cfm) <= 1:
+        return len(cfm)
+    rel = invert_transform(np.nan_to_num(cfm[:, :1])) @ cfm  # root_marker_from_marker
+    first = rel[: min(5, len(rel)), :, :3, :3]
+    reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(rel.shape[1])])
+    turned = matrix_angle(reference[None], rel[..., :3, :3]) > REST_TOLERANCE
+    seen = np.isfinite(rel[..., 0, 0]) & np.isfinite(cfm[:, :1, 0, 0])  # and the root seen
+    moving = np.count_nonzero(turned & seen, axis=1) >= 2
+    both = moving[1:] & moving[:-1]
+    if not np.any(both):
+        return len(cfm)
+    return max(1, int(np.argmax(both)) - 2)
+
+
+def _mean_rotation_or_nan(rotations: FloatArray) -> FloatArray:
+    finite = rotations[np.all(np.isfinite(rotations), axis=(1, 2))]
+    return _mean_rotation(finite) if len(finite) else np.full((3, 3), np.nan)
 
 
 def calibrate_rig(
