@@ -60,7 +60,7 @@ CORNER_SCALE_PX = 1.0
 #: guess (metres): weak, it only fixes directions the corners leave free.
 POSITION_PRIOR_M = 0.02
 #: Standard deviation of the pull of a hinge's axis toward the first guess (radians).
-AXIS_PRIOR_RAD = 0.2
+AXIS_PRIOR_RAD = 1.0
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
 MAX_FRAMES = 180
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
@@ -241,6 +241,15 @@ class _Problem:
         z = np.maximum(points[..., 2:], 1e-6)
         return ((points[..., :2] / z - self.normalised[f, s]) * self.focal).reshape(-1, 8)
 
+    def frame_costs(self, shared: FloatArray, per_frame: FloatArray) -> FloatArray:
+        """Return each frame's robust corner cost, shape (F,)."""
+        r = self.residuals(shared, per_frame)
+        c2 = CORNER_SCALE_PX**2
+        per_view = 0.5 * c2 * np.sum(np.log1p(r**2 / c2), axis=1)
+        out = np.zeros(len(self.moved))
+        np.add.at(out, self.view_frame, per_view)
+        return out
+
     def prior(self, shared: FloatArray) -> FloatArray:
         """Return the pull toward the first guess of the shared unknowns (unitless)."""
         start, _ = self.start()
@@ -329,6 +338,36 @@ class _Problem:
         return shared, per_frame
 
 
+def _hinge_angle_from_position(
+    initial: Rig,
+    hinge: int,
+    cfm: FloatArray,
+    seen: np.ndarray,
+) -> FloatArray:
+    """Return a hinge's angle per frame from where its marker is about the joint.
+
+    The child marker's position in the parent segment's frame, less the joint's, turned
+    about the hinge axis from its place at rest (``segment_from_marker``'s translation);
+    NaN where the marker or its parent's is not seen.
+    """
+    parent = initial.segments[hinge].parent
+    msf = invert_transform(initial.segment_from_marker)
+    camera_from_parent = cfm[:, parent] @ msf[parent]
+    marker = (
+        np.einsum(
+            "fij,fj->fi", invert_transform(camera_from_parent)[:, :3, :3], cfm[:, hinge, :3, 3]
+        )
+        + invert_transform(camera_from_parent)[:, :3, 3]
+    )
+    axis = initial.segments[hinge].axis
+    now = marker - initial.segments[hinge].position
+    rest = initial.segments[hinge].segment_from_marker[:3, 3]
+    now = now - np.outer(now @ axis, axis)
+    rest = rest - (rest @ axis) * axis
+    angle = np.arctan2(np.cross(rest, now) @ axis, now @ rest)
+    return np.where(seen[:, hinge] & seen[:, parent], angle, np.nan)
+
+
 def _first_guess(initial: Rig, cfm: FloatArray, seen: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """``camera_from_root`` (F, 4, 4) and joint rotations (F, n, 3, 3) from marker poses."""
     n_frames, n = seen.shape
@@ -350,6 +389,92 @@ def _first_guess(initial: Rig, cfm: FloatArray, seen: np.ndarray) -> tuple[Float
             elif f > 0:
                 joints[f, s] = joints[f - 1, s]
     return root, joints
+
+
+@dataclass
+class _Solution:
+    """One start's fit: the fitted unknowns and how well the corners agree."""
+
+    positions: FloatArray
+    segment_from_marker: FloatArray
+    axes: FloatArray
+    camera_from_segment: FloatArray
+    rms_px: float
+    rms_px_initial: float
+    n_outliers: int
+    cost: float
+
+
+def _solve(
+    rig: Rig,
+    start: Rig,
+    normalised: FloatArray,
+    cfm: FloatArray,
+    seen: np.ndarray,
+    moved: np.ndarray,
+    focal: FloatArray,
+    together: bool = True,
+) -> _Solution:
+    """Fit from the first guess ``start`` (module docstring: per frame, then together).
+
+    ``together=False``: the per-frame fit only (its cost tells first guesses apart).
+    """
+    root0, joints0 = _first_guess(start, cfm, seen)
+    joints0[~moved] = np.eye(3)
+    problem = _Problem(
+        rig,
+        normalised,
+        seen,
+        moved,
+        focal,
+        np.stack([seg.position for seg in start.segments]),
+        start.segment_from_marker,
+        root0,
+        joints0,
+        np.stack([seg.axis for seg in start.segments]),
+    )
+    shared, per_frame = problem.start()
+    # 1. each frame alone (the shared unknowns held at the first guess), twice: a hinge's
+    # angle first guessed from the marker orientations, and from the child marker's
+    # position about the joint (a marker pose flipped by the IPPE ambiguity gives a wrong
+    # orientation but about the right position); each frame keeps the better fit
+    by_position = per_frame.copy()
+    for h in problem.hinges:
+        slot = 6 + 3 * (h - 1)
+        by_position[:, slot] = _hinge_angle_from_position(start, h, cfm, seen)
+        by_position[:, slot] = np.where(
+            np.isfinite(by_position[:, slot]), by_position[:, slot] - problem.angles0[:, h], 0.0
+        )
+    _, per_frame = problem.fit(shared, per_frame, fit_shared=False, iterations=10)
+    _, by_position = problem.fit(shared, by_position, fit_shared=False, iterations=10)
+    better = problem.frame_costs(shared, by_position) < problem.frame_costs(shared, per_frame)
+    per_frame[better] = by_position[better]
+    per_view = np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2, axis=1))
+    inlier = per_view < OUTLIER_PX
+    rms_initial = float(np.sqrt(np.mean(per_view[inlier] ** 2)))
+    kept = np.zeros_like(seen)
+    kept[problem.view_frame[inlier], problem.view_segment[inlier]] = True
+    problem.set_views(kept)
+    # 2. everything together
+    if together:
+        shared, per_frame = problem.fit(shared, per_frame, fit_shared=True, iterations=30)
+    rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
+    positions, sfm, cfs = problem.unpack(shared, per_frame)
+    fitted_axes = problem.axes(shared)
+    for k in problem.hinges:
+        # along a hinge's axis the corners cannot tell where the joint is (moving the joint
+        # and the segment's origin along it changes no corner): keep the first guess there
+        axis = fitted_axes[k]
+        along = float((positions[k] - problem.positions0[k]) @ axis)
+        positions[k] -= along * axis
+        sfm[k, :3, 3] += along * axis
+        for c in rig.children(k):
+            positions[c] = positions[c] + along * axis
+    problem.set_views(seen)
+    cost = float(problem.frame_costs(shared, per_frame).sum())  # every view: comparable
+    return _Solution(
+        positions, sfm, fitted_axes, cfs, rms, rms_initial, int(np.count_nonzero(~inlier)), cost
+    )
 
 
 def bundle_calibrate(
@@ -409,45 +534,28 @@ def bundle_calibrate(
     normalised[seen] = cv2.undistortPoints(flat, camera.camera_matrix, camera.distortion).reshape(
         -1, 4, 2
     )
-    start = initial.rig
-    root0, joints0 = _first_guess(start, cfm, seen)
-    joints0[~moved] = np.eye(3)
     focal = np.array(camera.focal_length)
-    problem = _Problem(
-        rig,
-        normalised,
-        seen,
-        moved,
-        focal,
-        np.stack([seg.position for seg in start.segments]),
-        start.segment_from_marker,
-        root0,
-        joints0,
-        np.stack([seg.axis for seg in start.segments]),
-    )
-    shared, per_frame = problem.start()
-    # 1. each frame alone (the shared unknowns held at the first guess)
-    shared, per_frame = problem.fit(shared, per_frame, fit_shared=False, iterations=10)
-    per_view = np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2, axis=1))
-    inlier = per_view < OUTLIER_PX
-    rms_initial = float(np.sqrt(np.mean(per_view[inlier] ** 2)))
-    kept = np.zeros_like(seen)
-    kept[problem.view_frame[inlier], problem.view_segment[inlier]] = True
-    problem.set_views(kept)
-    # 2. everything together
-    shared, per_frame = problem.fit(shared, per_frame, fit_shared=True, iterations=30)
-    rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
-    positions, sfm, cfs = problem.unpack(shared, per_frame)
-    fitted_axes = problem.axes(shared)
-    for k in problem.hinges:
-        # along a hinge's axis the corners cannot tell where the joint is (moving the joint
-        # and the segment's origin along it changes no corner): keep the first guess there
-        axis = fitted_axes[k]
-        along = float((positions[k] - problem.positions0[k]) @ axis)
-        positions[k] -= along * axis
-        sfm[k, :3, 3] += along * axis
-        for c in rig.children(k):
-            positions[c] = positions[c] + along * axis
+    # A marker seen face-on at rest may have had most of its rest poses flipped (the
+    # planar IPPE ambiguity): then its orientation on the segment is the other one of the
+    # two the rest frames showed. Each such swap is kept if the frames fit it better.
+    guess = initial.rig
+    cost = _solve(rig, guess, normalised, cfm, seen, moved, focal, together=False).cost
+    for s, rotation in initial.rest_alternatives.items():
+        sfm = guess.segments[s].segment_from_marker.copy()
+        sfm[:3, :3] = rotation
+        swapped = guess.with_segments(
+            tuple(
+                replace(seg, segment_from_marker=sfm) if k == s else seg
+                for k, seg in enumerate(guess.segments)
+            )
+        )
+        other = _solve(rig, swapped, normalised, cfm, seen, moved, focal, together=False).cost
+        if other < cost:
+            guess, cost = swapped, other
+    solutions = [_solve(rig, guess, normalised, cfm, seen, moved, focal)]
+    best = min(solutions, key=lambda solution: solution.cost)
+    start = guess
+    positions, sfm, fitted_axes = best.positions, best.segment_from_marker, best.axes
     axes = list(fitted_axes)
     # the nominal rig says which child joint continues a bone: across the bone (in depth,
     # for a joint bending towards the camera) the fitted positions are less sure
@@ -472,9 +580,9 @@ def bundle_calibrate(
         initial,
         int(np.count_nonzero(~moved)),
         int(np.count_nonzero(moved)),
-        rms,
-        rms_initial,
-        len(inlier),
-        int(np.count_nonzero(~inlier)),
-        cfs,
+        best.rms_px,
+        best.rms_px_initial,
+        int(np.count_nonzero(seen)),
+        best.n_outliers,
+        best.camera_from_segment,
     )

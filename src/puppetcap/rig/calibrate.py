@@ -70,6 +70,8 @@ BONE_CHILD_ANGLE = 15.0
 MIN_HINGE_TURN = np.radians(10.0)
 #: Minimum joint rotation (radians) over moved frames to measure a joint centre at all.
 MIN_JOINT_TURN = np.radians(10.0)
+#: A rest-pose marker orientation this far (radians) from the others' is a flipped pose.
+REST_OUTLIER = np.radians(10.0)
 #: A marker turned by more than this (radians) relative to the root marker since the first
 #: frames has left the rest pose (:func:`still_frames`).
 REST_TOLERANCE = np.radians(5.0)
@@ -96,6 +98,9 @@ class CalibrationReport:
         RMS spread of each extra marker's orientation on its segment (NaN if unseen).
     extra_unseen : tuple of int
         Ids of extra markers never seen with their primary (placement kept).
+    rest_alternatives : dict of int to ndarray, shape (3, 3)
+        Segments whose marker showed two orientations at rest (the planar IPPE ambiguity
+        flipped some frames' poses): the other one's ``segment_from_marker`` rotation.
     """
 
     rig: Rig
@@ -106,6 +111,7 @@ class CalibrationReport:
     extra_views: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     extra_residual: FloatArray = field(default_factory=lambda: np.zeros(0))
     extra_unseen: tuple[int, ...] = ()
+    rest_alternatives: dict[int, FloatArray] = field(default_factory=dict)
 
 
 def _mean_rotation(rotations: FloatArray) -> FloatArray:
@@ -113,6 +119,26 @@ def _mean_rotation(rotations: FloatArray) -> FloatArray:
     q = np.where((q @ q[0])[:, None] < 0, -q, q)
     _, vecs = np.linalg.eigh(q.T @ q)
     return matrix_from_quaternion(vecs[:, -1])
+
+
+def _rotation_clusters(rotations: FloatArray) -> list[FloatArray]:
+    """Return the means of the two largest clusters of rotations (the second if >= 3).
+
+    A cluster is the rotations within :data:`REST_OUTLIER` of the one with the most such
+    neighbours. A marker pose flipped by the planar (IPPE) ambiguity is tens of degrees
+    off; in the mean it would pull by a share of that.
+    """
+    out: list[FloatArray] = []
+    left = rotations
+    while len(left) and len(out) < 2:
+        counts = [int(np.count_nonzero(matrix_angle(r[None], left) < REST_OUTLIER)) for r in left]
+        seed = left[int(np.argmax(counts))]
+        near = matrix_angle(seed[None], left) < REST_OUTLIER
+        if out and np.count_nonzero(near) < 3:
+            break
+        out.append(_mean_rotation(left[near]))
+        left = left[~near]
+    return out
 
 
 def _joint_centre(
@@ -314,6 +340,7 @@ def calibrate_rig(
     rest_world = rest_pose(rig)
     segment_from_marker = nominal_sfm.copy()
     rest_spread = np.full(n, np.nan)
+    alternatives: dict[int, FloatArray] = {}
     root_segment_from_camera = np.einsum(
         "ij,fjk->fik", nominal_sfm[0], invert_transform(np.nan_to_num(rest[:, 0]))
     )
@@ -326,7 +353,10 @@ def calibrate_rig(
             )
         # root segment frame = this segment's frame at rest (parallel axes)
         rel = root_segment_from_camera[both] @ rest[both, s]
-        mean = _mean_rotation(rel[:, :3, :3])
+        clusters = _rotation_clusters(rel[:, :3, :3])
+        mean = clusters[0]
+        if len(clusters) > 1:
+            alternatives[s] = clusters[1]
         rest_spread[s] = float(np.sqrt(np.mean(matrix_angle(mean, rel[:, :3, :3]) ** 2)))
         segment_from_marker[s, :3, :3] = mean
         # translation from the rest pose with the nominal joint positions (refined below)
@@ -417,4 +447,5 @@ def calibrate_rig(
         views,
         spread,
         tuple(unseen),
+        alternatives,
     )
