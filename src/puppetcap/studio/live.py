@@ -14,6 +14,13 @@ mean, translations by the mean) and solves the pose of that average on its own
 A continuous take keeps every processed frame between ``record_start`` and
 ``record_stop``, timed by when the frame arrived.
 
+Two cameras (:meth:`LiveSession.set_cameras`): each call of :meth:`LiveSession.process`
+takes one JPEG per camera, taken at about the same time (paired by the server,
+:mod:`puppetcap.studio.pairing`); the pipeline tracks each camera's markers, turns them into
+camera 0's frame with the stereo calibration (``camera0_from_camera1``) and fuses them per
+segment, so the pose is camera 0's. The message then also carries each camera's markers
+(``views``). Key poses average every camera's marker poses in camera 0's frame.
+
 Joint quaternions in messages are ``(w, x, y, z)`` (``null`` when unknown); bone
 rotations ``[x, y, z, w]`` (three.js order). A joint that is not known in a frame keeps
 the character's bone where it last was (the rest pose before the first sighting).
@@ -38,6 +45,7 @@ from puppetcap.skeleton.rotations import (
     quaternion_from_matrix,
     quaternion_normalize,
 )
+from puppetcap.studio.errors import StudioError
 from puppetcap.studio.frames import decode_frame
 
 #: Frames averaged into one key pose.
@@ -90,6 +98,10 @@ class LiveSession:
     camera_for : callable
         ``camera_for(width, height) -> CameraModel``: the calibration for a frame size
         (default: :func:`puppetcap.capture.camera.default_camera`).
+    second_camera_for : callable, optional
+        ``second_camera_for(width, height) -> (CameraModel, camera0_from_camera1)``: the
+        second camera's calibration for a frame size and its pose in camera 0's frame
+        (shape (4, 4), metres); None: one camera only.
     """
 
     def __init__(
@@ -97,12 +109,20 @@ class LiveSession:
         rig: Rig,
         retargeter: LiveRetargeter,
         camera_for: Any = default_camera,
+        second_camera_for: Any = None,
     ) -> None:
         self.rig = rig
         self.retargeter = retargeter
         self._camera_for = camera_for
-        self._size: tuple[int, int] | None = None
+        self._second_camera_for = second_camera_for
+        #: Cameras per processed frame (1 or 2, :meth:`set_cameras`).
+        self.n_cameras = 1
+        #: False once the connection has closed.
+        self.open = True
+        self._size: tuple[tuple[int, int], ...] | None = None
         self.camera: CameraModel | None = None
+        #: The further cameras in use, each with ``camera0_from_camera`` (metres).
+        self.more_cameras: tuple[tuple[CameraModel, np.ndarray], ...] = ()
         self._tracker: PuppetPipeline | None = None
         self.frames = 0
         self.started = time.monotonic()
@@ -127,15 +147,48 @@ class LiveSession:
         frames, self.puppet_frames = self.puppet_frames or [], None
         return frames
 
-    def _ensure_tracker(self, width: int, height: int) -> PuppetPipeline:
-        if self._tracker is None or self._size != (width, height):
-            self._size = (width, height)
-            self.camera = self._camera_for(width, height)
+    def set_cameras(self, n_cameras: int) -> None:
+        """Track with ``n_cameras`` (1 or 2) from the next frame on (the tracker restarts).
+
+        Raises
+        ------
+        StudioError
+            Two cameras without a two-camera calibration, or a count other than 1 or 2.
+        """
+        if n_cameras not in (1, 2):
+            raise StudioError(f"cameras: expected 1 or 2, got {n_cameras!r}", token="count")
+        if n_cameras == 2 and self._second_camera_for is None:
+            raise StudioError("two cameras need a two-camera calibration", token="count")
+        if self.recording is not None:
+            raise StudioError("cameras: stop the recording first", token="count")
+        self.n_cameras = n_cameras
+        self._size = None
+
+    def _ensure_tracker(self, sizes: tuple[tuple[int, int], ...]) -> PuppetPipeline:
+        if self._tracker is None or self._size != sizes:
+            self._size = sizes
+            self.camera = self._camera_for(*sizes[0])
+            self.more_cameras = tuple(self._second_camera_for(*size) for size in sizes[1:])
             self._tracker = PuppetPipeline(
-                self.rig, self.camera, smooth=True, fps=NOMINAL_FPS, use_prior=True
+                self.rig,
+                self.camera,
+                smooth=True,
+                fps=NOMINAL_FPS,
+                use_prior=True,
+                more_cameras=self.more_cameras,
             )
             self._keyframe_frames.clear()
         return self._tracker
+
+    def camera_info(self, camera: CameraModel) -> dict[str, Any]:
+        """Return the camera models of the frames, as a take's track file holds them."""
+        info = camera_to_dict(camera)
+        if self.more_cameras:
+            info["more_cameras"] = [
+                {**camera_to_dict(extra), "camera0_from_camera": np.round(pose, 9).tolist()}
+                for extra, pose in self.more_cameras
+            ]
+        return info
 
     def reset_camera(self) -> None:
         """Take the camera (a new calibration) again at the next frame; restarts the tracker."""
@@ -158,7 +211,7 @@ class LiveSession:
         frames = recording.frames
         span = frames[-1].t - frames[0].t
         fps = (len(frames) - 1) / span if len(frames) > 1 and span > 0 else NOMINAL_FPS
-        return FinishedTake("continuous", frames, float(fps), camera_to_dict(self.camera))
+        return FinishedTake("continuous", frames, float(fps), self.camera_info(self.camera))
 
     def finish_keyframes(self) -> FinishedTake | None:
         """Return the key poses so far as a take (and start a new set); None if there are none."""
@@ -166,15 +219,17 @@ class LiveSession:
         camera = self.keyframe_camera or self.camera
         if not frames or camera is None:
             return None
-        return FinishedTake("keyframe", frames, NOMINAL_FPS, camera_to_dict(camera))
+        return FinishedTake("keyframe", frames, NOMINAL_FPS, self.camera_info(camera))
 
-    def process(self, data: bytes) -> dict[str, Any]:
-        """Decode, track, solve and retarget one JPEG frame.
+    def process(self, data: bytes, *more: bytes) -> dict[str, Any]:
+        """Decode, track, solve and retarget one JPEG frame (one per camera).
 
         Parameters
         ----------
         data : bytes
-            The JPEG.
+            The JPEG (camera 0).
+        *more : bytes
+            With two cameras: camera 1's JPEG, taken at about the same time.
 
         Returns
         -------
@@ -185,15 +240,26 @@ class LiveSession:
         Raises
         ------
         StudioError
-            For a frame that is refused (:func:`puppetcap.studio.frames.decode_frame`).
+            For a frame that is refused (:func:`puppetcap.studio.frames.decode_frame`), or
+            not one JPEG per camera.
         """
         clock = time.perf_counter()
-        image = decode_frame(data)
-        height, width = image.shape[:2]
-        tracker = self._ensure_tracker(width, height)
+        if 1 + len(more) != self.n_cameras:
+            raise StudioError(
+                f"frame: expected {self.n_cameras} JPEG(s), one per camera, got {1 + len(more)}"
+            )
+        images = [decode_frame(data)]
+        for c, extra in enumerate(more, start=1):
+            try:
+                images.append(decode_frame(extra))
+            except StudioError as exc:
+                raise StudioError(f"camera {c}: {exc}", token="frame") from None
+        height, width = images[0].shape[:2]
+        sizes = tuple((int(i.shape[1]), int(i.shape[0])) for i in images)
+        tracker = self._ensure_tracker(sizes)
         decoded = time.perf_counter()
         before = dict(tracker.stage_seconds)
-        frame = tracker.process(image)
+        frame = tracker.process(images[0], *images[1:])
         stages = {k: tracker.stage_seconds[k] - before[k] for k in before}
         now = time.monotonic()
         pose = frame.pose
@@ -212,15 +278,20 @@ class LiveSession:
             }
             for s, seg in enumerate(self.rig.segments)
         ]
-        markers = [
-            {
-                "id": obs.detection.marker_id,
-                "segment": self.rig.segments[obs.segment].name,
-                "corners": np.round(obs.detection.corners, 2).tolist(),
-                "position_m": np.round(obs.pose.camera_from_marker[:3, 3], 4).tolist(),
-            }
-            for obs in frame.markers.observations
+        views = frame.views or (frame.markers,)
+        view_markers = [
+            [
+                {
+                    "id": obs.detection.marker_id,
+                    "segment": self.rig.segments[obs.segment].name,
+                    "corners": np.round(obs.detection.corners, 2).tolist(),
+                    "position_m": np.round(obs.pose.camera_from_marker[:3, 3], 4).tolist(),
+                }
+                for obs in view.observations
+            ]
+            for view in views
         ]
+        markers = view_markers[0]
         if self.puppet_frames is not None and len(self.puppet_frames) < MAX_PUPPET_FRAMES:
             camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
             for obs in frame.markers.observations:
@@ -240,7 +311,13 @@ class LiveSession:
             "bones": bones,
             "recording": self.recording is not None,
             "metric": self.camera is not None and not self.camera.is_default,
+            "cameras": self.n_cameras,
         }
+        if self.n_cameras > 1:
+            message["views"] = [
+                {"camera": c, "size": list(size), "markers": seen}
+                for c, (size, seen) in enumerate(zip(sizes, view_markers, strict=True))
+            ]
         if self.recording is not None:
             self.recording.frames.append(track_file_frame(frame, now - self.recording.started))
             if len(self.recording.frames) >= MAX_TAKE_FRAMES:
@@ -270,9 +347,13 @@ class LiveSession:
         """Average the frames gathered for a key pose (see the module docstring)."""
         frames, self._keyframe_frames = self._keyframe_frames, []
         poses: dict[int, list[np.ndarray]] = {}
+        camera0_from = [np.eye(4)] + [pose for _, pose in self.more_cameras]
         for frame in frames:
-            for obs in frame.markers.observations:
-                poses.setdefault(obs.detection.marker_id, []).append(obs.pose.camera_from_marker)
+            for c, view in enumerate(frame.views or (frame.markers,)):
+                for obs in view.observations:
+                    poses.setdefault(obs.detection.marker_id, []).append(
+                        camera0_from[c] @ obs.pose.camera_from_marker
+                    )
         markers: dict[int, np.ndarray] = {}
         for marker_id, seen in poses.items():
             if 2 * len(seen) < len(frames):

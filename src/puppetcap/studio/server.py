@@ -15,7 +15,9 @@ browser cannot drive the studio (cross-site WebSocket hijacking, CSRF). Errors a
 
 Live frames: at most one frame waits while another is processed; a newer frame replaces
 the waiting one (latest wins; the replaced one is answered with a ``dropped`` message), so
-nothing queues without bound whatever the client sends. The CPU work runs in a worker
+nothing queues without bound whatever the client sends. With two cameras each frame names
+its camera and capture time, and the frames of both cameras are paired by that time
+(:mod:`puppetcap.studio.pairing`). The CPU work runs in a worker
 thread so the event loop keeps reading the socket.
 """
 
@@ -24,6 +26,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
+import time
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -42,6 +46,7 @@ from puppetcap.studio.characters import MAX_MODEL_BYTES
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.frames import MAX_FRAME_BYTES
 from puppetcap.studio.live import LiveSession
+from puppetcap.studio.pairing import FramePairer, Refused, WaitingFrame
 from puppetcap.studio.state import Studio
 
 #: Methods that change something: refused with a foreign Origin.
@@ -438,17 +443,20 @@ def create_app(studio: Studio) -> ASGIApp:
 
 
 class LiveConnection:
-    """One live socket: a reader that keeps only the newest frame, and a worker.
+    """One live socket: a reader that keeps the newest frames, and a worker.
 
-    The worker processes the waiting frame in a thread, answers it, and repeats.
+    The reader puts each binary frame, tagged by the ``frame_id`` message before it
+    (client id, camera, capture time), into the :class:`~puppetcap.studio.pairing.
+    FramePairer`; the worker takes the next frame (one camera) or pair (two cameras),
+    processes it in a thread, answers it, and repeats.
     """
 
     def __init__(self, websocket: WebSocket, session: LiveSession, studio: Studio) -> None:
         self.ws = websocket
         self.session = session
         self.studio = studio
-        self.pending: tuple[bytes, Any] | None = None
-        self.next_id: Any = None
+        self.pairer = FramePairer(1)
+        self.next_meta: dict[str, Any] = {}
         self.dropped = 0
         self.wake = asyncio.Event()
         self.closed = False
@@ -472,6 +480,7 @@ class LiveConnection:
             await self.read()
         finally:
             self.closed = True
+            self.session.open = False
             self.wake.set()
             worker.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -484,7 +493,7 @@ class LiveConnection:
                         await asyncio.to_thread(self.studio.control, self.session, message)
 
     async def read(self) -> None:
-        """Read messages: frames go to the one-frame slot, control messages are handled."""
+        """Read messages: frames go to the waiting frames, control messages are handled."""
         while True:
             try:
                 message = await self.ws.receive()
@@ -494,16 +503,68 @@ class LiveConnection:
                 return
             data = message.get("bytes")
             if data is not None:
-                if self.pending is not None:
-                    self.dropped += 1
-                    await self.send({"type": "dropped", "client_frame": self.pending[1]})
-                self.pending = (data, self.next_id)
-                self.next_id = None
-                self.wake.set()
+                meta, self.next_meta = self.next_meta, {}
+                await self.frame(data, meta)
                 continue
             text = message.get("text")
             if text is not None:
                 await self.control(text)
+
+    async def frame(self, data: bytes, meta: dict[str, Any]) -> None:
+        """Keep a binary frame waiting (its camera and time from ``meta``), or refuse it."""
+        client_frame = meta.get("id")
+        camera = meta.get("camera", 0)
+        t_ms = meta.get("t")
+        n = self.pairer.n_cameras
+        problem = None
+        if isinstance(camera, bool) or not isinstance(camera, int) or not 0 <= camera < n:
+            problem = (
+                f"frame for camera {camera!r}: this connection uses "
+                + ("camera 0 only" if n == 1 else f"cameras 0 to {n - 1}")
+                + ("" if n > 1 else ' (send {"type": "cameras", "count": 2} first)')
+            )
+        elif t_ms is not None and (
+            isinstance(t_ms, bool) or not isinstance(t_ms, (int, float)) or not math.isfinite(t_ms)
+        ):
+            problem = f"frame_id t: expected the capture time in milliseconds, got {t_ms!r}"
+        elif t_ms is None and n > 1:
+            problem = "frame_id: two cameras need each frame's capture time t (milliseconds)"
+        if problem is not None:
+            await self.send({"type": "error", "message": problem, "client_frame": client_frame})
+            return
+        now = time.monotonic()
+        waiting = WaitingFrame(
+            data, client_frame, int(camera), float(t_ms if t_ms is not None else now * 1e3), now
+        )
+        await self.refuse(self.pairer.add(waiting))
+        self.wake.set()
+
+    async def refuse(self, refused: list[Refused]) -> None:
+        """Answer frames that will not be processed: ``dropped`` or an ``unpaired`` error."""
+        for r in refused:
+            if r.kind == "dropped":
+                self.dropped += 1
+                answer: dict[str, Any] = {"type": "dropped", "client_frame": r.frame.client_frame}
+            else:
+                answer = {
+                    "type": "error",
+                    "message": f"frame {r.frame.client_frame} of camera {r.frame.camera} "
+                    f"unpaired: {r.message}",
+                    "client_frame": r.frame.client_frame,
+                    "unpaired": True,
+                }
+            if self.pairer.n_cameras > 1:
+                answer["camera"] = r.frame.camera
+            await self.send(answer)
+
+    async def set_cameras(self, message: dict[str, Any]) -> None:
+        """``{"type": "cameras", "count": n}``: waiting frames dropped, then the new count."""
+        async with self.work_lock:
+            answer = await asyncio.to_thread(self.studio.control, self.session, message)
+        await self.refuse(self.pairer.clear())
+        self.pairer = FramePairer(self.session.n_cameras)
+        if answer is not None:
+            await self.send(answer)
 
     async def control(self, text: str) -> None:
         """Handle one JSON control message (see ``docs/studio.md``)."""
@@ -518,7 +579,10 @@ class LiveConnection:
                 raise StudioError('control message: expected {"type": ...}', token="type")
             kind = message["type"]
             if kind == "frame_id":
-                self.next_id = message.get("id")
+                self.next_meta = message
+                return
+            if kind == "cameras":
+                await self.set_cameras(message)
                 return
             async with self.work_lock:
                 answer = await asyncio.to_thread(self.studio.control, self.session, message)
@@ -528,21 +592,33 @@ class LiveConnection:
             await self.send({"type": "error", "message": str(exc)})
 
     async def work(self) -> None:
-        """Process the newest waiting frame, answer, repeat."""
+        """Process the newest waiting frame (or pair), answer, repeat."""
         while not self.closed:
-            await self.wake.wait()
+            if len(self.pairer):
+                # frames wait for a partner: look again when one comes, or when they expire
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self.wake.wait(), self.pairer.max_wait_s / 4)
+            else:
+                await self.wake.wait()
             self.wake.clear()
-            item, self.pending = self.pending, None
-            if item is None:
+            frames, refused = self.pairer.take(time.monotonic())
+            await self.refuse(refused)
+            if frames is None:
                 continue
-            data, client_frame = item
             try:
                 async with self.work_lock:
-                    messages = await asyncio.to_thread(self.studio.process, self.session, data)
+                    messages = await asyncio.to_thread(
+                        self.studio.process, self.session, *(f.data for f in frames)
+                    )
             except PuppetcapError as exc:
                 messages = [{"type": "error", "message": str(exc)}]
             for m in messages:
                 if m.get("type") in ("pose", "error"):
-                    m["client_frame"] = client_frame
+                    m["client_frame"] = frames[0].client_frame
                     m["dropped"] = self.dropped
+                    if len(frames) > 1:
+                        m["client_frames"] = [f.client_frame for f in frames]
+                        m["pair_dt_ms"] = round(frames[1].t_ms - frames[0].t_ms, 2)
                 await self.send(m)
+            if self.pairer.n_cameras != self.session.n_cameras:
+                self.pairer = FramePairer(self.session.n_cameras)

@@ -7,6 +7,10 @@ engine over the motion database.
 
 The camera: ``--calib``, else ``PROJECT/camera.yaml`` if there is one (``puppetcap
 calibrate-camera ... -o PROJECT/camera.yaml``), else default intrinsics for the frame size.
+A second camera needs a two-camera calibration in that file (``puppetcap calibrate-camera
+--images DIR0 DIR1``: ``camera_matrix_1``, ``R``, ``T``); without one the studio stays on
+one camera and says so in one line (:attr:`Studio.stereo_message`). ``--camera 0,1`` asks
+the page for two cameras at start (indices into the browser's camera list).
 
 The database (:meth:`Studio.start_database`): ``--db DB`` if given; else a database the studio
 built before in the project folder (``PROJECT/motion.db``); else, when the data directory
@@ -105,6 +109,9 @@ class StudioConfig:
         Results per search (default of ``POST .../search``).
     build_db : bool
         Build a database from the data found when there is none.
+    cameras : tuple of int or None
+        ``--camera N`` or ``N,M``: the browser's cameras (indices into its camera list) the
+        page opens at start; None: the page's remembered choice, else its first camera.
     """
 
     rig: str | None = None
@@ -117,6 +124,7 @@ class StudioConfig:
     port: int = 8765
     top_k: int = 5
     build_db: bool = True
+    cameras: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,6 +198,9 @@ class Studio:
             from puppetcap.capture.camera import load_camera
 
             self._camera = load_camera(self.calib)
+        self._stereo: tuple[Any, Any, np.ndarray] | None = None
+        self.stereo_message: str | None = None
+        self._load_stereo()
         self._overrides: dict[str, str] = {}
         chosen = self.setup.choices.get("character")
         if config.model is None and chosen and chosen in self.characters.names():
@@ -361,6 +372,7 @@ class Studio:
             with self._rig_lock:
                 self._camera = result.camera
                 self.calib = path
+                self._load_stereo()
                 for session in list(self._sessions):
                     session.reset_camera()
             self.setup.set_step("camera", "done")
@@ -463,6 +475,49 @@ class Studio:
             )
         return camera.for_size(width, height)
 
+    def _load_stereo(self) -> None:
+        """Read the second camera from the calibration, or say why there is none."""
+        from puppetcap.capture.camera import load_stereo
+        from puppetcap.capture.errors import CaptureError
+
+        self._stereo = None
+        how = "`puppetcap calibrate-camera --images DIR0 DIR1 -o {}`"
+        if self.calib is None:
+            self.stereo_message = (
+                "two cameras need a two-camera calibration: none found, get one with "
+                + how.format(self.project / PROJECT_CALIBRATION)
+            )
+            return
+        try:
+            self._stereo = load_stereo(self.calib)
+        except CaptureError:
+            self.stereo_message = (
+                f"two cameras need a two-camera calibration: {self.calib.name} has no second "
+                "camera, get one with " + how.format(self.calib)
+            )
+            return
+        self.stereo_message = None
+
+    def second_camera_for(self, width: int, height: int) -> tuple[Any, np.ndarray]:
+        """Return the second camera for a frame size and ``camera0_from_camera1`` (metres).
+
+        Raises
+        ------
+        StudioError
+            No two-camera calibration, or a frame of another aspect ratio.
+        """
+        if self._stereo is None:
+            raise StudioError(self.stereo_message or "no second camera", token="camera")
+        _, second, camera0_from_camera1 = self._stereo
+        if second.width * height != second.height * width:
+            raise StudioError(
+                f"camera 1: a {width}x{height} frame does not have the calibration's aspect "
+                f"ratio ({second.width}x{second.height})",
+                path=self.calib,
+                token="frame",
+            )
+        return second.for_size(width, height), camera0_from_camera1
+
     def start_database(self, progress: Any = None) -> None:
         """Resolve the database (see the module docstring); may start a background build.
 
@@ -521,16 +576,40 @@ class Studio:
         from puppetcap.retrieval.search import SearchEngine
 
         db = MotionDb(path)
-        if db.rig != self.rig.name:
+        if db.rig != self.rig.name and not self._same_skeleton(db.rig):
             raise StudioError(
                 f"the database is for rig {db.rig!r}, the studio uses {self.rig.name!r}",
                 path=path,
                 token="rig",
             )
         with self.db.lock:
-            self.db.engine = SearchEngine(db)
+            # the studio's rig: a multi-face rig (humanoid-10x2) searches a database of its
+            # single-face twin (humanoid-10), the joint angles being the same
+            self.db.engine = SearchEngine(db, rig=self.rig)
             self.db.path = Path(path)
             self.db.message = None
+
+    def _same_skeleton(self, rig_name: str) -> bool:
+        """Whether rig ``rig_name`` has the studio rig's skeleton (markers aside).
+
+        Same segments (names, parents, joint types and axes, rest directions): its joint
+        angles mean the same, whatever markers either rig carries.
+        """
+        from puppetcap.rig.model import load_rig
+
+        try:
+            other = load_rig(rig_name)
+        except (PuppetcapError, OSError):
+            return False
+        if other.names != self.rig.names:
+            return False
+        return all(
+            a.parent == b.parent
+            and a.dof == b.dof
+            and np.allclose(a.axis, b.axis)
+            and np.allclose(a.direction, b.direction)
+            for a, b in zip(other.segments, self.rig.segments, strict=True)
+        )
 
     def warm_up(self) -> None:
         """Compile the kernels before the first camera frame and the first search.
@@ -688,8 +767,31 @@ class Studio:
                     "reprojection_error": self._camera.reprojection_error,
                 }
             ),
+            "cameras": self.cameras_status(),
             "top_k": self.top_k,
             "warm": self.warm,
+        }
+
+    def cameras_status(self) -> dict[str, Any]:
+        """``/api/status`` ``cameras``: what is calibrated, asked for and in use."""
+        second = None
+        if self._stereo is not None:
+            _, camera, camera0_from_camera1 = self._stereo
+            second = {
+                "width": camera.width,
+                "height": camera.height,
+                "focal_length": [round(float(f), 3) for f in camera.focal_length],
+                "principal_point": [round(float(c), 3) for c in camera.principal_point],
+                "baseline_m": round(float(np.linalg.norm(camera0_from_camera1[:3, 3])), 4),
+            }
+        live = [s.n_cameras for s in list(self._sessions) if s.open]
+        return {
+            "available": 2 if self._stereo is not None else 1,
+            "requested": list(self.config.cameras) if self.config.cameras else None,
+            "in_use": max(live, default=0),
+            "connections": len(live),
+            "message": self.stereo_message,
+            "second": second,
         }
 
     def model_glb(self) -> bytes:
@@ -706,13 +808,13 @@ class Studio:
 
     def new_session(self) -> LiveSession:
         """Make the state of a new live connection."""
-        session = LiveSession(self.rig, self.retargeter, self.camera_for)
+        session = LiveSession(self.rig, self.retargeter, self.camera_for, self.second_camera_for)
         self._sessions.add(session)
         return session
 
-    def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
-        """One frame: the pose message, and a saved take when recording hit its limit."""
-        message = session.process(data)
+    def process(self, session: LiveSession, data: bytes, *more: bytes) -> list[dict[str, Any]]:
+        """One frame (one JPEG per camera): the pose message, and a saved take at its limit."""
+        message = session.process(data, *more)
         out = [message]
         if "keyframe_added" in message:
             out.append({"type": "keyframe_added", "count": message["keyframe_added"]})
@@ -728,6 +830,14 @@ class Studio:
         name = message.get("name")
         if name is not None:
             name = check_name(name)
+        if kind == "cameras":
+            count = message.get("count")
+            if count == 2 and self._stereo is None:
+                raise StudioError(self.stereo_message or "no second camera", token="count")
+            if isinstance(count, bool) or count not in (1, 2):
+                raise StudioError(f"cameras: expected count 1 or 2, got {count!r}", token="count")
+            session.set_cameras(int(count))
+            return {"type": "cameras", "count": session.n_cameras}
         if kind == "keyframe":
             session.request_keyframe()
             return {"type": "keyframe_pending", "frames": 5}
@@ -754,7 +864,7 @@ class Studio:
                 raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
             return self.calibrate_puppet(session, float(rest))
         raise StudioError(
-            f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
+            f"control message: unknown type {kind!r} (expected frame_id, cameras, keyframe, "
             "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
             "puppet_stop)",
             token="type",
