@@ -26,6 +26,18 @@ export interface Status {
   rig_file: string | null;
   setup: SetupState;
   top_k: number;
+  cameras?: CamerasStatus;
+}
+
+/** `/api/status` `cameras`: the two-camera calibration, --camera, the cameras in use. */
+export interface CamerasStatus {
+  available: number;
+  requested: number[] | null;
+  in_use: number;
+  connections: number;
+  message: string | null;
+  instance: string;
+  second: (CameraInfo & { baseline_m: number }) | null;
 }
 
 export type StepName = "markers" | "camera" | "puppet" | "character";

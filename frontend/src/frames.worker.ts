@@ -1,73 +1,100 @@
 // Camera frames to JPEG, off the page's main thread and without the GPU process.
 //
-// The page hands over the camera track's frames (a ReadableStream of VideoFrames from
-// MediaStreamTrackProcessor) and "credits": one credit is one frame the page may send now
-// (at most two frames are in flight on the socket). The worker keeps only the newest frame and
-// encodes it as soon as it has both a new frame and a credit, so no camera frame waits for a
-// message round trip through the page's busy main thread. The JPEG bytes go back to the page
-// as a transferred ArrayBuffer. Drawing the <video> element instead goes through the GPU
-// process, which in a browser without a GPU also renders the 3D view in software.
+// The page hands over each camera's track frames (a ReadableStream of VideoFrames from
+// MediaStreamTrackProcessor, one per camera: one or two) and "credits": one credit is one send
+// the page may make now (at most two in flight per camera). The worker keeps only the newest
+// frame of each camera and, as soon as it holds a credit and a new frame of every camera,
+// encodes them together (a pair with two cameras) and hands the JPEG bytes to the page as
+// transferred ArrayBuffers, each with its camera and capture time (ms since the epoch, when
+// the frame was read from the track: the page's and the worker's clocks agree on it). So no
+// camera frame waits for a message round trip through the page's busy main thread. Drawing
+// the <video> element instead goes through the GPU process, which in a browser without a
+// GPU also renders the 3D view in software.
 const JPEG_QUALITY = 0.8;
 
 type PageMessage =
-  | { type: "stream"; stream: ReadableStream<VideoFrame> }
+  | { type: "cameras"; count: number }
+  | { type: "stream"; camera: number; stream: ReadableStream<VideoFrame> }
   | { type: "credit" }
   | { type: "reset" };
 
-let latest: VideoFrame | null = null;
+interface Held {
+  frame: VideoFrame;
+  t: number;
+}
+
+let count = 1;
+const latest: (Held | null)[] = [null, null];
+const canvases: (OffscreenCanvas | null)[] = [null, null];
 let credits = 0;
 let busy = false;
-let canvas: OffscreenCanvas | null = null;
 const post = (message: unknown, transfer: Transferable[] = []): void =>
   (self as unknown as Worker).postMessage(message, transfer);
 
-async function encode(): Promise<void> {
-  const frame = latest;
-  if (frame === null || credits <= 0 || busy) return;
-  latest = null;
-  credits -= 1;
-  busy = true;
-  const started = performance.now();
+async function toJpeg(held: Held, camera: number): Promise<{ camera: number; bytes: ArrayBuffer; t: number }> {
+  const frame = held.frame;
   try {
     const width = frame.displayWidth;
     const height = frame.displayHeight;
+    let canvas = canvases[camera] ?? null;
     if (canvas === null || canvas.width !== width || canvas.height !== height) {
       canvas = new OffscreenCanvas(width, height);
+      canvases[camera] = canvas;
     }
     const context = canvas.getContext("2d", { willReadFrequently: true });
     if (context === null) throw new Error("no 2D context in the worker");
     context.drawImage(frame, 0, 0, width, height);
-    frame.close();
     const blob = await canvas.convertToBlob({ type: "image/jpeg", quality: JPEG_QUALITY });
-    const bytes = await blob.arrayBuffer();
-    post({ type: "jpeg", bytes, width, height, encodeMs: performance.now() - started }, [bytes]);
-  } catch (error) {
+    return { camera, bytes: await blob.arrayBuffer(), t: held.t };
+  } finally {
     frame.close();
+  }
+}
+
+async function encode(): Promise<void> {
+  if (credits <= 0 || busy) return;
+  const held = latest.slice(0, count);
+  if (held.some((h) => h === null || h === undefined)) return;
+  for (let c = 0; c < count; c += 1) latest[c] = null;
+  credits -= 1;
+  busy = true;
+  const started = performance.now();
+  try {
+    const frames = await Promise.all((held as Held[]).map((h, camera) => toJpeg(h, camera)));
+    post(
+      { type: "jpegs", frames, encodeMs: performance.now() - started },
+      frames.map((f) => f.bytes),
+    );
+  } catch (error) {
     post({ type: "failed", message: String(error), consumed: true });
   } finally {
     busy = false;
   }
-  // A newer frame may have come while this one was encoded.
-  if (latest !== null && credits > 0) void encode();
+  // Newer frames may have come while these were encoded.
+  if (credits > 0) void encode();
 }
 
-async function read(stream: ReadableStream<VideoFrame>): Promise<void> {
+async function read(camera: number, stream: ReadableStream<VideoFrame>): Promise<void> {
   const reader = stream.getReader();
   for (;;) {
     const { value, done } = await reader.read();
     if (done) break;
-    latest?.close();
-    latest = value;
-    post({ type: "frame" });
+    latest[camera]?.frame.close();
+    latest[camera] = { frame: value, t: performance.timeOrigin + performance.now() };
+    post({ type: "frame", camera });
     void encode();
   }
-  post({ type: "ended" });
+  post({ type: "ended", camera });
 }
 
 self.onmessage = (event: MessageEvent<PageMessage>) => {
   const message = event.data;
-  if (message.type === "stream") {
-    read(message.stream).catch((error: unknown) => post({ type: "failed", message: String(error) }));
+  if (message.type === "cameras") {
+    count = Math.max(1, Math.min(2, message.count));
+  } else if (message.type === "stream") {
+    read(message.camera, message.stream).catch((error: unknown) =>
+      post({ type: "failed", message: String(error) }),
+    );
   } else if (message.type === "credit") {
     credits += 1;
     void encode();

@@ -1,6 +1,8 @@
 // The live link: camera frames go to the server as binary JPEG over WS /ws/live, poses come back
-// as one JSON message per frame (docs/studio.md). At most two frames are in flight; the newest
-// camera frame is the one sent, so nothing queues.
+// as one JSON message per frame (docs/studio.md). At most two frames are in flight per camera;
+// the newest camera frame is the one sent, so nothing queues. With two cameras each send is a
+// pair, one frame of each camera, tagged with its camera and capture time; the server pairs
+// them by that time and answers the pair with one pose.
 import type { JointPose, QuatXYZW } from "./api";
 
 export interface MarkerSeen {
@@ -11,10 +13,21 @@ export interface MarkerSeen {
   position_m?: [number, number, number];
 }
 
+/** One camera's markers in a two-camera pose (corners in that camera's pixels). */
+export interface CameraView {
+  camera: number;
+  size: [number, number];
+  markers: MarkerSeen[];
+}
+
 export interface PoseMessage {
   type: "pose";
   frame: number;
   client_frame?: number | null;
+  /** Two cameras: the ids of the pair's frames (camera 0's first). */
+  client_frames?: number[];
+  cameras?: number;
+  views?: CameraView[];
   t: number;
   size: [number, number];
   markers: MarkerSeen[];
@@ -36,11 +49,21 @@ interface TrackProcessorClass {
   new (init: { track: MediaStreamTrack }): { readable: ReadableStream };
 }
 
+export interface EncodedFrame {
+  camera: number;
+  bytes: ArrayBuffer;
+  /** Capture time, ms since the epoch (performance.timeOrigin + performance.now()). */
+  t: number;
+}
+
 type WorkerAnswer =
-  | { type: "frame" }
-  | { type: "ended" }
-  | { type: "jpeg"; bytes: ArrayBuffer; width: number; height: number; encodeMs: number }
+  | { type: "frame"; camera: number }
+  | { type: "ended"; camera: number }
+  | { type: "jpegs"; frames: EncodedFrame[]; encodeMs: number }
   | { type: "failed"; message: string; consumed?: boolean };
+
+/** Milliseconds since the epoch, the same clock in the page and its workers. */
+const nowMs = (): number => performance.timeOrigin + performance.now();
 
 const MAX_IN_FLIGHT = 2;
 const STALE_MS = 3000;
@@ -87,10 +110,16 @@ export class LinkStats {
 
 export class LiveLink {
   private socket: WebSocket | null = null;
-  private video: HTMLVideoElement;
-  private canvas: HTMLCanvasElement | null = null;
+  private videos: HTMLVideoElement[];
+  private canvases: (HTMLCanvasElement | null)[] = [null, null];
   private nextId = 1;
+  /** In-flight sends (a frame, or a pair of frames) by send number: when sent. */
   private sentAt = new Map<number, number>();
+  /** The send number of each frame id. */
+  private sendOf = new Map<number, number>();
+  private nextSend = 1;
+  /** Cameras whose frames are sent (1 or 2). */
+  private cameraCount = 1;
   private encoding = false;
   private freshVideoFrame = false;
   private closed = false;
@@ -99,9 +128,14 @@ export class LiveLink {
   onMessage: (message: ServerMessage) => void = () => undefined;
   onState: (open: boolean) => void = () => undefined;
 
-  constructor(video: HTMLVideoElement) {
-    this.video = video;
+  constructor(videos: HTMLVideoElement[]) {
+    this.videos = videos;
     this.watchVideo();
+  }
+
+  /** Cameras in use (1 or 2). */
+  get cameras(): number {
+    return this.cameraCount;
   }
 
   get inFlight(): number {
@@ -118,14 +152,15 @@ export class LiveLink {
     socket.binaryType = "arraybuffer";
     this.socket = socket;
     socket.onopen = () => {
-      this.sentAt.clear();
+      this.forget();
       this.resetWorker();
+      if (this.cameraCount > 1) this.control({ type: "cameras", count: this.cameraCount });
       this.onState(true);
       this.pump();
     };
     socket.onclose = () => {
       this.onState(false);
-      this.sentAt.clear();
+      this.forget();
       this.resetWorker();
       if (!this.closed) window.setTimeout(() => this.connect(), 1000);
     };
@@ -158,6 +193,11 @@ export class LiveLink {
     this.socket?.close();
   }
 
+  private forget(): void {
+    this.sentAt.clear();
+    this.sendOf.clear();
+  }
+
   private receive(message: ServerMessage): void {
     const now = performance.now();
     // A pose or an error answers a frame; "dropped" says the server skipped one (latest wins).
@@ -167,8 +207,13 @@ export class LiveLink {
       (message.type === "error" && "client_frame" in message);
     let rtt: number | null = null;
     if (isAnswer) {
-      const id = typeof message.client_frame === "number" ? message.client_frame : null;
-      rtt = this.settle(id, now);
+      const ids = Array.isArray(message.client_frames)
+        ? (message.client_frames as unknown[])
+        : [message.client_frame];
+      rtt = this.settle(
+        ids.filter((id): id is number => typeof id === "number"),
+        now,
+      );
     }
     if (message.type === "pose") {
       this.stats.addAnswer(now, rtt);
@@ -181,10 +226,11 @@ export class LiveLink {
     if (isAnswer) this.pump();
   }
 
-  /** Retire the answered frame (and older ones the server dropped); return its round trip. */
-  private settle(id: number | null, now: number): number | null {
+  /** Retire the answered send (and older ones the server dropped); return its round trip. */
+  private settle(ids: number[], now: number): number | null {
     if (this.sentAt.size === 0) return null;
-    const key = id !== null && this.sentAt.has(id) ? id : Math.min(...this.sentAt.keys());
+    const sends = ids.map((id) => this.sendOf.get(id)).filter((k): k is number => k !== undefined);
+    const key = sends.length > 0 ? Math.max(...sends) : Math.min(...this.sentAt.keys());
     const sent = this.sentAt.get(key);
     for (const k of [...this.sentAt.keys()]) {
       if (k <= key) {
@@ -192,11 +238,12 @@ export class LiveLink {
         this.sentAt.delete(k);
       }
     }
+    for (const [id, k] of [...this.sendOf]) if (k <= key) this.sendOf.delete(id);
     return sent === undefined ? null : now - sent;
   }
 
   private watchVideo(): void {
-    const video = this.video;
+    const video = this.videos[0];
     if ("requestVideoFrameCallback" in video) {
       const onFrame = (): void => {
         if (!this.trackFrames) {
@@ -233,18 +280,24 @@ export class LiveLink {
     }
     if (!this.open || this.encoding || !this.freshVideoFrame) return;
     if (this.sentAt.size >= MAX_IN_FLIGHT) return;
-    const video = this.video;
-    if (!this.trackFrames && (video.readyState < 2 || video.videoWidth === 0)) return;
+    const videos = this.videos.slice(0, this.cameraCount);
+    if (videos.some((video) => video.readyState < 2 || video.videoWidth === 0)) return;
     this.freshVideoFrame = false;
     this.encoding = true;
     const started = performance.now();
+    const t = nowMs();
     // The bytes are read before sending: a Blob would be read by the socket later, unseen.
-    this.encodeHere(video)
-      .then(async (blob) => (blob === null ? null : blob.arrayBuffer()))
-      .then((bytes) => {
+    Promise.all(
+      videos.map(async (video, camera) => {
+        const blob = await this.encodeHere(video, camera);
+        return blob === null ? null : { camera, bytes: await blob.arrayBuffer(), t };
+      }),
+    )
+      .then((frames) => {
         this.encoding = false;
         this.noteEncode(performance.now() - started);
-        if (bytes !== null) this.send(bytes);
+        const complete = frames.filter((f): f is EncodedFrame => f !== null);
+        if (complete.length === frames.length) this.send(complete);
         this.pump();
       })
       .catch((error: unknown) => {
@@ -253,12 +306,20 @@ export class LiveLink {
       });
   }
 
-  private send(bytes: ArrayBuffer): void {
+  /** Send one frame per camera in use (one "send": it counts once against the in-flight limit). */
+  private send(frames: EncodedFrame[]): void {
     if (!this.open || this.socket === null) return;
-    const id = this.nextId++;
-    this.socket.send(JSON.stringify({ type: "frame_id", id }));
-    this.socket.send(bytes);
-    this.sentAt.set(id, performance.now());
+    if (frames.length !== this.cameraCount) return; // encoded before the camera count changed
+    const send = this.nextSend++;
+    for (const frame of frames) {
+      const id = this.nextId++;
+      this.socket.send(
+        JSON.stringify({ type: "frame_id", id, camera: frame.camera, t: Math.round(frame.t * 10) / 10 }),
+      );
+      this.socket.send(frame.bytes);
+      this.sendOf.set(id, send);
+    }
+    this.sentAt.set(send, performance.now());
     this.stats.sent += 1;
   }
 
@@ -281,25 +342,37 @@ export class LiveLink {
   private granted = 0;
 
   /**
-   * Take frames straight from the camera's track when the browser can (Chromium's
-   * MediaStreamTrackProcessor): decoded and encoded in a worker on the CPU. Otherwise the
-   * <video> element is drawn on each new frame.
+   * Use these cameras' tracks (camera 0's first; one or two). Frames come straight from the
+   * tracks when the browser can (Chromium's MediaStreamTrackProcessor): decoded and encoded
+   * in a worker on the CPU. Otherwise the <video> elements are drawn on each new frame.
+   * A change of the camera count is sent to the server ({"type": "cameras"}).
    */
-  setTrack(track: MediaStreamTrack | null): void {
+  setTracks(tracks: MediaStreamTrack[]): void {
     this.frameWorker?.terminate();
     this.frameWorker = null;
     this.trackFrames = false;
     this.granted = 0;
+    const count = Math.max(1, Math.min(2, tracks.length));
+    if (count !== this.cameraCount) {
+      this.cameraCount = count;
+      this.forget();
+      this.control({ type: "cameras", count });
+    }
     const Processor = (window as unknown as { MediaStreamTrackProcessor?: TrackProcessorClass })
       .MediaStreamTrackProcessor;
-    if (track === null || Processor === undefined || this.pageEncoder) return;
+    if (tracks.length === 0 || Processor === undefined || this.pageEncoder) return;
     try {
-      const processor = new Processor({ track: track.clone() });
       const worker = new Worker(new URL("./frames.worker.ts", import.meta.url), {
         type: "module",
       });
       worker.onmessage = (event: MessageEvent<WorkerAnswer>) => this.fromWorker(event.data);
-      worker.postMessage({ type: "stream", stream: processor.readable }, [processor.readable]);
+      worker.postMessage({ type: "cameras", count: tracks.length });
+      tracks.forEach((track, camera) => {
+        const processor = new Processor({ track: track.clone() });
+        worker.postMessage({ type: "stream", camera, stream: processor.readable }, [
+          processor.readable,
+        ]);
+      });
       this.frameWorker = worker;
       this.trackFrames = true;
       this.pump();
@@ -315,11 +388,11 @@ export class LiveLink {
 
   private fromWorker(message: WorkerAnswer): void {
     if (message.type === "frame") {
-      this.stats.videoFrames += 1;
-    } else if (message.type === "jpeg") {
+      if (message.camera === 0) this.stats.videoFrames += 1;
+    } else if (message.type === "jpegs") {
       this.granted = Math.max(0, this.granted - 1);
       this.noteEncode(message.encodeMs);
-      this.send(message.bytes);
+      this.send(message.frames);
       this.pump();
     } else if (message.type === "failed") {
       console.warn("frame worker:", message.message);
@@ -330,13 +403,14 @@ export class LiveLink {
     }
   }
 
-  private async encodeHere(video: HTMLVideoElement): Promise<Blob | null> {
+  private async encodeHere(video: HTMLVideoElement, camera: number): Promise<Blob | null> {
     const width = video.videoWidth;
     const height = video.videoHeight;
-    if (this.canvas === null || this.canvas.width !== width || this.canvas.height !== height) {
-      this.canvas = Object.assign(document.createElement("canvas"), { width, height });
+    let canvas = this.canvases[camera];
+    if (canvas === null || canvas.width !== width || canvas.height !== height) {
+      canvas = Object.assign(document.createElement("canvas"), { width, height });
+      this.canvases[camera] = canvas;
     }
-    const canvas = this.canvas;
     const context = canvas.getContext("2d");
     if (context === null) return null;
     context.drawImage(video, 0, 0, width, height);

@@ -1,7 +1,7 @@
 // The puppetcap studio page: camera -> server (markers, joints, bone rotations) -> character;
 // capture takes, find motions, use them (play, follow timing, export).
 import "./style.css";
-import { api, type SearchResult, type Status, type Take } from "./api";
+import { api, type JointState, type SearchResult, type Status, type Take } from "./api";
 import { Capture } from "./capture";
 import { JointsPanel } from "./joints";
 import { LiveLink, type PoseMessage } from "./live";
@@ -18,7 +18,11 @@ function byId<T extends HTMLElement>(id: string): T {
 }
 
 const video = byId<HTMLVideoElement>("camera-video");
+const video1 = byId<HTMLVideoElement>("camera-video-1");
 const cameraSelect = byId<HTMLSelectElement>("camera-select");
+const camera2Select = byId<HTMLSelectElement>("camera2-select");
+const cameraNote = byId<HTMLElement>("camera-note");
+const videoWrap = byId<HTMLElement>("video-wrap");
 const resolutionSelect = byId<HTMLSelectElement>("resolution-select");
 const videoMessage = byId<HTMLElement>("video-message");
 const viewMessage = byId<HTMLElement>("view-message");
@@ -52,6 +56,10 @@ interface StudioProbe {
   latencies: number[];
   serverTimings: Record<string, number>[];
   markerCount: number;
+  /** Markers seen per camera in the last answer (camera 0's first). */
+  markerCounts: number[];
+  /** Cameras the page sends frames of (1 or 2). */
+  cameras: () => number;
   lastFind: { clickToShownMs: number; serverMs: number } | null;
   renders: () => number;
   mode: () => string;
@@ -69,7 +77,9 @@ declare global {
 }
 
 let stream: MediaStream | null = null;
+let stream1: MediaStream | null = null;
 const overlay = new MarkerOverlay(byId<HTMLCanvasElement>("overlay"));
+const overlay1 = new MarkerOverlay(byId<HTMLCanvasElement>("overlay-1"));
 const joints = new JointsPanel(
   byId<HTMLUListElement>("joint-list"),
   document.getElementById("puppet-schematic") as unknown as SVGSVGElement,
@@ -82,7 +92,7 @@ const player = new Player(
   byId<HTMLElement>("frame-label"),
   byId<HTMLCanvasElement>("contacts"),
 );
-const link = new LiveLink(video);
+const link = new LiveLink([video, video1]);
 const takes = new TakeList(byId<HTMLUListElement>("take-list"));
 const results = new ResultList(byId<HTMLUListElement>("result-list"), byId<HTMLElement>("find-info"));
 const capture = new Capture(link, {
@@ -131,6 +141,8 @@ window.__studio = {
   renderMs: view.renderMs,
   serverTimings: [],
   markerCount: 0,
+  markerCounts: [],
+  cameras: () => link.cameras,
   lastFind: null,
   renders: () => view.renders,
   mode: () => mode,
@@ -175,12 +187,49 @@ function setMode(next: typeof mode, label?: string): void {
   }
 }
 
-// ---- camera ----
+// ---- cameras ----
+// One or two cameras. The choice (device ids) is remembered in localStorage; `puppetcap studio
+// --camera N[,M]` (status.cameras.requested: indices into the browser's camera list) is applied
+// once per server start and then remembered too. A second camera needs the server's
+// two-camera calibration (status.cameras.available == 2); without it the page says so in one
+// line and stays on one camera.
+const CHOICE_KEY = "puppetcap.studio.cameras";
 
-async function startCamera(deviceId?: string): Promise<void> {
+interface CameraChoice {
+  devices: string[];
+  /** The server start that asked for this choice with --camera (applied once per start). */
+  instance?: string;
+}
+
+function storedChoice(): CameraChoice | null {
+  try {
+    const raw = window.localStorage.getItem(CHOICE_KEY);
+    const parsed = raw ? (JSON.parse(raw) as CameraChoice) : null;
+    return parsed && Array.isArray(parsed.devices) ? parsed : null;
+  } catch {
+    return null;
+  }
+}
+
+function rememberChoice(devices: string[], instance?: string): void {
+  const previous = storedChoice();
+  const choice: CameraChoice = { devices, instance: instance ?? previous?.instance };
+  try {
+    window.localStorage.setItem(CHOICE_KEY, JSON.stringify(choice));
+  } catch {
+    // private mode: not remembered
+  }
+}
+
+function showCameraNote(message: string | null): void {
+  cameraNote.hidden = message === null;
+  cameraNote.textContent = message ?? "";
+  cameraNote.title = message ?? "";
+}
+
+async function openCamera(deviceId?: string): Promise<MediaStream> {
   const [width, height] = resolutionSelect.value.split("x").map(Number);
-  stream?.getTracks().forEach((track) => track.stop());
-  const constraints: MediaStreamConstraints = {
+  return navigator.mediaDevices.getUserMedia({
     audio: false,
     video: {
       width: { ideal: width },
@@ -188,35 +237,108 @@ async function startCamera(deviceId?: string): Promise<void> {
       frameRate: { ideal: 30 },
       ...(deviceId ? { deviceId: { exact: deviceId } } : {}),
     },
-  };
+  });
+}
+
+async function videoDevices(): Promise<MediaDeviceInfo[]> {
+  return (await navigator.mediaDevices.enumerateDevices()).filter((d) => d.kind === "videoinput");
+}
+
+function fillSelect(select: HTMLSelectElement, devices: MediaDeviceInfo[], chosen: string, none?: string): void {
+  const options = devices.map((device, i) => {
+    const option = document.createElement("option");
+    option.value = device.deviceId;
+    option.textContent = device.label || `camera ${i + 1}`;
+    option.selected = device.deviceId === chosen;
+    return option;
+  });
+  if (none !== undefined) {
+    const option = document.createElement("option");
+    option.value = "";
+    option.textContent = none;
+    option.selected = chosen === "";
+    options.unshift(option);
+  }
+  select.replaceChildren(...options);
+}
+
+/**
+ * Open camera 0 (and camera 1 if `second` names a device and the server can use two), show
+ * their videos and send their frames. `second` "" means one camera.
+ */
+async function startCameras(first?: string, second = ""): Promise<void> {
+  for (const s of [stream, stream1]) s?.getTracks().forEach((track) => track.stop());
+  stream = null;
+  stream1 = null;
   try {
-    stream = await navigator.mediaDevices.getUserMedia(constraints);
+    stream = await openCamera(first);
   } catch (error) {
     videoMessage.hidden = false;
     videoMessage.textContent = `No camera: ${error instanceof Error ? error.message : String(error)}`;
     return;
   }
+  const firstId = stream.getVideoTracks()[0]?.getSettings().deviceId ?? first ?? "";
+  const devices = await videoDevices();
+  let secondId = second === firstId ? "" : second;
+  const cameras = window.__studio.status?.cameras;
+  if (secondId !== "" && cameras !== undefined && cameras.available < 2) {
+    showCameraNote(cameras.message ?? "two cameras need a two-camera calibration");
+    secondId = "";
+  } else if (secondId !== "") {
+    try {
+      stream1 = await openCamera(secondId);
+      showCameraNote(null);
+    } catch (error) {
+      showCameraNote(`second camera: ${error instanceof Error ? error.message : String(error)}`);
+      secondId = "";
+    }
+  } else {
+    showCameraNote(null);
+  }
   video.srcObject = stream;
-  link.setTrack(stream.getVideoTracks()[0] ?? null);
-  await video.play().catch(() => undefined);
+  video1.srcObject = stream1;
+  const two = stream1 !== null;
+  byId("cam-view-1").hidden = !two;
+  videoWrap.dataset.cameras = two ? "2" : "1";
+  if (!two) overlay1.clear();
+  const tracks = [stream, stream1]
+    .map((s) => s?.getVideoTracks()[0] ?? null)
+    .filter((t): t is MediaStreamTrack => t !== null);
+  link.setTracks(tracks);
+  await Promise.all([video.play(), two ? video1.play() : Promise.resolve()]).catch(() => undefined);
   videoMessage.hidden = true;
-  const settings = stream.getVideoTracks()[0]?.getSettings();
-  const devices = (await navigator.mediaDevices.enumerateDevices()).filter(
-    (d) => d.kind === "videoinput",
-  );
-  cameraSelect.replaceChildren(
-    ...devices.map((device, i) => {
-      const option = document.createElement("option");
-      option.value = device.deviceId;
-      option.textContent = device.label || `camera ${i + 1}`;
-      option.selected = device.deviceId === settings?.deviceId;
-      return option;
-    }),
-  );
+  fillSelect(cameraSelect, devices, firstId);
+  fillSelect(camera2Select, devices, secondId, "no second camera");
+  rememberChoice(two ? [firstId, secondId] : [firstId]);
 }
 
-cameraSelect.addEventListener("change", () => void startCamera(cameraSelect.value));
-resolutionSelect.addEventListener("change", () => void startCamera(cameraSelect.value || undefined));
+/** The cameras at start: --camera (once per server start), else the remembered choice. */
+async function initialCameras(status: Status): Promise<void> {
+  const requested = status.cameras?.requested ?? null;
+  const instance = status.cameras?.instance;
+  const stored = storedChoice();
+  if (requested !== null && requested.length > 0 && stored?.instance !== instance) {
+    // device ids are known once the browser has given access to a camera
+    const probe = await openCamera().catch(() => null);
+    probe?.getTracks().forEach((track) => track.stop());
+    const devices = await videoDevices();
+    const ids = requested.map((i) => devices[i]?.deviceId);
+    if (ids.some((id) => id === undefined)) {
+      toast(`--camera ${requested.join(",")}: the browser lists ${devices.length} camera(s)`, "error");
+    }
+    await startCameras(ids[0], requested.length > 1 ? (ids[1] ?? "") : "");
+    rememberChoice(link.cameras > 1 ? [ids[0] ?? "", ids[1] ?? ""] : [ids[0] ?? ""], instance);
+    return;
+  }
+  await startCameras(stored?.devices[0], stored?.devices[1] ?? "");
+}
+
+cameraSelect.addEventListener("change", () => void startCameras(cameraSelect.value, camera2Select.value));
+camera2Select.addEventListener("change", () => void startCameras(cameraSelect.value || undefined, camera2Select.value));
+resolutionSelect.addEventListener(
+  "change",
+  () => void startCameras(cameraSelect.value || undefined, camera2Select.value),
+);
 
 // ---- live answers ----
 const markerCountEl = byId<HTMLElement>("marker-count");
@@ -233,18 +355,25 @@ link.onState = (open) => {
 
 link.onPose = (pose) => {
   lastPose = pose;
-  window.__studio.markerCount = pose.markers.length;
+  const views = pose.views ?? [{ camera: 0, size: pose.size, markers: pose.markers }];
+  const counts = views.map((v) => v.markers.length);
+  window.__studio.markerCount = counts.reduce((a, b) => a + b, 0);
+  window.__studio.markerCounts = counts;
   const timings = window.__studio.serverTimings;
   timings.push(pose.timings_ms);
   if (timings.length > 100000) timings.splice(0, timings.length - 100000);
-  markerCountEl.textContent = String(pose.markers.length);
+  markerCountEl.textContent = String(window.__studio.markerCount);
+  markerCountEl.title = counts.map((n, c) => `camera ${c}: ${n}`).join(", ");
   const depths = pose.markers.map((m) => m.position_m?.[2]).filter((z): z is number => z !== undefined);
   // "~" while the camera is not calibrated (default intrinsics: the depth is a guess)
   markerDepthEl.textContent = depths.length
     ? `${pose.metric ? "" : "~"}${Math.min(...depths).toFixed(2)} m`
     : "–";
   joints.update(pose.joints);
-  overlay.draw(pose.markers, pose.size, (segment) => joints.stateOf(segment) ?? "observed");
+  const stateOf = (segment: string | null | undefined): JointState =>
+    joints.stateOf(segment) ?? "observed";
+  overlay.draw(views[0].markers, views[0].size, stateOf);
+  if (views.length > 1) overlay1.draw(views[1].markers, views[1].size, stateOf);
   if (mode === "live") view.applyBones(pose.bones);
   capture.serverRecording(pose.recording);
 };
@@ -262,7 +391,10 @@ link.onMessage = (message) => {
       takes.refresh(take.id).catch((error: unknown) => toast(String(error), "error"));
       break;
     }
+    case "cameras":
+      break;
     case "error":
+      if (message.unpaired === true) break; // a frame of one camera without its partner: skipped
       toast(String(message.message), "error");
       break;
     default:
@@ -416,7 +548,7 @@ async function start(): Promise<void> {
   link.connect();
   const loading = loadCharacter(status.model.name);
   await Promise.all([
-    startCamera(),
+    initialCameras(status),
     loading,
     takes.refresh().catch((error: unknown) => toast(String(error), "error")),
   ]);

@@ -2,6 +2,9 @@
 
 - ``kick_jpegs``: JPEGs (quality 90) of the virtual studio filming the CMU 11_01 soccer kick
   (ASF/AMC) at 640x480, 30 fps, the first :data:`KICK_FRAMES` frames (4 s);
+- ``stereo_clip``: ``stereo_clip(rig)`` -> the same kick filmed by two cameras (``simulate
+  --second-camera``, the second 35 degrees round the puppet and 15 up), 640x480, 30 fps,
+  :data:`STEREO_FRAMES` frames, with the true two-camera calibration (``--stereo-calib``);
 - ``cmu_db``: ``db build`` of the shared CMU BVH files (11_01 is not among them, so a search
   with the kick must find other subjects' kicks);
 - ``start_studio``: starts ``puppetcap studio --no-browser --port 0`` in a subprocess (a
@@ -32,6 +35,57 @@ from puppetcap.video import read_frames
 
 #: Frames of the kick take (4 s at 30 fps).
 KICK_FRAMES = 120
+#: Frames of the two-camera kick (5 s at 30 fps: a 4 s take fits in its loop).
+STEREO_FRAMES = 150
+#: Where the second camera of the two-camera kick is: azimuth, elevation (degrees).
+SECOND_CAMERA = "35,15"
+
+
+@dataclass(frozen=True)
+class StereoClip:
+    """The kick filmed by two cameras: both videos (Y4M) and their calibration (YAML)."""
+
+    rig: str
+    videos: tuple[Path, Path]
+    calibration: Path
+
+    def jpegs(self, camera: int, n: int, quality: int = 90) -> list[bytes]:
+        """The first ``n`` frames of camera ``camera`` as JPEG bytes."""
+        out = []
+        for frame in read_frames(self.videos[camera]):
+            ok, data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            assert ok
+            out.append(data.tobytes())
+            if len(out) == n:
+                break
+        return out
+
+
+@pytest.fixture(scope="session")
+def stereo_clip(
+    data_dir: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Callable[[str], StereoClip]:
+    """``stereo_clip(rig)``: the CMU 11_01 kick filmed by two cameras (rendered once per rig)."""
+    made: dict[str, StereoClip] = {}
+
+    def make(rig: str) -> StereoClip:
+        if rig not in made:
+            out = tmp_path_factory.mktemp(f"stereo-{rig}")
+            videos = (out / "camera0.y4m", out / "camera1.y4m")
+            calibration = out / "stereo.yaml"
+            code = main(
+                [
+                    "simulate", str(data_dir / "cmu" / "asfamc" / "11_01.amc"), "--rig", rig,
+                    "-o", str(videos[0]), "--size", "640x480", "--fps", "30", "--seed", "1",
+                    "--frames", str(STEREO_FRAMES), "--second-camera", SECOND_CAMERA,
+                    "--second-output", str(videos[1]), "--stereo-calib", str(calibration),
+                ]
+            )  # fmt: skip
+            assert code == 0
+            made[rig] = StereoClip(rig, videos, calibration)
+        return made[rig]
+
+    return make
 
 
 @pytest.fixture(scope="session")

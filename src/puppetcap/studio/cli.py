@@ -1,7 +1,11 @@
 """Command ``puppetcap studio``: the live studio, a local web app.
 
 ``studio [--db DB] [--rig RIG] [--calib camera.yaml] [--model MODEL] [--project DIR]
-[--host 127.0.0.1] [--port 8765] [--no-browser] [--no-build-db]``
+[--camera N[,M]] [--host 127.0.0.1] [--port 8765] [--no-browser] [--no-build-db]``
+
+``--camera 0,1`` asks the page for two cameras at start (indices into the browser's camera
+list); they need a two-camera calibration (``puppetcap calibrate-camera --images DIR0
+DIR1``), else the studio says so in one line and stays on one camera.
 
 Prints ``puppetcap studio: http://HOST:PORT/`` on stdout once the server accepts
 connections, then opens the browser unless ``--no-browser``. Ctrl-C stops it.
@@ -54,6 +58,14 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         metavar="DIR",
         help="project folder for takes, calibrations and exports (default: the user data dir)",
     )
+    parser.add_argument(
+        "--camera",
+        type=camera_indices,
+        default=None,
+        metavar="N[,M]",
+        help="the browser's camera(s) to open at start, by index in its camera list; two "
+        "(e.g. 0,1) need a two-camera calibration (default: the page's last choice)",
+    )
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8765)
     parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
@@ -63,6 +75,19 @@ def register(commands: argparse._SubParsersAction, groups: object) -> None:
         help="do not build a motion database from the data when none is found",
     )
     parser.set_defaults(handler=run_studio)
+
+
+def camera_indices(text: str) -> tuple[int, ...]:
+    """``--camera N`` or ``N,M``: one or two different camera indices, 0 to 99."""
+    parts = [p.strip() for p in text.split(",")]
+    if not 1 <= len(parts) <= 2 or not all(p.isdigit() and int(p) <= 99 for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"expected N or N,M (one or two camera indices, 0 to 99), got {text!r}"
+        )
+    indices = tuple(int(p) for p in parts)
+    if len(set(indices)) != len(indices):
+        raise argparse.ArgumentTypeError(f"expected two different cameras, got {text!r}")
+    return indices
 
 
 def default_project() -> Path:
@@ -100,6 +125,7 @@ def run_studio(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         build_db=not args.no_build_db,
+        cameras=args.camera,
     )
     limit_malloc_arenas(MALLOC_ARENAS)
     studio = Studio(config)
@@ -113,6 +139,11 @@ def run_studio(args: argparse.Namespace) -> int:
             last_shown[0] = now
             err.print(f"building the motion database: {done}/{total} files ({name})")
 
+    if args.camera is not None and len(args.camera) > 1 and studio.stereo_message:
+        err.print(
+            f"[yellow]--camera {args.camera[0]},{args.camera[1]}: "
+            f"{studio.stereo_message}; using one camera[/yellow]"
+        )
     studio.start_database(progress)
     if studio.db.message and not studio.db.building:
         err.print(f"[yellow]{studio.db.message}[/yellow]")

@@ -198,6 +198,8 @@ class Studio:
             from puppetcap.capture.camera import load_camera
 
             self._camera = load_camera(self.calib)
+        #: Names this server start (the page applies ``--camera`` once per start).
+        self.instance = f"{time.time_ns():x}"
         self._stereo: tuple[Any, Any, np.ndarray] | None = None
         self.stereo_message: str | None = None
         self._load_stereo()
@@ -791,6 +793,7 @@ class Studio:
             "in_use": max(live, default=0),
             "connections": len(live),
             "message": self.stereo_message,
+            "instance": self.instance,
             "second": second,
         }
 
