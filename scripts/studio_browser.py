@@ -400,15 +400,24 @@ class StudioPage:
     """The studio page in a browser, driven through its ``data-testid`` hooks.
 
     A new project opens the set-up dialog at the first start; it is closed unless
-    ``keep_setup`` (the set-up tests drive it).
+    ``keep_setup`` (the set-up tests drive it). ``two_cameras``: the browser's fake camera
+    plays two cameras side by side (:func:`side_by_side_video`), and the page sees them as
+    two cameras (:data:`TWO_CAMERAS_JS`).
     """
 
     def __init__(
-        self, browser: Any, url: str, shots: Path | None = None, keep_setup: bool = False
+        self,
+        browser: Any,
+        url: str,
+        shots: Path | None = None,
+        keep_setup: bool = False,
+        two_cameras: bool = False,
     ) -> None:
         self.context = browser.new_context(
             viewport={"width": 1600, "height": 900}, accept_downloads=True
         )
+        if two_cameras:  # the fake camera's side-by-side video as two cameras
+            self.context.add_init_script(TWO_CAMERAS_JS)
         self.page = self.context.new_page()
         self.errors: list[str] = []
         self.page.on("pageerror", lambda error: self.errors.append(str(error)))
@@ -599,6 +608,71 @@ class StudioPage:
     def close(self) -> None:
         """Close the page's browser context."""
         self.context.close()
+
+
+# ---- two cameras ------------------------------------------------------------------------------
+# Chromium's file-backed fake camera (--use-file-for-fake-video-capture) exposes one device
+# whatever --use-fake-device-for-media-stream=device-count=N says (checked with Chromium 156:
+# device-count=2 gives two devices only without a file, and those show test patterns, not the
+# puppet). So the two cameras' videos are played side by side in one Y4M (1280x480) by that one
+# fake device, and the page is given two cameras that are its halves: an init script lists two
+# video inputs and answers getUserMedia for either with the real fake device's track cropped
+# to its half (MediaStreamTrackProcessor -> VideoFrame visibleRect -> MediaStreamTrackGenerator).
+# Both halves come from the same captured frame, as from two synchronised webcams; everything
+# after getUserMedia (the page's chooser, videos, frame worker, socket, server) is the real path.
+
+TWO_CAMERAS_JS = """
+(() => {
+  const media = navigator.mediaDevices;
+  const realGetUserMedia = media.getUserMedia.bind(media);
+  const realEnumerate = media.enumerateDevices.bind(media);
+  const ids = ["puppet-camera-0", "puppet-camera-1"];
+  const devices = ids.map((deviceId, i) => ({
+    deviceId, groupId: "virtual-studio", kind: "videoinput",
+    label: `virtual studio camera ${i}`, toJSON() { return this; },
+  }));
+  media.enumerateDevices = async () =>
+    [...(await realEnumerate()).filter((d) => d.kind !== "videoinput"), ...devices];
+  media.getUserMedia = async (constraints) => {
+    const video = constraints && constraints.video;
+    if (!video) return realGetUserMedia(constraints);
+    const wanted = video.deviceId && (video.deviceId.exact || video.deviceId);
+    const camera = Math.max(0, ids.indexOf(wanted));
+    const source = (await realGetUserMedia({ video: { width: 1280, height: 480 } }))
+      .getVideoTracks()[0];
+    const reader = new MediaStreamTrackProcessor({ track: source }).readable.getReader();
+    const generator = new MediaStreamTrackGenerator({ kind: "video" });
+    const writer = generator.writable.getWriter();
+    (async () => {
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        const half = value.displayWidth / 2;
+        const frame = new VideoFrame(value, {
+          visibleRect: { x: camera * half, y: 0, width: half, height: value.displayHeight },
+          displayWidth: half, displayHeight: value.displayHeight,
+        });
+        value.close();
+        try { await writer.write(frame); } catch { frame.close(); break; }
+      }
+      source.stop();
+    })();
+    const settings = generator.getSettings.bind(generator);
+    generator.getSettings = () => ({ ...settings(), deviceId: ids[camera] });
+    const stop = generator.stop.bind(generator);
+    generator.stop = () => { stop(); source.stop(); };
+    return new MediaStream([generator]);
+  };
+})();
+"""
+
+
+def side_by_side_video(left: Path, right: Path, out: Path) -> Path:
+    """Write two cameras' Y4Ms (same size, same instants) as one, side by side, atomically."""
+    if not out.exists():
+        frames = (np.hstack([a, b]) for a, b in zip(read_y4m(left), read_y4m(right), strict=False))
+        write_y4m(out, frames)
+    return out
 
 
 # ---- make demo --------------------------------------------------------------------------------

@@ -300,6 +300,7 @@ async function startCameras(first?: string, second = ""): Promise<void> {
   const two = stream1 !== null;
   byId("cam-view-1").hidden = !two;
   videoWrap.dataset.cameras = two ? "2" : "1";
+  document.querySelector("main.layout")?.classList.toggle("two-cameras", two);
   if (!two) overlay1.clear();
   const tracks = [stream, stream1]
     .map((s) => s?.getVideoTracks()[0] ?? null)

@@ -49,7 +49,9 @@ export class MarkerOverlay {
     const offX = (width - frameW * scale) / 2;
     const offY = (height - frameH * scale) / 2;
     ctx.lineJoin = "round";
-    ctx.font = `600 ${Math.round(12 * dpr)}px "Inter", system-ui, sans-serif`;
+    // smaller ids where the video is shown small (two cameras side by side)
+    const fontPx = (scale / dpr >= 0.7 ? 12 : 10) * dpr;
+    ctx.font = `600 ${Math.round(fontPx)}px "Inter", system-ui, sans-serif`;
     ctx.textAlign = "center";
     ctx.textBaseline = "middle";
     for (const marker of markers) {
@@ -72,8 +74,8 @@ export class MarkerOverlay {
       const cx = points.reduce((s, p) => s + p[0], 0) / points.length;
       const cy = points.reduce((s, p) => s + p[1], 0) / points.length;
       const label = String(marker.id);
-      const boxW = ctx.measureText(label).width + 8 * dpr;
-      const boxH = 16 * dpr;
+      const boxW = ctx.measureText(label).width + 6 * dpr;
+      const boxH = fontPx + 3 * dpr;
       ctx.fillStyle = "rgba(10, 12, 16, 0.78)";
       ctx.fillRect(cx - boxW / 2, cy - boxH / 2, boxW, boxH);
       ctx.fillStyle = "#ffffff";
