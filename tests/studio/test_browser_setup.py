@@ -19,6 +19,7 @@ Screenshots of every step are kept in ``out/test-studio-browser/`` (git-ignored)
 from __future__ import annotations
 
 import json
+import random
 import sys
 import time
 import urllib.request
@@ -28,6 +29,8 @@ from typing import Any
 
 import pytest
 from playwright.sync_api import Playwright, sync_playwright
+
+from puppetcap.studio.calibration import GOOD_COVERAGE
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -124,21 +127,29 @@ def test_first_run_marker_sheet_and_camera_calibration(
         studio.page.wait_for_function(
             "() => document.querySelector('#setup-video').videoWidth === 640", timeout=60_000
         )
-        n_views = 16
-        for k in range(n_views):
+        # as the page asks: capture views until the picture is covered (at least 12 views);
+        # the board moves to its next pose every second, and a little jitter keeps a slow
+        # machine's captures from locking onto every other pose
+        jitter = random.Random(19)
+        n_views = 0
+        while n_views < 12 or (
+            studio.probe("s.setup.calibration().coverage.fraction") < GOOD_COVERAGE + 0.15
+            and n_views < 28
+        ):
             started = time.monotonic()
             studio.testid("capture-view").click()
+            n_views += 1
             studio.page.wait_for_function(
-                f"() => document.querySelectorAll('[data-testid=view-item]').length >= {k + 1}",
+                f"() => document.querySelectorAll('[data-testid=view-item]').length >= {n_views}",
                 timeout=120_000,
             )
-            # the board moves to its next pose every second: a new view each time
-            time.sleep(max(0.0, 1.0 - (time.monotonic() - started)))
+            time.sleep(max(0.0, 1.0 + jitter.uniform(0.0, 0.4) - (time.monotonic() - started)))
         state = studio.probe("s.setup.calibration()")
         assert len(state["views"]) == n_views
         assert all(v["n_corners"] >= 8 for v in state["views"])
         assert all(v["error_px"] is not None and v["error_px"] < 1.0 for v in state["views"])
-        assert state["coverage"]["fraction"] > 0.5
+        # the board's poses reach the image's edges and corners: a "good" lens model
+        assert state["coverage"]["fraction"] >= GOOD_COVERAGE + 0.1
         studio.screenshot("setup-2-camera-views")
         first = state["views"][0]["id"]
         studio.page.locator(f"[data-testid=drop-view][data-view-id='{first}']").click()
@@ -151,7 +162,7 @@ def test_first_run_marker_sheet_and_camera_calibration(
             "() => window.__studio.setup.solve !== null", timeout=sb.STEP_TIMEOUT_S * 1000
         )
         solve = studio.probe("s.setup.solve")
-        assert solve["verdict"] in ("good", "usable"), solve
+        assert solve["verdict"] == "good", solve
         fx, fy = solve["camera"]["focal_length"]
         cx, cy = solve["camera"]["principal_point"]
         for f in (fx, fy):

@@ -75,7 +75,8 @@ def test_first_run_flow_step_by_step_survives_a_restart(
         code, views = server.json("POST", "/api/calibration/camera/views", jpeg)
         assert code == 200, views
     assert len(views["views"]) == 10 and views["ready"]
-    assert all(v["n_corners"] == 24 and v["error_px"] < 0.5 for v in views["views"])
+    # poses near the edges show part of the board (16-24 of its 24 corners)
+    assert all(v["n_corners"] >= 12 and v["error_px"] < 0.5 for v in views["views"])
     code, views = server.json("DELETE", f"/api/calibration/camera/views/{views['views'][0]['id']}")
     assert code == 200 and len(views["views"]) == 9
     code, solved = server.json("POST", "/api/calibration/camera/solve")

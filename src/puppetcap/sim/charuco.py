@@ -67,22 +67,23 @@ class BoardPose:
         return pose
 
 
-#: Fourteen placements covering the image (corners too), tilted 20-40 degrees about both axes.
+#: Fourteen placements reaching the image's edges and corners (about 90 % of an 8x6 grid of
+#: cells holds a corner), tilted 20-40 degrees about both axes.
 DEFAULT_POSES: tuple[BoardPose, ...] = (
-    BoardPose(30, 0, 5, -0.05, -0.03, 0.38),
-    BoardPose(-30, 0, -8, 0.05, 0.03, 0.38),
-    BoardPose(0, 32, 10, 0.06, -0.03, 0.4),
-    BoardPose(0, -32, -5, -0.06, 0.03, 0.4),
-    BoardPose(25, 25, 15, -0.06, 0.04, 0.42),
-    BoardPose(-25, 25, -12, 0.06, -0.04, 0.42),
-    BoardPose(25, -25, 0, 0.06, 0.04, 0.42),
-    BoardPose(-25, -25, 20, -0.06, -0.04, 0.42),
+    BoardPose(30, 0, 5, -0.13, -0.02, 0.38),
+    BoardPose(-30, 0, -8, 0.13, 0.02, 0.38),
+    BoardPose(0, 32, 10, 0.02, -0.1, 0.4),
+    BoardPose(0, -32, -5, -0.02, 0.1, 0.4),
+    BoardPose(25, 25, 15, -0.13, 0.09, 0.42),
+    BoardPose(-25, 25, -12, 0.13, -0.09, 0.42),
+    BoardPose(25, -25, 0, 0.13, 0.09, 0.42),
+    BoardPose(-25, -25, 20, -0.13, -0.09, 0.42),
     BoardPose(38, 10, -15, 0.0, 0.0, 0.36),
     BoardPose(10, -38, 8, 0.0, 0.02, 0.36),
-    BoardPose(20, -20, 30, -0.1, -0.06, 0.5),
-    BoardPose(-20, 20, -30, 0.1, 0.06, 0.5),
-    BoardPose(-22, -18, 25, 0.1, -0.06, 0.5),
-    BoardPose(22, 18, -25, -0.1, 0.06, 0.5),
+    BoardPose(20, -20, 30, -0.07, -0.05, 0.45),
+    BoardPose(-20, 20, -30, 0.07, 0.05, 0.45),
+    BoardPose(-22, -18, 25, 0.07, -0.05, 0.45),
+    BoardPose(22, 18, -25, -0.07, 0.05, 0.45),
 )
 
 
