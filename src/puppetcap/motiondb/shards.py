@@ -38,6 +38,7 @@ Conventions this module relies on:
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -418,16 +419,7 @@ def _new_entries(motions: Iterable[NewMotion], first_id: int) -> Iterator[_Entry
         angles = np.ascontiguousarray(
             wrap_angles(np.asarray(m.angles, dtype=np.float64)), dtype=np.float32
         )
-        record = MotionRecord(
-            first_id + k,
-            m.source,
-            m.trial,
-            m.description,
-            m.label,
-            0,
-            int(angles.shape[0]),
-            float(m.source_fps),
-        )
+        record = m.record(first_id + k, 0, int(angles.shape[0]))
         yield _Entry(record, angles, joint_ranges(angles))
 
 
@@ -447,17 +439,9 @@ def _write_shard(path: Path, entries: Iterable[_Entry], manifest_base: Manifest)
                         path=e.record.source,
                     )
                 handle.write(angles.tobytes())
-                r = e.record
                 records.append(
-                    MotionRecord(
-                        r.id,
-                        r.source,
-                        r.trial,
-                        r.description,
-                        r.label,
-                        offset,
-                        int(angles.shape[0]),
-                        r.source_fps,
+                    dataclasses.replace(
+                        e.record, frame_offset=offset, n_frames=int(angles.shape[0])
                     )
                 )
                 ranges.append(np.asarray(e.ranges))
@@ -619,18 +603,7 @@ def write_sharded(
                 wrapped = wrap_angles(angles)
                 handles[k].write(np.ascontiguousarray(wrapped, dtype=np.float32).tobytes())
                 n = int(angles.shape[0])
-                records[k].append(
-                    MotionRecord(
-                        motion_id,
-                        m.source,
-                        m.trial,
-                        m.description,
-                        m.label,
-                        totals[k],
-                        n,
-                        float(m.source_fps),
-                    )
-                )
+                records[k].append(m.record(motion_id, totals[k], n))
                 ranges[k].append(joint_ranges(wrapped))
                 totals[k] += n
             empty = [shard_name(k) for k in range(n_shards) if not records[k]]

@@ -139,6 +139,19 @@ class NewMotion:
     source_fps: float
     angles: np.ndarray
 
+    def record(self, motion_id: int, frame_offset: int, n_frames: int) -> MotionRecord:
+        """Return this motion's record, stored as ``motion_id`` at ``frame_offset``."""
+        return MotionRecord(
+            motion_id,
+            self.source,
+            self.trial,
+            self.description,
+            self.label,
+            frame_offset,
+            n_frames,
+            float(self.source_fps),
+        )
+
 
 def wrap_angles(angles: np.ndarray) -> np.ndarray:
     """Angles wrapped to ``[-pi, pi)``, same shape."""
@@ -512,18 +525,7 @@ def _append(
             )
         wrapped = wrap_angles(angles)
         handle.write(np.ascontiguousarray(wrapped, dtype=np.float32).tobytes())
-        records.append(
-            MotionRecord(
-                next_id,
-                m.source,
-                m.trial,
-                m.description,
-                m.label,
-                offset,
-                int(angles.shape[0]),
-                float(m.source_fps),
-            )
-        )
+        records.append(m.record(next_id, offset, int(angles.shape[0])))
         ranges.append(joint_ranges(wrapped))
         offset += int(angles.shape[0])
         next_id += 1
