@@ -396,6 +396,13 @@ link.onMessage = (message) => {
       break;
     case "error":
       if (message.unpaired === true) break; // a frame of one camera without its partner: skipped
+      if (message.control === "cameras" && link.cameras > 1) {
+        // the server cannot use two cameras (its calibration changed): back to one
+        void startCameras(cameraSelect.value || undefined, "").then(() =>
+          showCameraNote(String(message.message)),
+        );
+        break;
+      }
       toast(String(message.message), "error");
       break;
     default:

@@ -198,6 +198,7 @@ def test_two_camera_bad_input_is_answered_and_the_server_goes_on(
         assert "camera 1" in error["message"] and "camera 0 only" in error["message"]
         bad = set_cameras(ws, 3)
         assert bad["type"] == "error" and "expected count 1 or 2" in bad["message"]
+        assert bad["control"] == "cameras"
         assert set_cameras(ws, 2)["count"] == 2
         # a camera that is not configured, and a frame without its capture time
         for meta, expected in (

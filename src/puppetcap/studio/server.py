@@ -568,6 +568,7 @@ class LiveConnection:
 
     async def control(self, text: str) -> None:
         """Handle one JSON control message (see ``docs/studio.md``)."""
+        kind: Any = None
         try:
             if len(text) > MAX_CONTROL_CHARS:
                 raise StudioError(f"control message over {MAX_CONTROL_CHARS} characters")
@@ -589,7 +590,10 @@ class LiveConnection:
             if answer is not None:
                 await self.send(answer)
         except PuppetcapError as exc:
-            await self.send({"type": "error", "message": str(exc)})
+            answer = {"type": "error", "message": str(exc)}
+            if isinstance(kind, str):
+                answer["control"] = kind  # the control message refused
+            await self.send(answer)
 
     async def work(self) -> None:
         """Process the newest waiting frame (or pair), answer, repeat."""
