@@ -5,9 +5,10 @@ degrees round the puppet and 15 up) and writes their true calibration, which a r
 ``puppetcap studio`` subprocess uses as its project's ``camera.yaml``. A Python client sends
 JPEGs (quality 85) as the page does: at most two sends in flight, each one frame (one
 camera) or a pair tagged with camera and capture time (two cameras), for ``--seconds``
-each. Printed per rig (``humanoid-10``, ``humanoid-10x2``): answers per second, the round
-trip (median, p95) and the server's own time per answer (median, ``timings_ms.total``),
-with one camera (the baseline, same run, same frames) and with two, and their ratio.
+each, in alternating rounds after a warm-up. Printed per rig (``humanoid-10``,
+``humanoid-10x2``): answers per second, the round trip (median, p95) and the server's own
+time per answer (median, ``timings_ms.total``), with one camera (the baseline, same run,
+same frames) and with two, and their ratio.
 
 Usage: ``python benchmarks/bench_studio_two_cameras.py [--seconds N]`` (default 20; also
 run by ``make bench``).
@@ -31,6 +32,9 @@ from puppetcap.paths import resolve_data_dir
 from puppetcap.video import read_frames
 
 FRAMES = 60
+#: Rounds of one camera then two (``--seconds`` split between them), and the warm-up per mode.
+ROUNDS = 4
+WARM_UP_S = 2.0
 RIGS = ("humanoid-10", "humanoid-10x2")
 
 
@@ -74,7 +78,7 @@ def start_studio(project: Path, rig: str) -> tuple[subprocess.Popen[str], str]:
 
 
 def run(ws: ClientConnection, jpegs: list[list[bytes]], cameras: int, seconds: float) -> dict:
-    """Stream for ``seconds``: answers/s, round trips (ms), server totals (ms)."""
+    """Stream for ``seconds``: answers, seconds, round trips (ms), server totals (ms)."""
     ws.send(json.dumps({"type": "cameras", "count": cameras}))
     while json.loads(ws.recv(timeout=60))["type"] != "cameras":
         pass
@@ -103,9 +107,20 @@ def run(ws: ClientConnection, jpegs: list[list[bytes]], cameras: int, seconds: f
             totals.append(message["timings_ms"]["total"])
         elif message["type"] in ("dropped", "error") and ident in sent_at:
             sent_at.pop(ident)
-    elapsed = time.perf_counter() - start
     return {
-        "fps": answers / elapsed,
+        "answers": answers,
+        "seconds": time.perf_counter() - start,
+        "rtts": rtts,
+        "totals": totals,
+    }
+
+
+def merge(rounds: list[dict]) -> dict:
+    """Pool the rounds of one mode: answers/s, round trip median and p95, server median."""
+    rtts = [r for row in rounds for r in row["rtts"]]
+    totals = [t for row in rounds for t in row["totals"]]
+    return {
+        "fps": sum(r["answers"] for r in rounds) / sum(r["seconds"] for r in rounds),
         "rtt_median": float(np.median(rtts)),
         "rtt_p95": float(np.percentile(rtts, 95)),
         "server_median": float(np.median(totals)),
@@ -127,13 +142,20 @@ def main(argv: list[str] | None = None) -> None:
             project.mkdir()
             (project / "camera.yaml").write_bytes(calibration.read_bytes())
             process, ws_url = start_studio(project, rig)
+            rows: dict[int, list[dict]] = {1: [], 2: []}
             try:
                 with connect(ws_url, max_size=None) as ws:
-                    one = run(ws, jpegs, 1, args.seconds)
-                    two = run(ws, jpegs, 2, args.seconds)
+                    for cameras in (1, 2):  # warm-up: each mode's first frames, not counted
+                        run(ws, jpegs, cameras, WARM_UP_S)
+                    # one and two cameras alternate, so a change of the machine's load
+                    # falls on both
+                    for _ in range(ROUNDS):
+                        for cameras in (1, 2):
+                            rows[cameras].append(run(ws, jpegs, cameras, args.seconds / ROUNDS))
             finally:
                 process.kill()
                 process.wait()
+            one, two = merge(rows[1]), merge(rows[2])
             for cameras, row in ((1, one), (2, two)):
                 ratio = row["server_median"] / one["server_median"]
                 print(
