@@ -228,3 +228,8 @@ def test_without_a_two_camera_calibration_the_page_says_how_to_get_one(
             studio.close()
         finally:
             browser.close()
+    # the command line says it too, in one line
+    log = (tmp_path / "server.log").read_text()
+    said = [line for line in log.splitlines() if line.startswith("--camera 0,1: ")]
+    assert len(said) == 1 and "has no second camera" in said[0], log[-2000:]
+    assert said[0].endswith("using one camera"), said

@@ -247,7 +247,7 @@ def test_two_cameras_without_a_two_camera_calibration(
     cameras = studio.cameras_status()
     assert cameras["available"] == 1 and cameras["requested"] == [0, 1]
     message = cameras["message"]
-    assert "\n" not in message and "camera.yaml has no second camera" in message
+    assert "\n" not in message and message.startswith("camera.yaml has no second camera")
     assert "puppetcap calibrate-camera --images DIR0 DIR1" in message
     session = studio.new_session()
     with pytest.raises(StudioError, match="calibrate-camera --images DIR0 DIR1"):
@@ -255,7 +255,8 @@ def test_two_cameras_without_a_two_camera_calibration(
     assert session.n_cameras == 1
     # no calibration at all: the same advice
     bare = Studio(StudioConfig(project=tmp_path / "bare", build_db=False))
-    assert "calibrate-camera --images DIR0 DIR1" in bare.cameras_status()["message"]
+    message = bare.cameras_status()["message"]
+    assert message.startswith("no camera calibration") and "--images DIR0 DIR1" in message
 
 
 def test_frame_pairing_by_capture_time() -> None:

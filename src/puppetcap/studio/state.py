@@ -483,19 +483,17 @@ class Studio:
         from puppetcap.capture.errors import CaptureError
 
         self._stereo = None
-        how = "`puppetcap calibrate-camera --images DIR0 DIR1 -o {}`"
+        how = "for two cameras, run `puppetcap calibrate-camera --images DIR0 DIR1 -o {}`"
         if self.calib is None:
-            self.stereo_message = (
-                "two cameras need a two-camera calibration: none found, get one with "
-                + how.format(self.project / PROJECT_CALIBRATION)
+            self.stereo_message = "no camera calibration: " + how.format(
+                self.project / PROJECT_CALIBRATION
             )
             return
         try:
             self._stereo = load_stereo(self.calib)
         except CaptureError:
-            self.stereo_message = (
-                f"two cameras need a two-camera calibration: {self.calib.name} has no second "
-                "camera, get one with " + how.format(self.calib)
+            self.stereo_message = f"{self.calib.name} has no second camera: " + how.format(
+                self.calib
             )
             return
         self.stereo_message = None
