@@ -29,6 +29,7 @@ from websockets.sync.client import ClientConnection, connect
 
 from conftest import StereoClip, StudioProcess, launch_studio
 from puppetcap.capture.camera import load_camera, save_camera
+from puppetcap.pose.trackfile import read_track
 from puppetcap.rig.model import load_rig
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.pairing import FramePairer, WaitingFrame
@@ -227,10 +228,19 @@ def test_two_camera_bad_input_is_answered_and_the_server_goes_on(
         assert error["type"] == "error" and error["client_frame"] == 11
         assert "no frame of camera 0 came within 1 s" in error["message"]
         assert 0.5 < time.monotonic() - started < 5.0
-        # a good pair after all that
-        answers = stream_pairs(ws, [(first[1], second[1])])
+        # good pairs after all that: a key pose from both cameras, saved as a take
+        ws.send(json.dumps({"type": "keyframe"}))
+        answers = stream_pairs(ws, [(first[1], second[1])] * 12)
         pose = next(a for a in answers if a["type"] == "pose")
         assert pose["cameras"] == 2 and len(pose["views"][1]["markers"]) > 0
+        assert any(a["type"] == "keyframe_added" and a["count"] == 1 for a in answers), answers
+        ws.send(json.dumps({"type": "keyframes_done", "name": "two cameras"}))
+        while (saved := json.loads(ws.recv(timeout=60)))["type"] != "take_saved":
+            pass
+    track = read_track(studio.project / "takes" / f"{saved['take']['id']}.json")
+    assert track.n_frames == 1 and len(track.camera["more_cameras"]) == 1
+    camera0_from_camera1 = np.array(track.camera["more_cameras"][0]["camera0_from_camera"])
+    assert 0.1 < np.linalg.norm(camera0_from_camera1[:3, 3]) < 2.0
     assert studio.alive()
     assert studio.json("GET", "/api/status")[0] == 200
 

@@ -598,16 +598,18 @@ class LiveConnection:
     async def work(self) -> None:
         """Process the newest waiting frame (or pair), answer, repeat."""
         while not self.closed:
-            if len(self.pairer):
-                # frames wait for a partner: look again when one comes, or when they expire
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self.wake.wait(), self.pairer.max_wait_s / 4)
-            else:
-                await self.wake.wait()
-            self.wake.clear()
+            # the next frame (or pair) at once if one waits: no yield to the reader first,
+            # which could let a newer frame supersede it
             frames, refused = self.pairer.take(time.monotonic())
             await self.refuse(refused)
             if frames is None:
+                if len(self.pairer):
+                    # frames wait for a partner: look again when one comes, or as they expire
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self.wake.wait(), self.pairer.max_wait_s / 4)
+                else:
+                    await self.wake.wait()
+                self.wake.clear()
                 continue
             try:
                 async with self.work_lock:

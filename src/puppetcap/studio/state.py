@@ -583,9 +583,11 @@ class Studio:
                 token="rig",
             )
         with self.db.lock:
-            # the studio's rig: a multi-face rig (humanoid-10x2) searches a database of its
-            # single-face twin (humanoid-10), the joint angles being the same
-            self.db.engine = SearchEngine(db, rig=self.rig)
+            # a multi-face rig (humanoid-10x2) searches a database of its single-face twin
+            # (humanoid-10), the joint angles being the same: queries are read with the
+            # studio's rig (its takes name it)
+            twin = self.rig if db.rig != self.rig.name else None
+            self.db.engine = SearchEngine(db, rig=twin)
             self.db.path = Path(path)
             self.db.message = None
 
