@@ -425,6 +425,12 @@ class MarkerTracker:
         self._mosaic = cv2.aruco.ArucoDetector(
             get_dictionary(rig.marker_dictionary), self._mosaic_parameters
         )
+        self._retry_parameters = tracking_parameters()
+        self._retry = cv2.aruco.ArucoDetector(
+            get_dictionary(rig.marker_dictionary), self._retry_parameters
+        )
+        # markers lost from their crops since the last whole-frame search: last corners
+        self._lost: dict[int, FloatArray] = {}
         self._slot_of = {m.marker_id: k for k, (_, m) in enumerate(markers)}
         self._slot_segment = np.array([s for s, _ in markers], dtype=np.intp)
         self._slot_markers = [m for _, m in markers]
@@ -446,6 +452,7 @@ class MarkerTracker:
         self._previous_centre.clear()
         self._previous_rotation.clear()
         self._velocity.clear()
+        self._lost.clear()
         self._filters.reset()
         self._since_full = 0
         self._expected_camera_from_segment = None
@@ -463,44 +470,62 @@ class MarkerTracker:
         """
         self._expected_camera_from_segment = camera_from_segment
 
-    def _detect_near_all(
-        self, gray: NDArray[Any], expected_missing: dict[int, FloatArray]
-    ) -> tuple[NDArray[np.int64], FloatArray] | None:
-        """Look for every tracked marker near its predicted place, in one detector call.
+    def _search_tiles(
+        self,
+        gray: NDArray[Any],
+        predicted: FloatArray,
+        velocity: FloatArray,
+        detector: cv2.aruco.ArucoDetector,
+        parameters: cv2.aruco.DetectorParameters,
+        ids: NDArray[np.int64],
+        *,
+        margin_sides: float = 0.5,
+        normalise: bool = False,
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Look for markers ``ids`` near their predicted corners, in one detector call.
 
-        Each crop is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side and the
-        crops are tiled side by side on a grey canvas (one OpenCV call instead of one per
-        marker). A detection counts only for the marker its tile was cut for; corners are
-        mapped back and refined at full resolution (``corner_refinement``). Returns None as
-        soon as a tracked marker is missing (the caller then searches the whole frame).
+        Each crop (the predicted quad grown by ``margin_sides`` of its side, 8 px and its
+        motion) is shrunk so its marker is about :data:`SEARCH_SIDE_PX` a side (with the
+        lighting divided out if ``normalise``) and the crops are tiled side by side on a
+        grey canvas. A detection counts only for the marker its tile was cut for.
+
+        Parameters
+        ----------
+        gray : ndarray, shape (height, width), uint8
+        predicted : ndarray, shape (n, 4, 2), pixels
+        velocity : ndarray, shape (n, 2), pixels per frame
+        detector, parameters
+            The OpenCV detector and its parameters (the smallest perimeter is set here).
+        ids : ndarray, shape (n,), int
+
+        Returns
+        -------
+        corners : ndarray, shape (n, 4, 2), pixels
+            Unrefined, NaN where not found.
+        usable : ndarray, shape (n,), bool
+            False where the crop is too small (the marker is leaving the image).
         """
         height, width = gray.shape
-        places = dict(self._previous)
-        for marker_id, corners in expected_missing.items():
-            places.setdefault(marker_id, corners)
-        ids = np.array(list(places), dtype=np.int64)
-        required = np.array([i in self._previous for i in places])
-        zero = np.zeros(2)
-        velocity = np.stack([self._velocity.get(int(i), zero) for i in ids])
-        predicted = np.stack(list(places.values())) + velocity[:, None, :]
         side = _side_lengths(predicted).mean(axis=1)
-        grow = 0.5 * side + 8.0 + np.abs(velocity).max(axis=1)
+        grow = margin_sides * side + 8.0 + np.abs(velocity).max(axis=1)
         low = np.maximum((predicted.min(axis=1) - grow[:, None]).astype(int), 0)
         high = np.minimum(
             (predicted.max(axis=1) + grow[:, None]).astype(int) + 1, np.array([width, height])
         )
         usable = ((high - low) >= 8).all(axis=1)
-        if (required & ~usable).any():
-            return None
+        corners = np.full((len(ids), 4, 2), np.nan)
+        keep = np.flatnonzero(usable)
+        if not len(keep):
+            return corners, usable
         scale = np.minimum(1.0, SEARCH_SIDE_PX / np.maximum(side, 1.0))
-        crops, keep = [], np.flatnonzero(usable)
+        crops = []
         for k in keep:
             crop = gray[low[k, 1] : high[k, 1], low[k, 0] : high[k, 0]]
             if scale[k] < 1.0:
                 crop = cv2.resize(
                     crop, None, fx=scale[k], fy=scale[k], interpolation=cv2.INTER_AREA
                 )
-            crops.append(crop)
+            crops.append(illumination_normalised(crop) if normalise else crop)
         widths = np.array([c.shape[1] for c in crops])
         lefts = _TILE_GAP + np.concatenate([[0], np.cumsum(widths + _TILE_GAP)[:-1]])
         canvas = np.full(
@@ -513,31 +538,105 @@ class MarkerTracker:
         )
         for crop, left in zip(crops, lefts, strict=True):
             canvas[_TILE_GAP : _TILE_GAP + crop.shape[0], left : left + crop.shape[1]] = crop
-        self._mosaic_parameters.minMarkerPerimeterRate = 2.0 * SEARCH_SIDE_PX / max(canvas.shape)
-        self._mosaic.setDetectorParameters(self._mosaic_parameters)
-        quads, found_ids, _ = self._mosaic.detectMarkers(canvas)
-        corners = np.full((len(ids), 4, 2), np.nan)
-        if found_ids is not None:
-            found_quads = np.asarray(quads, np.float64).reshape(-1, 4, 2)
-            centres = found_quads.mean(axis=1)
-            tile = np.searchsorted(lefts, centres[:, 0], side="right") - 1
-            for quad, centre, place, found_id in zip(
-                found_quads, centres, tile, found_ids.ravel(), strict=True
-            ):
-                k = keep[place] if place >= 0 else -1
-                if k < 0 or ids[k] != found_id or not np.isnan(corners[k, 0, 0]):
-                    continue
-                inside_x = centre[0] < lefts[place] + crops[place].shape[1]
-                inside_y = _TILE_GAP <= centre[1] < _TILE_GAP + crops[place].shape[0]
-                if inside_x and inside_y:
-                    local = quad - np.array([lefts[place], _TILE_GAP], dtype=np.float64)
-                    corners[k] = (local + 0.5) / scale[k] - 0.5 + low[k]
-        seen = ~np.isnan(corners[:, 0, 0])
-        if (required & ~seen).any():
+        # the smallest marker looked for, shrunk, with a quarter to spare
+        smallest = 0.75 * 4.0 * float(np.min(side[keep] * scale[keep]))
+        parameters.minMarkerPerimeterRate = min(2.0 * SEARCH_SIDE_PX, smallest) / max(canvas.shape)
+        detector.setDetectorParameters(parameters)
+        quads, found_ids, _ = detector.detectMarkers(canvas)
+        if found_ids is None:
+            return corners, usable
+        found_quads = np.asarray(quads, np.float64).reshape(-1, 4, 2)
+        centres = found_quads.mean(axis=1)
+        tile = np.searchsorted(lefts, centres[:, 0], side="right") - 1
+        for quad, centre, place, found_id in zip(
+            found_quads, centres, tile, found_ids.ravel(), strict=True
+        ):
+            k = keep[place] if place >= 0 else -1
+            if k < 0 or ids[k] != found_id or not np.isnan(corners[k, 0, 0]):
+                continue
+            inside_x = centre[0] < lefts[place] + crops[place].shape[1]
+            inside_y = _TILE_GAP <= centre[1] < _TILE_GAP + crops[place].shape[0]
+            if inside_x and inside_y:
+                local = quad - np.array([lefts[place], _TILE_GAP], dtype=np.float64)
+                corners[k] = (local + 0.5) / scale[k] - 0.5 + low[k]
+        return corners, usable
+
+    def _search_again(
+        self,
+        gray: NDArray[Any],
+        predicted: FloatArray,
+        velocity: FloatArray,
+        ids: NDArray[np.int64],
+    ) -> FloatArray:
+        """Look again for markers the tiled search missed: wider crops, more thresholds.
+
+        First with OpenCV's three threshold windows (:func:`tracking_parameters`: a small
+        marker seen at a grazing angle, with thin black borders, is often read with the
+        3 px window only), then, for those still missing, with the lighting divided out
+        (:func:`illumination_normalised`: a shadow edge across the marker). Both on the
+        missing markers' crops only. Returns corners (n, 4, 2), NaN where not found.
+        """
+        corners, _ = self._search_tiles(
+            gray, predicted, velocity, self._retry, self._retry_parameters, ids, margin_sides=1.0
+        )
+        still = np.isnan(corners[:, 0, 0])
+        if still.any():
+            again, _ = self._search_tiles(
+                gray,
+                predicted[still],
+                velocity[still],
+                self._retry,
+                self._retry_parameters,
+                ids[still],
+                margin_sides=1.0,
+                normalise=True,
+            )
+            corners[still] = again
+        return corners
+
+    def _detect_near_all(
+        self, gray: NDArray[Any], expected_missing: dict[int, FloatArray]
+    ) -> tuple[NDArray[np.int64], FloatArray, bool] | None:
+        """Look for every tracked marker near its predicted place.
+
+        One tiled detector call (:meth:`_search_tiles`) for the markers tracked last
+        frame, the markers lost since the last whole-frame search (at their last place)
+        and ``expected_missing`` (where the pose stage expects them); the ones it misses
+        are looked for again in wider crops with more thresholds and the lighting divided
+        out (:meth:`_search_again`). Corners are refined at full resolution
+        (``corner_refinement``).
+
+        Returns
+        -------
+        (ids, corners, lost) or None
+            ``lost``: a marker tracked last frame was not found. None when a tracked
+            marker's crop is unusable (it is leaving the image).
+        """
+        places = dict(self._previous)
+        for marker_id, corners in expected_missing.items():
+            places.setdefault(marker_id, corners)
+        for marker_id, corners in self._lost.items():
+            places.setdefault(marker_id, corners)
+        ids = np.array(list(places), dtype=np.int64)
+        required = np.array([i in self._previous for i in places])
+        zero = np.zeros(2)
+        velocity = np.stack([self._velocity.get(int(i), zero) for i in ids])
+        predicted = np.stack(list(places.values())) + velocity[:, None, :]
+        corners, usable = self._search_tiles(
+            gray, predicted, velocity, self._mosaic, self._mosaic_parameters, ids
+        )
+        if (required & ~usable).any():
             return None
+        missed = np.flatnonzero(usable & np.isnan(corners[:, 0, 0]))
+        if len(missed):
+            corners[missed] = self._search_again(
+                gray, predicted[missed], velocity[missed], ids[missed]
+            )
+        seen = ~np.isnan(corners[:, 0, 0])
+        lost = bool((required & ~seen).any())
         if not seen.any():
-            return ids[seen], corners[seen]
-        return ids[seen], self._refine_corners(gray, corners[seen])
+            return ids[seen], corners[seen], lost
+        return ids[seen], self._refine_corners(gray, corners[seen]), lost
 
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
@@ -600,31 +699,61 @@ class MarkerTracker:
         # with the pose stage's expectation, only markers it expects to show count as
         # missing (a multi-face rig always has faces turned away); without it, any
         unexpected = self._expected_camera_from_segment is None
-        if expected_missing or (unexpected and len(self._previous) < len(self._wanted)):
+        if (
+            expected_missing
+            or self._lost
+            or (unexpected and len(self._previous) < len(self._wanted))
+        ):
             period = min(period, REDETECT_WHILE_MISSING)
         full = not self._previous or self._since_full >= period - 1
         near = None if full else self._detect_near_all(gray, expected_missing)
+        if near is not None and near[2] and self._since_full >= REDETECT_WHILE_MISSING - 1:
+            # a marker tracked for a while was lost from its crop: search the whole frame
+            # at once (one lost again soon after a whole-frame search, a marker that
+            # flickers, waits for the next one and is looked for at its last place)
+            near = None
         if near is None:
             full = True
             found: dict[int, FloatArray] = {}
             self._add_detections(found, gray)
-            still_missing = (
-                len(found) < len(self._wanted)
-                if unexpected
-                else bool(self._expected_visible(width, height, set(found)))
-            )
-            if still_missing:
-                # a shadow edge across a marker spoils its bits: look again with the
-                # lighting divided out
-                self._add_detections(found, illumination_normalised(gray))
+            if unexpected:
+                if len(found) < len(self._wanted):
+                    # a shadow edge across a marker spoils its bits: look again with the
+                    # lighting divided out
+                    self._add_detections(found, illumination_normalised(gray))
+            else:
+                missing = self._expected_visible(width, height, set(found))
+                if missing:
+                    # the same, where the pose stage expects the markers not found
+                    missing_ids = np.array(list(missing), dtype=np.int64)
+                    again, _ = self._search_tiles(
+                        gray,
+                        np.stack(list(missing.values())),
+                        np.zeros((len(missing_ids), 2)),
+                        self._retry,
+                        self._retry_parameters,
+                        missing_ids,
+                        margin_sides=1.0,
+                        normalise=True,
+                    )
+                    for marker_id, quad in zip(missing_ids.tolist(), again, strict=True):
+                        if not np.isnan(quad[0, 0]):
+                            found[marker_id] = quad
             ids = np.array(list(found), dtype=np.int64)
             corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
             if len(ids):
                 corners = self._refine_corners(gray, corners)
             self._since_full = 0
+            self._lost = {}
         else:
-            ids, corners = near
+            ids, corners, _ = near
             self._since_full += 1
+            now_seen = set(ids.tolist())
+            for marker_id, quad in self._previous.items():
+                if marker_id not in now_seen:
+                    self._lost[marker_id] = quad
+            for marker_id in now_seen:
+                self._lost.pop(marker_id, None)
         order = np.argsort(ids, kind="stable")
         return ids[order], corners[order], full
 
