@@ -287,7 +287,7 @@ def _fit_edge_line(
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _refine_by_edges_kernel(
     gray: NDArray[Any], corners: FloatArray
 ) -> FloatArray:  # pragma: no cover
