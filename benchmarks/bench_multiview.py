@@ -20,6 +20,7 @@ Target: whole tracking with two 640x480 cameras at <= 16 ms per frame pair.
 
 from __future__ import annotations
 
+import os
 import time
 
 import cv2
@@ -81,6 +82,7 @@ def _time(
 
 def main() -> None:
     cv2.setNumThreads(1)
+    load_start = os.getloadavg()
     rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2")}
     rows = [
         ("humanoid-10", 1, False),
@@ -91,24 +93,33 @@ def main() -> None:
         ("humanoid-10x2", 2, True),
     ]
     print(
-        f"{'rig':>14} {'cameras':>7} {'threads':>7} {'ms/frame':>8} {'/baseline':>9} "
-        f"{'detect':>6} {'ippe':>5} {'filter':>6} {'pose':>5}"
+        f"{'rig':>14} {'cameras':>7} {'threads':>7} {'ms/pair':>7} {'/baseline':>9} "
+        f"{'/1 camera':>9} {'detect':>6} {'ippe':>5} {'filter':>6} {'pose':>5} {'target':>7}"
     )
     baseline = None
+    one_camera: dict[str, float] = {}
     for name, cameras, parallel in rows:
         ms, stages = _time(name, rendered[name], cameras, parallel)
         baseline = baseline or ms
+        one_camera.setdefault(name, ms)
+        verdict = ("met" if ms <= TARGET_MS else "missed") if cameras == 2 else ""
         print(
-            f"{name:>14} {cameras:>7} {2 if parallel else 1:>7} {ms:8.2f} {ms / baseline:9.2f} "
-            f"{stages['detect']:6.2f} {stages['ippe']:5.2f} {stages['filter']:6.2f} "
-            f"{stages['pose']:5.2f}"
+            f"{name:>14} {cameras:>7} {2 if parallel else 1:>7} {ms:7.2f} {ms / baseline:9.2f} "
+            f"{ms / one_camera[name]:9.2f} {stages['detect']:6.2f} {stages['ippe']:5.2f} "
+            f"{stages['filter']:6.2f} {stages['pose']:5.2f} {verdict:>7}"
         )
+    load_end = os.getloadavg()
     print(
-        "whole tracking per frame (pair), 640x480, OpenCV single-threaded; threads 2 = the "
+        "whole tracking per frame (pair), ms, 640x480, OpenCV single-threaded; threads 2 = the "
         "second camera tracked in a thread beside the first (stage times add both "
-        "cameras'); medians over 2 clips x "
-        f"{REPEATS} runs of {FRAMES_PER_CLIP} frames; baseline = humanoid-10 with one camera "
-        f"(today's track), same run. Target: two cameras <= {TARGET_MS:.0f} ms per frame pair."
+        f"cameras'); medians over 2 clips x {REPEATS} runs of {FRAMES_PER_CLIP} frames; "
+        "/baseline: against humanoid-10 with one camera (today's track), /1 camera: against "
+        "the same rig with one camera, both in this run."
+    )
+    print(
+        f"target: whole tracking with two 640x480 cameras <= {TARGET_MS:.0f} ms per frame pair "
+        f"on 2 cores; load average {load_start[0]:.2f} at the start, {load_end[0]:.2f} at "
+        f"the end ({os.cpu_count()} cores)"
     )
 
 

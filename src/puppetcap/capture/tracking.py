@@ -683,6 +683,23 @@ class MarkerTracker:
                 out[seg.marker_id] = corners
         return out
 
+    def _unlocated(self, tracked: set[int]) -> bool:
+        """Whether a marker not in ``tracked`` is on a segment the pose stage cannot place.
+
+        Such a marker (its segment's pose unknown: NaN in the expectation) cannot be looked
+        for in a crop, only over the whole frame. False without an expectation.
+        """
+        expected = self._expected_camera_from_segment
+        if expected is None:
+            return False
+        unknown = ~np.isfinite(expected[:, 0, 0])
+        if not unknown.any():
+            return False
+        return any(
+            unknown[s] and m.marker_id not in tracked
+            for s, m in zip(self._slot_segment.tolist(), self._slot_markers, strict=True)
+        )
+
     def _add_detections(self, found: dict[int, FloatArray], image: NDArray[Any]) -> None:
         """Add the rig's markers detected in the whole ``image`` to ``found``.
 
@@ -702,6 +719,7 @@ class MarkerTracker:
         if (
             expected_missing
             or self._lost
+            or self._unlocated(set(self._previous))
             or (unexpected and len(self._previous) < len(self._wanted))
         ):
             period = min(period, REDETECT_WHILE_MISSING)
@@ -716,7 +734,7 @@ class MarkerTracker:
             full = True
             found: dict[int, FloatArray] = {}
             self._add_detections(found, gray)
-            if unexpected:
+            if unexpected or self._unlocated(set(found)):
                 if len(found) < len(self._wanted):
                     # a shadow edge across a marker spoils its bits: look again with the
                     # lighting divided out
