@@ -4,14 +4,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 
+from puppetcap.capture.camera import default_camera
+from puppetcap.capture.ippe import marker_object_points, marker_pose_candidates_batch
 from puppetcap.formats.io import load_motion
 from puppetcap.pipeline.frames import PuppetPipeline, pair_by_timestamp
 from puppetcap.pose import JointState, solve_pose
-from puppetcap.pose.fusion import MarkerSet, fuse_poses, marker_weight
+from puppetcap.pose.fusion import FACE_ON_WEIGHT, MarkerSet, fuse_poses, marker_weight
 from puppetcap.rig import load_rig, save_rig
 from puppetcap.rig.errors import RigError
 from puppetcap.rig.geometry import segment_box
@@ -92,14 +95,42 @@ def test_fusion_is_exact_for_one_and_the_weighted_chordal_mean_for_more() -> Non
     assert matrix_angle(fused[:3, :3], good[0][:3, :3]) < 1e-9
 
 
-def test_marker_weight_prefers_large_face_on_well_fitted_markers() -> None:
+def test_marker_weight_prefers_large_oblique_well_fitted_markers() -> None:
     facing = _pose([1, 0, 0], np.pi, [0, 0, 0.5])  # marker z towards the camera
     oblique = _pose([1, 0, 0], np.pi - 1.2, [0, 0, 0.5])
     poses = np.stack([facing, facing, facing, oblique])
     w = marker_weight(poses, np.array([30.0, 15.0, 30.0, 30.0]), np.array([0.1, 0.1, 1.0, 0.1]))
-    assert w[0] > w[1] and w[0] > w[2] and w[0] > w[3]
+    assert w[0] > w[1] and w[0] > w[2] and w[3] > w[0]
     assert np.isclose(w[0] / w[1], 4.0)
-    assert np.isclose(w[0] / w[3], 1.0 / np.cos(1.2))
+    assert np.isclose(w[3] / w[0], (np.sin(1.2) ** 2 + FACE_ON_WEIGHT) / FACE_ON_WEIGHT)
+    assert np.isclose(w[0] / w[2], (0.3**2 + 1.0) / (0.3**2 + 0.1**2))
+
+
+def test_a_marker_seen_at_an_angle_gives_its_rotation_better_than_one_seen_face_on() -> None:
+    """What the weight's sine rests on: IPPE on the same corner noise (0.3 px, a 20 mm
+    marker about 40 px across) turns a face-on marker further from the truth than one
+    seen 55 degrees off its normal."""
+    rng = np.random.default_rng(7)
+    camera = default_camera(640, 480)
+    size = 0.02
+    spread = {}
+    for tilt_deg in (0.0, 55.0):
+        truth = _pose([0, 1, 0], np.pi + np.radians(tilt_deg), [0.0, 0.0, 0.35])
+        pixels, _ = cv2.projectPoints(
+            marker_object_points(size),
+            cv2.Rodrigues(truth[:3, :3])[0],
+            truth[:3, 3],
+            camera.camera_matrix,
+            camera.distortion,
+        )
+        corners = pixels.reshape(1, 4, 2) + rng.normal(0.0, 0.3, (400, 4, 2))
+        poses, _ = marker_pose_candidates_batch(corners, camera, np.full(400, size))
+        # the better of the two hypotheses: a wrong IPPE choice is the tracker's to fix
+        errors = np.array(
+            [min(matrix_angle(p[h, :3, :3], truth[:3, :3]) for h in (0, 1)) for p in poses]
+        )
+        spread[tilt_deg] = float(np.sqrt(np.mean(errors**2)))
+    assert spread[55.0] < 0.3 * spread[0.0]
 
 
 def test_solve_pose_sees_a_segment_through_any_of_its_markers() -> None:

@@ -29,8 +29,11 @@ from puppetcap.skeleton.model import FloatArray, IntArray
 OUTLIER_RAD = float(np.radians(20.0))
 #: Corner noise (pixels, 1 sigma) added to a marker's reprojection error in its weight.
 WEIGHT_CORNER_SIGMA_PX = 0.3
-#: Viewing cosines below this count as this (a marker seen edge-on keeps a small weight).
-MIN_VIEW_COSINE = 0.05
+#: Added to the squared sine of the viewing angle in a marker's weight: what a marker seen
+#: face-on still tells (its turn about its normal, its place), against 1 for edge-on.
+#: Tuned with :data:`WEIGHT_CORNER_SIGMA_PX` on rendered clips against ground truth
+#: (``docs/multiview.md``).
+FACE_ON_WEIGHT = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,13 +98,17 @@ class MarkerSet:
 def marker_weight(
     camera_from_marker: FloatArray, side_px: FloatArray, reprojection_px: FloatArray
 ) -> FloatArray:
-    """How well markers are seen: ``side^2 * cos(view) / (sigma^2 + reprojection^2)``.
+    """How well markers are seen: ``side^2 * (sin(view)^2 + c) / (sigma^2 + reprojection^2)``.
 
     The weight grows with the marker's area in the image (corner noise moves a small
-    marker's pose more), with the cosine between its normal and the line of sight (a marker
-    seen at a grazing angle is foreshortened and its corners blur; clipped at
-    :data:`MIN_VIEW_COSINE`) and falls with its RMS reprojection error (a poorly fitting
-    pose, added to :data:`WEIGHT_CORNER_SIGMA_PX` of corner noise).
+    marker's pose more) and falls with its RMS reprojection error (a poorly fitting pose,
+    added to :data:`WEIGHT_CORNER_SIGMA_PX` of corner noise). It grows with the sine of
+    the angle between the marker's normal and the line of sight: a square seen face-on
+    barely changes shape when it tilts (the change is first order in the sine), so its
+    tilt is the least certain part of its pose and the two IPPE solutions lie close; seen
+    at an angle, its foreshortening pins the tilt. :data:`FACE_ON_WEIGHT` (``c``) keeps
+    what a face-on marker still tells. On rendered clips with two cameras this halves the
+    joint error of the cosine weight it replaced (``docs/multiview.md``).
 
     Parameters
     ----------
@@ -114,15 +121,16 @@ def marker_weight(
     Returns
     -------
     ndarray, shape (k,)
+        Positive.
     """
     cfm = np.asarray(camera_from_marker, dtype=np.float64).reshape(-1, 4, 4)
     toward = -cfm[:, :3, 3]
     distance = np.maximum(np.linalg.norm(toward, axis=1), 1e-9)
-    cos = np.einsum("ki,ki->k", cfm[:, :3, 2], toward) / distance
+    cos = np.clip(np.einsum("ki,ki->k", cfm[:, :3, 2], toward) / distance, 0.0, 1.0)
     side = np.asarray(side_px, dtype=np.float64)
     error = np.asarray(reprojection_px, dtype=np.float64)
     out: FloatArray = (
-        side**2 * np.maximum(cos, MIN_VIEW_COSINE) / (WEIGHT_CORNER_SIGMA_PX**2 + error**2)
+        side**2 * (1.0 - cos**2 + FACE_ON_WEIGHT) / (WEIGHT_CORNER_SIGMA_PX**2 + error**2)
     )
     return out
 
