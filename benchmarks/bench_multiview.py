@@ -15,7 +15,11 @@ by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup
 - both two-camera rows again with the second camera tracked in a thread beside the first
   (``PuppetPipeline(parallel_cameras=True)``; OpenCV releases the GIL).
 
-Target: whole tracking with two 640x480 cameras at <= 16 ms per frame pair.
+Printed per row: ms per frame (pair), the ratio to the baseline and to the same rig with
+one camera, the stage times, and for two cameras whether the target is met; then the
+load average at the start and the end of the run.
+
+Target: whole tracking with two 640x480 cameras at <= 16 ms per frame pair on 2 cores.
 """
 
 from __future__ import annotations
