@@ -112,6 +112,11 @@ RIGID_SIGMA_RAD = 0.1
 #: expects the missing markers, so a marker that reappears there is picked up at once.
 REDETECT_WHILE_MISSING = 3
 
+#: A marker found in a crop whose best pose reprojects its corners worse than this
+#: (pixels, RMS; and worse than 3 times its error in the previous frame) has corners no
+#: square fits: the frame is searched in full instead.
+SUSPECT_REPROJECTION_PX = 1.0
+
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
 #: The tiled crops are thresholded once, with this adaptive window (pixels): the markers
@@ -411,6 +416,7 @@ class MarkerTracker:
         self._previous: dict[int, FloatArray] = {}
         self._previous_centre: dict[int, FloatArray] = {}
         self._previous_rotation: dict[int, FloatArray] = {}
+        self._previous_error: dict[int, float] = {}
         self._velocity: dict[int, FloatArray] = {}
         # one slot per marker, segment by segment (a segment's primary first)
         order = sorted(range(rig.n_markers), key=lambda k: (int(rig.marker_segments[k]), k))
@@ -451,6 +457,7 @@ class MarkerTracker:
         self._previous.clear()
         self._previous_centre.clear()
         self._previous_rotation.clear()
+        self._previous_error.clear()
         self._velocity.clear()
         self._lost.clear()
         self._filters.reset()
@@ -709,7 +716,9 @@ class MarkerTracker:
             if det.marker_id in self._wanted and det.marker_id not in found:
                 found[det.marker_id] = det.corners
 
-    def _detect(self, gray: NDArray[Any]) -> tuple[NDArray[np.int64], FloatArray, bool]:
+    def _detect(
+        self, gray: NDArray[Any], force_full: bool = False
+    ) -> tuple[NDArray[np.int64], FloatArray, bool]:
         height, width = gray.shape
         period = self.redetect_every
         expected_missing = self._expected_missing(width, height)
@@ -723,7 +732,7 @@ class MarkerTracker:
             or (unexpected and len(self._previous) < len(self._wanted))
         ):
             period = min(period, REDETECT_WHILE_MISSING)
-        full = not self._previous or self._since_full >= period - 1
+        full = force_full or not self._previous or self._since_full >= period - 1
         near = None if full else self._detect_near_all(gray, expected_missing)
         if near is not None and near[2] and self._since_full >= REDETECT_WHILE_MISSING - 1:
             # a marker tracked for a while was lost from its crop: search the whole frame
@@ -858,11 +867,29 @@ class MarkerTracker:
         slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
         order = np.argsort(slots, kind="stable")
         ids, corners, slots = ids[order], corners[order], slots[order]
-        segments = self._slot_segment[slots]
         now = time.perf_counter()
         self.stage_seconds["detect"] += now - clock
         clock = now
         poses, errors = marker_pose_candidates_batch(corners, self.camera, self._sizes[slots])
+        if not full and len(ids):
+            before = np.array([self._previous_error.get(int(i), 0.0) for i in ids])
+            if (errors[:, 0] > np.maximum(SUSPECT_REPROJECTION_PX, 3.0 * before)).any():
+                # a crop gave a marker corners no square fits (a bad first guess that the
+                # edge fit could not mend): search the whole frame instead
+                now = time.perf_counter()
+                self.stage_seconds["ippe"] += now - clock
+                clock = now
+                ids, corners, full = self._detect(gray, force_full=True)
+                slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
+                order = np.argsort(slots, kind="stable")
+                ids, corners, slots = ids[order], corners[order], slots[order]
+                now = time.perf_counter()
+                self.stage_seconds["detect"] += now - clock
+                clock = now
+                poses, errors = marker_pose_candidates_batch(
+                    corners, self.camera, self._sizes[slots]
+                )
+        segments = self._slot_segment[slots]
         rows = np.arange(len(ids))
         ambiguous = ~(
             (errors[:, 1] > DECISIVE_ERROR_PX)
@@ -871,6 +898,7 @@ class MarkerTracker:
         choice = self._choose(slots, poses, errors)
         chosen, chosen_error = poses[rows, choice], errors[rows, choice]
         self._previous_rotation = dict(zip(slots.tolist(), chosen[:, :3, :3], strict=True))
+        self._previous_error = dict(zip(ids.tolist(), chosen_error.tolist(), strict=True))
         now = time.perf_counter()
         self.stage_seconds["ippe"] += now - clock
         clock = now
