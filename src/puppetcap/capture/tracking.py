@@ -3,19 +3,25 @@
 Speed comes from detecting in small crops around where markers were in the previous
 frame (each crop grown by the marker's size and its last motion, shrunk so the marker is
 about :data:`SEARCH_SIDE_PX` a side, all crops tiled into one small image for a single
-detector call) instead of the whole image. The whole frame is searched again every
-``redetect_every`` frames (every :data:`REDETECT_WHILE_MISSING` frames while some of the
-rig's markers are not tracked), and at once when a marker seen in the previous frame is
-not found in its crop, so markers that appear are picked up within ``redetect_every``
-frames and lost ones are searched for immediately. Once the pose stage has told the
-tracker where the segments are (:meth:`MarkerTracker.expect_segments`), "not tracked"
-means expected to show (in view, facing the camera) but not found: a multi-face rig
-always has faces turned away, and searching the whole frame for them every third frame
-cost more than all the rest. When a whole-frame search misses some of the rig's markers
-(with an expectation: some it expects to show), it is repeated once on the frame with
-its lighting divided out
-(:func:`illumination_normalised`): a hard shadow edge across a marker makes OpenCV misread
-its bits (measured in ``docs/measurements.md``).
+detector call) instead of the whole image. A marker the tiled search misses is looked
+for again in a wider crop with OpenCV's three threshold windows, then with the lighting
+divided out (small markers seen at a grazing angle are often read with the 3 px window
+only). The whole frame is searched again every ``redetect_every`` frames (every
+:data:`REDETECT_WHILE_MISSING` frames while some of the rig's markers are not tracked),
+and at once when a marker tracked for a while is lost from its crop; one lost again soon
+after a whole-frame search (a marker that flickers in and out, as a side camera's
+oblique markers do) is looked for at its last place until the next one. A frame whose
+crops gave a marker corners no square fits (:data:`SUSPECT_REPROJECTION_PX`) is searched
+in full too. Once the pose stage has told the tracker where the segments are
+(:meth:`MarkerTracker.expect_segments`), "not tracked" means expected to show (in view,
+facing the camera) but not found, or on a segment the pose stage cannot place: a
+multi-face rig always has faces turned away, and searching the whole frame for them
+every third frame cost more than all the rest. When a whole-frame search misses markers
+it is repeated with the lighting divided out (:func:`illumination_normalised`: a hard
+shadow edge across a marker makes OpenCV misread its bits, ``docs/measurements.md``):
+over the whole frame without an expectation or for a marker the pose stage cannot
+place, else only in the crops where it expects the missing markers
+(``docs/multiview.md`` has the timings).
 
 Corners found either way are refined at full resolution by line fits to each marker's
 four outer edges, all markers of the frame in one compiled call
