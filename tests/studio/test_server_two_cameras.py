@@ -17,6 +17,7 @@ capture time, as the page sends them; the server pairs them and fuses both camer
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -28,9 +29,11 @@ import pytest
 from websockets.sync.client import ClientConnection, connect
 
 from conftest import StereoClip, StudioProcess, launch_studio
-from puppetcap.capture.camera import load_camera, save_camera
+from puppetcap.capture.camera import CameraModel, load_camera, load_stereo, save_camera
+from puppetcap.capture.errors import CaptureError
 from puppetcap.pose.trackfile import read_track
 from puppetcap.rig.model import load_rig
+from puppetcap.sim.charuco import render_board_views
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.pairing import FramePairer, WaitingFrame
 from puppetcap.studio.state import Studio, StudioConfig
@@ -267,6 +270,43 @@ def test_two_cameras_without_a_two_camera_calibration(
     bare = Studio(StudioConfig(project=tmp_path / "bare", build_db=False))
     message = bare.cameras_status()["message"]
     assert message.startswith("no camera calibration") and "--images DIR0 DIR1" in message
+
+
+def test_calibrating_camera_0_in_the_set_up_keeps_the_second_camera(
+    tmp_path: Path, stereo_clip: Callable[[str], StereoClip]
+) -> None:
+    # a project with a two-camera calibration; the set-up's camera step re-calibrates camera 0
+    project = tmp_path / "project"
+    project.mkdir()
+    clip = stereo_clip("humanoid-10")
+    shutil.copy(clip.calibration, project / "camera.yaml")
+    _, second_before, pose_before = load_stereo(project / "camera.yaml")
+    studio = Studio(StudioConfig(project=project, build_db=False, cameras=(0, 1)))
+    assert studio.cameras_status()["available"] == 2
+    true_k = np.array([[605.0, 0.0, 321.0], [0.0, 605.0, 238.0], [0.0, 0.0, 1.0]])
+    board_camera = CameraModel(true_k, np.zeros(5), 640, 480)
+    for image in render_board_views(board_camera, seed=2):
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        assert ok
+        studio.camera_calibration.add(data.tobytes())
+    answer = studio.save_camera_calibration()
+    assert answer["verdict"] in ("good", "usable") and answer["kept_second_camera"] is True
+    first, second, pose = load_stereo(project / "camera.yaml")
+    # camera 0 is the new calibration; camera 1 and the pair's pose are as they were
+    assert first.focal_length[0] == pytest.approx(605.0, rel=0.02)
+    np.testing.assert_allclose(second.camera_matrix, second_before.camera_matrix)
+    np.testing.assert_allclose(pose, pose_before, atol=1e-9)
+    assert studio.cameras_status()["available"] == 2
+    # a project without a second camera gets a one-camera file, and says so
+    single = tmp_path / "single"
+    single.mkdir()
+    alone = Studio(StudioConfig(project=single, build_db=False))
+    for image in render_board_views(board_camera, seed=2):
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        alone.camera_calibration.add(data.tobytes())
+    assert alone.save_camera_calibration()["kept_second_camera"] is False
+    with pytest.raises(CaptureError, match="no second camera"):
+        load_stereo(single / "camera.yaml")
 
 
 def test_frame_pairing_by_capture_time() -> None:

@@ -364,13 +364,24 @@ class Studio:
         return {"characters": [MANNEQUIN, *self.characters.names()], "in_use": self.model_name}
 
     def save_camera_calibration(self) -> dict[str, Any]:
-        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one."""
-        from puppetcap.capture.camera import save_camera
+        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one.
+
+        The set-up calibrates camera 0. If the calibration in use has a second camera,
+        its intrinsics and its pose relative to camera 0 are kept in the new file (the
+        answer's ``kept_second_camera`` says so): a re-calibration loses nothing.
+        """
+        from puppetcap.capture.camera import save_camera, save_stereo
 
         answer, result = self.camera_calibration.solve()
         if result is not None:
             path = self.project / PROJECT_CALIBRATION
-            save_camera(result.camera, path)
+            stereo = self._stereo
+            if stereo is None:
+                save_camera(result.camera, path)
+            else:
+                _, second, camera0_from_camera1 = stereo
+                save_stereo(result.camera, second, np.linalg.inv(camera0_from_camera1), path)
+            answer["kept_second_camera"] = stereo is not None
             with self._rig_lock:
                 self._camera = result.camera
                 self.calib = path
