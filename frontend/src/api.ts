@@ -88,6 +88,7 @@ export interface SolveAnswer {
   coverage?: number;
   camera?: CameraInfo & { distortion: number[] };
   saved?: string;
+  kept_second_camera?: boolean;
 }
 
 export type MapStatus = "ok" | "doubtful" | "user" | "missing" | "unmapped";

@@ -392,6 +392,9 @@ export class SetupWizard {
             `${cam.principal_point.map((c) => c.toFixed(1)).join(", ")} px · ${cam.width}×${cam.height}`,
         );
         lines.push(`Saved ${answer.saved ?? ""}; the live pose now has metric positions.`);
+        if (answer.kept_second_camera) {
+          lines.push("The second camera's calibration and its place beside camera 0 were kept.");
+        }
       }
       box.replaceChildren(
         ...lines.map((text) => {
