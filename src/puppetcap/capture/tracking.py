@@ -865,14 +865,20 @@ class MarkerTracker:
             ) ** 2
         return choose_hypotheses(parent_node, unary, pair_cost)
 
+    def _detect_in_slot_order(
+        self, gray: NDArray[Any], force_full: bool = False
+    ) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.intp], bool]:
+        """Detect (:meth:`_detect`); ids, corners and their tracker slots sorted by slot."""
+        ids, corners, full = self._detect(gray, force_full=force_full)
+        slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
+        order = np.argsort(slots, kind="stable")
+        return ids[order], corners[order], slots[order], full
+
     def process(self, image: NDArray[Any]) -> MarkerFrame:
         """Track one frame (BGR or grey)."""
         clock = time.perf_counter()
         gray = as_gray(image)
-        ids, corners, full = self._detect(gray)
-        slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
-        order = np.argsort(slots, kind="stable")
-        ids, corners, slots = ids[order], corners[order], slots[order]
+        ids, corners, slots, full = self._detect_in_slot_order(gray)
         now = time.perf_counter()
         self.stage_seconds["detect"] += now - clock
         clock = now
@@ -885,10 +891,7 @@ class MarkerTracker:
                 now = time.perf_counter()
                 self.stage_seconds["ippe"] += now - clock
                 clock = now
-                ids, corners, full = self._detect(gray, force_full=True)
-                slots = np.array([self._slot_of[int(i)] for i in ids], dtype=np.intp)
-                order = np.argsort(slots, kind="stable")
-                ids, corners, slots = ids[order], corners[order], slots[order]
+                ids, corners, slots, full = self._detect_in_slot_order(gray, force_full=True)
                 now = time.perf_counter()
                 self.stage_seconds["detect"] += now - clock
                 clock = now
