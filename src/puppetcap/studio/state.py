@@ -7,6 +7,10 @@ engine over the motion database.
 
 The camera: ``--calib``, else ``PROJECT/camera.yaml`` if there is one (``puppetcap
 calibrate-camera ... -o PROJECT/camera.yaml``), else default intrinsics for the frame size.
+A second camera needs a two-camera calibration in that file (``puppetcap calibrate-camera
+--images DIR0 DIR1``: ``camera_matrix_1``, ``R``, ``T``); without one the studio stays on
+one camera and says so in one line (:attr:`Studio.stereo_message`). ``--camera 0,1`` asks
+the page for two cameras at start (indices into the browser's camera list).
 
 The database (:meth:`Studio.start_database`): ``--db DB`` if given; else a database the studio
 built before in the project folder (``PROJECT/motion.db``); else, when the data directory
@@ -107,6 +111,9 @@ class StudioConfig:
         Results per search (default of ``POST .../search``).
     build_db : bool
         Build a database from the data found when there is none.
+    cameras : tuple of int or None
+        ``--camera N`` or ``N,M``: the browser's cameras (indices into its camera list) the
+        page opens at start; None: the page's remembered choice, else its first camera.
     """
 
     rig: str | None = None
@@ -119,6 +126,7 @@ class StudioConfig:
     port: int = 8765
     top_k: int = 5
     build_db: bool = True
+    cameras: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,6 +200,11 @@ class Studio:
             from puppetcap.capture.camera import load_camera
 
             self._camera = load_camera(self.calib)
+        #: Names this server start (the page applies ``--camera`` once per start).
+        self.instance = f"{time.time_ns():x}"
+        self._stereo: tuple[Any, Any, np.ndarray] | None = None
+        self.stereo_message: str | None = None
+        self._load_stereo()
         self._overrides: dict[str, str] = {}
         chosen = self.setup.choices.get("character")
         if config.model is None and chosen and chosen in self.characters.names():
@@ -353,16 +366,28 @@ class Studio:
         return {"characters": [MANNEQUIN, *self.characters.names()], "in_use": self.model_name}
 
     def save_camera_calibration(self) -> dict[str, Any]:
-        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one."""
-        from puppetcap.capture.camera import save_camera
+        """``POST /api/calibration/camera/solve``: solve; save and use a good or usable one.
+
+        The set-up calibrates camera 0. If the calibration in use has a second camera,
+        its intrinsics and its pose relative to camera 0 are kept in the new file (the
+        answer's ``kept_second_camera`` says so): a re-calibration loses nothing.
+        """
+        from puppetcap.capture.camera import save_camera, save_stereo
 
         answer, result = self.camera_calibration.solve()
         if result is not None:
             path = self.project / PROJECT_CALIBRATION
-            save_camera(result.camera, path)
+            stereo = self._stereo
+            if stereo is None:
+                save_camera(result.camera, path)
+            else:
+                _, second, camera0_from_camera1 = stereo
+                save_stereo(result.camera, second, np.linalg.inv(camera0_from_camera1), path)
+            answer["kept_second_camera"] = stereo is not None
             with self._rig_lock:
                 self._camera = result.camera
                 self.calib = path
+                self._load_stereo()
                 for session in list(self._sessions):
                     session.reset_camera()
             self.setup.set_step("camera", "done")
@@ -465,6 +490,47 @@ class Studio:
             )
         return camera.for_size(width, height)
 
+    def _load_stereo(self) -> None:
+        """Read the second camera from the calibration, or say why there is none."""
+        from puppetcap.capture.camera import load_stereo
+        from puppetcap.capture.errors import CaptureError
+
+        self._stereo = None
+        how = "for two cameras, run `puppetcap calibrate-camera --images DIR0 DIR1 -o {}`"
+        if self.calib is None:
+            self.stereo_message = "no camera calibration: " + how.format(
+                self.project / PROJECT_CALIBRATION
+            )
+            return
+        try:
+            self._stereo = load_stereo(self.calib)
+        except CaptureError:
+            self.stereo_message = f"{self.calib.name} has no second camera: " + how.format(
+                self.calib
+            )
+            return
+        self.stereo_message = None
+
+    def second_camera_for(self, width: int, height: int) -> tuple[Any, np.ndarray]:
+        """Return the second camera for a frame size and ``camera0_from_camera1`` (metres).
+
+        Raises
+        ------
+        StudioError
+            No two-camera calibration, or a frame of another aspect ratio.
+        """
+        if self._stereo is None:
+            raise StudioError(self.stereo_message or "no second camera", token="camera")
+        _, second, camera0_from_camera1 = self._stereo
+        if second.width * height != second.height * width:
+            raise StudioError(
+                f"camera 1: a {width}x{height} frame does not have the calibration's aspect "
+                f"ratio ({second.width}x{second.height})",
+                path=self.calib,
+                token="frame",
+            )
+        return second.for_size(width, height), camera0_from_camera1
+
     def start_database(self, progress: Any = None) -> None:
         """Resolve the database (see the module docstring); may start a background build.
 
@@ -523,16 +589,42 @@ class Studio:
         from puppetcap.retrieval.search import SearchEngine
 
         db = MotionDb(path)
-        if db.rig != self.rig.name:
+        if db.rig != self.rig.name and not self._same_skeleton(db.rig):
             raise StudioError(
                 f"the database is for rig {db.rig!r}, the studio uses {self.rig.name!r}",
                 path=path,
                 token="rig",
             )
         with self.db.lock:
-            self.db.engine = SearchEngine(db)
+            # a multi-face rig (humanoid-10x2) searches a database of its single-face twin
+            # (humanoid-10), the joint angles being the same: queries are read with the
+            # studio's rig (its takes name it)
+            twin = self.rig if db.rig != self.rig.name else None
+            self.db.engine = SearchEngine(db, rig=twin)
             self.db.path = Path(path)
             self.db.message = None
+
+    def _same_skeleton(self, rig_name: str) -> bool:
+        """Whether rig ``rig_name`` has the studio rig's skeleton (markers aside).
+
+        Same segments (names, parents, joint types and axes, rest directions): its joint
+        angles mean the same, whatever markers either rig carries.
+        """
+        from puppetcap.rig.model import load_rig
+
+        try:
+            other = load_rig(rig_name)
+        except (PuppetcapError, OSError):
+            return False
+        if other.names != self.rig.names:
+            return False
+        return all(
+            a.parent == b.parent
+            and a.dof == b.dof
+            and np.allclose(a.axis, b.axis)
+            and np.allclose(a.direction, b.direction)
+            for a, b in zip(other.segments, self.rig.segments, strict=True)
+        )
 
     def warm_up(self) -> None:
         """Compile the kernels before the first camera frame and the first search.
@@ -690,8 +782,32 @@ class Studio:
                     "reprojection_error": self._camera.reprojection_error,
                 }
             ),
+            "cameras": self.cameras_status(),
             "top_k": self.top_k,
             "warm": self.warm,
+        }
+
+    def cameras_status(self) -> dict[str, Any]:
+        """``/api/status`` ``cameras``: what is calibrated, asked for and in use."""
+        second = None
+        if self._stereo is not None:
+            _, camera, camera0_from_camera1 = self._stereo
+            second = {
+                "width": camera.width,
+                "height": camera.height,
+                "focal_length": [round(float(f), 3) for f in camera.focal_length],
+                "principal_point": [round(float(c), 3) for c in camera.principal_point],
+                "baseline_m": round(float(np.linalg.norm(camera0_from_camera1[:3, 3])), 4),
+            }
+        live = [s.n_cameras for s in list(self._sessions) if s.open]
+        return {
+            "available": 2 if self._stereo is not None else 1,
+            "requested": list(self.config.cameras) if self.config.cameras else None,
+            "in_use": max(live, default=0),
+            "connections": len(live),
+            "message": self.stereo_message,
+            "instance": self.instance,
+            "second": second,
         }
 
     def model_glb(self) -> bytes:
@@ -708,13 +824,13 @@ class Studio:
 
     def new_session(self) -> LiveSession:
         """Make the state of a new live connection."""
-        session = LiveSession(self.rig, self.retargeter, self.camera_for)
+        session = LiveSession(self.rig, self.retargeter, self.camera_for, self.second_camera_for)
         self._sessions.add(session)
         return session
 
-    def process(self, session: LiveSession, data: bytes) -> list[dict[str, Any]]:
-        """One frame: the pose message, and a saved take when recording hit its limit."""
-        message = session.process(data)
+    def process(self, session: LiveSession, data: bytes, *more: bytes) -> list[dict[str, Any]]:
+        """One frame (one JPEG per camera): the pose message, and a saved take at its limit."""
+        message = session.process(data, *more)
         out = [message]
         if "keyframe_added" in message:
             out.append({"type": "keyframe_added", "count": message["keyframe_added"]})
@@ -730,6 +846,14 @@ class Studio:
         name = message.get("name")
         if name is not None:
             name = check_name(name)
+        if kind == "cameras":
+            count = message.get("count")
+            if count == 2 and self._stereo is None:
+                raise StudioError(self.stereo_message or "no second camera", token="count")
+            if isinstance(count, bool) or count not in (1, 2):
+                raise StudioError(f"cameras: expected count 1 or 2, got {count!r}", token="count")
+            session.set_cameras(int(count))
+            return {"type": "cameras", "count": session.n_cameras}
         if kind == "keyframe":
             session.request_keyframe()
             return {"type": "keyframe_pending", "frames": 5}
@@ -756,7 +880,7 @@ class Studio:
                 raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
             return self.calibrate_puppet(session, float(rest))
         raise StudioError(
-            f"control message: unknown type {kind!r} (expected frame_id, keyframe, "
+            f"control message: unknown type {kind!r} (expected frame_id, cameras, keyframe, "
             "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
             "puppet_stop)",
             token="type",
