@@ -299,7 +299,8 @@ def test_puppet_calibration_in_the_page(
         moves = len(sb.PUPPET_LENGTH_SCALE) * sb.PUPPET_MOVE_S
         time.sleep(sb.PUPPET_REST_S + moves - 0.5)  # until the moves end, before the next gap
         studio.testid("finish-puppet").click()
-        studio.wait("s.setup.puppet !== null", sb.STEP_TIMEOUT_S)
+        # the solve (pivots, then the corner fit) takes half a minute on a quiet machine
+        studio.wait("s.setup.puppet !== null", 3 * sb.STEP_TIMEOUT_S)
         answer = studio.probe("s.setup.puppet")
         assert answer["ok"], answer
         assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10

@@ -62,7 +62,7 @@ POSITION_PRIOR_M = 0.02
 #: Standard deviation of the pull of a hinge's axis toward the first guess (radians).
 AXIS_PRIOR_RAD = 1.0
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
-MAX_FRAMES = 180
+MAX_FRAMES = 150
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
 #: left out of the joint fit after the per-frame fit (a mis-detection or a lost track).
 OUTLIER_PX = 4.0
@@ -282,7 +282,7 @@ class _Problem:
             w = 1.0 / (1.0 + (r / CORNER_SCALE_PX) ** 2)  # Cauchy IRLS weights (n_views, 8)
             h = 1e-6
             j_frames = np.zeros((len(frame_of), 8, n_p))
-            for k in range(n_p):
+            for k in np.nonzero(~np.all(joint_cols, axis=0))[0]:  # columns held everywhere: 0
                 step = per_frame.copy()
                 step[:, k] += h
                 j_frames[:, :, k] = (self.residuals(shared, step) - r) / h
