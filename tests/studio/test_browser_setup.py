@@ -305,7 +305,12 @@ def test_puppet_calibration_in_the_page(
         assert answer["ok"], answer
         assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10
         assert studio.testid("puppet-result").get_attribute("data-ok") == "true"
-        assert step_state(studio, "puppet") == "done"
+        # the page marks the step done once it has fetched the set-up state again
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=setup-step-puppet]')"
+            ".dataset.state === 'done'",
+            timeout=60_000,
+        )
         rows = studio.testid("puppet-segment")
         assert rows.count() == 10
         time.sleep(0.5)

@@ -122,7 +122,7 @@ def _mean_rotation(rotations: FloatArray) -> FloatArray:
 
 
 def _rotation_clusters(rotations: FloatArray) -> list[FloatArray]:
-    """Return the means of the two largest clusters of rotations (the second if >= 3).
+    """Return the means of the two largest clusters of rotations (the second if >= 2).
 
     A cluster is the rotations within :data:`REST_OUTLIER` of the one with the most such
     neighbours. A marker pose flipped by the planar (IPPE) ambiguity is tens of degrees
@@ -134,7 +134,7 @@ def _rotation_clusters(rotations: FloatArray) -> list[FloatArray]:
         counts = [int(np.count_nonzero(matrix_angle(r[None], left) < REST_OUTLIER)) for r in left]
         seed = left[int(np.argmax(counts))]
         near = matrix_angle(seed[None], left) < REST_OUTLIER
-        if out and np.count_nonzero(near) < 3:
+        if out and np.count_nonzero(near) < 2:
             break
         out.append(_mean_rotation(left[near]))
         left = left[~near]
