@@ -48,11 +48,11 @@ from numpy.typing import ArrayLike
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.rig.calibrate import CalibrationReport, calibrated_rig
+from puppetcap.rig.calibrate import MIN_JOINT_TURN, CalibrationReport, calibrated_rig
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.model import FloatArray
-from puppetcap.skeleton.rotations import quaternion_from_matrix
+from puppetcap.skeleton.rotations import matrix_angle, quaternion_from_matrix
 
 #: Scale of the robust loss on corner residuals (pixels): beyond it a corner counts less.
 CORNER_SCALE_PX = 1.0
@@ -556,6 +556,23 @@ def bundle_calibrate(
     best = min(solutions, key=lambda solution: solution.cost)
     start = guess
     positions, sfm, fitted_axes = best.positions, best.segment_from_marker, best.axes
+    # a joint that never turned has no measurable centre (the joint and its segment's
+    # origin can slide together): keep the first guess, as calibrate_rig does
+    turns = np.swapaxes(best.camera_from_segment[:, :, :3, :3], -1, -2)
+    parents = [max(seg.parent, 0) for seg in rig.segments]
+    joint_rotations = turns[:, parents] @ best.camera_from_segment[:, :, :3, :3]
+    for k in range(1, n):
+        moved_rotations = joint_rotations[moved, k]
+        if (
+            len(moved_rotations)
+            and float(np.max(matrix_angle(moved_rotations[:1], moved_rotations))) >= MIN_JOINT_TURN
+        ):
+            continue
+        slide = positions[k] - start.segments[k].position
+        positions[k] = start.segments[k].position.copy()
+        sfm[k, :3, 3] += slide
+        for c in rig.children(k):
+            positions[c] = positions[c] + slide
     axes = list(fitted_axes)
     # the nominal rig says which child joint continues a bone: across the bone (in depth,
     # for a joint bending towards the camera) the fitted positions are less sure
