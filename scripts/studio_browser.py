@@ -27,7 +27,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -381,6 +381,31 @@ def image_difference(png_a: bytes, png_b: bytes) -> float:
     a = cv2.imdecode(np.frombuffer(png_a, np.uint8), cv2.IMREAD_GRAYSCALE)
     b = cv2.imdecode(np.frombuffer(png_b, np.uint8), cv2.IMREAD_GRAYSCALE)
     return float(np.abs(a.astype(np.int16) - b.astype(np.int16)).mean())
+
+
+def view_motion(
+    grab: Callable[[], bytes], threshold: float, timeout_s: float = 20.0
+) -> tuple[bytes, float]:
+    """Screenshot a view (``grab``) until it differs from the first by over ``threshold``.
+
+    A loaded machine can leave the page's drawing a second or more behind, so two
+    screenshots a fixed time apart may show the same frame of a playing motion.
+
+    Returns
+    -------
+    png : bytes
+        The last screenshot.
+    difference : float
+        The largest mean absolute difference from the first screenshot, 0-255.
+    """
+    first = grab()
+    deadline = time.monotonic() + timeout_s
+    largest, png = 0.0, first
+    while largest <= threshold and time.monotonic() < deadline:
+        time.sleep(0.4)
+        png = grab()
+        largest = max(largest, image_difference(first, png))
+    return png, largest
 
 
 def rotation_change_deg(pose_a: dict[str, Any], pose_b: dict[str, Any]) -> float:

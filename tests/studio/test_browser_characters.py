@@ -107,12 +107,9 @@ def test_each_shared_character_uploads_maps_and_plays_a_kick(
                 studio.pick(classes.index("kick"))
                 animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
                 assert set(animation["bones"]) <= bones and len(animation["bones"]) >= 15, name
-                time.sleep(1.0)
-                first = studio.view_png()
-                time.sleep(1.2)
-                second = studio.view_png()
-                assert sb.bright_fraction(second) > 0.01, name  # the character is drawn
-                assert sb.image_difference(first, second) > 0.3, name  # and it moves
+                last, moved = sb.view_motion(studio.view_png, 0.3)
+                assert sb.bright_fraction(last) > 0.01, name  # the character is drawn
+                assert moved > 0.3, name  # and it moves
                 studio.screenshot(f"character-{name}-2-kick")
             assert api(server, "/api/characters")["characters"] == [
                 "mannequin",

@@ -258,12 +258,9 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
         studio.pick(classes.index("kick"))
         animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
         assert all(name.startswith("mixamorig:") for name in animation["bones"])
-        time.sleep(1.0)
-        first = view_png(studio)
-        time.sleep(1.2)
-        second = view_png(studio)
-        assert sb.bright_fraction(second) > 0.01  # the character is drawn
-        assert sb.image_difference(first, second) > 0.3  # and it moves
+        last, moved = sb.view_motion(lambda: view_png(studio), 0.3)
+        assert sb.bright_fraction(last) > 0.01  # the character is drawn
+        assert moved > 0.3  # and it moves
         studio.screenshot("setup-4-character-kick")
         studio.close()
     finally:
