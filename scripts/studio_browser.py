@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import os
 import queue
@@ -27,6 +28,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -322,6 +324,11 @@ class StudioServer:
         """Whether the server still runs."""
         return self.process.poll() is None
 
+    def api(self, path: str, timeout_s: float = 60.0) -> Any:
+        """GET ``path`` (``/api/...``) from the server; its JSON answer."""
+        with urllib.request.urlopen(self.url.rstrip("/") + path, timeout=timeout_s) as answer:
+            return json.loads(answer.read())
+
     def stop(self) -> None:
         """Terminate the server (kill it if it does not stop within 20 s)."""
         if self.process.poll() is None:
@@ -363,17 +370,21 @@ def launch_chromium(playwright: Any, video: Path, headless: bool = True) -> Any:
     )
 
 
-def bright_fraction(png: bytes) -> float:
-    """Share of a screenshot's pixels brighter than the 3D view's floor and grid ever are.
+def drawn_fraction(png: bytes) -> float:
+    """Share of a 3D-view screenshot's pixels the scene alone never gives: the character's.
 
-    The studio's scene is dark (background, floor and grid below 90 of 255 in every
-    channel); the character's shaded body is light. A view without the character, or a
-    blank canvas, gives 0.
+    The studio's scene is dark and grey (background, floor, grid and fog: every channel
+    below 90 of 255, channels within 15 of each other). A character's shaded body is
+    light or coloured: a pixel counts when its brightest channel is above 110 or its
+    channels differ by over 32 (Michelle's dark skin and hair are coloured, not light).
+    A view without the character, or a blank canvas, gives 0.
     """
     image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
     if image is None:
         raise ValueError("screenshot is not a PNG")
-    return float((image.max(axis=2) > 120).mean())
+    brightest = image.max(axis=2)
+    spread = brightest.astype(np.int16) - image.min(axis=2)
+    return float(((brightest > 110) | (spread > 32)).mean())
 
 
 def image_difference(png_a: bytes, png_b: bytes) -> float:
@@ -385,11 +396,13 @@ def image_difference(png_a: bytes, png_b: bytes) -> float:
 
 def view_motion(
     grab: Callable[[], bytes], threshold: float, timeout_s: float = 20.0
-) -> tuple[bytes, float]:
+) -> tuple[bytes, float, float]:
     """Screenshot a view (``grab``) until it differs from the first by over ``threshold``.
 
     A loaded machine can leave the page's drawing a second or more behind, so two
-    screenshots a fixed time apart may show the same frame of a playing motion.
+    screenshots a fixed time apart may show the same frame of a playing motion. A single
+    frame can also show the character turned edge-on or half out of view, so the share
+    of the view it covers is the largest over every screenshot taken.
 
     Returns
     -------
@@ -397,15 +410,18 @@ def view_motion(
         The last screenshot.
     difference : float
         The largest mean absolute difference from the first screenshot, 0-255.
+    drawn : float
+        The largest ``drawn_fraction`` over the screenshots, 0-1.
     """
     first = grab()
     deadline = time.monotonic() + timeout_s
-    largest, png = 0.0, first
+    largest, png, drawn = 0.0, first, drawn_fraction(first)
     while largest <= threshold and time.monotonic() < deadline:
         time.sleep(0.4)
         png = grab()
         largest = max(largest, image_difference(first, png))
-    return png, largest
+        drawn = max(drawn, drawn_fraction(png))
+    return png, largest, drawn
 
 
 def rotation_change_deg(pose_a: dict[str, Any], pose_b: dict[str, Any]) -> float:

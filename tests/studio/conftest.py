@@ -28,6 +28,7 @@ from urllib.parse import urlsplit
 
 import cv2
 import pytest
+from playwright.sync_api import Playwright, sync_playwright
 
 from puppetcap.cli import main
 from puppetcap.motiondb.build import build_database
@@ -242,3 +243,10 @@ def module_studio(
         yield studio
     finally:
         studio.kill()
+
+
+@pytest.fixture(scope="module")
+def playwright() -> Iterator[Playwright]:
+    """Playwright for one test module's real Chromium (``studio_browser.launch_chromium``)."""
+    with sync_playwright() as pw:
+        yield pw

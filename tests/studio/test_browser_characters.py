@@ -11,16 +11,12 @@ moving in the 3D view. Screenshots are kept in ``out/test-studio-browser/``.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-import urllib.request
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-from playwright.sync_api import Playwright, sync_playwright
+from playwright.sync_api import Playwright
 
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.retarget.live import RIG_CANONICAL
@@ -34,17 +30,6 @@ SHOTS = ROOT / "out" / "test-studio-browser"
 CHARACTERS = ("RobotExpressive", "Michelle")
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def playwright() -> Iterator[Playwright]:
-    with sync_playwright() as pw:
-        yield pw
-
-
-def api(server: sb.StudioServer, path: str) -> Any:
-    with urllib.request.urlopen(server.url.rstrip("/") + path, timeout=60) as response:
-        return json.loads(response.read())
 
 
 def test_each_shared_character_uploads_maps_and_plays_a_kick(
@@ -92,7 +77,7 @@ def test_each_shared_character_uploads_maps_and_plays_a_kick(
                 loads = studio.probe("s.modelLoads()")
                 studio.testid("use-character").click()
                 studio.wait(f"s.modelLoads() > {loads} && s.character() === '{name}'", 120)
-                assert api(server, "/api/status")["model"]["name"] == name
+                assert server.api("/api/status")["model"]["name"] == name
                 studio.testid("setup-close").click()
                 studio.wait_live(min_markers=6)
                 studio.wait("s.lastPose() !== null && s.lastPose().bones !== undefined", 60)
@@ -105,13 +90,13 @@ def test_each_shared_character_uploads_maps_and_plays_a_kick(
                 classes = [r["class"] for r in results]
                 assert "kick" in classes, (name, results)
                 studio.pick(classes.index("kick"))
-                animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
+                animation = server.api(f"/api/results/{studio.probe('s.picked()')}/animation")
                 assert set(animation["bones"]) <= bones and len(animation["bones"]) >= 15, name
-                last, moved = sb.view_motion(studio.view_png, 0.3)
-                assert sb.bright_fraction(last) > 0.01, name  # the character is drawn
-                assert moved > 0.3, name  # and it moves
+                _, moved, drawn = sb.view_motion(studio.view_png, 0.3)
+                assert drawn > 0.01, (name, drawn)  # the character is drawn
+                assert moved > 0.3, (name, moved)  # and it moves
                 studio.screenshot(f"character-{name}-2-kick")
-            assert api(server, "/api/characters")["characters"] == [
+            assert server.api("/api/characters")["characters"] == [
                 "mannequin",
                 *sorted(CHARACTERS),
             ]

@@ -22,13 +22,11 @@ import json
 import random
 import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-from playwright.sync_api import Playwright, sync_playwright
+from playwright.sync_api import Playwright
 
 from puppetcap.studio.calibration import GOOD_COVERAGE
 
@@ -52,17 +50,6 @@ def server(cmu_db: Path, tmp_path: Path) -> Iterator[sb.StudioServer]:
     """A studio on a new project of its own (each test starts with a first run)."""
     with sb.StudioServer(cmu_db, tmp_path / "project", tmp_path / "server.log") as running:
         yield running
-
-
-@pytest.fixture(scope="module")
-def playwright() -> Iterator[Playwright]:
-    with sync_playwright() as pw:
-        yield pw
-
-
-def api(server: sb.StudioServer, path: str) -> Any:
-    with urllib.request.urlopen(server.url.rstrip("/") + path, timeout=60) as response:
-        return json.loads(response.read())
 
 
 def view_png(studio: sb.StudioPage) -> bytes:
@@ -118,7 +105,7 @@ def test_first_run_marker_sheet_and_camera_calibration(
             ".dataset.state === 'done'",
             timeout=30_000,
         )
-        rig = api(server, "/api/rigs")
+        rig = server.api("/api/rigs")
         assert rig["marker_size_mm"] == 40.0  # the project's rig now has 40 mm markers
 
         # 2. camera calibration: capture views of the moving board, drop one, solve
@@ -173,7 +160,7 @@ def test_first_run_marker_sheet_and_camera_calibration(
         assert step_state(studio, "camera") == "done"
         studio.screenshot("setup-2-camera-solved")
         # used from then on: the status has it, the live pose is metric
-        status = api(server, "/api/status")
+        status = server.api("/api/status")
         assert status["camera"]["focal_length"] == solve["camera"]["focal_length"]
         assert Path(status["calibration"]).name == "camera.yaml"
         studio.wait("s.lastPose() !== null && s.lastPose().metric === true", 120)
@@ -205,7 +192,7 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
             if name == "two-roots.glb":
                 studio.screenshot("setup-4-character-bad-model")
         assert server.alive()
-        assert api(server, "/api/characters")["characters"] == ["mannequin"]
+        assert server.api("/api/characters")["characters"] == ["mannequin"]
 
         # a shared character: uploaded, mapped automatically, one bone corrected, used
         before = studio.probe("s.setup.uploads")
@@ -244,7 +231,7 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
         loads = studio.probe("s.modelLoads()")
         studio.testid("use-character").click()
         studio.wait(f"s.modelLoads() > {loads} && s.character() === 'Xbot'", 120)
-        assert api(server, "/api/status")["model"]["name"] == "Xbot"
+        assert server.api("/api/status")["model"]["name"] == "Xbot"
         studio.testid("setup-close").click()
 
         # it follows the puppet and plays a found kick
@@ -256,11 +243,11 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
         classes = [r["class"] for r in results]
         assert "kick" in classes, results
         studio.pick(classes.index("kick"))
-        animation = api(server, f"/api/results/{studio.probe('s.picked()')}/animation")
+        animation = server.api(f"/api/results/{studio.probe('s.picked()')}/animation")
         assert all(name.startswith("mixamorig:") for name in animation["bones"])
-        last, moved = sb.view_motion(lambda: view_png(studio), 0.3)
-        assert sb.bright_fraction(last) > 0.01  # the character is drawn
-        assert moved > 0.3  # and it moves
+        _, moved, drawn = sb.view_motion(lambda: view_png(studio), 0.3)
+        assert drawn > 0.01, drawn  # the character is drawn
+        assert moved > 0.3, moved  # and it moves
         studio.screenshot("setup-4-character-kick")
         studio.close()
     finally:
@@ -268,7 +255,7 @@ def test_own_character_maps_plays_a_kick_and_bad_models_get_their_message(
 
 
 def server_project(server: sb.StudioServer) -> Path:
-    return Path(api(server, "/api/status")["project"])
+    return Path(server.api("/api/status")["project"])
 
 
 def test_puppet_calibration_in_the_page(
@@ -304,7 +291,7 @@ def test_puppet_calibration_in_the_page(
         assert rows.count() == 10
         time.sleep(0.5)
         studio.screenshot("setup-3-puppet")
-        status = api(server, "/api/status")
+        status = server.api("/api/status")
         assert Path(status["rig_file"]).name == "rig.yaml"
         studio.close()
     finally:

@@ -25,15 +25,13 @@ import json
 import subprocess
 import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 import pytest
-from playwright.sync_api import Playwright, sync_playwright
+from playwright.sync_api import Playwright
 from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from khronos import khronos_validate
@@ -60,17 +58,6 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def studio_server(cmu_db: Path, workdir: Path) -> Iterator[sb.StudioServer]:
     with sb.StudioServer(cmu_db, workdir / "project", workdir / "server.log") as server:
         yield server
-
-
-@pytest.fixture(scope="module")
-def playwright() -> Iterator[Playwright]:
-    with sync_playwright() as pw:
-        yield pw
-
-
-def api(server: sb.StudioServer, path: str) -> Any:
-    with urllib.request.urlopen(server.url.rstrip("/") + path, timeout=60) as response:
-        return json.loads(response.read())
 
 
 def orange_pixels(png: bytes) -> int:
@@ -108,21 +95,19 @@ def find_and_use_kick(
 
     studio.pick(top3.index("kick"))
     assert studio.testid("view-mode").inner_text() == "RESULT"
-    time.sleep(1.0)
-    first = studio.view_png()
     # Sampled at 0.4 s steps (one fixed wait can land a whole loop later, on the same frame).
     frames_seen = {int(studio.testid("timeline").input_value())}
     deadline = time.monotonic() + 30.0
     while len(frames_seen) < 3 and time.monotonic() < deadline:
         time.sleep(0.4)
         frames_seen.add(int(studio.testid("timeline").input_value()))
-    second = studio.view_png()
+    _, moved, drawn = sb.view_motion(studio.view_png, 0.05)
     studio.screenshot(f"{label}-3-use")
     # The 3D canvas is not blank: the light mannequin covers part of the dark scene ...
-    assert sb.bright_fraction(second) > 0.004, "the 3D view shows no character"
+    assert drawn > 0.01, f"the 3D view shows no character ({drawn:.4f} of it drawn)"
     # ... and the motion plays (looped): the timeline moves and so does the picture.
     assert len(frames_seen) >= 3, frames_seen
-    assert sb.image_difference(first, second) > 0.05
+    assert moved > 0.05, moved
     contacts = studio.testid("contacts").screenshot(timeout=60_000)
     assert orange_pixels(contacts) > 0, "no foot contacts shown"
 
@@ -154,7 +139,7 @@ def test_continuous_take_finds_and_plays_a_kick(
 
         take = studio.record_take(4.0)
         assert take["mode"] == "continuous"
-        saved = api(studio_server, f"/api/takes/{take['id']}")["take"]
+        saved = studio_server.api(f"/api/takes/{take['id']}")["take"]
         assert 1.0 <= saved["duration_s"] <= 8.0, saved
         assert saved["n_frames"] >= 2, saved
 
@@ -189,7 +174,7 @@ def test_five_key_poses_with_space_find_and_play_a_kick(
         take = studio.take_key_poses(5)
         studio.screenshot("keyposes-1-take")
         assert take["mode"] == "keyframe"
-        saved = api(studio_server, f"/api/takes/{take['id']}")
+        saved = studio_server.api(f"/api/takes/{take['id']}")
         assert saved["take"]["n_frames"] == 5
         assert len(saved["frames"]) == 5
 
@@ -206,7 +191,7 @@ def test_five_key_poses_with_space_find_and_play_a_kick(
             ".some((n) => n.textContent === 'five kick poses')",
             timeout=60_000,
         )
-        assert api(studio_server, f"/api/takes/{take['id']}")["take"]["name"] == "five kick poses"
+        assert studio_server.api(f"/api/takes/{take['id']}")["take"]["name"] == "five kick poses"
         before = studio.take_count()
         delete = item.get_by_test_id("take-delete")
         gone = f"() => document.querySelector(\"[data-take-id='{take['id']}']\") === null"
@@ -225,7 +210,7 @@ def test_five_key_poses_with_space_find_and_play_a_kick(
                 continue
         studio.page.wait_for_function(gone, timeout=30_000)
         assert studio.take_count() == before - 1
-        assert take["id"] not in [t["id"] for t in api(studio_server, "/api/takes")["takes"]]
+        assert take["id"] not in [t["id"] for t in studio_server.api("/api/takes")["takes"]]
         assert not studio.errors, studio.errors
         studio.close()
     finally:

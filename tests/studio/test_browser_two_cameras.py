@@ -21,13 +21,13 @@ Screenshots are kept in ``out/test-studio-browser/two-cameras-*.png``.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from playwright.sync_api import Playwright, sync_playwright
+from playwright.sync_api import Playwright
 
 from conftest import StereoClip
 from puppetcap.capture.camera import load_camera, save_camera
@@ -97,12 +97,6 @@ def outline_matches(marker: dict[str, Any]) -> bool:
         for px in marker["drawn"]
     ]
     return sum(hits) >= 2
-
-
-@pytest.fixture(scope="module")
-def playwright() -> Iterator[Playwright]:
-    with sync_playwright() as pw:
-        yield pw
 
 
 @pytest.fixture(scope="module")
