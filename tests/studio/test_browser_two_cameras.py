@@ -21,7 +21,8 @@ Screenshots are kept in ``out/test-studio-browser/two-cameras-*.png``.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +118,21 @@ def wait_cameras(studio: sb.StudioPage, n: int, timeout_s: float = sb.STEP_TIMEO
     )
 
 
+@contextmanager
+def two_camera_page(
+    playwright: Playwright, video: Path, cmu_db: Path, project: Path, *extra: str
+) -> Iterator[sb.StudioPage]:
+    """A studio on ``project`` and the page, with the side-by-side video as two cameras."""
+    with sb.StudioServer(cmu_db, project, project.parent / "server.log", *extra) as server:
+        browser = sb.launch_chromium(playwright, video)
+        try:
+            studio = sb.StudioPage(browser, server.url, SHOTS, two_cameras=True)
+            yield studio
+            studio.close()
+        finally:
+            browser.close()
+
+
 def test_two_cameras_in_the_page_with_the_multi_face_rig(
     playwright: Playwright,
     two_camera_video: tuple[StereoClip, Path],
@@ -128,67 +144,61 @@ def test_two_cameras_in_the_page_with_the_multi_face_rig(
     project.mkdir()
     (project / "camera.yaml").write_bytes(clip.calibration.read_bytes())
     extra = ("--rig", "humanoid-10x2", "--camera", "0,1")
-    with sb.StudioServer(cmu_db, project, tmp_path / "server.log", *extra) as server:
-        browser = sb.launch_chromium(playwright, video)
-        try:
-            studio = sb.StudioPage(browser, server.url, SHOTS, two_cameras=True)
-            # --camera 0,1: both cameras from the start
-            wait_cameras(studio, 2, sb.FIRST_POSE_TIMEOUT_S)
-            assert studio.testid("camera-video-1").is_visible()
-            for testid in ("camera-video", "camera-video-1"):
-                size = studio.testid(testid).evaluate("v => [v.videoWidth, v.videoHeight]")
-                assert size == [640, 480], (testid, size)
-            assert studio.testid("camera2-select").input_value() == "puppet-camera-1"
-            status = sb_status(studio)
-            assert status["cameras"]["in_use"] == 2 and status["cameras"]["available"] == 2
+    with two_camera_page(playwright, video, cmu_db, project, *extra) as studio:
+        # --camera 0,1: both cameras from the start
+        wait_cameras(studio, 2, sb.FIRST_POSE_TIMEOUT_S)
+        assert studio.testid("camera-video-1").is_visible()
+        for testid in ("camera-video", "camera-video-1"):
+            size = studio.testid(testid).evaluate("v => [v.videoWidth, v.videoHeight]")
+            assert size == [640, 480], (testid, size)
+        assert studio.testid("camera2-select").input_value() == "puppet-camera-1"
+        status = sb_status(studio)
+        assert status["cameras"]["in_use"] == 2 and status["cameras"]["available"] == 2
 
-            # the pose comes from both cameras: camera 1 sees markers camera 0 does not
-            only_camera_1: set[int] = set()
-            colours: list[Any] = []
-            for _ in range(60):
-                pose = studio.probe("s.lastPose()")
-                ids = [{m["id"] for m in v["markers"]} for v in pose["views"]]
-                only_camera_1 |= ids[1] - ids[0]
-                colours = studio.page.evaluate(MARKER_COLOURS_JS) or colours
-                if only_camera_1 and len(ids[1]) >= 4:
-                    break
-                studio.page.wait_for_timeout(100)
-            assert only_camera_1, "camera 1 adds no marker to the pose"
-            # every marker of a segment (ids 0-9 and the second faces' 10-19) is outlined in
-            # its segment's state colour, on both cameras' overlays
-            drawn = [m for view in colours for m in view]
-            assert len(colours) == 2 and len(colours[1]) >= 1, colours
-            assert any(m["id"] >= 10 for m in drawn), drawn
-            studio.screenshot("two-cameras-1-live")
-            for m in drawn:
-                assert outline_matches(m), m
+        # the pose comes from both cameras: camera 1 sees markers camera 0 does not
+        only_camera_1: set[int] = set()
+        colours: list[Any] = []
+        for _ in range(60):
+            pose = studio.probe("s.lastPose()")
+            ids = [{m["id"] for m in v["markers"]} for v in pose["views"]]
+            only_camera_1 |= ids[1] - ids[0]
+            colours = studio.page.evaluate(MARKER_COLOURS_JS) or colours
+            if only_camera_1 and len(ids[1]) >= 4:
+                break
+            studio.page.wait_for_timeout(100)
+        assert only_camera_1, "camera 1 adds no marker to the pose"
+        # every marker of a segment (ids 0-9 and the second faces' 10-19) is outlined in
+        # its segment's state colour, on both cameras' overlays
+        drawn = [m for view in colours for m in view]
+        assert len(colours) == 2 and len(colours[1]) >= 1, colours
+        assert any(m["id"] >= 10 for m in drawn), drawn
+        studio.screenshot("two-cameras-1-live")
+        for m in drawn:
+            assert outline_matches(m), m
 
-            # the chooser: drop the second camera; the choice survives a reload
-            studio.testid("camera2-select").select_option("")
-            wait_cameras(studio, 1)
-            assert not studio.testid("camera-video-1").is_visible()
-            studio.page.reload()
-            studio.page.wait_for_function("() => window.__studio && window.__studio.status")
-            wait_cameras(studio, 1)
-            # ... pick it again; remembered too
-            studio.testid("camera2-select").select_option("puppet-camera-1")
-            wait_cameras(studio, 2)
-            studio.page.reload()
-            studio.page.wait_for_function("() => window.__studio && window.__studio.status")
-            wait_cameras(studio, 2)
+        # the chooser: drop the second camera; the choice survives a reload
+        studio.testid("camera2-select").select_option("")
+        wait_cameras(studio, 1)
+        assert not studio.testid("camera-video-1").is_visible()
+        studio.page.reload()
+        studio.page.wait_for_function("() => window.__studio && window.__studio.status")
+        wait_cameras(studio, 1)
+        # ... pick it again; remembered too
+        studio.testid("camera2-select").select_option("puppet-camera-1")
+        wait_cameras(studio, 2)
+        studio.page.reload()
+        studio.page.wait_for_function("() => window.__studio && window.__studio.status")
+        wait_cameras(studio, 2)
 
-            # capture with both cameras and find
-            take = studio.record_take(4.0)
-            track = read_track(project / "takes" / f"{take['id']}.json")
-            assert track.rig == "humanoid-10x2"
-            assert len(track.camera["more_cameras"]) == 1
-            results = studio.find()
-            studio.screenshot("two-cameras-2-find")
-            assert "kick" in [r["class"] for r in results[:3]], results
-            assert not studio.errors, studio.errors
-            studio.close()
-        finally:
-            browser.close()
+        # capture with both cameras and find
+        take = studio.record_take(4.0)
+        track = read_track(project / "takes" / f"{take['id']}.json")
+        assert track.rig == "humanoid-10x2"
+        assert len(track.camera["more_cameras"]) == 1
+        results = studio.find()
+        studio.screenshot("two-cameras-2-find")
+        assert "kick" in [r["class"] for r in results[:3]], results
+        assert not studio.errors, studio.errors
 
 
 def sb_status(studio: sb.StudioPage) -> dict[str, Any]:
@@ -206,22 +216,16 @@ def test_without_a_two_camera_calibration_the_page_says_how_to_get_one(
     project = tmp_path / "project"
     project.mkdir()
     save_camera(load_camera(clip.calibration), project / "camera.yaml")  # camera 0 only
-    with sb.StudioServer(cmu_db, project, tmp_path / "server.log", "--camera", "0,1") as server:
-        browser = sb.launch_chromium(playwright, video)
-        try:
-            studio = sb.StudioPage(browser, server.url, SHOTS, two_cameras=True)
-            note = studio.testid("camera-note")
-            note.wait_for(state="visible", timeout=sb.STEP_TIMEOUT_S * 1000)
-            text = note.inner_text()
-            assert "\n" not in text and "has no second camera" in text
-            assert "puppetcap calibrate-camera --images DIR0 DIR1" in text
-            assert studio.probe("s.cameras()") == 1
-            assert not studio.testid("camera-video-1").is_visible()
-            assert studio.testid("camera2-select").input_value() == ""
-            studio.screenshot("two-cameras-3-no-calibration")
-            studio.close()
-        finally:
-            browser.close()
+    with two_camera_page(playwright, video, cmu_db, project, "--camera", "0,1") as studio:
+        note = studio.testid("camera-note")
+        note.wait_for(state="visible", timeout=sb.STEP_TIMEOUT_S * 1000)
+        text = note.inner_text()
+        assert "\n" not in text and "has no second camera" in text
+        assert "puppetcap calibrate-camera --images DIR0 DIR1" in text
+        assert studio.probe("s.cameras()") == 1
+        assert not studio.testid("camera-video-1").is_visible()
+        assert studio.testid("camera2-select").input_value() == ""
+        studio.screenshot("two-cameras-3-no-calibration")
     # the command line says it too, in one line
     log = (tmp_path / "server.log").read_text()
     said = [line for line in log.splitlines() if line.startswith("--camera 0,1: ")]
