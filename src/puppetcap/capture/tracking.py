@@ -97,6 +97,7 @@ from puppetcap.capture.ippe import (
     marker_object_points,
     marker_pose_candidates_batch,
 )
+from puppetcap.capture.rig_refine import RigEdges, refine_marker_poses
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
@@ -106,6 +107,9 @@ FloatArray = NDArray[np.float64]
 CORNER_SIGMA_PX = 0.2
 #: Joint placement disagreement (metres, 1 sigma) between a parent's and a child's marker.
 JOINT_GAP_SIGMA_M = 0.006
+#: Joint gap (metres, 1 sigma) of the rig-held refinement of the chosen poses
+#: (:mod:`puppetcap.capture.rig_refine`).
+REFINE_GAP_SIGMA_M = 0.003
 #: Rotation of a marker from its own chosen pose in the previous frame (radians, 1 sigma).
 TEMPORAL_SIGMA_RAD = 0.35
 #: Excess of a joint's angles over its limits (radians, 1 sigma).
@@ -402,6 +406,7 @@ class MarkerTracker:
         smooth: bool = False,
         fps: float = 30.0,
         corner_refinement: str = "edges",
+        rig_refinement: bool = True,
     ) -> None:
         refiners = {"edges": refine_corners_by_edges_batch, "subpix": refine_corners_subpix}
         if corner_refinement not in refiners:
@@ -410,6 +415,7 @@ class MarkerTracker:
                 token=corner_refinement,
             )
         self._refine_corners = refiners[corner_refinement]
+        self.rig_refinement = rig_refinement
         self.rig = rig
         self._expected_camera_from_segment: FloatArray | None = None
         self.camera = camera
@@ -865,6 +871,39 @@ class MarkerTracker:
             ) ** 2
         return choose_hypotheses(parent_node, unary, pair_cost)
 
+    def _rig_edges(self, slots: NDArray[np.intp]) -> RigEdges:
+        """Return the joints and rigid pairs between seen markers (``slots`` ascending).
+
+        As in :meth:`_choose`: a segment's first seen marker hangs from its parent
+        segment's first seen marker, its other seen markers from its first.
+        """
+        segments = self._slot_segment[slots].tolist()
+        first_of: dict[int, int] = {}
+        joint_pairs, rigid_pairs = [], []
+        for k, s in enumerate(segments):
+            if s in first_of:
+                rigid_pairs.append((first_of[s], k))
+                continue
+            first_of[s] = k
+            parent = int(self._parents[s])
+            if parent in first_of:
+                joint_pairs.append((first_of[parent], k))
+        jp = np.array(joint_pairs, dtype=np.intp).reshape(-1, 2)
+        rp = np.array(rigid_pairs, dtype=np.intp).reshape(-1, 2)
+        mfs = self._marker_from_segment[slots]
+        joint = self._joint_position[np.array(segments, dtype=np.intp)[jp[:, 1]]]
+        parent_mfs = mfs[jp[:, 0]]
+        return RigEdges(
+            joint_pairs=jp,
+            joint_in_parent_marker=np.einsum("jab,jb->ja", parent_mfs[:, :3, :3], joint)
+            + parent_mfs[:, :3, 3],
+            origin_in_child_marker=mfs[jp[:, 1], :3, 3],
+            rigid_pairs=rp,
+            origin_in_first=mfs[rp[:, 0], :3, 3],
+            origin_in_other=mfs[rp[:, 1], :3, 3],
+            other_from_first=mfs[rp[:, 1], :3, :3] @ np.swapaxes(mfs[rp[:, 0], :3, :3], 1, 2),
+        )
+
     def _detect_in_slot_order(
         self, gray: NDArray[Any], force_full: bool = False
     ) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.intp], bool]:
@@ -906,6 +945,17 @@ class MarkerTracker:
         )
         choice = self._choose(slots, poses, errors)
         chosen, chosen_error = poses[rows, choice], errors[rows, choice]
+        if self.rig_refinement and len(ids):
+            chosen, chosen_error = refine_marker_poses(
+                chosen,
+                corners,
+                self._sizes[slots],
+                self.camera,
+                self._rig_edges(slots),
+                corner_sigma_px=CORNER_SIGMA_PX,
+                gap_sigma_m=REFINE_GAP_SIGMA_M,
+                rigid_sigma_rad=RIGID_SIGMA_RAD,
+            )
         self._previous_rotation = dict(zip(slots.tolist(), chosen[:, :3, :3], strict=True))
         self._previous_error = dict(zip(ids.tolist(), chosen_error.tolist(), strict=True))
         now = time.perf_counter()
