@@ -298,7 +298,7 @@ def _refine_kernel(
         damped = np.diag(np.maximum(np.diag(jtj), 1e-9))
         largest = 0.0
         while True:
-            step = np.linalg.solve(jtj + damping * damped, -jtr)
+            step: FloatArray = np.linalg.solve(jtj + damping * damped, -jtr)  # type: ignore[assignment]
             new_rotation = np.empty_like(rotation)
             new_translation = np.empty_like(translation)
             for k in range(n):
