@@ -13,7 +13,9 @@ by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup
   segment by the pose stage);
 - ``humanoid-10x2``, two cameras;
 - both two-camera rows again with the second camera tracked in a thread beside the first
-  (``PuppetPipeline(parallel_cameras=True)``; OpenCV releases the GIL).
+  (``PuppetPipeline(parallel_cameras=True)``; OpenCV releases the GIL);
+- one- and two-camera rows without the rig-held refinement of the chosen marker poses
+  (``PuppetPipeline(rig_refinement=False)``), its cost.
 
 Printed per row: ms per frame (pair), the ratio to the baseline and to the same rig with
 one camera, the stage times, and for two cameras whether the target is met; then the
@@ -59,7 +61,7 @@ def _render(rig_name: str) -> list[tuple[Studio, list[tuple[np.ndarray, ...]]]]:
 
 
 def _time(
-    rig_name: str, clips, cameras: int, parallel: bool = False
+    rig_name: str, clips, cameras: int, parallel: bool = False, refine: bool = True
 ) -> tuple[float, dict[str, float]]:
     """Median ms per frame (pair) over clips and repeats, and the stage times."""
     rig = load_rig(rig_name)
@@ -71,7 +73,12 @@ def _time(
         )
         for _ in range(REPEATS):
             pipeline = PuppetPipeline(
-                rig, studio.camera, smooth=True, more_cameras=more, parallel_cameras=parallel
+                rig,
+                studio.camera,
+                smooth=True,
+                more_cameras=more,
+                parallel_cameras=parallel,
+                rig_refinement=refine,
             )
             start = time.perf_counter()
             for images in frames:
@@ -89,34 +96,39 @@ def main() -> None:
     load_start = os.getloadavg()
     rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2")}
     rows = [
-        ("humanoid-10", 1, False),
-        ("humanoid-10x2", 1, False),
-        ("humanoid-10", 2, False),
-        ("humanoid-10x2", 2, False),
-        ("humanoid-10", 2, True),
-        ("humanoid-10x2", 2, True),
+        ("humanoid-10", 1, False, True),
+        ("humanoid-10x2", 1, False, True),
+        ("humanoid-10", 2, False, True),
+        ("humanoid-10x2", 2, False, True),
+        ("humanoid-10", 2, True, True),
+        ("humanoid-10x2", 2, True, True),
+        ("humanoid-10", 1, False, False),
+        ("humanoid-10x2", 2, False, False),
     ]
     print(
-        f"{'rig':>14} {'cameras':>7} {'threads':>7} {'ms/pair':>7} {'/baseline':>9} "
-        f"{'/1 camera':>9} {'detect':>6} {'ippe':>5} {'filter':>6} {'pose':>5} {'target':>7}"
+        f"{'rig':>14} {'cameras':>7} {'threads':>7} {'refine':>6} {'ms/pair':>7} "
+        f"{'/baseline':>9} {'/1 camera':>9} {'detect':>6} {'ippe':>5} {'filter':>6} "
+        f"{'pose':>5} {'target':>7}"
     )
     baseline = None
     one_camera: dict[str, float] = {}
-    for name, cameras, parallel in rows:
-        ms, stages = _time(name, rendered[name], cameras, parallel)
+    for name, cameras, parallel, refine in rows:
+        ms, stages = _time(name, rendered[name], cameras, parallel, refine)
         baseline = baseline or ms
         one_camera.setdefault(name, ms)
         verdict = ("met" if ms <= TARGET_MS else "missed") if cameras == 2 else ""
         print(
-            f"{name:>14} {cameras:>7} {2 if parallel else 1:>7} {ms:7.2f} {ms / baseline:9.2f} "
-            f"{ms / one_camera[name]:9.2f} {stages['detect']:6.2f} {stages['ippe']:5.2f} "
-            f"{stages['filter']:6.2f} {stages['pose']:5.2f} {verdict:>7}"
+            f"{name:>14} {cameras:>7} {2 if parallel else 1:>7} {'yes' if refine else 'no':>6} "
+            f"{ms:7.2f} {ms / baseline:9.2f} {ms / one_camera[name]:9.2f} "
+            f"{stages['detect']:6.2f} {stages['ippe']:5.2f} {stages['filter']:6.2f} "
+            f"{stages['pose']:5.2f} {verdict:>7}"
         )
     load_end = os.getloadavg()
     print(
         "whole tracking per frame (pair), ms, 640x480, OpenCV single-threaded; threads 2 = the "
         "second camera tracked in a thread beside the first (stage times add both "
-        f"cameras'); medians over 2 clips x {REPEATS} runs of {FRAMES_PER_CLIP} frames; "
+        "cameras'); refine no = without the rig-held refinement of the marker poses; "
+        f"medians over 2 clips x {REPEATS} runs of {FRAMES_PER_CLIP} frames; "
         "/baseline: against humanoid-10 with one camera (today's track), /1 camera: against "
         "the same rig with one camera, both in this run."
     )

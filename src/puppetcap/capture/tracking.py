@@ -51,6 +51,11 @@ squared, noise-scaled terms:
 
 (Two other terms were tried and made the choice worse: ``docs/measurements.md``.)
 
+The chosen poses are then refined together, held to the rig's joints
+(:mod:`puppetcap.capture.rig_refine`, ``rig_refinement=True``): a marker's tilt is the least
+certain part of its pose, and the joints it shares with its seen neighbours fix much of it
+(``docs/multiview.md``, "Rig-held refinement").
+
 A segment may carry several markers (a multi-face rig): the choice's tree then has one
 node per seen marker; a segment's first seen marker hangs from its parent segment's first
 seen marker as above, its other seen markers hang from that first one by a rigid edge
@@ -389,6 +394,10 @@ class MarkerTracker:
         :func:`~puppetcap.capture.detect.refine_corners_by_edges_batch` (line fits to the
         markers' edges) or :func:`refine_corners_subpix` (OpenCV ``cornerSubPix``; faster,
         less accurate on markers seen face-on; see the module docstring).
+    rig_refinement : bool
+        Refine each frame's chosen marker poses together, held to the rig's joints
+        (:func:`puppetcap.capture.rig_refine.refine_marker_poses`); False keeps each
+        marker's own IPPE pose.
 
     Attributes
     ----------

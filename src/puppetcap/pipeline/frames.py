@@ -103,6 +103,9 @@ class PuppetPipeline:
         Track the further cameras' images in threads beside the first camera's; False
         (default): one after the other (on a loaded 2-core machine the threads were
         slower, ``benchmarks/bench_multiview.py``).
+    rig_refinement : bool
+        Each tracker refines a frame's chosen marker poses together, held to the rig's
+        joints (:mod:`puppetcap.capture.rig_refine`); False keeps each marker's own pose.
 
     Attributes
     ----------
@@ -125,6 +128,7 @@ class PuppetPipeline:
         corner_refinement: str = "edges",
         more_cameras: tuple[tuple[CameraModel, FloatArray], ...] = (),
         parallel_cameras: bool = False,
+        rig_refinement: bool = True,
     ) -> None:
         self.rig = rig
         self.camera = camera
@@ -137,6 +141,7 @@ class PuppetPipeline:
             smooth=smooth,
             fps=fps,
             corner_refinement=corner_refinement,
+            rig_refinement=rig_refinement,
         )
         self._more = [
             (
@@ -147,6 +152,7 @@ class PuppetPipeline:
                     smooth=smooth,
                     fps=fps,
                     corner_refinement=corner_refinement,
+                    rig_refinement=rig_refinement,
                 ),
                 np.asarray(camera0_from_camera, dtype=np.float64),
             )
