@@ -40,9 +40,11 @@ from puppetcap.capture.camera import CameraModel
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Iterations of Gauss-Newton at most, and the step (radians, metres) below which it stops.
+#: Iterations of Gauss-Newton at most; it stops earlier once a step (radians, metres) is
+#: below ``CONVERGED_STEP`` or lowers the cost by less than ``CONVERGED_COST`` of it.
 MAX_ITERATIONS = 20
 CONVERGED_STEP = 1e-6
+CONVERGED_COST = 1e-7
 #: Robust scale of the rig terms, in their sigmas (Cauchy).
 ROBUST_SCALE = 3.0
 
@@ -202,20 +204,33 @@ def _add_pair(
     jac_a: FloatArray,
     jac_b: FloatArray,
 ) -> None:
-    """Add one rig row (3,) with Jacobians (3, 6) of markers ``a`` and ``b``, robustly."""
+    """Add one rig row (3,) with Jacobians (3, 6) of markers ``a`` and ``b``, robustly.
+
+    Written as loops: small matrix products through BLAS cost more than the arithmetic.
+    """
     norm2 = residual[0] ** 2 + residual[1] ** 2 + residual[2] ** 2
-    weight = 1.0 / np.sqrt(1.0 + norm2 / ROBUST_SCALE**2)
-    row = residual * weight
-    ja = jac_a * weight
-    jb = jac_b * weight
+    weight2 = 1.0 / (1.0 + norm2 / ROBUST_SCALE**2)
     sa, sb = 6 * a, 6 * b
-    jtj[sa : sa + 6, sa : sa + 6] += ja.T @ ja
-    jtj[sb : sb + 6, sb : sb + 6] += jb.T @ jb
-    cross = ja.T @ jb
-    jtj[sa : sa + 6, sb : sb + 6] += cross
-    jtj[sb : sb + 6, sa : sa + 6] += cross.T
-    jtr[sa : sa + 6] += ja.T @ row
-    jtr[sb : sb + 6] += jb.T @ row
+    for i in range(6):
+        ga = 0.0
+        gb = 0.0
+        for r in range(3):
+            ga += jac_a[r, i] * residual[r]
+            gb += jac_b[r, i] * residual[r]
+        jtr[sa + i] += weight2 * ga
+        jtr[sb + i] += weight2 * gb
+        for j in range(6):
+            aa = 0.0
+            bb = 0.0
+            ab = 0.0
+            for r in range(3):
+                aa += jac_a[r, i] * jac_a[r, j]
+                bb += jac_b[r, i] * jac_b[r, j]
+                ab += jac_a[r, i] * jac_b[r, j]
+            jtj[sa + i, sa + j] += weight2 * aa
+            jtj[sb + i, sb + j] += weight2 * bb
+            jtj[sa + i, sb + j] += weight2 * ab
+            jtj[sb + j, sa + i] += weight2 * ab
 
 
 @_jit
@@ -266,11 +281,18 @@ def _refine_kernel(
                 dproj[1, 0], dproj[1, 1], dproj[1, 2] = 0.0, scale[1] / z, -scale[1] * p[1] / z**2
                 _skew_into(skew, rotated, -1.0)
                 dpoint[:, :3] = skew
-                jac[:, :] = dproj @ dpoint
                 for i in range(2):
                     res[i] = (p[i] / z - normalised[k, c, i]) * scale[i]
-                jtj[s : s + 6, s : s + 6] += jac.T @ jac
-                jtr[s : s + 6] += jac.T @ res
+                    for j in range(6):
+                        jac[i, j] = (
+                            dproj[i, 0] * dpoint[0, j]
+                            + dproj[i, 1] * dpoint[1, j]
+                            + dproj[i, 2] * dpoint[2, j]
+                        )
+                for i in range(6):
+                    jtr[s + i] += jac[0, i] * res[0] + jac[1, i] * res[1]
+                    for j in range(6):
+                        jtj[s + i, s + j] += jac[0, i] * jac[0, j] + jac[1, i] * jac[1, j]
         for e in range(n_joint):
             a, b = joint_pairs[e, 0], joint_pairs[e, 1]
             _skew_into(skew, _rotate(rotation[a], joint_in_parent[e]), -1.0 / gap_sigma)
@@ -297,6 +319,7 @@ def _refine_kernel(
             _add_pair(jtj, jtr, a, b, rows[n_joint + n_rigid + e], jac_a, jac_b)
         damped = np.diag(np.maximum(np.diag(jtj), 1e-9))
         largest = 0.0
+        before = current
         while True:
             step: FloatArray = np.linalg.solve(jtj + damping * damped, -jtr)  # type: ignore[assignment]
             new_rotation = np.empty_like(rotation)
@@ -320,7 +343,7 @@ def _refine_kernel(
             damping *= 10.0
             if damping > 1e4:
                 return
-        if largest < CONVERGED_STEP:
+        if largest < CONVERGED_STEP or before - current < CONVERGED_COST * before:
             return
 
 
