@@ -448,7 +448,11 @@ class LiveConnection:
     The reader puts each binary frame, tagged by the ``frame_id`` message before it
     (client id, camera, capture time), into the :class:`~puppetcap.studio.pairing.
     FramePairer`; the worker takes the next frame (one camera) or pair (two cameras),
-    processes it in a thread, answers it, and repeats.
+    processes it in a thread, answers it, and repeats. A control message's work (a key
+    pose, a take, the puppet calibration's solve of up to a minute) runs as a task in the
+    order the messages came (the work lock is first come, first served), so the reader
+    goes on draining the socket meanwhile: a reader stopped for the solve let the incoming
+    queue fill, the keep-alive pings go unanswered, and the answer be sent to a closed socket.
     """
 
     def __init__(self, websocket: WebSocket, session: LiveSession, studio: Studio) -> None:
@@ -462,6 +466,7 @@ class LiveConnection:
         self.closed = False
         self.send_lock = asyncio.Lock()
         self.work_lock = asyncio.Lock()
+        self.control_tasks: set[asyncio.Task[None]] = set()
 
     async def send(self, message: dict[str, Any]) -> None:
         """Send one JSON message (nothing once the socket is closed)."""
@@ -485,6 +490,9 @@ class LiveConnection:
             worker.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await worker
+            for task in list(self.control_tasks):  # the control messages' work finishes
+                with contextlib.suppress(Exception):
+                    await task
             if self.session.recording is not None:
                 # the page went away mid-take (a reload): keep what was recorded
                 message = {"type": "record_stop", "name": None}
@@ -585,15 +593,29 @@ class LiveConnection:
             if kind == "cameras":
                 await self.set_cameras(message)
                 return
+        except PuppetcapError as exc:
+            await self.send_refusal(kind, exc)
+            return
+        task = asyncio.create_task(self.run_control(kind, message))
+        self.control_tasks.add(task)
+        task.add_done_callback(self.control_tasks.discard)
+
+    async def run_control(self, kind: str, message: dict[str, Any]) -> None:
+        """Do a control message's work (after the work before it) and answer it."""
+        try:
             async with self.work_lock:
                 answer = await asyncio.to_thread(self.studio.control, self.session, message)
             if answer is not None:
                 await self.send(answer)
         except PuppetcapError as exc:
-            answer = {"type": "error", "message": str(exc)}
-            if isinstance(kind, str):
-                answer["control"] = kind  # the control message refused
-            await self.send(answer)
+            await self.send_refusal(kind, exc)
+
+    async def send_refusal(self, kind: Any, exc: PuppetcapError) -> None:
+        """Answer a refused control message with its one-line error."""
+        answer = {"type": "error", "message": str(exc)}
+        if isinstance(kind, str):
+            answer["control"] = kind  # the control message refused
+        await self.send(answer)
 
     async def work(self) -> None:
         """Process the newest waiting frame (or pair), answer, repeat."""
