@@ -17,7 +17,7 @@ from puppetcap.evaluation.synthetic import (
 )
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.rig import Rig, forward_kinematics, load_rig
-from puppetcap.rig.calibrate import calibrate_rig
+from puppetcap.rig.calibrate import calibrate_rig, still_frames
 from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle
 
@@ -188,3 +188,18 @@ def test_extra_markers_placed_from_a_few_views() -> None:
     assert np.array_equal(
         report.rig.marker(15).segment_from_marker, nominal.marker(15).segment_from_marker
     )
+
+
+def test_still_frames_end_where_the_limbs_move() -> None:
+    """The rest pose ends where two markers turn, not at one flipped marker pose."""
+    rng = np.random.default_rng(3)
+    rig = load_rig("humanoid-10")
+    cfm = capture(rig, rng)  # N_REST still frames (hands shaking slightly), then moves
+    flipped = cfm.copy()
+    flipped[5, 4, :3, :3] = flipped[5, 4, :3, :3] @ matrix_from_axis_angle(
+        np.array([1.0, 0.0, 0.0]), np.radians(40)
+    )
+    flipped[7, 0] = np.nan  # the root marker unseen in one frame
+    found = still_frames(flipped, N_REST + 40)
+    assert N_REST - 3 <= found <= N_REST
+    assert still_frames(flipped, 10) == 10  # never more than asked for

@@ -30,6 +30,7 @@ from typing import Any
 import pytest
 from playwright.sync_api import Playwright, sync_playwright
 
+from puppetcap.rig.model import load_rig
 from puppetcap.studio.calibration import GOOD_COVERAGE
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -275,7 +276,8 @@ def test_puppet_calibration_in_the_page(
     server: sb.StudioServer, playwright: Playwright, workdir: Path
 ) -> None:
     """Start at the rest pose (after the video's empty gap), Finish after the moves: the
-    fitted skeleton is drawn over the video and the project's rig is saved."""
+    fitted skeleton is drawn over the video, the project's rig is saved, and its bone
+    lengths are within 5 % of the filmed (perturbed) puppet's."""
     video = sb.puppet_calibration_video(workdir)
     browser = sb.launch_chromium(playwright, video)
     try:
@@ -294,18 +296,32 @@ def test_puppet_calibration_in_the_page(
         moves = len(sb.PUPPET_LENGTH_SCALE) * sb.PUPPET_MOVE_S
         time.sleep(sb.PUPPET_REST_S + moves - 0.5)  # until the moves end, before the next gap
         studio.testid("finish-puppet").click()
-        studio.wait("s.setup.puppet !== null", sb.STEP_TIMEOUT_S)
+        # the solve (pivots, then the corner fit) takes half a minute on a quiet machine
+        studio.wait("s.setup.puppet !== null", 3 * sb.STEP_TIMEOUT_S)
         answer = studio.probe("s.setup.puppet")
         assert answer["ok"], answer
         assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10
         assert studio.testid("puppet-result").get_attribute("data-ok") == "true"
-        assert step_state(studio, "puppet") == "done"
+        # the page marks the step done once it has fetched the set-up state again
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=setup-step-puppet]')"
+            ".dataset.state === 'done'",
+            timeout=60_000,
+        )
         rows = studio.testid("puppet-segment")
         assert rows.count() == 10
         time.sleep(0.5)
         studio.screenshot("setup-3-puppet")
         status = api(server, "/api/status")
         assert Path(status["rig_file"]).name == "rig.yaml"
+        # issue 19: every calibrated bone within 5 % of the filmed puppet's
+        saved, truth = load_rig(status["rig_file"]), sb.perturbed_puppet()
+        errors = {}
+        for name in sb.PUPPET_LENGTH_SCALE:
+            true = truth.segments[truth.index(name)].length
+            errors[name] = abs(saved.segments[saved.index(name)].length - true) / true
+        print("bone length errors", {k: round(100 * v, 2) for k, v in errors.items()}, "%")
+        assert max(errors.values()) < 0.05, errors
         studio.close()
     finally:
         browser.close()

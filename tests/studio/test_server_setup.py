@@ -200,7 +200,8 @@ def test_each_shared_character_maps_automatically_and_plays_a_kick(
 
 def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: Any) -> None:
     """The perturbed puppet's video (``studio_browser.puppet_calibration_video``) frame by
-    frame: the rest pose, then each limb moved; ``rig calibrate``'s solver in the studio."""
+    frame: the rest pose, then each limb moved; the pivot solver of ``rig calibrate`` refined
+    on the detected corners (``capture.rig_bundle``), every bone within 5 % of the truth."""
     import studio_browser as sb
 
     video = sb.puppet_calibration_video(tmp_path / "video")
@@ -222,6 +223,7 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
         answer = recv_type(ws, "puppet_calibrated")
     assert answer["ok"], answer
     assert answer["moved_frames"] > 200 and answer["rest_frames"] > 20
+    assert 0 < answer["corner_rms_px"] < 1.0  # the fit explains the corners to a pixel
     assert len(answer["overlay"]["points"]) == 2 * 10 and answer["overlay"]["size"] == [640, 480]
     saved = load_rig(project / "rig.yaml")
     truth = sb.perturbed_puppet()
@@ -234,17 +236,11 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
         nominal_errors[name] = abs(before - true) / true
         errors[name] = abs(got - true) / true
     assert min(nominal_errors.values()) > 0.08  # the nominal rig is clearly off
-    # Calibration brings the rig closer to the real puppet. Issue 19 asks for every bone
-    # within 5 %; from these rendered 20 mm markers the solver does not get there yet (over
-    # repeated runs: left upper arm 2-9 %, left thigh 2-3 %, the right side 5-14 %: the
-    # knee and elbow pivots come from bends out of the image plane, where the marker poses'
-    # depth is biased), so that is not asserted. What holds in every run: the mean error is
-    # at most three quarters of the nominal rig's (0.06-0.07 against 0.11), and the best
-    # bone is within 5 %.
-    mean, mean_nominal = np.mean(list(errors.values())), np.mean(list(nominal_errors.values()))
-    print(f"bone length errors {errors} (mean {mean:.3f}; nominal rig {mean_nominal:.3f})")
-    assert mean < 0.75 * mean_nominal, (errors, nominal_errors)
-    assert min(errors.values()) < 0.05, errors
+    # issue 19: every calibrated bone within 5 % of the real puppet's (the solver fits the
+    # whole puppet to the detected corners, seeded by the joint pivots)
+    print("bone length errors", {k: round(100 * v, 2) for k, v in errors.items()}, "%")
+    assert max(errors.values()) < 0.05, errors
     _, status = server.json("GET", "/api/status")
     assert Path(status["rig_file"]) == project / "rig.yaml"
     assert steps(server)["puppet"] == "done"
+    assert (project / "puppet-calibration.json").exists()  # the recording, for rig calibrate

@@ -283,3 +283,39 @@ def camera_to_dict(camera: CameraModel) -> dict[str, Any]:
         "image_height": camera.height,
         "default": camera.is_default,
     }
+
+
+def camera_from_dict(info: Any, where: str) -> CameraModel:
+    """Return the camera model of :func:`camera_to_dict`'s JSON form.
+
+    Parameters
+    ----------
+    info : Any
+        The parsed ``camera`` object.
+    where : str
+        The file it came from, for messages.
+
+    Raises
+    ------
+    CaptureError
+        Naming the missing or malformed field.
+    """
+    if not isinstance(info, dict):
+        raise CaptureError(f"{where}: camera: expected an object with camera_matrix")
+    try:
+        matrix = np.asarray(info.get("camera_matrix"), dtype=np.float64)
+        distortion = np.asarray(info.get("distortion_coefficients", []), dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CaptureError(f"{where}: camera: expected numbers in camera_matrix and "
+                           "distortion_coefficients") from None  # fmt: skip
+    if matrix.shape != (3, 3) or not np.all(np.isfinite(matrix)) or matrix[0, 0] <= 0:
+        raise CaptureError(f"{where}: camera.camera_matrix: expected a 3x3 intrinsic matrix")
+    if distortion.ndim != 1 or not np.all(np.isfinite(distortion)):
+        raise CaptureError(f"{where}: camera.distortion_coefficients: expected a list of numbers")
+    size: list[int] = []
+    for name in ("image_width", "image_height"):
+        value = info.get(name)
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_IMAGE_SIDE:
+            raise CaptureError(f"{where}: camera.{name}: expected 1 to {MAX_IMAGE_SIDE} pixels")
+        size.append(value)
+    return CameraModel(matrix, distortion, size[0], size[1], bool(info.get("default", False)))

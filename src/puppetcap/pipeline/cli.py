@@ -83,7 +83,10 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         description=(
             "Calibrate a rig from a track file (written by `puppetcap track`): the first "
             "frames show the puppet held still in its rest pose (T-pose for humanoids), the "
-            "rest show it moved through other poses. Writes a rig YAML file."
+            "rest show it moved through other poses. Joint centres come from the marker "
+            "poses, then (when the track file has the markers' corners and the camera, as "
+            "`puppetcap track` writes them) the whole puppet is fitted to the corners. "
+            "Writes a rig YAML file."
         ),
     )
     cal.add_argument("track", metavar="TRACK.json", help="track file with marker poses")
@@ -97,6 +100,8 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     group.add_argument("--rest-frames", type=int_option(1, 10**7), default=None, metavar="N",
                        help="number of rest-pose frames at the start")  # fmt: skip
     cal.add_argument("--name", default=None, help="name of the calibrated rig")
+    cal.add_argument("--pivots-only", action="store_true",
+                     help="no fit on the marker corners (joint centres from poses)")  # fmt: skip
     cal.set_defaults(handler=_calibrate)
 
 
@@ -299,6 +304,8 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from puppetcap.capture.camera import camera_from_dict
+    from puppetcap.capture.rig_bundle import bundle_calibrate
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.pose.trackfile import check_track_rig, read_track
     from puppetcap.rig.calibrate import calibrate_rig
@@ -327,20 +334,42 @@ def _calibrate(args: argparse.Namespace) -> int:
             k = row_of.get(marker.marker_id)
             if k is not None:
                 every[f, k] = marker.camera_from_marker
+    corners = np.full((track.n_frames, rig.n_segments, 4, 2), np.nan)
+    for f, frame in enumerate(track.frames):
+        for marker in frame.markers:
+            k = row_of.get(marker.marker_id)
+            if k is not None and k < rig.n_segments and marker.corners is not None:
+                corners[f, k] = marker.corners
     cfm = every[:, : rig.n_segments]
     report = calibrate_rig(
         rig, cfm, n_rest, name=args.name, extra_camera_from_marker=every[:, rig.n_segments :]
     )
-    save_rig(report.rig, args.output)
+    fitted = report.rig
+    corner_note = "joint centres from marker poses"
+    with_corners = np.all(np.isfinite(corners), axis=(2, 3))
+    if args.pivots_only:
+        corner_note += " (--pivots-only)"
+    elif track.camera is None or not np.any(with_corners):
+        corner_note += " (the track file has no marker corners or no camera: no corner fit)"
+    elif report.n_moved_frames > 0:
+        camera = camera_from_dict(track.camera, str(args.track))
+        bundle = bundle_calibrate(rig, report, camera, corners, cfm, n_rest, name=args.name)
+        fitted = bundle.rig
+        corner_note = (
+            f"fitted to the marker corners: RMS {bundle.rms_px:.2f} px over {bundle.n_views} "
+            f"views ({bundle.n_outlier_views} left out)"
+        )
+    save_rig(fitted, args.output)
     console = Console(file=sys.stdout)
     table = Table(
-        title=f"{report.rig.name}: {report.n_rest_frames} rest + {report.n_moved_frames} moved "
-        f"frames -> {args.output}"
+        title=f"{fitted.name}: {report.n_rest_frames} rest + {report.n_moved_frames} moved "
+        f"frames -> {args.output}",
+        caption=corner_note,
     )
     for col in ("segment", "joint moved mm", "length mm", "marker moved mm", "marker turned deg",
                 "joint rms mm"):  # fmt: skip
         table.add_column(col, justify="right")
-    for old, new, res in zip(rig.segments, report.rig.segments, report.joint_residual, strict=True):
+    for old, new, res in zip(rig.segments, fitted.segments, report.joint_residual, strict=True):
         turned = np.degrees(
             matrix_angle(old.segment_from_marker[:3, :3], new.segment_from_marker[:3, :3])
         )
@@ -359,7 +388,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         for col in ("marker", "segment", "views", "moved mm", "turned deg", "spread deg"):
             extra.add_column(col, justify="right")
         for k, (s, old_marker) in enumerate(rig.markers[rig.n_segments :]):
-            new_marker = report.rig.marker(old_marker.marker_id)
+            new_marker = fitted.marker(old_marker.marker_id)
             if new_marker is None:
                 continue
             old_pose, new_pose = old_marker.segment_from_marker, new_marker.segment_from_marker

@@ -278,14 +278,17 @@ def pair_by_timestamp(
 def track_file_frame(frame: PuppetFrame, t: float) -> TrackFrame:
     """Return the track-file frame of one pipeline frame at time ``t`` (seconds).
 
-    Per marker the file holds ``id``, ``rotation``, ``translation`` (metres) and
-    ``reprojection_error`` (pixels); per frame ``t``, ``angles_deg`` and ``states``.
-    Detection details (corners, the IPPE ambiguity flag) are not written;
-    ``puppetcap detect --json`` reports corners.
+    Per marker the file holds ``id``, ``rotation``, ``translation`` (metres),
+    ``reprojection_error`` and the detected ``corners`` (pixels, for ``rig calibrate``'s
+    corner fit); per frame ``t``, ``angles_deg`` and ``states``. The IPPE ambiguity flag is
+    not written.
     """
     markers = tuple(
         MarkerObservation(
-            obs.detection.marker_id, obs.pose.camera_from_marker, obs.pose.reprojection_error
+            obs.detection.marker_id,
+            obs.pose.camera_from_marker,
+            obs.pose.reprojection_error,
+            np.asarray(obs.detection.corners, dtype=np.float64).reshape(4, 2),
         )
         for obs in frame.markers.observations
     )

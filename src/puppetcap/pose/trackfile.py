@@ -16,7 +16,9 @@ by retrieval. JSON, UTF-8, written atomically. Schema (version 1)::
             {"id": 7,                       # marker id in the rig's dictionary
              "rotation": [[...], [...], [...]],   # camera_from_marker rotation, 3x3
              "translation": [x, y, z],      # camera_from_marker translation, metres
-             "reprojection_error": 0.4}     # optional, pixels
+             "reprojection_error": 0.4,     # optional, pixels
+             "corners": [[u, v], ...]}      # optional: the 4 detected corners, pixels
+                                            # (ArUco order), for `rig calibrate`'s corner fit
           ],
           "angles_deg": [[y, x, z], ...],   # optional: one row per rig segment, degrees,
                                             # layout of puppetcap.rig.kinematics; null rows
@@ -29,7 +31,7 @@ by retrieval. JSON, UTF-8, written atomically. Schema (version 1)::
 Also read (as ``puppetcap track`` writes them): a frame index ``"frame"`` instead of
 ``"t"`` (``t = frame / fps``), and ``"joint_angles"`` in the unit named by a top-level
 ``"angle_units"`` (default ``"radians"``) instead of ``"angles_deg"``; other fields
-(``segments``, marker ``corners``, ``ambiguous`` ...) are ignored, and so are top-level
+(``segments``, ``ambiguous`` ...) are ignored, and so are top-level
 fields of other names (the studio keeps a take's name there). Each frame's time must
 come after the one before it.
 
@@ -75,11 +77,14 @@ class MarkerObservation:
     marker_id : int
     camera_from_marker : ndarray, shape (4, 4), metres
     reprojection_error : float or None, pixels
+    corners : ndarray, shape (4, 2), pixels, or None
+        The detected corners (ArUco order), if the file has them.
     """
 
     marker_id: int
     camera_from_marker: FloatArray
     reprojection_error: float | None = None
+    corners: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,7 +179,9 @@ def _marker(path: Path | str, where: str, data: Any) -> MarkerObservation:
     trans = _matrix(path, f"{where}.translation", data.get("translation"), 1, 3)[0]
     err = data.get("reprojection_error")
     error = None if err is None else _num(path, f"{where}.reprojection_error", err)
-    return MarkerObservation(marker_id, transform(rotation, trans), error)
+    raw_corners = data.get("corners")
+    corners = None if raw_corners is None else _matrix(path, f"{where}.corners", raw_corners, 4, 2)
+    return MarkerObservation(marker_id, transform(rotation, trans), error, corners)
 
 
 def _frame(path: Path | str, index: int, data: Any, fps: float, radians: bool) -> TrackFrame:
@@ -286,6 +293,8 @@ def _frame_to_dict(frame: TrackFrame) -> dict[str, Any]:
         }
         if m.reprojection_error is not None:
             item["reprojection_error"] = round(float(m.reprojection_error), 4)
+        if m.corners is not None:
+            item["corners"] = [[round(float(v), 3) for v in row] for row in m.corners]
         out["markers"].append(item)
     if frame.angles is not None:
         out["angles_deg"] = [

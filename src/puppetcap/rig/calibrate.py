@@ -70,6 +70,11 @@ BONE_CHILD_ANGLE = 15.0
 MIN_HINGE_TURN = np.radians(10.0)
 #: Minimum joint rotation (radians) over moved frames to measure a joint centre at all.
 MIN_JOINT_TURN = np.radians(10.0)
+#: A rest-pose marker orientation this far (radians) from the others' is a flipped pose.
+REST_OUTLIER = np.radians(10.0)
+#: A marker turned by more than this (radians) relative to the root marker since the first
+#: frames has left the rest pose (:func:`still_frames`).
+REST_TOLERANCE = np.radians(5.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +98,9 @@ class CalibrationReport:
         RMS spread of each extra marker's orientation on its segment (NaN if unseen).
     extra_unseen : tuple of int
         Ids of extra markers never seen with their primary (placement kept).
+    rest_alternatives : dict of int to ndarray, shape (3, 3)
+        Segments whose marker showed two orientations at rest (the planar IPPE ambiguity
+        flipped some frames' poses): the other one's ``segment_from_marker`` rotation.
     """
 
     rig: Rig
@@ -103,6 +111,7 @@ class CalibrationReport:
     extra_views: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     extra_residual: FloatArray = field(default_factory=lambda: np.zeros(0))
     extra_unseen: tuple[int, ...] = ()
+    rest_alternatives: dict[int, FloatArray] = field(default_factory=dict)
 
 
 def _mean_rotation(rotations: FloatArray) -> FloatArray:
@@ -110,6 +119,26 @@ def _mean_rotation(rotations: FloatArray) -> FloatArray:
     q = np.where((q @ q[0])[:, None] < 0, -q, q)
     _, vecs = np.linalg.eigh(q.T @ q)
     return matrix_from_quaternion(vecs[:, -1])
+
+
+def _rotation_clusters(rotations: FloatArray) -> list[FloatArray]:
+    """Return the means of the two largest clusters of rotations (the second if >= 2).
+
+    A cluster is the rotations within :data:`REST_OUTLIER` of the one with the most such
+    neighbours. A marker pose flipped by the planar (IPPE) ambiguity is tens of degrees
+    off; in the mean it would pull by a share of that.
+    """
+    out: list[FloatArray] = []
+    left = rotations
+    while len(left) and len(out) < 2:
+        counts = [int(np.count_nonzero(matrix_angle(r[None], left) < REST_OUTLIER)) for r in left]
+        seed = left[int(np.argmax(counts))]
+        near = matrix_angle(seed[None], left) < REST_OUTLIER
+        if out and np.count_nonzero(near) < 2:
+            break
+        out.append(_mean_rotation(left[near]))
+        left = left[~near]
+    return out
 
 
 def _joint_centre(
@@ -142,6 +171,130 @@ def _joint_centre(
         spread = 1.4826 * float(np.median(residual)) + 1e-9
         weights = 1.0 / (1.0 + (residual / (2.0 * spread)) ** 2)
     return x[:3], x[3:], float(np.sqrt(np.mean(residual**2)))
+
+
+def hinge_axes(rig: Rig, parent_from_child: FloatArray, axes: list[FloatArray]) -> list[FloatArray]:
+    """Re-estimate each hinge's axis as its mean rotation axis over frames (step 3).
+
+    Parameters
+    ----------
+    rig : Rig
+    parent_from_child : ndarray, shape (n_frames, n_segments, 3, 3)
+        Joint rotations over the moved frames; NaN where not known.
+    axes : list of ndarray, shape (3,)
+        The axes so far (kept for a hinge that turned by less than
+        :data:`MIN_HINGE_TURN` in fewer than two frames).
+
+    Returns
+    -------
+    list of ndarray, shape (3,), unit for the hinges
+    """
+    out = [a.copy() for a in axes]
+    for s, seg in enumerate(rig.segments):
+        if seg.dof != 1:
+            continue
+        rel = parent_from_child[:, s]
+        rel = rel[np.all(np.isfinite(rel), axis=(1, 2))]
+        if not len(rel):
+            continue
+        axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
+        big = angle > MIN_HINGE_TURN
+        if np.count_nonzero(big) >= 2:
+            signed = np.where((axis[big] @ seg.axis)[:, None] < 0, -axis[big], axis[big])
+            mean = signed.mean(axis=0)
+            out[s] = mean / np.linalg.norm(mean)
+    return out
+
+
+def calibrated_rig(
+    rig: Rig,
+    positions: list[FloatArray],
+    axes: list[FloatArray],
+    segment_from_marker: FloatArray,
+    name: str | None = None,
+    reference: Rig | None = None,
+) -> Rig:
+    """Return ``rig`` with these joint positions, hinge axes and primary marker placements.
+
+    A bone's length becomes the distance along ``direction`` to the child joint that
+    continues it: the child within :data:`BONE_CHILD_ANGLE` of ``direction`` in
+    ``reference`` (default: the new positions themselves); other segments keep their
+    length. Extra markers keep their placements.
+
+    Parameters
+    ----------
+    rig : Rig
+    positions : list of ndarray, shape (3,), metres
+        Each joint's position in its parent's frame (segment order).
+    axes : list of ndarray, shape (3,)
+        Hinge axes (segment order; ignored unless ``dof == 1``).
+    segment_from_marker : ndarray, shape (n_segments, 4, 4), metres
+        Primary marker placements.
+    name : str, optional
+        Name of the result (default: ``rig``'s).
+    reference : Rig, optional
+        The rig whose child joints tell which child continues a bone (the nominal rig,
+        when the new positions are less sure across the bone than along it).
+    """
+    segments: list[Segment] = []
+    for s, seg in enumerate(rig.segments):
+        length = seg.length
+        for c in rig.children(s):
+            pos = positions[c] if reference is None else reference.segments[c].position
+            if float(pos @ seg.direction) > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(
+                np.linalg.norm(pos)
+            ):
+                length = float(positions[c] @ seg.direction)
+        segments.append(
+            replace(
+                seg,
+                position=np.asarray(positions[s], dtype=np.float64).copy(),
+                axis=np.asarray(axes[s], dtype=np.float64).copy(),
+                length=length,
+                segment_from_marker=np.asarray(segment_from_marker[s], dtype=np.float64).copy(),
+            )
+        )
+    return rig.with_segments(tuple(segments), name=name)
+
+
+def still_frames(camera_from_marker: ArrayLike, n_frames: int) -> int:
+    """How many of the first ``n_frames`` frames show the puppet still in its first pose.
+
+    The rest pose ends two frames before the first of two frames in a row in which at least
+    two markers have turned by more than :data:`REST_TOLERANCE` relative to the root
+    marker (segment 0) since the first five frames (so one flipped marker pose does not
+    end it, and a limb starting to move is not taken for the rest pose).
+
+    Parameters
+    ----------
+    camera_from_marker : array_like, shape (n, n_segments, 4, 4), metres
+        Marker poses in segment order, NaN where not seen.
+    n_frames : int
+        The most frames that may be rest frames (e.g. from the time the user held still).
+
+    Returns
+    -------
+    int
+        Between 1 and ``n_frames`` (or 0 if ``n_frames`` is 0).
+    """
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
+    if len(cfm) <= 1:
+        return len(cfm)
+    rel = invert_transform(np.nan_to_num(cfm[:, :1])) @ cfm  # root_marker_from_marker
+    first = rel[: min(5, len(rel)), :, :3, :3]
+    reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(rel.shape[1])])
+    turned = matrix_angle(reference[None], rel[..., :3, :3]) > REST_TOLERANCE
+    seen = np.isfinite(rel[..., 0, 0]) & np.isfinite(cfm[:, :1, 0, 0])  # and the root seen
+    moving = np.count_nonzero(turned & seen, axis=1) >= 2
+    both = moving[1:] & moving[:-1]
+    if not np.any(both):
+        return len(cfm)
+    return max(1, int(np.argmax(both)) - 2)
+
+
+def _mean_rotation_or_nan(rotations: FloatArray) -> FloatArray:
+    finite = rotations[np.all(np.isfinite(rotations), axis=(1, 2))]
+    return _mean_rotation(finite) if len(finite) else np.full((3, 3), np.nan)
 
 
 def calibrate_rig(
@@ -187,6 +340,7 @@ def calibrate_rig(
     rest_world = rest_pose(rig)
     segment_from_marker = nominal_sfm.copy()
     rest_spread = np.full(n, np.nan)
+    alternatives: dict[int, FloatArray] = {}
     root_segment_from_camera = np.einsum(
         "ij,fjk->fik", nominal_sfm[0], invert_transform(np.nan_to_num(rest[:, 0]))
     )
@@ -199,7 +353,10 @@ def calibrate_rig(
             )
         # root segment frame = this segment's frame at rest (parallel axes)
         rel = root_segment_from_camera[both] @ rest[both, s]
-        mean = _mean_rotation(rel[:, :3, :3])
+        clusters = _rotation_clusters(rel[:, :3, :3])
+        mean = clusters[0]
+        if len(clusters) > 1:
+            alternatives[s] = clusters[1]
         rest_spread[s] = float(np.sqrt(np.mean(matrix_angle(mean, rel[:, :3, :3]) ** 2)))
         segment_from_marker[s, :3, :3] = mean
         # translation from the rest pose with the nominal joint positions (refined below)
@@ -235,38 +392,11 @@ def calibrate_rig(
             # segment origin at the joint: 0 = R x_s + t
             segment_from_marker[s, :3, 3] = -segment_from_marker[s, :3, :3] @ x_s
             positions[s] = segment_from_marker[p, :3, :3] @ x_p + segment_from_marker[p, :3, 3]
-        for s, seg in enumerate(rig.segments):
-            if seg.dof != 1:
-                continue
-            p = seg.parent
-            both = seen[n_rest_frames:, p] & seen[n_rest_frames:, s]
-            if not np.any(both):
-                continue
-            cfs = moved[both] @ invert_transform(segment_from_marker)
-            rel = np.swapaxes(cfs[:, p, :3, :3], -1, -2) @ cfs[:, s, :3, :3]
-            axis, angle = axis_angle_from_quaternion(quaternion_from_matrix(rel))
-            big = angle > MIN_HINGE_TURN
-            if np.count_nonzero(big) >= 2:
-                signed = np.where((axis[big] @ seg.axis)[:, None] < 0, -axis[big], axis[big])
-                mean = signed.mean(axis=0)
-                axes[s] = mean / np.linalg.norm(mean)
-    segments: list[Segment] = []
-    for s, seg in enumerate(rig.segments):
-        length = seg.length
-        for c in rig.children(s):
-            pos = positions[c]
-            along = float(pos @ seg.direction)
-            if along > np.cos(np.radians(BONE_CHILD_ANGLE)) * float(np.linalg.norm(pos)):
-                length = along
-        segments.append(
-            replace(
-                seg,
-                position=positions[s],
-                axis=axes[s],
-                length=length,
-                segment_from_marker=segment_from_marker[s],
-            )
-        )
+        cfs = moved @ invert_transform(segment_from_marker)
+        parents = [max(seg.parent, 0) for seg in rig.segments]
+        parent_from_child = np.swapaxes(cfs[:, parents, :3, :3], -1, -2) @ cfs[:, :, :3, :3]
+        axes = hinge_axes(rig, parent_from_child, axes)
+    segments = list(calibrated_rig(rig, positions, axes, segment_from_marker).segments)
     extra = rig.markers[n:]
     views = np.zeros(len(extra), dtype=np.int64)
     spread = np.full(len(extra), np.nan)
@@ -317,4 +447,5 @@ def calibrate_rig(
         views,
         spread,
         tuple(unseen),
+        alternatives,
     )

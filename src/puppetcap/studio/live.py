@@ -132,9 +132,10 @@ class LiveSession:
         self._keyframe_wanted = 0
         self._keyframe_frames: list[PuppetFrame] = []
         self.keyframe_camera: CameraModel | None = None
-        #: Puppet calibration being recorded: (seconds since the start, camera_from_marker
-        #: in segment order, shape (n_segments, 4, 4), NaN where not seen) per frame.
-        self.puppet_frames: list[tuple[float, np.ndarray]] | None = None
+        #: Puppet calibration being recorded, per frame: seconds since the start,
+        #: camera_from_marker in segment order (shape (n_segments, 4, 4), metres) and the
+        #: markers' detected corners (shape (n_segments, 4, 2), pixels), NaN where not seen.
+        self.puppet_frames: list[tuple[float, np.ndarray, np.ndarray]] | None = None
         self.puppet_started = 0.0
 
     def start_puppet(self) -> None:
@@ -142,7 +143,7 @@ class LiveSession:
         self.puppet_frames = []
         self.puppet_started = time.monotonic()
 
-    def stop_puppet(self) -> list[tuple[float, np.ndarray]]:
+    def stop_puppet(self) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """End the puppet calibration recording; its frames (empty if none)."""
         frames, self.puppet_frames = self.puppet_frames or [], None
         return frames
@@ -294,12 +295,17 @@ class LiveSession:
         markers = view_markers[0]
         if self.puppet_frames is not None and len(self.puppet_frames) < MAX_PUPPET_FRAMES:
             camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
+            corners = np.full((self.rig.n_segments, 4, 2), np.nan)
+            primary = set(self.rig.marker_ids)
             for obs in frame.markers.observations:
+                if obs.detection.marker_id not in primary:
+                    continue
                 unsmoothed = obs.unsmoothed
                 camera_from_marker[obs.segment] = (
                     obs.pose.camera_from_marker if unsmoothed is None else unsmoothed
                 )
-            self.puppet_frames.append((now - self.puppet_started, camera_from_marker))
+                corners[obs.segment] = obs.detection.corners
+            self.puppet_frames.append((now - self.puppet_started, camera_from_marker, corners))
         self.frames += 1
         message: dict[str, Any] = {
             "type": "pose",

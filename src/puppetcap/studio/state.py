@@ -43,7 +43,7 @@ from puppetcap.errors import PuppetcapError
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
 from puppetcap.rig.model import Rig
 from puppetcap.studio.errors import StudioError
-from puppetcap.studio.live import LiveSession
+from puppetcap.studio.live import NOMINAL_FPS, LiveSession
 from puppetcap.studio.takes import TakeStore, check_name
 
 #: A search result's id: take id, motion id, matched database frames (inclusive).
@@ -60,6 +60,8 @@ ANIMATION_CACHE = 24
 PROJECT_CALIBRATION = "camera.yaml"
 #: The rig the set-up saves in the project folder (marker sizes, puppet calibration).
 PROJECT_RIG = "rig.yaml"
+#: The last puppet calibration recording (a track file with corners and the camera).
+PUPPET_RECORDING = "puppet-calibration.json"
 #: The rig used when neither ``--rig`` nor the project's rig file says otherwise.
 DEFAULT_RIG = "humanoid-10"
 #: Guides in the repository's ``docs`` folder that the set-up links to.
@@ -893,7 +895,8 @@ class Studio:
         (``puppet_calibrated``) lists each segment's length before and after and the fitted
         skeleton projected into the last frame (pixels), to draw over the video.
         """
-        from puppetcap.rig.calibrate import calibrate_rig
+        from puppetcap.capture.rig_bundle import bundle_calibrate
+        from puppetcap.rig.calibrate import calibrate_rig, still_frames
         from puppetcap.rig.kinematics import invert_transform
 
         frames = session.stop_puppet()
@@ -904,12 +907,24 @@ class Studio:
         if len(frames) < 2:
             answer["message"] = "nothing recorded: no frames with markers; press Start again"
             return answer
-        times = np.array([t for t, _ in frames])
-        camera_from_marker = np.stack([m for _, m in frames])
+        times = np.array([t for t, _, _ in frames])
+        camera_from_marker = np.stack([m for _, m, _ in frames])
+        corners = np.stack([c for _, _, c in frames])
         n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
+        # the rest pose ends where the limbs start moving, whatever the clock says (a slow
+        # first frame, or a user who moves early, would otherwise label moves as rest)
+        n_rest = still_frames(camera_from_marker, n_rest)
         rig = self.rig
+        camera = session.camera
+        if camera is not None:
+            self._save_puppet_recording(times, camera_from_marker, corners, camera)
         try:
             report = calibrate_rig(rig, camera_from_marker, n_rest)
+            fitted, corner_rms = report.rig, None
+            if camera is not None and report.n_moved_frames > 0:
+                # the pivots are the first guess of a fit on the detected corners
+                bundle = bundle_calibrate(rig, report, camera, corners, camera_from_marker, n_rest)
+                fitted, corner_rms = bundle.rig, round(bundle.rms_px, 3)
         except PuppetcapError as exc:
             answer["message"] = f"the puppet calibration failed: {exc}"
             return answer
@@ -919,7 +934,7 @@ class Studio:
                 "limb after the first second, then press Finish"
             )
             return answer
-        self.use_rig(report.rig, "puppet")
+        self.use_rig(fitted, "puppet")
         session.reset_camera()
         segments = [
             {
@@ -927,28 +942,30 @@ class Studio:
                 "length_mm_before": round(old.length * 1e3, 2),
                 "length_mm_after": round(new.length * 1e3, 2),
             }
-            for old, new in zip(rig.segments, report.rig.segments, strict=True)
+            for old, new in zip(rig.segments, fitted.segments, strict=True)
         ]
         answer.update(
             ok=True,
             message=(
                 f"calibrated from {report.n_rest_frames} rest and {report.n_moved_frames} "
-                "moved frames; the fitted skeleton is drawn over the video"
+                "moved frames"
+                + ("" if corner_rms is None else f", fitted to the corners ({corner_rms} px RMS)")
+                + "; the fitted skeleton is drawn over the video"
             ),
+            corner_rms_px=corner_rms,
             rest_frames=report.n_rest_frames,
             moved_frames=report.n_moved_frames,
             segments=segments,
             saved=str(self.rig_path),
             overlay=None,
         )
-        camera = session.camera
         last = camera_from_marker[-1]
         if camera is not None:
             import cv2
 
             points: list[np.ndarray] = []
             parents: list[int] = []
-            for s, seg in enumerate(report.rig.segments):
+            for s, seg in enumerate(fitted.segments):
                 if not np.all(np.isfinite(last[s])):
                     continue
                 camera_from_segment = last[s] @ invert_transform(seg.segment_from_marker)
@@ -970,6 +987,36 @@ class Studio:
                     "size": [camera.width, camera.height],
                 }
         return answer
+
+    def _save_puppet_recording(
+        self,
+        times: np.ndarray,
+        camera_from_marker: np.ndarray,
+        corners: np.ndarray,
+        camera: Any,
+    ) -> None:
+        """Keep the recording as ``PROJECT/puppet-calibration.json``.
+
+        A track file with the corners and the camera: ``puppetcap rig calibrate`` solves it
+        again offline.
+        """
+        from puppetcap.capture.camera import camera_to_dict
+        from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
+
+        ids = self.rig.marker_ids
+        frames = []
+        for f, t in enumerate(times):
+            if f and not t > times[f - 1]:
+                continue  # the file's times must increase
+            seen = np.nonzero(np.all(np.isfinite(corners[f]), axis=1).all(axis=1))[0]
+            markers = tuple(
+                MarkerObservation(ids[s], camera_from_marker[f, s], None, corners[f, s])
+                for s in seen
+                if np.all(np.isfinite(camera_from_marker[f, s]))
+            )
+            frames.append(TrackFrame(float(t - times[0]), markers))
+        track = Track(self.rig.name, NOMINAL_FPS, tuple(frames), camera_to_dict(camera))
+        write_track(self.project / PUPPET_RECORDING, track)
 
     def _save(self, finished: Any, name: str | None) -> dict[str, Any]:
         if finished is None:
