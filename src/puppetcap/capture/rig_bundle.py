@@ -39,11 +39,13 @@ hinge axes and the calibrated rig follow from the fitted joint positions as in
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
+from threadpoolctl import threadpool_limits
 
 from puppetcap.capture.camera import CameraModel
 from puppetcap.capture.errors import CaptureError
@@ -66,6 +68,12 @@ MAX_FRAMES = 150
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
 #: left out of the joint fit after the per-frame fit (a mis-detection or a lost track).
 OUTLIER_PX = 4.0
+#: The fit stops when an iteration lowers the cost by less than this fraction of it.
+CONVERGED = 1e-5
+#: Most iterations of the fit of everything together.
+JOINT_ITERATIONS = 30
+#: Share of the frames fitted alone in the progress reported (the rest: the joint fit).
+FRAMES_SHARE = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +176,29 @@ class _Problem:
         weights[6 * (n - 1) : 9 * (n - 1)] = 1.0 / POSITION_PRIOR_M
         weights[9 * (n - 1) :] = 1.0 / AXIS_PRIOR_RAD
         self.prior_weights = weights
+        subtree = [self._subtree(rig, k) for k in range(n)]
+        self.shared_segments = (
+            [subtree[k] for k in range(1, n) for _ in range(3)]
+            + [[k] for k in range(1, n) for _ in range(3)] * 2
+            + [subtree[h] for h in self.hinges for _ in range(3)]
+        )
+        self.marker_column = np.zeros(self.n_shared, dtype=bool)
+        self.marker_column[3 * (n - 1) : 9 * (n - 1)] = True
         self.set_views(seen)
+
+    @staticmethod
+    def _subtree(rig: Rig, segment: int) -> list[int]:
+        """Return ``segment`` and every segment below it in the chain."""
+        out = [segment]
+        for child in rig.children(segment):
+            out += _Problem._subtree(rig, child)
+        return out
+
+    def by_frame(self, values: FloatArray) -> FloatArray:
+        """Per-view rows ``values`` (n_views, 8, k) laid out per frame: (F, 8 n, k), zero-padded."""
+        out = np.zeros((len(self.moved), self.n, 8, values.shape[-1]))
+        out[self.view_frame, self.view_slot] = values
+        return out.reshape(len(self.moved), 8 * self.n, values.shape[-1])
 
     def axes(self, shared: FloatArray) -> FloatArray:
         """Return the hinge axes (n, 3) of ``shared`` (others: the first guess)."""
@@ -182,6 +212,14 @@ class _Problem:
         """Fit the views ``seen`` (shape (F, n) bool)."""
         self.seen = seen
         self.view_frame, self.view_segment = np.nonzero(seen)
+        # each view's place among its frame's views
+        self.view_slot = np.cumsum(seen, axis=1)[self.view_frame, self.view_segment] - 1
+        # the views each shared unknown moves: a joint's position or a hinge's axis, the
+        # views of the segments it carries; a marker's placement, that marker's views
+        self.shared_views = [
+            np.flatnonzero(np.isin(self.view_segment, segments))
+            for segments in self.shared_segments
+        ]
 
     def start(self) -> tuple[FloatArray, FloatArray]:
         """Return the first guess: ``shared``, ``per_frame``."""
@@ -205,11 +243,7 @@ class _Problem:
         n = self.n
         positions = self.positions0.copy()
         positions[1:] = shared[: 3 * (n - 1)].reshape(n - 1, 3)
-        sfm = self.sfm0.copy()
-        sfm[1:, :3, :3] = self.sfm0[1:, :3, :3] @ _exp(
-            shared[3 * (n - 1) : 6 * (n - 1)].reshape(n - 1, 3)
-        )
-        sfm[1:, :3, 3] = shared[6 * (n - 1) : 9 * (n - 1)].reshape(n - 1, 3)
+        sfm = self.marker_placements(shared)
         n_frames = len(self.moved)
         turns = per_frame[:, 6:].reshape(n_frames, n - 1, 3)
         joints = self.joints0[:, 1:] @ _exp(turns)
@@ -229,13 +263,35 @@ class _Problem:
         cfs[..., :3, :3], cfs[..., :3, 3], cfs[..., 3, 3] = rot, pos, 1.0
         return positions, sfm, cfs
 
+    def marker_placements(self, shared: FloatArray) -> FloatArray:
+        """Return ``segment_from_marker`` (n, 4, 4) of ``shared`` (what :meth:`unpack` gives)."""
+        n = self.n
+        sfm = self.sfm0.copy()
+        sfm[1:, :3, :3] = self.sfm0[1:, :3, :3] @ _exp(
+            shared[3 * (n - 1) : 6 * (n - 1)].reshape(n - 1, 3)
+        )
+        sfm[1:, :3, 3] = shared[6 * (n - 1) : 9 * (n - 1)].reshape(n - 1, 3)
+        return sfm
+
     def residuals(self, shared: FloatArray, per_frame: FloatArray) -> FloatArray:
         """Reprojection errors, shape (n_views, 8), pixels."""
         _, sfm, cfs = self.unpack(shared, per_frame)
+        return self.project(cfs, sfm)
+
+    def project(
+        self, cfs: FloatArray, sfm: FloatArray, views: np.ndarray | None = None
+    ) -> FloatArray:
+        """Reprojection errors (n_views, 8), pixels, of a puppet pose and marker placements.
+
+        ``cfs`` (F, n, 4, 4) is ``camera_from_segment``, ``sfm`` (n, 4, 4) each marker's
+        ``segment_from_marker``; ``views`` (indices) limits the answer to those views.
+        """
         f, s = self.view_frame, self.view_segment
+        if views is not None:
+            f, s = f[views], s[views]
         camera_from_marker = cfs[f, s] @ sfm[s]
         points = (
-            np.einsum("vij,vkj->vki", camera_from_marker[:, :3, :3], self.corners[s])
+            self.corners[s] @ np.swapaxes(camera_from_marker[:, :3, :3], 1, 2)
             + camera_from_marker[:, None, :3, 3]
         )
         z = np.maximum(points[..., 2:], 1e-6)
@@ -257,12 +313,20 @@ class _Problem:
         return out
 
     def fit(
-        self, shared: FloatArray, per_frame: FloatArray, fit_shared: bool, iterations: int
+        self,
+        shared: FloatArray,
+        per_frame: FloatArray,
+        fit_shared: bool,
+        iterations: int,
+        on_iteration: Callable[[int], None] | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """Levenberg-Marquardt with Cauchy reweighting, the frames eliminated (Schur complement).
 
-        The Jacobian is taken by forward differences: one evaluation per shared unknown and
-        one per per-frame unknown (all frames at once: frames share no residuals).
+        The Jacobian is taken by forward differences: one evaluation per per-frame unknown
+        (all frames at once: frames share no residuals) and one per shared unknown, on the
+        views it moves only (a marker's placement moves its own views and no pose).
+        ``on_iteration`` is called with the number of each iteration done. It stops when
+        an iteration lowers the cost by less than :data:`CONVERGED` of it.
         """
         n_frames, n_p = per_frame.shape
         frame_of = self.view_frame
@@ -278,7 +342,7 @@ class _Problem:
         r = self.residuals(shared, per_frame)
         pr = self.prior(shared) if fit_shared else np.zeros(0)
         cost = cost_of(r, pr)
-        for _ in range(iterations):
+        for iteration in range(iterations):
             w = 1.0 / (1.0 + (r / CORNER_SCALE_PX) ** 2)  # Cauchy IRLS weights (n_views, 8)
             h = 1e-6
             j_frames = np.zeros((len(frame_of), 8, n_p))
@@ -288,20 +352,26 @@ class _Problem:
                 j_frames[:, :, k] = (self.residuals(shared, step) - r) / h
             j_frames *= ~joint_cols[frame_of][:, None, :]
             j_shared = np.zeros((len(frame_of), 8, n_s))
+            _, _, cfs = self.unpack(shared, per_frame)
             for k in range(n_s):
                 step = shared.copy()
                 step[k] += h
-                j_shared[:, :, k] = (self.residuals(step, per_frame) - r) / h
-            wj_f = j_frames * w[..., None]
-            # per view contributions, summed per frame
-            h_ff = np.zeros((n_frames, n_p, n_p))
-            np.add.at(h_ff, frame_of, np.einsum("vri,vrj->vij", wj_f, j_frames))
-            g_f = np.zeros((n_frames, n_p))
-            np.add.at(g_f, frame_of, np.einsum("vri,vr->vi", wj_f, r))
-            h_fs = np.zeros((n_frames, n_p, n_s))
-            np.add.at(h_fs, frame_of, np.einsum("vri,vrj->vij", wj_f, j_shared))
-            h_ss = np.einsum("vri,vr,vrj->ij", j_shared, w, j_shared) + prior_rows.T @ prior_rows
-            g_s = np.einsum("vri,vr,vr->i", j_shared, w, r) + prior_rows.T @ pr
+                views = self.shared_views[k]
+                if self.marker_column[k]:  # a marker's placement: its own views, same pose
+                    moved_r = self.project(cfs, self.marker_placements(step), views)
+                else:
+                    _, sfm, step_cfs = self.unpack(step, per_frame)
+                    moved_r = self.project(step_cfs, sfm, views)
+                j_shared[views, :, k] = (moved_r - r[views]) / h
+            # per frame (its views' rows side by side): the normal equations' blocks
+            jf = self.by_frame(j_frames)
+            wj_f = np.swapaxes(self.by_frame(j_frames * w[..., None]), 1, 2)  # (F, n_p, rows)
+            h_ff = wj_f @ jf
+            g_f = (wj_f @ self.by_frame(r[..., None]))[..., 0]
+            h_fs = wj_f @ self.by_frame(j_shared)
+            j_flat = j_shared.reshape(8 * len(frame_of), n_s)
+            h_ss = (j_flat * w.reshape(-1, 1)).T @ j_flat + prior_rows.T @ prior_rows
+            g_s = j_flat.T @ (w * r).reshape(-1) + prior_rows.T @ pr
             fixed = joint_cols
             while True:
                 a_ff = h_ff + (lam * np.einsum("fii->fi", h_ff) + 1e-6)[..., None] * np.eye(n_p)
@@ -312,8 +382,9 @@ class _Problem:
                 if n_s:
                     a_ss = h_ss + np.diag(lam * np.diag(h_ss) + 1e-6)
                     fs = inv_ff @ h_fs  # (F, P, S)
-                    schur = a_ss - np.einsum("fps,fpt->st", h_fs, fs)
-                    rhs = g_s - np.einsum("fps,fp->s", h_fs, (inv_ff @ g_f[..., None])[..., 0])
+                    h_flat = h_fs.reshape(n_frames * n_p, n_s)
+                    schur = a_ss - h_flat.T @ fs.reshape(-1, n_s)
+                    rhs = g_s - h_flat.T @ (inv_ff @ g_f[..., None]).reshape(-1)
                     d_s = -np.linalg.solve(schur, rhs)
                     d_f = -(inv_ff @ (g_f + h_fs @ d_s)[..., None])[..., 0]
                 else:
@@ -330,7 +401,9 @@ class _Problem:
                 lam *= 10.0
                 if lam > 1e8:
                     return shared, per_frame
-            converged = cost - new_cost < 1e-7 * cost
+            converged = cost - new_cost < CONVERGED * cost
+            if on_iteration is not None:
+                on_iteration(iteration + 1)
             shared, per_frame, r, pr, cost = new_shared, new_frames, r_new, pr_new, new_cost
             lam = max(lam / 10.0, 1e-7)
             if converged:
@@ -405,7 +478,19 @@ class _Solution:
     cost: float
 
 
-def _solve(
+@dataclass
+class _FramesFitted:
+    """A first guess with every frame fitted alone (step 1 of :func:`_solve`)."""
+
+    problem: _Problem
+    shared: FloatArray
+    per_frame: FloatArray
+    rms_px: float
+    n_outliers: int
+    cost: float  # over every view (comparable between first guesses)
+
+
+def _fit_frames(
     rig: Rig,
     start: Rig,
     normalised: FloatArray,
@@ -413,11 +498,13 @@ def _solve(
     seen: np.ndarray,
     moved: np.ndarray,
     focal: FloatArray,
-    together: bool = True,
-) -> _Solution:
-    """Fit from the first guess ``start`` (module docstring: per frame, then together).
+) -> _FramesFitted:
+    """Fit each frame alone from the first guess ``start`` (the shared unknowns held).
 
-    ``together=False``: the per-frame fit only (its cost tells first guesses apart).
+    Twice: a hinge's angle first guessed from the marker orientations, and from the child
+    marker's position about the joint (a marker pose flipped by the IPPE ambiguity gives a
+    wrong orientation but about the right position); each frame keeps the better fit. The
+    views still off by :data:`OUTLIER_PX` are then left out.
     """
     root0, joints0 = _first_guess(start, cfm, seen)
     joints0[~moved] = np.eye(3)
@@ -434,10 +521,6 @@ def _solve(
         np.stack([seg.axis for seg in start.segments]),
     )
     shared, per_frame = problem.start()
-    # 1. each frame alone (the shared unknowns held at the first guess), twice: a hinge's
-    # angle first guessed from the marker orientations, and from the child marker's
-    # position about the joint (a marker pose flipped by the IPPE ambiguity gives a wrong
-    # orientation but about the right position); each frame keeps the better fit
     by_position = per_frame.copy()
     for h in problem.hinges:
         slot = 6 + 3 * (h - 1)
@@ -449,15 +532,26 @@ def _solve(
     _, by_position = problem.fit(shared, by_position, fit_shared=False, iterations=10)
     better = problem.frame_costs(shared, by_position) < problem.frame_costs(shared, per_frame)
     per_frame[better] = by_position[better]
+    cost = float(problem.frame_costs(shared, per_frame).sum())
     per_view = np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2, axis=1))
     inlier = per_view < OUTLIER_PX
     rms_initial = float(np.sqrt(np.mean(per_view[inlier] ** 2)))
     kept = np.zeros_like(seen)
     kept[problem.view_frame[inlier], problem.view_segment[inlier]] = True
     problem.set_views(kept)
-    # 2. everything together
-    if together:
-        shared, per_frame = problem.fit(shared, per_frame, fit_shared=True, iterations=30)
+    return _FramesFitted(
+        problem, shared, per_frame, rms_initial, int(np.count_nonzero(~inlier)), cost
+    )
+
+
+def _solve(
+    rig: Rig, fitted: _FramesFitted, on_iteration: Callable[[int], None] | None = None
+) -> _Solution:
+    """Fit everything together from the frames fitted alone (step 2)."""
+    problem = fitted.problem
+    shared, per_frame = problem.fit(
+        fitted.shared, fitted.per_frame, True, JOINT_ITERATIONS, on_iteration
+    )
     rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
     positions, sfm, cfs = problem.unpack(shared, per_frame)
     fitted_axes = problem.axes(shared)
@@ -470,11 +564,9 @@ def _solve(
         sfm[k, :3, 3] += along * axis
         for c in rig.children(k):
             positions[c] = positions[c] + along * axis
-    problem.set_views(seen)
-    cost = float(problem.frame_costs(shared, per_frame).sum())  # every view: comparable
-    return _Solution(
-        positions, sfm, fitted_axes, cfs, rms, rms_initial, int(np.count_nonzero(~inlier)), cost
-    )
+    problem.set_views(problem.seen)
+    cost = float(problem.frame_costs(shared, per_frame).sum())
+    return _Solution(positions, sfm, fitted_axes, cfs, rms, fitted.rms_px, fitted.n_outliers, cost)
 
 
 def bundle_calibrate(
@@ -485,8 +577,13 @@ def bundle_calibrate(
     camera_from_marker: ArrayLike,
     n_rest_frames: int,
     name: str | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> BundleReport:
     """Refine a pivot calibration on the detected marker corners (module docstring).
+
+    The linear algebra runs on one BLAS thread: its matrices are small, and on a busy
+    machine (other processes on every core) OpenBLAS threads waiting for each other made
+    the solve three times slower.
 
     Parameters
     ----------
@@ -504,6 +601,8 @@ def bundle_calibrate(
         The first ``n_rest_frames`` frames show the rest pose.
     name : str, optional
         Name of the calibrated rig (default: the nominal name).
+    progress : callable, optional
+        Called with the fraction done (0 to 1) as the fit goes on (a few seconds apart).
 
     Returns
     -------
@@ -539,21 +638,30 @@ def bundle_calibrate(
     # planar IPPE ambiguity): then its orientation on the segment is the other one of the
     # two the rest frames showed. Each such swap is kept if the frames fit it better.
     guess = initial.rig
-    cost = _solve(rig, guess, normalised, cfm, seen, moved, focal, together=False).cost
-    for s, rotation in initial.rest_alternatives.items():
-        sfm = guess.segments[s].segment_from_marker.copy()
-        sfm[:3, :3] = rotation
-        swapped = guess.with_segments(
-            tuple(
-                replace(seg, segment_from_marker=sfm) if k == s else seg
-                for k, seg in enumerate(guess.segments)
+    n_starts = 1 + len(initial.rest_alternatives)
+    report_progress = progress if progress is not None else (lambda fraction: None)
+    report_progress(0.0)
+    with threadpool_limits(limits=1, user_api="blas"):
+        best_start = _fit_frames(rig, guess, normalised, cfm, seen, moved, focal)
+        report_progress(FRAMES_SHARE / n_starts)
+        for k, (s, rotation) in enumerate(initial.rest_alternatives.items(), start=2):
+            sfm = guess.segments[s].segment_from_marker.copy()
+            sfm[:3, :3] = rotation
+            swapped = guess.with_segments(
+                tuple(
+                    replace(seg, segment_from_marker=sfm) if j == s else seg
+                    for j, seg in enumerate(guess.segments)
+                )
             )
+            other = _fit_frames(rig, swapped, normalised, cfm, seen, moved, focal)
+            if other.cost < best_start.cost:
+                guess, best_start = swapped, other
+            report_progress(FRAMES_SHARE * k / n_starts)
+        best = _solve(
+            rig,
+            best_start,
+            lambda i: report_progress(FRAMES_SHARE + (1 - FRAMES_SHARE) * i / JOINT_ITERATIONS),
         )
-        other = _solve(rig, swapped, normalised, cfm, seen, moved, focal, together=False).cost
-        if other < cost:
-            guess, cost = swapped, other
-    solutions = [_solve(rig, guess, normalised, cfm, seen, moved, focal)]
-    best = min(solutions, key=lambda solution: solution.cost)
     start = guess
     positions, sfm, fitted_axes = best.positions, best.segment_from_marker, best.axes
     # a joint that never turned has no measurable centre (the joint and its segment's

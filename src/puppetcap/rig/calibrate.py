@@ -44,6 +44,7 @@ apart from a single pose).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -75,6 +76,14 @@ REST_OUTLIER = np.radians(10.0)
 #: A marker turned by more than this (radians) relative to the root marker since the first
 #: frames has left the rest pose (:func:`still_frames`).
 REST_TOLERANCE = np.radians(5.0)
+#: Frames this close (seconds) before the puppet was seen moving are not rest frames.
+REST_MARGIN_S = 0.1
+#: Fewest rest-pose frames of a calibration recording (the markers' placements).
+MIN_REST_FRAMES = 3
+#: Fewest moved frames of a calibration recording (the joint centres).
+MIN_MOVED_FRAMES = 15
+#: Moved frames in which a joint has turned, for the studio to count it as moved.
+MIN_TURNED_FRAMES = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,13 +266,17 @@ def calibrated_rig(
     return rig.with_segments(tuple(segments), name=name)
 
 
-def still_frames(camera_from_marker: ArrayLike, n_frames: int) -> int:
+def still_frames(
+    camera_from_marker: ArrayLike, n_frames: int, times: ArrayLike | None = None
+) -> int:
     """How many of the first ``n_frames`` frames show the puppet still in its first pose.
 
-    The rest pose ends two frames before the first of two frames in a row in which at least
-    two markers have turned by more than :data:`REST_TOLERANCE` relative to the root
-    marker (segment 0) since the first five frames (so one flipped marker pose does not
-    end it, and a limb starting to move is not taken for the rest pose).
+    The rest pose ends before the first of two frames in a row in which at least two
+    markers have turned by more than :data:`REST_TOLERANCE` relative to the root marker
+    (segment 0) since the first five frames (so one flipped marker pose does not end it).
+    A limb starting to move is not taken for the rest pose: the frames less than
+    :data:`REST_MARGIN_S` before that frame are left out too (at 30 fps two frames; at a
+    few frames a second, when the machine is busy, none), or two frames without ``times``.
 
     Parameters
     ----------
@@ -271,15 +284,30 @@ def still_frames(camera_from_marker: ArrayLike, n_frames: int) -> int:
         Marker poses in segment order, NaN where not seen.
     n_frames : int
         The most frames that may be rest frames (e.g. from the time the user held still).
+    times : array_like, shape (n,), seconds, optional
+        The frames' times.
 
     Returns
     -------
     int
         Between 1 and ``n_frames`` (or 0 if ``n_frames`` is 0).
     """
+    first_moving = _first_moving_frame(camera_from_marker, n_frames)
+    cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
+    if len(cfm) <= 1 or first_moving is None:
+        return len(cfm)
+    if times is None:
+        return max(1, first_moving - 2)
+    t = np.asarray(times, dtype=np.float64)
+    before = int(np.searchsorted(t[:first_moving], t[first_moving] - REST_MARGIN_S, side="right"))
+    return max(1, before)
+
+
+def _first_moving_frame(camera_from_marker: ArrayLike, n_frames: int) -> int | None:
+    """Return the first of :func:`still_frames`' two moving frames in a row (None: none)."""
     cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
     if len(cfm) <= 1:
-        return len(cfm)
+        return None
     rel = invert_transform(np.nan_to_num(cfm[:, :1])) @ cfm  # root_marker_from_marker
     first = rel[: min(5, len(rel)), :, :3, :3]
     reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(rel.shape[1])])
@@ -288,8 +316,162 @@ def still_frames(camera_from_marker: ArrayLike, n_frames: int) -> int:
     moving = np.count_nonzero(turned & seen, axis=1) >= 2
     both = moving[1:] & moving[:-1]
     if not np.any(both):
-        return len(cfm)
-    return max(1, int(np.argmax(both)) - 2)
+        return None
+    return int(np.argmax(both))
+
+
+@dataclass(frozen=True)
+class RecordingProgress:
+    """How far a puppet calibration recording has come (:func:`recording_progress`).
+
+    Attributes
+    ----------
+    n_rest_frames : int
+        Frames of the rest pose (all frames so far while the puppet has not moved).
+    rest_ended : bool
+        The puppet has left the rest pose (the moves have begun).
+    n_moved_frames : int
+        Frames after the rest pose.
+    turned_frames : tuple of int
+        Per segment (the root's is 0): moved frames in which its joint (child marker
+        relative to parent marker) has turned by at least :data:`MIN_JOINT_TURN` from rest.
+    """
+
+    n_rest_frames: int
+    rest_ended: bool
+    n_moved_frames: int
+    turned_frames: tuple[int, ...]
+
+    @property
+    def rest_too_short(self) -> bool:
+        """The puppet moved before :data:`MIN_REST_FRAMES` rest frames were recorded."""
+        return self.rest_ended and self.n_rest_frames < MIN_REST_FRAMES
+
+    @property
+    def ready(self) -> bool:
+        """Enough rest and moved frames for a calibration (the minimums below)."""
+        return (
+            self.rest_ended
+            and self.n_rest_frames >= MIN_REST_FRAMES
+            and self.n_moved_frames >= MIN_MOVED_FRAMES
+        )
+
+
+class RecordingSplitter:
+    """Split a puppet calibration recording frame by frame, as it comes: rest, then moves.
+
+    The same split as :func:`still_frames` without a cap (the rest pose is every frame
+    until the puppet moves, less :data:`REST_MARGIN_S`), so it counts frames, not seconds:
+    at a low frame rate the user holds the rest pose until :data:`MIN_REST_FRAMES` were
+    seen. Each frame costs the same however long the recording is.
+
+    Parameters
+    ----------
+    parents : sequence of int
+        Each segment's parent (-1 for the root, segment 0).
+    """
+
+    def __init__(self, parents: Sequence[int]) -> None:
+        self.parents = list(parents)
+        self.times: list[float] = []
+        self._rotations: list[FloatArray] = []  # (n_segments, 3, 3), NaN where not seen
+        self._moving: list[bool] = []
+        self._first_moving: int | None = None
+        self._n_rest = 0
+        self._joint_rest: list[FloatArray | None] = []
+        self._turned = [0] * len(self.parents)
+
+    def add(self, t: float, camera_from_marker: ArrayLike) -> None:
+        """Add a frame at ``t`` seconds: marker poses (n_segments, 4, 4), NaN where unseen."""
+        cfm = np.asarray(camera_from_marker, dtype=np.float64)
+        self.times.append(float(t))
+        self._rotations.append(cfm[:, :3, :3].copy())
+        if self._first_moving is None:
+            n = len(self._rotations)
+            if n <= 5:  # the reference (the first five frames) is still growing
+                self._moving = [self._is_moving(k) for k in range(n)]
+            else:
+                self._moving.append(self._is_moving(n - 1))
+            if n >= 2 and self._moving[-1] and self._moving[-2]:
+                self._end_rest(n - 2)
+        else:
+            self._count_turns(len(self._rotations) - 1)
+
+    def _root_relative(self, k: int) -> FloatArray:
+        rotations = self._rotations[k]
+        out: FloatArray = np.swapaxes(rotations[:1], -1, -2) @ rotations
+        return out
+
+    def _is_moving(self, k: int) -> bool:
+        first = np.stack([self._root_relative(f) for f in range(min(5, len(self._rotations)))])
+        reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(first.shape[1])])
+        rel = self._root_relative(k)
+        seen = np.isfinite(rel[:, 0, 0]) & np.isfinite(reference[:, 0, 0])
+        angle = matrix_angle(np.nan_to_num(reference), np.nan_to_num(rel))
+        return int(np.count_nonzero(seen & (angle > REST_TOLERANCE))) >= 2
+
+    def _end_rest(self, first_moving: int) -> None:
+        self._first_moving = first_moving
+        t = np.asarray(self.times)
+        before = int(np.searchsorted(t[:first_moving], t[first_moving] - REST_MARGIN_S, "right"))
+        self._n_rest = max(1, before)
+        rest = np.stack(self._rotations[: self._n_rest])
+        self._joint_rest = [None]
+        for s in range(1, len(self.parents)):
+            p = self.parents[s]
+            both = np.isfinite(rest[:, p, 0, 0]) & np.isfinite(rest[:, s, 0, 0])
+            self._joint_rest.append(
+                _mean_rotation(np.swapaxes(rest[both, p], -1, -2) @ rest[both, s])
+                if np.any(both)
+                else None
+            )
+        for k in range(self._n_rest, len(self._rotations)):
+            self._count_turns(k)
+
+    def _count_turns(self, k: int) -> None:
+        rotations = self._rotations[k]
+        for s in range(1, len(self.parents)):
+            reference = self._joint_rest[s]
+            p = self.parents[s]
+            if reference is None or not (
+                np.isfinite(rotations[p, 0, 0]) and np.isfinite(rotations[s, 0, 0])
+            ):
+                continue
+            if matrix_angle(reference, rotations[p].T @ rotations[s]) >= MIN_JOINT_TURN:
+                self._turned[s] += 1
+
+    @property
+    def progress(self) -> RecordingProgress:
+        """The split of the frames so far."""
+        n = len(self._rotations)
+        if self._first_moving is None:
+            return RecordingProgress(n, False, 0, (0,) * len(self.parents))
+        return RecordingProgress(self._n_rest, True, n - self._n_rest, tuple(self._turned))
+
+
+def recording_progress(
+    camera_from_marker: ArrayLike, times: ArrayLike, parents: Sequence[int]
+) -> RecordingProgress:
+    """Split a whole puppet calibration recording (:class:`RecordingSplitter`).
+
+    Parameters
+    ----------
+    camera_from_marker : array_like, shape (n, n_segments, 4, 4), metres
+        Marker poses in segment order, NaN where not seen; the first frame shows the root.
+    times : array_like, shape (n,), seconds
+    parents : sequence of int
+        Each segment's parent (-1 for the root).
+
+    Returns
+    -------
+    RecordingProgress
+    """
+    splitter = RecordingSplitter(parents)
+    for t, cfm in zip(
+        np.asarray(times, dtype=np.float64), np.asarray(camera_from_marker), strict=True
+    ):
+        splitter.add(float(t), cfm)
+    return splitter.progress
 
 
 def _mean_rotation_or_nan(rotations: FloatArray) -> FloatArray:

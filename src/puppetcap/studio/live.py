@@ -39,6 +39,13 @@ from puppetcap.pipeline.frames import PuppetFrame, PuppetPipeline, track_file_fr
 from puppetcap.pose import JointState, solve_pose
 from puppetcap.pose.trackfile import MarkerObservation, TrackFrame
 from puppetcap.retarget.live import LiveRetargeter
+from puppetcap.rig.calibrate import (
+    MIN_MOVED_FRAMES,
+    MIN_REST_FRAMES,
+    MIN_TURNED_FRAMES,
+    RecordingProgress,
+    RecordingSplitter,
+)
 from puppetcap.rig.model import Rig
 from puppetcap.skeleton.rotations import (
     matrix_from_quaternion,
@@ -137,15 +144,66 @@ class LiveSession:
         #: markers' detected corners (shape (n_segments, 4, 2), pixels), NaN where not seen.
         self.puppet_frames: list[tuple[float, np.ndarray, np.ndarray]] | None = None
         self.puppet_started = 0.0
+        #: Times the recording started again for a rest pose too short.
+        self.puppet_restarts = 0
+        self._puppet_splitter: RecordingSplitter | None = None
 
     def start_puppet(self) -> None:
         """Record marker poses for a puppet calibration (rest pose first, then moves)."""
         self.puppet_frames = []
         self.puppet_started = time.monotonic()
+        self.puppet_restarts = 0
+        self._puppet_splitter = None
+
+    def puppet_progress(self) -> dict[str, Any]:
+        """How far the puppet calibration recording has come (the ``puppet`` field of a pose).
+
+        Counted in frames (:class:`puppetcap.rig.calibrate.RecordingSplitter`, from the
+        first frame showing the root marker): the rest pose lasts until the puppet moves;
+        when it moves before :data:`~puppetcap.rig.calibrate.MIN_REST_FRAMES` rest frames
+        were seen (a low frame rate, or an early move), the recording starts again from the
+        next frame and ``restarts`` counts up, so the page asks for the rest pose again.
+        """
+        splitter = self._puppet_splitter
+        progress = (
+            splitter.progress
+            if splitter is not None
+            else RecordingProgress(0, False, 0, (0,) * self.rig.n_segments)
+        )
+        names = [seg.name for seg in self.rig.segments]
+        return {
+            "rest_frames": progress.n_rest_frames,
+            "rest_ended": progress.rest_ended,
+            "moved_frames": progress.n_moved_frames,
+            "min_rest_frames": MIN_REST_FRAMES,
+            "min_moved_frames": MIN_MOVED_FRAMES,
+            "turned": dict(zip(names[1:], progress.turned_frames[1:], strict=True)),
+            "min_turned_frames": MIN_TURNED_FRAMES,
+            "ready": progress.ready,
+            "restarts": self.puppet_restarts,
+        }
+
+    def _add_puppet_frame(
+        self, t: float, camera_from_marker: np.ndarray, corners: np.ndarray
+    ) -> None:
+        """Record one frame of the puppet calibration (see :meth:`puppet_progress`)."""
+        if self.puppet_frames is None or len(self.puppet_frames) >= MAX_PUPPET_FRAMES:
+            return
+        if self._puppet_splitter is None:
+            if not np.all(np.isfinite(camera_from_marker[0])):
+                return  # the recording starts where the root marker is first seen
+            self._puppet_splitter = RecordingSplitter([seg.parent for seg in self.rig.segments])
+        self.puppet_frames.append((t, camera_from_marker, corners))
+        self._puppet_splitter.add(t, camera_from_marker)
+        if self._puppet_splitter.progress.rest_too_short:
+            self.puppet_frames = []  # moved too early: the rest pose again
+            self._puppet_splitter = None
+            self.puppet_restarts += 1
 
     def stop_puppet(self) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """End the puppet calibration recording; its frames (empty if none)."""
         frames, self.puppet_frames = self.puppet_frames or [], None
+        self._puppet_splitter = None
         return frames
 
     def set_cameras(self, n_cameras: int) -> None:
@@ -293,7 +351,8 @@ class LiveSession:
             for view in views
         ]
         markers = view_markers[0]
-        if self.puppet_frames is not None and len(self.puppet_frames) < MAX_PUPPET_FRAMES:
+        progress: dict[str, Any] | None = None
+        if self.puppet_frames is not None:
             camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
             corners = np.full((self.rig.n_segments, 4, 2), np.nan)
             primary = set(self.rig.marker_ids)
@@ -305,7 +364,8 @@ class LiveSession:
                     obs.pose.camera_from_marker if unsmoothed is None else unsmoothed
                 )
                 corners[obs.segment] = obs.detection.corners
-            self.puppet_frames.append((now - self.puppet_started, camera_from_marker, corners))
+            self._add_puppet_frame(now - self.puppet_started, camera_from_marker, corners)
+            progress = self.puppet_progress()
         self.frames += 1
         message: dict[str, Any] = {
             "type": "pose",
@@ -319,6 +379,8 @@ class LiveSession:
             "metric": self.camera is not None and not self.camera.is_default,
             "cameras": self.n_cameras,
         }
+        if progress is not None:
+            message["puppet"] = progress
         if self.n_cameras > 1:
             message["views"] = [
                 {"camera": c, "size": list(size), "markers": seen}
