@@ -107,6 +107,23 @@ export interface CharacterInfo {
   complete: boolean;
 }
 
+/** The puppet calibration recording so far (the ``puppet`` field of a pose message). */
+export interface PuppetProgress {
+  rest_frames: number;
+  /** The puppet has left the rest pose (the moves have begun). */
+  rest_ended: boolean;
+  moved_frames: number;
+  min_rest_frames: number;
+  min_moved_frames: number;
+  /** Per joint (segment name): moved frames in which it has turned from rest. */
+  turned: Record<string, number>;
+  min_turned_frames: number;
+  /** Enough rest and moved frames: Finish may be pressed. */
+  ready: boolean;
+  /** Times the recording started again because the puppet moved before the rest pose was recorded. */
+  restarts: number;
+}
+
 export interface PuppetAnswer {
   ok: boolean;
   message: string;

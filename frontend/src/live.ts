@@ -3,7 +3,7 @@
 // the newest camera frame is the one sent, so nothing queues. With two cameras each send is a
 // pair, one frame of each camera, tagged with its camera and capture time; the server pairs
 // them by that time and answers the pair with one pose.
-import type { JointPose, QuatXYZW } from "./api";
+import type { JointPose, PuppetProgress, QuatXYZW } from "./api";
 
 export interface MarkerSeen {
   id: number;
@@ -34,6 +34,8 @@ export interface PoseMessage {
   joints: JointPose[];
   bones: Record<string, QuatXYZW>;
   recording: boolean;
+  /** While a puppet calibration records: how far it has come. */
+  puppet?: PuppetProgress;
   /** True when a calibrated camera gives the markers' positions in metres. */
   metric?: boolean;
   timings_ms: Record<string, number>;

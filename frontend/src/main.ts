@@ -377,6 +377,7 @@ link.onPose = (pose) => {
   if (views.length > 1) overlay1.draw(views[1].markers, views[1].size, stateOf);
   if (mode === "live") view.applyBones(pose.bones);
   capture.serverRecording(pose.recording);
+  if (pose.puppet) setup.puppetProgress(pose.puppet);
 };
 
 link.onMessage = (message) => {

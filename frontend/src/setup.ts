@@ -6,6 +6,7 @@ import {
   type CalibrationState,
   type CharacterInfo,
   type PuppetAnswer,
+  type PuppetProgress,
   type SetupState,
   type SolveAnswer,
   type StepName,
@@ -66,11 +67,15 @@ export class SetupWizard {
   private calibration: CalibrationState | null = null;
   private character: CharacterInfo | null = null;
   private puppetRecording = false;
+  private puppetRestarts = 0;
   /** Read by the tests: the last answers of each step. */
   readonly probe: {
     solve: SolveAnswer | null;
     calibration: () => CalibrationState | null;
     puppet: PuppetAnswer | null;
+    /** The recording's progress (last pose message) and the solve's fraction done. */
+    puppetProgress: PuppetProgress | null;
+    puppetSolving: number | null;
     character: () => CharacterInfo | null;
     uploads: number;
   };
@@ -80,6 +85,8 @@ export class SetupWizard {
       solve: null,
       calibration: () => this.calibration,
       puppet: null,
+      puppetProgress: null,
+      puppetSolving: null,
       character: () => this.character,
       uploads: 0,
     };
@@ -425,29 +432,98 @@ export class SetupWizard {
         return;
       }
       this.puppetRecording = true;
+      this.puppetRestarts = 0;
       this.probe.puppet = null;
+      this.probe.puppetProgress = null;
+      this.probe.puppetSolving = null;
       start.disabled = true;
-      finish.disabled = false;
+      finish.disabled = true; // until enough rest and moved frames came (puppetProgress)
       byId("puppet-result").hidden = true;
-      note.textContent = "Hold the rest pose still… then move each limb in turn, and press Finish.";
+      byId("puppet-progress").replaceChildren();
+      byId("puppet-progress").hidden = true;
+      note.textContent = "Hold the rest pose still…";
     });
     finish.addEventListener("click", () => {
       if (!this.puppetRecording) return;
-      this.hooks.link.control({ type: "puppet_stop", rest_seconds: 1.0 });
+      this.hooks.link.control({ type: "puppet_stop" });
+      this.puppetRecording = false;
       finish.disabled = true;
       note.textContent = "Solving bone lengths and marker placements…";
     });
+  }
+
+  /**
+   * The recording so far (each pose message while it records): the note says what it still
+   * needs, each joint's chip turns green once it has moved, and Finish is enabled once
+   * there are enough rest and moved frames (counted in frames: a slow machine takes longer).
+   */
+  puppetProgress(progress: PuppetProgress): void {
+    if (!this.puppetRecording) return;
+    this.probe.puppetProgress = progress;
+    const note = byId("puppet-note");
+    const moved = Object.entries(progress.turned);
+    const toMove = moved.filter(([, n]) => n < progress.min_turned_frames).map(([name]) => name);
+    if (progress.restarts > this.puppetRestarts) {
+      this.puppetRestarts = progress.restarts;
+      this.hooks.toast("The puppet moved before its rest pose was recorded: hold it still again");
+    }
+    if (!progress.rest_ended) {
+      note.textContent =
+        progress.rest_frames >= progress.min_rest_frames
+          ? `Rest pose recorded (${progress.rest_frames} frames): now move each limb in turn.`
+          : `Hold the rest pose still… ${progress.rest_frames} of ${progress.min_rest_frames} frames` +
+            (this.puppetRestarts > 0 ? " (the puppet moved too early: again)" : "");
+    } else if (!progress.ready) {
+      note.textContent =
+        `Rest pose: ${progress.rest_frames} frames. Move each limb in turn… ` +
+        `${progress.moved_frames} of ${progress.min_moved_frames} moved frames`;
+    } else {
+      note.textContent =
+        toMove.length > 0
+          ? `Enough to solve (${progress.rest_frames} rest + ${progress.moved_frames} moved frames). ` +
+            `Not moved yet: ${toMove.join(", ")}. Move them too, then press Finish.`
+          : `Every joint has moved (${progress.rest_frames} rest + ${progress.moved_frames} ` +
+            "moved frames): press Finish.";
+    }
+    const box = byId("puppet-progress");
+    box.hidden = false;
+    box.replaceChildren(
+      ...moved.map(([name, n]) => {
+        const chip = document.createElement("span");
+        chip.className = n >= progress.min_turned_frames ? "chip done" : "chip";
+        chip.dataset.testid = "puppet-joint";
+        chip.dataset.joint = name;
+        chip.textContent = name;
+        chip.title = `moved in ${n} frames`;
+        return chip;
+      }),
+    );
+    byId<HTMLButtonElement>("finish-puppet").disabled = !progress.ready;
   }
 
   /** A message of the live socket for the set-up (``puppet_*``); true if it was one. */
   handleMessage(message: { type: string; [key: string]: unknown }): boolean {
     if (message.type === "puppet_recording") {
       byId("puppet-note").textContent = typeof message.message === "string" ? message.message : "";
+      if (message.still_recording === true) {
+        // Finish came too early: the recording goes on (puppetProgress enables Finish again)
+        this.puppetRecording = true;
+      }
+      return true;
+    }
+    if (message.type === "puppet_solving") {
+      const fraction = Number(message.fraction);
+      this.probe.puppetSolving = fraction;
+      const bar = byId<HTMLProgressElement>("puppet-solve");
+      bar.hidden = false;
+      bar.value = fraction;
+      byId("puppet-note").textContent = String(message.message);
       return true;
     }
     if (message.type !== "puppet_calibrated") return false;
     const answer = message as unknown as PuppetAnswer & { type: string };
     this.puppetRecording = false;
+    byId("puppet-solve").hidden = true;
     this.probe.puppet = answer;
     byId<HTMLButtonElement>("calibrate-puppet").disabled = false;
     byId<HTMLButtonElement>("finish-puppet").disabled = true;

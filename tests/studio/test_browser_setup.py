@@ -275,9 +275,11 @@ def server_project(server: sb.StudioServer) -> Path:
 def test_puppet_calibration_in_the_page(
     server: sb.StudioServer, playwright: Playwright, workdir: Path
 ) -> None:
-    """Start at the rest pose (after the video's empty gap), Finish after the moves: the
-    fitted skeleton is drawn over the video, the project's rig is saved, and its bone
-    lengths are within 5 % of the filmed (perturbed) puppet's."""
+    """Start at the rest pose (after the video's empty gap); the page counts the rest and
+    moved frames and each joint's turns, and enables Finish once there are enough; Finish
+    once every limb has moved: the solve's progress shows, the fitted skeleton is drawn over
+    the video, the project's rig is saved, and its bone lengths are within 5 % of the filmed
+    (perturbed) puppet's."""
     video = sb.puppet_calibration_video(workdir)
     browser = sb.launch_chromium(playwright, video)
     try:
@@ -291,16 +293,40 @@ def test_puppet_calibration_in_the_page(
         while studio.probe("s.markerCount") != 0:  # the gap: the loop's start
             assert time.monotonic() < deadline, "the video's empty gap never came"
             time.sleep(0.05)
-        studio.wait("s.markerCount >= 8", 60)
+        # Start in the gap: the recording begins with the first frame showing the puppet,
+        # so the whole rest pose counts (a busy machine delivers only a few frames of it)
         studio.testid("calibrate-puppet").click()
-        moves = len(sb.PUPPET_LENGTH_SCALE) * sb.PUPPET_MOVE_S
-        time.sleep(sb.PUPPET_REST_S + moves - 0.5)  # until the moves end, before the next gap
+        # the page counts the rest frames, then the moved ones and each joint's turns; Finish
+        # is enabled once there are enough (frames, not seconds: a busy machine delivers
+        # fewer a second, and the looping video then comes round again)
+        studio.wait("s.setup.puppetProgress !== null && s.setup.puppetProgress.rest_frames > 0")
+        at_rest = studio.probe("s.setup.puppetProgress")
+        assert not at_rest["rest_ended"] and studio.testid("finish-puppet").is_disabled()
+        limbs = [n for n in sb.perturbed_puppet().names if n not in ("pelvis", "chest")]
+        deadline = time.monotonic() + 3 * sb.STEP_TIMEOUT_S
+        while True:  # until enough frames and every limb has turned in enough of them
+            progress = studio.probe("s.setup.puppetProgress")
+            if progress["ready"] and all(
+                progress["turned"][n] >= progress["min_turned_frames"] for n in limbs
+            ):
+                break
+            assert time.monotonic() < deadline, (progress, studio.probe("s.fps()"))
+            time.sleep(0.2)
+        print("page fps", round(studio.probe("s.fps()"), 1), "progress", progress)
+        assert studio.testid("finish-puppet").is_enabled()
+        assert studio.testid("puppet-joint").count() == len(progress["turned"])
         studio.testid("finish-puppet").click()
-        # the solve (pivots, then the corner fit) takes half a minute on a quiet machine
+        # the solve (pivots, then the corner fit): its progress shows in the page
         studio.wait("s.setup.puppet !== null", 3 * sb.STEP_TIMEOUT_S)
         answer = studio.probe("s.setup.puppet")
         assert answer["ok"], answer
-        assert answer["rest_frames"] >= 2 and answer["moved_frames"] >= 10
+        assert studio.probe("s.setup.puppetSolving") == 1.0  # the last progress message came
+        print(
+            f"rest frames {answer['rest_frames']} (at least {progress['min_rest_frames']}), "
+            f"moved frames {answer['moved_frames']} (at least {progress['min_moved_frames']})"
+        )
+        assert answer["rest_frames"] >= progress["min_rest_frames"]
+        assert answer["moved_frames"] >= progress["min_moved_frames"]
         assert studio.testid("puppet-result").get_attribute("data-ok") == "true"
         # the page marks the step done once it has fetched the set-up state again
         studio.page.wait_for_function(

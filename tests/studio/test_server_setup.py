@@ -212,17 +212,37 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
     project = tmp_path / "project"
     server = start_studio(project, "--no-build-db")
     rest = round(sb.PUPPET_REST_S * sb.FPS)
+    limbs = [n for n in load_rig("humanoid-10").names if n not in ("pelvis", "chest")]
     with connect(server.ws_url, max_size=None) as ws:
         ws.send(json.dumps({"type": "puppet_start"}))
         assert recv_type(ws, "puppet_recording")
-        rest_started = time.monotonic()
-        stream(ws, frames[:rest])
-        rest_seconds = time.monotonic() - rest_started
-        stream(ws, frames[rest:])
-        ws.send(json.dumps({"type": "puppet_stop", "rest_seconds": 0.8 * rest_seconds}))
-        answer = recv_type(ws, "puppet_calibrated")
+        at_rest = [m["puppet"] for m in stream(ws, frames[:rest]) if m["type"] == "pose"]
+        # the pose messages count the rest frames; Finish now is too early: refused, and
+        # the recording goes on
+        assert at_rest[-1]["rest_frames"] >= rest - 2 and not at_rest[-1]["rest_ended"]
+        ws.send(json.dumps({"type": "puppet_stop"}))
+        early = recv_type(ws, "puppet_recording")
+        assert early["still_recording"] and "rest pose" in early["message"], early
+        moving = [m["puppet"] for m in stream(ws, frames[rest:]) if m["type"] == "pose"]
+        progress = moving[-1]
+        print("progress", progress)
+        assert progress["ready"] and progress["rest_ended"]
+        assert progress["rest_frames"] >= rest - 5  # the rest pose, less the last 0.1 s
+        assert all(progress["turned"][n] >= 3 * progress["min_turned_frames"] for n in limbs)
+        ws.send(json.dumps({"type": "puppet_stop"}))
+        solving: list[float] = []
+        solve_started = time.monotonic()
+        while True:  # the solve's progress, then the answer
+            message = json.loads(ws.recv(timeout=300))
+            if message["type"] == "puppet_solving":
+                solving.append(message["fraction"])
+            elif message["type"] == "puppet_calibrated":
+                answer = message
+                break
+        print(f"solve {time.monotonic() - solve_started:.1f} s, progress {solving}")
     assert answer["ok"], answer
     assert answer["moved_frames"] > 200 and answer["rest_frames"] > 20
+    assert len(solving) >= 3 and solving == sorted(solving) and solving[-1] > 0.5
     assert 0 < answer["corner_rms_px"] < 1.0  # the fit explains the corners to a pixel
     assert len(answer["overlay"]["points"]) == 2 * 10 and answer["overlay"]["size"] == [640, 480]
     saved = load_rig(project / "rig.yaml")

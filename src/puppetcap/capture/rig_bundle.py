@@ -662,6 +662,7 @@ def bundle_calibrate(
             best_start,
             lambda i: report_progress(FRAMES_SHARE + (1 - FRAMES_SHARE) * i / JOINT_ITERATIONS),
         )
+    report_progress(1.0)
     start = guess
     positions, sfm, fitted_axes = best.positions, best.segment_from_marker, best.axes
     # a joint that never turned has no measurable centre (the joint and its segment's

@@ -78,12 +78,17 @@ REST_OUTLIER = np.radians(10.0)
 REST_TOLERANCE = np.radians(5.0)
 #: Frames this close (seconds) before the puppet was seen moving are not rest frames.
 REST_MARGIN_S = 0.1
-#: Fewest rest-pose frames of a calibration recording (the markers' placements).
-MIN_REST_FRAMES = 3
+#: Fewest rest-pose frames of a calibration recording (the markers' orientations on their
+#: segments; the corner fit refines them from every frame: one or two rest frames of the
+#: studio's test recording, at 1.5-2 frames a second, gave every bone within 2.7 %).
+MIN_REST_FRAMES = 2
 #: Fewest moved frames of a calibration recording (the joint centres).
-MIN_MOVED_FRAMES = 15
-#: Moved frames in which a joint has turned, for the studio to count it as moved.
-MIN_TURNED_FRAMES = 3
+MIN_MOVED_FRAMES = 30
+#: Moved frames in which a joint has turned, for the studio to count it as moved (under a
+#: second at 30 fps). The studio's browser test recorded at 2-9 frames a second: with 4-12
+#: such frames a joint a knee bending towards the camera left its thigh 8-19 % off; with
+#: two or three such recordings together (20 or more) every bone was within 3.7 %.
+MIN_TURNED_FRAMES = 20
 
 
 @dataclass(frozen=True, eq=False)

@@ -449,10 +449,11 @@ class LiveConnection:
     (client id, camera, capture time), into the :class:`~puppetcap.studio.pairing.
     FramePairer`; the worker takes the next frame (one camera) or pair (two cameras),
     processes it in a thread, answers it, and repeats. A control message's work (a key
-    pose, a take, the puppet calibration's solve of up to a minute) runs as a task in the
-    order the messages came (the work lock is first come, first served), so the reader
+    pose, a take, the puppet calibration's solve of ten seconds or more) runs as a task in
+    the order the messages came (the work lock is first come, first served), so the reader
     goes on draining the socket meanwhile: a reader stopped for the solve let the incoming
-    queue fill, the keep-alive pings go unanswered, and the answer be sent to a closed socket.
+    queue fill, the keep-alive pings go unanswered, and the answer be sent to a closed
+    socket. The work may send messages meanwhile (the solve's ``puppet_solving`` progress).
     """
 
     def __init__(self, websocket: WebSocket, session: LiveSession, studio: Studio) -> None:
@@ -602,9 +603,17 @@ class LiveConnection:
 
     async def run_control(self, kind: str, message: dict[str, Any]) -> None:
         """Do a control message's work (after the work before it) and answer it."""
+        loop = asyncio.get_running_loop()
+
+        def meanwhile(note: dict[str, Any]) -> None:
+            """Send a message while the work goes on (called from the worker thread)."""
+            asyncio.run_coroutine_threadsafe(self.send(note), loop)
+
         try:
             async with self.work_lock:
-                answer = await asyncio.to_thread(self.studio.control, self.session, message)
+                answer = await asyncio.to_thread(
+                    self.studio.control, self.session, message, meanwhile
+                )
             if answer is not None:
                 await self.send(answer)
         except PuppetcapError as exc:

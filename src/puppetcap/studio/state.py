@@ -32,6 +32,7 @@ import tempfile
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,6 +84,37 @@ class DatabaseState:
     message: str | None = None
     engine: Any = None
     lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _puppet_still_needs(split: Any) -> str:
+    """Say what a puppet calibration recording still needs (a ``RecordingProgress``)."""
+    from puppetcap.rig.calibrate import MIN_MOVED_FRAMES, MIN_REST_FRAMES
+
+    if split is None or not split.rest_ended:
+        rest = 0 if split is None else split.n_rest_frames
+        return (
+            f"not yet: the rest pose has {rest} frames (at least {MIN_REST_FRAMES}); hold "
+            "it still, then move each limb in turn"
+        )
+    return (
+        f"not yet: {split.n_moved_frames} moved frames of at least {MIN_MOVED_FRAMES}; keep "
+        "moving each limb in turn, then press Finish"
+    )
+
+
+def _solving_messages(send: Callable[[dict[str, Any]], None]) -> Callable[[float], None]:
+    """Turn the corner fit's fraction done into ``puppet_solving`` messages for ``send``."""
+
+    def report(fraction: float) -> None:
+        send(
+            {
+                "type": "puppet_solving",
+                "fraction": round(float(fraction), 3),
+                "message": f"Fitting the puppet to the marker corners… {100 * fraction:.0f} %",
+            }
+        )
+
+    return report
 
 
 @dataclass(frozen=True)
@@ -840,8 +872,17 @@ class Studio:
             out.append(self._save(session.stop_recording(), None))
         return out
 
-    def control(self, session: LiveSession, message: dict[str, Any]) -> dict[str, Any] | None:
-        """Handle a control message of the live socket (``docs/studio.md``); the answer."""
+    def control(
+        self,
+        session: LiveSession,
+        message: dict[str, Any],
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any] | None:
+        """Handle a control message of the live socket (``docs/studio.md``); the answer.
+
+        ``progress`` is called with messages to send meanwhile (the puppet calibration's
+        ``puppet_solving``), from the thread doing the work.
+        """
         kind = message["type"]
         name = message.get("name")
         if name is not None:
@@ -871,14 +912,16 @@ class Studio:
             session.start_puppet()
             return {"type": "puppet_recording", "message": "Recording: hold the rest pose still"}
         if kind == "puppet_stop":
-            rest = message.get("rest_seconds", 1.0)
-            if (
+            rest = message.get("rest_seconds")
+            if rest is not None and (
                 isinstance(rest, bool)
                 or not isinstance(rest, (int, float))
                 or not 0.1 <= rest <= 30
             ):
                 raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
-            return self.calibrate_puppet(session, float(rest))
+            return self.calibrate_puppet(
+                session, None if rest is None else float(rest), progress=progress
+            )
         raise StudioError(
             f"control message: unknown type {kind!r} (expected frame_id, cameras, keyframe, "
             "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
@@ -886,34 +929,60 @@ class Studio:
             token="type",
         )
 
-    def calibrate_puppet(self, session: LiveSession, rest_seconds: float) -> dict[str, Any]:
+    def calibrate_puppet(
+        self,
+        session: LiveSession,
+        rest_seconds: float | None = None,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any]:
         """Solve the puppet calibration recorded by ``session`` (``rig calibrate``'s solver).
 
-        The first ``rest_seconds`` from the first frame showing the root marker are the
-        rest pose, the rest the moves (marker poses before smoothing).
-        A solved rig is saved as ``PROJECT/rig.yaml`` and used from then on. The answer
-        (``puppet_calibrated``) lists each segment's length before and after and the fitted
-        skeleton projected into the last frame (pixels), to draw over the video.
+        The recording starts at the first frame showing the root marker; its rest pose
+        lasts until the puppet moves (:class:`puppetcap.rig.calibrate.RecordingSplitter`,
+        the split the page showed while recording), or at most ``rest_seconds`` if given.
+        With fewer than :data:`~puppetcap.rig.calibrate.MIN_REST_FRAMES` rest or
+        :data:`~puppetcap.rig.calibrate.MIN_MOVED_FRAMES` moved frames, the recording goes
+        on and the answer (``puppet_recording``) says what it still needs. Otherwise the
+        pivots and then the corner fit are solved (``puppet_solving`` messages with the
+        fraction done go to ``progress`` meanwhile), a solved rig is saved as
+        ``PROJECT/rig.yaml`` and used from then on. The answer (``puppet_calibrated``)
+        lists each segment's length before and after and the fitted skeleton projected
+        into the last frame that shows the most markers (pixels), to draw over the video.
         """
         from puppetcap.capture.rig_bundle import bundle_calibrate
-        from puppetcap.rig.calibrate import calibrate_rig, still_frames
+        from puppetcap.rig.calibrate import calibrate_rig, recording_progress, still_frames
         from puppetcap.rig.kinematics import invert_transform
 
-        frames = session.stop_puppet()
+        frames = list(session.puppet_frames or [])
         # the recording starts where the puppet (its root marker) is first seen
         while frames and not np.all(np.isfinite(frames[0][1][0])):
             frames.pop(0)
+        times = np.array([t for t, _, _ in frames])
+        split = (
+            recording_progress(
+                np.stack([m for _, m, _ in frames]), times, [g.parent for g in self.rig.segments]
+            )
+            if frames
+            else None
+        )
+        if session.puppet_frames is not None and (split is None or not split.ready):
+            # not enough yet: the recording goes on
+            return {
+                "type": "puppet_recording",
+                "message": _puppet_still_needs(split),
+                "still_recording": True,
+            }
+        session.stop_puppet()
         answer: dict[str, Any] = {"type": "puppet_calibrated", "ok": False}
-        if len(frames) < 2:
+        if split is None or len(frames) < 2:
             answer["message"] = "nothing recorded: no frames with markers; press Start again"
             return answer
-        times = np.array([t for t, _, _ in frames])
         camera_from_marker = np.stack([m for _, m, _ in frames])
         corners = np.stack([c for _, _, c in frames])
-        n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
-        # the rest pose ends where the limbs start moving, whatever the clock says (a slow
-        # first frame, or a user who moves early, would otherwise label moves as rest)
-        n_rest = still_frames(camera_from_marker, n_rest)
+        n_rest = split.n_rest_frames
+        if rest_seconds is not None:
+            n_rest = min(n_rest, max(1, int(np.searchsorted(times, times[0] + rest_seconds))))
+            n_rest = still_frames(camera_from_marker, n_rest, times)
         rig = self.rig
         camera = session.camera
         if camera is not None:
@@ -923,7 +992,15 @@ class Studio:
             fitted, corner_rms = report.rig, None
             if camera is not None and report.n_moved_frames > 0:
                 # the pivots are the first guess of a fit on the detected corners
-                bundle = bundle_calibrate(rig, report, camera, corners, camera_from_marker, n_rest)
+                bundle = bundle_calibrate(
+                    rig,
+                    report,
+                    camera,
+                    corners,
+                    camera_from_marker,
+                    n_rest,
+                    progress=None if progress is None else _solving_messages(progress),
+                )
                 fitted, corner_rms = bundle.rig, round(bundle.rms_px, 3)
         except PuppetcapError as exc:
             answer["message"] = f"the puppet calibration failed: {exc}"
@@ -959,7 +1036,9 @@ class Studio:
             saved=str(self.rig_path),
             overlay=None,
         )
-        last = camera_from_marker[-1]
+        # the skeleton over the last frame that shows the most markers
+        n_seen = np.count_nonzero(np.isfinite(camera_from_marker[:, :, 0, 0]), axis=1)
+        last = camera_from_marker[len(n_seen) - 1 - int(np.argmax(n_seen[::-1]))]
         if camera is not None:
             import cv2
 
