@@ -17,7 +17,12 @@ from puppetcap.evaluation.synthetic import (
 )
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
 from puppetcap.rig import Rig, forward_kinematics, load_rig
-from puppetcap.rig.calibrate import calibrate_rig, still_frames
+from puppetcap.rig.calibrate import (
+    RecordingSplitter,
+    calibrate_rig,
+    recording_progress,
+    still_frames,
+)
 from puppetcap.rig.errors import RigError
 from puppetcap.skeleton.rotations import matrix_angle, matrix_from_axis_angle
 
@@ -203,3 +208,37 @@ def test_still_frames_end_where_the_limbs_move() -> None:
     found = still_frames(flipped, N_REST + 40)
     assert N_REST - 3 <= found <= N_REST
     assert still_frames(flipped, 10) == 10  # never more than asked for
+
+
+def test_the_recording_split_counts_frames_at_any_frame_rate() -> None:
+    """The studio's split (``RecordingSplitter``): the rest pose lasts until the puppet moves,
+    whatever the frame rate; the same at 30 fps and at 2.5 fps in bursts of two (a busy
+    machine), and the same as ``still_frames`` on the whole recording."""
+    rng = np.random.default_rng(7)
+    rig = load_rig("humanoid-10")
+    cfm = capture(rig, rng)  # N_REST still frames, then moves
+    parents = [s.parent for s in rig.segments]
+    times = np.arange(len(cfm)) / 30.0
+    splitter = RecordingSplitter(parents)
+    for k, (t, pose) in enumerate(zip(times, cfm, strict=True)):
+        splitter.add(t, pose)
+        if k == N_REST - 1:  # still at rest: every frame so far
+            at_rest = splitter.progress
+            assert not at_rest.rest_ended and at_rest.n_rest_frames == N_REST
+    found = splitter.progress
+    assert found == recording_progress(cfm, times, parents)
+    assert found.rest_ended and N_REST - 4 <= found.n_rest_frames <= N_REST
+    assert found.n_rest_frames == still_frames(cfm, len(cfm), times)
+    assert found.ready and found.n_moved_frames == len(cfm) - found.n_rest_frames
+    # random poses: every joint turned in most moved frames
+    assert min(found.turned_frames[1:]) > N_MOVED // 2
+    # 2.5 frames a second, in pairs 50 ms apart
+    pick = np.sort(np.concatenate([np.arange(0, len(cfm), 12), np.arange(1, len(cfm), 12)]))
+    slow_times = np.sort(np.concatenate([np.arange(0, len(cfm), 12), np.arange(0, len(cfm), 12)]))
+    slow_times = slow_times / 30.0 + np.tile([0.0, 0.05], len(pick) // 2)
+    slow = recording_progress(cfm[pick], slow_times, parents)
+    assert slow.rest_ended and slow.n_rest_frames == np.count_nonzero(pick < N_REST - 3)
+    assert slow.rest_long_enough and slow.rest_s >= 0.5
+    # a pair of frames then moves: too short a rest pose (the studio starts again)
+    early = recording_progress(cfm[pick][3:], slow_times[3:], parents)
+    assert early.rest_ended and early.rest_too_short and not early.ready

@@ -110,6 +110,9 @@ export interface CharacterInfo {
 /** The puppet calibration recording so far (the ``puppet`` field of a pose message). */
 export interface PuppetProgress {
   rest_frames: number;
+  /** Seconds from the first to the last rest frame, and the least the rest pose needs. */
+  rest_s: number;
+  min_rest_s: number;
   /** The puppet has left the rest pose (the moves have begun). */
   rest_ended: boolean;
   moved_frames: number;

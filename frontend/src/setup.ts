@@ -469,9 +469,10 @@ export class SetupWizard {
     }
     if (!progress.rest_ended) {
       note.textContent =
-        progress.rest_frames >= progress.min_rest_frames
+        progress.rest_frames >= progress.min_rest_frames && progress.rest_s >= progress.min_rest_s
           ? `Rest pose recorded (${progress.rest_frames} frames): now move each limb in turn.`
-          : `Hold the rest pose still… ${progress.rest_frames} of ${progress.min_rest_frames} frames` +
+          : `Hold the rest pose still… ${progress.rest_frames} frames, ` +
+            `${progress.rest_s.toFixed(1)} of ${progress.min_rest_s} s` +
             (this.puppetRestarts > 0 ? " (the puppet moved too early: again)" : "");
     } else if (!progress.ready) {
       note.textContent =

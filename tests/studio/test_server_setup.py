@@ -22,6 +22,7 @@ from test_server_protocol import recv_type, stream
 from websockets.sync.client import connect
 
 from puppetcap.capture.camera import CameraModel, load_camera
+from puppetcap.cli import main
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.rig.model import load_rig
 from puppetcap.sim.charuco import render_board_views
@@ -263,4 +264,15 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
     _, status = server.json("GET", "/api/status")
     assert Path(status["rig_file"]) == project / "rig.yaml"
     assert steps(server)["puppet"] == "done"
-    assert (project / "puppet-calibration.json").exists()  # the recording, for rig calibrate
+    # the recording, kept: `rig calibrate` solves it again offline, split the same way
+    offline = tmp_path / "offline.yaml"
+    assert (
+        main(["rig", "calibrate", str(project / "puppet-calibration.json"), "-o", str(offline)])
+        == 0
+    )
+    again = load_rig(offline)
+    for name in sb.PUPPET_LENGTH_SCALE:
+        studio_mm = saved.segments[saved.index(name)].length * 1e3
+        offline_mm = again.segments[again.index(name)].length * 1e3
+        print(f"{name}: studio {studio_mm:.2f} mm, rig calibrate {offline_mm:.2f} mm")
+        assert abs(offline_mm - studio_mm) < 0.005 * studio_mm

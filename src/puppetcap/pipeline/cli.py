@@ -96,7 +96,8 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     group = cal.add_mutually_exclusive_group()
     group.add_argument("--rest-seconds", type=float_option(0.0, 3600.0, low_open=True),
                        default=None, metavar="S",
-                       help="length of the rest-pose part at the start (default 1 s)")  # fmt: skip
+                       help="length of the rest-pose part at the start, by the frames' times "
+                       "(default: until the puppet moves, as the studio splits it)")  # fmt: skip
     group.add_argument("--rest-frames", type=int_option(1, 10**7), default=None, metavar="N",
                        help="number of rest-pose frames at the start")  # fmt: skip
     cal.add_argument("--name", default=None, help="name of the calibrated rig")
@@ -308,7 +309,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from puppetcap.capture.rig_bundle import bundle_calibrate
     from puppetcap.io_utils import check_output_suffix, prepare_output
     from puppetcap.pose.trackfile import check_track_rig, read_track
-    from puppetcap.rig.calibrate import calibrate_rig
+    from puppetcap.rig.calibrate import calibrate_rig, recording_progress
     from puppetcap.rig.errors import RigError
     from puppetcap.rig.model import load_rig, save_rig
     from puppetcap.skeleton.rotations import matrix_angle
@@ -319,11 +320,6 @@ def _calibrate(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig if args.rig is not None else track.rig)
     if args.rig is not None:
         check_track_rig(track, args.track, rig, "--rig")
-    if args.rest_frames is not None:
-        n_rest = args.rest_frames
-    else:
-        seconds = 1.0 if args.rest_seconds is None else args.rest_seconds
-        n_rest = max(1, round(seconds * track.fps))
     if track.n_frames == 0:
         raise RigError("expected at least one frame with markers, found none", path=args.track)
     # primaries in segment order, then the extra markers (Rig.markers order)
@@ -341,6 +337,16 @@ def _calibrate(args: argparse.Namespace) -> int:
             if k is not None and k < rig.n_segments and marker.corners is not None:
                 corners[f, k] = marker.corners
     cfm = every[:, : rig.n_segments]
+    times = np.array([frame.t for frame in track.frames])
+    if args.rest_frames is not None:
+        n_rest = args.rest_frames
+    elif args.rest_seconds is not None:
+        n_rest = max(1, int(np.searchsorted(times, times[0] + args.rest_seconds)))
+    else:
+        # the studio's split: the rest pose lasts until the puppet moves
+        n_rest = max(
+            1, recording_progress(cfm, times, [s.parent for s in rig.segments]).n_rest_frames
+        )
     report = calibrate_rig(
         rig, cfm, n_rest, name=args.name, extra_camera_from_marker=every[:, rig.n_segments :]
     )

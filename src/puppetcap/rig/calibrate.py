@@ -78,6 +78,12 @@ REST_OUTLIER = np.radians(10.0)
 REST_TOLERANCE = np.radians(5.0)
 #: Frames this close (seconds) before the puppet was seen moving are not rest frames.
 REST_MARGIN_S = 0.1
+#: The rest pose's reference is the mean of the first frames (at most five) within this many
+#: seconds of the first (at 30 fps five frames, at a few frames a second one or two).
+REST_REFERENCE_S = 0.2
+#: Shortest rest pose (seconds, first to last rest frame): a pause of two frames that came
+#: together (a busy machine answers in bursts) is not a rest pose.
+MIN_REST_S = 0.5
 #: Fewest rest-pose frames of a calibration recording (the markers' orientations on their
 #: segments; the corner fit refines them from every frame: one or two rest frames of the
 #: studio's test recording, at 1.5-2 frames a second, gave every bone within 2.7 %).
@@ -278,7 +284,8 @@ def still_frames(
 
     The rest pose ends before the first of two frames in a row in which at least two
     markers have turned by more than :data:`REST_TOLERANCE` relative to the root marker
-    (segment 0) since the first five frames (so one flipped marker pose does not end it).
+    (segment 0) since the first frames (so one flipped marker pose does not end it): the
+    first five, or with ``times`` those of them within :data:`REST_REFERENCE_S`.
     A limb starting to move is not taken for the rest pose: the frames less than
     :data:`REST_MARGIN_S` before that frame are left out too (at 30 fps two frames; at a
     few frames a second, when the machine is busy, none), or two frames without ``times``.
@@ -297,7 +304,7 @@ def still_frames(
     int
         Between 1 and ``n_frames`` (or 0 if ``n_frames`` is 0).
     """
-    first_moving = _first_moving_frame(camera_from_marker, n_frames)
+    first_moving = _first_moving_frame(camera_from_marker, n_frames, times)
     cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
     if len(cfm) <= 1 or first_moving is None:
         return len(cfm)
@@ -308,13 +315,26 @@ def still_frames(
     return max(1, before)
 
 
-def _first_moving_frame(camera_from_marker: ArrayLike, n_frames: int) -> int | None:
+def _n_reference(times: Sequence[float]) -> int:
+    """Return how many of the first frames make the rest pose's reference."""
+    window = [t for t in times[:5] if t <= times[0] + REST_REFERENCE_S] if len(times) else []
+    return max(1, len(window)) if len(times) else 0
+
+
+def _first_moving_frame(
+    camera_from_marker: ArrayLike, n_frames: int, times: ArrayLike | None = None
+) -> int | None:
     """Return the first of :func:`still_frames`' two moving frames in a row (None: none)."""
     cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
     if len(cfm) <= 1:
         return None
     rel = invert_transform(np.nan_to_num(cfm[:, :1])) @ cfm  # root_marker_from_marker
-    first = rel[: min(5, len(rel)), :, :3, :3]
+    n_ref = (
+        min(5, len(rel))
+        if times is None
+        else _n_reference(list(np.asarray(times, dtype=np.float64)[: len(rel)]))
+    )
+    first = rel[:n_ref, :, :3, :3]
     reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(rel.shape[1])])
     turned = matrix_angle(reference[None], rel[..., :3, :3]) > REST_TOLERANCE
     seen = np.isfinite(rel[..., 0, 0]) & np.isfinite(cfm[:, :1, 0, 0])  # and the root seen
@@ -333,6 +353,8 @@ class RecordingProgress:
     ----------
     n_rest_frames : int
         Frames of the rest pose (all frames so far while the puppet has not moved).
+    rest_s : float, seconds
+        From the first to the last rest frame.
     rest_ended : bool
         The puppet has left the rest pose (the moves have begun).
     n_moved_frames : int
@@ -346,29 +368,32 @@ class RecordingProgress:
     rest_ended: bool
     n_moved_frames: int
     turned_frames: tuple[int, ...]
+    rest_s: float = 0.0
+
+    @property
+    def rest_long_enough(self) -> bool:
+        """At least :data:`MIN_REST_FRAMES` rest frames over :data:`MIN_REST_S` seconds."""
+        return self.n_rest_frames >= MIN_REST_FRAMES and self.rest_s >= MIN_REST_S
 
     @property
     def rest_too_short(self) -> bool:
-        """The puppet moved before :data:`MIN_REST_FRAMES` rest frames were recorded."""
-        return self.rest_ended and self.n_rest_frames < MIN_REST_FRAMES
+        """The puppet moved before its rest pose was long enough (:attr:`rest_long_enough`)."""
+        return self.rest_ended and not self.rest_long_enough
 
     @property
     def ready(self) -> bool:
         """Enough rest and moved frames for a calibration (the minimums below)."""
-        return (
-            self.rest_ended
-            and self.n_rest_frames >= MIN_REST_FRAMES
-            and self.n_moved_frames >= MIN_MOVED_FRAMES
-        )
+        return self.rest_ended and self.rest_long_enough and self.n_moved_frames >= MIN_MOVED_FRAMES
 
 
 class RecordingSplitter:
     """Split a puppet calibration recording frame by frame, as it comes: rest, then moves.
 
-    The same split as :func:`still_frames` without a cap (the rest pose is every frame
-    until the puppet moves, less :data:`REST_MARGIN_S`), so it counts frames, not seconds:
+    The same split as :func:`still_frames` with times and without a cap (the rest pose is
+    every frame until the puppet moves, less :data:`REST_MARGIN_S`), so it counts frames:
     at a low frame rate the user holds the rest pose until :data:`MIN_REST_FRAMES` were
-    seen. Each frame costs the same however long the recording is.
+    seen (over at least :data:`MIN_REST_S`). Each frame costs the same however long the
+    recording is.
 
     Parameters
     ----------
@@ -381,6 +406,7 @@ class RecordingSplitter:
         self.times: list[float] = []
         self._rotations: list[FloatArray] = []  # (n_segments, 3, 3), NaN where not seen
         self._moving: list[bool] = []
+        self._n_reference = 0
         self._first_moving: int | None = None
         self._n_rest = 0
         self._joint_rest: list[FloatArray | None] = []
@@ -393,7 +419,9 @@ class RecordingSplitter:
         self._rotations.append(cfm[:, :3, :3].copy())
         if self._first_moving is None:
             n = len(self._rotations)
-            if n <= 5:  # the reference (the first five frames) is still growing
+            n_reference = _n_reference(self.times)
+            if n_reference != self._n_reference:  # the reference is still growing
+                self._n_reference = n_reference
                 self._moving = [self._is_moving(k) for k in range(n)]
             else:
                 self._moving.append(self._is_moving(n - 1))
@@ -408,7 +436,7 @@ class RecordingSplitter:
         return out
 
     def _is_moving(self, k: int) -> bool:
-        first = np.stack([self._root_relative(f) for f in range(min(5, len(self._rotations)))])
+        first = np.stack([self._root_relative(f) for f in range(self._n_reference)])
         reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(first.shape[1])])
         rel = self._root_relative(k)
         seen = np.isfinite(rel[:, 0, 0]) & np.isfinite(reference[:, 0, 0])
@@ -450,8 +478,10 @@ class RecordingSplitter:
         """The split of the frames so far."""
         n = len(self._rotations)
         if self._first_moving is None:
-            return RecordingProgress(n, False, 0, (0,) * len(self.parents))
-        return RecordingProgress(self._n_rest, True, n - self._n_rest, tuple(self._turned))
+            span = self.times[-1] - self.times[0] if n else 0.0
+            return RecordingProgress(n, False, 0, (0,) * len(self.parents), span)
+        span = self.times[self._n_rest - 1] - self.times[0]
+        return RecordingProgress(self._n_rest, True, n - self._n_rest, tuple(self._turned), span)
 
 
 def recording_progress(

@@ -42,6 +42,7 @@ from puppetcap.retarget.live import LiveRetargeter
 from puppetcap.rig.calibrate import (
     MIN_MOVED_FRAMES,
     MIN_REST_FRAMES,
+    MIN_REST_S,
     MIN_TURNED_FRAMES,
     RecordingProgress,
     RecordingSplitter,
@@ -161,8 +162,9 @@ class LiveSession:
         Counted in frames (:class:`puppetcap.rig.calibrate.RecordingSplitter`, from the
         first frame showing the root marker): the rest pose lasts until the puppet moves;
         when it moves before :data:`~puppetcap.rig.calibrate.MIN_REST_FRAMES` rest frames
-        were seen (a low frame rate, or an early move), the recording starts again from the
-        next frame and ``restarts`` counts up, so the page asks for the rest pose again.
+        over :data:`~puppetcap.rig.calibrate.MIN_REST_S` were seen (a low frame rate, or an
+        early move), the recording starts again from the next frame showing the root marker
+        and ``restarts`` counts up, so the page asks for the rest pose again.
         """
         splitter = self._puppet_splitter
         progress = (
@@ -173,6 +175,8 @@ class LiveSession:
         names = [seg.name for seg in self.rig.segments]
         return {
             "rest_frames": progress.n_rest_frames,
+            "rest_s": round(progress.rest_s, 2),
+            "min_rest_s": MIN_REST_S,
             "rest_ended": progress.rest_ended,
             "moved_frames": progress.n_moved_frames,
             "min_rest_frames": MIN_REST_FRAMES,

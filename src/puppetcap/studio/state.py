@@ -88,13 +88,15 @@ class DatabaseState:
 
 def _puppet_still_needs(split: Any) -> str:
     """Say what a puppet calibration recording still needs (a ``RecordingProgress``)."""
-    from puppetcap.rig.calibrate import MIN_MOVED_FRAMES, MIN_REST_FRAMES
+    from puppetcap.rig.calibrate import MIN_MOVED_FRAMES, MIN_REST_FRAMES, MIN_REST_S
 
     if split is None or not split.rest_ended:
         rest = 0 if split is None else split.n_rest_frames
+        span = 0.0 if split is None else split.rest_s
         return (
-            f"not yet: the rest pose has {rest} frames (at least {MIN_REST_FRAMES}); hold "
-            "it still, then move each limb in turn"
+            f"not yet: the rest pose has {rest} frames over {span:.1f} s (at least "
+            f"{MIN_REST_FRAMES} over {MIN_REST_S:g} s); hold it still, then move each limb "
+            "in turn"
         )
     return (
         f"not yet: {split.n_moved_frames} moved frames of at least {MIN_MOVED_FRAMES}; keep "
