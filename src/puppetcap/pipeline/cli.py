@@ -39,6 +39,10 @@ CONTINUOUS_KEY = ord("c")
 QUIT_KEYS = (ord("q"), 27)
 
 
+#: A marker pose farther than this from the camera (metres) is not a real observation.
+MAX_MARKER_DISTANCE_M = 1e3
+
+
 def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> None:
     """Add ``track`` and ``rig calibrate``."""
     track = commands.add_parser(
@@ -329,6 +333,13 @@ def _calibrate(args: argparse.Namespace) -> int:
         for marker in frame.markers:
             k = row_of.get(marker.marker_id)
             if k is not None:
+                if not np.all(np.abs(marker.camera_from_marker[:3, 3]) < MAX_MARKER_DISTANCE_M):
+                    raise RigError(
+                        f"frame {f}, marker {marker.marker_id}: translation "
+                        f"{marker.camera_from_marker[:3, 3].tolist()} m, expected a position "
+                        f"within {MAX_MARKER_DISTANCE_M:g} m of the camera",
+                        path=args.track,
+                    )
                 every[f, k] = marker.camera_from_marker
     corners = np.full((track.n_frames, rig.n_segments, 4, 2), np.nan)
     for f, frame in enumerate(track.frames):
