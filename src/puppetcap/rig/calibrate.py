@@ -283,9 +283,10 @@ def still_frames(
     """How many of the first ``n_frames`` frames show the puppet still in its first pose.
 
     The rest pose ends before the first of two frames in a row in which at least two
-    markers have turned by more than :data:`REST_TOLERANCE` relative to the root marker
-    (segment 0) since the first frames (so one flipped marker pose does not end it): the
-    first five, or with ``times`` those of them within :data:`REST_REFERENCE_S`.
+    markers have turned by more than :data:`REST_TOLERANCE` apart from the whole puppet
+    since the first frames (:func:`_moving`: so one flipped marker pose, the root's
+    too, does not end it, nor the puppet swaying in a hand): the first five frames, or
+    with ``times`` those of them within :data:`REST_REFERENCE_S`.
     A limb starting to move is not taken for the rest pose: the frames less than
     :data:`REST_MARGIN_S` before that frame are left out too (at 30 fps two frames; at a
     few frames a second, when the machine is busy, none), or two frames without ``times``.
@@ -315,6 +316,25 @@ def still_frames(
     return max(1, before)
 
 
+def _moving(reference: FloatArray, rotations: FloatArray) -> bool:
+    """Whether a frame has left the rest pose: two markers turned apart from the puppet.
+
+    ``reference`` and ``rotations`` (n_segments, 3, 3), camera frame, NaN where unseen.
+    Each marker's turn since the reference, less the whole puppet's turn (the robust mean
+    of every marker's: a hand-held puppet sways as a whole; one marker's pose flipped by
+    the IPPE ambiguity, the root's too, is an outlier of that mean): at least two markers
+    turned by more than :data:`REST_TOLERANCE` (one flipped pose does not end the rest).
+    """
+    seen = np.isfinite(reference[:, 0, 0]) & np.isfinite(rotations[:, 0, 0])
+    if np.count_nonzero(seen) < 2:
+        return False
+    turns = rotations[seen] @ np.swapaxes(reference[seen], -1, -2)  # camera-frame turn
+    near = matrix_angle(turns[:, None], turns[None]) < 3 * REST_TOLERANCE
+    medoid = int(np.argmax(near.sum(axis=1)))  # the turn most others agree with
+    common = _mean_rotation(turns[near[medoid]])
+    return int(np.count_nonzero(matrix_angle(common[None], turns) > REST_TOLERANCE)) >= 2
+
+
 def _n_reference(times: Sequence[float]) -> int:
     """Return how many of the first frames make the rest pose's reference."""
     window = [t for t in times[:5] if t <= times[0] + REST_REFERENCE_S] if len(times) else []
@@ -328,17 +348,16 @@ def _first_moving_frame(
     cfm = np.asarray(camera_from_marker, dtype=np.float64)[:n_frames]
     if len(cfm) <= 1:
         return None
-    rel = invert_transform(np.nan_to_num(cfm[:, :1])) @ cfm  # root_marker_from_marker
+    rotations = cfm[:, :, :3, :3]
     n_ref = (
-        min(5, len(rel))
+        min(5, len(cfm))
         if times is None
-        else _n_reference(list(np.asarray(times, dtype=np.float64)[: len(rel)]))
+        else _n_reference(list(np.asarray(times, dtype=np.float64)[: len(cfm)]))
     )
-    first = rel[:n_ref, :, :3, :3]
-    reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(rel.shape[1])])
-    turned = matrix_angle(reference[None], rel[..., :3, :3]) > REST_TOLERANCE
-    seen = np.isfinite(rel[..., 0, 0]) & np.isfinite(cfm[:, :1, 0, 0])  # and the root seen
-    moving = np.count_nonzero(turned & seen, axis=1) >= 2
+    reference = np.stack(
+        [_mean_rotation_or_nan(rotations[:n_ref, s]) for s in range(rotations.shape[1])]
+    )
+    moving = np.array([_moving(reference, r) for r in rotations], dtype=bool)
     both = moving[1:] & moving[:-1]
     if not np.any(both):
         return None
@@ -407,6 +426,8 @@ class RecordingSplitter:
         self._rotations: list[FloatArray] = []  # (n_segments, 3, 3), NaN where not seen
         self._moving: list[bool] = []
         self._n_reference = 0
+        self._reference: FloatArray | None = None
+        self._reference_of: list[int] = []
         self._first_moving: int | None = None
         self._n_rest = 0
         self._joint_rest: list[FloatArray | None] = []
@@ -430,18 +451,14 @@ class RecordingSplitter:
         else:
             self._count_turns(len(self._rotations) - 1)
 
-    def _root_relative(self, k: int) -> FloatArray:
-        rotations = self._rotations[k]
-        out: FloatArray = np.swapaxes(rotations[:1], -1, -2) @ rotations
-        return out
-
     def _is_moving(self, k: int) -> bool:
-        first = np.stack([self._root_relative(f) for f in range(self._n_reference)])
-        reference = np.stack([_mean_rotation_or_nan(first[:, s]) for s in range(first.shape[1])])
-        rel = self._root_relative(k)
-        seen = np.isfinite(rel[:, 0, 0]) & np.isfinite(reference[:, 0, 0])
-        angle = matrix_angle(np.nan_to_num(reference), np.nan_to_num(rel))
-        return int(np.count_nonzero(seen & (angle > REST_TOLERANCE))) >= 2
+        if self._reference is None or len(self._reference_of) != self._n_reference:
+            first = np.stack(self._rotations[: self._n_reference])
+            self._reference = np.stack(
+                [_mean_rotation_or_nan(first[:, s]) for s in range(first.shape[1])]
+            )
+            self._reference_of = list(range(self._n_reference))
+        return _moving(self._reference, self._rotations[k])
 
     def _end_rest(self, first_moving: int) -> None:
         self._first_moving = first_moving
