@@ -464,8 +464,11 @@ export class SetupWizard {
     const moved = Object.entries(progress.turned);
     const toMove = moved.filter(([, n]) => n < progress.min_turned_frames).map(([name]) => name);
     if (progress.restarts > this.puppetRestarts) {
+      // once: while the puppet keeps moving the recording keeps starting again
+      if (this.puppetRestarts === 0) {
+        this.hooks.toast("The puppet moved before its rest pose was recorded: hold it still again");
+      }
       this.puppetRestarts = progress.restarts;
-      this.hooks.toast("The puppet moved before its rest pose was recorded: hold it still again");
     }
     if (!progress.rest_ended) {
       note.textContent =

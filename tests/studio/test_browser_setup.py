@@ -301,8 +301,9 @@ def test_puppet_calibration_in_the_page(
             time.sleep(0.2)
         print("page fps", round(studio.probe("s.fps()"), 1), "progress", progress)
         assert studio.testid("finish-puppet").is_enabled()
-        # started in the gap, the video's 2 s rest pose was recorded at the first try
-        assert progress["restarts"] == 0 and progress["rest_s"] >= 2 * progress["min_rest_s"]
+        # the video's 2 s rest pose (frames still in flight from the loop before may start
+        # the recording again: restarts)
+        assert progress["rest_s"] >= 2 * progress["min_rest_s"]
         assert studio.testid("puppet-joint").count() == len(progress["turned"])
         studio.testid("finish-puppet").click()
         # the solve (pivots, then the corner fit): its progress shows in the page
