@@ -22,6 +22,7 @@ from test_server_protocol import recv_type, stream
 from websockets.sync.client import connect
 
 from puppetcap.capture.camera import CameraModel, load_camera
+from puppetcap.cli import main
 from puppetcap.formats.gltf import load_gltf_skeleton
 from puppetcap.rig.model import load_rig
 from puppetcap.sim.charuco import render_board_views
@@ -200,7 +201,8 @@ def test_each_shared_character_maps_automatically_and_plays_a_kick(
 
 def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: Any) -> None:
     """The perturbed puppet's video (``studio_browser.puppet_calibration_video``) frame by
-    frame: the rest pose, then each limb moved; ``rig calibrate``'s solver in the studio."""
+    frame: the rest pose, then each limb moved; the pivot solver of ``rig calibrate`` refined
+    on the detected corners (``capture.rig_bundle``), every bone within 5 % of the truth."""
     import studio_browser as sb
 
     video = sb.puppet_calibration_video(tmp_path / "video")
@@ -211,17 +213,38 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
     project = tmp_path / "project"
     server = start_studio(project, "--no-build-db")
     rest = round(sb.PUPPET_REST_S * sb.FPS)
+    limbs = [n for n in load_rig("humanoid-10").names if n not in ("pelvis", "chest")]
     with connect(server.ws_url, max_size=None) as ws:
         ws.send(json.dumps({"type": "puppet_start"}))
         assert recv_type(ws, "puppet_recording")
-        rest_started = time.monotonic()
-        stream(ws, frames[:rest])
-        rest_seconds = time.monotonic() - rest_started
-        stream(ws, frames[rest:])
-        ws.send(json.dumps({"type": "puppet_stop", "rest_seconds": 0.8 * rest_seconds}))
-        answer = recv_type(ws, "puppet_calibrated")
+        at_rest = [m["puppet"] for m in stream(ws, frames[:rest]) if m["type"] == "pose"]
+        # the pose messages count the rest frames; Finish now is too early: refused, and
+        # the recording goes on
+        assert at_rest[-1]["rest_frames"] >= rest - 2 and not at_rest[-1]["rest_ended"]
+        ws.send(json.dumps({"type": "puppet_stop"}))
+        early = recv_type(ws, "puppet_recording")
+        assert early["still_recording"] and "rest pose" in early["message"], early
+        moving = [m["puppet"] for m in stream(ws, frames[rest:]) if m["type"] == "pose"]
+        progress = moving[-1]
+        print("progress", progress)
+        assert progress["ready"] and progress["rest_ended"]
+        assert progress["rest_frames"] >= rest - 5  # the rest pose, less the last 0.1 s
+        assert all(progress["turned"][n] >= 3 * progress["min_turned_frames"] for n in limbs)
+        ws.send(json.dumps({"type": "puppet_stop"}))
+        solving: list[float] = []
+        solve_started = time.monotonic()
+        while True:  # the solve's progress, then the answer
+            message = json.loads(ws.recv(timeout=300))
+            if message["type"] == "puppet_solving":
+                solving.append(message["fraction"])
+            elif message["type"] == "puppet_calibrated":
+                answer = message
+                break
+        print(f"solve {time.monotonic() - solve_started:.1f} s, progress {solving}")
     assert answer["ok"], answer
     assert answer["moved_frames"] > 200 and answer["rest_frames"] > 20
+    assert len(solving) >= 3 and solving == sorted(solving) and solving[-1] > 0.5
+    assert 0 < answer["corner_rms_px"] < 1.0  # the fit explains the corners to a pixel
     assert len(answer["overlay"]["points"]) == 2 * 10 and answer["overlay"]["size"] == [640, 480]
     saved = load_rig(project / "rig.yaml")
     truth = sb.perturbed_puppet()
@@ -234,17 +257,22 @@ def test_puppet_calibration_over_the_live_socket(tmp_path: Path, start_studio: A
         nominal_errors[name] = abs(before - true) / true
         errors[name] = abs(got - true) / true
     assert min(nominal_errors.values()) > 0.08  # the nominal rig is clearly off
-    # Calibration brings the rig closer to the real puppet. Issue 19 asks for every bone
-    # within 5 %; from these rendered 20 mm markers the solver does not get there yet (over
-    # repeated runs: left upper arm 2-9 %, left thigh 2-3 %, the right side 5-14 %: the
-    # knee and elbow pivots come from bends out of the image plane, where the marker poses'
-    # depth is biased), so that is not asserted. What holds in every run: the mean error is
-    # at most three quarters of the nominal rig's (0.06-0.07 against 0.11), and the best
-    # bone is within 5 %.
-    mean, mean_nominal = np.mean(list(errors.values())), np.mean(list(nominal_errors.values()))
-    print(f"bone length errors {errors} (mean {mean:.3f}; nominal rig {mean_nominal:.3f})")
-    assert mean < 0.75 * mean_nominal, (errors, nominal_errors)
-    assert min(errors.values()) < 0.05, errors
+    # issue 19: every calibrated bone within 5 % of the real puppet's (the solver fits the
+    # whole puppet to the detected corners, seeded by the joint pivots)
+    print("bone length errors", {k: round(100 * v, 2) for k, v in errors.items()}, "%")
+    assert max(errors.values()) < 0.05, errors
     _, status = server.json("GET", "/api/status")
     assert Path(status["rig_file"]) == project / "rig.yaml"
     assert steps(server)["puppet"] == "done"
+    # the recording, kept: `rig calibrate` solves it again offline, split the same way
+    offline = tmp_path / "offline.yaml"
+    assert (
+        main(["rig", "calibrate", str(project / "puppet-calibration.json"), "-o", str(offline)])
+        == 0
+    )
+    again = load_rig(offline)
+    for name in sb.PUPPET_LENGTH_SCALE:
+        studio_mm = saved.segments[saved.index(name)].length * 1e3
+        offline_mm = again.segments[again.index(name)].length * 1e3
+        print(f"{name}: studio {studio_mm:.2f} mm, rig calibrate {offline_mm:.2f} mm")
+        assert abs(offline_mm - studio_mm) < 0.005 * studio_mm

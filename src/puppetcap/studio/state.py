@@ -32,6 +32,7 @@ import tempfile
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +44,7 @@ from puppetcap.errors import PuppetcapError
 from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
 from puppetcap.rig.model import Rig
 from puppetcap.studio.errors import StudioError
-from puppetcap.studio.live import LiveSession
+from puppetcap.studio.live import NOMINAL_FPS, LiveSession
 from puppetcap.studio.takes import TakeStore, check_name
 
 #: A search result's id: take id, motion id, matched database frames (inclusive).
@@ -60,6 +61,8 @@ ANIMATION_CACHE = 24
 PROJECT_CALIBRATION = "camera.yaml"
 #: The rig the set-up saves in the project folder (marker sizes, puppet calibration).
 PROJECT_RIG = "rig.yaml"
+#: The last puppet calibration recording (a track file with corners and the camera).
+PUPPET_RECORDING = "puppet-calibration.json"
 #: The rig used when neither ``--rig`` nor the project's rig file says otherwise.
 DEFAULT_RIG = "humanoid-10"
 #: Guides in the repository's ``docs`` folder that the set-up links to.
@@ -81,6 +84,39 @@ class DatabaseState:
     message: str | None = None
     engine: Any = None
     lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _puppet_still_needs(split: Any) -> str:
+    """Say what a puppet calibration recording still needs (a ``RecordingProgress``)."""
+    from puppetcap.rig.calibrate import MIN_MOVED_FRAMES, MIN_REST_FRAMES, MIN_REST_S
+
+    if split is None or not split.rest_ended:
+        rest = 0 if split is None else split.n_rest_frames
+        span = 0.0 if split is None else split.rest_s
+        return (
+            f"not yet: the rest pose has {rest} frames over {span:.1f} s (at least "
+            f"{MIN_REST_FRAMES} over {MIN_REST_S:g} s); hold it still, then move each limb "
+            "in turn"
+        )
+    return (
+        f"not yet: {split.n_moved_frames} moved frames of at least {MIN_MOVED_FRAMES}; keep "
+        "moving each limb in turn, then press Finish"
+    )
+
+
+def _solving_messages(send: Callable[[dict[str, Any]], None]) -> Callable[[float], None]:
+    """Turn the corner fit's fraction done into ``puppet_solving`` messages for ``send``."""
+
+    def report(fraction: float) -> None:
+        send(
+            {
+                "type": "puppet_solving",
+                "fraction": round(float(fraction), 3),
+                "message": f"Fitting the puppet to the marker corners… {100 * fraction:.0f} %",
+            }
+        )
+
+    return report
 
 
 @dataclass(frozen=True)
@@ -838,8 +874,17 @@ class Studio:
             out.append(self._save(session.stop_recording(), None))
         return out
 
-    def control(self, session: LiveSession, message: dict[str, Any]) -> dict[str, Any] | None:
-        """Handle a control message of the live socket (``docs/studio.md``); the answer."""
+    def control(
+        self,
+        session: LiveSession,
+        message: dict[str, Any],
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any] | None:
+        """Handle a control message of the live socket (``docs/studio.md``); the answer.
+
+        ``progress`` is called with messages to send meanwhile (the puppet calibration's
+        ``puppet_solving``), from the thread doing the work.
+        """
         kind = message["type"]
         name = message.get("name")
         if name is not None:
@@ -869,14 +914,16 @@ class Studio:
             session.start_puppet()
             return {"type": "puppet_recording", "message": "Recording: hold the rest pose still"}
         if kind == "puppet_stop":
-            rest = message.get("rest_seconds", 1.0)
-            if (
+            rest = message.get("rest_seconds")
+            if rest is not None and (
                 isinstance(rest, bool)
                 or not isinstance(rest, (int, float))
                 or not 0.1 <= rest <= 30
             ):
                 raise StudioError("rest_seconds: expected 0.1 to 30 seconds", token="rest_seconds")
-            return self.calibrate_puppet(session, float(rest))
+            return self.calibrate_puppet(
+                session, None if rest is None else float(rest), progress=progress
+            )
         raise StudioError(
             f"control message: unknown type {kind!r} (expected frame_id, cameras, keyframe, "
             "keyframes_clear, keyframes_done, record_start, record_stop, puppet_start or "
@@ -884,32 +931,79 @@ class Studio:
             token="type",
         )
 
-    def calibrate_puppet(self, session: LiveSession, rest_seconds: float) -> dict[str, Any]:
+    def calibrate_puppet(
+        self,
+        session: LiveSession,
+        rest_seconds: float | None = None,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any]:
         """Solve the puppet calibration recorded by ``session`` (``rig calibrate``'s solver).
 
-        The first ``rest_seconds`` from the first frame showing the root marker are the
-        rest pose, the rest the moves (marker poses before smoothing).
-        A solved rig is saved as ``PROJECT/rig.yaml`` and used from then on. The answer
-        (``puppet_calibrated``) lists each segment's length before and after and the fitted
-        skeleton projected into the last frame (pixels), to draw over the video.
+        The recording starts at the first frame showing the root marker; its rest pose
+        lasts until the puppet moves (:class:`puppetcap.rig.calibrate.RecordingSplitter`,
+        the split the page showed while recording), or at most ``rest_seconds`` if given.
+        With fewer than :data:`~puppetcap.rig.calibrate.MIN_REST_FRAMES` rest or
+        :data:`~puppetcap.rig.calibrate.MIN_MOVED_FRAMES` moved frames, the recording goes
+        on and the answer (``puppet_recording``) says what it still needs. Otherwise the
+        pivots and then the corner fit are solved (``puppet_solving`` messages with the
+        fraction done go to ``progress`` meanwhile), a solved rig is saved as
+        ``PROJECT/rig.yaml`` and used from then on. The answer (``puppet_calibrated``)
+        lists each segment's length before and after and the fitted skeleton projected
+        into the last frame that shows the most markers (pixels), to draw over the video.
         """
-        from puppetcap.rig.calibrate import calibrate_rig
+        from puppetcap.capture.rig_bundle import bundle_calibrate
+        from puppetcap.rig.calibrate import calibrate_rig, recording_progress, still_frames
         from puppetcap.rig.kinematics import invert_transform
 
-        frames = session.stop_puppet()
+        frames = list(session.puppet_frames or [])
         # the recording starts where the puppet (its root marker) is first seen
         while frames and not np.all(np.isfinite(frames[0][1][0])):
             frames.pop(0)
+        times = np.array([t for t, _, _ in frames])
+        split = (
+            recording_progress(
+                np.stack([m for _, m, _ in frames]), times, [g.parent for g in self.rig.segments]
+            )
+            if frames
+            else None
+        )
+        if session.puppet_frames is not None and (split is None or not split.ready):
+            # not enough yet: the recording goes on
+            return {
+                "type": "puppet_recording",
+                "message": _puppet_still_needs(split),
+                "still_recording": True,
+            }
+        session.stop_puppet()
         answer: dict[str, Any] = {"type": "puppet_calibrated", "ok": False}
-        if len(frames) < 2:
+        if split is None or len(frames) < 2:
             answer["message"] = "nothing recorded: no frames with markers; press Start again"
             return answer
-        times = np.array([t for t, _ in frames])
-        camera_from_marker = np.stack([m for _, m in frames])
-        n_rest = max(1, int(np.searchsorted(times, times[0] + rest_seconds)))
+        camera_from_marker = np.stack([m for _, m, _ in frames])
+        corners = np.stack([c for _, _, c in frames])
+        n_rest = split.n_rest_frames
+        if rest_seconds is not None:
+            n_rest = min(n_rest, max(1, int(np.searchsorted(times, times[0] + rest_seconds))))
+            n_rest = still_frames(camera_from_marker, n_rest, times)
         rig = self.rig
+        camera = session.camera
+        if camera is not None:
+            self._save_puppet_recording(times, camera_from_marker, corners, camera)
         try:
             report = calibrate_rig(rig, camera_from_marker, n_rest)
+            fitted, corner_rms = report.rig, None
+            if camera is not None and report.n_moved_frames > 0:
+                # the pivots are the first guess of a fit on the detected corners
+                bundle = bundle_calibrate(
+                    rig,
+                    report,
+                    camera,
+                    corners,
+                    camera_from_marker,
+                    n_rest,
+                    progress=None if progress is None else _solving_messages(progress),
+                )
+                fitted, corner_rms = bundle.rig, round(bundle.rms_px, 3)
         except PuppetcapError as exc:
             answer["message"] = f"the puppet calibration failed: {exc}"
             return answer
@@ -919,7 +1013,7 @@ class Studio:
                 "limb after the first second, then press Finish"
             )
             return answer
-        self.use_rig(report.rig, "puppet")
+        self.use_rig(fitted, "puppet")
         session.reset_camera()
         segments = [
             {
@@ -927,28 +1021,32 @@ class Studio:
                 "length_mm_before": round(old.length * 1e3, 2),
                 "length_mm_after": round(new.length * 1e3, 2),
             }
-            for old, new in zip(rig.segments, report.rig.segments, strict=True)
+            for old, new in zip(rig.segments, fitted.segments, strict=True)
         ]
         answer.update(
             ok=True,
             message=(
                 f"calibrated from {report.n_rest_frames} rest and {report.n_moved_frames} "
-                "moved frames; the fitted skeleton is drawn over the video"
+                "moved frames"
+                + ("" if corner_rms is None else f", fitted to the corners ({corner_rms} px RMS)")
+                + "; the fitted skeleton is drawn over the video"
             ),
+            corner_rms_px=corner_rms,
             rest_frames=report.n_rest_frames,
             moved_frames=report.n_moved_frames,
             segments=segments,
             saved=str(self.rig_path),
             overlay=None,
         )
-        camera = session.camera
-        last = camera_from_marker[-1]
+        # the skeleton over the last frame that shows the most markers
+        n_seen = np.count_nonzero(np.isfinite(camera_from_marker[:, :, 0, 0]), axis=1)
+        last = camera_from_marker[len(n_seen) - 1 - int(np.argmax(n_seen[::-1]))]
         if camera is not None:
             import cv2
 
             points: list[np.ndarray] = []
             parents: list[int] = []
-            for s, seg in enumerate(report.rig.segments):
+            for s, seg in enumerate(fitted.segments):
                 if not np.all(np.isfinite(last[s])):
                     continue
                 camera_from_segment = last[s] @ invert_transform(seg.segment_from_marker)
@@ -970,6 +1068,36 @@ class Studio:
                     "size": [camera.width, camera.height],
                 }
         return answer
+
+    def _save_puppet_recording(
+        self,
+        times: np.ndarray,
+        camera_from_marker: np.ndarray,
+        corners: np.ndarray,
+        camera: Any,
+    ) -> None:
+        """Keep the recording as ``PROJECT/puppet-calibration.json``.
+
+        A track file with the corners and the camera: ``puppetcap rig calibrate`` solves it
+        again offline.
+        """
+        from puppetcap.capture.camera import camera_to_dict
+        from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, write_track
+
+        ids = self.rig.marker_ids
+        frames = []
+        for f, t in enumerate(times):
+            if f and not t > times[f - 1]:
+                continue  # the file's times must increase
+            seen = np.nonzero(np.all(np.isfinite(corners[f]), axis=1).all(axis=1))[0]
+            markers = tuple(
+                MarkerObservation(ids[s], camera_from_marker[f, s], None, corners[f, s])
+                for s in seen
+                if np.all(np.isfinite(camera_from_marker[f, s]))
+            )
+            frames.append(TrackFrame(float(t - times[0]), markers))
+        track = Track(self.rig.name, NOMINAL_FPS, tuple(frames), camera_to_dict(camera))
+        write_track(self.project / PUPPET_RECORDING, track)
 
     def _save(self, finished: Any, name: str | None) -> dict[str, Any]:
         if finished is None:
