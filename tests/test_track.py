@@ -235,3 +235,29 @@ def test_a_shadow_across_a_marker_is_read_after_dividing_out_the_lighting() -> N
     darker = (image * 0.5).astype(np.uint8)
     diff = np.abs(illumination_normalised(image).astype(int) - illumination_normalised(darker))
     assert np.median(diff) <= 2
+
+
+def test_track_cli_without_rig_refinement_keeps_each_markers_own_pose(walk, tmp_path: Path) -> None:
+    """``--no-rig-refinement`` records each marker's own IPPE pose (for ``rig calibrate``):
+    the same markers, poses that differ from the refined ones by a little, not by flips."""
+    from puppetcap.pose.trackfile import read_track
+
+    _rig, _studio, frames = walk
+    video = tmp_path / "walk.y4m"
+    with FrameWriter(video, FPS) as out:
+        for f in frames[:8]:
+            out.write(f)
+    tracks = {}
+    for name, extra in (("held", []), ("own", ["--no-rig-refinement"])):
+        path = tmp_path / f"{name}.json"
+        argv = ["track", str(video), "--rig", "humanoid-10", "-o", str(path), "--keyframes"]
+        assert main([*argv, *extra]) == 0
+        tracks[name] = read_track(path)
+    turns = []
+    for held, own in zip(tracks["held"].frames, tracks["own"].frames, strict=True):
+        a, b = held.camera_from_marker(), own.camera_from_marker()
+        assert a.keys() == b.keys()
+        for marker_id in a:
+            cos = (np.trace(a[marker_id][:3, :3].T @ b[marker_id][:3, :3]) - 1) / 2
+            turns.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    assert 0.05 < np.median(turns) < 5.0 and max(turns) < 30.0, (np.median(turns), max(turns))

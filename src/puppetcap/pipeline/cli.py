@@ -78,6 +78,13 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         action="store_true",
         help="treat every frame as a keyframe (no smoothing, no prior)",
     )
+    track.add_argument(
+        "--no-rig-refinement",
+        dest="rig_refinement",
+        action="store_false",
+        help="keep each marker's own pose instead of holding a frame's poses to the rig's "
+        "joints (record a `rig calibrate` capture of an uncalibrated puppet this way)",
+    )
     track.set_defaults(handler=_track)
 
     rig = groups.group("rig")
@@ -206,6 +213,7 @@ def run_track(args: argparse.Namespace) -> int:
         fps=fps,
         use_prior=not args.keyframes,
         more_cameras=more,
+        rig_refinement=args.rig_refinement,
     )
     results: list[TrackFrame] = []
     preview = FrameWriter(args.preview, fps) if args.preview is not None else None
@@ -268,8 +276,14 @@ def _track_live(args: argparse.Namespace, rig: Rig) -> int:
             _more_cameras(args, images[1].shape[1], images[1].shape[0]) if len(images) == 2 else ()
         )
         fps = captures[0].get(cv2.CAP_PROP_FPS) or 30.0
-        pipeline = PuppetPipeline(rig, camera, smooth=True, fps=fps, more_cameras=more)
-        keyframer = PuppetPipeline(rig, camera, smooth=False, use_prior=False, more_cameras=more)
+        pipeline = PuppetPipeline(
+            rig, camera, smooth=True, fps=fps, more_cameras=more,
+            rig_refinement=args.rig_refinement,
+        )  # fmt: skip
+        keyframer = PuppetPipeline(
+            rig, camera, smooth=False, use_prior=False, more_cameras=more,
+            rig_refinement=args.rig_refinement,
+        )  # fmt: skip
         results: list[TrackFrame] = []
         _err.print("live: space = record keyframe, hold c = record continuous, q = quit")
         ok = True

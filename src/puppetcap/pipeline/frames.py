@@ -187,6 +187,16 @@ class PuppetPipeline:
             tracker.reset()
         self._pose_tracker.reset()
 
+    @property
+    def rig_refinement(self) -> bool:
+        """Whether the trackers hold each frame's marker poses to the rig's joints."""
+        return self.markers.rig_refinement
+
+    @rig_refinement.setter
+    def rig_refinement(self, on: bool) -> None:
+        for tracker in (self.markers, *(tracker for tracker, _ in self._more)):
+            tracker.rig_refinement = on
+
     def process(self, image: NDArray[Any], *more_images: NDArray[Any]) -> PuppetFrame:
         """Run one frame per camera (BGR or grey, taken at the same time) through both stages.
 

@@ -150,7 +150,13 @@ class LiveSession:
         self._puppet_splitter: RecordingSplitter | None = None
 
     def start_puppet(self) -> None:
-        """Record marker poses for a puppet calibration (rest pose first, then moves)."""
+        """Record marker poses for a puppet calibration (rest pose first, then moves).
+
+        While it records, the tracker keeps each marker's own pose: its rig-held refinement
+        would pull the poses towards the nominal rig the calibration is to correct.
+        """
+        if self._tracker is not None:
+            self._tracker.rig_refinement = False
         self.puppet_frames = []
         self.puppet_started = time.monotonic()
         self.puppet_restarts = 0
@@ -208,6 +214,8 @@ class LiveSession:
         """End the puppet calibration recording; its frames (empty if none)."""
         frames, self.puppet_frames = self.puppet_frames or [], None
         self._puppet_splitter = None
+        if self._tracker is not None:
+            self._tracker.rig_refinement = True
         return frames
 
     def set_cameras(self, n_cameras: int) -> None:
@@ -239,6 +247,7 @@ class LiveSession:
                 fps=NOMINAL_FPS,
                 use_prior=True,
                 more_cameras=self.more_cameras,
+                rig_refinement=self.puppet_frames is None,
             )
             self._keyframe_frames.clear()
         return self._tracker
