@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -63,6 +65,62 @@ def test_kernel_equals_reference(cost: str, opt_index: int) -> None:
         assert (got.start, got.end) == (ref.start, ref.end)
         if np.isfinite(ref.cost):
             assert ref.path[0, 0] == 0 and ref.path[-1, 0] == n - 1
+
+
+PENALTY_SETS = [
+    DtwOptions(subsequence=True, norm="query", step_penalty=0.1),
+    DtwOptions(subsequence=False, norm="sum", step_penalty=0.3),
+    DtwOptions(subsequence=False, norm="none", band=3, step_penalty=0.05),
+]
+
+
+@pytest.mark.parametrize("cost", ["canberra", "l1", "euclidean"])
+@pytest.mark.parametrize("opt_index", range(len(PENALTY_SETS)))
+def test_step_penalty_kernel_equals_reference(cost: str, opt_index: int) -> None:
+    """The compiled recurrence with a step penalty equals the textbook one, long queries too."""
+    rng = np.random.default_rng(700 + opt_index)
+    base = PENALTY_SETS[opt_index]
+    options = DtwOptions(
+        cost=cost,
+        subsequence=base.subsequence,
+        norm=base.norm,
+        band=base.band,
+        step_penalty=base.step_penalty,
+    )
+    # n from 2 to 21: the kernel's single-row tail and its four-row sweeps
+    for n in (2, 3, 5, 9, 21):
+        m = int(rng.integers(n + 3, 40))
+        q, known, x = _random_case(rng, cost, n, m)
+        got = dtw(q, known, x, options)
+        ref = dtw_reference(q, known, x, options)
+        assert got.cost == pytest.approx(ref.cost, rel=1e-5, abs=1e-6)
+        assert (got.start, got.end) == (ref.start, ref.end)
+        # the penalty only adds: never below the plain cost
+        plain = dtw(q, known, x, replace(options, step_penalty=0.0))
+        assert got.cost >= plain.cost - 1e-9
+
+
+def test_step_penalty_ranks_a_squeezed_match_below_a_whole_one() -> None:
+    """A known answer: a query that holds a pose and then moves, against two clips.
+
+    Clip ``a`` has the pose and the move in two frames: without the penalty the query's
+    held frames all sit on its first frame (three vertical steps, free) and it matches
+    exactly; clip ``b`` has the query's timing but a move 50 % too large. With the penalty
+    of 0.2 the three vertical steps cost 0.6 / 5 frames and ``b`` (0.5 rad on one of three
+    dimensions, in one of five frames) comes first.
+    """
+    q = np.zeros((5, 1, 3))
+    q[4, 0, 0] = 1.0
+    known = np.ones((5, 1), dtype=bool)
+    a = np.zeros((2, 1, 3), dtype=np.float32)
+    a[1, 0, 0] = 1.0
+    b = np.zeros((5, 1, 3), dtype=np.float32)
+    b[4, 0, 0] = 1.5
+    plain, penalised = DtwOptions(cost="l1"), DtwOptions(cost="l1", step_penalty=0.2)
+    assert dtw(q, known, a, plain).cost == 0.0
+    assert dtw(q, known, a, penalised).cost == pytest.approx(3 * 0.2 / 5)
+    for options in (plain, penalised):
+        assert dtw(q, known, b, options).cost == pytest.approx(0.5 / 3 / 5)
 
 
 def test_masked_joint_is_skipped_not_filled() -> None:
@@ -137,6 +195,10 @@ def test_bad_options_rejected() -> None:
         DtwOptions(cost="cosine")
     with pytest.raises(ValueError, match="band"):
         DtwOptions(band=3, subsequence=True)
+    with pytest.raises(ValueError, match="step_penalty"):
+        DtwOptions(step_penalty=-0.1)
+    with pytest.raises(ValueError, match="symmetric"):
+        DtwOptions(step="keyframe", step_penalty=0.1)
     q = np.zeros((3, 2, 3))
     with pytest.raises(ValueError, match="known"):
         dtw(q, np.ones((3, 3), bool), q.astype(np.float32), DtwOptions())
@@ -260,8 +322,8 @@ def test_serial_and_parallel_batches_agree_and_compile_apart() -> None:
         codes = np.array([kind, step, 1, norm, -1], dtype=np.int64)
         rests = np.zeros((order.size, q.shape[0]))
         args = (p.values, p.weights, p.columns, clip_set.frames_t, offsets, lengths, order)
-        want = _batch_dtw_serial(*args, codes, options.tau, np.inf, rests)
-        got = _batch_dtw_parallel(*args, codes, options.tau, np.inf, rests)
+        want = _batch_dtw_serial(*args, codes, options.tau, np.inf, rests, 0.0)
+        got = _batch_dtw_parallel(*args, codes, options.tau, np.inf, rests, 0.0)
         for a, b in zip(got, want, strict=True):
             assert np.array_equal(a, b)
         assert np.all(np.isfinite(want[0]))

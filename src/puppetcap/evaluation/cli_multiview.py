@@ -71,6 +71,18 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     mv.add_argument(
         "--jobs", type=int_option(1, 4), default=1, help="setups run in parallel processes"
     )
+    mv.add_argument(
+        "--variant",
+        default="default",
+        help="retrieval variants, comma-separated, each searched with the same queries "
+        "(default: default)",
+    )
+    mv.add_argument(
+        "--exposure",
+        default=None,
+        metavar="SECONDS",
+        help="the webcam's exposure time, e.g. 1/240 (default: the studio's, half a frame)",
+    )
     mv.add_argument("--json", action="store_true")
     mv.add_argument(
         "--save", type=Path, default=None, metavar="OUT.json", help="also write the JSON here"
@@ -163,14 +175,39 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _exposure(text: str | None) -> float | None:
+    """``--exposure``: seconds as ``1/240`` or ``0.004``, in (0, 1] s; None if not given."""
+    if text is None:
+        return None
+    numerator, _, denominator = text.partition("/")
+    try:
+        value = float(numerator) / (float(denominator) if denominator else 1.0)
+    except (ValueError, ZeroDivisionError):
+        value = float("nan")
+    if not 0.0 < value <= 1.0:
+        raise EvaluationError(
+            f"--exposure: expected seconds in (0, 1] such as 1/240, got {text!r}",
+            token="--exposure",
+        )
+    return value
+
+
 def _run_setup(
-    job: tuple[Setup, Path, Path | None, list[str], int, int, int | None],
+    job: tuple[Setup, Path, Path | None, list[str], int, int, int | None, list[str], float | None],
 ) -> SetupResult:
     from puppetcap.evaluation.multiview import compare_setup
 
-    setup, data_dir, db, classes, frames, seed, max_clips = job
+    setup, data_dir, db, classes, frames, seed, max_clips, variants, exposure = job
     return compare_setup(
-        setup, data_dir, db, classes, frames=frames, seed=seed, max_clips=max_clips
+        setup,
+        data_dir,
+        db,
+        classes,
+        frames=frames,
+        seed=seed,
+        max_clips=max_clips,
+        variants=variants,
+        exposure_s=exposure,
     )
 
 
@@ -180,8 +217,20 @@ def _multiview(args: argparse.Namespace) -> int:
     from puppetcap.io_utils import atomic_write_text, check_output_suffix, prepare_output
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.paths import resolve_data_dir
+    from puppetcap.retrieval.variants import get_variant
 
     chosen = _int_list(args.setups, "--setups", tuple(range(len(SETUPS))))
+    variants = [name.strip() for name in args.variant.split(",") if name.strip()]
+    if not variants:
+        raise EvaluationError("--variant: expected at least one variant", token="--variant")
+    for name in variants:
+        get_variant(name)
+    exposure = _exposure(args.exposure)
+    if exposure is not None and exposure * 30.0 > 1.0:
+        raise EvaluationError(
+            f"--exposure: at most a frame interval (1/30 s), got {args.exposure}",
+            token="--exposure",
+        )
     if args.save is not None:
         check_output_suffix(args.save, (".json",), "--save")
         prepare_output(args.save)
@@ -190,7 +239,17 @@ def _multiview(args: argparse.Namespace) -> int:
     if args.db is not None:
         classes = database_classes(MotionDb(args.db), args.classes)
     jobs = [
-        (SETUPS[k], data_dir, args.db, classes, args.frames, args.seed, args.max_clips)
+        (
+            SETUPS[k],
+            data_dir,
+            args.db,
+            classes,
+            args.frames,
+            args.seed,
+            args.max_clips,
+            variants,
+            exposure,
+        )
         for k in chosen
     ]
     results: list[SetupResult] = []
@@ -226,29 +285,39 @@ def _multiview(args: argparse.Namespace) -> int:
 def _multiview_table(results: list[SetupResult], args: argparse.Namespace) -> Table:
     table = Table(
         title=f"four setups, seed {args.seed}, {args.frames} frames per tracked clip"
-        + (f", retrieval {args.max_clips} clip(s) per class" if args.max_clips else ""),
+        + (f", retrieval {args.max_clips} clip(s) per class" if args.max_clips else "")
+        + (f", exposure {args.exposure} s" if args.exposure else ""),
         caption="tracking: joint error median / p95, degrees, at 0 and 2 hidden segments; "
-        "retrieval: through the studio, continuous, leave-one-out, top-1 / top-3 %",
+        "retrieval: through the studio, continuous, leave-one-out, top-1 / top-3 % "
+        "(one row per retrieval variant, the same queries)",
     )
     table.add_column("setup")
     groups = list(results[0].tracking) if results else []
     for group in groups:
         table.add_column(f"{group} 0h", justify="right")
         table.add_column(f"{group} 2h", justify="right")
+    table.add_column("variant")
     table.add_column("retrieval 0h", justify="right")
     table.add_column("retrieval 2h", justify="right")
-    table.add_column("run 0h top-1", justify="right")
+    table.add_column("run top-1 0h / 2h", justify="right")
     for r in results:
-        cells = [r.setup.label]
+        tracking = []
         for group in groups:
             by_hidden = {s.hidden: s for s in r.tracking[group]}
             for h in (0, 2):
                 s = by_hidden.get(h)
-                cells.append(f"{s.median_deg:.2f} / {s.p95_deg:.1f}" if s else "-")
-        for h in (0, 2):
-            t1, t3, n = r.retrieval_summary(h)
-            cells.append(f"{t1:.1%} / {t3:.1%} (n={n})" if n else "-")
-        t1, _, n = r.retrieval_summary(0, "run")
-        cells.append(f"{t1:.0%} (n={n})" if n else "-")
-        table.add_row(*cells)
+                tracking.append(f"{s.median_deg:.2f} / {s.p95_deg:.1f}" if s else "-")
+        for k, variant in enumerate(r.variants or ["-"]):
+            first = k == 0
+            cells = [r.setup.label if first else "", *(tracking if first else [""] * len(tracking))]
+            cells.append(variant)
+            for h in (0, 2):
+                t1, t3, n = r.retrieval_summary(h, variant=variant)
+                cells.append(f"{t1:.1%} / {t3:.1%} (n={n})" if n else "-")
+            runs = [r.retrieval_summary(h, "run", variant) for h in (0, 2)]
+            cells.append(
+                " / ".join(f"{t1:.0%}" if n else "-" for t1, _, n in runs)
+                + (f" (n={runs[0][2]})" if runs[0][2] else "")
+            )
+            table.add_row(*cells)
     return table

@@ -172,19 +172,32 @@ class SetupResult:
     tracking : dict of str to list of TrackingScore
         Per clip group (:data:`TRACKING_GROUPS`), one score per hidden count.
     retrieval : list of EvalRow
-        Per class and hidden count (continuous, through the studio).
+        Per class, hidden count and retrieval variant (continuous, through the studio;
+        every variant searched with the same queries).
     """
 
     setup: Setup
     tracking: dict[str, list[TrackingScore]]
     retrieval: list[EvalRow]
 
-    def retrieval_summary(self, occlude: int, label: str | None = None) -> tuple[float, float, int]:
-        """Top-1, top-3 over every query (of ``label``'s class if given) and their count."""
+    @property
+    def variants(self) -> list[str]:
+        """The retrieval variants measured, in the order given."""
+        return list(dict.fromkeys(r.variant for r in self.retrieval))
+
+    def retrieval_summary(
+        self, occlude: int, label: str | None = None, variant: str | None = None
+    ) -> tuple[float, float, int]:
+        """Top-1, top-3 over every query (of ``label``'s class if given) and their count.
+
+        ``variant``: that retrieval variant's (default: the first measured).
+        """
+        names = self.variants
+        wanted = variant if variant is not None else (names[0] if names else "")
         rows = [
             r
             for r in self.retrieval
-            if r.occlude == occlude and (label is None or r.label == label)
+            if r.occlude == occlude and r.variant == wanted and (label is None or r.label == label)
         ]
         n = sum(r.n for r in rows)
         if not n:
@@ -206,6 +219,15 @@ class SetupResult:
                 str(o): dict(zip(("top1", "top3", "n"), self.retrieval_summary(o), strict=True))
                 for o in sorted({r.occlude for r in self.retrieval})
             },
+            "retrieval_summary_by_variant": {
+                v: {
+                    str(o): dict(
+                        zip(("top1", "top3", "n"), self.retrieval_summary(o, None, v), strict=True)
+                    )
+                    for o in sorted({r.occlude for r in self.retrieval})
+                }
+                for v in self.variants
+            },
         }
 
 
@@ -220,6 +242,8 @@ def compare_setup(
     max_clips: int | None,
     hidden: tuple[int, ...] = (0, 2),
     progress: Callable[[], None] | None = None,
+    variants: Sequence[str] = ("default",),
+    exposure_s: float | None = None,
 ) -> SetupResult:
     """Tracking and retrieval figures of one setup (see the module docstring).
 
@@ -241,11 +265,20 @@ def compare_setup(
         Hidden segments (0 and 2).
     progress : callable, optional
         Called per tracked frame and per query.
+    variants : sequence of str
+        Retrieval variants (:data:`~puppetcap.retrieval.search.VARIANTS`), each searched
+        with the same studio queries.
+    exposure_s : float or None, seconds
+        The webcam's exposure time (tracking and retrieval renders); None: the studio's
+        (half a frame interval, :class:`~puppetcap.sim.studio.StudioSettings`).
     """
+    from puppetcap.evaluation.studio_input import DEFAULT_SETTINGS
     from puppetcap.motiondb.storage import MotionDb
 
     rig = load_rig(setup.rig)
     settings = StudioSettings(seed=seed)
+    if exposure_s is not None:
+        settings = replace(settings, shutter=exposure_shutter(exposure_s, settings.fps))
     tracking = {
         group: evaluate_tracking(
             rig,
@@ -261,17 +294,46 @@ def compare_setup(
     retrieval: list[EvalRow] = []
     if db_path is not None:
         engine = SearchEngine(MotionDb(db_path))
+        studio = None
+        if exposure_s is not None:
+            # the studio films retrieval queries at the database's rate
+            shutter = exposure_shutter(exposure_s, engine.db.fps)
+            studio = replace(DEFAULT_SETTINGS, shutter=shutter)
         retrieval = evaluate(
             engine,
             classes,
             ["continuous"],
             hidden,
-            [get_variant("default")],
+            [get_variant(name) for name in variants],
             via="studio",
             seed=seed,
             progress=progress,
             max_clips=max_clips,
             puppet_rig=rig,
             cameras=setup.cameras,
+            settings=studio,
         )
     return SetupResult(setup, tracking, retrieval)
+
+
+def exposure_shutter(exposure_s: float, fps: float) -> float:
+    """Return the studio's shutter (a fraction of the frame interval) for an exposure time.
+
+    Parameters
+    ----------
+    exposure_s : float, seconds
+        E.g. 1/240 s, what ``docs/puppet.md`` asks of a webcam for fast movement.
+    fps : float
+        Frame rate.
+
+    Returns
+    -------
+    float
+        In (0, 1]; an exposure longer than a frame interval is an error.
+    """
+    shutter = float(exposure_s) * float(fps)
+    if not 0.0 < shutter <= 1.0:
+        raise ValueError(
+            f"exposure must be in (0, 1/{fps:g}] s at {fps:g} fps, got {exposure_s:g} s"
+        )
+    return shutter

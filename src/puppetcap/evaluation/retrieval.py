@@ -70,6 +70,7 @@ from puppetcap.rig.kinematics import (
     transform,
 )
 from puppetcap.rig.model import Rig
+from puppetcap.sim.studio import StudioSettings
 from puppetcap.skeleton.rotations import matrix_from_axis_angle
 
 #: The paper's figures (Section 5): (class or "all", mode, hidden markers) -> (top-1, top-3).
@@ -449,18 +450,23 @@ def puppet_query(
     model: HumanModel | None = None,
     puppet_rig: Rig | None = None,
     cameras: int = 1,
+    settings: StudioSettings | None = None,
 ) -> Query:
     """Synthesise puppet input for a clip, observe it, solve it: the query it gives.
 
     ``puppet_rig`` (via the studio): the puppet filmed, if not ``rig`` (same segments and
-    joints, e.g. a multi-face rig); ``cameras``: the studio's cameras (1 or 2).
+    joints, e.g. a multi-face rig); ``cameras``: the studio's cameras (1 or 2);
+    ``settings``: the studio's webcam (default
+    :data:`~puppetcap.evaluation.studio_input.DEFAULT_SETTINGS`).
     """
     if via not in VIAS:
         raise EvaluationError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
     puppet = synthesise_input(angles, fps, rig, mode, rng, model)
     if via == "studio":
         filmed = puppet_rig if puppet_rig is not None else rig
-        return studio_query(filmed, puppet, fps, mode, occlude, rng, cameras=cameras)
+        return studio_query(
+            filmed, puppet, fps, mode, occlude, rng, settings=settings, cameras=cameras
+        )
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
     world = camera_from_world(model if model is not None else HumanModel())
@@ -492,6 +498,7 @@ def evaluate(
     protocol: str = "leave-one-out",
     puppet_rig: Rig | None = None,
     cameras: int = 1,
+    settings: StudioSettings | None = None,
 ) -> list[EvalRow]:
     """Leave-one-out top-1 / top-3 accuracy (see the module docstring).
 
@@ -521,6 +528,9 @@ def evaluate(
         same segments and joints (a multi-face version of it).
     cameras : {1, 2}
         Via the studio: film with one camera or two.
+    settings : StudioSettings, optional
+        Via the studio: the webcam (exposure, blur ...); default
+        :data:`~puppetcap.evaluation.studio_input.DEFAULT_SETTINGS`.
 
     Returns
     -------
@@ -574,6 +584,7 @@ def evaluate(
                             model,
                             puppet_rig=puppet_rig,
                             cameras=cameras,
+                            settings=settings,
                         )
                         exclude = set() if in_database else trial_ids[clip.trial]
                         for v in variants:

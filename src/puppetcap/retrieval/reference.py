@@ -149,6 +149,7 @@ def dtw_from_costs(c: np.ndarray, options: DtwOptions, end: int | None = None) -
     found by the kernels); by default it is the best one.
     """
     n, m = c.shape
+    p = options.step_penalty
     acc = np.full((n, m), np.inf)
     allowed = np.ones((n, m), dtype=bool)
     if options.band >= 0 and not options.subsequence:
@@ -164,12 +165,12 @@ def dtw_from_costs(c: np.ndarray, options: DtwOptions, end: int | None = None) -
                 if options.subsequence or j == 0:
                     acc[i, j] = c[i, j]
                 elif options.step == "symmetric":
-                    acc[i, j] = c[i, j] + acc[i, j - 1]
+                    acc[i, j] = c[i, j] + acc[i, j - 1] + p
                 continue
             if options.step == "symmetric":
-                preds = [acc[i - 1, j]]
+                preds = [acc[i - 1, j] + p]
                 if j > 0:
-                    preds += [acc[i - 1, j - 1], acc[i, j - 1]]
+                    preds += [acc[i - 1, j - 1], acc[i, j - 1] + p]
                 acc[i, j] = c[i, j] + min(preds)
             else:
                 acc[i, j] = c[i, j] + (np.min(acc[i - 1, :j]) if j > 0 else np.inf)
@@ -187,9 +188,9 @@ def dtw_from_costs(c: np.ndarray, options: DtwOptions, end: int | None = None) -
             if i > 0 and j > 0:
                 candidates.append((acc[i - 1, j - 1], i - 1, j - 1))
             if i > 0:
-                candidates.append((acc[i - 1, j], i - 1, j))
+                candidates.append((acc[i - 1, j] + p, i - 1, j))
             if j > 0:
-                candidates.append((acc[i, j - 1], i, j - 1))
+                candidates.append((acc[i, j - 1] + p, i, j - 1))
             _, i, j = min(candidates, key=lambda t: t[0])
         else:
             j = int(np.argmin(acc[i - 1, :j]))

@@ -86,6 +86,9 @@ class Variant:
         A continuous query's moved joints are those whose spread between this percentile
         and ``100 - percentile`` reaches ``threshold`` (0: minimum to maximum, as for key
         poses; :func:`puppetcap.motiondb.index.moved_joints`).
+    step_penalty : float, local-cost units
+        Added to each non-diagonal step of the symmetric DTW pattern (continuous input;
+        :class:`~puppetcap.retrieval.dtw.DtwOptions`); 0: none.
     """
 
     name: str
@@ -108,6 +111,7 @@ class Variant:
     index_judged: bool = False
     index_moved_only: tuple[str, ...] = ()
     continuous_moved_percentile: float = 0.0
+    step_penalty: float = 0.0
 
     def moved_percentile(self, mode: str) -> float:
         """Return the spread percentile of :func:`~puppetcap.motiondb.index.moved_joints`."""
@@ -128,13 +132,18 @@ class Variant:
         step = "keyframe" if (mode == "keyframe" and self.keyframe_step) else "symmetric"
         band = self.band if (step == "symmetric" and not self.subsequence) else -1
         return DtwOptions(
-            cost=self.cost, step=step, subsequence=self.subsequence, norm=self.norm, band=band
+            cost=self.cost,
+            step=step,
+            subsequence=self.subsequence,
+            norm=self.norm,
+            band=band,
+            step_penalty=self.step_penalty if step == "symmetric" else 0.0,
         )
 
 
-#: The default variant (see :data:`DEFAULT_VARIANT`).
-DEFAULT = Variant(
-    "default",
+#: The default until session 8 (see :data:`DEFAULT_VARIANT`): kept as ``centered-velocity``.
+CENTERED_VELOCITY = Variant(
+    "centered-velocity",
     cost="canberra",
     joints="all",
     root_tilt=True,
@@ -147,6 +156,13 @@ DEFAULT = Variant(
     index_moved_only=("continuous",),
     continuous_moved_percentile=5.0,
 )
+
+#: The default variant (see :data:`DEFAULT_VARIANT`): ``centered-velocity`` with, for
+#: continuous input, a step penalty of 0.1 (a warp must pay for itself: a query can no
+#: longer squeeze onto a few frames of a clip for free) and the velocities weighted 6
+#: against the angles' 1 and their deviations' 2 (key poses have no velocity: unchanged).
+#: Chosen on direct input, seed 0; ``docs/retrieval.md`` ("Continuous input, session 9").
+DEFAULT = replace(CENTERED_VELOCITY, name="default", part_weights=(1.0, 2.0, 6.0), step_penalty=0.1)
 
 #: Named variants: the default, the paper taken literally (``paper``: index, DTW over whole
 #: clips with the Canberra distance on raw joint angles, all joints, unnormalised sum) and
@@ -163,19 +179,25 @@ VARIANTS: dict[str, Variant] = {
             joints="all",
         ),
         DEFAULT,
-        replace(DEFAULT, name="centered-l1", cost="l1"),
-        replace(DEFAULT, name="centered-unjudged", index_judged=False),
+        CENTERED_VELOCITY,
+        replace(CENTERED_VELOCITY, name="centered-penalty", step_penalty=0.1),
+        replace(CENTERED_VELOCITY, name="centered-l1", cost="l1"),
+        replace(CENTERED_VELOCITY, name="centered-unjudged", index_judged=False),
         replace(
-            DEFAULT,
+            CENTERED_VELOCITY,
             name="centered-keyframe-index",
             index_modes=("keyframe",),
             index_moved_only=(),
             continuous_moved_percentile=0.0,
         ),
-        replace(DEFAULT, name="centered-minmax", continuous_moved_percentile=0.0),
-        replace(DEFAULT, name="centered-equal", part_weights=()),
+        replace(CENTERED_VELOCITY, name="centered-minmax", continuous_moved_percentile=0.0),
+        replace(CENTERED_VELOCITY, name="centered-equal", part_weights=()),
         replace(
-            DEFAULT, name="centered-moved", joints="moved", continuous_joints="", min_candidates=0
+            CENTERED_VELOCITY,
+            name="centered-moved",
+            joints="moved",
+            continuous_joints="",
+            min_candidates=0,
         ),
         Variant(
             "tilt-velocity",

@@ -33,7 +33,9 @@ from puppetcap.retrieval.dtw.query import PreparedQuery
 from puppetcap.retrieval.dtw.recurrence import _dtw_kernel
 
 
-def _batch_dtw(q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests):
+def _batch_dtw(
+    q, w, cols, frames_t, offsets, lengths, clips, codes, tau, threshold, rests, penalty
+):
     """:func:`_dtw_kernel` of the query against each listed clip: (costs, starts, ends), (k,)."""
     k = clips.shape[0]
     costs = np.empty(k, dtype=np.float64)
@@ -57,6 +59,7 @@ def _batch_dtw(q, w, cols, frames_t, offsets, lengths, clips, codes, tau, thresh
             tau,
             threshold,
             rests[c],
+            penalty,
         )
     return costs, starts, ends
 
@@ -302,5 +305,6 @@ class ClipSet:
             options.tau,
             float(threshold),
             np.ascontiguousarray(rests),
+            float(options.step_penalty),
         )
         return np.asarray(costs), np.asarray(starts), np.asarray(ends)

@@ -58,6 +58,13 @@ class DtwOptions:
         Sakoe-Chiba radius in frames for full (non-subsequence) DTW; ``-1`` for none.
     tau : float, radians
         Softening of the robust Canberra denominator.
+    step_penalty : float, local-cost units
+        Added to every non-diagonal step of the symmetric pattern (a query frame matched
+        to the clip frame of the previous query frame, or a clip frame to the query frame of
+        the previous clip frame), before normalisation. 0: the plain recursion. With
+        ``norm="query"`` a path that squeezes the whole query onto a few clip frames
+        otherwise costs no more than the diagonal, so a query can match a nearly still
+        stretch of an unrelated clip; the penalty makes a warp pay for itself.
     """
 
     cost: str = "canberra"
@@ -66,6 +73,7 @@ class DtwOptions:
     norm: str = "query"
     band: int = -1
     tau: float = CANBERRA_TAU
+    step_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         """Check the fields' shapes and values (an error naming the field otherwise)."""
@@ -81,6 +89,10 @@ class DtwOptions:
             )
         if not self.tau >= 0:
             raise ValueError(f"tau must be >= 0, got {self.tau}")
+        if not 0 <= self.step_penalty < np.inf:
+            raise ValueError(f"step_penalty must be finite and >= 0, got {self.step_penalty}")
+        if self.step_penalty > 0 and self.step != "symmetric":
+            raise ValueError("a step penalty applies to the symmetric step only")
 
     @property
     def codes(self) -> tuple[int, int, int]:

@@ -79,5 +79,6 @@ def dtw(
         options.tau,
         float(threshold),
         rest,
+        float(options.step_penalty),
     )
     return DtwResult(float(cost), int(start), int(end))

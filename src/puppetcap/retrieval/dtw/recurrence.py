@@ -14,11 +14,15 @@ from puppetcap.retrieval.dtw.options import _INF
 
 
 @numba.njit(cache=True, inline="always")
-def _pick(diag, diag_start, up, up_start, left, left_start, c):
+def _pick(diag, diag_start, up, up_start, left, left_start, c, penalty):
     """Symmetric step into one cell: (value, start); ties prefer diag, then up, then left.
 
-    Selects, not branches: the comparisons are unpredictable.
+    ``penalty`` is added to the two non-diagonal steps (up: the query advances while the
+    clip stays; left: the clip advances while the query stays). Selects, not branches: the
+    comparisons are unpredictable.
     """
+    up = up + penalty
+    left = left + penalty
     take_up = up < diag
     best = up if take_up else diag
     best_start = up_start if take_up else diag_start
@@ -29,14 +33,16 @@ def _pick(diag, diag_start, up, up_start, left, left_start, c):
 
 
 @numba.njit(cache=True, inline="always")
-def _pick_value(diag, up, left, c):
+def _pick_value(diag, up, left, c, penalty):
     """Symmetric step into one cell without start tracking (whole-clip DTW)."""
-    return min(min(diag, up), left) + c
+    return min(min(diag, up + penalty), left + penalty) + c
 
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
-def _rows_symmetric(prev, prev_start, cost, n_rows, track):
+def _rows_symmetric(prev, prev_start, cost, n_rows, track, penalty):
     """Advance ``prev`` (the last finished row) by ``n_rows`` rows of the symmetric step.
+
+    ``penalty`` is added to each non-diagonal step (:func:`_pick`).
 
     ``cost[r]`` holds the local costs of the ``r``-th new row. Rows go four at a time in one
     sweep over the columns: the four recurrences are independent chains within a column
@@ -64,10 +70,10 @@ def _rows_symmetric(prev, prev_start, cost, n_rows, track):
             for j in range(m):
                 u0 = prev[j]
                 us0 = prev_start[j]
-                v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j])
-                v1, t1 = _pick(l0, s0, v0, t0, l1, s1, c1[j])
-                v2, t2 = _pick(l1, s1, v1, t1, l2, s2, c2[j])
-                v3, t3 = _pick(l2, s2, v2, t2, l3, s3, c3[j])
+                v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j], penalty)
+                v1, t1 = _pick(l0, s0, v0, t0, l1, s1, c1[j], penalty)
+                v2, t2 = _pick(l1, s1, v1, t1, l2, s2, c2[j], penalty)
+                v3, t3 = _pick(l2, s2, v2, t2, l3, s3, c3[j], penalty)
                 d0 = u0
                 ds0 = us0
                 l0, l1, l2, l3 = v0, v1, v2, v3
@@ -78,10 +84,10 @@ def _rows_symmetric(prev, prev_start, cost, n_rows, track):
         else:
             for j in range(m):
                 u0 = prev[j]
-                v0 = _pick_value(d0, u0, l0, c0[j])
-                v1 = _pick_value(l0, v0, l1, c1[j])
-                v2 = _pick_value(l1, v1, l2, c2[j])
-                v3 = _pick_value(l2, v2, l3, c3[j])
+                v0 = _pick_value(d0, u0, l0, c0[j], penalty)
+                v1 = _pick_value(l0, v0, l1, c1[j], penalty)
+                v2 = _pick_value(l1, v1, l2, c2[j], penalty)
+                v3 = _pick_value(l2, v2, l3, c3[j], penalty)
                 d0 = u0
                 l0, l1, l2, l3 = v0, v1, v2, v3
                 prev[j] = v3
@@ -97,7 +103,7 @@ def _rows_symmetric(prev, prev_start, cost, n_rows, track):
         for j in range(m):
             u0 = prev[j]
             us0 = prev_start[j]
-            v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j])
+            v0, t0 = _pick(d0, ds0, u0, us0, l0, s0, c0[j], penalty)
             d0 = u0
             ds0 = us0
             l0 = v0
@@ -171,8 +177,11 @@ ROW_BLOCK = 8
 
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
-def _first_row(prev, prev_start, c0, subsequence, step):
-    """Accumulated costs and path starts of query row 0 into ``prev``, ``prev_start``; their min."""
+def _first_row(prev, prev_start, c0, subsequence, step, penalty):
+    """Accumulated costs and path starts of query row 0 into ``prev``, ``prev_start``; their min.
+
+    Whole-clip symmetric DTW reaches row 0's later cells by left steps, ``penalty`` each.
+    """
     m = prev.shape[0]
     if subsequence:
         for j in range(m):
@@ -180,9 +189,10 @@ def _first_row(prev, prev_start, c0, subsequence, step):
             prev_start[j] = j
     elif step == 0:
         # whole-clip symmetric: the first row accumulates from (0, 0)
-        total = 0.0
-        for j in range(m):
-            total += c0[j]
+        total = c0[0]
+        prev[0] = total
+        for j in range(1, m):
+            total += c0[j] + penalty
             prev[j] = total
         prev_start[:] = 0
     else:
@@ -198,7 +208,7 @@ def _first_row(prev, prev_start, c0, subsequence, step):
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
 def _dtw_kernel(
-    q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest
+    q, w, cols, xt, off, m, kind, step, subsequence, norm, band, tau, threshold, lb_rest, penalty
 ):
     """DTW over rolling rows; returns (normalised cost, start, end), or (inf, -1, -1).
 
@@ -208,6 +218,8 @@ def _dtw_kernel(
     (a bound on the cost still to come: sum of frame lower bounds of the rows after it)
     exceeds it. Local costs are computed :data:`ROW_BLOCK` rows at a time (vectorised over
     the clip frames), separately from the recurrence, which sweeps four rows at a time.
+    ``penalty`` (symmetric step; local-cost units) is added to every non-diagonal step
+    before normalisation: it only raises costs, so the bounds stay valid.
     """
     n = q.shape[0]
     if norm == 1:
@@ -218,7 +230,7 @@ def _dtw_kernel(
         scale = 1.0
     limit = threshold * scale
     if band >= 0 and not subsequence and step == 0:
-        return _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale)
+        return _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale, penalty)
     prev = np.empty(m)
     prev_start = np.empty(m, dtype=np.int32)
     cost = np.empty((ROW_BLOCK, m))
@@ -231,9 +243,9 @@ def _dtw_kernel(
         rows = max(1, min(ROW_BLOCK, i, n - i))
         _cost_rows(q, w, cols, i, rows, xt, off, m, kind, tau, cost, scratch)
         if i == 0:
-            row_min = _first_row(prev, prev_start, cost[0], subsequence, step)
+            row_min = _first_row(prev, prev_start, cost[0], subsequence, step, penalty)
         elif step == 0:
-            row_min = _rows_symmetric(prev, prev_start, cost, rows, track)
+            row_min = _rows_symmetric(prev, prev_start, cost, rows, track, penalty)
         else:
             row_min = _rows_keyframe(prev, prev_start, cost, rows)
         i += rows
@@ -255,7 +267,7 @@ def _dtw_kernel(
 
 
 @numba.njit(cache=True, error_model="numpy", boundscheck=False)
-def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
+def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale, penalty):
     """Whole-clip symmetric DTW inside a Sakoe-Chiba band, row by row (see `_dtw_kernel`)."""
     n = q.shape[0]
     prev = np.full(m, _INF)
@@ -273,9 +285,10 @@ def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
         curr[:] = _INF
         row_min = _INF
         if i == 0:
-            total = 0.0
-            for j in range(0, hi + 1):
-                total += cost[j]
+            total = cost[0]
+            curr[0] = total
+            for j in range(1, hi + 1):
+                total += cost[j] + penalty
                 curr[j] = total
             row_min = cost[0]
         else:
@@ -283,7 +296,7 @@ def _dtw_banded(q, w, cols, xt, off, m, kind, band, tau, limit, lb_rest, scale):
             diag = prev[lo - 1] if lo > 0 else _INF
             for j in range(lo, hi + 1):
                 up = prev[j]
-                value = _pick_value(diag, up, left, cost[j - lo])
+                value = _pick_value(diag, up, left, cost[j - lo], penalty)
                 diag = up
                 curr[j] = value
                 left = value
