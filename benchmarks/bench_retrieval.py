@@ -83,30 +83,36 @@ def bench_kernel() -> None:
     a = np.ascontiguousarray(q[:, :, 0])
     b = np.ascontiguousarray(x[:, :, 0], dtype=np.float64)
     runs: dict[str, Callable[[], object]] = {"dtaidistance": lambda: dtw_ndim.distance_fast(a, b)}
-    for cost in ("canberra", "canberra-paper", "l1"):
-        for subsequence in (False, True):
-            options = DtwOptions(cost=cost, subsequence=subsequence, norm="none")
-            p = prepare_query(q, known, options)
-            kind, step, norm = options.codes
-            label = f"{cost}, {'subsequence' if subsequence else 'whole clip'}"
-            runs[label] = lambda p=p, k=kind, s=step, nm=norm, sub=subsequence, o=options: (
-                dtw_kernel(
-                    p.values,
-                    p.weights,
-                    p.columns,
-                    xt,
-                    0,
-                    m,
-                    k,
-                    s,
-                    sub,
-                    nm,
-                    -1,
-                    o.tau,
-                    np.inf,
-                    np.zeros(n),
-                )
-            )
+    settings = [
+        (cost, subsequence, 0.0)
+        for cost in ("canberra", "canberra-paper", "l1")
+        for subsequence in (False, True)
+    ]
+    # the default's continuous search: a step penalty on the non-diagonal steps
+    settings.append(("canberra", True, 0.1))
+    for cost, subsequence, penalty in settings:
+        options = DtwOptions(cost=cost, subsequence=subsequence, norm="none", step_penalty=penalty)
+        p = prepare_query(q, known, options)
+        kind, step, norm = options.codes
+        label = f"{cost}, {'subsequence' if subsequence else 'whole clip'}"
+        label += f", penalty {penalty:g}" if penalty else ""
+        runs[label] = lambda p=p, k=kind, s=step, nm=norm, sub=subsequence, o=options: dtw_kernel(
+            p.values,
+            p.weights,
+            p.columns,
+            xt,
+            0,
+            m,
+            k,
+            s,
+            sub,
+            nm,
+            -1,
+            o.tau,
+            np.inf,
+            np.zeros(n),
+            o.step_penalty,
+        )
     # interleaved rounds, best per method: the machine is shared, load comes and goes
     best = {name: np.inf for name in runs}
     for fn in runs.values():

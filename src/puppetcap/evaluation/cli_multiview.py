@@ -226,18 +226,22 @@ def _multiview(args: argparse.Namespace) -> int:
     for name in variants:
         get_variant(name)
     exposure = _exposure(args.exposure)
-    if exposure is not None and exposure * 30.0 > 1.0:
-        raise EvaluationError(
-            f"--exposure: at most a frame interval (1/30 s), got {args.exposure}",
-            token="--exposure",
-        )
     if args.save is not None:
         check_output_suffix(args.save, (".json",), "--save")
         prepare_output(args.save)
     data_dir = resolve_data_dir(getattr(args, "data", None))
     classes: list[str] = []
+    # tracking renders at the studio's 30 fps, retrieval queries at the database's rate
+    fastest = 30.0
     if args.db is not None:
-        classes = database_classes(MotionDb(args.db), args.classes)
+        db = MotionDb(args.db)
+        classes = database_classes(db, args.classes)
+        fastest = max(fastest, db.fps)
+    if exposure is not None and exposure * fastest > 1.0:
+        raise EvaluationError(
+            f"--exposure: at most a frame interval (1/{fastest:g} s), got {args.exposure}",
+            token="--exposure",
+        )
     jobs = [
         (
             SETUPS[k],
