@@ -254,3 +254,33 @@ def test_simulate_two_cameras_then_track_both_videos(
                  "-o", str(track)]) == 2  # fmt: skip
     assert "no second camera" in capsys.readouterr().err
     assert main(["track", "--camera", "0,1,2", "--rig", "humanoid-10", "-o", str(track)]) == 2
+
+
+def test_exposure_and_the_four_setups_summary_per_variant() -> None:
+    """``eval multiview --exposure`` and ``--variant``: the shutter, and one summary a variant."""
+    from puppetcap.evaluation.multiview import Setup, SetupResult, exposure_shutter
+    from puppetcap.evaluation.retrieval import EvalRow
+
+    # the guide's 1/240 s at 30 fps is an eighth of the frame interval
+    assert exposure_shutter(1 / 240, 30.0) == pytest.approx(0.125)
+    with pytest.raises(ValueError, match="exposure"):
+        exposure_shutter(1 / 20, 30.0)
+
+    def row(label: str, occlude: int, variant: str, n: int, top1: float) -> EvalRow:
+        return EvalRow(label, "continuous", occlude, "studio", variant, n, top1, top1)
+
+    rows = [
+        row("run", 0, "default", 5, 0.8),
+        row("walk", 0, "default", 5, 0.4),
+        row("run", 0, "centered-velocity", 5, 0.2),
+        row("walk", 0, "centered-velocity", 5, 1.0),
+        row("run", 2, "default", 5, 0.6),
+    ]
+    result = SetupResult(Setup("humanoid-10", 1), {}, rows)
+    assert result.variants == ["default", "centered-velocity"]
+    # the first variant by default, the others by name; each over its own rows only
+    assert result.retrieval_summary(0) == (pytest.approx(0.6), pytest.approx(0.6), 10)
+    assert result.retrieval_summary(0, variant="centered-velocity")[0] == pytest.approx(0.6)
+    assert result.retrieval_summary(0, "run", "centered-velocity")[:2] == (0.2, 0.2)
+    assert result.retrieval_summary(2, "run")[2] == 5
+    assert result.as_dict()["retrieval_summary_by_variant"]["centered-velocity"]["0"]["n"] == 10

@@ -166,9 +166,10 @@ def test_candidate_floor_takes_the_most_similar() -> None:
 
 @pytest.mark.parametrize("mode", ["keyframe", "continuous"])
 def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) -> None:
-    """Root lean, centered angles, (continuous) velocities and part weights through the
-    compiled search, against the textbook DTW on features built here from each clip alone,
-    on random queries (a part weight of 2 is the reference's column listed twice)."""
+    """Root lean, centered angles, (continuous) velocities, part weights and (continuous)
+    the step penalty through the compiled search, against the textbook DTW on features
+    built here from each clip alone, on random queries (a part weight of w is the
+    reference's column listed w times)."""
     rng = np.random.default_rng(4)
     db, rig = engine.db, engine.rig
     variant = VARIANTS["default"]
@@ -184,12 +185,12 @@ def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) ->
     kind = variant.feature_kind(mode)
     expected_kind = "euler-centered-velocity" if mode == "continuous" else "euler-centered"
     assert kind == expected_kind
-    assert variant.part_weights == (1.0, 2.0, 2.0)
+    assert variant.part_weights == (1.0, 2.0, 6.0)
     columns = [(0, 1), (0, 2)]
     for j in range(1, rig.n_segments):
         columns += [(j, d) for d in range(1 if rig.segments[j].dof == 1 else 3)]
     n_parts = 3 if mode == "continuous" else 2
-    repeat = {0: 1, 1: 2, 2: 2}
+    repeat = {0: 1, 1: 2, 2: 6}
     parts = [3 * p for p in range(n_parts) for _ in range(repeat[p])]
 
     def flat(features: np.ndarray) -> np.ndarray:
@@ -198,6 +199,7 @@ def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) ->
     q = flat(compute_features(rig, angles, kind, known=known))[:, :, None]
     q_known = np.stack([known[:, j] for _ in parts for j, _ in columns], axis=1)
     options = variant.dtw_options(mode)
+    assert options.step_penalty == (0.1 if mode == "continuous" else 0.0)
     for match in found:
         clip = np.asarray(db.angles(match.motion_id), dtype=np.float64)
         whole = (np.array([0]), np.array([clip.shape[0]]))
