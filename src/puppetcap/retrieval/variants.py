@@ -162,6 +162,8 @@ CENTERED_VELOCITY = Variant(
 #: longer squeeze onto a few frames of a clip for free) and the velocities weighted 6
 #: against the angles' 1 and their deviations' 2 (key poses have no velocity: unchanged).
 #: Chosen on direct input, seed 0; ``docs/retrieval.md`` ("Continuous input, session 9").
+#: Held out (seed 1): better on direct input, a little worse through the studio, where
+#: dance loses (``docs/multiview.md``).
 DEFAULT = replace(CENTERED_VELOCITY, name="default", part_weights=(1.0, 2.0, 6.0), step_penalty=0.1)
 
 #: Named variants: the default, the paper taken literally (``paper``: index, DTW over whole
