@@ -174,7 +174,7 @@ def charuco_video(workdir: Path) -> Path:
 #: ``rig calibrate`` measures: a child joint continues them), relative.
 PUPPET_LENGTH_SCALE = {"upper_arm_l": 1.12, "upper_arm_r": 0.9, "thigh_l": 0.88, "thigh_r": 1.1}
 #: Seconds of the calibration video: empty, rest pose, then each move in turn.
-PUPPET_GAP_S, PUPPET_REST_S, PUPPET_MOVE_S = 1.0, 2.0, 2.5
+PUPPET_GAP_S, PUPPET_REST_S, PUPPET_MOVE_S = 1.0, 3.0, 2.5
 
 
 def perturbed_puppet() -> Any:

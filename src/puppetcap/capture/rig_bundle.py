@@ -74,6 +74,12 @@ CONVERGED = 1e-5
 JOINT_ITERATIONS = 30
 #: Share of the frames fitted alone in the progress reported (the rest: the joint fit).
 FRAMES_SHARE = 0.3
+#: Iterations of the fit of everything together from each first guess, when a marker's rest
+#: orientation is ambiguous (``CalibrationReport.rest_alternatives``), before the one whose
+#: corners fit best goes on. After the frames fitted alone the wrong orientation can look
+#: better (its marker placements and joint positions were measured with it); after six
+#: joint iterations the right one's corner cost was half the other's (studio test video).
+TRIAL_ITERATIONS = 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -544,14 +550,42 @@ def _fit_frames(
     )
 
 
-def _solve(
-    rig: Rig, fitted: _FramesFitted, on_iteration: Callable[[int], None] | None = None
-) -> _Solution:
-    """Fit everything together from the frames fitted alone (step 2)."""
-    problem = fitted.problem
-    shared, per_frame = problem.fit(
-        fitted.shared, fitted.per_frame, True, JOINT_ITERATIONS, on_iteration
+def _trial(
+    fitted: _FramesFitted, iterations: int, on_iteration: Callable[[int], None] | None = None
+) -> _FramesFitted:
+    """Fit everything together from one first guess for a few ``iterations`` (step 2)."""
+    shared, per_frame = fitted.problem.fit(
+        fitted.shared, fitted.per_frame, True, iterations, on_iteration
     )
+    return replace(fitted, shared=shared, per_frame=per_frame)
+
+
+def _better(one: _FramesFitted, other: _FramesFitted) -> bool:
+    """Whether ``one`` (fitted together for a while) explains the corners better than ``other``.
+
+    Compared on the robust corner cost of the views both kept (a view one fit left out as
+    an outlier would count against the other only), without the pull toward each one's
+    own first guess.
+    """
+    common = one.problem.seen & other.problem.seen
+    costs = []
+    for fitted in (one, other):
+        kept = fitted.problem.seen
+        fitted.problem.set_views(common)
+        costs.append(float(fitted.problem.frame_costs(fitted.shared, fitted.per_frame).sum()))
+        fitted.problem.set_views(kept)
+    return costs[0] < costs[1]
+
+
+def _solve(
+    rig: Rig,
+    fitted: _FramesFitted,
+    iterations: int,
+    on_iteration: Callable[[int], None] | None = None,
+) -> _Solution:
+    """Fit everything together from the frames fitted alone (step 2), up to ``iterations``."""
+    problem = fitted.problem
+    shared, per_frame = problem.fit(fitted.shared, fitted.per_frame, True, iterations, on_iteration)
     rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
     positions, sfm, cfs = problem.unpack(shared, per_frame)
     fitted_axes = problem.axes(shared)
@@ -636,15 +670,31 @@ def bundle_calibrate(
     focal = np.array(camera.focal_length)
     # A marker seen face-on at rest may have had most of its rest poses flipped (the
     # planar IPPE ambiguity): then its orientation on the segment is the other one of the
-    # two the rest frames showed. Each such swap is kept if the frames fit it better.
+    # two the rest frames showed. Each such swap is kept if, fitted together for
+    # :data:`TRIAL_ITERATIONS`, its corners fit better (:func:`_better`).
     guess = initial.rig
     n_starts = 1 + len(initial.rest_alternatives)
+    trial_iterations = TRIAL_ITERATIONS if n_starts > 1 else 0
+    # the work in joint-fit iterations: each start's frames fitted alone, its trial, the rest
+    frames_work = FRAMES_SHARE / (1 - FRAMES_SHARE) * JOINT_ITERATIONS
+    total_work = n_starts * (frames_work + trial_iterations) + JOINT_ITERATIONS - trial_iterations
     report_progress = progress if progress is not None else (lambda fraction: None)
     report_progress(0.0)
+
+    def after(done: float) -> Callable[[int], None]:
+        """Progress of a joint fit's iterations, ``done`` work before this fit."""
+        return lambda i: report_progress((done + i) / total_work)
+
+    def start_done(k: int) -> float:
+        """Return the work done once ``k`` starts were fitted frame by frame and tried."""
+        return k * (frames_work + trial_iterations)
+
     with threadpool_limits(limits=1, user_api="blas"):
         best_start = _fit_frames(rig, guess, normalised, cfm, seen, moved, focal)
-        report_progress(FRAMES_SHARE / n_starts)
-        for k, (s, rotation) in enumerate(initial.rest_alternatives.items(), start=2):
+        report_progress(frames_work / total_work)
+        if n_starts > 1:
+            best_start = _trial(best_start, trial_iterations, after(frames_work))
+        for k, (s, rotation) in enumerate(initial.rest_alternatives.items(), start=1):
             sfm = guess.segments[s].segment_from_marker.copy()
             sfm[:3, :3] = rotation
             swapped = guess.with_segments(
@@ -654,13 +704,15 @@ def bundle_calibrate(
                 )
             )
             other = _fit_frames(rig, swapped, normalised, cfm, seen, moved, focal)
-            if other.cost < best_start.cost:
+            report_progress((start_done(k) + frames_work) / total_work)
+            other = _trial(other, trial_iterations, after(start_done(k) + frames_work))
+            if _better(other, best_start):
                 guess, best_start = swapped, other
-            report_progress(FRAMES_SHARE * k / n_starts)
         best = _solve(
             rig,
             best_start,
-            lambda i: report_progress(FRAMES_SHARE + (1 - FRAMES_SHARE) * i / JOINT_ITERATIONS),
+            JOINT_ITERATIONS - trial_iterations,
+            after(start_done(n_starts)),
         )
     report_progress(1.0)
     start = guess
