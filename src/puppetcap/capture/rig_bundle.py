@@ -65,6 +65,10 @@ POSITION_PRIOR_M = 0.02
 AXIS_PRIOR_RAD = 1.0
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
 MAX_FRAMES = 150
+#: Largest share of :data:`MAX_FRAMES` for the rest frames (the moved frames measure the
+#: joints: with a 3 s rest in the studio's test video, an even spread over every frame
+#: fitted 35 rest and 115 moved frames).
+MAX_REST_SHARE = 0.1
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
 #: left out of the joint fit after the per-frame fit (a mis-detection or a lost track).
 OUTLIER_PX = 4.0
@@ -603,6 +607,24 @@ def _solve(
     return _Solution(positions, sfm, fitted_axes, cfs, rms, fitted.rms_px, fitted.n_outliers, cost)
 
 
+def _spread(frames: np.ndarray, n: int) -> np.ndarray:
+    """Return ``n`` of ``frames`` evenly spread (all of them if there are no more)."""
+    if len(frames) <= n:
+        return frames
+    return frames[np.round(np.linspace(0, len(frames) - 1, n)).astype(int)]
+
+
+def _frames_fitted(frames: np.ndarray, n_rest_frames: int) -> np.ndarray:
+    """Return which of ``frames`` (indices, increasing) the fit uses: at most :data:`MAX_FRAMES`.
+
+    Evenly spread over the rest frames and over the moved frames, the rest pose getting
+    at most :data:`MAX_REST_SHARE` of them (a rest pose held longer adds no information).
+    """
+    rest, moved = frames[frames < n_rest_frames], frames[frames >= n_rest_frames]
+    n_rest = min(len(rest), max(MAX_FRAMES - len(moved), int(MAX_REST_SHARE * MAX_FRAMES)))
+    return np.concatenate([_spread(rest, n_rest), _spread(moved, MAX_FRAMES - n_rest)])
+
+
 def bundle_calibrate(
     rig: Rig,
     initial: CalibrationReport,
@@ -657,9 +679,7 @@ def bundle_calibrate(
             f"marker poses: expected shape {pixels.shape[:2] + (4, 4)}, found {cfm.shape}"
         )
     seen = np.all(np.isfinite(pixels), axis=(2, 3)) & np.all(np.isfinite(cfm), axis=(2, 3))
-    frames = np.nonzero(seen.sum(axis=1) >= 2)[0]
-    if len(frames) > MAX_FRAMES:
-        frames = frames[np.round(np.linspace(0, len(frames) - 1, MAX_FRAMES)).astype(int)]
+    frames = _frames_fitted(np.nonzero(seen.sum(axis=1) >= 2)[0], n_rest_frames)
     moved = frames >= n_rest_frames
     pixels, cfm, seen = pixels[frames], cfm[frames], seen[frames]
     normalised = np.full(pixels.shape, np.nan)
