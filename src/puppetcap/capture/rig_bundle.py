@@ -31,7 +31,13 @@ of the rotations come from the marker poses; a frame is first fitted alone (shar
 unknowns held), views still off by :data:`OUTLIER_PX` are left out, then everything is
 fitted together: Levenberg-Marquardt on the Cauchy-reweighted normal equations, the
 per-frame unknowns eliminated frame by frame (Schur complement), so a step costs a small
-dense solve however many frames there are. Along a hinge's axis the corners cannot place
+dense solve however many frames there are. A marker that showed two orientations at rest
+(``CalibrationReport.rest_alternatives``: the IPPE ambiguity flipped some of its rest
+poses) is fitted from each for :data:`TRIAL_ITERATIONS` of the joint fit, and the one
+whose corners fit better goes on (the frames fitted alone cannot tell: their shared
+unknowns are the pivots', measured with the first orientation). At most
+:data:`MAX_FRAMES` frames are fitted, the rest pose getting at most
+:data:`MAX_REST_SHARE` of them. Along a hinge's axis the corners cannot place
 its joint (that direction changes no corner): there it keeps the first guess. Bone lengths,
 hinge axes and the calibrated rig follow from the fitted joint positions as in
 ``calibrate_rig`` (:func:`puppetcap.rig.calibrate.calibrated_rig`).
