@@ -19,7 +19,12 @@ import pytest
 from puppetcap.capture.camera import CameraModel, camera_to_dict
 from puppetcap.capture.errors import CaptureError
 from puppetcap.capture.ippe import marker_object_points
-from puppetcap.capture.rig_bundle import bundle_calibrate
+from puppetcap.capture.rig_bundle import (
+    MAX_FRAMES,
+    MAX_REST_SHARE,
+    _frames_fitted,
+    bundle_calibrate,
+)
 from puppetcap.cli import main
 from puppetcap.pose.trackfile import MarkerObservation, Track, TrackFrame, read_track, write_track
 from puppetcap.rig import Rig, forward_kinematics, load_rig
@@ -157,3 +162,18 @@ def test_rig_calibrate_cli_bad_camera_is_one_line(tmp_path: Path, capsys: Any) -
     err = capsys.readouterr().err.strip()
     assert "camera.camera_matrix: expected a 3x3 intrinsic matrix" in err
     assert "Traceback" not in err and str(track) in err
+
+
+def test_a_long_rest_pose_leaves_the_fit_its_moved_frames() -> None:
+    """90 rest + 300 moved frames (a 3 s rest at 30 fps): the rest pose gets 10 % of the
+    150 frames fitted, the moved frames the others, each evenly spread; a short recording
+    is fitted whole."""
+    frames = _frames_fitted(np.arange(390), 90)
+    rest, moved = frames[frames < 90], frames[frames >= 90]
+    assert len(frames) == MAX_FRAMES and len(rest) == round(MAX_REST_SHARE * MAX_FRAMES)
+    assert rest[0] == 0 and rest[-1] == 89 and moved[0] == 90 and moved[-1] == 389
+    assert np.ptp(np.diff(moved)) <= 1 and np.all(np.diff(frames) > 0)
+    # few moved frames: the rest pose fills the budget
+    frames = _frames_fitted(np.arange(200), 150)
+    assert len(frames) == MAX_FRAMES and np.count_nonzero(frames >= 150) == 50
+    assert np.array_equal(_frames_fitted(np.arange(40), 8), np.arange(40))
