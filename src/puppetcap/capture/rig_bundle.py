@@ -31,7 +31,13 @@ of the rotations come from the marker poses; a frame is first fitted alone (shar
 unknowns held), views still off by :data:`OUTLIER_PX` are left out, then everything is
 fitted together: Levenberg-Marquardt on the Cauchy-reweighted normal equations, the
 per-frame unknowns eliminated frame by frame (Schur complement), so a step costs a small
-dense solve however many frames there are. Along a hinge's axis the corners cannot place
+dense solve however many frames there are. A marker that showed two orientations at rest
+(``CalibrationReport.rest_alternatives``: the IPPE ambiguity flipped some of its rest
+poses) is fitted from each for :data:`TRIAL_ITERATIONS` of the joint fit, and the one
+whose corners fit better goes on (the frames fitted alone cannot tell: their shared
+unknowns are the pivots', measured with the first orientation). At most
+:data:`MAX_FRAMES` frames are fitted, the rest pose getting at most
+:data:`MAX_REST_SHARE` of them. Along a hinge's axis the corners cannot place
 its joint (that direction changes no corner): there it keeps the first guess. Bone lengths,
 hinge axes and the calibrated rig follow from the fitted joint positions as in
 ``calibrate_rig`` (:func:`puppetcap.rig.calibrate.calibrated_rig`).
@@ -65,6 +71,10 @@ POSITION_PRIOR_M = 0.02
 AXIS_PRIOR_RAD = 1.0
 #: Largest number of frames fitted (evenly spread over the rest and the moved frames).
 MAX_FRAMES = 150
+#: Largest share of :data:`MAX_FRAMES` for the rest frames (the moved frames measure the
+#: joints: with a 3 s rest in the studio's test video, an even spread over every frame
+#: fitted 35 rest and 115 moved frames).
+MAX_REST_SHARE = 0.1
 #: Corner residual (pixels, RMS over a marker's corners) above which a marker's view is
 #: left out of the joint fit after the per-frame fit (a mis-detection or a lost track).
 OUTLIER_PX = 4.0
@@ -74,6 +84,12 @@ CONVERGED = 1e-5
 JOINT_ITERATIONS = 30
 #: Share of the frames fitted alone in the progress reported (the rest: the joint fit).
 FRAMES_SHARE = 0.3
+#: Iterations of the fit of everything together from each first guess, when a marker's rest
+#: orientation is ambiguous (``CalibrationReport.rest_alternatives``), before the one whose
+#: corners fit best goes on. After the frames fitted alone the wrong orientation can look
+#: better (its marker placements and joint positions were measured with it); after six
+#: joint iterations the right one's corner cost was half the other's (studio test video).
+TRIAL_ITERATIONS = 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -544,14 +560,42 @@ def _fit_frames(
     )
 
 
-def _solve(
-    rig: Rig, fitted: _FramesFitted, on_iteration: Callable[[int], None] | None = None
-) -> _Solution:
-    """Fit everything together from the frames fitted alone (step 2)."""
-    problem = fitted.problem
-    shared, per_frame = problem.fit(
-        fitted.shared, fitted.per_frame, True, JOINT_ITERATIONS, on_iteration
+def _trial(
+    fitted: _FramesFitted, iterations: int, on_iteration: Callable[[int], None] | None = None
+) -> _FramesFitted:
+    """Fit everything together from one first guess for a few ``iterations`` (step 2)."""
+    shared, per_frame = fitted.problem.fit(
+        fitted.shared, fitted.per_frame, True, iterations, on_iteration
     )
+    return replace(fitted, shared=shared, per_frame=per_frame)
+
+
+def _better(one: _FramesFitted, other: _FramesFitted) -> bool:
+    """Whether ``one`` (fitted together for a while) explains the corners better than ``other``.
+
+    Compared on the robust corner cost of the views both kept (a view one fit left out as
+    an outlier would count against the other only), without the pull toward each one's
+    own first guess.
+    """
+    common = one.problem.seen & other.problem.seen
+    costs = []
+    for fitted in (one, other):
+        kept = fitted.problem.seen
+        fitted.problem.set_views(common)
+        costs.append(float(fitted.problem.frame_costs(fitted.shared, fitted.per_frame).sum()))
+        fitted.problem.set_views(kept)
+    return costs[0] < costs[1]
+
+
+def _solve(
+    rig: Rig,
+    fitted: _FramesFitted,
+    iterations: int,
+    on_iteration: Callable[[int], None] | None = None,
+) -> _Solution:
+    """Fit everything together from the frames fitted alone (step 2), up to ``iterations``."""
+    problem = fitted.problem
+    shared, per_frame = problem.fit(fitted.shared, fitted.per_frame, True, iterations, on_iteration)
     rms = float(np.sqrt(np.mean(problem.residuals(shared, per_frame) ** 2)))
     positions, sfm, cfs = problem.unpack(shared, per_frame)
     fitted_axes = problem.axes(shared)
@@ -567,6 +611,24 @@ def _solve(
     problem.set_views(problem.seen)
     cost = float(problem.frame_costs(shared, per_frame).sum())
     return _Solution(positions, sfm, fitted_axes, cfs, rms, fitted.rms_px, fitted.n_outliers, cost)
+
+
+def _spread(frames: np.ndarray, n: int) -> np.ndarray:
+    """Return ``n`` of ``frames`` evenly spread (all of them if there are no more)."""
+    if len(frames) <= n:
+        return frames
+    return frames[np.round(np.linspace(0, len(frames) - 1, n)).astype(int)]
+
+
+def _frames_fitted(frames: np.ndarray, n_rest_frames: int) -> np.ndarray:
+    """Return which of ``frames`` (indices, increasing) the fit uses: at most :data:`MAX_FRAMES`.
+
+    Evenly spread over the rest frames and over the moved frames, the rest pose getting
+    at most :data:`MAX_REST_SHARE` of them (a rest pose held longer adds no information).
+    """
+    rest, moved = frames[frames < n_rest_frames], frames[frames >= n_rest_frames]
+    n_rest = min(len(rest), max(MAX_FRAMES - len(moved), int(MAX_REST_SHARE * MAX_FRAMES)))
+    return np.concatenate([_spread(rest, n_rest), _spread(moved, MAX_FRAMES - n_rest)])
 
 
 def bundle_calibrate(
@@ -623,9 +685,7 @@ def bundle_calibrate(
             f"marker poses: expected shape {pixels.shape[:2] + (4, 4)}, found {cfm.shape}"
         )
     seen = np.all(np.isfinite(pixels), axis=(2, 3)) & np.all(np.isfinite(cfm), axis=(2, 3))
-    frames = np.nonzero(seen.sum(axis=1) >= 2)[0]
-    if len(frames) > MAX_FRAMES:
-        frames = frames[np.round(np.linspace(0, len(frames) - 1, MAX_FRAMES)).astype(int)]
+    frames = _frames_fitted(np.nonzero(seen.sum(axis=1) >= 2)[0], n_rest_frames)
     moved = frames >= n_rest_frames
     pixels, cfm, seen = pixels[frames], cfm[frames], seen[frames]
     normalised = np.full(pixels.shape, np.nan)
@@ -636,15 +696,31 @@ def bundle_calibrate(
     focal = np.array(camera.focal_length)
     # A marker seen face-on at rest may have had most of its rest poses flipped (the
     # planar IPPE ambiguity): then its orientation on the segment is the other one of the
-    # two the rest frames showed. Each such swap is kept if the frames fit it better.
+    # two the rest frames showed. Each such swap is kept if, fitted together for
+    # :data:`TRIAL_ITERATIONS`, its corners fit better (:func:`_better`).
     guess = initial.rig
     n_starts = 1 + len(initial.rest_alternatives)
+    trial_iterations = TRIAL_ITERATIONS if n_starts > 1 else 0
+    # the work in joint-fit iterations: each start's frames fitted alone, its trial, the rest
+    frames_work = FRAMES_SHARE / (1 - FRAMES_SHARE) * JOINT_ITERATIONS
+    total_work = n_starts * (frames_work + trial_iterations) + JOINT_ITERATIONS - trial_iterations
     report_progress = progress if progress is not None else (lambda fraction: None)
     report_progress(0.0)
+
+    def after(done: float) -> Callable[[int], None]:
+        """Progress of a joint fit's iterations, ``done`` work before this fit."""
+        return lambda i: report_progress((done + i) / total_work)
+
+    def start_done(k: int) -> float:
+        """Return the work done once ``k`` starts were fitted frame by frame and tried."""
+        return k * (frames_work + trial_iterations)
+
     with threadpool_limits(limits=1, user_api="blas"):
         best_start = _fit_frames(rig, guess, normalised, cfm, seen, moved, focal)
-        report_progress(FRAMES_SHARE / n_starts)
-        for k, (s, rotation) in enumerate(initial.rest_alternatives.items(), start=2):
+        report_progress(frames_work / total_work)
+        if n_starts > 1:
+            best_start = _trial(best_start, trial_iterations, after(frames_work))
+        for k, (s, rotation) in enumerate(initial.rest_alternatives.items(), start=1):
             sfm = guess.segments[s].segment_from_marker.copy()
             sfm[:3, :3] = rotation
             swapped = guess.with_segments(
@@ -654,13 +730,15 @@ def bundle_calibrate(
                 )
             )
             other = _fit_frames(rig, swapped, normalised, cfm, seen, moved, focal)
-            if other.cost < best_start.cost:
+            report_progress((start_done(k) + frames_work) / total_work)
+            other = _trial(other, trial_iterations, after(start_done(k) + frames_work))
+            if _better(other, best_start):
                 guess, best_start = swapped, other
-            report_progress(FRAMES_SHARE * k / n_starts)
         best = _solve(
             rig,
             best_start,
-            lambda i: report_progress(FRAMES_SHARE + (1 - FRAMES_SHARE) * i / JOINT_ITERATIONS),
+            JOINT_ITERATIONS - trial_iterations,
+            after(start_done(n_starts)),
         )
     report_progress(1.0)
     start = guess
