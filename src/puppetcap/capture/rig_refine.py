@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from puppetcap.capture.camera import CameraModel
+from puppetcap.capture.ippe import marker_object_points
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -384,10 +385,7 @@ def refine_marker_poses(
     n = len(camera_from_marker)
     rotation = np.ascontiguousarray(camera_from_marker[:, :3, :3], dtype=np.float64)
     translation = np.ascontiguousarray(camera_from_marker[:, :3, 3], dtype=np.float64)
-    half = np.asarray(sizes, dtype=np.float64)[:, None] / 2.0
-    obj = np.zeros((n, 4, 3))
-    obj[:, :, 0] = half * np.array([-1.0, 1.0, 1.0, -1.0])
-    obj[:, :, 1] = half * np.array([1.0, 1.0, -1.0, -1.0])
+    obj = np.stack([marker_object_points(float(size)) for size in sizes])
     fx, fy = camera.focal_length
     normalised = cv2.undistortPoints(
         corners.reshape(-1, 1, 2).astype(np.float64), camera.camera_matrix, camera.distortion

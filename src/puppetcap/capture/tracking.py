@@ -825,16 +825,7 @@ class MarkerTracker:
             if previous is not None:
                 cos = 0.5 * (np.einsum("ij,hij->h", previous, poses[k, :, :3, :3]) - 1.0)
                 unary[k] += (np.arccos(np.clip(cos, -1.0, 1.0)) / TEMPORAL_SIGMA_RAD) ** 2
-        first_of: dict[int, int] = {}
-        for k, s in enumerate(segments.tolist()):
-            first_of.setdefault(s, k)
-        rigid = np.array([first_of[s] != k for k, s in enumerate(segments.tolist())])
-        parent_node = np.array(
-            [
-                first_of[s] if rigid[k] else first_of.get(int(self._parents[s]), -1)
-                for k, s in enumerate(segments.tolist())
-            ]
-        )
+        parent_node, rigid = self._marker_tree(segments)
         pair_cost: dict[tuple[int, int], FloatArray] = {}
         joints = np.flatnonzero((parent_node >= 0) & ~rigid)
         if len(joints):
@@ -880,31 +871,45 @@ class MarkerTracker:
             ) ** 2
         return choose_hypotheses(parent_node, unary, pair_cost)
 
+    def _marker_tree(
+        self, segments: NDArray[np.intp]
+    ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+        """Return the tree over one frame's seen markers (``segments`` ascending).
+
+        A segment's first seen marker hangs from its parent segment's first seen marker
+        (-1 if none is seen), its other seen markers from its first (``rigid``).
+        """
+        first_of: dict[int, int] = {}
+        for k, s in enumerate(segments.tolist()):
+            first_of.setdefault(s, k)
+        rigid = np.array([first_of[s] != k for k, s in enumerate(segments.tolist())], dtype=bool)
+        parent_node = np.array(
+            [
+                first_of[s] if rigid[k] else first_of.get(int(self._parents[s]), -1)
+                for k, s in enumerate(segments.tolist())
+            ],
+            dtype=np.intp,
+        )
+        return parent_node, rigid
+
     def _rig_edges(self, slots: NDArray[np.intp]) -> RigEdges:
         """Return the joints and rigid pairs between seen markers (``slots`` ascending).
 
-        As in :meth:`_choose`: a segment's first seen marker hangs from its parent
-        segment's first seen marker, its other seen markers from its first.
+        The edges of :meth:`_marker_tree`, as :meth:`_choose` uses them.
         """
-        segments = self._slot_segment[slots].tolist()
-        first_of: dict[int, int] = {}
-        joint_pairs, rigid_pairs = [], []
-        for k, s in enumerate(segments):
-            if s in first_of:
-                rigid_pairs.append((first_of[s], k))
-                continue
-            first_of[s] = k
-            parent = int(self._parents[s])
-            if parent in first_of:
-                joint_pairs.append((first_of[parent], k))
-        jp = np.array(joint_pairs, dtype=np.intp).reshape(-1, 2)
-        rp = np.array(rigid_pairs, dtype=np.intp).reshape(-1, 2)
+        segments = self._slot_segment[slots]
+        parent_node, rigid = self._marker_tree(segments)
+        children = np.arange(len(slots))
+        joint = (parent_node >= 0) & ~rigid
+        jp = np.stack([parent_node[joint], children[joint]], axis=1).reshape(-1, 2)
+        rp = np.stack([parent_node[rigid], children[rigid]], axis=1).reshape(-1, 2)
         mfs = self._marker_from_segment[slots]
-        joint = self._joint_position[np.array(segments, dtype=np.intp)[jp[:, 1]]]
         parent_mfs = mfs[jp[:, 0]]
         return RigEdges(
             joint_pairs=jp,
-            joint_in_parent_marker=np.einsum("jab,jb->ja", parent_mfs[:, :3, :3], joint)
+            joint_in_parent_marker=np.einsum(
+                "jab,jb->ja", parent_mfs[:, :3, :3], self._joint_position[segments[jp[:, 1]]]
+            )
             + parent_mfs[:, :3, 3],
             origin_in_child_marker=mfs[jp[:, 1], :3, 3],
             rigid_pairs=rp,
