@@ -28,7 +28,7 @@ exp([w]) R``, ``t <- t + v``, both in the camera frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numba
@@ -50,9 +50,12 @@ CONVERGED_COST = 1e-7
 ROBUST_SCALE = 3.0
 
 
-@dataclass(frozen=True, eq=False)
-class RigEdges:
+class RigEdges(NamedTuple):
     """The rig constraints between one frame's seen markers.
+
+    A named tuple, so the kernel takes it as one argument (numba compiles its attribute
+    reads away); :func:`refine_marker_poses` hands it on with C-contiguous int64 pairs and
+    float64 arrays.
 
     Attributes
     ----------
@@ -81,6 +84,24 @@ class RigEdges:
     origin_in_first: FloatArray
     origin_in_other: FloatArray
     other_from_first: FloatArray
+
+
+class _CornerTerms(NamedTuple):
+    """The reprojection terms of the kernel's ``n`` markers (one argument, as ``RigEdges``).
+
+    Attributes
+    ----------
+    object_points : ndarray, shape (n, 4, 3), metres
+        Each marker's corners in its own frame.
+    normalised : ndarray, shape (n, 4, 2)
+        The detected corners, undistorted to normalised image coordinates.
+    scale : ndarray, shape (2,)
+        ``(fx, fy) / corner_sigma_px``: normalised coordinates to corner sigmas.
+    """
+
+    object_points: FloatArray
+    normalised: FloatArray
+    scale: FloatArray
 
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -134,38 +155,32 @@ def _log_so3(rotation: FloatArray) -> FloatArray:
 def _pair_residuals(
     rotation: FloatArray,
     translation: FloatArray,
-    joint_pairs: IntArray,
-    joint_in_parent: FloatArray,
-    origin_in_child: FloatArray,
-    rigid_pairs: IntArray,
-    origin_in_first: FloatArray,
-    origin_in_other: FloatArray,
-    other_from_first: FloatArray,
+    edges: RigEdges,
     gap_sigma: float,
     rigid_sigma: float,
 ) -> FloatArray:
     """Rig rows in sigmas, shape (j + 2 r, 3): joint gaps, rigid origin gaps, rigid turns."""
-    n_joint, n_rigid = joint_pairs.shape[0], rigid_pairs.shape[0]
+    n_joint, n_rigid = edges.joint_pairs.shape[0], edges.rigid_pairs.shape[0]
     out = np.zeros((n_joint + 2 * n_rigid, 3))
     for e in range(n_joint):
-        a, b = joint_pairs[e, 0], joint_pairs[e, 1]
+        a, b = edges.joint_pairs[e, 0], edges.joint_pairs[e, 1]
         gap = (
-            _rotate(rotation[a], joint_in_parent[e])
+            _rotate(rotation[a], edges.joint_in_parent_marker[e])
             + translation[a]
-            - _rotate(rotation[b], origin_in_child[e])
+            - _rotate(rotation[b], edges.origin_in_child_marker[e])
             - translation[b]
         )
         out[e] = gap / gap_sigma
     for e in range(n_rigid):
-        a, b = rigid_pairs[e, 0], rigid_pairs[e, 1]
+        a, b = edges.rigid_pairs[e, 0], edges.rigid_pairs[e, 1]
         gap = (
-            _rotate(rotation[a], origin_in_first[e])
+            _rotate(rotation[a], edges.origin_in_first[e])
             + translation[a]
-            - _rotate(rotation[b], origin_in_other[e])
+            - _rotate(rotation[b], edges.origin_in_other[e])
             - translation[b]
         )
         out[n_joint + e] = gap / gap_sigma
-        turn = rotation[b] @ other_from_first[e] @ rotation[a].T
+        turn = rotation[b] @ edges.other_from_first[e] @ rotation[a].T
         out[n_joint + n_rigid + e] = _log_so3(turn) / rigid_sigma
     return out
 
@@ -174,13 +189,12 @@ def _pair_residuals(
 def _cost(
     rotation: FloatArray,
     translation: FloatArray,
-    obj: FloatArray,
-    normalised: FloatArray,
-    scale: FloatArray,
+    corners: _CornerTerms,
     pair_rows: FloatArray,
 ) -> float:
     """Squared corner residuals plus the rig rows' Cauchy losses; inf behind the camera."""
     total = 0.0
+    obj, normalised, scale = corners.object_points, corners.normalised, corners.scale
     for k in range(rotation.shape[0]):
         for c in range(4):
             p = _rotate(rotation[k], obj[k, c]) + translation[k]
@@ -238,27 +252,18 @@ def _add_pair(
 def _refine_kernel(
     rotation: FloatArray,
     translation: FloatArray,
-    obj: FloatArray,
-    normalised: FloatArray,
-    scale: FloatArray,
-    joint_pairs: IntArray,
-    joint_in_parent: FloatArray,
-    origin_in_child: FloatArray,
-    rigid_pairs: IntArray,
-    origin_in_first: FloatArray,
-    origin_in_other: FloatArray,
-    other_from_first: FloatArray,
+    corners: _CornerTerms,
+    edges: RigEdges,
     gap_sigma: float,
     rigid_sigma: float,
 ) -> None:
     """Gauss-Newton with Levenberg damping; ``rotation`` and ``translation`` in place."""
     n = rotation.shape[0]
+    obj, normalised, scale = corners.object_points, corners.normalised, corners.scale
+    joint_pairs, rigid_pairs = edges.joint_pairs, edges.rigid_pairs
     n_joint, n_rigid = joint_pairs.shape[0], rigid_pairs.shape[0]
-    rows = _pair_residuals(
-        rotation, translation, joint_pairs, joint_in_parent, origin_in_child, rigid_pairs,
-        origin_in_first, origin_in_other, other_from_first, gap_sigma, rigid_sigma,
-    )  # fmt: skip
-    current = _cost(rotation, translation, obj, normalised, scale, rows)
+    rows = _pair_residuals(rotation, translation, edges, gap_sigma, rigid_sigma)
+    current = _cost(rotation, translation, corners, rows)
     damping = 1e-3
     dproj = np.zeros((2, 3))
     dpoint = np.zeros((3, 6))
@@ -296,19 +301,21 @@ def _refine_kernel(
                         jtj[s + i, s + j] += jac[0, i] * jac[0, j] + jac[1, i] * jac[1, j]
         for e in range(n_joint):
             a, b = joint_pairs[e, 0], joint_pairs[e, 1]
-            _skew_into(skew, _rotate(rotation[a], joint_in_parent[e]), -1.0 / gap_sigma)
+            _skew_into(
+                skew, _rotate(rotation[a], edges.joint_in_parent_marker[e]), -1.0 / gap_sigma
+            )
             jac_a[:, :3] = skew
             jac_a[:, 3:] = eye / gap_sigma
-            _skew_into(skew, _rotate(rotation[b], origin_in_child[e]), 1.0 / gap_sigma)
+            _skew_into(skew, _rotate(rotation[b], edges.origin_in_child_marker[e]), 1.0 / gap_sigma)
             jac_b[:, :3] = skew
             jac_b[:, 3:] = -eye / gap_sigma
             _add_pair(jtj, jtr, a, b, rows[e], jac_a, jac_b)
         for e in range(n_rigid):
             a, b = rigid_pairs[e, 0], rigid_pairs[e, 1]
-            _skew_into(skew, _rotate(rotation[a], origin_in_first[e]), -1.0 / gap_sigma)
+            _skew_into(skew, _rotate(rotation[a], edges.origin_in_first[e]), -1.0 / gap_sigma)
             jac_a[:, :3] = skew
             jac_a[:, 3:] = eye / gap_sigma
-            _skew_into(skew, _rotate(rotation[b], origin_in_other[e]), 1.0 / gap_sigma)
+            _skew_into(skew, _rotate(rotation[b], edges.origin_in_other[e]), 1.0 / gap_sigma)
             jac_b[:, :3] = skew
             jac_b[:, 3:] = -eye / gap_sigma
             _add_pair(jtj, jtr, a, b, rows[n_joint + e], jac_a, jac_b)
@@ -328,12 +335,8 @@ def _refine_kernel(
             for k in range(n):
                 new_rotation[k] = _exp_so3(step[6 * k : 6 * k + 3]) @ rotation[k]
                 new_translation[k] = translation[k] + step[6 * k + 3 : 6 * k + 6]
-            new_rows = _pair_residuals(
-                new_rotation, new_translation, joint_pairs, joint_in_parent, origin_in_child,
-                rigid_pairs, origin_in_first, origin_in_other, other_from_first, gap_sigma,
-                rigid_sigma,
-            )  # fmt: skip
-            new_cost = _cost(new_rotation, new_translation, obj, normalised, scale, new_rows)
+            new_rows = _pair_residuals(new_rotation, new_translation, edges, gap_sigma, rigid_sigma)
+            new_cost = _cost(new_rotation, new_translation, corners, new_rows)
             if new_cost <= current:
                 rotation[:] = new_rotation
                 translation[:] = new_translation
@@ -390,13 +393,13 @@ def refine_marker_poses(
     normalised = cv2.undistortPoints(
         corners.reshape(-1, 1, 2).astype(np.float64), camera.camera_matrix, camera.distortion
     ).reshape(n, 4, 2)
-    scale = np.array([fx, fy]) / corner_sigma_px
-    _refine_kernel(
-        rotation,
-        translation,
+    corner_terms = _CornerTerms(
         obj,
         np.ascontiguousarray(normalised, dtype=np.float64),
-        scale,
+        np.array([fx, fy]) / corner_sigma_px,
+    )
+    # one compiled signature: C-contiguous int64 pairs, float64 geometry
+    kernel_edges = RigEdges(
         np.ascontiguousarray(edges.joint_pairs, dtype=np.int64),
         np.ascontiguousarray(edges.joint_in_parent_marker, dtype=np.float64),
         np.ascontiguousarray(edges.origin_in_child_marker, dtype=np.float64),
@@ -404,6 +407,12 @@ def refine_marker_poses(
         np.ascontiguousarray(edges.origin_in_first, dtype=np.float64),
         np.ascontiguousarray(edges.origin_in_other, dtype=np.float64),
         np.ascontiguousarray(edges.other_from_first, dtype=np.float64),
+    )
+    _refine_kernel(
+        rotation,
+        translation,
+        corner_terms,
+        kernel_edges,
         float(gap_sigma_m),
         float(rigid_sigma_rad),
     )
