@@ -52,10 +52,7 @@ OPTION_SETS = [
 @pytest.mark.parametrize("opt_index", range(len(OPTION_SETS)))
 def test_kernel_equals_reference(cost: str, opt_index: int) -> None:
     rng = np.random.default_rng(100 + opt_index)
-    base = OPTION_SETS[opt_index]
-    options = DtwOptions(
-        cost=cost, step=base.step, subsequence=base.subsequence, norm=base.norm, band=base.band
-    )
+    options = replace(OPTION_SETS[opt_index], cost=cost)
     for _ in range(6):
         n, m = int(rng.integers(2, 9)), int(rng.integers(9, 30))
         q, known, x = _random_case(rng, cost, n, m)
@@ -79,14 +76,7 @@ PENALTY_SETS = [
 def test_step_penalty_kernel_equals_reference(cost: str, opt_index: int) -> None:
     """The compiled recurrence with a step penalty equals the textbook one, long queries too."""
     rng = np.random.default_rng(700 + opt_index)
-    base = PENALTY_SETS[opt_index]
-    options = DtwOptions(
-        cost=cost,
-        subsequence=base.subsequence,
-        norm=base.norm,
-        band=base.band,
-        step_penalty=base.step_penalty,
-    )
+    options = replace(PENALTY_SETS[opt_index], cost=cost)
     # n from 2 to 21: the kernel's single-row tail and its four-row sweeps
     for n in (2, 3, 5, 9, 21):
         m = int(rng.integers(n + 3, 40))
