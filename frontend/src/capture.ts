@@ -1,6 +1,6 @@
 // Capture: key poses (Space or the button; the server averages a short hold of frames) and
 // continuous takes (R or the button) with a 3-2-1 countdown and a recording light.
-import type { LiveLink } from "./live";
+import { nowMs, type LiveLink } from "./live";
 
 export type RecordState = "idle" | "countdown" | "recording" | "saving";
 
@@ -116,7 +116,7 @@ export class Capture {
   }
 
   private beginRecording(): void {
-    if (!this.link.control({ type: "record_start" })) {
+    if (!this.link.control({ type: "record_start", t: nowMs() })) {
       this.state = "idle";
       this.onError("not connected to the studio server");
       this.render();

@@ -64,8 +64,12 @@ type WorkerAnswer =
   | { type: "jpegs"; frames: EncodedFrame[]; encodeMs: number }
   | { type: "failed"; message: string; consumed?: boolean };
 
-/** Milliseconds since the epoch, the same clock in the page and its workers. */
-const nowMs = (): number => performance.timeOrigin + performance.now();
+/**
+ * Milliseconds since the epoch, the same clock in the page and its workers: the frames'
+ * capture time `t`, and the `t` of a recording's start (`record_start`, `puppet_start`), so
+ * the server leaves out the frames captured before Start that were still on their way.
+ */
+export const nowMs = (): number => performance.timeOrigin + performance.now();
 
 const MAX_IN_FLIGHT = 2;
 const STALE_MS = 3000;

@@ -11,7 +11,7 @@ import {
   type SolveAnswer,
   type StepName,
 } from "./api";
-import type { LiveLink } from "./live";
+import { nowMs, type LiveLink } from "./live";
 import { CharacterView } from "./viewer";
 
 function byId<T extends HTMLElement>(id: string): T {
@@ -427,7 +427,7 @@ export class SetupWizard {
     const finish = byId<HTMLButtonElement>("finish-puppet");
     const note = byId("puppet-note");
     start.addEventListener("click", () => {
-      if (!this.hooks.link.control({ type: "puppet_start" })) {
+      if (!this.hooks.link.control({ type: "puppet_start", t: nowMs() })) {
         this.hooks.toast("not connected to the studio server", "error");
         return;
       }

@@ -158,7 +158,13 @@ def test_first_run_marker_sheet_and_camera_calibration(
         assert abs(cx - sb.CHARUCO_CENTRE_PX[0]) < 2.0, solve
         assert abs(cy - sb.CHARUCO_CENTRE_PX[1]) < 2.0, solve
         assert studio.testid("camera-result").get_attribute("data-verdict") == solve["verdict"]
-        assert step_state(studio, "camera") == "done"
+        # the page marks the step done once it has fetched the set-up state again (after
+        # the solve's answer, which the probe holds already)
+        studio.page.wait_for_function(
+            "() => document.querySelector('[data-testid=setup-step-camera]')"
+            ".dataset.state === 'done'",
+            timeout=60_000,
+        )
         studio.screenshot("setup-2-camera-solved")
         # used from then on: the status has it, the live pose is metric
         status = server.api("/api/status")

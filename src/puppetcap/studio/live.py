@@ -12,7 +12,10 @@ frames (markers seen in at least half of them; rotations by the normalised quate
 mean, translations by the mean) and solves the pose of that average on its own
 (:func:`puppetcap.pose.solve_pose`, no prior), as ``puppetcap track --keyframes`` does.
 A continuous take keeps every processed frame between ``record_start`` and
-``record_stop``, timed by when the frame arrived.
+``record_stop``, timed by when the frame arrived; like the puppet calibration's recording it
+leaves out the frames captured before its start message was sent
+(:class:`puppetcap.studio.pairing.CaptureTime`: frames on their way when Start was
+pressed).
 
 Two cameras (:meth:`LiveSession.set_cameras`): each call of :meth:`LiveSession.process`
 takes one JPEG per camera, taken at about the same time (paired by the server,
@@ -55,6 +58,7 @@ from puppetcap.skeleton.rotations import (
 )
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.frames import decode_frame
+from puppetcap.studio.pairing import CaptureTime
 
 #: Frames averaged into one key pose.
 KEYFRAME_FRAMES = 5
@@ -70,10 +74,21 @@ STATE_NAMES = tuple(s.name.lower() for s in JointState)
 
 @dataclass
 class Recording:
-    """A continuous take being recorded."""
+    """A continuous take being recorded.
+
+    Attributes
+    ----------
+    started : float
+        When it started, seconds (server's monotonic clock): the frames' times count
+        from it.
+    frames : list of TrackFrame
+    since : CaptureTime or None
+        When ``record_start`` was sent: frames captured before are left out (None: none).
+    """
 
     started: float
     frames: list[TrackFrame] = field(default_factory=list)
+    since: CaptureTime | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,12 +163,16 @@ class LiveSession:
         #: Times the recording started again for a rest pose too short.
         self.puppet_restarts = 0
         self._puppet_splitter: RecordingSplitter | None = None
+        self._puppet_since: CaptureTime | None = None
 
-    def start_puppet(self) -> None:
+    def start_puppet(self, since: CaptureTime | None = None) -> None:
         """Record marker poses for a puppet calibration (rest pose first, then moves).
 
         While it records, the tracker keeps each marker's own pose: its rig-held refinement
-        would pull the poses towards the nominal rig the calibration is to correct.
+        would pull the poses towards the nominal rig the calibration is to correct. Frames
+        captured before ``since`` (when ``puppet_start`` was sent) are not recorded: they
+        show the puppet before the user held it at rest, and would start the rest pose
+        from there (and the recording again once the rest pose differs).
         """
         if self._tracker is not None:
             self._tracker.rig_refinement = False
@@ -161,6 +180,7 @@ class LiveSession:
         self.puppet_started = time.monotonic()
         self.puppet_restarts = 0
         self._puppet_splitter = None
+        self._puppet_since = since
 
     def puppet_progress(self) -> dict[str, Any]:
         """How far the puppet calibration recording has come (the ``puppet`` field of a pose).
@@ -271,9 +291,9 @@ class LiveSession:
         self._keyframe_wanted = KEYFRAME_FRAMES
         self._keyframe_frames = []
 
-    def start_recording(self) -> None:
-        """Start a continuous take (frames from the next one on)."""
-        self.recording = Recording(time.monotonic())
+    def start_recording(self, since: CaptureTime | None = None) -> None:
+        """Start a continuous take (frames from the next one captured after ``since`` on)."""
+        self.recording = Recording(time.monotonic(), since=since)
 
     def stop_recording(self) -> FinishedTake | None:
         """End the continuous take; None when nothing was recorded (or no take running)."""
@@ -293,7 +313,9 @@ class LiveSession:
             return None
         return FinishedTake("keyframe", frames, NOMINAL_FPS, self.camera_info(camera))
 
-    def process(self, data: bytes, *more: bytes) -> dict[str, Any]:
+    def process(
+        self, data: bytes, *more: bytes, captured: CaptureTime | None = None
+    ) -> dict[str, Any]:
         """Decode, track, solve and retarget one JPEG frame (one per camera).
 
         Parameters
@@ -302,6 +324,9 @@ class LiveSession:
             The JPEG (camera 0).
         *more : bytes
             With two cameras: camera 1's JPEG, taken at about the same time.
+        captured : CaptureTime, optional
+            When it was captured: a frame captured before a recording started is tracked
+            and answered but not recorded. None: it counts as captured now.
 
         Returns
         -------
@@ -365,7 +390,7 @@ class LiveSession:
         ]
         markers = view_markers[0]
         progress: dict[str, Any] | None = None
-        if self.puppet_frames is not None:
+        if self.puppet_frames is not None and not _before(captured, self._puppet_since):
             camera_from_marker = np.full((self.rig.n_segments, 4, 4), np.nan)
             corners = np.full((self.rig.n_segments, 4, 2), np.nan)
             primary = set(self.rig.marker_ids)
@@ -378,6 +403,7 @@ class LiveSession:
                 )
                 corners[obs.segment] = obs.detection.corners
             self._add_puppet_frame(now - self.puppet_started, camera_from_marker, corners)
+        if self.puppet_frames is not None:
             progress = self.puppet_progress()
         self.frames += 1
         message: dict[str, Any] = {
@@ -399,7 +425,7 @@ class LiveSession:
                 {"camera": c, "size": list(size), "markers": seen}
                 for c, (size, seen) in enumerate(zip(sizes, view_markers, strict=True))
             ]
-        if self.recording is not None:
+        if self.recording is not None and not _before(captured, self.recording.since):
             self.recording.frames.append(track_file_frame(frame, now - self.recording.started))
             if len(self.recording.frames) >= MAX_TAKE_FRAMES:
                 message["recording_full"] = True
@@ -451,3 +477,8 @@ class LiveSession:
         pose = solve_pose(self.rig, markers)
         observed = tuple(MarkerObservation(i, m) for i, m in sorted(markers.items()))
         return TrackFrame(float(index), observed, pose.angles, pose.states)
+
+
+def _before(captured: CaptureTime | None, start: CaptureTime | None) -> bool:
+    """Whether a frame captured at ``captured`` came before a recording's ``start``."""
+    return captured is not None and start is not None and captured.before(start)

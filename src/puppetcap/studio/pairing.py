@@ -16,6 +16,11 @@ holds the frames that wait while the server processes another:
 
 Nothing queues without bound whatever the client sends. Times: ``t_ms`` milliseconds (the
 client's clock), ``arrived`` seconds (the server's monotonic clock).
+
+A recording (a continuous take, a puppet calibration) keeps only the frames captured after
+it started (:class:`CaptureTime`): frames already on their way when the user pressed Start
+(sent before it, or captured before it and sent just after) show a moment before the
+recording.
 """
 
 from __future__ import annotations
@@ -33,6 +38,34 @@ WAITING_PER_CAMERA = 2
 MAX_WAIT_S = 1.0
 
 
+@dataclass(frozen=True)
+class CaptureTime:
+    """When a frame was captured, or a recording started, as the live socket knows it.
+
+    Attributes
+    ----------
+    client_ms : float or None
+        On the page's clock, milliseconds (a frame's ``t``, or the ``t`` of the message
+        that started a recording); None when the page did not say.
+    arrived : float
+        When its message arrived, seconds (server's monotonic clock): the order of the
+        socket's messages.
+    """
+
+    client_ms: float | None
+    arrived: float
+
+    def before(self, start: CaptureTime) -> bool:
+        """Whether this frame came before ``start``.
+
+        By the page's clock when both have it, otherwise by arrival (a frame sent before
+        the message that started a recording).
+        """
+        if self.client_ms is not None and start.client_ms is not None:
+            return self.client_ms < start.client_ms
+        return self.arrived < start.arrived
+
+
 @dataclass(eq=False)
 class WaitingFrame:
     """A received frame not yet processed.
@@ -46,9 +79,12 @@ class WaitingFrame:
     camera : int
         Camera index (0 or 1).
     t_ms : float
-        Capture time, milliseconds on the client's clock.
+        Capture time, milliseconds on the client's clock (its arrival when the client
+        gave none, see ``client_timed``).
     arrived : float
         When it arrived, seconds (server's monotonic clock).
+    client_timed : bool
+        Whether ``t_ms`` is the client's capture time.
     """
 
     data: bytes
@@ -56,6 +92,12 @@ class WaitingFrame:
     camera: int
     t_ms: float
     arrived: float
+    client_timed: bool = True
+
+    @property
+    def captured(self) -> CaptureTime:
+        """When the frame was captured, to compare with a recording's start."""
+        return CaptureTime(self.t_ms if self.client_timed else None, self.arrived)
 
 
 @dataclass(frozen=True, eq=False)

@@ -46,7 +46,7 @@ from puppetcap.studio.characters import MAX_MODEL_BYTES
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.frames import MAX_FRAME_BYTES
 from puppetcap.studio.live import LiveSession
-from puppetcap.studio.pairing import FramePairer, Refused, WaitingFrame
+from puppetcap.studio.pairing import CaptureTime, FramePairer, Refused, WaitingFrame
 from puppetcap.studio.state import Studio
 
 #: Methods that change something: refused with a foreign Origin.
@@ -543,7 +543,12 @@ class LiveConnection:
             return
         now = time.monotonic()
         waiting = WaitingFrame(
-            data, client_frame, int(camera), float(t_ms if t_ms is not None else now * 1e3), now
+            data,
+            client_frame,
+            int(camera),
+            float(t_ms if t_ms is not None else now * 1e3),
+            now,
+            client_timed=t_ms is not None,
         )
         await self.refuse(self.pairer.add(waiting))
         self.wake.set()
@@ -594,15 +599,21 @@ class LiveConnection:
             if kind == "cameras":
                 await self.set_cameras(message)
                 return
+            started = _start_time(kind, message)
         except PuppetcapError as exc:
             await self.send_refusal(kind, exc)
             return
-        task = asyncio.create_task(self.run_control(kind, message))
+        task = asyncio.create_task(self.run_control(kind, message, started))
         self.control_tasks.add(task)
         task.add_done_callback(self.control_tasks.discard)
 
-    async def run_control(self, kind: str, message: dict[str, Any]) -> None:
-        """Do a control message's work (after the work before it) and answer it."""
+    async def run_control(
+        self, kind: str, message: dict[str, Any], started: CaptureTime | None = None
+    ) -> None:
+        """Do a control message's work (after the work before it) and answer it.
+
+        ``started``: when a recording's start message was sent (:func:`_start_time`).
+        """
         loop = asyncio.get_running_loop()
 
         def meanwhile(note: dict[str, Any]) -> None:
@@ -612,7 +623,7 @@ class LiveConnection:
         try:
             async with self.work_lock:
                 answer = await asyncio.to_thread(
-                    self.studio.control, self.session, message, meanwhile
+                    self.studio.control, self.session, message, meanwhile, started
                 )
             if answer is not None:
                 await self.send(answer)
@@ -645,7 +656,10 @@ class LiveConnection:
             try:
                 async with self.work_lock:
                     messages = await asyncio.to_thread(
-                        self.studio.process, self.session, *(f.data for f in frames)
+                        self.studio.process,
+                        self.session,
+                        *(f.data for f in frames),
+                        captured=frames[0].captured,
                     )
             except PuppetcapError as exc:
                 messages = [{"type": "error", "message": str(exc)}]
@@ -659,3 +673,28 @@ class LiveConnection:
                 await self.send(m)
             if self.pairer.n_cameras != self.session.n_cameras:
                 self.pairer = FramePairer(self.session.n_cameras)
+
+
+def _start_time(kind: str, message: dict[str, Any]) -> CaptureTime | None:
+    """When a recording's start (``record_start``, ``puppet_start``) was sent; else None.
+
+    Its ``t`` (milliseconds, the clock of the frames' ``t``: when Start was pressed) if
+    given, and its arrival now. The recording keeps only frames captured after it.
+
+    Raises
+    ------
+    StudioError
+        A ``t`` that is not a finite number.
+    """
+    if kind not in ("record_start", "puppet_start"):
+        return None
+    t_ms = message.get("t")
+    if t_ms is not None and (
+        isinstance(t_ms, bool) or not isinstance(t_ms, (int, float)) or not math.isfinite(t_ms)
+    ):
+        raise StudioError(
+            f"{kind} t: expected the time Start was pressed in milliseconds (the frames' "
+            f"clock), got {t_ms!r}",
+            token="t",
+        )
+    return CaptureTime(None if t_ms is None else float(t_ms), time.monotonic())

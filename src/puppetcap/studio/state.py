@@ -45,6 +45,7 @@ from puppetcap.formats.gltf import GltfDocument, GltfSkeleton
 from puppetcap.rig.model import Rig
 from puppetcap.studio.errors import StudioError
 from puppetcap.studio.live import NOMINAL_FPS, LiveSession
+from puppetcap.studio.pairing import CaptureTime
 from puppetcap.studio.takes import TakeStore, check_name
 
 #: A search result's id: take id, motion id, matched database frames (inclusive).
@@ -862,9 +863,18 @@ class Studio:
         self._sessions.add(session)
         return session
 
-    def process(self, session: LiveSession, data: bytes, *more: bytes) -> list[dict[str, Any]]:
-        """One frame (one JPEG per camera): the pose message, and a saved take at its limit."""
-        message = session.process(data, *more)
+    def process(
+        self,
+        session: LiveSession,
+        data: bytes,
+        *more: bytes,
+        captured: CaptureTime | None = None,
+    ) -> list[dict[str, Any]]:
+        """One frame (one JPEG per camera): the pose message, and a saved take at its limit.
+
+        ``captured``: when the frame was captured (:meth:`LiveSession.process`).
+        """
+        message = session.process(data, *more, captured=captured)
         out = [message]
         if "keyframe_added" in message:
             out.append({"type": "keyframe_added", "count": message["keyframe_added"]})
@@ -879,11 +889,14 @@ class Studio:
         session: LiveSession,
         message: dict[str, Any],
         progress: Callable[[dict[str, Any]], None] | None = None,
+        started: CaptureTime | None = None,
     ) -> dict[str, Any] | None:
         """Handle a control message of the live socket (``docs/studio.md``); the answer.
 
         ``progress`` is called with messages to send meanwhile (the puppet calibration's
-        ``puppet_solving``), from the thread doing the work.
+        ``puppet_solving``), from the thread doing the work. ``started``: when a
+        ``record_start`` or ``puppet_start`` was sent (frames captured before it are left
+        out of the recording); None keeps every frame processed from now on.
         """
         kind = message["type"]
         name = message.get("name")
@@ -906,12 +919,12 @@ class Studio:
         if kind == "keyframes_done":
             return self._save(session.finish_keyframes(), name)
         if kind == "record_start":
-            session.start_recording()
+            session.start_recording(started)
             return {"type": "recording", "recording": True}
         if kind == "record_stop":
             return self._save(session.stop_recording(), name)
         if kind == "puppet_start":
-            session.start_puppet()
+            session.start_puppet(started)
             return {"type": "puppet_recording", "message": "Recording: hold the rest pose still"}
         if kind == "puppet_stop":
             rest = message.get("rest_seconds")
