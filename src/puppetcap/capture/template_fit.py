@@ -136,3 +136,206 @@ def refine_corners_by_template(
     ):
         return start, None
     return fitted, float(correlation)
+
+
+#: :func:`follow_marker_by_template`: a fit whose correlation is below this is not kept
+#: (on the virtual studio's blurred markers, fits above 0.9 lie within 1.5 px of the truth
+#: in 85 % of cases, those between 0.8 and 0.9 in 27 %).
+FOLLOW_MIN_CORRELATION = 0.9
+#: :func:`follow_marker_by_template`: markers with fewer pixels per cell than this are not
+#: followed.
+FOLLOW_MIN_CELL_PX = 2.0
+#: :func:`follow_marker_by_template`: a fitted side shorter or longer than this factor of
+#: the predicted one is not kept.
+FOLLOW_SIDE_RATIO = 1.4
+_FOLLOW_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-5)
+
+
+def follow_marker_by_template(
+    gray: NDArray[np.uint8],
+    predicted: FloatArray,
+    dictionary_name: str,
+    marker_id: int,
+    *,
+    reach_px: float,
+    smear_px: FloatArray | None = None,
+    min_correlation: float = FOLLOW_MIN_CORRELATION,
+) -> tuple[FloatArray | None, float]:
+    """Find a tracked marker the detector missed by aligning its pattern near a prediction.
+
+    A marker that moves fast is smeared by the exposure: its black border and cells bleed
+    into each other and the detector can no longer read it, yet the smear still
+    correlates with the marker's own pattern smeared the same way. The pattern (with its
+    white margin) is drawn where the prediction puts it, averaged along ``smear_px`` (the
+    marker's motion in the image while the shutter is open), and found in a crop of the
+    image around the prediction (``reach_px`` beyond it): first the best translation by
+    normalised cross-correlation (:func:`cv2.matchTemplate`), then ECC
+    (:func:`cv2.findTransformECC`) by an affine map and a full homography. The corners
+    are where the homography maps the pattern's, i.e. the marker in the middle of the
+    exposure. The fit is kept if ECC's correlation reaches ``min_correlation``, the quad
+    keeps the prediction's orientation and is convex, its sides are within
+    :data:`FOLLOW_SIDE_RATIO` of the predicted ones and its centre within ``reach_px`` of
+    the predicted centre.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (height, width), uint8
+    predicted : ndarray, shape (4, 2), pixels, ArUco order
+        Where the marker is expected (e.g. last frame's corners moved by their velocity).
+    dictionary_name : str
+    marker_id : int
+    reach_px : float, pixels
+        How far from the prediction the marker may be.
+    smear_px : ndarray, shape (2,), pixels, optional
+        The marker's image motion during the exposure; None or under a pixel: no smear.
+    min_correlation : float
+
+    Returns
+    -------
+    corners : ndarray, shape (4, 2), pixels, or None
+        The aligned corners; None if the fit was not kept.
+    correlation : float
+        ECC's correlation coefficient (0 when ECC did not converge).
+    """
+    start = np.asarray(predicted, np.float64).reshape(4, 2)
+    if not np.isfinite(start).all():
+        return None, 0.0
+    cells = get_dictionary(dictionary_name).markerSize + 2
+    sides = np.linalg.norm(start - np.roll(start, -1, axis=0), axis=1)
+    cell_px = float(sides.mean()) / cells
+    if cell_px < FOLLOW_MIN_CELL_PX:
+        return None, 0.0
+    low_px, high_px = CELL_PX_RANGE
+    template, square = _template(
+        dictionary_name, marker_id, int(np.clip(round(cell_px), low_px, high_px))
+    )
+    height, width = gray.shape
+    grow = float(reach_px) + 0.5 * float(sides.max())
+    low = np.maximum(np.floor(start.min(axis=0) - grow).astype(int), 0)
+    high = np.minimum(np.ceil(start.max(axis=0) + grow).astype(int) + 1, [width, height])
+    if np.any(high - low < 2 * GAUSS_WINDOW):
+        return None, 0.0
+    crop = np.asarray(gray[low[1] : high[1], low[0] : high[0]], np.float32)
+    pattern = square.astype(np.float32)
+    predicted_map = cv2.getPerspectiveTransform(pattern, (start - low).astype(np.float32))
+    if smear_px is not None and float(np.linalg.norm(smear_px)) >= 1.0:
+        template = _smeared(template, predicted_map, np.asarray(smear_px, np.float64))
+    shift = _best_translation(template, crop, predicted_map)
+    if shift is None:
+        return None, 0.0
+    local = (start - low + shift).astype(np.float32)
+    homography = cv2.getPerspectiveTransform(pattern, local)
+    first = cv2.getAffineTransform(pattern[:3], local[:3]).astype(np.float32)
+    try:
+        # OpenCV's type stubs lack the form with no mask (None) and a Gaussian window
+        _, affine = cv2.findTransformECC(  # type: ignore[call-overload]
+            template, crop, first, cv2.MOTION_AFFINE, _FOLLOW_CRITERIA, None, GAUSS_WINDOW
+        )
+        # the affine stage's correction, applied to the predicted perspective
+        correction = _homogeneous(affine) @ np.linalg.inv(_homogeneous(first))
+        correlation, homography = cv2.findTransformECC(  # type: ignore[call-overload]
+            template,
+            crop,
+            (correction @ homography).astype(np.float32),
+            cv2.MOTION_HOMOGRAPHY,
+            _FOLLOW_CRITERIA,
+            None,
+            GAUSS_WINDOW,
+        )
+    except (cv2.error, np.linalg.LinAlgError):
+        return None, 0.0
+    fitted = cv2.perspectiveTransform(square[None], homography.astype(np.float64))[0] + low
+    if not np.isfinite(fitted).all() or correlation < min_correlation:
+        return None, float(correlation)
+    if not _plausible(fitted, start, reach_px):
+        return None, float(correlation)
+    return fitted, float(correlation)
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """z of the cross product of 2D vectors, row by row."""
+    return np.asarray(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+
+
+def _plausible(fitted: FloatArray, start: FloatArray, reach_px: float) -> bool:
+    """Whether a followed quad is convex, turns like the prediction and is near it in size."""
+    edges = np.roll(fitted, -1, axis=0) - fitted
+    start_edges = np.roll(start, -1, axis=0) - start
+    turns = np.sign(_cross(edges, np.roll(edges, -1, axis=0)))
+    orientation = np.sign(_cross(start_edges[0], start_edges[1]))
+    ratio = np.linalg.norm(edges, axis=1) / np.maximum(np.linalg.norm(start_edges, axis=1), 1e-9)
+    shift = float(np.linalg.norm(fitted.mean(axis=0) - start.mean(axis=0)))
+    return bool(
+        np.all(turns == orientation)
+        and ratio.min() >= 1.0 / FOLLOW_SIDE_RATIO
+        and ratio.max() <= FOLLOW_SIDE_RATIO
+        and shift <= reach_px
+    )
+
+
+def _best_translation(
+    template: NDArray[np.float32], crop: NDArray[np.float32], template_to_crop: NDArray[Any]
+) -> FloatArray | None:
+    """The shift (pixels) that best matches the template, drawn by ``template_to_crop``.
+
+    Normalised cross-correlation of the drawn template's bounding box over ``crop``;
+    None if the drawn template does not fit inside the crop.
+    """
+    h, w = template.shape
+    outline = np.float64([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+    drawn = cv2.perspectiveTransform(outline[None], np.asarray(template_to_crop, np.float64))[0]
+    low = np.floor(drawn.min(axis=0)).astype(int)
+    high = np.ceil(drawn.max(axis=0)).astype(int) + 1
+    size = high - low
+    if np.any(size < 4) or np.any(size >= crop.shape[::-1]):
+        return None
+    to_patch = np.array([[1.0, 0.0, -low[0]], [0.0, 1.0, -low[1]], [0.0, 0.0, 1.0]])
+    patch = cv2.warpPerspective(
+        template,
+        to_patch @ np.asarray(template_to_crop, np.float64),
+        (int(size[0]), int(size[1])),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    scores = cv2.matchTemplate(crop, patch, cv2.TM_CCOEFF_NORMED)
+    _, _, _, best = cv2.minMaxLoc(scores)
+    return np.array(best, np.float64) - low
+
+
+def _homogeneous(affine: NDArray[Any]) -> FloatArray:
+    """A 2x3 affine map as a 3x3 matrix."""
+    return np.vstack([np.asarray(affine, np.float64), [0.0, 0.0, 1.0]])
+
+
+def _smeared(
+    template: NDArray[np.float32], template_to_image: NDArray[Any], smear_px: FloatArray
+) -> NDArray[np.float32]:
+    """The template as the camera sees it moving by ``smear_px`` during the exposure.
+
+    The image motion is taken into the template's frame by the local linear part of
+    ``template_to_image`` at the template's centre, and the template is averaged along it
+    (a box blur, as a shutter open at constant speed gives).
+    """
+    h = np.asarray(template_to_image, np.float64)
+    height, width = template.shape
+    centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    points = np.array([centre, centre + [1.0, 0.0], centre + [0.0, 1.0]])
+    mapped = cv2.perspectiveTransform(points[None], h)[0]
+    jacobian = np.stack([mapped[1] - mapped[0], mapped[2] - mapped[0]], axis=1)
+    try:
+        motion = np.linalg.solve(jacobian, smear_px)
+    except np.linalg.LinAlgError:
+        return template
+    length = float(np.linalg.norm(motion))
+    steps = max(2, int(np.ceil(length)) + 1)
+    out = np.zeros_like(template)
+    for f in np.linspace(-0.5, 0.5, steps):
+        shift = np.float32([[1, 0, f * motion[0]], [0, 1, f * motion[1]]])
+        out += cv2.warpAffine(
+            template,
+            shift,
+            (width, height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+    return out / steps

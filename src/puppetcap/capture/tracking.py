@@ -103,6 +103,7 @@ from puppetcap.capture.ippe import (
     marker_pose_candidates_batch,
 )
 from puppetcap.capture.rig_refine import RigEdges, refine_marker_poses
+from puppetcap.capture.template_fit import follow_marker_by_template
 from puppetcap.rig.kinematics import invert_transform
 from puppetcap.rig.model import Rig
 
@@ -131,6 +132,16 @@ REDETECT_WHILE_MISSING = 3
 #: (pixels, RMS; and worse than 3 times its error in the previous frame) has corners no
 #: square fits: the frame is searched in full instead.
 SUSPECT_REPROJECTION_PX = 1.0
+
+#: A marker tracked last frame that no detector pass finds is followed by aligning its
+#: pattern near its predicted place (:func:`~puppetcap.capture.template_fit.
+#: follow_marker_by_template`: a motion-blurred marker) for at most this many frames in a
+#: row; then the detector must find it again.
+FOLLOW_MAX_FRAMES = 8
+#: The exposure is not known: a followed marker's pattern is smeared by each of these
+#: fractions of its last motion per frame (half and whole frame exposures) and the
+#: better fit is kept.
+FOLLOW_SMEAR_FRACTIONS = (0.5, 1.0)
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
@@ -458,6 +469,9 @@ class MarkerTracker:
         )
         # markers lost from their crops since the last whole-frame search: last corners
         self._lost: dict[int, FloatArray] = {}
+        # markers followed by their pattern alone: frames in a row; those of this frame
+        self._followed_frames: dict[int, int] = {}
+        self._followed_now: set[int] = set()
         self._slot_of = {m.marker_id: k for k, (_, m) in enumerate(markers)}
         self._slot_segment = np.array([s for s, _ in markers], dtype=np.intp)
         self._slot_markers = [m for _, m in markers]
@@ -473,6 +487,11 @@ class MarkerTracker:
         )
         self.stage_seconds = {"detect": 0.0, "ippe": 0.0, "filter": 0.0}
 
+    @property
+    def followed_ids(self) -> frozenset[int]:
+        """Markers of the last frame found by following their pattern, not by detection."""
+        return frozenset(self._followed_now)
+
     def reset(self) -> None:
         """Forget all history (next frame is searched in full)."""
         self._previous.clear()
@@ -481,6 +500,8 @@ class MarkerTracker:
         self._previous_error.clear()
         self._velocity.clear()
         self._lost.clear()
+        self._followed_frames.clear()
+        self._followed_now = set()
         self._filters.reset()
         self._since_full = 0
         self._expected_camera_from_segment = None
@@ -660,11 +681,66 @@ class MarkerTracker:
             corners[missed] = self._search_again(
                 gray, predicted[missed], velocity[missed], ids[missed]
             )
+        wanted = np.flatnonzero(usable & required & np.isnan(corners[:, 0, 0]))
+        followed = np.zeros(len(ids), dtype=bool)
+        if len(wanted):
+            found = self._follow(gray, ids[wanted], predicted[wanted], velocity[wanted])
+            hit = ~np.isnan(found[:, 0, 0])
+            corners[wanted[hit]] = found[hit]
+            followed[wanted[hit]] = True
         seen = ~np.isnan(corners[:, 0, 0])
         lost = bool((required & ~seen).any())
-        if not seen.any():
-            return ids[seen], corners[seen], lost
-        return ids[seen], self._refine_corners(gray, corners[seen]), lost
+        detected = seen & ~followed
+        if detected.any():
+            # followed markers keep ECC's corners: an edge fit on a smear would move them
+            corners[detected] = self._refine_corners(gray, corners[detected])
+        self._followed_now = set(ids[followed].tolist())
+        return ids[seen], corners[seen], lost
+
+    def _follow(
+        self,
+        gray: NDArray[Any],
+        ids: NDArray[np.int64],
+        predicted: FloatArray,
+        velocity: FloatArray,
+    ) -> FloatArray:
+        """Follow markers no detector pass found by their pattern near the prediction.
+
+        Each marker (tracked last frame) is aligned with
+        :func:`~puppetcap.capture.template_fit.follow_marker_by_template` within its side
+        and its motion of ``predicted``, unless it has been followed so for
+        :data:`FOLLOW_MAX_FRAMES` frames in a row.
+
+        Parameters
+        ----------
+        gray : ndarray, shape (height, width), uint8
+        ids : ndarray, shape (n,), int
+        predicted : ndarray, shape (n, 4, 2), pixels
+        velocity : ndarray, shape (n, 2), pixels per frame
+
+        Returns
+        -------
+        ndarray, shape (n, 4, 2), pixels
+            Corners, NaN where not found.
+        """
+        out = np.full((len(ids), 4, 2), np.nan)
+        sides = _side_lengths(predicted).mean(axis=1)
+        for k, marker_id in enumerate(ids.tolist()):
+            if self._followed_frames.get(marker_id, 0) >= FOLLOW_MAX_FRAMES:
+                continue
+            best = 0.0
+            for smear in FOLLOW_SMEAR_FRACTIONS:
+                fitted, correlation = follow_marker_by_template(
+                    gray,
+                    predicted[k],
+                    self.rig.marker_dictionary,
+                    marker_id,
+                    reach_px=float(sides[k] + np.abs(velocity[k]).max()),
+                    smear_px=smear * velocity[k],
+                )
+                if fitted is not None and correlation > best:
+                    out[k], best = fitted, correlation
+        return out
 
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
@@ -787,10 +863,22 @@ class MarkerTracker:
                     for marker_id, quad in zip(missing_ids.tolist(), again, strict=True):
                         if not np.isnan(quad[0, 0]):
                             found[marker_id] = quad
+            if found:
+                refined = self._refine_corners(gray, np.stack(list(found.values())))
+                found = dict(zip(found, refined, strict=True))
+            # markers tracked last frame that the whole-frame search missed: follow them
+            gone = np.array([i for i in self._previous if i not in found], dtype=np.int64)
+            self._followed_now = set()
+            if len(gone):
+                velocity = np.stack([self._velocity.get(int(i), np.zeros(2)) for i in gone])
+                predicted = np.stack([self._previous[int(i)] for i in gone]) + velocity[:, None]
+                followed = self._follow(gray, gone, predicted, velocity)
+                for marker_id, quad in zip(gone.tolist(), followed, strict=True):
+                    if not np.isnan(quad[0, 0]):
+                        found[marker_id] = quad
+                        self._followed_now.add(marker_id)
             ids = np.array(list(found), dtype=np.int64)
             corners = np.stack(list(found.values())) if found else np.zeros((0, 4, 2))
-            if len(ids):
-                corners = self._refine_corners(gray, corners)
             self._since_full = 0
             self._lost = {}
         else:
@@ -987,6 +1075,7 @@ class MarkerTracker:
             for i, centre in zip(ids.tolist(), centres, strict=True)
             if i in self._previous_centre
         }
+        self._followed_frames = {i: self._followed_frames.get(i, 0) + 1 for i in self._followed_now}
         self._previous = dict(zip(ids.tolist(), corners, strict=True))
         self._previous_centre = dict(zip(ids.tolist(), centres, strict=True))
         observations = [
