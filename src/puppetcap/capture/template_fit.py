@@ -253,7 +253,7 @@ def follow_marker_by_template(
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """z of the cross product of 2D vectors, row by row."""
+    """Return the z of the cross product of 2D vectors, row by row."""
     return np.asarray(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
 
 
@@ -276,7 +276,7 @@ def _plausible(fitted: FloatArray, start: FloatArray, reach_px: float) -> bool:
 def _best_translation(
     template: NDArray[np.float32], crop: NDArray[np.float32], template_to_crop: NDArray[Any]
 ) -> FloatArray | None:
-    """The shift (pixels) that best matches the template, drawn by ``template_to_crop``.
+    """Return the shift (pixels) that best matches the template drawn by ``template_to_crop``.
 
     Normalised cross-correlation of the drawn template's bounding box over ``crop``;
     None if the drawn template does not fit inside the crop.
@@ -303,14 +303,14 @@ def _best_translation(
 
 
 def _homogeneous(affine: NDArray[Any]) -> FloatArray:
-    """A 2x3 affine map as a 3x3 matrix."""
+    """Return a 2x3 affine map as a 3x3 matrix."""
     return np.vstack([np.asarray(affine, np.float64), [0.0, 0.0, 1.0]])
 
 
 def _smeared(
     template: NDArray[np.float32], template_to_image: NDArray[Any], smear_px: FloatArray
 ) -> NDArray[np.float32]:
-    """The template as the camera sees it moving by ``smear_px`` during the exposure.
+    """Return the template as the camera sees it moving by ``smear_px`` while exposed.
 
     The image motion is taken into the template's frame by the local linear part of
     ``template_to_image`` at the template's centre, and the template is averaged along it
