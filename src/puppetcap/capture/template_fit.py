@@ -282,7 +282,7 @@ def _best_translation(
     None if the drawn template does not fit inside the crop.
     """
     h, w = template.shape
-    outline = np.float64([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+    outline = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
     drawn = cv2.perspectiveTransform(outline[None], np.asarray(template_to_crop, np.float64))[0]
     low = np.floor(drawn.min(axis=0)).astype(int)
     high = np.ceil(drawn.max(axis=0)).astype(int) + 1
@@ -330,7 +330,7 @@ def _smeared(
     steps = max(2, int(np.ceil(length)) + 1)
     out = np.zeros_like(template)
     for f in np.linspace(-0.5, 0.5, steps):
-        shift = np.float32([[1, 0, f * motion[0]], [0, 1, f * motion[1]]])
+        shift = np.array([[1.0, 0.0, f * motion[0]], [0.0, 1.0, f * motion[1]]], np.float32)
         out += cv2.warpAffine(
             template,
             shift,
@@ -338,4 +338,4 @@ def _smeared(
             flags=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
-    return out / steps
+    return np.asarray(out / steps, np.float32)
