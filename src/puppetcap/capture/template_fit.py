@@ -331,11 +331,14 @@ def _smeared(
     out = np.zeros_like(template)
     for f in np.linspace(-0.5, 0.5, steps):
         shift = np.array([[1.0, 0.0, f * motion[0]], [0.0, 1.0, f * motion[1]]], np.float32)
-        out += cv2.warpAffine(
-            template,
-            shift,
-            (width, height),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
+        out += np.asarray(
+            cv2.warpAffine(
+                template,
+                shift,
+                (width, height),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            ),
+            np.float32,
         )
     return np.asarray(out / steps, np.float32)
