@@ -164,15 +164,16 @@ def test_candidate_floor_takes_the_most_similar() -> None:
     assert np.array_equal(candidate_mask(affected, moved, strict, min_count=2), plain)
 
 
+@pytest.mark.parametrize("name", ["default", "velocity6-penalty"])
 @pytest.mark.parametrize("mode", ["keyframe", "continuous"])
-def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) -> None:
-    """Root lean, centered angles, (continuous) velocities, part weights and (continuous)
-    the step penalty through the compiled search, against the textbook DTW on features
-    built here from each clip alone, on random queries (a part weight of w is the
-    reference's column listed w times)."""
+def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str, name: str) -> None:
+    """Root lean, centered angles, (continuous) velocities, part weights and (continuous,
+    ``velocity6-penalty``) the step penalty through the compiled search, against the
+    textbook DTW on features built here from each clip alone, on random queries (a part
+    weight of w is the reference's column listed w times)."""
     rng = np.random.default_rng(4)
     db, rig = engine.db, engine.rig
-    variant = VARIANTS["default"]
+    variant = VARIANTS[name]
     n = 5 if mode == "keyframe" else 25
     angles = _random_angles(rng, n, rig.n_segments) * 0.6
     known = rng.random((n, rig.n_segments)) > 0.15
@@ -185,12 +186,13 @@ def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) ->
     kind = variant.feature_kind(mode)
     expected_kind = "euler-centered-velocity" if mode == "continuous" else "euler-centered"
     assert kind == expected_kind
-    assert variant.part_weights == (1.0, 2.0, 6.0)
+    velocity_weight = {"default": 4, "velocity6-penalty": 6}[name]
+    assert variant.part_weights == (1.0, 2.0, velocity_weight)
     columns = [(0, 1), (0, 2)]
     for j in range(1, rig.n_segments):
         columns += [(j, d) for d in range(1 if rig.segments[j].dof == 1 else 3)]
     n_parts = 3 if mode == "continuous" else 2
-    repeat = {0: 1, 1: 2, 2: 6}
+    repeat = {0: 1, 1: 2, 2: velocity_weight}
     parts = [3 * p for p in range(n_parts) for _ in range(repeat[p])]
 
     def flat(features: np.ndarray) -> np.ndarray:
@@ -199,7 +201,8 @@ def test_default_search_equals_reference_dtw(engine: SearchEngine, mode: str) ->
     q = flat(compute_features(rig, angles, kind, known=known))[:, :, None]
     q_known = np.stack([known[:, j] for _ in parts for j, _ in columns], axis=1)
     options = variant.dtw_options(mode)
-    assert options.step_penalty == (0.1 if mode == "continuous" else 0.0)
+    penalty = 0.1 if name == "velocity6-penalty" and mode == "continuous" else 0.0
+    assert options.step_penalty == penalty
     for match in found:
         clip = np.asarray(db.angles(match.motion_id), dtype=np.float64)
         whole = (np.array([0]), np.array([clip.shape[0]]))

@@ -273,8 +273,8 @@ def test_continuous_track_file_is_smoothed(
     )
     path = tmp_path / "walk.json"
     write_track(path, Track("humanoid-10", db.fps, frames))
-    smoothed = load_query(path, engine.rig, db.fps, "continuous")
-    raw = load_query(path, engine.rig, db.fps, "continuous", smooth=False)
+    smoothed = load_query(path, engine.rig, db.fps, "continuous", smooth=True)
+    raw = load_query(path, engine.rig, db.fps, "continuous")
     np.testing.assert_array_equal(smoothed.known, raw.known)
     assert not smoothed.known[20:25, hidden].any() and smoothed.known.sum() > 0.9 * raw.known.size
     # the smoothed track is nearer the performance (non-root joints, known frames)
@@ -283,7 +283,7 @@ def test_continuous_track_file_is_smoothed(
         diff = np.abs((query.angles - truth + np.pi) % (2 * np.pi) - np.pi)[:, 1:]
         error[name] = np.median(diff[query.known[:, 1:]])
     assert error["smoothed"] < 0.8 * error["raw"]
-    for flag in ([], ["--no-smooth"]):
+    for flag in ([], ["--smooth"], ["--no-smooth"]):
         argv = ["search", str(path), "--db", str(db.path), "--mode", "continuous", "--json"]
         assert main(argv + flag) == 0
         assert json.loads(capsys.readouterr().out)[0]["class"] == "walk"

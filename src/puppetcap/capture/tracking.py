@@ -23,8 +23,19 @@ over the whole frame without an expectation or for a marker the pose stage canno
 place, else only in the crops where it expects the missing markers
 (``docs/multiview.md`` has the timings).
 
-Corners found either way are refined at full resolution by line fits to each marker's
-four outer edges, all markers of the frame in one compiled call
+A marker tracked last frame that no detector pass finds (crops or whole frame) is
+followed by its pattern (:func:`~puppetcap.capture.template_fit.follow_marker_by_template`):
+a fast limb's marker is smeared by the exposure until the detector can no longer read its
+code, but the marker's pattern, smeared along its last motion, still correlates with it.
+It is looked for near last frame's corners moved by their motion, with the smear of a half
+and of a whole frame's motion (the exposure is not known; the better correlation wins),
+and kept at a correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames
+in a row. Followed corners are the marker in the middle of the exposure, as the detector's
+are on a blurred marker (``docs/multiview.md``, "Following blurred markers").
+
+Detected corners are refined at full resolution by line fits to each marker's
+four outer edges (followed ones keep their alignment), all markers of the frame in one
+compiled call
 (:func:`puppetcap.capture.detect.refine_corners_by_edges_batch`, two passes). This
 replaced ``cv2.cornerSubPix`` (still available as ``corner_refinement="subpix"``), whose
 windows pick up neighbouring structure on markers seen nearly face-on (the pelvis of a

@@ -17,9 +17,10 @@ stage with its occlusion recovery):
     tracked as a video: One Euro smoothing and the pose stage's
     :class:`~puppetcap.pose.continuous.PoseTracker`.
 
-The continuous query is the recorded track smoothed without lag
-(:func:`puppetcap.pose.smoothing.smooth_recorded_angles`), as ``puppetcap search`` does with
-a recorded track file; key poses are single frames and are not smoothed.
+The continuous query is the recorded track as ``puppetcap search`` and the studio's Find
+take it from a track file: with the tracker's own (One Euro) smoothing, and no more unless
+asked (``smooth``: :func:`puppetcap.pose.smoothing.smooth_recorded_angles`, as ``puppetcap
+search --smooth``); key poses are single frames and are not smoothed.
 
 ``occlude`` markers (never the root's) are covered in the render by the studio's
 occluders, chosen at random per key pose or once for a continuous query, as
@@ -239,12 +240,12 @@ def studio_query(
     occlude: int,
     rng: np.random.Generator,
     settings: StudioSettings | None = None,
-    smooth: bool = True,
+    smooth: bool = False,
     cameras: int = 1,
 ) -> Query:
     """Return the search query of puppet input seen through the studio (:func:`observe_studio`).
 
-    ``smooth``: continuous input is smoothed as a recorded track (the module docstring).
+    ``smooth``: continuous input is also smoothed as a recorded track (the module docstring).
     """
     observation = observe_studio(
         rig, puppet_angles, fps, mode, occlude, rng, settings, cameras=cameras

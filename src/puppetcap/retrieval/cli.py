@@ -69,10 +69,13 @@ def _search_arguments(search: argparse.ArgumentParser) -> None:
         "--frames", default=None, metavar="A:B", help="database-rate frame window of a motion file"
     )
     search.add_argument(
-        "--no-smooth",
-        dest="smooth",
-        action="store_false",
-        help="continuous track files: search the raw track (default: smoothed without lag)",
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help=(
+            "continuous track files: smooth the recorded track without lag before the "
+            "search (default: off; the tracker's own smoothing is kept)"
+        ),
     )
     search.add_argument(
         "--cluster",

@@ -6,8 +6,10 @@
   cannot determine are unknown). The root's orientation, relative to the camera there, is
   turned into one relative to the world assuming a level camera facing the puppet
   (:func:`puppetcap.retrieval.features.root_angles_in_world`). Continuous queries are
-  smoothed as a recorded track, without lag (:func:`puppetcap.pose.smoothing.
-  smooth_recorded_angles`, unless ``smooth`` is off), then resampled to the database rate
+  smoothed as a recorded track, without lag, if ``smooth`` is on (:func:`puppetcap.pose.
+  smoothing.smooth_recorded_angles`; off by default: on top of the tracker's own smoothing
+  it flattens fast movement, and through the virtual studio the raw track is found better,
+  ``docs/retrieval.md``), then resampled to the database rate
   by nearest frame in time; keyframe queries take every
   frame of a short track (at most :data:`MAX_TRACK_KEYFRAMES`) or ``keyframes`` frames
   spread evenly over a longer one.
@@ -100,7 +102,7 @@ def query_from_track(
     fps: float,
     mode: str,
     keyframes: int | None = None,
-    smooth: bool = True,
+    smooth: bool = False,
 ) -> Query:
     """Return a query from a track file (see the module docstring)."""
     track = read_track(path)
@@ -164,12 +166,12 @@ def load_query(
     mode: str,
     keyframes: int | None = None,
     frames: tuple[int, int] | None = None,
-    smooth: bool = True,
+    smooth: bool = False,
 ) -> Query:
     """Return a query from a track file (``.json``) or a motion file (``.bvh``, ``.amc``).
 
-    ``smooth``: a continuous track file is smoothed as a recorded track (motion files are
-    motion capture, never smoothed).
+    ``smooth``: a continuous track file is smoothed as a recorded track (off by default;
+    motion files are motion capture, never smoothed).
     """
     p = Path(path)
     if p.suffix.lower() == ".json":

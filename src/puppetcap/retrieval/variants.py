@@ -158,13 +158,19 @@ CENTERED_VELOCITY = Variant(
 )
 
 #: The default variant (see :data:`DEFAULT_VARIANT`): ``centered-velocity`` with, for
-#: continuous input, a step penalty of 0.1 (a warp must pay for itself: a query can no
-#: longer squeeze onto a few frames of a clip for free) and the velocities weighted 6
-#: against the angles' 1 and their deviations' 2 (key poses have no velocity: unchanged).
-#: Chosen on direct input, seed 0; ``docs/retrieval.md`` ("Continuous input, session 9").
-#: Held out (seed 1): better on direct input, a little worse through the studio, where
-#: dance loses (``docs/multiview.md``).
-DEFAULT = replace(CENTERED_VELOCITY, name="default", part_weights=(1.0, 2.0, 6.0), step_penalty=0.1)
+#: continuous input, the velocities weighted 4 against the angles' 1 and their deviations'
+#: 2 (key poses have no velocity: unchanged). Chosen in session 10 on 388 continuous
+#: queries through the virtual studio (seed 2, humanoid-10, one camera): 68.3 / 79.9 %
+#: top-1 / top-3 against 56.2 / 71.1 for session 9's ``velocity6-penalty`` (which was
+#: chosen on direct input) and 66.2 / 79.4 for ``centered-velocity``; a DTW step penalty
+#: lost through the studio at every weight (``docs/retrieval.md``, "Continuous input
+#: through the studio, session 10").
+DEFAULT = replace(CENTERED_VELOCITY, name="default", part_weights=(1.0, 2.0, 4.0))
+#: Session 9's default: a step penalty of 0.1 and the velocities weighted 6, chosen on
+#: direct input (seed 0); better there, worse through the studio.
+VELOCITY6_PENALTY = replace(
+    CENTERED_VELOCITY, name="velocity6-penalty", part_weights=(1.0, 2.0, 6.0), step_penalty=0.1
+)
 
 #: Named variants: the default, the paper taken literally (``paper``: index, DTW over whole
 #: clips with the Canberra distance on raw joint angles, all joints, unnormalised sum) and
@@ -181,6 +187,7 @@ VARIANTS: dict[str, Variant] = {
             joints="all",
         ),
         DEFAULT,
+        VELOCITY6_PENALTY,
         CENTERED_VELOCITY,
         replace(CENTERED_VELOCITY, name="centered-penalty", step_penalty=0.1),
         replace(CENTERED_VELOCITY, name="centered-l1", cost="l1"),
