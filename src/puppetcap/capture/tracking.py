@@ -27,11 +27,11 @@ A marker tracked last frame that no detector pass finds (crops or whole frame) i
 followed by its pattern (:func:`~puppetcap.capture.template_fit.follow_marker_by_template`):
 a fast limb's marker is smeared by the exposure until the detector can no longer read its
 code, but the marker's pattern, smeared along its last motion, still correlates with it.
-It is looked for near last frame's corners moved by their motion, with the smear of a half
-and of a whole frame's motion (the exposure is not known; the better correlation wins),
-and kept at a correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames
-in a row. Followed corners are the marker in the middle of the exposure, as the detector's
-are on a blurred marker (``docs/multiview.md``, "Following blurred markers").
+It is looked for near last frame's corners moved by their motion, and kept at a
+correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames in a row; while
+followed, it skips the detector's second look. Followed corners are the marker in the
+middle of the exposure, as the detector's are on a blurred marker (``docs/multiview.md``,
+"Following blurred markers").
 
 Detected corners are refined at full resolution by line fits to each marker's
 four outer edges (followed ones keep their alignment), all markers of the frame in one
@@ -149,10 +149,11 @@ SUSPECT_REPROJECTION_PX = 1.0
 #: follow_marker_by_template`: a motion-blurred marker) for at most this many frames in a
 #: row; then the detector must find it again.
 FOLLOW_MAX_FRAMES = 8
-#: The exposure is not known: a followed marker's pattern is smeared by each of these
-#: fractions of its last motion per frame (half and whole frame exposures) and the
-#: better fit is kept.
-FOLLOW_SMEAR_FRACTIONS = (0.5, 1.0)
+#: A followed marker's pattern is smeared by these fractions of its last motion per frame
+#: (several: the one whose pattern matches better is aligned). The exposure is not known;
+#: on the studio's half-frame exposure a whole frame's smear posed followed markers best
+#: (median rotation error 4.5 deg, against 7.5 with a half frame's or the better of both).
+FOLLOW_SMEAR_FRACTIONS = (1.0,)
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
@@ -687,7 +688,10 @@ class MarkerTracker:
         )
         if (required & ~usable).any():
             return None
-        missed = np.flatnonzero(usable & np.isnan(corners[:, 0, 0]))
+        # a marker followed last frame is smeared: the detector's second look would only
+        # cost time, it goes straight to following
+        smeared = np.array([int(i) in self._followed_frames for i in ids], dtype=bool)
+        missed = np.flatnonzero(usable & np.isnan(corners[:, 0, 0]) & ~smeared)
         if len(missed):
             corners[missed] = self._search_again(
                 gray, predicted[missed], velocity[missed], ids[missed]
@@ -739,18 +743,16 @@ class MarkerTracker:
         for k, marker_id in enumerate(ids.tolist()):
             if self._followed_frames.get(marker_id, 0) >= FOLLOW_MAX_FRAMES:
                 continue
-            best = 0.0
-            for smear in FOLLOW_SMEAR_FRACTIONS:
-                fitted, correlation = follow_marker_by_template(
-                    gray,
-                    predicted[k],
-                    self.rig.marker_dictionary,
-                    marker_id,
-                    reach_px=float(sides[k] + np.abs(velocity[k]).max()),
-                    smear_px=smear * velocity[k],
-                )
-                if fitted is not None and correlation > best:
-                    out[k], best = fitted, correlation
+            fitted, _ = follow_marker_by_template(
+                gray,
+                predicted[k],
+                self.rig.marker_dictionary,
+                marker_id,
+                reach_px=float(sides[k] + np.abs(velocity[k]).max()),
+                smear_px=np.outer(FOLLOW_SMEAR_FRACTIONS, velocity[k]),
+            )
+            if fitted is not None:
+                out[k] = fitted
         return out
 
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
