@@ -148,6 +148,11 @@ FOLLOW_MIN_CELL_PX = 2.0
 #: :func:`follow_marker_by_template`: a fitted side shorter or longer than this factor of
 #: the predicted one is not kept.
 FOLLOW_SIDE_RATIO = 1.4
+#: :func:`follow_marker_by_template`: a fitted quad whose shortest side is below this
+#: fraction of its longest is not kept: a marker turned that far from the camera (about
+#: 60 degrees) gives a pose too uncertain to follow on (the detector still reads it when
+#: it is sharp).
+FOLLOW_MIN_ASPECT = 0.5
 _FOLLOW_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-5)
 
 
@@ -174,7 +179,8 @@ def follow_marker_by_template(
     (:func:`cv2.findTransformECC`) by an affine map and a full homography. The corners
     are where the homography maps the pattern's, i.e. the marker in the middle of the
     exposure. The fit is kept if ECC's correlation reaches ``min_correlation``, the quad
-    keeps the prediction's orientation and is convex, its sides are within
+    keeps the prediction's orientation and is convex, its shortest side is at least
+    :data:`FOLLOW_MIN_ASPECT` of its longest, its sides are within
     :data:`FOLLOW_SIDE_RATIO` of the predicted ones and its centre within ``reach_px`` of
     the predicted centre.
 
@@ -267,15 +273,21 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def _plausible(fitted: FloatArray, start: FloatArray, reach_px: float) -> bool:
-    """Whether a followed quad is convex, turns like the prediction and is near it in size."""
+    """Return whether a followed quad may be kept.
+
+    It must be convex, turn like the prediction, not be seen too obliquely
+    (:data:`FOLLOW_MIN_ASPECT`) and be near the prediction in size and place.
+    """
     edges = np.roll(fitted, -1, axis=0) - fitted
     start_edges = np.roll(start, -1, axis=0) - start
     turns = np.sign(_cross(edges, np.roll(edges, -1, axis=0)))
     orientation = np.sign(_cross(start_edges[0], start_edges[1]))
-    ratio = np.linalg.norm(edges, axis=1) / np.maximum(np.linalg.norm(start_edges, axis=1), 1e-9)
+    sides = np.linalg.norm(edges, axis=1)
+    ratio = sides / np.maximum(np.linalg.norm(start_edges, axis=1), 1e-9)
     shift = float(np.linalg.norm(fitted.mean(axis=0) - start.mean(axis=0)))
     return bool(
         np.all(turns == orientation)
+        and sides.min() >= FOLLOW_MIN_ASPECT * sides.max()
         and ratio.min() >= 1.0 / FOLLOW_SIDE_RATIO
         and ratio.max() <= FOLLOW_SIDE_RATIO
         and shift <= reach_px

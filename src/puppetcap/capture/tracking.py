@@ -27,11 +27,12 @@ A marker tracked last frame that no detector pass finds (crops or whole frame) i
 followed by its pattern (:func:`~puppetcap.capture.template_fit.follow_marker_by_template`):
 a fast limb's marker is smeared by the exposure until the detector can no longer read its
 code, but the marker's pattern, smeared along its last motion, still correlates with it.
-It is looked for near last frame's corners moved by their motion, and kept at a
-correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames in a row; while
-followed, it skips the detector's second look. Followed corners are the marker in the
-middle of the exposure, as the detector's are on a blurred marker (``docs/multiview.md``,
-"Following blurred markers").
+It is looked for near last frame's corners moved by their motion (if it moved at least
+:data:`FOLLOW_MIN_SPEED_PX` a frame: a slow marker the detector misses is not smeared),
+and kept at a correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames
+in a row; while followed, it skips the detector's second look. Followed corners are the
+marker in the middle of the exposure, as the detector's are on a blurred marker
+(``docs/multiview.md``, "Following blurred markers").
 
 Detected corners are refined at full resolution by line fits to each marker's
 four outer edges (followed ones keep their alignment), all markers of the frame in one
@@ -149,6 +150,12 @@ SUSPECT_REPROJECTION_PX = 1.0
 #: follow_marker_by_template`: a motion-blurred marker) for at most this many frames in a
 #: row; then the detector must find it again.
 FOLLOW_MAX_FRAMES = 8
+#: Only a marker moving at least this fast (pixels a frame) is followed: one the detector
+#: misses while it moves slowly is covered, turned away or too small, not smeared, and
+#: following its pattern there gave corners 1-1.5 px off on a 17 px side (a side camera's
+#: oblique thigh, dance 60_01 at seed 3 with 2 hidden), enough to tilt the pose stage's
+#: inferred pelvis by 40-90 degrees (joint error p95 9.1 -> 59 deg; at 1 px a frame, 11.4).
+FOLLOW_MIN_SPEED_PX = 2.0
 #: A followed marker's pattern is smeared by these fractions of its last motion per frame
 #: (several: the one whose pattern matches better is aligned). The exposure is not known;
 #: on the studio's half-frame exposure a whole frame's smear posed followed markers best
@@ -723,8 +730,9 @@ class MarkerTracker:
 
         Each marker (tracked last frame) is aligned with
         :func:`~puppetcap.capture.template_fit.follow_marker_by_template` within its side
-        and its motion of ``predicted``, unless it has been followed so for
-        :data:`FOLLOW_MAX_FRAMES` frames in a row.
+        and its motion of ``predicted``, unless it moves slower than
+        :data:`FOLLOW_MIN_SPEED_PX` or has been followed so for :data:`FOLLOW_MAX_FRAMES`
+        frames in a row.
 
         Parameters
         ----------
@@ -742,6 +750,8 @@ class MarkerTracker:
         sides = _side_lengths(predicted).mean(axis=1)
         for k, marker_id in enumerate(ids.tolist()):
             if self._followed_frames.get(marker_id, 0) >= FOLLOW_MAX_FRAMES:
+                continue
+            if float(np.linalg.norm(velocity[k])) < FOLLOW_MIN_SPEED_PX:
                 continue
             fitted, _ = follow_marker_by_template(
                 gray,
