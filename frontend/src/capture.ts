@@ -46,7 +46,8 @@ export class Capture {
   keyframe(): void {
     if (this.state !== "idle") return;
     this.onBeforeCapture();
-    if (!this.link.control({ type: "keyframe" })) {
+    // t: the server averages only frames captured after the key was pressed
+    if (!this.link.control({ type: "keyframe", t: nowMs() })) {
       this.onError("not connected to the studio server");
       return;
     }

@@ -66,8 +66,9 @@ type WorkerAnswer =
 
 /**
  * Milliseconds since the epoch, the same clock in the page and its workers: the frames'
- * capture time `t`, and the `t` of a recording's start (`record_start`, `puppet_start`), so
- * the server leaves out the frames captured before Start that were still on their way.
+ * capture time `t`, and the `t` of a recording's start (`record_start`, `puppet_start`) and of
+ * a key pose (`keyframe`), so the server leaves out the frames captured before Start (or the
+ * key) that were still on their way.
  */
 export const nowMs = (): number => performance.timeOrigin + performance.now();
 

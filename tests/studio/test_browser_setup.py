@@ -307,8 +307,9 @@ def test_puppet_calibration_in_the_page(
             time.sleep(0.2)
         print("page fps", round(studio.probe("s.fps()"), 1), "progress", progress)
         assert studio.testid("finish-puppet").is_enabled()
-        # the video's 2 s rest pose (frames still in flight from the loop before may start
-        # the recording again: restarts)
+        # the video's rest pose recorded (frames in flight when Start was pressed are left
+        # out: the page sends puppet_start with its time, tests/studio/
+        # test_server_recording_start.py; the recording starts again only for an early move)
         assert progress["rest_s"] >= 2 * progress["min_rest_s"]
         assert studio.testid("puppet-joint").count() == len(progress["turned"])
         studio.testid("finish-puppet").click()

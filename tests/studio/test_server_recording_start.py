@@ -1,26 +1,30 @@
-"""Frames on their way when Start is pressed stay out of the recording (real server, socket).
+"""Frames on their way when Start (or the key) is pressed stay out (real server, socket).
 
 The page sends each frame with its capture time ``t`` and at most two frames are in flight,
-so when the user presses Start (a puppet calibration, a continuous take) a frame sent just
-before may still wait at the server, and one captured just before may be sent just after
-the start message. Those frames show the puppet before the recording: here the perturbed
-puppet's arms swung out (``studio_browser.puppet_calibration_video``), then the rest pose.
-Counted, they made the first frames of the rest pose and started the recording again
-(``restarts``) as soon as the real rest pose came; a take got frames from before its
-countdown ended.
+so when the user presses Start (a puppet calibration, a continuous take) or the key-pose
+key, a frame sent just before may still wait at the server, and one captured just before
+may be sent just after the start message. Those frames show the puppet before: here the
+perturbed puppet's arms swung out (``studio_browser.puppet_calibration_video``), then the
+rest pose. Counted, they made the first frames of the rest pose and started the recording
+again (``restarts``) as soon as the real rest pose came; a take got frames from before its
+countdown ended; a key pose pressed at rest averaged the swung-out arms in.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 import pytest
 from test_server_protocol import recv_type
 from websockets.sync.client import ClientConnection, connect
+
+from puppetcap.pose.trackfile import read_track
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 
@@ -168,3 +172,70 @@ def test_a_take_leaves_out_frames_captured_before_start(
         assert refused["control"] == "puppet_start", refused
         assert refused["message"].startswith("puppet_start t: expected"), refused
         assert stream_timed(ws, puppet_jpegs["rest"][:2], 100, START_MS)[-1]["type"] == "pose"
+
+
+def key_poses(ws: ClientConnection, after: list[bytes], first_id: int, first_t_ms: float) -> int:
+    """Stream ``after`` (timed from ``first_t_ms``); the key-pose count it ended with."""
+    count = -1
+    sent = answered = 0
+    while answered < len(after):
+        while sent < len(after) and sent - answered < 2:
+            send_frame(ws, first_id + sent, first_t_ms + sent * STEP_MS, after[sent])
+            sent += 1
+        message = json.loads(ws.recv(timeout=120))
+        assert message["type"] != "error", message
+        if message["type"] == "keyframe_added":
+            count = message["count"]
+        elif message["type"] in ("pose", "dropped") and "client_frame" in message:
+            answered += 1
+    with contextlib.suppress(TimeoutError):  # the last frame's key pose follows its pose
+        while count < 0:
+            message = json.loads(ws.recv(timeout=10))
+            assert message["type"] != "error", message
+            if message["type"] == "keyframe_added":
+                count = message["count"]
+    return count
+
+
+def test_a_key_pose_leaves_out_frames_captured_before_the_key(
+    tmp_path: Path, start_studio: Any, puppet_jpegs: dict[str, list[bytes]]
+) -> None:
+    """Key poses at rest: one pressed with frames of the swung-out arms on their way, one
+    without (the reference, its message without ``t``: frames sent after it count), and one
+    of the swung-out arms (how far apart the two poses are)."""
+    server = start_studio(tmp_path / "project", "--no-build-db")
+    rest, swung = puppet_jpegs["rest"], puppet_jpegs["swung"]
+    with connect(server.ws_url, max_size=None) as ws:
+        stream_timed(ws, rest[:4], 1000, START_MS - 40 * STEP_MS)  # the tracker at rest
+        before = start_with_frames_on_their_way(ws, {"type": "keyframe"}, "keyframe_pending", swung)
+        assert all(a["type"] in ("pose", "dropped") for a in before.values()), before
+        # the swung-out frames were answered, the key pose needs the rest frames after them
+        assert key_poses(ws, rest[4:12], 10, START_MS + STEP_MS) == 1
+        ws.send(json.dumps({"type": "keyframe"}))
+        recv_type(ws, "keyframe_pending")
+        assert key_poses(ws, rest[12:17], 20, START_MS + 20 * STEP_MS) == 2
+        # a key's time that is not a number: one clear line, and the socket goes on
+        ws.send(json.dumps({"type": "keyframe", "t": "now"}))
+        refused = recv_type(ws, "error")
+        assert refused["control"] == "keyframe", refused
+        assert refused["message"].startswith("keyframe t: expected"), refused
+        ws.send(json.dumps({"type": "keyframe", "t": START_MS + 30 * STEP_MS}))
+        recv_type(ws, "keyframe_pending")
+        assert key_poses(ws, swung, 30, START_MS + 31 * STEP_MS) == 3
+        ws.send(json.dumps({"type": "keyframes_done", "name": "keys"}))
+        saved = recv_type(ws, "take_saved")["take"]
+    assert saved["n_frames"] == 3, saved
+    track = read_track(server.project / "takes" / f"{saved['id']}.json")
+    pressed, reference, swung_key = (np.asarray(f.angles, dtype=np.float64) for f in track.frames)
+
+    def degrees_apart(a: np.ndarray, b: np.ndarray) -> float:
+        """The largest joint-angle difference, degrees (angles a turn apart are equal)."""
+        return float(np.degrees(np.nanmax(np.abs(np.angle(np.exp(1j * (a - b)))))))
+
+    off, apart = degrees_apart(pressed, reference), degrees_apart(swung_key, reference)
+    print(f"key pressed with swung-out frames on their way vs at rest: {off:.2f} deg")
+    print(f"swung-out vs at rest: {apart:.2f} deg")
+    assert apart > 15.0, apart  # the swung-out arms make a different pose
+    # no swung-out frame averaged in: one of five would move it about a fifth of the way
+    # (at least the last one sent after the key's answer is processed while it gathers)
+    assert off < 0.1 * apart, (off, apart)

@@ -8,14 +8,16 @@ character's local bone rotations. :meth:`LiveSession.process` is plain blocking 
 server runs it in a worker thread, one frame at a time per connection.
 
 A key pose (``keyframe``) averages the marker poses of the next :data:`KEYFRAME_FRAMES`
-frames (markers seen in at least half of them; rotations by the normalised quaternion
-mean, translations by the mean) and solves the pose of that average on its own
-(:func:`puppetcap.pose.solve_pose`, no prior), as ``puppetcap track --keyframes`` does.
-A continuous take keeps every processed frame between ``record_start`` and
-``record_stop``, timed by when the frame arrived; like the puppet calibration's recording it
-leaves out the frames captured before its start message was sent
-(:class:`puppetcap.studio.pairing.CaptureTime`: frames on their way when Start was
-pressed).
+frames captured after the key was pressed (each frame's own marker poses, before the One
+Euro smoothing, whose lag would carry the frames before the key in; markers seen in at
+least half of the frames; rotations by the normalised quaternion mean, translations by the
+mean) and solves the pose of that
+average on its own (:func:`puppetcap.pose.solve_pose`, no prior), as ``puppetcap track
+--keyframes`` does. A continuous take keeps every processed frame between ``record_start``
+and ``record_stop``, timed by when the frame arrived. A key pose, a take and the puppet
+calibration's recording all leave out the frames captured before their message was sent
+(:class:`puppetcap.studio.pairing.CaptureTime`: frames on their way when the key or Start
+was pressed, which show the puppet before it).
 
 Two cameras (:meth:`LiveSession.set_cameras`): each call of :meth:`LiveSession.process`
 takes one JPEG per camera, taken at about the same time (paired by the server,
@@ -154,6 +156,7 @@ class LiveSession:
         self.keyframes: list[TrackFrame] = []
         self._keyframe_wanted = 0
         self._keyframe_frames: list[PuppetFrame] = []
+        self._keyframe_since: CaptureTime | None = None
         self.keyframe_camera: CameraModel | None = None
         #: Puppet calibration being recorded, per frame: seconds since the start,
         #: camera_from_marker in segment order (shape (n_segments, 4, 4), metres) and the
@@ -286,10 +289,16 @@ class LiveSession:
         """Take the camera (a new calibration) again at the next frame; restarts the tracker."""
         self._size = None
 
-    def request_keyframe(self) -> None:
-        """Average the next :data:`KEYFRAME_FRAMES` frames into a key pose."""
+    def request_keyframe(self, since: CaptureTime | None = None) -> None:
+        """Average the next :data:`KEYFRAME_FRAMES` frames into a key pose.
+
+        Frames captured before ``since`` (when ``keyframe`` was sent) are not averaged:
+        they show the puppet before the key was pressed. None: every frame processed from
+        now on counts.
+        """
         self._keyframe_wanted = KEYFRAME_FRAMES
         self._keyframe_frames = []
+        self._keyframe_since = since
 
     def start_recording(self, since: CaptureTime | None = None) -> None:
         """Start a continuous take (frames from the next one captured after ``since`` on)."""
@@ -325,8 +334,9 @@ class LiveSession:
         *more : bytes
             With two cameras: camera 1's JPEG, taken at about the same time.
         captured : CaptureTime, optional
-            When it was captured: a frame captured before a recording started is tracked
-            and answered but not recorded. None: it counts as captured now.
+            When it was captured: a frame captured before a recording started, or before
+            the key pose being gathered was asked for, is tracked and answered but neither
+            recorded nor averaged. None: it counts as captured now.
 
         Returns
         -------
@@ -429,7 +439,7 @@ class LiveSession:
             self.recording.frames.append(track_file_frame(frame, now - self.recording.started))
             if len(self.recording.frames) >= MAX_TAKE_FRAMES:
                 message["recording_full"] = True
-        if self._keyframe_wanted > 0:
+        if self._keyframe_wanted > 0 and not _before(captured, self._keyframe_since):
             self._keyframe_frames.append(frame)
             self._keyframe_wanted -= 1
             if self._keyframe_wanted == 0:
@@ -458,8 +468,13 @@ class LiveSession:
         for frame in frames:
             for c, view in enumerate(frame.views or (frame.markers,)):
                 for obs in view.observations:
+                    # the frame's own pose: the smoothed one lags, towards the frames
+                    # before the key was pressed
+                    camera_from_marker = (
+                        obs.pose.camera_from_marker if obs.unsmoothed is None else obs.unsmoothed
+                    )
                     poses.setdefault(obs.detection.marker_id, []).append(
-                        camera0_from[c] @ obs.pose.camera_from_marker
+                        camera0_from[c] @ camera_from_marker
                     )
         markers: dict[int, np.ndarray] = {}
         for marker_id, seen in poses.items():
@@ -480,5 +495,5 @@ class LiveSession:
 
 
 def _before(captured: CaptureTime | None, start: CaptureTime | None) -> bool:
-    """Whether a frame captured at ``captured`` came before a recording's ``start``."""
+    """Whether a frame captured at ``captured`` came before ``start`` (a recording, a key)."""
     return captured is not None and start is not None and captured.before(start)

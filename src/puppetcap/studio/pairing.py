@@ -18,9 +18,9 @@ Nothing queues without bound whatever the client sends. Times: ``t_ms`` millisec
 client's clock), ``arrived`` seconds (the server's monotonic clock).
 
 A recording (a continuous take, a puppet calibration) keeps only the frames captured after
-it started (:class:`CaptureTime`): frames already on their way when the user pressed Start
-(sent before it, or captured before it and sent just after) show a moment before the
-recording.
+it started, and a key pose averages only frames captured after it was asked for
+(:class:`CaptureTime`): frames already on their way when the user pressed Start or the key
+(sent before it, or captured before it and sent just after) show a moment before.
 """
 
 from __future__ import annotations
@@ -40,13 +40,13 @@ MAX_WAIT_S = 1.0
 
 @dataclass(frozen=True)
 class CaptureTime:
-    """When a frame was captured, or a recording started, as the live socket knows it.
+    """When a frame was captured, or a recording or key pose started, as the socket knows it.
 
     Attributes
     ----------
     client_ms : float or None
         On the page's clock, milliseconds (a frame's ``t``, or the ``t`` of the message
-        that started a recording); None when the page did not say.
+        that started a recording or asked for a key pose); None when the page did not say.
     arrived : float
         When its message arrived, seconds (server's monotonic clock): the order of the
         socket's messages.
@@ -59,7 +59,7 @@ class CaptureTime:
         """Whether this frame came before ``start``.
 
         By the page's clock when both have it, otherwise by arrival (a frame sent before
-        the message that started a recording).
+        the message that started a recording or asked for a key pose).
         """
         if self.client_ms is not None and start.client_ms is not None:
             return self.client_ms < start.client_ms
@@ -96,7 +96,7 @@ class WaitingFrame:
 
     @property
     def captured(self) -> CaptureTime:
-        """When the frame was captured, to compare with a recording's start."""
+        """When the frame was captured, to compare with a recording's (or key pose's) start."""
         return CaptureTime(self.t_ms if self.client_timed else None, self.arrived)
 
 

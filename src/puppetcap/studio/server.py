@@ -676,25 +676,27 @@ class LiveConnection:
 
 
 def _start_time(kind: str, message: dict[str, Any]) -> CaptureTime | None:
-    """When a recording's start (``record_start``, ``puppet_start``) was sent; else None.
+    """When a ``record_start``, ``puppet_start`` or ``keyframe`` was sent; else None.
 
-    Its ``t`` (milliseconds, the clock of the frames' ``t``: when Start was pressed) if
-    given, and its arrival now. The recording keeps only frames captured after it.
+    Its ``t`` (milliseconds, the clock of the frames' ``t``: when Start or the key was
+    pressed) if given, and its arrival now. The recording, or the key pose, keeps only
+    frames captured after it.
 
     Raises
     ------
     StudioError
         A ``t`` that is not a finite number.
     """
-    if kind not in ("record_start", "puppet_start"):
+    if kind not in ("record_start", "puppet_start", "keyframe"):
         return None
     t_ms = message.get("t")
     if t_ms is not None and (
         isinstance(t_ms, bool) or not isinstance(t_ms, (int, float)) or not math.isfinite(t_ms)
     ):
         raise StudioError(
-            f"{kind} t: expected the time Start was pressed in milliseconds (the frames' "
-            f"clock), got {t_ms!r}",
+            f"{kind} t: expected the time "
+            + ("the key" if kind == "keyframe" else "Start")
+            + f" was pressed in milliseconds (the frames' clock), got {t_ms!r}",
             token="t",
         )
     return CaptureTime(None if t_ms is None else float(t_ms), time.monotonic())

@@ -895,8 +895,9 @@ class Studio:
 
         ``progress`` is called with messages to send meanwhile (the puppet calibration's
         ``puppet_solving``), from the thread doing the work. ``started``: when a
-        ``record_start`` or ``puppet_start`` was sent (frames captured before it are left
-        out of the recording); None keeps every frame processed from now on.
+        ``record_start``, ``puppet_start`` or ``keyframe`` was sent (frames captured before
+        it are left out of the recording or the key pose); None keeps every frame processed
+        from now on.
         """
         kind = message["type"]
         name = message.get("name")
@@ -911,7 +912,7 @@ class Studio:
             session.set_cameras(int(count))
             return {"type": "cameras", "count": session.n_cameras}
         if kind == "keyframe":
-            session.request_keyframe()
+            session.request_keyframe(started)
             return {"type": "keyframe_pending", "frames": 5}
         if kind == "keyframes_clear":
             session.keyframes.clear()
