@@ -73,23 +73,30 @@ def answers_of(ws: ClientConnection, ids: set[int]) -> dict[int, dict[str, Any]]
     return out
 
 
-def stream_timed(
+def stream_messages(
     ws: ClientConnection, jpegs: list[bytes], first_id: int, first_t_ms: float
 ) -> list[dict[str, Any]]:
-    """Send frames STEP_MS apart from ``first_t_ms``, at most two unanswered; the poses."""
-    poses: list[dict[str, Any]] = []
+    """Send frames STEP_MS apart from ``first_t_ms``, at most two unanswered; every message
+    received until the last frame is answered (none may be an error)."""
+    messages: list[dict[str, Any]] = []
     sent = answered = 0
     while answered < len(jpegs):
         while sent < len(jpegs) and sent - answered < 2:
             send_frame(ws, first_id + sent, first_t_ms + sent * STEP_MS, jpegs[sent])
             sent += 1
         message = json.loads(ws.recv(timeout=120))
-        if message["type"] in ("pose", "dropped", "error") and "client_frame" in message:
+        assert message["type"] != "error", message
+        messages.append(message)
+        if message["type"] in ("pose", "dropped") and "client_frame" in message:
             answered += 1
-            assert message["type"] != "error", message
-            if message["type"] == "pose":
-                poses.append(message)
-    return poses
+    return messages
+
+
+def stream_timed(
+    ws: ClientConnection, jpegs: list[bytes], first_id: int, first_t_ms: float
+) -> list[dict[str, Any]]:
+    """Send frames as :func:`stream_messages` does; the poses."""
+    return [m for m in stream_messages(ws, jpegs, first_id, first_t_ms) if m["type"] == "pose"]
 
 
 def start_with_frames_on_their_way(
@@ -175,26 +182,25 @@ def test_a_take_leaves_out_frames_captured_before_start(
 
 
 def key_poses(ws: ClientConnection, after: list[bytes], first_id: int, first_t_ms: float) -> int:
-    """Stream ``after`` (timed from ``first_t_ms``); the key-pose count it ended with."""
-    count = -1
-    sent = answered = 0
-    while answered < len(after):
-        while sent < len(after) and sent - answered < 2:
-            send_frame(ws, first_id + sent, first_t_ms + sent * STEP_MS, after[sent])
-            sent += 1
-        message = json.loads(ws.recv(timeout=120))
-        assert message["type"] != "error", message
-        if message["type"] == "keyframe_added":
-            count = message["count"]
-        elif message["type"] in ("pose", "dropped") and "client_frame" in message:
-            answered += 1
-    with contextlib.suppress(TimeoutError):  # the last frame's key pose follows its pose
-        while count < 0:
-            message = json.loads(ws.recv(timeout=10))
-            assert message["type"] != "error", message
-            if message["type"] == "keyframe_added":
-                count = message["count"]
-    return count
+    """Stream ``after`` (timed from ``first_t_ms``); the key-pose count it ended with.
+
+    Under load the server drops frames (the latest wins), and a key pose waits for its
+    frames: the last frame is sent again, up to 20 times, until the key pose is added.
+    """
+    frames = list(after)
+    messages = stream_messages(ws, frames, first_id, first_t_ms)
+    while (
+        not any(m["type"] == "keyframe_added" for m in messages) and len(frames) < len(after) + 20
+    ):
+        with contextlib.suppress(TimeoutError):  # the last frame's key pose follows its pose
+            messages.append(json.loads(ws.recv(timeout=2)))
+            assert messages[-1]["type"] != "error", messages[-1]
+            continue
+        frames.append(after[-1])
+        k = len(frames) - 1
+        messages += stream_messages(ws, [after[-1]], first_id + k, first_t_ms + k * STEP_MS)
+    counts = [m["count"] for m in messages if m["type"] == "keyframe_added"]
+    return counts[-1] if counts else -1
 
 
 def test_a_key_pose_leaves_out_frames_captured_before_the_key(
