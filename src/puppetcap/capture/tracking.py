@@ -159,7 +159,8 @@ FOLLOW_MIN_SPEED_PX = 2.0
 #: A followed marker's pattern is smeared by these fractions of its last motion per frame
 #: (several: the one whose pattern matches better is aligned). The exposure is not known;
 #: on the studio's half-frame exposure a whole frame's smear posed followed markers best
-#: (median rotation error 4.5 deg, against 7.5 with a half frame's or the better of both).
+#: (median rotation error 4.5 deg on the swinging arms of ``tests/test_follow.py``; 7.5
+#: with a half frame's smear, or with the better of both chosen by NCC).
 FOLLOW_SMEAR_FRACTIONS = (1.0,)
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
