@@ -172,8 +172,7 @@ def follow_marker_by_template(
     into each other and the detector can no longer read it, yet the smear still
     correlates with the marker's own pattern smeared the same way. The pattern (with its
     white margin) is drawn where the prediction puts it, averaged along ``smear_px`` (the
-    marker's motion in the image while the shutter is open; with several candidates, the
-    one whose drawn pattern matches best), and found in a crop of the
+    marker's motion in the image while the shutter is open), and found in a crop of the
     image around the prediction (``reach_px`` beyond it): first the best translation by
     normalised cross-correlation (:func:`cv2.matchTemplate`), then ECC
     (:func:`cv2.findTransformECC`) by an affine map and a full homography. The corners
@@ -193,9 +192,8 @@ def follow_marker_by_template(
     marker_id : int
     reach_px : float, pixels
         How far from the prediction the marker may be.
-    smear_px : ndarray, shape (2,) or (n, 2), pixels, optional
-        The marker's image motion during the exposure, or candidates for it (the exposure
-        may not be known); None or under a pixel: no smear.
+    smear_px : ndarray, shape (2,), pixels, optional
+        The marker's image motion during the exposure; None or under a pixel: no smear.
     min_correlation : float
 
     Returns
@@ -226,16 +224,9 @@ def follow_marker_by_template(
     crop = np.asarray(gray[low[1] : high[1], low[0] : high[0]], np.float32)
     pattern = square.astype(np.float32)
     predicted_map = cv2.getPerspectiveTransform(pattern, (start - low).astype(np.float32))
-    smears = np.zeros((1, 2)) if smear_px is None else np.asarray(smear_px, np.float64)
-    best_score, shift = -np.inf, None
-    sharp = template
-    for smear in smears.reshape(-1, 2):
-        candidate = sharp
-        if float(np.linalg.norm(smear)) >= 1.0:
-            candidate = _smeared(sharp, predicted_map, smear)
-        found = _best_translation(candidate, crop, predicted_map)
-        if found is not None and found[1] > best_score:
-            best_score, shift, template = found[1], found[0], candidate
+    if smear_px is not None and float(np.linalg.norm(smear_px)) >= 1.0:
+        template = _smeared(template, predicted_map, np.asarray(smear_px, np.float64))
+    shift = _best_translation(template, crop, predicted_map)
     if shift is None:
         return None, 0.0
     local = (start - low + shift).astype(np.float32)
@@ -296,11 +287,11 @@ def _plausible(fitted: FloatArray, start: FloatArray, reach_px: float) -> bool:
 
 def _best_translation(
     template: NDArray[np.float32], crop: NDArray[np.float32], template_to_crop: NDArray[Any]
-) -> tuple[FloatArray, float] | None:
+) -> FloatArray | None:
     """Return the shift (pixels) that best matches the template drawn by ``template_to_crop``.
 
-    Normalised cross-correlation of the drawn template's bounding box over ``crop``: the
-    shift and its score; None if the drawn template does not fit inside the crop.
+    Normalised cross-correlation of the drawn template's bounding box over ``crop``;
+    None if the drawn template does not fit inside the crop.
     """
     h, w = template.shape
     outline = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
@@ -319,8 +310,8 @@ def _best_translation(
         borderMode=cv2.BORDER_REPLICATE,
     )
     scores = cv2.matchTemplate(crop, patch, cv2.TM_CCOEFF_NORMED)
-    _, score, _, best = cv2.minMaxLoc(scores)
-    return np.array(best, np.float64) - low, float(score)
+    _, _, _, best = cv2.minMaxLoc(scores)
+    return np.array(best, np.float64) - low
 
 
 def _homogeneous(affine: NDArray[Any]) -> FloatArray:

@@ -156,12 +156,12 @@ FOLLOW_MAX_FRAMES = 8
 #: oblique thigh, dance 60_01 at seed 3 with 2 hidden), enough to tilt the pose stage's
 #: inferred pelvis by 40-90 degrees (joint error p95 9.1 -> 59 deg; at 1 px a frame, 11.4).
 FOLLOW_MIN_SPEED_PX = 2.0
-#: A followed marker's pattern is smeared by these fractions of its last motion per frame
-#: (several: the one whose pattern matches better is aligned). The exposure is not known;
-#: on the studio's half-frame exposure a whole frame's smear posed followed markers best
-#: (median rotation error 4.5 deg on the swinging arms of ``tests/test_follow.py``; 7.5
-#: with a half frame's smear, or with the better of both chosen by NCC).
-FOLLOW_SMEAR_FRACTIONS = (1.0,)
+#: A followed marker's pattern is smeared by this fraction of its last motion per frame.
+#: The exposure is not known; on the studio's half-frame exposure a whole frame's smear
+#: posed followed markers best (median rotation error 4.5 deg on the swinging arms of
+#: ``tests/test_follow.py``; 7.5 with a half frame's smear, or with the better of both
+#: chosen by NCC).
+FOLLOW_SMEAR_FRACTION = 1.0
 
 #: Crops are shrunk so the marker is about this many pixels a side before detection.
 SEARCH_SIDE_PX = 28.0
@@ -707,7 +707,7 @@ class MarkerTracker:
         wanted = np.flatnonzero(usable & required & np.isnan(corners[:, 0, 0]))
         followed = np.zeros(len(ids), dtype=bool)
         if len(wanted):
-            found = self._follow(gray, ids[wanted], predicted[wanted], velocity[wanted])
+            found = self._follow(gray, ids[wanted])
             hit = ~np.isnan(found[:, 0, 0])
             corners[wanted[hit]] = found[hit]
             followed[wanted[hit]] = True
@@ -720,27 +720,20 @@ class MarkerTracker:
         self._followed_now = set(ids[followed].tolist())
         return ids[seen], corners[seen], lost
 
-    def _follow(
-        self,
-        gray: NDArray[Any],
-        ids: NDArray[np.int64],
-        predicted: FloatArray,
-        velocity: FloatArray,
-    ) -> FloatArray:
+    def _follow(self, gray: NDArray[Any], ids: NDArray[np.int64]) -> FloatArray:
         """Follow markers no detector pass found by their pattern near the prediction.
 
         Each marker (tracked last frame) is aligned with
         :func:`~puppetcap.capture.template_fit.follow_marker_by_template` within its side
-        and its motion of ``predicted``, unless it moves slower than
-        :data:`FOLLOW_MIN_SPEED_PX` or has been followed so for :data:`FOLLOW_MAX_FRAMES`
-        frames in a row.
+        and its motion of last frame's corners moved by that motion, unless it moves slower
+        than :data:`FOLLOW_MIN_SPEED_PX` or has been followed so for
+        :data:`FOLLOW_MAX_FRAMES` frames in a row.
 
         Parameters
         ----------
         gray : ndarray, shape (height, width), uint8
         ids : ndarray, shape (n,), int
-        predicted : ndarray, shape (n, 4, 2), pixels
-        velocity : ndarray, shape (n, 2), pixels per frame
+            Markers tracked last frame.
 
         Returns
         -------
@@ -748,6 +741,10 @@ class MarkerTracker:
             Corners, NaN where not found.
         """
         out = np.full((len(ids), 4, 2), np.nan)
+        if not len(ids):
+            return out
+        velocity = np.stack([self._velocity.get(int(i), np.zeros(2)) for i in ids])
+        predicted = np.stack([self._previous[int(i)] for i in ids]) + velocity[:, None]
         sides = _side_lengths(predicted).mean(axis=1)
         for k, marker_id in enumerate(ids.tolist()):
             if self._followed_frames.get(marker_id, 0) >= FOLLOW_MAX_FRAMES:
@@ -760,7 +757,7 @@ class MarkerTracker:
                 self.rig.marker_dictionary,
                 marker_id,
                 reach_px=float(sides[k] + np.abs(velocity[k]).max()),
-                smear_px=np.outer(FOLLOW_SMEAR_FRACTIONS, velocity[k]),
+                smear_px=FOLLOW_SMEAR_FRACTION * velocity[k],
             )
             if fitted is not None:
                 out[k] = fitted
@@ -894,9 +891,7 @@ class MarkerTracker:
             gone = np.array([i for i in self._previous if i not in found], dtype=np.int64)
             self._followed_now = set()
             if len(gone):
-                velocity = np.stack([self._velocity.get(int(i), np.zeros(2)) for i in gone])
-                predicted = np.stack([self._previous[int(i)] for i in gone]) + velocity[:, None]
-                followed = self._follow(gray, gone, predicted, velocity)
+                followed = self._follow(gray, gone)
                 for marker_id, quad in zip(gone.tolist(), followed, strict=True):
                     if not np.isnan(quad[0, 0]):
                         found[marker_id] = quad
