@@ -152,6 +152,24 @@ def _log_so3(rotation: FloatArray) -> FloatArray:
 
 
 @_jit
+def _gap(
+    rotation: FloatArray,
+    translation: FloatArray,
+    a: int,
+    b: int,
+    point_in_a: FloatArray,
+    point_in_b: FloatArray,
+) -> FloatArray:
+    """Return the camera-frame gap (metres) between a point as markers ``a`` and ``b`` place it."""
+    return (
+        _rotate(rotation[a], point_in_a)
+        + translation[a]
+        - _rotate(rotation[b], point_in_b)
+        - translation[b]
+    )
+
+
+@_jit
 def _pair_residuals(
     rotation: FloatArray,
     translation: FloatArray,
@@ -164,21 +182,18 @@ def _pair_residuals(
     out = np.zeros((n_joint + 2 * n_rigid, 3))
     for e in range(n_joint):
         a, b = edges.joint_pairs[e, 0], edges.joint_pairs[e, 1]
-        gap = (
-            _rotate(rotation[a], edges.joint_in_parent_marker[e])
-            + translation[a]
-            - _rotate(rotation[b], edges.origin_in_child_marker[e])
-            - translation[b]
+        gap = _gap(
+            rotation,
+            translation,
+            a,
+            b,
+            edges.joint_in_parent_marker[e],
+            edges.origin_in_child_marker[e],
         )
         out[e] = gap / gap_sigma
     for e in range(n_rigid):
         a, b = edges.rigid_pairs[e, 0], edges.rigid_pairs[e, 1]
-        gap = (
-            _rotate(rotation[a], edges.origin_in_first[e])
-            + translation[a]
-            - _rotate(rotation[b], edges.origin_in_other[e])
-            - translation[b]
-        )
+        gap = _gap(rotation, translation, a, b, edges.origin_in_first[e], edges.origin_in_other[e])
         out[n_joint + e] = gap / gap_sigma
         turn = rotation[b] @ edges.other_from_first[e] @ rotation[a].T
         out[n_joint + n_rigid + e] = _log_so3(turn) / rigid_sigma
