@@ -32,7 +32,9 @@ def _query(db: MotionDb, trial: str, mode: str, rng: np.random.Generator) -> Que
     angles = angles[keyframe_indices(len(angles), 5)] if mode == "keyframe" else angles[20:80]
     angles = angles + rng.normal(0.0, 0.05, size=angles.shape)
     known = rng.random(angles.shape[:2]) > 0.1
-    return Query(angles, known, mode)
+    # the pose stage's states: a known joint observed, inferred or predicted
+    states = np.where(known, rng.integers(0, 3, size=known.shape), 3)
+    return Query(angles, known, mode, states)
 
 
 def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> list[Match]:
@@ -44,7 +46,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     options = variant.dtw_options(query.mode)
     kind = variant.feature_kind(query.mode)
     prepared = engine.prepared_query(
-        query, chosen, kind, options, variant.root_tilt, variant.part_weights
+        query, chosen, kind, options, variant.root_tilt, variant.part_weights, variant.state_weights
     )
     rows = engine.candidate_rows(query, variant, chosen, np.arange(len(engine.ids)))
     clips = engine.clip_set(kind)

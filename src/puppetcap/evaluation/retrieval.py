@@ -468,11 +468,12 @@ def puppet_query(
             filmed, puppet, fps, mode, occlude, rng, settings=settings, cameras=cameras
         )
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
-    solved = np.asarray(solve_poses(rig, cfm).angles)
+    pose = solve_poses(rig, cfm)
+    solved = np.asarray(pose.angles)
     world = camera_from_world(model if model is not None else HumanModel())
     solved[:, 0] = root_angles_in_world(solved[:, 0], world[:3, :3])
     known = np.all(np.isfinite(solved), axis=2)
-    return Query(np.where(known[..., None], solved, 0.0), known, mode)
+    return Query(np.where(known[..., None], solved, 0.0), known, mode, np.asarray(pose.states))
 
 
 def first_right_rank(labels: list[str], wanted: str) -> int | None:

@@ -96,7 +96,7 @@ class StudioObservation:
         return out
 
     def query(self, mode: str, rig: Rig | None = None) -> Query:
-        """Return the search query (unknown joints masked out, their angles zero).
+        """Return the search query: unknown joints masked out (angles zero), states kept.
 
         With ``rig``, continuous input is smoothed as a recorded track
         (:func:`~puppetcap.pose.smoothing.smooth_recorded_angles`); key poses never are.
@@ -106,7 +106,7 @@ class StudioObservation:
         if rig is not None and mode == "continuous":
             times = np.arange(len(angles)) / self.fps
             angles = smooth_recorded_angles(rig, angles, times)
-        return Query(np.where(known[..., None], angles, 0.0), known, mode)
+        return Query(np.where(known[..., None], angles, 0.0), known, mode, self.states.copy())
 
 
 def occlusion_mask(

@@ -110,11 +110,24 @@ def query_from_track(
     if not track.frames:
         raise RetrievalError("track file has no frames", path=path)
     n_seg = rig.n_segments
+    states: np.ndarray | None = None
     if all(f.angles is not None for f in track.frames):
         angles = np.stack([np.asarray(f.angles, dtype=np.float64) for f in track.frames])
+        if all(f.states is not None for f in track.frames):
+            for k, f in enumerate(track.frames):
+                if f.states is not None and len(f.states) != angles.shape[1]:
+                    raise RetrievalError(
+                        f"frames[{k}].states: {angles.shape[1]} joint states expected "
+                        f"(one per row of its angles), got {len(f.states)}",
+                        path=path,
+                        token="states",
+                    )
+            states = np.stack([np.asarray(f.states, dtype=np.int64) for f in track.frames])
     elif rig.multi_face:
         # several markers per segment: every frame's markers fused by the pose stage
-        angles = np.stack([solve_pose(rig, f.camera_from_marker()).angles for f in track.frames])
+        poses = [solve_pose(rig, f.camera_from_marker()) for f in track.frames]
+        angles = np.stack([p.angles for p in poses])
+        states = np.stack([p.states for p in poses])
     else:
         cfm = np.full((track.n_frames, n_seg, 4, 4), np.nan)
         for k, frame in enumerate(track.frames):
@@ -122,7 +135,9 @@ def query_from_track(
                 segment = rig.segment_of_marker(marker_id)
                 if segment is not None:
                     cfm[k, segment] = pose
-        angles = np.asarray(solve_poses(rig, cfm).angles)
+        solved = solve_poses(rig, cfm)
+        angles = np.asarray(solved.angles)
+        states = np.asarray(solved.states)
     if angles.shape[1:] != (n_seg, 3):
         raise RetrievalError(
             f"angles for {n_seg} segments of rig {rig.name!r} expected, got {angles.shape[1]}",
@@ -156,7 +171,7 @@ def query_from_track(
         n = DEFAULT_KEYFRAMES if keyframes is None else keyframes
         pick = keyframe_indices(track.n_frames, n)
     angles = np.where(known[..., None], angles, 0.0)[pick]
-    return Query(angles, known[pick], mode)
+    return Query(angles, known[pick], mode, None if states is None else states[pick])
 
 
 def load_query(

@@ -56,6 +56,10 @@ from puppetcap.rig.model import Rig, load_rig
 if TYPE_CHECKING:
     from puppetcap.retrieval.reference import ReferenceResult
 
+#: :class:`~puppetcap.pose.states.JointState` values a query's ``states`` hold: observed,
+#: inferred, predicted, unknown (the pose stage's order, kept here as plain integers).
+PREDICTED_STATE, UNKNOWN_STATE = 2, 3
+
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
 DIRECT_BELOW = 400
 #: Most candidates compared in one batch of the bounded search (batches double from 4): big
@@ -79,11 +83,17 @@ class Query:
     known : ndarray, shape (n_frames, n_segments), bool
         False where a joint could not be measured in that frame.
     mode : {"keyframe", "continuous"}
+    states : ndarray, shape (n_frames, n_segments), int, optional
+        How the pose stage determined each joint (:class:`~puppetcap.pose.states.JointState`
+        values: observed 0, inferred 1, predicted 2, unknown 3); with them a variant's
+        ``state_weights`` weight each known joint's terms (a known joint the pose stage
+        calls unknown counts as predicted). None: every known joint counts alike.
     """
 
     angles: np.ndarray
     known: np.ndarray
     mode: str
+    states: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         """Check the fields' shapes and values (an error naming the field otherwise)."""
@@ -98,6 +108,21 @@ class Query:
             raise RetrievalError(
                 f"query mask of shape {self.angles.shape[:2]} expected, got {self.known.shape}"
             )
+        if self.states is not None:
+            states = np.asarray(self.states)
+            if states.shape != self.angles.shape[:2]:
+                raise RetrievalError(
+                    f"query states of shape {self.angles.shape[:2]} expected, got {states.shape}",
+                    token="states",
+                )
+            if not np.issubdtype(states.dtype, np.integer) or (
+                states.size and (states.min() < 0 or states.max() > UNKNOWN_STATE)
+            ):
+                raise RetrievalError(
+                    f"query states must be integers 0-{UNKNOWN_STATE} (JointState), "
+                    f"got {states.dtype} in [{states.min()}, {states.max()}]",
+                    token="states",
+                )
 
 
 @dataclass(frozen=True)
@@ -132,6 +157,46 @@ class SearchStats:
     abandoned: int = 0
     completed: int = 0
     compared_joints: list[str] = field(default_factory=list)
+
+
+def state_weighted(
+    prepared: PreparedQuery,
+    states: np.ndarray,
+    column_joint: np.ndarray,
+    state_weights: tuple[float, ...],
+) -> PreparedQuery:
+    """Return the query with each joint's terms weighted by how the pose stage found it.
+
+    A frame's local cost stays a weighted mean over its known groups (its weights still sum
+    to 1), so a predicted joint counts less than an observed one beside it, and a frame of
+    predicted joints alone counts as much as any other.
+
+    Parameters
+    ----------
+    prepared : PreparedQuery
+        Its frames the query's kept ones.
+    states : ndarray, shape (n_frames, n_segments), int
+        :class:`~puppetcap.pose.states.JointState` values of those frames.
+    column_joint : ndarray, shape (n_active,), int
+        The joint of each of the prepared query's groups.
+    state_weights : tuple of float
+        Weights of observed, inferred and predicted joints, each > 0 (a known joint in
+        state unknown counts as predicted).
+    """
+    table = np.asarray(state_weights, dtype=np.float64)
+    if table.shape != (PREDICTED_STATE + 1,) or not np.all(table > 0):
+        raise RetrievalError(
+            f"state_weights must be {PREDICTED_STATE + 1} weights > 0 (observed, inferred, "
+            f"predicted), got {tuple(state_weights)}",
+            token="state_weights",
+        )
+    per_joint = table[np.minimum(states, PREDICTED_STATE)]
+    weights = prepared.weights * per_joint[:, column_joint]
+    total = weights.sum(axis=1, keepdims=True)
+    weights = np.where(total > 0, weights / np.maximum(total, 1e-30), 0.0)
+    return PreparedQuery(
+        prepared.values, np.ascontiguousarray(weights, dtype=np.float32), prepared.columns
+    )
 
 
 def merge_top(lists: list[list[Match]], top: int) -> list[Match]:
@@ -244,23 +309,32 @@ class SearchEngine:
         options: DtwOptions,
         root_tilt: bool = False,
         part_weights: tuple[float, ...] = (),
+        state_weights: tuple[float, ...] = (),
     ) -> PreparedQuery:
         """Return the query in the kernels' layout, comparing only the ``chosen`` joints.
 
         Frames with none of the chosen joints known are dropped. With ``root_tilt`` (``euler``
         features only) the root's pitch and roll (its 2nd and 3rd Euler YXZ angles, which do
         not depend on the heading) are compared too, wherever the root is known.
-        ``part_weights`` weight the parts of Euler kinds (see ``Variant.part_weights``).
+        ``part_weights`` weight the parts of Euler kinds (see ``Variant.part_weights``),
+        ``state_weights`` each joint by its state in the query's ``states`` (see
+        ``Variant.state_weights``).
         """
         known = query.known & chosen[None, :]
         keep = known.any(axis=1)
         if not keep.any():
             raise RetrievalError("the query has no known joints to compare")
+        states = None
+        if state_weights and query.states is not None:
+            states = np.asarray(query.states)[keep]
         if kind not in EULER_PARTS:
             features = compute_features(self.rig, query.angles[keep], kind)
             known = known[keep]
             joints = np.flatnonzero(chosen)
-            return prepare_query(features[:, joints], known[:, joints], options, joints)
+            prepared = prepare_query(features[:, joints], known[:, joints], options, joints)
+            if states is None:
+                return prepared
+            return state_weighted(prepared, states, joints, state_weights)
         if root_tilt:
             known = known.copy()
             known[:, 0] = query.known[:, 0]
@@ -279,7 +353,13 @@ class SearchEngine:
         part_cols = np.concatenate([cols + 3 * self.db.n_joints * p for p in range(n_parts)])
         part_known = np.concatenate([known[:, cols // 3]] * n_parts, axis=1)
         prepared = prepare_query(values, part_known, options, part_cols)
-        return self.part_weighted(prepared, part_weights) if part_weights else prepared
+        if part_weights:
+            prepared = self.part_weighted(prepared, part_weights)
+        if states is None:
+            return prepared
+        # part p of group 3 j + d is clip group 3 (p n_joints + j) + d
+        column_joint = (part_cols % (3 * self.db.n_joints)) // 3
+        return state_weighted(prepared, states, column_joint, state_weights)
 
     def part_weighted(
         self, prepared: PreparedQuery, part_weights: tuple[float, ...]
@@ -423,7 +503,13 @@ class SearchEngine:
         options = variant.dtw_options(query.mode)
         kind = variant.feature_kind(query.mode)
         prepared = self.prepared_query(
-            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+            query,
+            chosen,
+            kind,
+            options,
+            variant.root_tilt,
+            variant.part_weights,
+            variant.state_weights,
         )
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
@@ -500,7 +586,13 @@ class SearchEngine:
         options = variant.dtw_options(query.mode)
         kind = variant.feature_kind(query.mode)
         prepared = self.prepared_query(
-            query, chosen, kind, options, variant.root_tilt, variant.part_weights
+            query,
+            chosen,
+            kind,
+            options,
+            variant.root_tilt,
+            variant.part_weights,
+            variant.state_weights,
         )
         row = int(np.flatnonzero(self.ids == match.motion_id)[0])
         clips = self.clip_set(kind)

@@ -89,6 +89,10 @@ class Variant:
     step_penalty : float, local-cost units
         Added to each non-diagonal step of the symmetric DTW pattern (continuous input;
         :class:`~puppetcap.retrieval.dtw.DtwOptions`); 0: none.
+    state_weights : tuple of float
+        For a query with the pose stage's joint states (``Query.states``), the weights of
+        an observed, an inferred and a predicted joint's terms in each frame's local cost
+        (each > 0); empty: every known joint alike.
     """
 
     name: str
@@ -112,6 +116,7 @@ class Variant:
     index_moved_only: tuple[str, ...] = ()
     continuous_moved_percentile: float = 0.0
     step_penalty: float = 0.0
+    state_weights: tuple[float, ...] = ()
 
     def moved_percentile(self, mode: str) -> float:
         """Return the spread percentile of :func:`~puppetcap.motiondb.index.moved_joints`."""
@@ -164,8 +169,17 @@ CENTERED_VELOCITY = Variant(
 #: top-1 / top-3 against 56.2 / 71.1 for session 9's ``velocity6-penalty`` (which was
 #: chosen on direct input) and 66.2 / 79.4 for ``centered-velocity``; a DTW step penalty
 #: lost through the studio at every weight (``docs/retrieval.md``, "Continuous input
-#: through the studio, session 10").
-DEFAULT = replace(CENTERED_VELOCITY, name="default", part_weights=(1.0, 2.0, 4.0))
+#: through the studio, session 10"). Since session 11 a joint the pose stage predicted
+#: (neither seen nor inferred: its marker lost) counts half (``state_weights``;
+#: ``docs/retrieval.md``, "Predicted joints count half").
+DEFAULT = replace(
+    CENTERED_VELOCITY,
+    name="default",
+    part_weights=(1.0, 2.0, 4.0),
+    state_weights=(1.0, 1.0, 0.5),
+)
+#: Session 10's default: every known joint counts alike.
+VELOCITY4 = replace(DEFAULT, name="velocity4", state_weights=())
 #: Session 9's default: a step penalty of 0.1 and the velocities weighted 6, chosen on
 #: direct input (seed 0); better there, worse through the studio.
 VELOCITY6_PENALTY = replace(
@@ -187,6 +201,7 @@ VARIANTS: dict[str, Variant] = {
             joints="all",
         ),
         DEFAULT,
+        VELOCITY4,
         VELOCITY6_PENALTY,
         CENTERED_VELOCITY,
         replace(CENTERED_VELOCITY, name="centered-penalty", step_penalty=0.1),
