@@ -9,8 +9,10 @@ import pytest
 from puppetcap.capture import tracking
 from puppetcap.capture.detect import tracking_parameters
 from puppetcap.capture.dictionaries import get_dictionary
+from puppetcap.capture.ippe import marker_object_points
 from puppetcap.capture.template_fit import follow_marker_by_template
 from puppetcap.capture.tracking import MarkerTracker
+from puppetcap.pipeline.frames import PuppetPipeline
 from puppetcap.rig import load_rig
 from puppetcap.sim.studio import Studio, StudioSettings
 
@@ -130,3 +132,70 @@ def test_the_tracker_follows_fast_markers_it_would_lose(monkeypatch: pytest.Monk
     assert seen_with >= seen_without + 25
     assert len(followed_err) >= 20
     assert np.median(followed_err) < 9.0
+
+
+def test_the_pipeline_finds_lost_fast_markers_again_from_the_pose_prediction(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The same swinging arms through the whole pipeline: a fast marker is followed from
+    the pose stage's prediction as well as from its own last motion, and one lost for a
+    few frames is looked for again, so more markers are tracked than by following last
+    frame's markers from their image motion alone; the ones found again lie within a
+    couple of pixels of the marker in the middle of the exposure."""
+    rig = load_rig("humanoid-10")
+    studio = Studio.from_joint_angles(rig, _swinging_arms(rig), 30.0, StudioSettings(seed=1))
+    frames = [f for f, _ in studio.frames()]
+    truth = studio.ground_truth
+    camera = studio.camera
+    sizes = {m.marker_id: m.size for _, m in rig.markers}
+    rows = {marker_id: k for k, marker_id in enumerate(rig.all_marker_ids)}
+
+    def true_corners(k: int, marker_id: int) -> np.ndarray:
+        pose = truth.camera_from_marker[k, rows[marker_id]]
+        pixels, _ = cv2.projectPoints(
+            marker_object_points(sizes[marker_id]),
+            cv2.Rodrigues(pose[:3, :3])[0],
+            pose[:3, 3],
+            camera.camera_matrix,
+            camera.distortion,
+        )
+        return pixels.reshape(4, 2)
+
+    def track(reacquire: int, predicted: bool) -> tuple[int, list[float]]:
+        monkeypatch.setattr(tracking, "FOLLOW_REACQUIRE_FRAMES", reacquire)
+        pipeline = PuppetPipeline(rig, camera, smooth=False, fps=30.0)
+        if not predicted:
+            expect = pipeline.markers.expect_segments
+            monkeypatch.setattr(
+                pipeline.markers, "expect_segments", lambda current, _predicted: expect(current)
+            )
+        seen, again_px = 0, []
+        tracked_before: set[int] = set()
+        for k, frame in enumerate(frames):
+            result = pipeline.process(frame)
+            followed = pipeline.markers.followed_ids
+            for obs in result.markers.observations:
+                seen += 1
+                marker_id = obs.detection.marker_id
+                if marker_id in followed and marker_id not in tracked_before:
+                    # the studio's exposure is the half frame before the frame's instant
+                    now, before = true_corners(k, marker_id), true_corners(k - 1, marker_id)
+                    middle = now - 0.25 * (now - before)
+                    again_px.append(
+                        float(np.linalg.norm(obs.detection.corners - middle, axis=1).mean())
+                    )
+            tracked_before = {obs.detection.marker_id for obs in result.markers.observations}
+        return seen, again_px
+
+    default = tracking.FOLLOW_REACQUIRE_FRAMES
+    seen_before, none_again = track(0, predicted=False)
+    seen, again_px = track(default, predicted=True)
+    print(
+        f"markers tracked {seen_before} -> {seen} of {truth.visible.sum()} visible; found "
+        f"again by following {len(again_px)}, corners {np.median(again_px):.2f} px "
+        "(median) from the truth"
+    )
+    assert not none_again
+    assert seen >= seen_before + 4
+    assert len(again_px) >= 2
+    assert np.median(again_px) < 2.5

@@ -156,6 +156,15 @@ FOLLOW_MAX_FRAMES = 8
 #: oblique thigh, dance 60_01 at seed 3 with 2 hidden), enough to tilt the pose stage's
 #: inferred pelvis by 40-90 degrees (joint error p95 9.1 -> 59 deg; at 1 px a frame, 11.4).
 FOLLOW_MIN_SPEED_PX = 2.0
+#: A marker lost for at most this many frames (after moving at least
+#: :data:`FOLLOW_MIN_SPEED_PX` a frame) is looked for by its pattern too, where the pose
+#: stage's prediction puts it (:meth:`MarkerTracker.expect_segments`); within
+#: :data:`FOLLOW_EXTRAPOLATE_FRAMES`, also where its last corners moved on by their motion
+#: put it.
+FOLLOW_REACQUIRE_FRAMES = 10
+#: See :data:`FOLLOW_REACQUIRE_FRAMES`.
+FOLLOW_EXTRAPOLATE_FRAMES = 2
+
 #: A followed marker's pattern is smeared by this fraction of its last motion per frame.
 #: The exposure is not known; on the studio's half-frame exposure a whole frame's smear
 #: posed followed markers best (median rotation error 4.5 deg on the swinging arms of
@@ -492,6 +501,9 @@ class MarkerTracker:
         # markers followed by their pattern alone: frames in a row; those of this frame
         self._followed_frames: dict[int, int] = {}
         self._followed_now: set[int] = set()
+        # markers lost recently: frame last tracked, its corners and motion, frames followed
+        self._recent: dict[int, tuple[int, FloatArray, FloatArray, int]] = {}
+        self._predicted_camera_from_segment: FloatArray | None = None
         self._slot_of = {m.marker_id: k for k, (_, m) in enumerate(markers)}
         self._slot_segment = np.array([s for s, _ in markers], dtype=np.intp)
         self._slot_markers = [m for _, m in markers]
@@ -522,11 +534,17 @@ class MarkerTracker:
         self._lost.clear()
         self._followed_frames.clear()
         self._followed_now = set()
+        self._recent.clear()
         self._filters.reset()
         self._since_full = 0
         self._expected_camera_from_segment = None
+        self._predicted_camera_from_segment = None
 
-    def expect_segments(self, camera_from_segment: FloatArray | None) -> None:
+    def expect_segments(
+        self,
+        camera_from_segment: FloatArray | None,
+        predicted_camera_from_segment: FloatArray | None = None,
+    ) -> None:
         """Tell the tracker where the rig's segments are expected in the next frame.
 
         Parameters
@@ -536,8 +554,14 @@ class MarkerTracker:
             frame (:class:`puppetcap.pipeline.PuppetPipeline` passes them after every
             frame). A whole-frame search that misses markers looks again where these put
             them. None forgets them.
+        predicted_camera_from_segment : ndarray, shape (n_segments, 4, 4), metres, optional
+            The pose stage's prediction for the next frame (its prior, extrapolated from
+            the last frames), NaN where unknown: a second place, with its own shape, to
+            follow a blurred marker from (:meth:`_follow`). None: only the image's own
+            extrapolation.
         """
         self._expected_camera_from_segment = camera_from_segment
+        self._predicted_camera_from_segment = predicted_camera_from_segment
 
     def _search_tiles(
         self,
@@ -718,22 +742,34 @@ class MarkerTracker:
             # followed markers keep ECC's corners: an edge fit on a smear would move them
             corners[detected] = self._refine_corners(gray, corners[detected])
         self._followed_now = set(ids[followed].tolist())
-        return ids[seen], corners[seen], lost
+        ids, corners = ids[seen], corners[seen]
+        again = np.array(self._reacquirable(set(ids.tolist())), dtype=np.int64)
+        if len(again):
+            found = self._follow(gray, again)
+            hit = ~np.isnan(found[:, 0, 0])
+            ids = np.concatenate([ids, again[hit]])
+            corners = np.concatenate([corners, found[hit]])
+            self._followed_now |= set(again[hit].tolist())
+        return ids, corners, lost
 
     def _follow(self, gray: NDArray[Any], ids: NDArray[np.int64]) -> FloatArray:
-        """Follow markers no detector pass found by their pattern near the prediction.
+        """Follow markers no detector pass found by their pattern near their predictions.
 
-        Each marker (tracked last frame) is aligned with
-        :func:`~puppetcap.capture.template_fit.follow_marker_by_template` within its side
-        and its motion of last frame's corners moved by that motion, unless it moves slower
-        than :data:`FOLLOW_MIN_SPEED_PX` or has been followed so for
-        :data:`FOLLOW_MAX_FRAMES` frames in a row.
+        Each marker, tracked last frame or lost for at most :data:`FOLLOW_REACQUIRE_FRAMES`
+        frames, is aligned with
+        :func:`~puppetcap.capture.template_fit.follow_marker_by_template` from up to two
+        predictions: its last corners moved on by their last motion (once per frame since),
+        and the corners the pose stage's prediction projects (:meth:`expect_segments`),
+        which also turn and foreshorten like the segment. The fit with the higher
+        correlation is kept. A marker is not followed if it moved slower than
+        :data:`FOLLOW_MIN_SPEED_PX` or has been followed so for :data:`FOLLOW_MAX_FRAMES`
+        frames in a row.
 
         Parameters
         ----------
         gray : ndarray, shape (height, width), uint8
         ids : ndarray, shape (n,), int
-            Markers tracked last frame.
+            Markers tracked last frame or lost recently.
 
         Returns
         -------
@@ -743,25 +779,53 @@ class MarkerTracker:
         out = np.full((len(ids), 4, 2), np.nan)
         if not len(ids):
             return out
-        velocity = np.stack([self._velocity.get(int(i), np.zeros(2)) for i in ids])
-        predicted = np.stack([self._previous[int(i)] for i in ids]) + velocity[:, None]
-        sides = _side_lengths(predicted).mean(axis=1)
+        height, width = gray.shape
+        projected = self._project_visible(self._predicted_camera_from_segment, width, height, set())
         for k, marker_id in enumerate(ids.tolist()):
-            if self._followed_frames.get(marker_id, 0) >= FOLLOW_MAX_FRAMES:
+            if marker_id in self._previous:
+                last, frames_since = self._previous[marker_id], 1
+                velocity = self._velocity.get(marker_id, np.zeros(2))
+                followed = self._followed_frames.get(marker_id, 0)
+            elif marker_id in self._recent:
+                seen_at, last, velocity, followed = self._recent[marker_id]
+                frames_since = self._index - seen_at
+            else:
                 continue
-            if float(np.linalg.norm(velocity[k])) < FOLLOW_MIN_SPEED_PX:
+            if followed >= FOLLOW_MAX_FRAMES:
                 continue
-            fitted, _ = follow_marker_by_template(
-                gray,
-                predicted[k],
-                self.rig.marker_dictionary,
-                marker_id,
-                reach_px=float(sides[k] + np.abs(velocity[k]).max()),
-                smear_px=FOLLOW_SMEAR_FRACTION * velocity[k],
+            if float(np.linalg.norm(velocity)) < FOLLOW_MIN_SPEED_PX:
+                continue
+            starts = (
+                [last + frames_since * velocity]
+                if frames_since <= FOLLOW_EXTRAPOLATE_FRAMES
+                else []
             )
-            if fitted is not None:
-                out[k] = fitted
+            if marker_id in projected:
+                starts.append(projected[marker_id])
+            best = 0.0
+            for start in starts:
+                side = float(_side_lengths(start[None]).mean())
+                fitted, correlation = follow_marker_by_template(
+                    gray,
+                    start,
+                    self.rig.marker_dictionary,
+                    marker_id,
+                    reach_px=side + float(np.abs(velocity).max()),
+                    smear_px=FOLLOW_SMEAR_FRACTION * velocity,
+                )
+                if fitted is not None and correlation > best:
+                    out[k], best = fitted, correlation
         return out
+
+    def _reacquirable(self, found: set[int]) -> list[int]:
+        """Markers lost for at most :data:`FOLLOW_REACQUIRE_FRAMES` frames, not in ``found``."""
+        return [
+            i
+            for i, (seen_at, _, _, _) in self._recent.items()
+            if i not in found
+            and i not in self._previous
+            and self._index - seen_at <= FOLLOW_REACQUIRE_FRAMES
+        ]
 
     def _expected_missing(self, width: int, height: int) -> dict[int, FloatArray]:
         """Where the pose stage expects markers not tracked last frame (projected corners).
@@ -779,7 +843,16 @@ class MarkerTracker:
 
         See :meth:`_expected_missing`; empty without an expectation.
         """
-        expected = self._expected_camera_from_segment
+        return self._project_visible(self._expected_camera_from_segment, width, height, skip)
+
+    def _project_visible(
+        self, expected: FloatArray | None, width: int, height: int, skip: set[int]
+    ) -> dict[int, FloatArray]:
+        """Projected corners of the markers (ids not in ``skip``) that poses put in view.
+
+        ``expected`` (n_segments, 4, 4) ``camera_from_segment``; markers out of view,
+        turned away or smaller than 10 px are left out.
+        """
         out: dict[int, FloatArray] = {}
         if expected is None:
             return out
@@ -888,7 +961,10 @@ class MarkerTracker:
                 refined = self._refine_corners(gray, np.stack(list(found.values())))
                 found = dict(zip(found, refined, strict=True))
             # markers tracked last frame that the whole-frame search missed: follow them
-            gone = np.array([i for i in self._previous if i not in found], dtype=np.int64)
+            gone = np.array(
+                [i for i in self._previous if i not in found] + self._reacquirable(set(found)),
+                dtype=np.int64,
+            )
             self._followed_now = set()
             if len(gone):
                 followed = self._follow(gray, gone)
@@ -1094,7 +1170,21 @@ class MarkerTracker:
             for i, centre in zip(ids.tolist(), centres, strict=True)
             if i in self._previous_centre
         }
-        self._followed_frames = {i: self._followed_frames.get(i, 0) + 1 for i in self._followed_now}
+        # a marker found again by following goes on counting where it stopped
+        counts = {i: entry[3] for i, entry in self._recent.items()} | self._followed_frames
+        self._followed_frames = {i: counts.get(i, 0) + 1 for i in self._followed_now}
+        for i, quad in zip(ids.tolist(), corners, strict=True):
+            self._recent[i] = (
+                self._index,
+                quad,
+                self._velocity.get(i, np.zeros(2)),
+                self._followed_frames.get(i, 0),
+            )
+        self._recent = {
+            i: entry
+            for i, entry in self._recent.items()
+            if self._index - entry[0] < FOLLOW_REACQUIRE_FRAMES
+        }
         self._previous = dict(zip(ids.tolist(), corners, strict=True))
         self._previous_centre = dict(zip(ids.tolist(), centres, strict=True))
         observations = [

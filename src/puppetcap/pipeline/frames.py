@@ -233,10 +233,15 @@ class PuppetPipeline:
             pose = self._pose_tracker.update(observed)
         else:
             pose = solve_pose(self.rig, observed)
-        self.markers.expect_segments(pose.camera_from_segment)
+        # the pose stage's prior for the next frame: where to follow blurred markers from
+        prior = self._pose_tracker.predict() if self.use_prior else None
+        predicted = None if prior is None else prior.camera_from_segment
+        self.markers.expect_segments(pose.camera_from_segment, predicted)
         for tracker, camera0_from_camera in self._more:
+            camera_from_camera0 = invert_transform(camera0_from_camera)
             tracker.expect_segments(
-                invert_transform(camera0_from_camera) @ pose.camera_from_segment
+                camera_from_camera0 @ pose.camera_from_segment,
+                None if predicted is None else camera_from_camera0 @ predicted,
             )
         self._pose_seconds += time.perf_counter() - clock
         return PuppetFrame(markers, pose, tuple(views) if self._more else ())
