@@ -153,6 +153,11 @@ FOLLOW_SIDE_RATIO = 1.4
 #: 60 degrees) gives a pose too uncertain to follow on (the detector still reads it when
 #: it is sharp).
 FOLLOW_MIN_ASPECT = 0.5
+#: :func:`follow_marker_by_template`: where the smeared pattern's best translation scores
+#: below this normalised cross-correlation, ECC is not run (on the run clip of
+#: ``docs/multiview.md`` every kept fit scored 0.46 or more, 98 % of them 0.58 or more;
+#: a quarter of the fits not kept scored below 0.4).
+FOLLOW_MIN_NCC = 0.4
 _FOLLOW_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-5)
 
 
@@ -177,11 +182,12 @@ def follow_marker_by_template(
     normalised cross-correlation (:func:`cv2.matchTemplate`), then ECC
     (:func:`cv2.findTransformECC`) by an affine map and a full homography. The corners
     are where the homography maps the pattern's, i.e. the marker in the middle of the
-    exposure. The fit is kept if ECC's correlation reaches ``min_correlation``, the quad
-    keeps the prediction's orientation and is convex, its shortest side is at least
-    :data:`FOLLOW_MIN_ASPECT` of its longest, its sides are within
-    :data:`FOLLOW_SIDE_RATIO` of the predicted ones and its centre within ``reach_px`` of
-    the predicted centre.
+    exposure. ECC is not run where the best translation's normalised cross-correlation is
+    below :data:`FOLLOW_MIN_NCC`. The fit is kept if ECC's correlation reaches
+    ``min_correlation``, the quad keeps the prediction's orientation and is convex, its
+    shortest side is at least :data:`FOLLOW_MIN_ASPECT` of its longest, its sides are
+    within :data:`FOLLOW_SIDE_RATIO` of the predicted ones and its centre within
+    ``reach_px`` of the predicted centre.
 
     Parameters
     ----------
@@ -226,9 +232,10 @@ def follow_marker_by_template(
     predicted_map = cv2.getPerspectiveTransform(pattern, (start - low).astype(np.float32))
     if smear_px is not None and float(np.linalg.norm(smear_px)) >= 1.0:
         template = _smeared(template, predicted_map, np.asarray(smear_px, np.float64))
-    shift = _best_translation(template, crop, predicted_map)
-    if shift is None:
+    found = _best_translation(template, crop, predicted_map)
+    if found is None or found[1] < FOLLOW_MIN_NCC:
         return None, 0.0
+    shift = found[0]
     local = (start - low + shift).astype(np.float32)
     homography = cv2.getPerspectiveTransform(pattern, local)
     first = cv2.getAffineTransform(pattern[:3], local[:3]).astype(np.float32)
@@ -287,11 +294,11 @@ def _plausible(fitted: FloatArray, start: FloatArray, reach_px: float) -> bool:
 
 def _best_translation(
     template: NDArray[np.float32], crop: NDArray[np.float32], template_to_crop: NDArray[Any]
-) -> FloatArray | None:
+) -> tuple[FloatArray, float] | None:
     """Return the shift (pixels) that best matches the template drawn by ``template_to_crop``.
 
-    Normalised cross-correlation of the drawn template's bounding box over ``crop``;
-    None if the drawn template does not fit inside the crop.
+    Normalised cross-correlation of the drawn template's bounding box over ``crop``; also
+    its score there. None if the drawn template does not fit inside the crop.
     """
     h, w = template.shape
     outline = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
@@ -310,8 +317,8 @@ def _best_translation(
         borderMode=cv2.BORDER_REPLICATE,
     )
     scores = cv2.matchTemplate(crop, patch, cv2.TM_CCOEFF_NORMED)
-    _, _, _, best = cv2.minMaxLoc(scores)
-    return np.array(best, np.float64) - low
+    _, score, _, best = cv2.minMaxLoc(scores)
+    return np.array(best, np.float64) - low, float(score)
 
 
 def _homogeneous(affine: NDArray[Any]) -> FloatArray:

@@ -30,9 +30,12 @@ code, but the marker's pattern, smeared along its last motion, still correlates 
 It is looked for near last frame's corners moved by their motion (if it moved at least
 :data:`FOLLOW_MIN_SPEED_PX` a frame: a slow marker the detector misses is not smeared),
 and kept at a correlation of at least 0.9, for at most :data:`FOLLOW_MAX_FRAMES` frames
-in a row; while followed, it skips the detector's second look. Followed corners are the
-marker in the middle of the exposure, as the detector's are on a blurred marker
-(``docs/multiview.md``, "Following blurred markers").
+in a row; while followed, it skips the detector's second look. With the pose stage's
+prediction for the next frame (:meth:`MarkerTracker.expect_segments`), the marker is also
+looked for where that prediction projects it, and the fit with the higher correlation is
+kept; a fast marker lost for up to :data:`FOLLOW_REACQUIRE_FRAMES` frames is looked for
+so too. Followed corners are the marker in the middle of the exposure, as the detector's
+are on a blurred marker (``docs/multiview.md``, "Following blurred markers").
 
 Detected corners are refined at full resolution by line fits to each marker's
 four outer edges (followed ones keep their alignment), all markers of the frame in one
@@ -164,6 +167,9 @@ FOLLOW_MIN_SPEED_PX = 2.0
 FOLLOW_REACQUIRE_FRAMES = 10
 #: See :data:`FOLLOW_REACQUIRE_FRAMES`.
 FOLLOW_EXTRAPOLATE_FRAMES = 2
+#: A fit from the image's start at this correlation or more is kept without trying the
+#: pose stage's start.
+FOLLOW_GOOD_CORRELATION = 0.97
 
 #: A followed marker's pattern is smeared by this fraction of its last motion per frame.
 #: The exposure is not known; on the studio's half-frame exposure a whole frame's smear
@@ -780,7 +786,13 @@ class MarkerTracker:
         if not len(ids):
             return out
         height, width = gray.shape
-        projected = self._project_visible(self._predicted_camera_from_segment, width, height, set())
+        wanted = set(ids.tolist())
+        projected = self._project_visible(
+            self._predicted_camera_from_segment,
+            width,
+            height,
+            {i for i in self._wanted if i not in wanted},
+        )
         for k, marker_id in enumerate(ids.tolist()):
             if marker_id in self._previous:
                 last, frames_since = self._previous[marker_id], 1
@@ -815,6 +827,9 @@ class MarkerTracker:
                 )
                 if fitted is not None and correlation > best:
                     out[k], best = fitted, correlation
+                if best >= FOLLOW_GOOD_CORRELATION:
+                    # the image's start fits well: the pose stage's would cost a fit more
+                    break
         return out
 
     def _reacquirable(self, found: set[int]) -> list[int]:
