@@ -167,9 +167,6 @@ FOLLOW_MIN_SPEED_PX = 2.0
 FOLLOW_REACQUIRE_FRAMES = 10
 #: See :data:`FOLLOW_REACQUIRE_FRAMES`.
 FOLLOW_EXTRAPOLATE_FRAMES = 2
-#: A fit from the image's start at this correlation or more is kept without trying the
-#: pose stage's start.
-FOLLOW_GOOD_CORRELATION = 0.97
 
 #: A followed marker's pattern is smeared by this fraction of its last motion per frame.
 #: The exposure is not known; on the studio's half-frame exposure a whole frame's smear
@@ -827,9 +824,6 @@ class MarkerTracker:
                 )
                 if fitted is not None and correlation > best:
                     out[k], best = fitted, correlation
-                if best >= FOLLOW_GOOD_CORRELATION:
-                    # the image's start fits well: the pose stage's would cost a fit more
-                    break
         return out
 
     def _reacquirable(self, found: set[int]) -> list[int]:
