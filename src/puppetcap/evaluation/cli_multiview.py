@@ -11,6 +11,7 @@ import json
 import multiprocessing
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -82,6 +83,14 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         default=None,
         metavar="SECONDS",
         help="the webcam's exposure time, e.g. 1/240 (default: the studio's, half a frame)",
+    )
+    mv.add_argument(
+        "--decompose",
+        action="store_true",
+        help="also search every studio query with parts of it the truth (the true angles, "
+        "direct input, the truth where the studio knew the joint, its observed joints with "
+        "the truth elsewhere, its query, without its predicted joints): where it loses; "
+        "with the joint errors per joint state (needs --db)",
     )
     mv.add_argument("--json", action="store_true")
     mv.add_argument(
@@ -192,12 +201,17 @@ def _exposure(text: str | None) -> float | None:
     return value
 
 
-def _run_setup(
-    job: tuple[Setup, Path, Path | None, list[str], int, int, int | None, list[str], float | None],
-) -> SetupResult:
+#: One setup's work: setup, data, database, classes, frames, seed, clips, variants,
+#: exposure, decompose.
+_Job = tuple[
+    "Setup", Path, Path | None, list[str], int, int, int | None, list[str], float | None, bool
+]
+
+
+def _run_setup(job: _Job, progress: Callable[[], None] | None = None) -> SetupResult:
     from puppetcap.evaluation.multiview import compare_setup
 
-    setup, data_dir, db, classes, frames, seed, max_clips, variants, exposure = job
+    setup, data_dir, db, classes, frames, seed, max_clips, variants, exposure, decompose = job
     return compare_setup(
         setup,
         data_dir,
@@ -208,6 +222,8 @@ def _run_setup(
         max_clips=max_clips,
         variants=variants,
         exposure_s=exposure,
+        decompose=decompose,
+        progress=progress,
     )
 
 
@@ -226,6 +242,8 @@ def _multiview(args: argparse.Namespace) -> int:
     for name in variants:
         get_variant(name)
     exposure = _exposure(args.exposure)
+    if args.decompose and args.db is None:
+        raise EvaluationError("--decompose: needs --db (it decomposes retrieval)", token="--db")
     if args.save is not None:
         check_output_suffix(args.save, (".json",), "--save")
         prepare_output(args.save)
@@ -253,12 +271,13 @@ def _multiview(args: argparse.Namespace) -> int:
             args.max_clips,
             variants,
             exposure,
+            args.decompose,
         )
         for k in chosen
     ]
     results: list[SetupResult] = []
-    with counted_progress("setups") as progress:
-        task = progress.add_task("", total=len(jobs))
+    with counted_progress("{task.description}") as progress:
+        task = progress.add_task("setups", total=len(jobs))
         if args.jobs > 1:
             pool = multiprocessing.get_context("fork").Pool(args.jobs, initializer=_worker_signals)
             try:
@@ -273,8 +292,10 @@ def _multiview(args: argparse.Namespace) -> int:
             finally:
                 pool.join()
         else:
+            # one process: its tracked frames and retrieval queries counted as they go
+            steps = progress.add_task("tracked frames, queries", total=None)
             for job in jobs:
-                results.append(_run_setup(job))
+                results.append(_run_setup(job, lambda: progress.advance(steps)))
                 progress.advance(task)
     text = json.dumps({"setups": [r.as_dict() for r in results]}) + "\n"
     if args.save is not None:
@@ -282,7 +303,12 @@ def _multiview(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(text)
         return 0
-    Console(width=max(Console().width, 180)).print(_multiview_table(results, args))
+    console = Console(width=max(Console().width, 180))
+    console.print(_multiview_table(results, args))
+    for result in results:
+        if result.decomposition is not None:
+            for table in _decomposition_tables(result, args):
+                console.print(table)
     return 0
 
 
@@ -325,3 +351,57 @@ def _multiview_table(results: list[SetupResult], args: argparse.Namespace) -> Ta
             )
             table.add_row(*cells)
     return table
+
+
+def _decomposition_tables(result: SetupResult, args: argparse.Namespace) -> list[Table]:
+    """One setup's decomposition: the cases' accuracy, then the joint errors per state."""
+    from puppetcap.evaluation.decompose import CASES
+
+    decomposition = result.decomposition
+    if decomposition is None:
+        return []
+    variants = list(dict.fromkeys(r.variant for r in decomposition.rows))
+    hidden = sorted({r.occlude for r in decomposition.rows})
+    cases = Table(
+        title=f"where the studio loses: {result.setup.label}, seed {args.seed}"
+        + (f", {args.max_clips} clip(s) per class" if args.max_clips else ""),
+        caption="every studio query searched again (same variant, same exclusions), parts of "
+        "it replaced by the truth; continuous, leave-one-out, top-1 / top-3 %; per class: "
+        "queries with the class first / queries",
+    )
+    cases.add_column("query")
+    if len(variants) > 1:
+        cases.add_column("variant")
+    for h in hidden:
+        cases.add_column(f"{h} hidden", justify="right")
+    for h in hidden:
+        cases.add_column(f"top-1 by class, {h} hidden")
+    for case, text in CASES:
+        for k, variant in enumerate(variants):
+            cells = [text if k == 0 else ""] + ([variant] if len(variants) > 1 else [])
+            rows = [decomposition.row(case, h, variant) for h in hidden]
+            cells += [f"{r.top1:.1%} / {r.top3:.1%} (n={r.n})" for r in rows]
+            cells += [
+                ", ".join(f"{c} {r.top1_by_class[c]}/{r.n_by_class[c]}" for c in r.n_by_class)
+                for r in rows
+            ]
+            cases.add_row(*cells)
+    errors = Table(
+        title=f"the studio's joint errors per joint state: {result.setup.label}",
+        caption="geodesic angle between the true and the tracked joint rotation, non-root "
+        "joints, every frame; share: of all non-root joint-frames",
+    )
+    errors.add_column("state")
+    for h in hidden:
+        errors.add_column(f"{h} hidden: mean / median deg", justify="right")
+        errors.add_column("share", justify="right")
+    for state in dict.fromkeys(e.state for e in decomposition.errors):
+        cells = [state]
+        for h in hidden:
+            e = next(x for x in decomposition.errors if x.state == state and x.occlude == h)
+            cells.append(
+                f"{e.mean_deg:.1f} / {e.median_deg:.1f}" if e.n and state != "unknown" else "-"
+            )
+            cells.append(f"{e.share:.1%}")
+        errors.add_row(*cells)
+    return [cases, errors]

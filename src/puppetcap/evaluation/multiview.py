@@ -15,7 +15,9 @@ more markers would help.
 and seeds, the tracking accuracy (:func:`~puppetcap.evaluation.tracking.evaluate_tracking`,
 joint error median / p95 with 0 and 2 hidden segments) and the retrieval accuracy through
 the studio (:func:`~puppetcap.evaluation.retrieval.evaluate`, continuous input,
-leave-one-out, 0 and 2 hidden segments; hidden segments have all their markers covered).
+leave-one-out, 0 and 2 hidden segments; hidden segments have all their markers covered);
+with ``decompose``, also where those queries lose against the true angles
+(:mod:`puppetcap.evaluation.decompose`, ``eval multiview --decompose``).
 
 Angles in degrees in the results; fractions in [0, 1].
 """
@@ -23,11 +25,12 @@ Angles in degrees in the results; fractions in [0, 1].
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from puppetcap.evaluation.decompose import Decomposition, decompose_studio
 from puppetcap.evaluation.retrieval import EvalRow, evaluate
 from puppetcap.evaluation.tracking import (
     SECOND_CAMERA_DEG,
@@ -174,11 +177,15 @@ class SetupResult:
     retrieval : list of EvalRow
         Per class, hidden count and retrieval variant (continuous, through the studio;
         every variant searched with the same queries).
+    decomposition : Decomposition or None
+        Where the retrieval's queries lose (:mod:`puppetcap.evaluation.decompose`), if
+        measured.
     """
 
     setup: Setup
     tracking: dict[str, list[TrackingScore]]
     retrieval: list[EvalRow]
+    decomposition: Decomposition | None = field(default=None)
 
     @property
     def variants(self) -> list[str]:
@@ -228,6 +235,11 @@ class SetupResult:
                 }
                 for v in self.variants
             },
+            **(
+                {"decomposition": self.decomposition.as_dict()}
+                if self.decomposition is not None
+                else {}
+            ),
         }
 
 
@@ -244,6 +256,7 @@ def compare_setup(
     progress: Callable[[], None] | None = None,
     variants: Sequence[str] = ("default",),
     exposure_s: float | None = None,
+    decompose: bool = False,
 ) -> SetupResult:
     """Tracking and retrieval figures of one setup (see the module docstring).
 
@@ -271,6 +284,10 @@ def compare_setup(
     exposure_s : float or None, seconds
         The webcam's exposure time (tracking and retrieval renders); None: the studio's
         (half a frame interval, :class:`~puppetcap.sim.studio.StudioSettings`).
+    decompose : bool
+        Also search every retrieval query's decomposition
+        (:func:`~puppetcap.evaluation.decompose.decompose_studio`); the retrieval rows are
+        the same.
     """
     from puppetcap.evaluation.studio_input import DEFAULT_SETTINGS
     from puppetcap.motiondb.storage import MotionDb
@@ -299,12 +316,27 @@ def compare_setup(
             # the studio films retrieval queries at the database's rate
             shutter = exposure_shutter(exposure_s, engine.db.fps)
             studio = replace(DEFAULT_SETTINGS, shutter=shutter)
+        searched = [get_variant(name) for name in variants]
+        if decompose:
+            retrieval, decomposition = decompose_studio(
+                engine,
+                classes,
+                hidden,
+                searched,
+                seed=seed,
+                progress=progress,
+                max_clips=max_clips,
+                puppet_rig=rig,
+                cameras=setup.cameras,
+                settings=studio,
+            )
+            return SetupResult(setup, tracking, retrieval, decomposition)
         retrieval = evaluate(
             engine,
             classes,
             ["continuous"],
             hidden,
-            [get_variant(name) for name in variants],
+            searched,
             via="studio",
             seed=seed,
             progress=progress,

@@ -58,7 +58,7 @@ import numpy as np
 
 from puppetcap.evaluation.errors import EvaluationError
 from puppetcap.evaluation.settings import PROTOCOLS, VIAS
-from puppetcap.evaluation.studio_input import studio_query
+from puppetcap.evaluation.studio_input import StudioObservation, observe_studio
 from puppetcap.motiondb.storage import MotionDb, MotionRecord
 from puppetcap.pose import solve_poses
 from puppetcap.retrieval.features import root_angles_in_world
@@ -185,6 +185,45 @@ class EvalRow:
             "protocol": self.protocol,
             "top1_classes": dict(self.top1_classes),
         }
+
+
+@dataclass(frozen=True, eq=False)
+class StudioSample:
+    """One query through the studio and what it was made from (:func:`evaluate`'s observer).
+
+    Attributes
+    ----------
+    label : str
+        The clip's class.
+    clip_id : int
+        The clip's database record.
+    mode : {"keyframe", "continuous"}
+    occlude : int
+        Hidden markers.
+    rng_key : tuple of int
+        The query's random generator is ``numpy.random.default_rng(list(rng_key))``: a
+        generator made from it again gives the same synthetic input (and, observed directly,
+        the ``--via direct`` query of this clip, seed and hidden count).
+    clip_angles : ndarray, shape (n_clip_frames, n_segments, 3), radians
+        The database clip, at the database's rate.
+    puppet_angles : ndarray, shape (n_frames, n_segments, 3), radians
+        The synthetic puppeteer's input: the truth the studio filmed (root relative to the
+        world).
+    observation : StudioObservation
+        What the tracker made of it; ``observation.query(mode)`` is the query searched.
+    exclude : frozenset of int
+        Records excluded from the search (the clip's trial, leave-one-out).
+    """
+
+    label: str
+    clip_id: int
+    mode: str
+    occlude: int
+    rng_key: tuple[int, ...]
+    clip_angles: np.ndarray
+    puppet_angles: np.ndarray
+    observation: StudioObservation
+    exclude: frozenset[int]
 
 
 def _dof_mask(rig: Rig) -> np.ndarray:
@@ -459,20 +498,46 @@ def puppet_query(
     ``settings``: the studio's webcam (default
     :data:`~puppetcap.evaluation.studio_input.DEFAULT_SETTINGS`).
     """
+    puppet = synthesise_input(angles, fps, rig, mode, rng, model)
+    query, _ = observe_input(
+        rig, puppet, fps, mode, occlude, via, rng, model, puppet_rig, cameras, settings
+    )
+    return query
+
+
+def observe_input(
+    rig: Rig,
+    puppet: np.ndarray,
+    fps: float,
+    mode: str,
+    occlude: int,
+    via: str,
+    rng: np.random.Generator,
+    model: HumanModel | None = None,
+    puppet_rig: Rig | None = None,
+    cameras: int = 1,
+    settings: StudioSettings | None = None,
+) -> tuple[Query, StudioObservation | None]:
+    """Observe synthetic puppet input (:func:`synthesise_input`) and solve it.
+
+    The second half of :func:`puppet_query` (same arguments, ``puppet`` the input's joint
+    angles, shape (n_frames, n_segments, 3), radians): the query, and via the studio what
+    the tracker made of the renders (None for direct input).
+    """
     if via not in VIAS:
         raise EvaluationError(f"via must be one of {', '.join(VIAS)}, got {via!r}", token="via")
-    puppet = synthesise_input(angles, fps, rig, mode, rng, model)
     if via == "studio":
         filmed = puppet_rig if puppet_rig is not None else rig
-        return studio_query(
-            filmed, puppet, fps, mode, occlude, rng, settings=settings, cameras=cameras
+        observation = observe_studio(
+            filmed, puppet, fps, mode, occlude, rng, settings, cameras=cameras
         )
+        return observation.query(mode), observation
     cfm = observe_direct(rig, puppet, occlude, rng, model, per_frame_occlusion=mode == "keyframe")
     solved = np.asarray(solve_poses(rig, cfm).angles)
     world = camera_from_world(model if model is not None else HumanModel())
     solved[:, 0] = root_angles_in_world(solved[:, 0], world[:3, :3])
     known = np.all(np.isfinite(solved), axis=2)
-    return Query(np.where(known[..., None], solved, 0.0), known, mode)
+    return Query(np.where(known[..., None], solved, 0.0), known, mode), None
 
 
 def first_right_rank(labels: list[str], wanted: str) -> int | None:
@@ -499,6 +564,7 @@ def evaluate(
     puppet_rig: Rig | None = None,
     cameras: int = 1,
     settings: StudioSettings | None = None,
+    observer: Callable[[StudioSample], None] | None = None,
 ) -> list[EvalRow]:
     """Leave-one-out top-1 / top-3 accuracy (see the module docstring).
 
@@ -531,6 +597,9 @@ def evaluate(
     settings : StudioSettings, optional
         Via the studio: the webcam (exposure, blur ...); default
         :data:`~puppetcap.evaluation.studio_input.DEFAULT_SETTINGS`.
+    observer : callable, optional
+        Via the studio: called with every query's :class:`StudioSample` after its searches
+        (e.g. :class:`~puppetcap.evaluation.decompose.StudioDecomposition`).
 
     Returns
     -------
@@ -572,10 +641,12 @@ def evaluate(
                 for clip in clips:
                     angles = np.asarray(db.angles(clip.id), dtype=np.float64)
                     for rep in range(repeats):
-                        rng = np.random.default_rng([seed, clip.id, rep, occlude, len(mode)])
-                        query = puppet_query(
+                        rng_key = (seed, clip.id, rep, occlude, len(mode))
+                        rng = np.random.default_rng(list(rng_key))
+                        puppet = synthesise_input(angles, db.fps, engine.rig, mode, rng, model)
+                        query, observation = observe_input(
                             engine.rig,
-                            angles,
+                            puppet,
                             db.fps,
                             mode,
                             occlude,
@@ -596,6 +667,20 @@ def evaluate(
                             h[2] += rank is not None and rank <= 3
                             first = labels[found[0].motion_id] if found else "-"
                             firsts[v.name][first] = firsts[v.name].get(first, 0) + 1
+                        if observer is not None and observation is not None:
+                            observer(
+                                StudioSample(
+                                    label,
+                                    clip.id,
+                                    mode,
+                                    occlude,
+                                    rng_key,
+                                    angles,
+                                    puppet,
+                                    observation,
+                                    frozenset(exclude),
+                                )
+                            )
                         if progress is not None:
                             progress()
                 for v in variants:
