@@ -1825,6 +1825,7 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         ("eval multiview", ["eval", "multiview", "--exposure", "1/0"]),
         ("eval multiview", ["eval", "multiview", "--exposure", "fast"]),
         ("eval multiview", ["eval", "multiview", "--exposure", "1/10"]),
+        ("eval multiview", ["eval", "multiview", "--decompose", "--setups", "0"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "x"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "999"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "60"]),
