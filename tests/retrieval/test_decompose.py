@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -13,6 +16,7 @@ from puppetcap.evaluation.decompose import (
     joint_errors_deg,
 )
 from puppetcap.evaluation.retrieval import HumanModel, StudioSample, evaluate, synthesise_input
+from puppetcap.motiondb.storage import MotionDb
 from puppetcap.pose import JointState
 from puppetcap.retrieval.search import VARIANTS, SearchEngine
 from puppetcap.rig.model import load_rig
@@ -127,3 +131,29 @@ def test_decompose_needs_a_database(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["eval", "multiview", "--decompose", "--setups", "0"]) == 2
     err = capsys.readouterr().err
     assert "--decompose: needs --db" in err and len(err.strip().splitlines()) == 1
+
+
+def test_eval_multiview_decompose_prints_and_saves_the_cases(
+    shared_db: MotionDb, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The command: one throw, 0 and 2 hidden; its ``studio`` rows are the retrieval rows
+    the same run reports, and the tables are printed."""
+    saved = tmp_path / "mv.json"
+    argv = ["eval", "multiview", "--db", str(shared_db.path), "--classes", "throw"]
+    argv += ["--max-clips", "1", "--frames", "1", "--setups", "0", "--seed", "2"]
+    assert main([*argv, "--decompose", "--save", str(saved)]) == 0
+    out = capsys.readouterr().out
+    assert "where the studio loses: humanoid-10, 1 camera" in out
+    assert "the studio's joint errors per joint state" in out
+    setup = json.loads(saved.read_text())["setups"][0]
+    rows = setup["decomposition"]["rows"]
+    assert [r["case"] for r in rows] == [key for key, _ in CASES] * 2
+    for plain in setup["retrieval"]:
+        studio = next(r for r in rows if r["case"] == "studio" and r["occlude"] == plain["occlude"])
+        assert (studio["top1"], studio["top3"], studio["n"]) == (
+            plain["top1"],
+            plain["top3"],
+            plain["n"],
+        )
+    states = {(e["occlude"], e["state"]) for e in setup["decomposition"]["joint_errors"]}
+    assert len(states) == 8
