@@ -55,9 +55,10 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
     mv = group.add_parser(
         "multiview",
         help="the four setups (1-2 cameras, single/multi-face rig): tracking and retrieval",
-        description="Over the same clips and seeds, for humanoid-10 and humanoid-10x2 with "
-        "one and two cameras: tracking error (walk+kick+throw, run, dance; 0 and 2 hidden) "
-        "and retrieval through the studio (continuous, leave-one-out, 0 and 2 hidden).",
+        description="Over the same clips and seeds, for humanoid-10 and a multi-face rig "
+        "(humanoid-10x2, or --multi-face-rig) with one and two cameras: tracking error "
+        "(walk+kick+throw, run, dance; 0 and 2 hidden) and retrieval through the studio "
+        "(continuous, leave-one-out, 0 and 2 hidden).",
     )
     mv.add_argument("--db", type=Path, default=None, metavar="DB", help="database (retrieval)")
     mv.add_argument("--classes", default="all5", help="classes, or all5 (default)")
@@ -68,6 +69,13 @@ def register(commands: argparse._SubParsersAction, groups: CommandGroups) -> Non
         "--frames", type=int_option(1, 10000), default=60, help="frames tracked per clip"
     )
     mv.add_argument("--setups", default="0,1,2,3", help="which setups (0-3, default all)")
+    mv.add_argument(
+        "--multi-face-rig",
+        default=None,
+        metavar="RIG",
+        help="the multi-face rig of setups 1 and 3, a name or YAML with humanoid-10's "
+        "segments (default humanoid-10x2; humanoid-10x4 has markers round every segment)",
+    )
     mv.add_argument("--seed", type=seed_option, default=0)
     mv.add_argument(
         "--jobs", type=int_option(1, 4), default=1, help="setups run in parallel processes"
@@ -208,6 +216,26 @@ _Job = tuple[
 ]
 
 
+def _check_multi_face_rig(name: str) -> None:
+    """Raise an :class:`EvaluationError` unless rig ``name`` has humanoid-10's skeleton.
+
+    The setups film it and search a humanoid-10 database with its joint angles.
+    """
+    from puppetcap.rig.model import load_rig
+
+    rig, base = load_rig(name), load_rig("humanoid-10")
+    same = rig.names == base.names and all(
+        (a.parent, a.dof) == (b.parent, b.dof)
+        for a, b in zip(rig.segments, base.segments, strict=True)
+    )
+    if not same:
+        raise EvaluationError(
+            f"--multi-face-rig: expected a rig with humanoid-10's segments and joints "
+            f"({', '.join(base.names)}), got {rig.name!r} with {', '.join(rig.names)}",
+            token="--multi-face-rig",
+        )
+
+
 def _run_setup(job: _Job, progress: Callable[[], None] | None = None) -> SetupResult:
     from puppetcap.evaluation.multiview import compare_setup
 
@@ -229,13 +257,16 @@ def _run_setup(job: _Job, progress: Callable[[], None] | None = None) -> SetupRe
 
 def _multiview(args: argparse.Namespace) -> int:
     from puppetcap.evaluation.classes import database_classes
-    from puppetcap.evaluation.multiview import SETUPS
+    from puppetcap.evaluation.multiview import SETUPS, four_setups
     from puppetcap.io_utils import atomic_write_text, check_output_suffix, prepare_output
     from puppetcap.motiondb.storage import MotionDb
     from puppetcap.paths import resolve_data_dir
     from puppetcap.retrieval.variants import get_variant
 
-    chosen = _int_list(args.setups, "--setups", tuple(range(len(SETUPS))))
+    setups = SETUPS if args.multi_face_rig is None else four_setups(args.multi_face_rig)
+    if args.multi_face_rig is not None:
+        _check_multi_face_rig(args.multi_face_rig)
+    chosen = _int_list(args.setups, "--setups", tuple(range(len(setups))))
     variants = [name.strip() for name in args.variant.split(",") if name.strip()]
     if not variants:
         raise EvaluationError("--variant: expected at least one variant", token="--variant")
@@ -262,7 +293,7 @@ def _multiview(args: argparse.Namespace) -> int:
         )
     jobs = [
         (
-            SETUPS[k],
+            setups[k],
             data_dir,
             args.db,
             classes,

@@ -1,7 +1,8 @@
 """More views of each segment: marker coverage, and the four setups compared.
 
-Setups (:data:`SETUPS`): the paper's rig (``humanoid-10``) or its multi-face version
-(``humanoid-10x2``), filmed by one camera or two (the second
+Setups (:func:`four_setups`): the paper's rig (``humanoid-10``) or a multi-face version
+(``humanoid-10x2`` unless another is named, e.g. ``humanoid-10x4``), filmed by one camera
+or two (the second
 :data:`~puppetcap.evaluation.tracking.SECOND_CAMERA_DEG` round the puppet,
 :data:`~puppetcap.evaluation.tracking.SECOND_CAMERA_ELEVATION_DEG` up).
 
@@ -58,13 +59,28 @@ class Setup:
         return f"{self.rig}, {self.cameras} camera{'s' if self.cameras > 1 else ''}"
 
 
-#: The four setups of the comparison, today's baseline first.
-SETUPS = (
-    Setup("humanoid-10", 1),
-    Setup("humanoid-10x2", 1),
-    Setup("humanoid-10", 2),
-    Setup("humanoid-10x2", 2),
-)
+#: The multi-face rig of the comparison unless another is named: a second marker on each
+#: segment (``humanoid-10x4``, markers round every segment like a printed band, is the
+#: other built-in one).
+MULTI_FACE_RIG = "humanoid-10x2"
+
+
+def four_setups(multi_face_rig: str = MULTI_FACE_RIG) -> tuple[Setup, ...]:
+    """Return the four setups of the comparison, today's baseline first.
+
+    ``humanoid-10`` and ``multi_face_rig`` (a rig name or YAML path with humanoid-10's
+    segments), each with one camera and with two.
+    """
+    return (
+        Setup("humanoid-10", 1),
+        Setup(multi_face_rig, 1),
+        Setup("humanoid-10", 2),
+        Setup(multi_face_rig, 2),
+    )
+
+
+#: The four setups of the comparison with :data:`MULTI_FACE_RIG`.
+SETUPS = four_setups()
 
 #: Tracking clips (shared data): the three of ``eval tracking`` pooled, then run and dance.
 TRACKING_GROUPS = {
