@@ -161,3 +161,29 @@ def test_multi_face_rig_prints_nets_that_fold_onto_the_segments(tmp_path: Path) 
     assert sorted(found) == list(rig.all_marker_ids)
     for marker_id, side_mm in found.items():
         assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25
+
+
+def test_a_band_rig_prints_one_net_a_segment_with_every_marker_readable(tmp_path: Path) -> None:
+    from puppetcap.capture.sheets import layout_nets, segment_net
+    from puppetcap.rig.geometry import segment_box
+
+    rig = load_rig("humanoid-10x4")
+    out = tmp_path / "x4.pdf"
+    assert main(["markers", "--rig", "humanoid-10x4", "-o", str(out)]) == 0
+    _, placed = _pdf_images(out)
+    printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
+    assert np.allclose(printed, sorted(m.size * 1000 for _, m in rig.markers), atol=0.05)
+    assert len(layout_nets(rig)) == 10 and layout_markers(rig) == []
+    # a limb's band: its four faces side by side, the way round the box
+    forearm = rig.index("forearm_r")
+    net = segment_net(rig, forearm)
+    assert len(net.markers) == 4 and len(net.face_widths_mm) == 4
+    assert np.isclose(sum(net.face_widths_mm), 2000 * 2 * sum(segment_box(rig, forearm)[1][1:]))
+    dpi = 200
+    found = {}
+    for fig in marker_pages(rig, "a4"):
+        for det in MarkerDetector(rig.marker_dictionary).detect(_raster(fig, dpi)):
+            found[det.marker_id] = det.side_px / dpi * 25.4
+    assert sorted(found) == sorted(rig.all_marker_ids)
+    for marker_id, side_mm in found.items():
+        assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25

@@ -51,6 +51,41 @@ def test_humanoid_10x2_keeps_humanoid_10_and_adds_a_marker_on_another_face() -> 
     assert np.allclose(segment_box(single, 7)[1], [0.014, 0.035, 0.0105])
 
 
+def test_humanoid_10x4_wraps_every_segment_and_sees_what_humanoid_10x2_misses(
+    data_dir: Path,
+) -> None:
+    from puppetcap.evaluation.multiview import marker_coverage
+
+    double, band = load_rig("humanoid-10x2"), load_rig("humanoid-10x4")
+    assert band.names == double.names and band.n_markers == 36
+    assert sorted(band.all_marker_ids) == list(range(36))
+    for marker_id in double.all_marker_ids:
+        # humanoid-10x2's markers are kept, where they were
+        assert band.segment_of_marker(marker_id) == double.segment_of_marker(marker_id)
+        assert np.allclose(band.marker(marker_id).segment_from_marker,
+                           double.marker(marker_id).segment_from_marker)  # fmt: skip
+    for s, seg in enumerate(band.segments):
+        assert len(seg.markers) == (3 if seg.name.startswith(("thigh", "shin")) else 4)
+        normals = np.array([m.segment_from_marker[:3, 2] for m in seg.markers])
+        # one marker a face: no two face the same way
+        assert (normals @ normals.T - np.eye(len(normals))).max() < 0.5
+        _, half = segment_box(band, s)
+        for m in seg.markers:
+            axis = int(np.argmax(np.abs(m.segment_from_marker[:3, 2])))
+            assert abs(abs(m.segment_from_marker[axis, 3]) - half[axis]) < 0.001
+            # it fits its face (the face's smaller side)
+            assert m.size <= 2 * min(half[a] for a in range(3) if a != axis) + 1e-9
+    # a guide gesture's turned forearm: hidden from both cameras on 60 % of the frames with
+    # two markers, seen in every frame with four
+    motion = load_motion(data_dir / "bandai/dataset-1/data/dataset-1_guide_active_001.bvh")
+    unseen_double, _ = marker_coverage(double, motion, 2, max_frames=40)
+    unseen_band, _ = marker_coverage(band, motion, 2, max_frames=40)
+    forearm = band.index("forearm_r")
+    assert unseen_double[forearm] > 0.2, unseen_double
+    assert unseen_band[forearm] < 0.5 * unseen_double[forearm], (unseen_band, unseen_double)
+    assert unseen_band.mean() < unseen_double.mean()
+
+
 def test_multi_face_rig_round_trips_and_bad_markers_are_named(tmp_path: Path) -> None:
     rig = load_rig("humanoid-10x2")
     path = tmp_path / "x2.yaml"

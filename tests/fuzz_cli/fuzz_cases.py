@@ -1826,6 +1826,8 @@ def build_cases(fx: dict[str, Path], mut: Path) -> list[Case]:
         ("eval multiview", ["eval", "multiview", "--exposure", "fast"]),
         ("eval multiview", ["eval", "multiview", "--exposure", "1/10"]),
         ("eval multiview", ["eval", "multiview", "--decompose", "--setups", "0"]),
+        ("eval multiview", ["eval", "multiview", "--multi-face-rig", "lamp-4", "--setups", "1"]),
+        ("eval multiview", ["eval", "multiview", "--multi-face-rig", "nope", "--setups", "1"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "x"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "999"]),
         ("simulate", ["simulate", str(fx["bvh"]), "-o", "v.y4m", "--second-camera", "60"]),
