@@ -2,7 +2,7 @@
 
 Frames: the virtual studio rendering CMU 10_04 (walk) and 10_01 (kick) at 640x480, filmed
 by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup of
-``puppetcap eval multiview``), once with ``humanoid-10`` and once with ``humanoid-10x2``
+``puppetcap eval multiview``), with ``humanoid-10``, ``humanoid-10x2`` and ``humanoid-10x4``
 (rendered first, not timed). Timed on the same frames in the same run, one thread
 (``cv2.setNumThreads(1)``; first the cameras one after the other):
 
@@ -12,6 +12,7 @@ by two cameras (the second 60 degrees round the puppet, 20 degrees up: the setup
 - ``humanoid-10``, two cameras (both trackers, then both cameras' markers fused per
   segment by the pose stage);
 - ``humanoid-10x2``, two cameras;
+- ``humanoid-10x4`` (markers round every segment), one and two cameras;
 - both two-camera rows again with the second camera tracked in a thread beside the first
   (``PuppetPipeline(parallel_cameras=True)``; OpenCV releases the GIL);
 - one- and two-camera rows without the rig-held refinement of the chosen marker poses
@@ -117,7 +118,7 @@ def _time_clips(rig, clips, cameras: int, parallel: bool, refine: bool):
 def main() -> None:
     cv2.setNumThreads(1)
     load_start = os.getloadavg()
-    rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2")}
+    rendered = {name: _render(name) for name in ("humanoid-10", "humanoid-10x2", "humanoid-10x4")}
     rendered["run"] = _render("humanoid-10", FAST_CLIPS)
     # (clips, rig, cameras, threads, refinement, following)
     rows = [
@@ -125,6 +126,8 @@ def main() -> None:
         ("walk+kick", "humanoid-10x2", 1, False, True, True),
         ("walk+kick", "humanoid-10", 2, False, True, True),
         ("walk+kick", "humanoid-10x2", 2, False, True, True),
+        ("walk+kick", "humanoid-10x4", 1, False, True, True),
+        ("walk+kick", "humanoid-10x4", 2, False, True, True),
         ("walk+kick", "humanoid-10", 2, True, True, True),
         ("walk+kick", "humanoid-10x2", 2, True, True, True),
         ("walk+kick", "humanoid-10", 1, False, False, True),
