@@ -348,15 +348,20 @@ def test_frame_pairing_by_capture_time() -> None:
     assert pair is not None and pair[0].client_frame == 2 and refused == []
 
 
+@pytest.mark.parametrize("rig_name", ["humanoid-10x2", "humanoid-10x4"])
 def test_the_multi_face_rig_live_capture_and_find(
-    stereo_clip: Callable[[str], StereoClip], tmp_path: Path, start_studio: Any, cmu_db: Path
+    stereo_clip: Callable[[str], StereoClip],
+    tmp_path: Path,
+    start_studio: Any,
+    cmu_db: Path,
+    rig_name: str,
 ) -> None:
-    clip = stereo_clip("humanoid-10x2")
-    rig = load_rig("humanoid-10x2")
-    studio = start_studio(tmp_path / "project", "--rig", "humanoid-10x2", "--db", str(cmu_db))
+    clip = stereo_clip(rig_name)
+    rig = load_rig(rig_name)
+    studio = start_studio(tmp_path / "project", "--rig", rig_name, "--db", str(cmu_db))
     studio.wait_warm()
     code, status = studio.json("GET", "/api/status")
-    assert status["rig"]["name"] == "humanoid-10x2" and status["db"] is not None
+    assert status["rig"]["name"] == rig_name and status["db"] is not None
     frames = clip.jpegs(0, 120)
     with connect(studio.ws_url, max_size=None) as ws:
         ws.send(json.dumps({"type": "record_start"}))
@@ -367,6 +372,8 @@ def test_the_multi_face_rig_live_capture_and_find(
     poses = [a for a in answers if a["type"] == "pose"]
     ids = {m["id"] for p in poses for m in p["markers"]}
     assert ids & set(range(10, 20)), ids  # the second faces' markers are seen
+    if rig.n_markers > 20:
+        assert ids & set(range(20, rig.n_markers)), ids  # and the band's other faces
     for p in poses:  # every marker names its own segment (the overlay colours it by it)
         for m in p["markers"]:
             assert m["segment"] == rig.segments[rig.segment_of_marker(m["id"])].name
