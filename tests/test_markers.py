@@ -129,17 +129,37 @@ def test_markers_needs_pdf_name(tmp_path: Path, capsys) -> None:
     assert "ending in .pdf" in capsys.readouterr().err
 
 
-def test_multi_face_rig_prints_nets_that_fold_onto_the_segments(tmp_path: Path) -> None:
-    from puppetcap.capture.sheets import layout_nets, segment_net
-    from puppetcap.rig.geometry import segment_box
+def _printed_nets(rig_name: str, tmp_path: Path):
+    """Print a multi-face rig's markers; check the sizes placed and that each segment is a net."""
+    from puppetcap.capture.sheets import layout_nets
 
-    rig = load_rig("humanoid-10x2")
-    out = tmp_path / "x2.pdf"
-    assert main(["markers", "--rig", "humanoid-10x2", "-o", str(out)]) == 0
+    rig = load_rig(rig_name)
+    out = tmp_path / f"{rig_name}.pdf"
+    assert main(["markers", "--rig", rig_name, "-o", str(out)]) == 0
     _, placed = _pdf_images(out)
     printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
     assert np.allclose(printed, sorted(m.size * 1000 for _, m in rig.markers), atol=0.05)
-    assert len(layout_nets(rig)) == 10 and layout_markers(rig) == []
+    assert len(layout_nets(rig)) == rig.n_segments and layout_markers(rig) == []
+    return rig
+
+
+def _every_marker_read_at_its_size(rig) -> None:
+    """Every printed marker of every page is found, at its size."""
+    dpi = 200
+    found = {}
+    for fig in marker_pages(rig, "a4"):
+        for det in MarkerDetector(rig.marker_dictionary).detect(_raster(fig, dpi)):
+            found[det.marker_id] = det.side_px / dpi * 25.4
+    assert sorted(found) == sorted(rig.all_marker_ids)
+    for marker_id, side_mm in found.items():
+        assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25
+
+
+def test_multi_face_rig_prints_nets_that_fold_onto_the_segments(tmp_path: Path) -> None:
+    from puppetcap.capture.sheets import segment_net
+    from puppetcap.rig.geometry import segment_box
+
+    rig = _printed_nets("humanoid-10x2", tmp_path)
     # the pelvis: front (+z) then its left side (+x) to the right of the fold; the
     # distance between the printed centres is the way round the box's edge
     pelvis = rig.segments[0]
@@ -152,38 +172,17 @@ def test_multi_face_rig_prints_nets_that_fold_onto_the_segments(tmp_path: Path) 
     assert np.isclose(b.cy_mm - a.cy_mm, 1000 * (side[1] - front[1]))
     assert np.isclose(net.face_widths_mm[0], 2000 * half[0])
     assert np.isclose(net.face_widths_mm[1], 2000 * half[2])
-    # every printed marker of every page is found, at its size
-    dpi = 200
-    found = {}
-    for fig in marker_pages(rig, "a4"):
-        for det in MarkerDetector(rig.marker_dictionary).detect(_raster(fig, dpi)):
-            found[det.marker_id] = det.side_px / dpi * 25.4
-    assert sorted(found) == list(rig.all_marker_ids)
-    for marker_id, side_mm in found.items():
-        assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25
+    _every_marker_read_at_its_size(rig)
 
 
 def test_a_band_rig_prints_one_net_a_segment_with_every_marker_readable(tmp_path: Path) -> None:
-    from puppetcap.capture.sheets import layout_nets, segment_net
+    from puppetcap.capture.sheets import segment_net
     from puppetcap.rig.geometry import segment_box
 
-    rig = load_rig("humanoid-10x4")
-    out = tmp_path / "x4.pdf"
-    assert main(["markers", "--rig", "humanoid-10x4", "-o", str(out)]) == 0
-    _, placed = _pdf_images(out)
-    printed = sorted(round(w / POINTS_PER_MM, 2) for w, _, _, _ in placed)
-    assert np.allclose(printed, sorted(m.size * 1000 for _, m in rig.markers), atol=0.05)
-    assert len(layout_nets(rig)) == 10 and layout_markers(rig) == []
+    rig = _printed_nets("humanoid-10x4", tmp_path)
     # a limb's band: its four faces side by side, the way round the box
     forearm = rig.index("forearm_r")
     net = segment_net(rig, forearm)
     assert len(net.markers) == 4 and len(net.face_widths_mm) == 4
     assert np.isclose(sum(net.face_widths_mm), 2000 * 2 * sum(segment_box(rig, forearm)[1][1:]))
-    dpi = 200
-    found = {}
-    for fig in marker_pages(rig, "a4"):
-        for det in MarkerDetector(rig.marker_dictionary).detect(_raster(fig, dpi)):
-            found[det.marker_id] = det.side_px / dpi * 25.4
-    assert sorted(found) == sorted(rig.all_marker_ids)
-    for marker_id, side_mm in found.items():
-        assert abs(side_mm - rig.marker(marker_id).size * 1000) < 0.25
+    _every_marker_read_at_its_size(rig)

@@ -43,11 +43,7 @@ def _brute_force(engine: SearchEngine, query: Query, name: str, top: int) -> lis
     stats = SearchStats()
     engine.search(query, variant, 1, stats=stats)  # for the compared joints
     chosen = np.isin(engine.db.joint_names, stats.compared_joints)
-    options = variant.dtw_options(query.mode)
-    kind = variant.feature_kind(query.mode)
-    prepared = engine.prepared_query(
-        query, chosen, kind, options, variant.root_tilt, variant.part_weights, variant.state_weights
-    )
+    prepared, options, kind = engine.variant_query(query, variant, chosen)
     rows = engine.candidate_rows(query, variant, chosen, np.arange(len(engine.ids)))
     clips = engine.clip_set(kind)
     costs, starts, ends = clips.dtw_many(prepared, rows, options)

@@ -361,6 +361,27 @@ class SearchEngine:
         column_joint = (part_cols % (3 * self.db.n_joints)) // 3
         return state_weighted(prepared, states, column_joint, state_weights)
 
+    def variant_query(
+        self, query: Query, variant: Variant, chosen: np.ndarray
+    ) -> tuple[PreparedQuery, DtwOptions, str]:
+        """Return the query as ``variant`` compares it: prepared, its DTW options, its kind.
+
+        :meth:`prepared_query` with the variant's feature kind, options, root tilt, part and
+        state weights for the query's mode.
+        """
+        options = variant.dtw_options(query.mode)
+        kind = variant.feature_kind(query.mode)
+        prepared = self.prepared_query(
+            query,
+            chosen,
+            kind,
+            options,
+            variant.root_tilt,
+            variant.part_weights,
+            variant.state_weights,
+        )
+        return prepared, options, kind
+
     def part_weighted(
         self, prepared: PreparedQuery, part_weights: tuple[float, ...]
     ) -> PreparedQuery:
@@ -500,17 +521,7 @@ class SearchEngine:
         stats = stats if stats is not None else SearchStats()
         chosen = self.joint_selection(query, variant, joints)
         stats.compared_joints = [self.db.joint_names[j] for j in np.flatnonzero(chosen)]
-        options = variant.dtw_options(query.mode)
-        kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(
-            query,
-            chosen,
-            kind,
-            options,
-            variant.root_tilt,
-            variant.part_weights,
-            variant.state_weights,
-        )
+        prepared, options, kind = self.variant_query(query, variant, chosen)
         rows = np.array_split(np.arange(len(self.ids)), shard_count)[shard_index]
         if exclude:
             rows = rows[~np.isin(self.ids[rows], np.fromiter(exclude, dtype=np.int64))]
@@ -583,17 +594,7 @@ class SearchEngine:
         from puppetcap.retrieval.reference import dtw_from_costs, prepared_cost_matrix
 
         chosen = self.joint_selection(query, variant, joints)
-        options = variant.dtw_options(query.mode)
-        kind = variant.feature_kind(query.mode)
-        prepared = self.prepared_query(
-            query,
-            chosen,
-            kind,
-            options,
-            variant.root_tilt,
-            variant.part_weights,
-            variant.state_weights,
-        )
+        prepared, options, kind = self.variant_query(query, variant, chosen)
         row = int(np.flatnonzero(self.ids == match.motion_id)[0])
         clips = self.clip_set(kind)
         first, length = int(clips.offsets[row]), int(clips.lengths[row])
