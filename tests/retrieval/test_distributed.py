@@ -272,5 +272,7 @@ def test_cluster_local_command_serves_a_search(
         assert json.loads(capsys.readouterr().out) == on_cluster
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(60)
+        # closing the worker processes took over 60 s once on a loaded 2-core machine
+        # (load average 7, beside two evaluations)
+        proc.wait(300)
     assert proc.returncode == 130
