@@ -130,6 +130,7 @@ def main() -> None:
         ("walk+kick", "humanoid-10x4", 2, False, True, True),
         ("walk+kick", "humanoid-10", 2, True, True, True),
         ("walk+kick", "humanoid-10x2", 2, True, True, True),
+        ("walk+kick", "humanoid-10x4", 2, True, True, True),
         ("walk+kick", "humanoid-10", 1, False, False, True),
         ("walk+kick", "humanoid-10x2", 2, False, False, True),
         ("run", "humanoid-10", 1, False, True, True),
