@@ -271,8 +271,8 @@ def test_cluster_local_command_serves_a_search(
         assert main(args) == 0
         assert json.loads(capsys.readouterr().out) == on_cluster
     finally:
+        # Ctrl-C stops it, also when this test runs with SIGINT ignored (as a shell
+        # script's background job does: the command restores its handler)
         proc.send_signal(signal.SIGINT)
-        # closing the worker processes took over 60 s once on a loaded 2-core machine
-        # (load average 7, beside two evaluations)
-        proc.wait(300)
+        proc.wait(120)
     assert proc.returncode == 130

@@ -11,6 +11,7 @@ the address and serves until interrupted. ``puppetcap search QUERY --db SHARDED
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from typing import TYPE_CHECKING
@@ -53,6 +54,9 @@ def run_local(args: argparse.Namespace) -> int:
             f"workers and threads must be >= 1, got {args.workers} and {args.threads}",
             token="workers",
         )
+    # Ctrl-C (SIGINT) stops it even when started in the background of a script, where the
+    # shell starts it with SIGINT ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         cluster = LocalCluster(
             n_workers=args.workers,
