@@ -219,16 +219,13 @@ _Job = tuple[
 def _check_multi_face_rig(name: str) -> None:
     """Raise an :class:`EvaluationError` unless rig ``name`` has humanoid-10's skeleton.
 
-    The setups film it and search a humanoid-10 database with its joint angles.
+    The setups film it and search a humanoid-10 database with its joint angles, as the
+    studio does (:meth:`~puppetcap.rig.model.Rig.same_skeleton`).
     """
     from puppetcap.rig.model import load_rig
 
     rig, base = load_rig(name), load_rig("humanoid-10")
-    same = rig.names == base.names and all(
-        (a.parent, a.dof) == (b.parent, b.dof)
-        for a, b in zip(rig.segments, base.segments, strict=True)
-    )
-    if not same:
+    if not base.same_skeleton(rig):
         raise EvaluationError(
             f"--multi-face-rig: expected a rig with humanoid-10's segments and joints "
             f"({', '.join(base.names)}), got {rig.name!r} with {', '.join(rig.names)}",

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from puppetcap.evaluation.decompose import Decomposition, decompose_studio
+from puppetcap.evaluation.decompose import Decomposition, StudioDecomposition
 from puppetcap.evaluation.retrieval import EvalRow, evaluate
 from puppetcap.evaluation.tracking import (
     SECOND_CAMERA_DEG,
@@ -302,7 +302,7 @@ def compare_setup(
         (half a frame interval, :class:`~puppetcap.sim.studio.StudioSettings`).
     decompose : bool
         Also search every retrieval query's decomposition
-        (:func:`~puppetcap.evaluation.decompose.decompose_studio`); the retrieval rows are
+        (:class:`~puppetcap.evaluation.decompose.StudioDecomposition`); the retrieval rows are
         the same.
     """
     from puppetcap.evaluation.studio_input import DEFAULT_SETTINGS
@@ -333,20 +333,7 @@ def compare_setup(
             shutter = exposure_shutter(exposure_s, engine.db.fps)
             studio = replace(DEFAULT_SETTINGS, shutter=shutter)
         searched = [get_variant(name) for name in variants]
-        if decompose:
-            retrieval, decomposition = decompose_studio(
-                engine,
-                classes,
-                hidden,
-                searched,
-                seed=seed,
-                progress=progress,
-                max_clips=max_clips,
-                puppet_rig=rig,
-                cameras=setup.cameras,
-                settings=studio,
-            )
-            return SetupResult(setup, tracking, retrieval, decomposition)
+        observer = StudioDecomposition(engine, searched) if decompose else None
         retrieval = evaluate(
             engine,
             classes,
@@ -360,7 +347,10 @@ def compare_setup(
             puppet_rig=rig,
             cameras=setup.cameras,
             settings=studio,
+            observer=observer,
         )
+        if observer is not None:
+            return SetupResult(setup, tracking, retrieval, observer.result(classes))
     return SetupResult(setup, tracking, retrieval)
 
 

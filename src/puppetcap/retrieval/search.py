@@ -39,6 +39,7 @@ from puppetcap.motiondb.index import (
     moved_joints,
 )
 from puppetcap.motiondb.storage import MotionDb
+from puppetcap.pose.states import JointState
 from puppetcap.retrieval.dtw import ClipSet, DtwOptions, PreparedQuery, prepare_query
 from puppetcap.retrieval.errors import RetrievalError
 from puppetcap.retrieval.features import CENTER_WINDOW_S, EULER_PARTS, compute_features
@@ -56,9 +57,8 @@ from puppetcap.rig.model import Rig, load_rig
 if TYPE_CHECKING:
     from puppetcap.retrieval.reference import ReferenceResult
 
-#: :class:`~puppetcap.pose.states.JointState` values a query's ``states`` hold: observed,
-#: inferred, predicted, unknown (the pose stage's order, kept here as plain integers).
-PREDICTED_STATE, UNKNOWN_STATE = 2, 3
+#: The :class:`~puppetcap.pose.states.JointState` values a query's ``states`` hold.
+PREDICTED_STATE, UNKNOWN_STATE = int(JointState.PREDICTED), int(JointState.UNKNOWN)
 
 #: Candidate counts up to which a search compares every candidate in full (no bounds).
 DIRECT_BELOW = 400

@@ -257,6 +257,22 @@ class Rig:
         """Primary marker placements, shape (n_segments, 4, 4), metres."""
         return np.stack([s.segment_from_marker for s in self.segments])
 
+    def same_skeleton(self, other: Rig) -> bool:
+        """Whether ``other`` has this rig's skeleton, whatever markers either carries.
+
+        Same segments (names, parents, joint types and axes, rest directions): joint angles
+        of one mean the same on the other (a multi-face rig and its single-marker twin).
+        """
+        if other.names != self.names:
+            return False
+        return all(
+            a.parent == b.parent
+            and a.dof == b.dof
+            and np.allclose(a.axis, b.axis)
+            and np.allclose(a.direction, b.direction)
+            for a, b in zip(other.segments, self.segments, strict=True)
+        )
+
     def index(self, name: str) -> int:
         """Index of the segment called ``name`` (KeyError if absent)."""
         try:

@@ -640,10 +640,9 @@ class Studio:
             self.db.message = None
 
     def _same_skeleton(self, rig_name: str) -> bool:
-        """Whether rig ``rig_name`` has the studio rig's skeleton (markers aside).
+        """Whether rig ``rig_name`` loads and has the studio rig's skeleton (markers aside).
 
-        Same segments (names, parents, joint types and axes, rest directions): its joint
-        angles mean the same, whatever markers either rig carries.
+        See :meth:`~puppetcap.rig.model.Rig.same_skeleton`.
         """
         from puppetcap.rig.model import load_rig
 
@@ -651,15 +650,7 @@ class Studio:
             other = load_rig(rig_name)
         except (PuppetcapError, OSError):
             return False
-        if other.names != self.rig.names:
-            return False
-        return all(
-            a.parent == b.parent
-            and a.dof == b.dof
-            and np.allclose(a.axis, b.axis)
-            and np.allclose(a.direction, b.direction)
-            for a, b in zip(other.segments, self.rig.segments, strict=True)
-        )
+        return self.rig.same_skeleton(other)
 
     def warm_up(self) -> None:
         """Compile the kernels before the first camera frame and the first search.
